@@ -1,0 +1,189 @@
+"""A fast fixed-step simulator of the nonlinear coupled plant.
+
+The plant is ``x' = A_mech x + b * (M_dc(f1, omega) - M_friction(v) - M_L)`` (see
+:mod:`mdfms_ctrl.plant`): linear but for one scalar torque. The simulator splits that torque into
+a linear part ``-g omega`` (``g`` the torque law's largest speed gradient, which makes the motor's
+millisecond pole part of the exactly integrated linear system) and a bounded remainder, and
+integrates with the second-order exponential Runge-Kutta scheme ETD2RK (Cox and Matthews 2002,
+J. Comput. Phys. 176, 430; docs/model.md, section 6)::
+
+    a      = E x_n + h phi1(hA) b N(x_n)
+    x_n+1  = a + h phi2(hA) b (N(a) - N(x_n))
+
+with ``E = exp(hA)``, ``phi1(z) = (e^z - 1)/z``, ``phi2(z) = (e^z - 1 - z)/z^2`` from one matrix
+exponential of an augmented matrix. For the ``vf`` and ``seed`` laws at a held supply frequency the
+remainder is constant in the speed, and the step is exact for the motor; the arm's modes are always
+integrated exactly. Inputs are held over each step (zero-order hold).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+
+import control as ct
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from scipy import linalg
+
+from .drive import electromagnetic_torque, torque_gradients
+from .errors import ParameterError, SolverError
+from .plant import FRICTION_SMOOTHING_SPEED, INPUTS, NONLINEAR_OUTPUTS, CoupledModel
+
+__all__ = ["FixedStepIntegrator", "simulate"]
+
+
+class FixedStepIntegrator:
+    """Advances the nonlinear plant by fixed steps of ``h`` seconds (ETD2RK, inputs held).
+
+    Parameters
+    ----------
+    model
+        The plant, from :func:`~mdfms_ctrl.plant.build_model`.
+    h
+        Step in s, > 0. 1 ms is accurate to about 1e-5 relative on the seed plant with 6 modes.
+    """
+
+    def __init__(self, model: CoupledModel, h: float) -> None:
+        if not (h > 0 and math.isfinite(h)):
+            raise ParameterError(f"step h = {h} s must be finite and > 0 s")
+        self.model = model
+        self.h = float(h)
+        self._cache: dict[float, tuple[NDArray, NDArray, NDArray]] = {}
+        self._law = model.torque_law
+        self._p = model.drive.pole_pairs
+        self._ratio = model.ratio
+        self._friction = model.drive.load_torque
+
+    def _gradient(self, x: NDArray, supply_freq: float) -> float:
+        """Speed gradient of the torque taken into the linear part (N m s/rad).
+
+        Exact for the ``vf`` and ``seed`` laws; for ``kloss``, the local gradient rounded to
+        1/20 of the small-slip gradient, so that few propagators are ever computed.
+        """
+        c = self.model.drive
+        if self._law == "seed":
+            return 2 * c.breakdown_torque / c.critical_slip * self._p / (2 * math.pi * supply_freq)
+        if self._law == "vf":
+            return c.vf_gradient
+        _, d_speed = torque_gradients("kloss", c, supply_freq, x[1])
+        quantum = c.vf_gradient / 20
+        return -round(d_speed / quantum) * quantum
+
+    def _propagators(self, gradient: float) -> tuple[NDArray, NDArray, NDArray]:
+        cached = self._cache.get(gradient)
+        if cached is not None:
+            return cached
+        m = self.model
+        n = m.n_states
+        a = m.a_mech.copy()
+        a[:, 1] -= m.b_torque * gradient
+        aug = np.zeros((n + 2, n + 2))
+        aug[:n, :n] = a * self.h
+        aug[:n, n] = m.b_torque * self.h
+        aug[n, n + 1] = 1.0
+        big = linalg.expm(aug)
+        # blocks of exp(aug): E = exp(hA), h phi1(hA) b and h phi2(hA) b
+        result = (big[:n, :n], big[:n, n].copy(), big[:n, n + 1].copy())
+        if len(self._cache) > 256:
+            self._cache.clear()
+        self._cache[gradient] = result
+        return result
+
+    def remainder(self, x: NDArray, supply_freq: float, load_torque: float, gradient: float
+                  ) -> float:
+        """Net shaft torque less its linear part ``-gradient * omega`` (N m)."""
+        omega = x[1]
+        torque = float(electromagnetic_torque(self._law, self.model.drive, supply_freq, omega))
+        friction = self._friction * math.tanh(self._ratio * omega / FRICTION_SMOOTHING_SPEED)
+        return torque - friction - load_torque + gradient * omega
+
+    def step(self, x: NDArray, supply_freq: float, load_torque: float = 0.0) -> NDArray:
+        """The state one step ``h`` later, with the inputs held over the step."""
+        gradient = self._gradient(x, supply_freq)
+        e, phi1_b, phi2_b = self._propagators(gradient)
+        n0 = self.remainder(x, supply_freq, load_torque, gradient)
+        a = e @ x + phi1_b * n0
+        n1 = self.remainder(a, supply_freq, load_torque, gradient)
+        return a + phi2_b * (n1 - n0)
+
+
+def simulate(
+    model: CoupledModel,
+    t: ArrayLike,
+    supply_freq: ArrayLike | Callable[[float], float],
+    load_torque: ArrayLike | float = 0.0,
+    x0: ArrayLike | None = None,
+    *,
+    max_step: float = 1e-3,
+) -> ct.TimeResponseData:
+    """Simulate the nonlinear plant on a uniform time grid, inputs held between grid points.
+
+    Parameters
+    ----------
+    model
+        The plant.
+    t
+        Uniform, increasing time grid in s, starting anywhere.
+    supply_freq
+        Supply frequency in Hz: an array on ``t`` or a function of time (sampled on ``t``).
+    load_torque
+        Extra load at the shaft in N m: a scalar or an array on ``t``.
+    x0
+        Initial state (default: at rest, arm undeformed).
+    max_step
+        Largest internal step in s; each grid interval is split into equal steps below it.
+
+    Returns
+    -------
+    control.TimeResponseData
+        Outputs ``slider_pos`` ... ``tip_accel``, ``motor_torque``, ``slip_speed``; the states;
+        the inputs. Signals index by name, e.g. ``resp.outputs[resp.output_labels.index(...)]``.
+
+    Raises
+    ------
+    SolverError
+        If the state becomes non-finite.
+    """
+    t = np.asarray(t, dtype=float)
+    if t.ndim != 1 or len(t) < 2 or not np.all(np.isfinite(t)):
+        raise ParameterError("t must be a finite 1-D time grid with at least two points")
+    dt = t[1] - t[0]
+    if dt <= 0 or not np.allclose(np.diff(t), dt, rtol=1e-9, atol=1e-12):
+        raise ParameterError("t must be uniform and increasing")
+    f = np.array([supply_freq(ti) for ti in t]) if callable(supply_freq) else (
+        np.broadcast_to(np.asarray(supply_freq, dtype=float), t.shape).copy())
+    load = np.broadcast_to(np.asarray(load_torque, dtype=float), t.shape).copy()
+    if not (np.all(np.isfinite(f)) and np.all(np.isfinite(load))):
+        raise ParameterError("supply_freq and load_torque must be finite")
+    x = np.zeros(model.n_states) if x0 is None else np.array(x0, dtype=float)
+    if x.shape != (model.n_states,):
+        raise ParameterError(f"x0 must have {model.n_states} states, not shape {x.shape}")
+    substeps = max(1, math.ceil(dt / max_step - 1e-9))
+    integrator = FixedStepIntegrator(model, dt / substeps)
+    states = np.empty((model.n_states, len(t)))
+    states[:, 0] = x
+    for k in range(len(t) - 1):
+        for _ in range(substeps):
+            x = integrator.step(x, f[k], load[k])
+        states[:, k + 1] = x
+    if not np.all(np.isfinite(states)):
+        raise SolverError("the simulated state became non-finite")
+    outputs = plant_outputs(model, states, f, load)
+    return ct.TimeResponseData(
+        t, outputs, states, np.vstack([f, load]),
+        output_labels=list(NONLINEAR_OUTPUTS), state_labels=list(model.state_names),
+        input_labels=list(INPUTS), sysname=f"{model.coupling} {model.torque_law} plant",
+    )
+
+
+def plant_outputs(model: CoupledModel, states: NDArray, supply_freq: NDArray,
+                  load_torque: NDArray) -> NDArray:
+    """The nonlinear plant's outputs (rows as ``NONLINEAR_OUTPUTS``) for states over time."""
+    c_mech, d_torque = model.output_matrices()
+    omega = states[1]
+    torque = electromagnetic_torque(model.torque_law, model.drive, supply_freq, omega)
+    net = torque - model.friction_torque(model.ratio * omega) - load_torque
+    y = c_mech @ states + np.outer(d_torque, net)
+    slip_speed = 2 * math.pi * supply_freq / model.drive.pole_pairs - omega
+    return np.vstack([y, torque, slip_speed])
