@@ -149,12 +149,14 @@ def seed_mode_shape(beta_l: ArrayLike, xi: ArrayLike, derivative: int = 0) -> ND
     sigma = _sigma(b)
     e_l = np.exp(-b)
     # (1 - sigma) e^z with z = bL xi: (1 - sigma) e^{bL} is bounded, times e^{bL (xi - 1)} <= 1
-    one_minus_sigma_scaled = 2 * (e_l + np.cos(b) + np.sin(b)) / (1 + e_l * e_l + 2 * e_l * np.cos(b))
+    one_minus_sigma_scaled = (2 * (e_l + np.cos(b) + np.sin(b))
+                              / (1 + e_l * e_l + 2 * e_l * np.cos(b)))
     grow = one_minus_sigma_scaled * np.exp(b * (x - 1.0))
     decay = (1 + sigma) * np.exp(-b * x)
     z = b * x
     s, c = np.sin(z), np.cos(z)
-    # hyperbolic parts: cosh z - sigma sinh z = (grow + decay)/2, sinh z - sigma cosh z = (grow - decay)/2
+    # hyperbolic parts: cosh z - sigma sinh z = (grow + decay) / 2,
+    #                   sinh z - sigma cosh z = (grow - decay) / 2
     hyper_even = 0.5 * (grow + decay)
     hyper_odd = 0.5 * (grow - decay)
     if derivative == 0:

@@ -35,9 +35,9 @@ __all__ = [
     "ScrewParameters",
     "SliderParameters",
     "apply_overrides",
+    "describe_keys",
     "design_from_mapping",
     "design_to_mapping",
-    "describe_keys",
     "load_design",
     "seed_design",
 ]
@@ -88,9 +88,8 @@ def _key(kind: type, unit: str, doc: str, **spec: Any) -> Any:
 
 
 def _optional_key(kind: type, unit: str, doc: str, **spec: Any) -> Any:
-    return field(
-        default=None, metadata={"spec": KeySpec(kind=kind, unit=unit, doc=doc, optional=True, **spec)}
-    )
+    spec_value = KeySpec(kind=kind, unit=unit, doc=doc, optional=True, **spec)
+    return field(default=None, metadata={"spec": spec_value})
 
 
 _MM = "it looks like millimetres were typed: give metres"
@@ -187,8 +186,8 @@ class MotorParameters:
     rated_speed_rpm: float = _key(float, "rpm", "rated speed (seed n_N)", low=0, high=1e5,
                                   low_open=True)
     rated_frequency: float = _key(float, "Hz", "rated supply frequency", low=1, high=1000)
-    overload_factor: float = _key(float, "-", "breakdown over rated torque M_max/M_N (seed lambda_m)",
-                                  low=1, high=10, low_open=True)
+    overload_factor: float = _key(float, "-", "breakdown over rated torque M_max/M_N "
+                                  "(seed lambda_m)", low=1, high=10, low_open=True)
     rotor_inertia: float = _key(float, "kg m^2", "rotor inertia (seed J_R)", low=0, high=100,
                                 low_open=True)
 
@@ -258,7 +257,7 @@ def describe_keys() -> list[tuple[str, KeySpec]]:
 
 
 def _closest(name: str, options: Iterable[str]) -> str:
-    match = difflib.get_close_matches(name, list(options), n=1, cutoff=0.5)
+    match = difflib.get_close_matches(name, list(options), n=1, cutoff=0.6)
     return f"; did you mean {match[0]!r}?" if match else ""
 
 
@@ -296,10 +295,7 @@ def _check_value(key: str, value: Any, spec: KeySpec) -> Any:
     )
     if too_low or too_high:
         hint = spec.below_hint if too_low else spec.above_hint
-        if hint and (value > 0):
-            hint = "; " + hint
-        else:
-            hint = ""
+        hint = "; " + hint if hint and value > 0 else ""
         raise ParameterError(
             f"{key} = {_fmt(value)}{unit} is outside the allowed range {spec.range_text()}{hint}"
         )
@@ -456,7 +452,9 @@ def load_design(path: str | Path | None = None, overrides: Iterable[str] = ()) -
         try:
             text, source = Path(path).read_text(encoding="utf-8"), str(path)
         except OSError as exc:
-            raise ParameterError(f"--design {path}: cannot read the file ({exc.strerror})") from None
+            raise ParameterError(
+                f"--design {path}: cannot read the file ({exc.strerror})"
+            ) from None
     data = _read_toml(text, source)
     for section, values in parse_overrides(overrides).items():
         target = data.setdefault(section, {})

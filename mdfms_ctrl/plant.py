@@ -335,7 +335,8 @@ def nonlinear_system(model: CoupledModel, *, name: str = "mdfms_nonlinear") -> c
     Same states and inputs as :func:`linear_model` but in absolute values; outputs those of the
     linear model plus ``motor_torque`` (N m, electromagnetic) and ``slip_speed``
     (``2 pi f1 / p - omega`` in rad/s). For long runs use :mod:`mdfms_ctrl.simulate`, which
-    integrates the same equations at a fixed step much faster than ``control.input_output_response``.
+    integrates the same equations at a fixed step, much faster than
+    ``control.input_output_response``.
     """
     c_mech, d_torque = model.output_matrices()
     p = model.drive.pole_pairs

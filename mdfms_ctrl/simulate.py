@@ -156,6 +156,11 @@ def simulate(
     load = np.broadcast_to(np.asarray(load_torque, dtype=float), t.shape).copy()
     if not (np.all(np.isfinite(f)) and np.all(np.isfinite(load))):
         raise ParameterError("supply_freq and load_torque must be finite")
+    if model.torque_law == "seed" and np.any(f <= 0):
+        raise ParameterError(
+            f"supply_freq = {f.min():g} Hz: the seed torque law (Eq. 33 with Eq. 40) needs a "
+            "supply frequency > 0 Hz; use torque_law vf or kloss from standstill"
+        )
     x = np.zeros(model.n_states) if x0 is None else np.array(x0, dtype=float)
     if x.shape != (model.n_states,):
         raise ParameterError(f"x0 must have {model.n_states} states, not shape {x.shape}")

@@ -1,0 +1,223 @@
+"""The ``mdfms-ctrl`` command (also ``python -m mdfms_ctrl``).
+
+Subcommands: ``modes``, ``plant``, ``bench``. Every one takes ``--design FILE`` and repeatable
+``--set section.key=value``; ``--json`` prints one JSON object (keys in docs/cli.md). A bad
+parameter prints one line naming the key and exits with status 2, without a traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+from . import __version__
+from .beam import exact_frequencies_hz, tip_mass_roots
+from .errors import MdfmsError
+from .parameters import Design, design_to_mapping, load_design
+from .plant import build_model, coupled_modes, linear_model, operating_point
+
+__all__ = ["main"]
+
+
+def _design_options() -> argparse.ArgumentParser:
+    common = argparse.ArgumentParser(add_help=False)
+    common.add_argument("--design", metavar="FILE", default=None,
+                        help="TOML design file (default: the embedded seed plant)")
+    common.add_argument("--set", metavar="SECTION.KEY=VALUE", action="append", default=[],
+                        dest="overrides", help="override a design key (repeatable)")
+    common.add_argument("--json", action="store_true", help="print one JSON object")
+    return common
+
+
+def _parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="mdfms-ctrl",
+        description="Control design for motor-driven flexible manipulators.",
+    )
+    parser.add_argument("--version", action="version", version=f"mdfms-ctrl {__version__}")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    common = _design_options()
+    modes = sub.add_parser("modes", parents=[common],
+                           help="the arm's exact modes and the coupled plant's modes")
+    modes.add_argument("--modes", type=int, default=None, metavar="N",
+                       help="number of modes (default: model.modes of the design)")
+    sub.add_parser("plant", parents=[common],
+                   help="derived constants and the linear state-space matrices")
+    bench = sub.add_parser("bench", parents=[common], help="time the model's benchmarks")
+    bench.add_argument("--quick", action="store_true", help="fewer repetitions")
+    return parser
+
+
+def _finite(value: Any) -> Any:
+    """Recursively turn numpy values into JSON-ready Python values; refuse NaN and infinity."""
+    if isinstance(value, dict):
+        return {k: _finite(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_finite(v) for v in value]
+    if isinstance(value, np.ndarray):
+        return _finite(value.tolist())
+    if isinstance(value, np.integer):
+        return int(value)
+    if isinstance(value, float | np.floating):
+        if not math.isfinite(value):
+            raise MdfmsError(f"a result is not finite ({value}); refusing to print it")
+        return float(value)
+    return value
+
+
+def _emit(payload: dict[str, Any]) -> None:
+    print(json.dumps(_finite(payload), indent=2))
+
+
+def _modes_payload(design: Design, n: int | None) -> dict[str, Any]:
+    if n is not None:
+        design = design.replace(**{"model.modes": n})
+    n = design.model.modes
+    arm = design.arm
+    roots = tip_mass_roots(n, arm.tip_mass / arm.mass)
+    freqs = exact_frequencies_hz(arm, n)
+    model = build_model(design)
+    plant = coupled_modes(model)
+    return {
+        "modes": n,
+        "coupling": model.coupling,
+        "torque_law": model.torque_law,
+        "tip_mass_ratio": arm.tip_mass / arm.mass,
+        "arm_modes": [
+            {"index": i + 1, "lambda_l": float(roots[i]), "freq_hz": float(freqs[i])}
+            for i in range(n)
+        ],
+        "plant_modes": [
+            {"index": i + 1, "freq_hz": f, "damping_ratio": z} for i, (f, z) in enumerate(plant)
+        ],
+    }
+
+
+def _cmd_modes(args: argparse.Namespace, design: Design) -> None:
+    payload = _modes_payload(design, args.modes)
+    if args.json:
+        _emit(payload)
+        return
+    print(f"Arm: clamped, tip mass ratio m_t/(rho A L) = {payload['tip_mass_ratio']:.6g}; "
+          "exact frequency equation")
+    print(f"{'mode':>4}  {'lambda*L':>12}  {'freq_hz':>14}")
+    for row in payload["arm_modes"]:
+        print(f"{row['index']:>4}  {row['lambda_l']:>12.8f}  {row['freq_hz']:>14.8f}")
+    print(f"\nLinear coupled plant ({payload['coupling']}, {payload['torque_law']} law, "
+          f"{payload['modes']} assumed modes)")
+    print(f"{'mode':>4}  {'freq_hz':>14}  {'damping':>10}")
+    for row in payload["plant_modes"]:
+        print(f"{row['index']:>4}  {row['freq_hz']:>14.8f}  {row['damping_ratio']:>10.6f}")
+
+
+def _plant_payload(design: Design) -> dict[str, Any]:
+    model = build_model(design)
+    c = model.drive
+    op = operating_point(model)
+    sys_lin = linear_model(model)
+    arm = design.arm
+    return {
+        "coupling": model.coupling,
+        "torque_law": model.torque_law,
+        "modes": model.modes,
+        "constants": {
+            "shaft_inertia_kg_m2": c.shaft_inertia,
+            "rotor_inertia_kg_m2": c.rotor_inertia,
+            "screw_inertia_kg_m2": c.screw_inertia,
+            "rated_torque_n_m": c.rated_torque,
+            "breakdown_torque_n_m": c.breakdown_torque,
+            "rated_slip": c.rated_slip,
+            "critical_slip": c.critical_slip,
+            "critical_slip_speed_rad_s": c.critical_slip_speed,
+            "synchronous_speed_rad_s": c.synchronous_speed,
+            "vf_gradient_n_m_s_rad": c.vf_gradient,
+            "drive_time_constant_s": c.drive_time_constant,
+            "load_torque_n_m": c.load_torque,
+            "transmission_ratio_m_rad": c.transmission_ratio,
+            "reflected_mass_kg": c.shaft_inertia / c.transmission_ratio**2,
+            "slider_mass_kg": design.slider.mass,
+            "arm_mass_kg": arm.mass,
+            "tip_mass_kg": arm.tip_mass,
+            "carried_mass_kg": c.carried_mass,
+            "moving_mass_kg": design.slider.mass + arm.mass + arm.tip_mass,
+        },
+        "operating_point": {
+            "supply_freq_hz": op.supply_freq,
+            "motor_speed_rad_s": op.motor_speed,
+            "slider_vel_m_s": op.slider_vel,
+            "motor_torque_n_m": op.motor_torque,
+            "slip": op.slip,
+        },
+        "state_space": {
+            "states": list(sys_lin.state_labels),
+            "inputs": list(sys_lin.input_labels),
+            "outputs": list(sys_lin.output_labels),
+            "A": sys_lin.A, "B": sys_lin.B, "C": sys_lin.C, "D": sys_lin.D,
+        },
+        "design": design_to_mapping(design),
+    }
+
+
+def _print_matrix(name: str, m: np.ndarray, rows: list[str], cols: list[str]) -> None:
+    width = 12
+    print(f"\n{name}:")
+    print(" " * 16 + "".join(f"{c[:width]:>{width + 1}}" for c in cols))
+    for r, row in zip(rows, m, strict=True):
+        print(f"{r[:15]:<16}" + "".join(f"{v:>{width + 1}.4e}" for v in row))
+
+
+def _cmd_plant(args: argparse.Namespace, design: Design) -> None:
+    payload = _plant_payload(design)
+    if args.json:
+        _emit(payload)
+        return
+    print(f"Plant: {payload['coupling']} coupling, {payload['torque_law']} torque law, "
+          f"{payload['modes']} modes")
+    for key, value in payload["constants"].items():
+        print(f"  {key:<28} {value:.6g}")
+    print("Operating point (rated supply frequency):")
+    for key, value in payload["operating_point"].items():
+        print(f"  {key:<28} {value:.6g}")
+    ss = payload["state_space"]
+    _print_matrix("A", ss["A"], ss["states"], ss["states"])
+    _print_matrix("B", ss["B"], ss["states"], ss["inputs"])
+    _print_matrix("C", ss["C"], ss["outputs"], ss["states"])
+    _print_matrix("D", ss["D"], ss["outputs"], ss["inputs"])
+
+
+def _cmd_bench(args: argparse.Namespace, design: Design) -> None:
+    from .bench import run_benchmarks
+
+    rows = run_benchmarks(design, quick=args.quick)
+    if args.json:
+        _emit({"benchmarks": rows})
+        return
+    for row in rows:
+        verdict = "meets" if row["meets_target"] else "MISSES"
+        print(f"{row['name']:<28} median {row['median_s'] * 1e3:9.3f} ms  p90 "
+              f"{row['p90_s'] * 1e3:9.3f} ms  target {row['target_s'] * 1e3:7.1f} ms  {verdict}")
+
+
+_COMMANDS = {"modes": _cmd_modes, "plant": _cmd_plant, "bench": _cmd_bench}
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the command line; returns the exit status (2 for bad input)."""
+    args = _parser().parse_args(argv)
+    try:
+        design = load_design(args.design, args.overrides)
+        _COMMANDS[args.command](args, design)
+    except MdfmsError as exc:
+        print(f"mdfms-ctrl: error: {exc}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

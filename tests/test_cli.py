@@ -1,0 +1,70 @@
+"""The command line: JSON outputs against independent references, and the documented keys."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from fe_beam import cantilever_frequencies_hz
+
+from mdfms_ctrl.cli import main
+
+
+def _json(capsys, *argv):
+    assert main(list(argv)) == 0
+    return json.loads(capsys.readouterr().out)
+
+
+def test_modes_json_matches_finite_elements_to_1e6(capsys, seed):
+    out = _json(capsys, "modes", "--modes", "6", "--json")
+    arm = seed.arm
+    fe = cantilever_frequencies_hz(arm.length, arm.youngs_modulus * arm.second_moment,
+                                   arm.density * arm.area, arm.tip_mass, count=6)
+    freqs = np.array([row["freq_hz"] for row in out["arm_modes"]])
+    np.testing.assert_allclose(freqs, fe, rtol=1e-6)
+    assert [row["index"] for row in out["arm_modes"]] == [1, 2, 3, 4, 5, 6]
+    assert len(out["plant_modes"]) == 6
+    assert all(0 < row["damping_ratio"] < 0.02 for row in out["plant_modes"])
+
+
+@pytest.mark.parametrize("n", [3, 4, 8])
+def test_one_way_first_mode_within_0_01_percent(capsys, n):
+    out = _json(capsys, "modes", "--modes", str(n), "--json", "--set", "model.coupling=one-way")
+    exact = out["arm_modes"][0]["freq_hz"]
+    assert abs(out["plant_modes"][0]["freq_hz"] / exact - 1) < 1e-4
+
+
+def test_modes_text_output(capsys):
+    assert main(["modes", "--modes", "2"]) == 0
+    text = capsys.readouterr().out
+    assert "lambda*L" in text and "2.3084801" in text
+
+
+def test_plant_json_has_documented_keys(capsys, seed):
+    out = _json(capsys, "plant", "--json", "--set", "model.modes=2")
+    c = out["constants"]
+    for key in ("shaft_inertia_kg_m2", "rated_torque_n_m", "rated_slip", "critical_slip",
+                "drive_time_constant_s", "load_torque_n_m", "carried_mass_kg",
+                "reflected_mass_kg"):
+        assert key in c
+    assert c["reflected_mass_kg"] == pytest.approx(c["shaft_inertia_kg_m2"] / 0.005**2)
+    ss = out["state_space"]
+    assert ss["inputs"] == ["supply_freq", "load_torque"]
+    assert np.array(ss["A"]).shape == (6, 6)
+    assert np.array(ss["D"]).shape == (6, 2)
+    assert out["design"]["model"]["modes"] == 2
+
+
+def test_plant_text_output(capsys):
+    assert main(["plant", "--set", "model.modes=1"]) == 0
+    text = capsys.readouterr().out
+    assert "drive_time_constant_s" in text and "slider_pos" in text
+
+
+def test_bench_json(capsys):
+    out = _json(capsys, "bench", "--quick", "--json")
+    names = {row["name"] for row in out["benchmarks"]}
+    assert names == {"build_model_10_modes", "simulate_1s_1khz_6_modes"}
+    for row in out["benchmarks"]:
+        assert row["median_s"] > 0 and row["target_s"] > 0

@@ -1,0 +1,165 @@
+"""The fixed-step simulator against an adaptive stiff integrator, the work-energy theorem with the
+energy integrated over the beam's field, and the seed's closed forms (one-way model)."""
+
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+
+from mdfms_ctrl import ParameterError, SolverError, build_model, nonlinear_system, simulate
+from mdfms_ctrl.beam import seed_mode_shape
+from mdfms_ctrl.closed_form import (
+    modal_response_constant_accel,
+    modal_response_exponential_accel,
+    modal_response_velocity_start,
+    motor_start,
+    tip_deflection,
+)
+from mdfms_ctrl.drive import electromagnetic_torque, torque_gradients
+
+
+def _radau(model, t, f_of_t):
+    sys = nonlinear_system(model)
+    pieces = []
+    x = np.zeros(model.n_states)
+    edges = [0.0, 0.3, t[-1]]
+    for a, b in itertools.pairwise(edges):
+        mask = (t >= a) & (t < b) if b < t[-1] else (t >= a)
+        u = np.array([f_of_t(a), 0.0])
+
+        def jac(tt, xx, u=u):  # the Jacobian of the torque law, which Radau needs to be quick
+            j = model.a_mech.copy()
+            j[:, 1] += model.b_torque * torque_gradients(model.torque_law, model.drive, u[0],
+                                                          xx[1])[1]
+            return j
+
+        sol = solve_ivp(lambda tt, xx, u=u: sys.updfcn(tt, xx, u, {}), (a, b), x, method="Radau",
+                        rtol=1e-9, atol=1e-12, jac=jac, dense_output=True)
+        pieces.append(sol.sol(t[mask]))
+        x = sol.y[:, -1]
+    return np.hstack(pieces)
+
+
+@pytest.mark.parametrize("law", ["vf", "kloss", "seed"])
+@pytest.mark.parametrize("coupling", ["one-way", "two-way"])
+def test_fixed_step_matches_radau(seed, law, coupling):
+    model = build_model(seed, modes=3, coupling=coupling, torque_law=law)
+
+    def f_of_t(tt):
+        return 8.0 if tt < 0.3 else 2.0
+
+    t = np.arange(0, 0.45 + 1e-12, 1e-3)
+    resp = simulate(model, t, f_of_t, max_step=2.5e-4)
+    ref = _radau(model, t, f_of_t)
+    tip_ref = model.tip_gain @ ref[2:2 + model.modes]
+    tip = resp.outputs[resp.output_labels.index("tip_deflection")]
+    assert np.max(np.abs(tip - tip_ref)) < 5e-5 * np.max(np.abs(tip_ref))
+    assert np.max(np.abs(resp.states[0] - ref[0])) < 1e-5 * np.max(np.abs(ref[0]))
+
+
+def _field_energy(model, states):
+    """Kinetic plus strain energy integrated over the beam's field, not from the mass matrices."""
+    design = model.design
+    arm = design.arm
+    nodes, weights = np.polynomial.legendre.leggauss(200)
+    xi = (nodes + 1) / 2
+    w = weights / 2 * arm.length
+    shapes = seed_mode_shape(model.arm.beta_l, xi)
+    curv = seed_mode_shape(model.arm.beta_l, xi, derivative=2) / arm.length**2
+    tip = seed_mode_shape(model.arm.beta_l, [1.0])[:, 0]
+    n = model.modes
+    q = model.arm_modes @ states[2:2 + n]
+    qdot = model.arm_modes @ states[2 + n:]
+    base_vel = model.ratio * states[1]
+    rho_a = arm.density * arm.area
+    abs_vel = base_vel[None, :] + shapes.T @ qdot
+    tip_vel = base_vel + tip @ qdot
+    c = model.drive
+    kinetic = (0.5 * (c.rotor_inertia + c.screw_inertia) * states[1] ** 2
+               + 0.5 * design.slider.mass * base_vel**2
+               + 0.5 * rho_a * w @ abs_vel**2 + 0.5 * arm.tip_mass * tip_vel**2)
+    strain = 0.5 * arm.youngs_modulus * arm.second_moment * w @ (curv.T @ q) ** 2
+    return kinetic + strain
+
+
+def test_work_energy_balance_of_undamped_two_way_plant(seed):
+    design = seed.replace(**{"model.damping_ratio": 0.0})
+    model = build_model(design, modes=4, coupling="two-way", torque_law="kloss")
+    t = np.arange(0, 0.4 + 1e-12, 5e-5)
+    f = np.where(t < 0.2, 6.0, 0.0)
+    resp = simulate(model, t, f)
+    energy = _field_energy(model, resp.states)
+    omega = resp.states[1]
+
+    def power(held_freq, speed):
+        torque = electromagnetic_torque("kloss", model.drive, held_freq, speed)
+        return (torque - model.friction_torque(model.ratio * speed)) * speed
+
+    # the input is held over each step: both ends of step k use f[k]
+    steps = 0.5 * (power(f[:-1], omega[:-1]) + power(f[:-1], omega[1:])) * np.diff(t)
+    work = np.concatenate([[0.0], np.cumsum(steps)])
+    assert energy.max() > 1e-3  # the test moves something
+    np.testing.assert_allclose(energy - energy[0], work, atol=2e-4 * energy.max())
+
+
+@pytest.mark.parametrize("law", ["seed", "vf"])
+def test_one_way_motor_start_matches_closed_form(seed, law):
+    # Eqs. 41-44 (corrected): the motor starts from rest on 50 Hz
+    model = build_model(seed, modes=4, coupling="one-way", torque_law=law)
+    t = np.arange(0, 1.0, 1e-3)
+    start = motor_start(model, 50.0)
+    eta = modal_response_exponential_accel(model, t, model.ratio * start.initial_accel,
+                                           start.alpha)
+    resp = simulate(model, t, 50.0)
+    tip = resp.outputs[resp.output_labels.index("tip_deflection")]
+    np.testing.assert_allclose(resp.states[1], start.speed(t), atol=1e-6 * start.final_speed)
+    np.testing.assert_allclose(tip, tip_deflection(model, eta), atol=1e-6 * np.abs(tip).max())
+
+
+def test_one_way_frequency_ramp_is_constant_acceleration_plus_start(seed):
+    # a V/f ramp f = f' t gives y'' = a (1 - e^{-alpha t}) - r gamma e^{-alpha t} with
+    # a = r 2 pi f' / p: by superposition, Eq. 50 (corrected) plus the exponential start response
+    model = build_model(seed, modes=4, coupling="one-way", torque_law="vf")
+    rate = 40.0  # Hz/s
+    t = np.arange(0, 1.0, 1e-4)
+    resp = simulate(model, t, lambda tt: rate * (tt + 5e-5))  # mid-interval value of the ramp
+    start = motor_start(model, 1.0)
+    gamma = model.drive.load_torque / model.drive.shaft_inertia
+    a = model.ratio * 2 * np.pi * rate / model.drive.pole_pairs
+    eta = (modal_response_constant_accel(model, t, a)
+           + modal_response_exponential_accel(model, t, -a - model.ratio * gamma, start.alpha))
+    tip = resp.outputs[resp.output_labels.index("tip_deflection")]
+    np.testing.assert_allclose(tip, tip_deflection(model, eta), atol=2e-4 * np.abs(tip).max())
+
+
+def test_velocity_start_matches_an_impulsive_slider_start(seed):
+    # Eq. 47 with an impulsive start: the same as the one-way model driven by y' = v step,
+    # i.e. the modal initial rates -g v, integrated by the simulator with the motor idle
+    model = build_model(seed, modes=4, coupling="one-way", torque_law="vf")
+    v = 0.05
+    t = np.arange(0, 1.0, 1e-3)
+    x0 = np.zeros(model.n_states)
+    x0[1] = v / model.ratio
+    x0[2 + model.modes:] = -model.modal_coupling * v
+    f_hold = x0[1] * model.drive.pole_pairs / (2 * np.pi)  # keeps the shaft turning at v / r
+    resp = simulate(model, t, f_hold, x0=x0)
+    tip = resp.outputs[resp.output_labels.index("tip_deflection")]
+    eta = modal_response_velocity_start(model, t, v)
+    np.testing.assert_allclose(tip, tip_deflection(model, eta), atol=1e-3 * np.abs(tip).max())
+
+
+def test_bad_inputs_are_refused(seed):
+    model = build_model(seed, modes=2)
+    with pytest.raises(ParameterError, match="uniform"):
+        simulate(model, [0.0, 0.1, 0.3], 1.0)
+    with pytest.raises(ParameterError, match="finite"):
+        simulate(model, [0.0, 0.1, 0.2], [1.0, np.nan, 1.0])
+    with pytest.raises(ParameterError, match="x0"):
+        simulate(model, [0.0, 0.1], 1.0, x0=np.zeros(3))
+    seed_law = build_model(seed, modes=2, torque_law="seed")
+    with pytest.raises(ParameterError, match="seed torque law"):
+        simulate(seed_law, [0.0, 0.1], 0.0)
+    assert issubclass(SolverError, RuntimeError)
