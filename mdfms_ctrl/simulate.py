@@ -26,7 +26,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy import linalg
 
-from .drive import electromagnetic_torque, torque_gradients
+from .drive import electromagnetic_torque
 from .errors import ParameterError, SolverError
 from .plant import FRICTION_SMOOTHING_SPEED, INPUTS, NONLINEAR_OUTPUTS, CoupledModel
 
@@ -54,21 +54,33 @@ class FixedStepIntegrator:
         self._p = model.drive.pole_pairs
         self._ratio = model.ratio
         self._friction = model.drive.load_torque
+        c = model.drive
+        self._two_pi_over_p = 2 * math.pi / c.pole_pairs
+        self._k_vf = c.vf_gradient
+        self._seed_gain = 2 * c.breakdown_torque / c.critical_slip  # Eq. 33's slope per unit slip
+        self._slip_speed_critical = c.critical_slip_speed
+        self._two_breakdown = 2 * c.breakdown_torque
+        self._quantum = c.vf_gradient / 20
 
-    def _gradient(self, x: NDArray, supply_freq: float) -> float:
-        """Speed gradient of the torque taken into the linear part (N m s/rad).
+    def _torque_and_gradient(self, supply_freq: float, omega: float) -> tuple[float, float]:
+        """Electromagnetic torque (N m) and the speed gradient taken into the linear part.
 
-        Exact for the ``vf`` and ``seed`` laws; for ``kloss``, the local gradient rounded to
-        1/20 of the small-slip gradient, so that few propagators are ever computed.
+        The same laws as :func:`~mdfms_ctrl.drive.electromagnetic_torque`, in scalar arithmetic
+        for speed. The gradient is exact for ``vf`` and for ``seed`` at the held frequency; for
+        ``kloss`` it is the local one rounded to 1/20 of the small-slip gradient, so that few
+        propagators are ever computed.
         """
-        c = self.model.drive
-        if self._law == "seed":
-            return 2 * c.breakdown_torque / c.critical_slip * self._p / (2 * math.pi * supply_freq)
+        sync = self._two_pi_over_p * supply_freq
         if self._law == "vf":
-            return c.vf_gradient
-        _, d_speed = torque_gradients("kloss", c, supply_freq, x[1])
-        quantum = c.vf_gradient / 20
-        return -round(d_speed / quantum) * quantum
+            return self._k_vf * (sync - omega), self._k_vf
+        if self._law == "seed":
+            gradient = self._seed_gain / sync
+            return self._seed_gain * (1.0 - omega / sync), gradient
+        x = (sync - omega) / self._slip_speed_critical
+        x2 = x * x
+        torque = self._two_breakdown * x / (1.0 + x2)
+        slope = self._k_vf * (1.0 - x2) / (1.0 + x2) ** 2
+        return torque, round(slope / self._quantum) * self._quantum
 
     def _propagators(self, gradient: float) -> tuple[NDArray, NDArray, NDArray]:
         cached = self._cache.get(gradient)
@@ -90,21 +102,19 @@ class FixedStepIntegrator:
         self._cache[gradient] = result
         return result
 
-    def remainder(self, x: NDArray, supply_freq: float, load_torque: float, gradient: float
-                  ) -> float:
-        """Net shaft torque less its linear part ``-gradient * omega`` (N m)."""
-        omega = x[1]
-        torque = float(electromagnetic_torque(self._law, self.model.drive, supply_freq, omega))
-        friction = self._friction * math.tanh(self._ratio * omega / FRICTION_SMOOTHING_SPEED)
-        return torque - friction - load_torque + gradient * omega
-
     def step(self, x: NDArray, supply_freq: float, load_torque: float = 0.0) -> NDArray:
         """The state one step ``h`` later, with the inputs held over the step."""
-        gradient = self._gradient(x, supply_freq)
+        omega = float(x[1])
+        torque, gradient = self._torque_and_gradient(supply_freq, omega)
         e, phi1_b, phi2_b = self._propagators(gradient)
-        n0 = self.remainder(x, supply_freq, load_torque, gradient)
+        ratio, friction, smoothing = self._ratio, self._friction, FRICTION_SMOOTHING_SPEED
+        n0 = (torque - friction * math.tanh(ratio * omega / smoothing) - load_torque
+              + gradient * omega)
         a = e @ x + phi1_b * n0
-        n1 = self.remainder(a, supply_freq, load_torque, gradient)
+        omega_a = float(a[1])
+        torque_a, _ = self._torque_and_gradient(supply_freq, omega_a)
+        n1 = (torque_a - friction * math.tanh(ratio * omega_a / smoothing) - load_torque
+              + gradient * omega_a)
         return a + phi2_b * (n1 - n0)
 
 

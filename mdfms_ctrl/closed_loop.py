@@ -1,0 +1,256 @@
+"""The closed-loop simulation: a sampled controller on the nonlinear plant, through real sensors
+and a rate-limited drive.
+
+The loop, every controller sample ``k`` (time ``t_k = k dt``):
+
+1. the sensors read the plant: the motor encoder (finite counts per revolution, converted to slider
+   position), the root strain gauge (with seeded Gaussian noise), optionally a tip accelerometer;
+2. ``controller.step(t_k, measurement)`` returns the supply-frequency command in Hz;
+3. the command is held for ``dt`` (sample-and-hold) and clipped to the drive's range; the drive
+   slews the applied frequency towards it at no more than ``max_frequency_rate``;
+4. the plant (:class:`~mdfms_ctrl.simulate.FixedStepIntegrator`) advances in internal steps of at
+   most ``max_step``, with the load-torque disturbance.
+
+A command that is not finite is refused with :class:`~mdfms_ctrl.errors.SolverError`: controllers
+fall back to a safe command themselves and never return NaN.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any, Protocol, runtime_checkable
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .errors import ParameterError, SolverError
+from .metrics import MoveMetrics, Tolerances, move_metrics
+from .plant import NONLINEAR_OUTPUTS, CoupledModel
+from .simulate import FixedStepIntegrator, plant_outputs
+
+__all__ = [
+    "ClosedLoopResult",
+    "Controller",
+    "Measurement",
+    "Sensors",
+    "run_closed_loop",
+]
+
+
+@dataclass(frozen=True)
+class Measurement:
+    """What the controller sees at one sample.
+
+    Attributes
+    ----------
+    slider_pos
+        Slider position from the motor encoder, m (quantised to one count).
+    root_strain
+        Root surface strain from the strain gauge, dimensionless, with noise.
+    tip_accel
+        End-effector acceleration from the accelerometer, m/s^2, with noise; ``None`` without one.
+    """
+
+    slider_pos: float
+    root_strain: float
+    tip_accel: float | None = None
+
+
+@runtime_checkable
+class Controller(Protocol):
+    """A sampled controller: reset, then one supply-frequency command (Hz) per sample."""
+
+    dt: float
+    """Sample time in s."""
+
+    def reset(self) -> None:
+        """Return to the initial state (before a run)."""
+
+    def step(self, t: float, measurement: Measurement) -> float:
+        """The supply-frequency command in Hz for the sample at time ``t``."""
+
+    def stats(self) -> dict[str, Any]:
+        """Controller statistics for the run (solve times, fallbacks, ...)."""
+
+
+@dataclass(frozen=True)
+class Sensors:
+    """Sensor models.
+
+    Attributes
+    ----------
+    encoder_counts
+        Motor-encoder counts per revolution (quantisation of the motor angle).
+    strain_noise
+        Standard deviation of the strain-gauge noise (strain).
+    accelerometer
+        Whether a tip accelerometer is fitted.
+    accel_noise
+        Standard deviation of its noise, m/s^2.
+    seed
+        Seed of the noise generator: equal seeds give equal runs.
+    """
+
+    encoder_counts: int = 4096
+    strain_noise: float = 1e-7
+    accelerometer: bool = False
+    accel_noise: float = 0.01
+    seed: int = 0
+
+    def encoder_resolution(self, ratio: float) -> float:
+        """Slider travel per encoder count, m."""
+        return 2 * math.pi * ratio / self.encoder_counts
+
+
+@dataclass
+class ClosedLoopResult:
+    """A closed-loop run: series on the internal grid, series at controller samples, and metrics.
+
+    ``series`` holds, on the internal grid ``t``: ``supply_freq`` (applied, Hz), ``command`` (Hz),
+    ``motor_speed`` (rad/s), ``slider_pos`` (m), ``slider_vel`` (m/s), ``tip_deflection`` (m),
+    ``root_strain``, ``motor_torque`` (N m), ``slip_speed`` (rad/s), ``load_torque`` (N m).
+    ``sampled`` holds the same at the controller's samples (``sampled["t"]``).
+    """
+
+    name: str
+    dt: float
+    target: float
+    series: dict[str, NDArray[np.float64]]
+    sampled: dict[str, NDArray[np.float64]]
+    metrics: MoveMetrics
+    frequency_limit_hits: int
+    rate_limit_hits: int
+    controller_stats: dict[str, Any] = field(default_factory=dict)
+
+    def as_json(self, *, with_series: bool = True) -> dict[str, Any]:
+        """The result as the ``move`` command's JSON (docs/cli.md)."""
+        metrics = self.metrics.as_json()
+        metrics["frequency_limit_hits"] = self.frequency_limit_hits
+        metrics["rate_limit_hits"] = self.rate_limit_hits
+        out: dict[str, Any] = {"controller": self.name, "sample_time_s": self.dt,
+                               "target_m": self.target, "metrics": metrics,
+                               "controller_stats": self.controller_stats}
+        if with_series:
+            s = self.sampled
+            out["series"] = {"t": s["t"].tolist(), "supply_freq_hz": s["supply_freq"].tolist(),
+                             "slider_pos_m": s["slider_pos"].tolist(),
+                             "tip_deflection_m": s["tip_deflection"].tolist()}
+        return out
+
+
+def run_closed_loop(
+    plant: CoupledModel,
+    controller: Controller,
+    *,
+    target: float,
+    duration: float,
+    sensors: Sensors = Sensors(),
+    load_torque: float | Callable[[float], float] = 0.0,
+    max_step: float = 1e-3,
+    tolerances: Tolerances = Tolerances(),
+    name: str = "controller",
+) -> ClosedLoopResult:
+    """Run ``controller`` on the nonlinear ``plant`` from rest for ``duration`` seconds.
+
+    Parameters
+    ----------
+    plant
+        The simulated plant (typically Kloss law, two-way coupling, 6 modes).
+    controller
+        Any object with the :class:`Controller` protocol.
+    target
+        Slider target position in m (for the metrics).
+    duration
+        Length of the run in s.
+    sensors
+        Sensor models and noise seed.
+    load_torque
+        Load-torque disturbance at the shaft in N m, constant or a function of time.
+    max_step
+        Largest internal integration step in s.
+    tolerances
+        Settling tolerances of the metrics.
+    name
+        Name of the run (the controller's name in reports).
+    """
+    dt = float(controller.dt)
+    if not (dt > 0 and math.isfinite(dt)):
+        raise ParameterError(f"controller sample time dt = {dt} s must be finite and > 0 s")
+    if not (duration > dt and math.isfinite(duration)):
+        raise ParameterError(f"duration = {duration} s must be finite and longer than dt = {dt} s")
+    samples = int(round(duration / dt))
+    substeps = max(1, math.ceil(dt / max_step - 1e-9))
+    h = dt / substeps
+    integrator = FixedStepIntegrator(plant, h)
+    drive = plant.design.drive
+    max_f, max_df = drive.max_frequency, drive.max_frequency_rate * h
+    rng = np.random.default_rng(sensors.seed)
+    resolution = sensors.encoder_resolution(plant.ratio)
+    load_fn = load_torque if callable(load_torque) else (lambda _t, v=float(load_torque): v)
+    n_int = samples * substeps + 1
+    states = np.empty((plant.n_states, n_int))
+    applied = np.empty(n_int)
+    command_series = np.empty(n_int)
+    loads = np.empty(n_int)
+    x = np.zeros(plant.n_states)
+    states[:, 0] = x
+    f_applied = 0.0
+    freq_hits = rate_hits = 0
+    c_mech, d_torque = plant.output_matrices()
+    strain_row, accel_row = c_mech[4], c_mech[5]
+    controller.reset()
+    command = 0.0
+    j = 0
+    for k in range(samples):
+        t_k = k * dt
+        load_now = float(load_fn(t_k))
+        strain = float(strain_row @ x) + sensors.strain_noise * rng.standard_normal()
+        accel = None
+        if sensors.accelerometer:
+            net = float(plant_outputs(plant, x[:, None], np.array([f_applied]),
+                                      np.array([load_now]))[5, 0])
+            accel = net + sensors.accel_noise * rng.standard_normal()
+        measured = Measurement(slider_pos=resolution * round(x[0] / resolution),
+                               root_strain=strain, tip_accel=accel)
+        command = float(controller.step(t_k, measured))
+        if not math.isfinite(command):
+            raise SolverError(f"controller {name!r} returned a non-finite command at t = {t_k:g} s")
+        if abs(command) > max_f:
+            freq_hits += 1
+            command = math.copysign(max_f, command)
+        limited = False
+        for _ in range(substeps):
+            delta = command - f_applied
+            if abs(delta) > max_df:
+                delta = math.copysign(max_df, delta)
+                limited = True
+            f_applied += delta
+            load_now = float(load_fn(j * h))
+            x = integrator.step(x, f_applied, load_now)
+            j += 1
+            states[:, j] = x
+            applied[j] = f_applied
+            command_series[j] = command
+            loads[j] = load_now
+        rate_hits += limited
+    applied[0], command_series[0], loads[0] = 0.0, command_series[1], float(load_fn(0.0))
+    if not np.all(np.isfinite(states)):
+        raise SolverError("the closed-loop state became non-finite")
+    t = np.arange(n_int) * h
+    outputs = plant_outputs(plant, states, applied, loads)
+    names = list(NONLINEAR_OUTPUTS)
+    series = {"t": t, "supply_freq": applied, "command": command_series, "load_torque": loads}
+    for key in ("motor_speed", "slider_pos", "slider_vel", "tip_deflection", "root_strain",
+                "motor_torque", "slip_speed"):
+        series[key] = outputs[names.index(key)]
+    sampled = {key: value[::substeps] for key, value in series.items()}
+    metrics = move_metrics(t, series["slider_pos"], series["slider_vel"],
+                           series["tip_deflection"], series["motor_torque"], series["slip_speed"],
+                           target=target, critical_slip_speed=plant.drive.critical_slip_speed,
+                           tolerances=tolerances)
+    stats = controller.stats() if hasattr(controller, "stats") else {}
+    return ClosedLoopResult(name=name, dt=dt, target=target, series=series, sampled=sampled,
+                            metrics=metrics, frequency_limit_hits=freq_hits,
+                            rate_limit_hits=int(rate_hits), controller_stats=stats)

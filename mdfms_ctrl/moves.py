@@ -1,0 +1,219 @@
+"""Rest-to-rest slider moves and the supply-frequency commands that make the slider follow them.
+
+A :class:`Move` is a position profile ``y(t)`` (with ``y'`` and ``y''``) from 0 to ``distance``:
+
+- :func:`trapezoidal_move`: the fastest profile under ``v_max`` and ``a_max`` (triangular when the
+  distance is too short to reach ``v_max``);
+- :func:`s_curve_move`: the trapezoid averaged over a window ``t_j = a_max / j_max``, which limits the
+  jerk to ``j_max`` and keeps ``v_max`` and ``a_max``; it is ``t_j`` longer.
+
+:func:`frequency_command` turns a move into supply-frequency samples through the drive model, with
+slip compensation (docs/controllers.md, section 2): over sample ``k`` the shaft must turn at the mean
+speed ``omega_k = (y(t_k+1) - y(t_k)) / (r dt)`` and deliver the torque
+``M_k = J_M (omega'_k) + M_fz sign(omega_k)``, so the drive is commanded the synchronous speed
+``omega_k + omega_sl(M_k)``, where ``omega_sl`` inverts the torque law (``M / k_vf`` for ``vf``, the
+small root of the Kloss curve for ``kloss``). :class:`FeedforwardController` plays such a command back.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from .closed_loop import Measurement
+from .errors import ParameterError
+from .plant import CoupledModel
+
+__all__ = [
+    "FeedforwardController",
+    "Move",
+    "frequency_command",
+    "s_curve_move",
+    "slip_speed_for_torque",
+    "trapezoidal_move",
+]
+
+
+@dataclass(frozen=True)
+class Move:
+    """A rest-to-rest move: position, velocity and acceleration as functions of time.
+
+    Attributes
+    ----------
+    distance
+        Travel in m (signed).
+    duration
+        Time from the start to rest at the target, s.
+    position, velocity, acceleration
+        Vectorised functions of time (s) in m, m/s, m/s^2; constant outside ``[0, duration]``.
+    name
+        Description, e.g. ``"trapezoid"``.
+    """
+
+    distance: float
+    duration: float
+    position: Callable[[ArrayLike], NDArray[np.float64]]
+    velocity: Callable[[ArrayLike], NDArray[np.float64]]
+    acceleration: Callable[[ArrayLike], NDArray[np.float64]]
+    name: str = "move"
+
+
+def _check_move_args(distance: float, v_max: float, a_max: float) -> None:
+    for key, value, unit in (("distance", distance, "m"), ("v_max", v_max, "m/s"),
+                             ("a_max", a_max, "m/s^2")):
+        if not math.isfinite(value):
+            raise ParameterError(f"{key} = {value} {unit} is not finite")
+    if distance == 0:
+        raise ParameterError("distance = 0 m: a move needs a non-zero distance")
+    if v_max <= 0 or a_max <= 0:
+        raise ParameterError(
+            f"v_max = {v_max:g} m/s and a_max = {a_max:g} m/s^2 must both be > 0"
+        )
+
+
+def _trapezoid_pieces(distance: float, v_max: float, a_max: float) -> tuple[float, float, float]:
+    """Acceleration time, cruise time and peak speed of the trapezoid (for |distance|)."""
+    d = abs(distance)
+    if d >= v_max * v_max / a_max:
+        t_a = v_max / a_max
+        return t_a, (d - v_max * t_a) / v_max, v_max
+    v_peak = math.sqrt(d * a_max)
+    return v_peak / a_max, 0.0, v_peak
+
+
+def trapezoidal_move(distance: float, v_max: float, a_max: float) -> Move:
+    """The trapezoidal-velocity move under ``v_max`` (m/s) and ``a_max`` (m/s^2)."""
+    _check_move_args(distance, v_max, a_max)
+    t_a, t_c, v_p = _trapezoid_pieces(distance, v_max, a_max)
+    sign = math.copysign(1.0, distance)
+    a = v_p / t_a
+    t1, t2 = t_a, t_a + t_c
+    total = 2 * t_a + t_c
+
+    def acceleration(t: ArrayLike) -> NDArray[np.float64]:
+        t = np.asarray(t, dtype=float)
+        return sign * np.where((t >= 0) & (t < t1), a, np.where((t >= t2) & (t < total), -a, 0.0))
+
+    def velocity(t: ArrayLike) -> NDArray[np.float64]:
+        t = np.clip(np.asarray(t, dtype=float), 0, total)
+        return sign * np.minimum.reduce([a * t, np.full_like(t, v_p), a * (total - t)])
+
+    def position(t: ArrayLike) -> NDArray[np.float64]:
+        t = np.clip(np.asarray(t, dtype=float), 0, total)
+        rise = 0.5 * a * t**2
+        cruise = 0.5 * a * t1**2 + v_p * (t - t1)
+        fall = abs(distance) - 0.5 * a * (total - t) ** 2
+        return sign * np.where(t < t1, rise, np.where(t < t2, cruise, fall))
+
+    return Move(distance=distance, duration=total, position=position, velocity=velocity,
+                acceleration=acceleration, name="trapezoid")
+
+
+def s_curve_move(distance: float, v_max: float, a_max: float, j_max: float) -> Move:
+    """A jerk-limited (S-curve) move: the trapezoid averaged over ``t_j = a_max / j_max``.
+
+    The moving average of a trapezoidal velocity has trapezoidal acceleration ramps of slope at most
+    ``a_max / t_j = j_max``; the distance is unchanged and the move is ``t_j`` longer.
+    """
+    _check_move_args(distance, v_max, a_max)
+    if not (j_max > 0 and math.isfinite(j_max)):
+        raise ParameterError(f"j_max = {j_max} m/s^3 must be finite and > 0")
+    base = trapezoidal_move(distance, v_max, a_max)
+    t_j = a_max / j_max
+    nodes, weights = np.polynomial.legendre.leggauss(12)
+
+    def average(fn: Callable[[ArrayLike], NDArray[np.float64]]):
+        def averaged(t: ArrayLike) -> NDArray[np.float64]:
+            t = np.asarray(t, dtype=float)
+            taus = t[..., None] - t_j * (nodes + 1) / 2
+            return np.sum(fn(taus) * weights, axis=-1) / 2
+        return averaged
+
+    def velocity(t: ArrayLike) -> NDArray[np.float64]:
+        t = np.asarray(t, dtype=float)
+        return (base.position(t) - base.position(t - t_j)) / t_j
+
+    def acceleration(t: ArrayLike) -> NDArray[np.float64]:
+        t = np.asarray(t, dtype=float)
+        return (base.velocity(t) - base.velocity(t - t_j)) / t_j
+
+    return Move(distance=distance, duration=base.duration + t_j, position=average(base.position),
+                velocity=velocity, acceleration=acceleration, name="s-curve")
+
+
+def slip_speed_for_torque(model: CoupledModel, torque: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Slip speed (rad/s) at which the model's torque law gives ``torque`` (N m).
+
+    ``vf`` and ``seed`` (at its small-slip gradient at the rated frequency): ``M / k_vf``.
+    ``kloss``: the small root of ``2 M_b x / (1 + x^2) = M``, ``x = omega_sl / omega_sm``.
+    """
+    c = model.drive
+    torque = np.asarray(torque, dtype=float)
+    if model.torque_law != "kloss":
+        return torque / c.vf_gradient
+    tau = torque / (2 * c.breakdown_torque)
+    if np.any(np.abs(tau) >= 0.5):
+        raise ParameterError(
+            f"the move needs {np.abs(torque).max():.3g} N m, beyond the breakdown torque "
+            f"{c.breakdown_torque:.3g} N m: lower a_max"
+        )
+    x = 2 * tau / (1 + np.sqrt(1 - 4 * tau * tau))
+    return x * c.critical_slip_speed
+
+
+def frequency_command(model: CoupledModel, move: Move, dt: float, samples: int) -> NDArray:
+    """Supply-frequency samples (Hz) that make the slider follow ``move`` on ``model``.
+
+    Sample ``k`` is held over ``[k dt, (k + 1) dt)``; the mean shaft speed over it matches the move's
+    position increment, and the slip is compensated for the rigid-body torque (module docstring).
+    """
+    if not (dt > 0 and math.isfinite(dt)):
+        raise ParameterError(f"dt = {dt} s must be finite and > 0 s")
+    t = np.arange(samples + 1) * dt
+    y = move.position(t)
+    r = model.ratio
+    speed = np.diff(y) / (r * dt)
+    v = move.velocity(t)
+    accel = np.diff(v) / (r * dt)
+    c = model.drive
+    torque = c.shaft_inertia * accel + c.load_torque * np.sign(speed)
+    sync = speed + slip_speed_for_torque(model, torque)
+    return sync * c.pole_pairs / (2 * math.pi)
+
+
+class FeedforwardController:
+    """Plays back a precomputed supply-frequency command (open loop), then holds zero.
+
+    Parameters
+    ----------
+    command
+        Supply-frequency samples in Hz, one per ``dt``.
+    dt
+        Sample time in s.
+    """
+
+    def __init__(self, command: ArrayLike, dt: float) -> None:
+        self.command = np.asarray(command, dtype=float)
+        if not np.all(np.isfinite(self.command)):
+            raise ParameterError("the feedforward command holds non-finite values")
+        self.dt = float(dt)
+        self._k = 0
+
+    def reset(self) -> None:
+        """Start the playback again."""
+        self._k = 0
+
+    def step(self, t: float, measurement: Measurement) -> float:
+        """The next command sample (0 Hz after the end)."""
+        k = self._k
+        self._k += 1
+        return float(self.command[k]) if k < len(self.command) else 0.0
+
+    def stats(self) -> dict[str, Any]:
+        """Nothing to report for an open-loop playback."""
+        return {"samples": int(len(self.command))}

@@ -1,0 +1,223 @@
+"""Input shapers: ZV, ZVD, ZVDD, EI, two- and three-hump EI, for damped modes, and their use.
+
+A shaper is a sequence of impulses (amplitudes ``A_i`` summing to 1 at times ``t_i``); convolving a
+command with it cancels the residual vibration of the mode it was designed for. For a mode of natural
+frequency ``omega`` and damping ``zeta`` the residual vibration left by a shaper, relative to a single
+unit impulse, is (Singer and Seering 1990, J. Dyn. Syst. Meas. Control 112, 76; docs/controllers.md)::
+
+    V(omega, zeta) = e^{-zeta omega t_n} sqrt( (sum A_i e^{zeta omega t_i} cos(omega_d t_i))^2
+                                             + (sum A_i e^{zeta omega t_i} sin(omega_d t_i))^2 )
+
+Designs (``T_d = 2 pi / omega_d`` is the damped period, ``K = exp(-zeta pi / sqrt(1 - zeta^2))``):
+
+- ZV: ``[1, K] / (1 + K)`` at ``[0, T_d/2]``; ZVD: ``[1, 2K, K^2] / (1 + K)^2`` at ``[0, T_d/2, T_d]``;
+  ZVDD: ``[1, 3K, 3K^2, K^3] / (1 + K)^3`` (Singer and Seering 1990);
+- EI with tolerance ``V``: ``[(1 + V)/4, (1 - V)/2, (1 + V)/4]``; two-hump EI:
+  ``A_1 = (3 X^2 + 2 X + 3 V^2) / (16 X)``, ``X = (V^2 (sqrt(1 - V^2) + 1))^(1/3)``,
+  ``[A_1, 1/2 - A_1, 1/2 - A_1, A_1]``; three-hump EI: ``A_1 = (1 + 3V + 2 sqrt(2 V (V + 1))) / 16``,
+  ``A_2 = (1 - V)/4``, ``[A_1, A_2, 1 - 2 (A_1 + A_2), A_2, A_1]``; all at multiples of ``T_d / 2``
+  (Singhose, Seering and Singer 1994; Singhose et al. 1997). For a damped mode the undamped EI
+  amplitudes are multiplied by ``K^i`` and renormalised, which keeps ``V`` at the design frequency
+  exactly (the factor ``e^{zeta omega t_i} = K^-i`` cancels), as the ZV family's ``K`` powers do.
+
+Multi-mode shapers are convolutions of single-mode ones (:meth:`Shaper.convolve`);
+:meth:`Shaper.aligned` moves each impulse onto the sample grid by splitting it between its two
+neighbouring samples in proportion to its distance (which preserves the impulse's area and first
+moment); :func:`shape_move` convolves a :class:`~mdfms_ctrl.moves.Move` with a shaper.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from .errors import ParameterError
+from .moves import Move
+
+__all__ = [
+    "SHAPER_KINDS",
+    "Shaper",
+    "design_shaper",
+    "insensitivity_width",
+    "residual_vibration",
+    "shape_move",
+    "single_mode_shaper",
+    "tolerance_for_settling",
+]
+
+SHAPER_KINDS = ("zv", "zvd", "zvdd", "ei", "ei2", "ei3")
+
+
+@dataclass(frozen=True)
+class Shaper:
+    """An impulse sequence: amplitudes summing to 1 at increasing times (s)."""
+
+    amplitudes: NDArray[np.float64]
+    times: NDArray[np.float64]
+    name: str = "shaper"
+
+    @property
+    def duration(self) -> float:
+        """Time of the last impulse, s: how much longer a shaped move lasts."""
+        return float(self.times[-1])
+
+    def convolve(self, other: Shaper) -> Shaper:
+        """The shaper that applies ``self`` and then ``other`` (impulses at equal times merged)."""
+        times = (self.times[:, None] + other.times[None, :]).ravel()
+        amps = (self.amplitudes[:, None] * other.amplitudes[None, :]).ravel()
+        return _merge(times, amps, f"{self.name}*{other.name}")
+
+    def aligned(self, dt: float) -> Shaper:
+        """The shaper on the sample grid ``k dt``: each impulse split between its neighbours."""
+        if not (dt > 0 and math.isfinite(dt)):
+            raise ParameterError(f"dt = {dt} s must be finite and > 0 s")
+        pos = self.times / dt
+        low = np.floor(pos + 1e-9)
+        frac = np.clip(pos - low, 0.0, 1.0)
+        times = np.concatenate([low, low + 1]) * dt
+        amps = np.concatenate([self.amplitudes * (1 - frac), self.amplitudes * frac])
+        keep = amps != 0
+        return _merge(times[keep], amps[keep], f"{self.name}@{dt:g}s", tol=dt * 1e-6)
+
+
+def _merge(times: NDArray, amps: NDArray, name: str, tol: float = 1e-12) -> Shaper:
+    order = np.argsort(times, kind="stable")
+    times, amps = times[order], amps[order]
+    merged_t: list[float] = []
+    merged_a: list[float] = []
+    for t, a in zip(times, amps, strict=True):
+        if merged_t and abs(t - merged_t[-1]) <= tol:
+            merged_a[-1] += a
+        else:
+            merged_t.append(float(t))
+            merged_a.append(float(a))
+    return Shaper(amplitudes=np.array(merged_a), times=np.array(merged_t), name=name)
+
+
+def _check_mode(freq_hz: float, damping: float) -> None:
+    if not (freq_hz > 0 and math.isfinite(freq_hz)):
+        raise ParameterError(f"mode frequency = {freq_hz} Hz must be finite and > 0 Hz")
+    if not (0 <= damping < 1):
+        raise ParameterError(f"mode damping ratio = {damping} is outside the allowed range [0, 1)")
+
+
+def single_mode_shaper(kind: str, freq_hz: float, damping: float = 0.0, *,
+                       tolerance: float = 0.05) -> Shaper:
+    """A shaper of ``kind`` (``zv``, ``zvd``, ``zvdd``, ``ei``, ``ei2``, ``ei3``) for one mode.
+
+    Parameters
+    ----------
+    kind
+        The shaper family.
+    freq_hz, damping
+        The mode's natural frequency (Hz) and damping ratio.
+    tolerance
+        ``V``, the residual vibration the EI family allows at the design frequency (0 < V < 1).
+    """
+    _check_mode(freq_hz, damping)
+    if kind not in SHAPER_KINDS:
+        raise ParameterError(f"shaper = {kind!r} is not one of " + ", ".join(SHAPER_KINDS))
+    if kind.startswith("ei") and not (0 < tolerance < 1):
+        raise ParameterError(f"tolerance V = {tolerance} is outside the allowed range (0, 1)")
+    root = math.sqrt(1 - damping * damping)
+    half_period = 0.5 / (freq_hz * root)
+    k = math.exp(-damping * math.pi / root)
+    v = tolerance
+    if kind == "zv":
+        base = [1.0, 1.0]
+    elif kind == "zvd":
+        base = [1.0, 2.0, 1.0]
+    elif kind == "zvdd":
+        base = [1.0, 3.0, 3.0, 1.0]
+    elif kind == "ei":
+        base = [(1 + v) / 4, (1 - v) / 2, (1 + v) / 4]
+    elif kind == "ei2":
+        x = (v * v * (math.sqrt(1 - v * v) + 1)) ** (1 / 3)
+        a1 = (3 * x * x + 2 * x + 3 * v * v) / (16 * x)
+        base = [a1, 0.5 - a1, 0.5 - a1, a1]
+    else:
+        a1 = (1 + 3 * v + 2 * math.sqrt(2 * v * (v + 1))) / 16
+        a2 = (1 - v) / 4
+        base = [a1, a2, 1 - 2 * (a1 + a2), a2, a1]
+    amps = np.array(base) * k ** np.arange(len(base))
+    amps /= amps.sum()
+    return Shaper(amplitudes=amps, times=half_period * np.arange(len(base)),
+                  name=f"{kind}({freq_hz:.4g} Hz)")
+
+
+def design_shaper(kind: str, modes: Sequence[tuple[float, float]], *, tolerance: float = 0.05,
+                  dt: float | None = None) -> Shaper:
+    """A multi-mode shaper: one ``kind`` shaper per ``(freq_hz, damping)`` mode, convolved.
+
+    With ``dt`` the result is aligned to the sample grid (:meth:`Shaper.aligned`).
+    """
+    if not modes:
+        raise ParameterError("design_shaper needs at least one mode")
+    shaper = single_mode_shaper(kind, *modes[0], tolerance=tolerance)
+    for mode in modes[1:]:
+        shaper = shaper.convolve(single_mode_shaper(kind, *mode, tolerance=tolerance))
+    shaper = Shaper(shaper.amplitudes, shaper.times, name=f"{kind} x{len(modes)} modes")
+    return shaper if dt is None else shaper.aligned(dt)
+
+
+def residual_vibration(shaper: Shaper, freq_hz: ArrayLike, damping: float = 0.0
+                       ) -> NDArray[np.float64]:
+    """Residual vibration of a mode after the shaper, relative to one unit impulse (module doc)."""
+    w = 2 * math.pi * np.asarray(freq_hz, dtype=float)[..., None]
+    wd = w * math.sqrt(1 - damping * damping)
+    t = shaper.times
+    weight = shaper.amplitudes * np.exp(damping * w * (t - t[-1]))
+    c = np.sum(weight * np.cos(wd * t), axis=-1)
+    s = np.sum(weight * np.sin(wd * t), axis=-1)
+    return np.sqrt(c * c + s * s)
+
+
+def insensitivity_width(shaper: Shaper, freq_hz: float, damping: float = 0.0, *,
+                        level: float = 0.05) -> float:
+    """Width, in frequency over ``freq_hz``, of the band around ``freq_hz`` where V <= ``level``.
+
+    The band is the connected interval of frequency ratios containing the ratio closest to 1 at
+    which V <= level, found on a grid of 1e-4 in ratio.
+    """
+    ratios = np.arange(0.2, 2.5, 1e-4)
+    # (1 + 1e-9): the EI family's humps touch the level exactly at the design frequency
+    ok = residual_vibration(shaper, ratios * freq_hz, damping) <= level * (1 + 1e-9)
+    if not ok.any():
+        return 0.0
+    centre = int(np.argmin(np.where(ok, np.abs(ratios - 1), np.inf)))
+    lo = centre
+    while lo > 0 and ok[lo - 1]:
+        lo -= 1
+    hi = centre
+    while hi < len(ok) - 1 and ok[hi + 1]:
+        hi += 1
+    return float(ratios[hi] - ratios[lo])
+
+
+def tolerance_for_settling(tip_tolerance: float, unshaped_residual: float) -> float:
+    """The EI family's ``V`` for a settling tolerance: the tolerated fraction of the unshaped
+    residual vibration, ``tip_tolerance / unshaped_residual``, kept within [0.005, 0.25]."""
+    if not (tip_tolerance > 0 and unshaped_residual > 0):
+        raise ParameterError(
+            f"tip tolerance {tip_tolerance} m and unshaped residual {unshaped_residual} m must be > 0"
+        )
+    return float(np.clip(tip_tolerance / unshaped_residual, 0.005, 0.25))
+
+
+def shape_move(move: Move, shaper: Shaper) -> Move:
+    """The move convolved with the shaper: ``y_s(t) = sum_i A_i y(t - t_i)``, likewise y' and y''."""
+    amps, times = shaper.amplitudes, shaper.times
+
+    def combine(fn):
+        def shaped(t: ArrayLike) -> NDArray[np.float64]:
+            t = np.asarray(t, dtype=float)
+            return np.sum(amps * fn(t[..., None] - times), axis=-1)
+        return shaped
+
+    return Move(distance=move.distance, duration=move.duration + shaper.duration,
+                position=combine(move.position), velocity=combine(move.velocity),
+                acceleration=combine(move.acceleration), name=f"{move.name} {shaper.name}")
