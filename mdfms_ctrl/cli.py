@@ -1,6 +1,6 @@
 """The ``mdfms-ctrl`` command (also ``python -m mdfms_ctrl``).
 
-Subcommands: ``modes``, ``plant``, ``bench``. Every one takes ``--design FILE`` and repeatable
+Subcommands: ``modes``, ``plant``, ``move``, ``bench``. Every one takes ``--design FILE`` and repeatable
 ``--set section.key=value``; ``--json`` prints one JSON object (keys in docs/cli.md). A bad
 parameter prints one line naming the key and exits with status 2, without a traceback.
 """
@@ -18,8 +18,9 @@ import numpy as np
 
 from . import __version__
 from .beam import exact_frequencies_hz, tip_mass_roots
-from .errors import MdfmsError
-from .parameters import Design, design_to_mapping, load_design
+from .controllers import CONTROLLERS
+from .errors import MdfmsError, ParameterError
+from .parameters import Design, apply_overrides, design_to_mapping, load_design
 from .plant import build_model, coupled_modes, linear_model, operating_point
 
 __all__ = ["main"]
@@ -49,6 +50,29 @@ def _parser() -> argparse.ArgumentParser:
                        help="number of modes (default: model.modes of the design)")
     sub.add_parser("plant", parents=[common],
                    help="derived constants and the linear state-space matrices")
+    move = sub.add_parser("move", parents=[common],
+                          help="simulate a rest-to-rest move under a controller")
+    move.add_argument("--controller", required=True, choices=CONTROLLERS)
+    move.add_argument("--distance", type=float, default=0.2, help="travel, m (default 0.2)")
+    move.add_argument("--vmax", type=float, default=0.15, help="speed limit, m/s (default 0.15)")
+    move.add_argument("--amax", type=float, default=2.0, help="acceleration limit, m/s^2 (2.0)")
+    move.add_argument("--profile", choices=("trapezoid", "s-curve"), default="trapezoid")
+    move.add_argument("--jmax", type=float, default=40.0, help="jerk limit of s-curve, m/s^3")
+    move.add_argument("--ts", type=float, default=None,
+                      help="controller sample time, s (default 0.01; 0.005 for lqr and lqg)")
+    move.add_argument("--duration", type=float, default=None,
+                      help="simulated time, s (default: planned move + 3 s)")
+    move.add_argument("--plant-set", metavar="SECTION.KEY=VALUE", action="append", default=[],
+                      dest="plant_overrides",
+                      help="change only the simulated plant (repeatable): the robustness check")
+    move.add_argument("--tip-tol", type=float, default=None, metavar="M",
+                      help="settling tolerance of the tip (m) from which EI shapers choose V")
+    move.add_argument("--load-torque", type=float, default=0.0, help="load disturbance, N m")
+    move.add_argument("--seed", type=int, default=0, help="sensor-noise seed")
+    move.add_argument("--no-band", action="store_true",
+                      help="skip the settling band (first-mode frequency error) search")
+    move.add_argument("--csv", metavar="FILE", help="write the sampled series as CSV")
+    move.add_argument("--plot", metavar="FILE", help="write a PNG of the run")
     bench = sub.add_parser("bench", parents=[common], help="time the model's benchmarks")
     bench.add_argument("--quick", action="store_true", help="fewer repetitions")
     return parser
@@ -204,7 +228,99 @@ def _cmd_bench(args: argparse.Namespace, design: Design) -> None:
               f"{row['p90_s'] * 1e3:9.3f} ms  target {row['target_s'] * 1e3:7.1f} ms  {verdict}")
 
 
-_COMMANDS = {"modes": _cmd_modes, "plant": _cmd_plant, "bench": _cmd_bench}
+def _finite_option(name: str, value: float, unit: str, positive: bool = True) -> None:
+    if not math.isfinite(value) or (positive and value <= 0):
+        raise ParameterError(f"{name} = {value} {unit} must be finite" + (" and > 0" if positive
+                                                                          else ""))
+
+
+def _cmd_move(args: argparse.Namespace, design: Design) -> None:
+    from .closed_loop import Sensors
+    from .controllers import (
+        MoveSpec,
+        default_sample_time,
+        make_controller,
+        settling_band,
+        simulate_move,
+    )
+
+    if args.ts is None:
+        args.ts = default_sample_time(args.controller)
+    for name, value, unit in (("--distance", args.distance, "m"), ("--vmax", args.vmax, "m/s"),
+                              ("--amax", args.amax, "m/s^2"), ("--ts", args.ts, "s"),
+                              ("--jmax", args.jmax, "m/s^3")):
+        _finite_option(name, value, unit)
+    if args.duration is not None:
+        _finite_option("--duration", args.duration, "s")
+    if args.tip_tol is not None:
+        _finite_option("--tip-tol", args.tip_tol, "m")
+    _finite_option("--load-torque", args.load_torque, "N m", positive=False)
+    plant_design = apply_overrides(design, args.plant_overrides)
+    spec = MoveSpec(distance=args.distance, v_max=args.vmax, a_max=args.amax,
+                    profile=args.profile, j_max=args.jmax, dt=args.ts,
+                    tip_tolerance=args.tip_tol)
+    setup = make_controller(args.controller, design, spec)
+    result = simulate_move(setup, plant_design, spec, sensors=Sensors(seed=args.seed),
+                           duration=args.duration, load_torque=args.load_torque)
+    payload = result.as_json()
+    payload["planned_duration_s"] = setup.planned_duration
+    if setup.shaper is not None:
+        payload["shaper"] = {"name": setup.shaper.name, "amplitudes": setup.shaper.amplitudes,
+                             "times_s": setup.shaper.times, "duration_s": setup.shaper.duration}
+    if setup.ei_tolerance is not None:
+        payload["ei_tolerance"] = setup.ei_tolerance
+    if setup.lqg is not None:
+        lqg = setup.lqg
+        def margin(value: float) -> float | None:  # null where the margin is infinite
+            return value if math.isfinite(value) else None
+
+        payload["lqg"] = {
+            "gain": lqg.gain, "gain_margin": margin(lqg.gain_margin),
+            "phase_margin_deg": margin(lqg.phase_margin_deg),
+            "crossover_hz": margin(lqg.crossover_hz),
+            "regulator_poles": [[p.real, p.imag] for p in lqg.regulator_poles],
+            "estimator_poles": [[p.real, p.imag] for p in lqg.estimator_poles],
+        }
+    if not args.no_band:
+        band = settling_band(setup, design, spec)
+        payload["settling_band"] = None if band is None else {
+            "first_mode_error_low": band[0], "first_mode_error_high": band[1]}
+    if args.csv:
+        _write_csv(args.csv, result.sampled)
+    if args.plot:
+        from .plotting import plot_result
+
+        plot_result(result).savefig(args.plot, dpi=110)
+    if args.json:
+        _emit(payload)
+        return
+    m = payload["metrics"]
+    print(f"controller {args.controller}: planned move {setup.planned_duration:.3f} s")
+    for key, value in m.items():
+        print(f"  {key:<28} {value if value is not None else 'none'}")
+    if "settling_band" in payload:
+        band = payload["settling_band"]
+        text = "none (the nominal move does not settle)" if band is None else (
+            f"{100 * band['first_mode_error_low']:+.1f} % to "
+            f"{100 * band['first_mode_error_high']:+.1f} % first-mode frequency error")
+        print(f"  settling band (0.1 mm)       {text}")
+
+
+def _write_csv(path: str, series: dict[str, np.ndarray]) -> None:
+    keys = ["t", "command", "supply_freq", "motor_speed", "slider_pos", "slider_vel",
+            "tip_deflection", "root_strain", "motor_torque", "slip_speed", "load_torque"]
+    units = {"t": "s", "command": "hz", "supply_freq": "hz", "motor_speed": "rad_s",
+             "slider_pos": "m", "slider_vel": "m_s", "tip_deflection": "m", "root_strain": "1",
+             "motor_torque": "n_m", "slip_speed": "rad_s", "load_torque": "n_m"}
+    data = np.column_stack([series[k] for k in keys])
+    try:
+        np.savetxt(path, data, delimiter=",", header=",".join(f"{k}_{units[k]}" for k in keys),
+                   comments="")
+    except OSError as exc:
+        raise ParameterError(f"--csv {path}: cannot write the file ({exc.strerror})") from None
+
+
+_COMMANDS = {"modes": _cmd_modes, "plant": _cmd_plant, "move": _cmd_move, "bench": _cmd_bench}
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -51,11 +51,15 @@ class Measurement:
         Root surface strain from the strain gauge, dimensionless, with noise.
     tip_accel
         End-effector acceleration from the accelerometer, m/s^2, with noise; ``None`` without one.
+    plant_state
+        The simulated plant's true state, for full-state (LQR) designs only; a real controller
+        has no such signal.
     """
 
     slider_pos: float
     root_strain: float
     tip_accel: float | None = None
+    plant_state: NDArray[np.float64] | None = None
 
 
 @runtime_checkable
@@ -149,7 +153,7 @@ def run_closed_loop(
     sensors: Sensors = Sensors(),
     load_torque: float | Callable[[float], float] = 0.0,
     max_step: float = 1e-3,
-    tolerances: Tolerances = Tolerances(),
+    tolerances: Tolerances | None = None,
     name: str = "controller",
 ) -> ClosedLoopResult:
     """Run ``controller`` on the nonlinear ``plant`` from rest for ``duration`` seconds.
@@ -180,7 +184,7 @@ def run_closed_loop(
         raise ParameterError(f"controller sample time dt = {dt} s must be finite and > 0 s")
     if not (duration > dt and math.isfinite(duration)):
         raise ParameterError(f"duration = {duration} s must be finite and longer than dt = {dt} s")
-    samples = int(round(duration / dt))
+    samples = round(duration / dt)
     substeps = max(1, math.ceil(dt / max_step - 1e-9))
     h = dt / substeps
     integrator = FixedStepIntegrator(plant, h)
@@ -198,8 +202,7 @@ def run_closed_loop(
     states[:, 0] = x
     f_applied = 0.0
     freq_hits = rate_hits = 0
-    c_mech, d_torque = plant.output_matrices()
-    strain_row, accel_row = c_mech[4], c_mech[5]
+    strain_row = plant.output_matrices()[0][4]
     controller.reset()
     command = 0.0
     j = 0
@@ -213,7 +216,7 @@ def run_closed_loop(
                                       np.array([load_now]))[5, 0])
             accel = net + sensors.accel_noise * rng.standard_normal()
         measured = Measurement(slider_pos=resolution * round(x[0] / resolution),
-                               root_strain=strain, tip_accel=accel)
+                               root_strain=strain, tip_accel=accel, plant_state=x)
         command = float(controller.step(t_k, measured))
         if not math.isfinite(command):
             raise SolverError(f"controller {name!r} returned a non-finite command at t = {t_k:g} s")
@@ -249,7 +252,7 @@ def run_closed_loop(
     metrics = move_metrics(t, series["slider_pos"], series["slider_vel"],
                            series["tip_deflection"], series["motor_torque"], series["slip_speed"],
                            target=target, critical_slip_speed=plant.drive.critical_slip_speed,
-                           tolerances=tolerances)
+                           tolerances=tolerances or Tolerances())
     stats = controller.stats() if hasattr(controller, "stats") else {}
     return ClosedLoopResult(name=name, dt=dt, target=target, series=series, sampled=sampled,
                             metrics=metrics, frequency_limit_hits=freq_hits,

@@ -114,6 +114,30 @@ def trapezoidal_move(distance: float, v_max: float, a_max: float) -> Move:
                 acceleration=acceleration, name="trapezoid")
 
 
+def _trapezoid_position_integral(distance: float, v_max: float, a_max: float
+                                 ) -> Callable[[ArrayLike], NDArray[np.float64]]:
+    """``F(t) = int_0^t y(tau) dtau`` of the trapezoidal move, in closed form (y = 0 before 0)."""
+    t_a, t_c, v_p = _trapezoid_pieces(distance, v_max, a_max)
+    a = v_p / t_a
+    t1, t2 = t_a, t_a + t_c
+    total = 2 * t_a + t_c
+    d = abs(distance)
+    f1 = a * t1**3 / 6
+    f2 = f1 + 0.5 * a * t1**2 * (t2 - t1) + 0.5 * v_p * (t2 - t1) ** 2
+    f3 = f2 + d * (total - t2) - a * (total - t2) ** 3 / 6
+
+    def integral(t: ArrayLike) -> NDArray[np.float64]:
+        t = np.asarray(t, dtype=float)
+        rise = a * np.clip(t, 0, None) ** 3 / 6
+        cruise = f1 + 0.5 * a * t1**2 * (t - t1) + 0.5 * v_p * (t - t1) ** 2
+        fall = f2 + d * (t - t2) + a * ((total - t) ** 3 - (total - t2) ** 3) / 6
+        after = f3 + d * (t - total)
+        out = np.where(t < t1, rise, np.where(t < t2, cruise, np.where(t < total, fall, after)))
+        return math.copysign(1.0, distance) * np.where(t < 0, 0.0, out)
+
+    return integral
+
+
 def s_curve_move(distance: float, v_max: float, a_max: float, j_max: float) -> Move:
     """A jerk-limited (S-curve) move: the trapezoid averaged over ``t_j = a_max / j_max``.
 
@@ -125,14 +149,11 @@ def s_curve_move(distance: float, v_max: float, a_max: float, j_max: float) -> M
         raise ParameterError(f"j_max = {j_max} m/s^3 must be finite and > 0")
     base = trapezoidal_move(distance, v_max, a_max)
     t_j = a_max / j_max
-    nodes, weights = np.polynomial.legendre.leggauss(12)
+    integral = _trapezoid_position_integral(distance, v_max, a_max)
 
-    def average(fn: Callable[[ArrayLike], NDArray[np.float64]]):
-        def averaged(t: ArrayLike) -> NDArray[np.float64]:
-            t = np.asarray(t, dtype=float)
-            taus = t[..., None] - t_j * (nodes + 1) / 2
-            return np.sum(fn(taus) * weights, axis=-1) / 2
-        return averaged
+    def position(t: ArrayLike) -> NDArray[np.float64]:
+        t = np.asarray(t, dtype=float)
+        return (integral(t) - integral(t - t_j)) / t_j
 
     def velocity(t: ArrayLike) -> NDArray[np.float64]:
         t = np.asarray(t, dtype=float)
@@ -142,7 +163,7 @@ def s_curve_move(distance: float, v_max: float, a_max: float, j_max: float) -> M
         t = np.asarray(t, dtype=float)
         return (base.velocity(t) - base.velocity(t - t_j)) / t_j
 
-    return Move(distance=distance, duration=base.duration + t_j, position=average(base.position),
+    return Move(distance=distance, duration=base.duration + t_j, position=position,
                 velocity=velocity, acceleration=acceleration, name="s-curve")
 
 
@@ -216,4 +237,4 @@ class FeedforwardController:
 
     def stats(self) -> dict[str, Any]:
         """Nothing to report for an open-loop playback."""
-        return {"samples": int(len(self.command))}
+        return {"samples": len(self.command)}

@@ -126,27 +126,45 @@ def single_mode_shaper(kind: str, freq_hz: float, damping: float = 0.0, *,
     root = math.sqrt(1 - damping * damping)
     half_period = 0.5 / (freq_hz * root)
     k = math.exp(-damping * math.pi / root)
-    v = tolerance
+    amps = _damped(_undamped_amplitudes(kind, tolerance), k)
+    if kind in ("ei", "ei3") and damping > 0:
+        # the K^i scaling divides V at the design frequency by sum(A_i K^i) / K^n: solve for the
+        # undamped tolerance that gives exactly V there (a contraction; a few iterations)
+        v_in = tolerance
+        for _ in range(50):
+            amps = _damped(_undamped_amplitudes(kind, v_in), k)
+            v_out = abs(float(np.sum(amps * (-1.0) ** np.arange(len(amps))
+                                     * k ** -np.arange(len(amps)))) * k ** (len(amps) - 1))
+            if abs(v_out - tolerance) < 1e-14:
+                break
+            v_in = min(v_in * tolerance / v_out, 0.999)
+    return Shaper(amplitudes=amps, times=half_period * np.arange(len(amps)),
+                  name=f"{kind}({freq_hz:.4g} Hz)")
+
+
+def _undamped_amplitudes(kind: str, v: float) -> NDArray[np.float64]:
+    """The undamped shaper's amplitudes at multiples of half the period (module docstring)."""
     if kind == "zv":
-        base = [1.0, 1.0]
-    elif kind == "zvd":
-        base = [1.0, 2.0, 1.0]
-    elif kind == "zvdd":
-        base = [1.0, 3.0, 3.0, 1.0]
-    elif kind == "ei":
-        base = [(1 + v) / 4, (1 - v) / 2, (1 + v) / 4]
-    elif kind == "ei2":
+        return np.array([1.0, 1.0]) / 2
+    if kind == "zvd":
+        return np.array([1.0, 2.0, 1.0]) / 4
+    if kind == "zvdd":
+        return np.array([1.0, 3.0, 3.0, 1.0]) / 8
+    if kind == "ei":
+        return np.array([(1 + v) / 4, (1 - v) / 2, (1 + v) / 4])
+    if kind == "ei2":
         x = (v * v * (math.sqrt(1 - v * v) + 1)) ** (1 / 3)
         a1 = (3 * x * x + 2 * x + 3 * v * v) / (16 * x)
-        base = [a1, 0.5 - a1, 0.5 - a1, a1]
-    else:
-        a1 = (1 + 3 * v + 2 * math.sqrt(2 * v * (v + 1))) / 16
-        a2 = (1 - v) / 4
-        base = [a1, a2, 1 - 2 * (a1 + a2), a2, a1]
-    amps = np.array(base) * k ** np.arange(len(base))
-    amps /= amps.sum()
-    return Shaper(amplitudes=amps, times=half_period * np.arange(len(base)),
-                  name=f"{kind}({freq_hz:.4g} Hz)")
+        return np.array([a1, 0.5 - a1, 0.5 - a1, a1])
+    a1 = (1 + 3 * v + 2 * math.sqrt(2 * v * (v + 1))) / 16
+    a2 = (1 - v) / 4
+    return np.array([a1, a2, 1 - 2 * (a1 + a2), a2, a1])
+
+
+def _damped(amplitudes: NDArray[np.float64], k: float) -> NDArray[np.float64]:
+    """Amplitudes times K^i, renormalised to sum 1."""
+    out = amplitudes * k ** np.arange(len(amplitudes))
+    return out / out.sum()
 
 
 def design_shaper(kind: str, modes: Sequence[tuple[float, float]], *, tolerance: float = 0.05,

@@ -1,0 +1,266 @@
+"""Named controllers on a design, the reference move, and robustness bands.
+
+This is where a design, a move specification and a controller name become a runnable
+:class:`~mdfms_ctrl.closed_loop.Controller`, and where a move is simulated on a (possibly perturbed)
+plant. The CLI's ``move`` command, the design scripts and the sweeps all go through here:
+
+- :class:`MoveSpec` (distance, limits, profile, sample time, model sizes) and :func:`plan_move`;
+- :func:`make_controller` for ``unshaped``, ``zv``, ``zvd``, ``zvdd``, ``ei``, ``ei2``, ``ei3``,
+  ``lqr`` (full state) and ``lqg``;
+- :func:`simulate_move` runs one on the nonlinear plant (Kloss law, two-way, ``plant_modes`` modes);
+- :func:`settling_band` finds the band of first-mode frequency error over which it still settles.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+from typing import Any
+
+import numpy as np
+
+from .closed_loop import ClosedLoopResult, Controller, Measurement, Sensors, run_closed_loop
+from .errors import ParameterError
+from .lqg import LQGController, LQGDesign, LQGWeights, design_lqg
+from .moves import FeedforwardController, Move, frequency_command, s_curve_move, trapezoidal_move
+from .parameters import Design
+from .plant import CoupledModel, build_model, coupled_modes, linear_model
+from .shaping import SHAPER_KINDS, Shaper, design_shaper, shape_move, tolerance_for_settling
+
+__all__ = [
+    "CONTROLLERS",
+    "ControllerSetup",
+    "MoveSpec",
+    "default_sample_time",
+    "make_controller",
+    "plan_move",
+    "plant_for",
+    "scale_first_mode",
+    "settling_band",
+    "simulate_move",
+]
+
+CONTROLLERS = ("unshaped", *SHAPER_KINDS, "lqr", "lqg")
+
+
+def default_sample_time(name: str) -> float:
+    """The controller's default sample time: 10 ms for the open-loop commands, 5 ms for LQR/LQG.
+
+    At 10 ms the arm's third and fourth modes alias onto the feedback's band on plants whose
+    frequencies are 20 % off, and the LQG loses stability there; at 5 ms it stays stable over
+    +/-36 % (tests/test_lqg.py; docs/controllers.md).
+    """
+    return 0.005 if name in ("lqr", "lqg") else 0.01
+
+
+@dataclass(frozen=True)
+class MoveSpec:
+    """A rest-to-rest move and how it is run.
+
+    Attributes
+    ----------
+    distance, v_max, a_max
+        Travel (m), speed limit (m/s), acceleration limit (m/s^2).
+    profile
+        ``"trapezoid"`` or ``"s-curve"`` (with ``j_max`` in m/s^3).
+    dt
+        Controller sample time, s.
+    design_modes, plant_modes
+        Modes of the controller's design model (shapers, reference) and of the simulated plant.
+    lqg_modes
+        Modes of the LQG's filter and regulator model (docs/controllers.md: one mode is what
+        stays stable and settles over +/-30 % first-mode frequency error on the 6-mode plant).
+    tip_tolerance
+        If given (m), the EI family's tolerance V is chosen from it (docs/controllers.md).
+    settle_time
+        Seconds simulated after the planned move ends.
+    """
+
+    distance: float = 0.2
+    v_max: float = 0.15
+    a_max: float = 2.0
+    profile: str = "trapezoid"
+    j_max: float = 40.0
+    dt: float = 0.01
+    design_modes: int = 2
+    plant_modes: int = 6
+    lqg_modes: int = 1
+    tip_tolerance: float | None = None
+    settle_time: float = 3.5
+
+    def __post_init__(self) -> None:
+        if self.profile not in ("trapezoid", "s-curve"):
+            raise ParameterError(f'profile = {self.profile!r} is not one of "trapezoid", "s-curve"')
+        if not (0 < self.dt <= 0.1):
+            raise ParameterError(f"ts = {self.dt} s is outside the allowed range (0, 0.1] s")
+        for name in ("design_modes", "plant_modes", "lqg_modes"):
+            value = getattr(self, name)
+            if not 1 <= value <= 30:
+                raise ParameterError(f"{name} = {value} is outside the allowed range [1, 30]")
+        if not (self.settle_time >= 0 and math.isfinite(self.settle_time)):
+            raise ParameterError(f"settle_time = {self.settle_time} s must be finite and >= 0 s")
+
+
+def plan_move(spec: MoveSpec) -> Move:
+    """The unshaped reference move of a spec."""
+    if spec.profile == "trapezoid":
+        return trapezoidal_move(spec.distance, spec.v_max, spec.a_max)
+    return s_curve_move(spec.distance, spec.v_max, spec.a_max, spec.j_max)
+
+
+def design_model(design: Design, spec: MoveSpec) -> CoupledModel:
+    """The controller's design model: ``design_modes`` modes, two-way coupling, ``vf`` law."""
+    return build_model(design, modes=spec.design_modes, coupling="two-way", torque_law="vf")
+
+
+def plant_for(design: Design, spec: MoveSpec) -> CoupledModel:
+    """The simulated plant: ``plant_modes`` modes, two-way coupling, Kloss law."""
+    return build_model(design, modes=spec.plant_modes, coupling="two-way", torque_law="kloss")
+
+
+@dataclass
+class ControllerSetup:
+    """A controller ready to run, and what it was built from."""
+
+    name: str
+    controller: Controller
+    move: Move
+    shaper: Shaper | None = None
+    lqg: LQGDesign | None = None
+    ei_tolerance: float | None = None
+
+    @property
+    def planned_duration(self) -> float:
+        """Duration of the planned (possibly shaped) move, s."""
+        return self.move.duration
+
+
+def _unshaped_residual(design: Design, spec: MoveSpec, move: Move) -> float:
+    """Residual tip vibration of the unshaped move on the nominal design plant (for EI's V)."""
+    plant = build_model(design, modes=spec.design_modes, coupling="two-way", torque_law="kloss")
+    command = frequency_command(plant, move, spec.dt, math.ceil(move.duration / spec.dt) + 1)
+    result = run_closed_loop(plant, FeedforwardController(command, spec.dt), target=spec.distance,
+                             duration=move.duration + 2.5)
+    tip = result.series["tip_deflection"][result.series["t"] > move.duration]
+    return float(np.max(np.abs(tip)))
+
+
+def make_controller(name: str, design: Design, spec: MoveSpec, *,
+                    lqg_weights: LQGWeights | None = None) -> ControllerSetup:
+    """Build the named controller from the nominal ``design`` (never from the simulated plant)."""
+    if name not in CONTROLLERS:
+        raise ParameterError(f"controller = {name!r} is not one of " + ", ".join(CONTROLLERS))
+    base = plan_move(spec)
+    model = design_model(design, spec)
+    modes = coupled_modes(model, 0.0)[: spec.design_modes]
+    drive_model = build_model(design, modes=spec.design_modes, coupling="two-way",
+                              torque_law="kloss")
+    if name in ("unshaped", *SHAPER_KINDS):
+        shaper = None
+        move = base
+        tolerance = None
+        if name != "unshaped":
+            tolerance = 0.05
+            if name.startswith("ei") and spec.tip_tolerance is not None:
+                tolerance = tolerance_for_settling(spec.tip_tolerance,
+                                                   _unshaped_residual(design, spec, base))
+            shaper = design_shaper(name, modes, tolerance=tolerance, dt=spec.dt)
+            move = shape_move(base, shaper)
+        samples = math.ceil(move.duration / spec.dt) + 1
+        command = frequency_command(drive_model, move, spec.dt, samples)
+        return ControllerSetup(name=name, controller=FeedforwardController(command, spec.dt),
+                               move=move, shaper=shaper,
+                               ei_tolerance=tolerance if name.startswith("ei") else None)
+    weights = lqg_weights or LQGWeights()
+    filter_model = build_model(design, modes=spec.lqg_modes, coupling="two-way", torque_law="vf")
+    lqg = design_lqg(filter_model, spec.dt, weights)
+    reference = linear_model(model, supply_freq=0.0, dt=spec.dt)[:, "supply_freq"]
+    shaper = design_shaper("zvd", modes, dt=spec.dt)
+    move = shape_move(base, shaper)
+    feedforward = frequency_command(model, move, spec.dt, math.ceil(move.duration / spec.dt) + 1)
+    controller: Controller = (FullStateLQR if name == "lqr" else LQGController)(
+        lqg, feedforward, reference)
+    return ControllerSetup(name=name, controller=controller, move=move, shaper=shaper, lqg=lqg)
+
+
+class FullStateLQR(LQGController):
+    """The LQR with the true deviation state in place of the Kalman estimate (no estimator).
+
+    The deviation is the simulated plant's state less the reference model's, both reduced to the
+    design model's coordinates (slider position, motor speed, and the lowest modal coordinates and
+    rates). It separates what the estimator costs from what the regulator can do.
+    """
+
+    def step(self, t: float, measurement: Measurement) -> float:
+        """One sample with the plant's deviation state in place of the estimate."""
+        state = measurement.plant_state
+        if state is None:
+            raise ParameterError("the full-state LQR needs Measurement.plant_state")
+        k = min(self._k, self.reference_states.shape[1] - 1)
+        x_dev = _reduce(state, self._a.shape[0]) - _reduce(self.reference_states[:, k],
+                                                          self._a.shape[0])
+        _, u_ff = self._ref(self._k)
+        correction = -float(self._kx @ x_dev) - self._kz * self._z
+        self._z += self.dt * float(self._pos @ x_dev)
+        self._k += 1
+        self._max_correction = max(self._max_correction, abs(correction))
+        return u_ff + correction
+
+
+def _reduce(state: np.ndarray, size: int) -> np.ndarray:
+    """A plant state ``[y, w, eta_1..n, eta_1'..n']`` cut to ``size`` states of the same layout."""
+    m, n = (size - 2) // 2, (len(state) - 2) // 2
+    return np.concatenate([state[:2], state[2:2 + m], state[2 + n:2 + n + m]])
+
+
+def scale_first_mode(design: Design, error: float) -> Design:
+    """The design with its arm's frequencies scaled by ``1 + error`` (Young's modulus by its square)."""
+    if not (-0.9 < error < 3):
+        raise ParameterError(f"frequency error {error} is outside the allowed range (-0.9, 3)")
+    return design.replace(**{"arm.youngs_modulus": design.arm.youngs_modulus * (1 + error) ** 2})
+
+
+def simulate_move(setup: ControllerSetup, plant_design: Design, spec: MoveSpec, *,
+                  sensors: Sensors | None = None, duration: float | None = None,
+                  load_torque: float = 0.0) -> ClosedLoopResult:
+    """Run a controller setup on the nonlinear plant built from ``plant_design``."""
+    sensors = sensors or Sensors()
+    plant = plant_for(plant_design, spec)
+    run_for = setup.planned_duration + spec.settle_time if duration is None else duration
+    return run_closed_loop(plant, setup.controller, target=spec.distance, duration=run_for,
+                           sensors=sensors, load_torque=load_torque, name=setup.name)
+
+
+def settling_band(setup: ControllerSetup, design: Design, spec: MoveSpec, *,
+                  limit: float = 0.5, resolution: float = 0.005) -> tuple[float, float] | None:
+    """The band ``(low, high)`` of first-mode frequency error over which the move settles to 0.1 mm.
+
+    Found by bisection on each side of 0 (the connected band around the nominal plant), to
+    ``resolution``; ``None`` if the nominal plant itself does not settle. The run lasts the planned
+    move plus ``spec.settle_time``.
+    """
+    def settles(error: float) -> bool:
+        result = simulate_move(setup, scale_first_mode(design, error), spec)
+        return result.metrics.settling_time is not None
+
+    if not settles(0.0):
+        return None
+    edges = []
+    for direction in (-1.0, 1.0):
+        good, bad = 0.0, direction * limit
+        if settles(bad):
+            edges.append(bad)
+            continue
+        while abs(bad - good) > resolution:
+            mid = 0.5 * (good + bad)
+            if settles(mid):
+                good = mid
+            else:
+                bad = mid
+        edges.append(good)
+    return edges[0], edges[1]
+
+
+def with_spec(spec: MoveSpec, **changes: Any) -> MoveSpec:
+    """A copy of a spec with changes (validated)."""
+    return replace(spec, **changes)

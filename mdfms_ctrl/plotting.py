@@ -1,0 +1,83 @@
+"""Figures of closed-loop results and shapers (matplotlib ``Figure`` objects; nothing is shown).
+
+Computing and drawing are apart, as in python-control: the functions here take results and return
+a :class:`matplotlib.figure.Figure`, which the caller saves (``fig.savefig(path)``). They use the
+object-oriented API, so no global pyplot state is touched.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+
+import numpy as np
+from matplotlib.figure import Figure
+
+from .closed_loop import ClosedLoopResult
+from .shaping import Shaper, residual_vibration
+
+__all__ = ["plot_overlay", "plot_result", "plot_sensitivity"]
+
+
+def plot_result(result: ClosedLoopResult, *, title: str | None = None) -> Figure:
+    """Slider position, tip deflection, supply frequency and motor torque of one run."""
+    s = result.series
+    fig = Figure(figsize=(8, 8), layout="constrained")
+    axes = fig.subplots(4, 1, sharex=True)
+    axes[0].plot(s["t"], 1e3 * s["slider_pos"], label="slider")
+    axes[0].axhline(1e3 * result.target, color="0.6", linestyle="--", label="target")
+    axes[0].set_ylabel("slider position [mm]")
+    axes[1].plot(s["t"], 1e3 * s["tip_deflection"], color="C1")
+    axes[1].set_ylabel("tip deflection [mm]")
+    axes[2].plot(s["t"], s["supply_freq"], label="applied")
+    axes[2].step(s["t"], s["command"], where="post", linestyle=":", label="command")
+    axes[2].set_ylabel("supply frequency [Hz]")
+    axes[3].plot(s["t"], s["motor_torque"], color="C2")
+    axes[3].set_ylabel("motor torque [N m]")
+    axes[3].set_xlabel("time [s]")
+    m = result.metrics
+    for ax in axes:
+        ax.grid(True, alpha=0.3)
+        if m.settling_time is not None:
+            ax.axvline(m.settling_time, color="k", alpha=0.3, linewidth=0.8)
+    axes[0].legend(loc="lower right")
+    axes[2].legend(loc="upper right")
+    fig.suptitle(title or f"{result.name}: settling "
+                 + ("never" if m.settling_time is None else f"{m.settling_time:.3f} s"))
+    return fig
+
+
+def plot_overlay(results: Sequence[ClosedLoopResult], *, title: str = "controllers") -> Figure:
+    """Slider position and tip deflection of several runs, one colour each."""
+    fig = Figure(figsize=(8, 6), layout="constrained")
+    ax_pos, ax_tip = fig.subplots(2, 1, sharex=True)
+    for i, result in enumerate(results):
+        s = result.series
+        ax_pos.plot(s["t"], 1e3 * s["slider_pos"], color=f"C{i}", label=result.name)
+        ax_tip.plot(s["t"], 1e3 * s["tip_deflection"], color=f"C{i}", label=result.name)
+    ax_pos.set_ylabel("slider position [mm]")
+    ax_tip.set_ylabel("tip deflection [mm]")
+    ax_tip.set_xlabel("time [s]")
+    ax_tip.axhspan(-0.1, 0.1, color="0.9", zorder=0, label="0.1 mm")
+    for ax in (ax_pos, ax_tip):
+        ax.grid(True, alpha=0.3)
+    ax_tip.legend(ncol=3, fontsize="small")
+    fig.suptitle(title)
+    return fig
+
+
+def plot_sensitivity(shapers: Mapping[str, Shaper], freq_hz: float, damping: float, *,
+                     ratios: np.ndarray | None = None) -> Figure:
+    """Residual vibration (percent of the unshaped) against frequency ratio, for each shaper."""
+    ratios = np.linspace(0.4, 1.8, 1401) if ratios is None else ratios
+    fig = Figure(figsize=(7, 4.5), layout="constrained")
+    ax = fig.subplots()
+    for name, shaper in shapers.items():
+        ax.plot(ratios, 100 * residual_vibration(shaper, ratios * freq_hz, damping), label=name)
+    ax.axhline(5, color="0.5", linestyle="--", linewidth=0.8, label="5 %")
+    ax.set_xlabel(f"actual / design frequency (design {freq_hz:.3g} Hz)")
+    ax.set_ylabel("residual vibration [% of unshaped]")
+    ax.set_ylim(0, 100)
+    ax.grid(True, alpha=0.3)
+    ax.legend()
+    ax.set_title("Shaper sensitivity, first mode")
+    return fig
