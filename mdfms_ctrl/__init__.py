@@ -9,6 +9,14 @@ The package's modules, in the order of its architecture (each depends only on th
 ``plant``         the coupled model as python-control systems (``build_model``, ``linear_model``)
 ``simulate``      a fast fixed-step simulator of the nonlinear plant
 ``closed_form``   the seed's closed-form responses, as references for the one-way model
+``metrics``       move metrics with exact definitions
+``closed_loop``   the controller protocol, sensors, drive limits and the closed-loop simulation
+``moves``         rest-to-rest reference moves and their supply-frequency commands
+``shaping``       input shapers (ZV ... three-hump EI), multi-mode and sample-aligned
+``lqg``           LQR/LQG with integral action and a Kalman filter
+``controllers``   named controllers on a design, simulated moves, settling bands
+``plotting``      figures of results and shapers
+``bench``         speed benchmarks
 ``cli``           the ``mdfms-ctrl`` command
 """
 
@@ -17,8 +25,19 @@ from __future__ import annotations
 import logging
 
 from .beam import clamped_free_roots, exact_frequencies_hz, rayleigh_ritz, tip_mass_roots
+from .closed_loop import ClosedLoopResult, Controller, Measurement, Sensors, run_closed_loop
+from .controllers import (
+    CONTROLLERS,
+    MoveSpec,
+    make_controller,
+    scale_first_mode,
+    settling_band,
+    simulate_move,
+)
 from .drive import drive_constants, electromagnetic_torque
 from .errors import MdfmsError, ParameterError, SolverError
+from .lqg import LQGController, LQGDesign, LQGWeights, bryson_weights, design_lqg
+from .moves import FeedforwardController, Move, frequency_command, s_curve_move, trapezoidal_move
 from .parameters import Design, apply_overrides, load_design, seed_design
 from .plant import (
     CoupledModel,
@@ -28,30 +47,57 @@ from .plant import (
     nonlinear_system,
     operating_point,
 )
+from .shaping import Shaper, design_shaper, residual_vibration, shape_move, single_mode_shaper
 from .simulate import FixedStepIntegrator, simulate
 
 __all__ = [
+    "CONTROLLERS",
+    "ClosedLoopResult",
+    "Controller",
     "CoupledModel",
     "Design",
+    "FeedforwardController",
     "FixedStepIntegrator",
+    "LQGController",
+    "LQGDesign",
+    "LQGWeights",
     "MdfmsError",
+    "Measurement",
+    "Move",
+    "MoveSpec",
     "ParameterError",
+    "Sensors",
+    "Shaper",
     "SolverError",
     "apply_overrides",
+    "bryson_weights",
     "build_model",
     "clamped_free_roots",
     "coupled_modes",
+    "design_lqg",
+    "design_shaper",
     "drive_constants",
     "electromagnetic_torque",
     "exact_frequencies_hz",
+    "frequency_command",
     "linear_model",
     "load_design",
+    "make_controller",
     "nonlinear_system",
     "operating_point",
     "rayleigh_ritz",
+    "residual_vibration",
+    "run_closed_loop",
+    "s_curve_move",
+    "scale_first_mode",
     "seed_design",
+    "settling_band",
+    "shape_move",
     "simulate",
+    "simulate_move",
+    "single_mode_shaper",
     "tip_mass_roots",
+    "trapezoidal_move",
 ]
 
 __version__ = "0.1.0"

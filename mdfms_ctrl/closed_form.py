@@ -93,10 +93,9 @@ def motor_start(model: CoupledModel, supply_freq: float) -> MotorStart:
         raise ParameterError(f"supply_freq = {supply_freq} Hz must be finite and > 0 Hz")
     c = model.drive
     sync = 2 * math.pi * supply_freq / c.pole_pairs
-    if model.torque_law == "seed":
-        c1 = 2 * c.breakdown_torque / c.critical_slip / sync  # Eq. 41
-    else:
-        c1 = c.vf_gradient
+    # Eq. 41's speed coefficient for the seed law; the V/f law's gradient otherwise
+    c1 = 2 * c.breakdown_torque / c.critical_slip / sync if model.torque_law == "seed" else (
+        c.vf_gradient)
     alpha = c1 / c.shaft_inertia
     gamma = c.load_torque / c.shaft_inertia
     return MotorStart(alpha=alpha, final_speed=sync - c.load_torque / c1,

@@ -70,6 +70,9 @@ class MoveSpec:
     lqg_modes
         Modes of the LQG's filter and regulator model (docs/controllers.md: one mode is what
         stays stable and settles over +/-30 % first-mode frequency error on the 6-mode plant).
+    reference_modes
+        Modes of the nominal model that predicts the planned move's sensor signals, from which the
+        LQG's filter estimates the deviation.
     tip_tolerance
         If given (m), the EI family's tolerance V is chosen from it (docs/controllers.md).
     settle_time
@@ -85,6 +88,7 @@ class MoveSpec:
     design_modes: int = 2
     plant_modes: int = 6
     lqg_modes: int = 1
+    reference_modes: int = 6
     tip_tolerance: float | None = None
     settle_time: float = 3.5
 
@@ -93,7 +97,7 @@ class MoveSpec:
             raise ParameterError(f'profile = {self.profile!r} is not one of "trapezoid", "s-curve"')
         if not (0 < self.dt <= 0.1):
             raise ParameterError(f"ts = {self.dt} s is outside the allowed range (0, 0.1] s")
-        for name in ("design_modes", "plant_modes", "lqg_modes"):
+        for name in ("design_modes", "plant_modes", "lqg_modes", "reference_modes"):
             value = getattr(self, name)
             if not 1 <= value <= 30:
                 raise ParameterError(f"{name} = {value} is outside the allowed range [1, 30]")
@@ -174,10 +178,13 @@ def make_controller(name: str, design: Design, spec: MoveSpec, *,
     weights = lqg_weights or LQGWeights()
     filter_model = build_model(design, modes=spec.lqg_modes, coupling="two-way", torque_law="vf")
     lqg = design_lqg(filter_model, spec.dt, weights)
-    reference = linear_model(model, supply_freq=0.0, dt=spec.dt)[:, "supply_freq"]
+    reference_model = build_model(design, modes=spec.reference_modes, coupling="two-way",
+                                  torque_law="vf")
+    reference = linear_model(reference_model, supply_freq=0.0, dt=spec.dt)[:, "supply_freq"]
     shaper = design_shaper("zvd", modes, dt=spec.dt)
     move = shape_move(base, shaper)
-    feedforward = frequency_command(model, move, spec.dt, math.ceil(move.duration / spec.dt) + 1)
+    feedforward = frequency_command(drive_model, move, spec.dt,
+                                    math.ceil(move.duration / spec.dt) + 1)
     controller: Controller = (FullStateLQR if name == "lqr" else LQGController)(
         lqg, feedforward, reference)
     return ControllerSetup(name=name, controller=controller, move=move, shaper=shaper, lqg=lqg)

@@ -11,7 +11,8 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 ORDER = [
-    "errors", "parameters", "beam", "drive", "plant", "simulate", "closed_form", "bench", "cli",
+    "errors", "parameters", "beam", "drive", "plant", "simulate", "closed_form", "metrics",
+    "closed_loop", "moves", "shaping", "lqg", "controllers", "plotting", "bench", "cli",
 ]
 
 

@@ -1,0 +1,114 @@
+"""LQR/LQG: Bryson weights, the separation principle as a second formulation, the controller
+object against its StateSpace, stability over +/-36 % frequency error on the 6-mode plant, and the
+issue's settling requirements on the nonlinear plant."""
+
+from __future__ import annotations
+
+import control as ct
+import numpy as np
+import pytest
+
+from mdfms_ctrl import (
+    LQGController,
+    Measurement,
+    MoveSpec,
+    ParameterError,
+    build_model,
+    bryson_weights,
+    design_lqg,
+    linear_model,
+    make_controller,
+    scale_first_mode,
+    simulate_move,
+)
+from mdfms_ctrl.controllers import default_sample_time
+
+DT = default_sample_time("lqg")
+
+
+@pytest.fixture(scope="module")
+def lqg(seed):
+    return design_lqg(build_model(seed, modes=1, coupling="two-way", torque_law="vf"), DT)
+
+
+def test_bryson_rule():
+    np.testing.assert_allclose(bryson_weights(np.array([0.1, 2.0])), np.diag([100.0, 0.25]))
+    with pytest.raises(ParameterError):
+        bryson_weights(np.array([0.0]))
+
+
+def test_separation_principle(lqg):
+    # closing the output-feedback controller around the design model gives the regulator's and
+    # the estimator's poles, computed apart: a second formulation of the same loop
+    closed = ct.feedback(lqg.plant[["slider_pos", "root_strain"], :], lqg.controller, sign=+1)
+    expected = np.concatenate([lqg.regulator_poles, lqg.estimator_poles])
+    got = np.sort_complex(closed.poles())
+    np.testing.assert_allclose(np.sort_complex(expected), got, atol=1e-7)
+    assert np.all(np.abs(expected) < 1)
+
+
+def test_controller_object_equals_its_state_space(lqg):
+    rng = np.random.default_rng(1)
+    ctrl = LQGController(lqg, np.zeros(60))
+    y = np.vstack([1e-4 * rng.standard_normal(60), 1e-6 * rng.standard_normal(60)])
+    u_obj = [ctrl.step(k * DT, Measurement(slider_pos=y[0, k], root_strain=y[1, k]))
+             for k in range(60)]
+    resp = ct.forced_response(lqg.controller, T=np.arange(60) * DT, U=y)
+    np.testing.assert_allclose(u_obj, np.ravel(resp.outputs), rtol=1e-9, atol=1e-12)
+
+
+def test_stable_on_the_six_mode_plant_over_36_percent(seed, lqg):
+    for error in np.arange(-0.36, 0.361, 0.02):
+        plant = linear_model(build_model(scale_first_mode(seed, error), modes=6,
+                                         coupling="two-way", torque_law="vf"),
+                             supply_freq=0.0, dt=DT)[["slider_pos", "root_strain"], "supply_freq"]
+        poles = ct.feedback(plant, lqg.controller, sign=+1).poles()
+        assert np.max(np.abs(poles)) < 1, error
+
+
+def test_margins_are_reported(lqg):
+    assert lqg.phase_margin_deg > 30
+    assert lqg.gain_margin > 2
+
+
+@pytest.fixture(scope="module")
+def lqg_setup(seed):
+    return make_controller("lqg", seed, MoveSpec(dt=DT))
+
+
+@pytest.mark.parametrize("error", [-0.3, -0.2, -0.1, 0.1, 0.2, 0.3])
+def test_lqg_settles_within_3_s_over_30_percent(seed, lqg_setup, error):
+    spec = MoveSpec(dt=DT)
+    result = simulate_move(lqg_setup, scale_first_mode(seed, error), spec, duration=5.2)
+    assert result.metrics.settling_time is not None
+    assert result.metrics.settling_time <= 3.0
+
+
+def test_lqg_nominal_no_later_than_zvd(seed, lqg_setup):
+    lqg = simulate_move(lqg_setup, seed, MoveSpec(dt=DT)).metrics.settling_time
+    # against the ZVD move at its default sample time (10 ms): no later
+    spec = MoveSpec(dt=default_sample_time("zvd"))
+    zvd = simulate_move(make_controller("zvd", seed, spec), seed, spec).metrics.settling_time
+    assert lqg <= zvd + 1e-9
+    # against the ZVD move at the LQG's 5 ms: within the metrics' 1 ms resolution (it is 1 ms later)
+    spec = MoveSpec(dt=DT)
+    zvd_5ms = simulate_move(make_controller("zvd", seed, spec), seed, spec).metrics.settling_time
+    assert lqg <= zvd_5ms + 1e-3 + 1e-9
+
+
+def test_load_torque_is_rejected_by_integral_action(seed):
+    spec = MoveSpec(dt=DT)
+    setup = make_controller("lqg", seed, spec)
+    result = simulate_move(setup, seed, spec, duration=6.0, load_torque=0.2)
+    assert abs(result.metrics.final_position_error) < 1e-4
+    open_loop = simulate_move(make_controller("unshaped", seed, spec), seed, spec, duration=6.0,
+                              load_torque=0.2)
+    assert abs(open_loop.metrics.final_position_error) > 1e-3  # the V/f drive droops
+
+
+def test_full_state_lqr_settles_on_nominal_plant(seed):
+    # (30 % off it settles later than the LQG, whose filter also smooths: docs/controllers.md)
+    spec = MoveSpec(dt=DT)
+    result = simulate_move(make_controller("lqr", seed, spec), seed, spec)
+    assert result.metrics.settling_time is not None
+    assert result.metrics.settling_time < 3.0
