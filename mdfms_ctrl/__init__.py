@@ -29,6 +29,7 @@ from .closed_loop import ClosedLoopResult, Controller, Measurement, Sensors, run
 from .controllers import (
     CONTROLLERS,
     MoveSpec,
+    default_sample_time,
     make_controller,
     scale_first_mode,
     settling_band,
@@ -38,7 +39,7 @@ from .drive import drive_constants, electromagnetic_torque
 from .errors import MdfmsError, ParameterError, SolverError
 from .lqg import LQGController, LQGDesign, LQGWeights, bryson_weights, design_lqg
 from .moves import FeedforwardController, Move, frequency_command, s_curve_move, trapezoidal_move
-from .parameters import Design, apply_overrides, load_design, seed_design
+from .parameters import Design, apply_overrides, design_to_mapping, load_design, seed_design
 from .plant import (
     CoupledModel,
     build_model,
@@ -47,6 +48,7 @@ from .plant import (
     nonlinear_system,
     operating_point,
 )
+from .plotting import plot_overlay, plot_result, plot_sensitivity
 from .shaping import Shaper, design_shaper, residual_vibration, shape_move, single_mode_shaper
 from .simulate import FixedStepIntegrator, simulate
 
@@ -74,8 +76,10 @@ __all__ = [
     "build_model",
     "clamped_free_roots",
     "coupled_modes",
+    "default_sample_time",
     "design_lqg",
     "design_shaper",
+    "design_to_mapping",
     "drive_constants",
     "electromagnetic_torque",
     "exact_frequencies_hz",
@@ -85,6 +89,9 @@ __all__ = [
     "make_controller",
     "nonlinear_system",
     "operating_point",
+    "plot_overlay",
+    "plot_result",
+    "plot_sensitivity",
     "rayleigh_ritz",
     "residual_vibration",
     "run_closed_loop",

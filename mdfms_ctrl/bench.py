@@ -39,7 +39,9 @@ def run_benchmarks(design: Design | None = None, *, quick: bool = False) -> list
     - ``build_model_10_modes``: :func:`build_model` and :func:`linear_model` with 10 modes
       (target 50 ms);
     - ``simulate_1s_1khz_6_modes``: one second of the nonlinear plant (Kloss law, two-way
-      coupling) on a 1 kHz grid with 6 modes, from standstill on a 10 Hz supply (target 0.2 s).
+      coupling) on a 1 kHz grid with 6 modes, from standstill on a 10 Hz supply (target 0.2 s);
+    - ``closed_loop_zv_5s_6_modes``: 5 s of a ZV-shaped move in closed loop (target: 100 times
+      faster than real time).
     """
     design = seed_design() if design is None else design
     repeat = 3 if quick else 20
@@ -58,6 +60,26 @@ def run_benchmarks(design: Design | None = None, *, quick: bool = False) -> list
 
     results.append({"name": "simulate_1s_1khz_6_modes", "target_s": 0.2,
                     **time_call(run, repeat=max(3, repeat // 4))})
+    results.append(_closed_loop_benchmark(design, repeat=max(3, repeat // 4)))
     for row in results:
         row["meets_target"] = row["median_s"] <= row["target_s"]
     return results
+
+
+def _closed_loop_benchmark(design: Design, *, repeat: int) -> dict[str, Any]:
+    """A ZV-shaped 0.2 m move on the 6-mode nonlinear plant, simulated for 5 s (issue 4).
+
+    Target: 100 times faster than real time, i.e. 50 ms for the 5 s run.
+    """
+    from .controllers import MoveSpec, make_controller, simulate_move
+
+    spec = MoveSpec()
+    setup = make_controller("zv", design, spec)
+
+    def run() -> None:
+        simulate_move(setup, design, spec, duration=5.0)
+
+    row = {"name": "closed_loop_zv_5s_6_modes", "target_s": 5.0 / 100,
+           **time_call(run, repeat=repeat)}
+    row["real_time_factor"] = 5.0 / row["median_s"]
+    return row

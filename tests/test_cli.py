@@ -65,6 +65,61 @@ def test_plant_text_output(capsys):
 def test_bench_json(capsys):
     out = _json(capsys, "bench", "--quick", "--json")
     names = {row["name"] for row in out["benchmarks"]}
-    assert names == {"build_model_10_modes", "simulate_1s_1khz_6_modes"}
+    assert names == {"build_model_10_modes", "simulate_1s_1khz_6_modes",
+                     "closed_loop_zv_5s_6_modes"}
     for row in out["benchmarks"]:
         assert row["median_s"] > 0 and row["target_s"] > 0
+
+
+def test_move_json_metrics_series_and_band(capsys, tmp_path):
+    csv, png = tmp_path / "run.csv", tmp_path / "run.png"
+    out = _json(capsys, "move", "--controller", "zv", "--json", "--csv", str(csv),
+                "--plot", str(png))
+    assert out["controller"] == "zv"
+    m = out["metrics"]
+    for key in ("move_time_s", "residual_vibration_m", "settling_time_s",
+                "peak_tip_deflection_m", "peak_torque_n_m", "peak_slip_speed_rad_s",
+                "frequency_limit_hits", "rate_limit_hits"):
+        assert key in m
+    assert m["residual_vibration_m"] <= 1e-4
+    series = out["series"]
+    t = np.array(series["t"])
+    np.testing.assert_allclose(np.diff(t), 0.01, rtol=1e-9)  # the controller's sample time
+    assert len(series["supply_freq_hz"]) == len(t) == len(series["tip_deflection_m"])
+    band = out["settling_band"]
+    assert band["first_mode_error_low"] < 0 < band["first_mode_error_high"]
+    assert out["shaper"]["duration_s"] > 0
+    data = np.loadtxt(csv, delimiter=",", skiprows=1)
+    assert data.shape[1] == 11 and data.shape[0] > 100
+    import matplotlib.image as mpimg
+
+    assert mpimg.imread(png).std() > 0.01
+
+
+def test_move_plant_set_changes_only_the_plant(capsys):
+    nominal = _json(capsys, "move", "--controller", "zv", "--json", "--no-band")
+    off = _json(capsys, "move", "--controller", "zv", "--json", "--no-band", "--plant-set",
+                "arm.youngs_modulus=150e9")
+    assert off["shaper"] == nominal["shaper"]  # the controller kept the design model
+    assert off["metrics"]["residual_vibration_m"] > 10 * nominal["metrics"]["residual_vibration_m"]
+
+
+def test_move_lqg_reports_poles_and_margins(capsys):
+    out = _json(capsys, "move", "--controller", "lqg", "--json", "--no-band")
+    assert out["sample_time_s"] == 0.005
+    assert out["lqg"]["phase_margin_deg"] > 30
+    assert all(np.hypot(*p) < 1 for p in out["lqg"]["regulator_poles"])
+
+
+@pytest.mark.parametrize("argv", [
+    ["move", "--controller", "zv", "--ts", "-1"],
+    ["move", "--controller", "zv", "--vmax", "nan"],
+    ["move", "--controller", "zv", "--plant-set", "arm.youngs_modulus=197"],
+    ["move", "--controller", "zz"],
+])
+def test_move_bad_input_exits_2(capsys, argv):
+    with pytest.raises(SystemExit) as exc:
+        status = main(argv)
+        raise SystemExit(status)
+    assert exc.value.code == 2
+    assert "Traceback" not in capsys.readouterr().err

@@ -1,0 +1,50 @@
+"""Rewrite tests/golden/controllers.json from the current code (review the diff before committing).
+
+Run: python tests/golden/regenerate.py
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+import mdfms_ctrl as mc
+from mdfms_ctrl.controllers import default_sample_time
+
+GOLDEN = Path(__file__).with_name("controllers.json")
+TOLERANCES = {
+    "move_time_s": {"abs": 0.002},
+    "settling_time_s": {"abs": 0.002},
+    "residual_vibration_m": {"rel": 0.05, "abs": 1e-6},
+    "peak_tip_deflection_m": {"rel": 0.01, "abs": 1e-6},
+    "peak_torque_n_m": {"rel": 0.01, "abs": 1e-4},
+    "lqg_gain": {"rel": 1e-6, "abs": 1e-9},
+    "lqg_regulator_pole_magnitudes": {"abs": 1e-9},
+    "lqg_estimator_pole_magnitudes": {"abs": 1e-9},
+}
+
+
+def current() -> dict:
+    """Golden metrics of every controller on the seed plant (0.2 m, 0.15 m/s, 2 m/s^2)."""
+    design = mc.seed_design()
+    out = {}
+    for name in mc.CONTROLLERS:
+        spec = mc.MoveSpec(dt=default_sample_time(name))
+        setup = mc.make_controller(name, design, spec)
+        metrics = mc.simulate_move(setup, design, spec).metrics.as_json()
+        row = {k: metrics[k] for k in ("move_time_s", "settling_time_s", "residual_vibration_m",
+                                       "peak_tip_deflection_m", "peak_torque_n_m")}
+        if setup.lqg is not None:
+            row["lqg_gain"] = setup.lqg.gain.ravel().tolist()
+            row["lqg_regulator_pole_magnitudes"] = np.sort(np.abs(setup.lqg.regulator_poles)).tolist()
+            row["lqg_estimator_pole_magnitudes"] = np.sort(np.abs(setup.lqg.estimator_poles)).tolist()
+        out[name] = row
+    return out
+
+
+if __name__ == "__main__":
+    GOLDEN.write_text(json.dumps({"tolerances": TOLERANCES, "controllers": current()}, indent=2)
+                      + "\n")
+    print(f"wrote {GOLDEN}")

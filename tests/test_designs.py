@@ -1,0 +1,52 @@
+"""The design scripts run with the public API, write their figures and parameters, and the figures
+open as images with content."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import matplotlib.image as mpimg
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+SCRIPTS = {
+    "shaping.py": ["shaping_responses.png", "shaping_sensitivity.png", "shaping_bands.png",
+                   "shaping_metrics.md", "shaping_parameters.json"],
+    "lqg.py": ["lqg_responses.png", "lqg_bode.png", "lqg_metrics.md", "lqg_parameters.json"],
+}
+
+
+@pytest.fixture(scope="module")
+def ran(tmp_path_factory):
+    """Each design script run once into its own folder."""
+    folders = {}
+    for script in SCRIPTS:
+        folder = tmp_path_factory.mktemp(script.removesuffix(".py"))
+        proc = subprocess.run([sys.executable, str(ROOT / "designs" / script), str(folder)],
+                              capture_output=True, text=True, timeout=60, check=False)
+        assert proc.returncode == 0, proc.stderr
+        folders[script] = folder
+    return folders
+
+
+@pytest.mark.parametrize(("script", "outputs"), SCRIPTS.items())
+def test_design_script(ran, script, outputs):
+    for name in outputs:
+        path = ran[script] / name
+        assert path.exists(), name
+        if name.endswith(".png"):
+            image = mpimg.imread(path)
+            assert image.shape[0] > 200 and image.std() > 0.01  # a real figure, not blank
+        if name.endswith(".json"):
+            assert json.loads(path.read_text())
+
+
+def test_shaping_script_reports_every_band(ran):
+    rows = json.loads((ran["shaping.py"] / "shaping_metrics.json").read_text())
+    for row in rows:
+        if row["controller"] != "unshaped":
+            assert row["band_low_pct"] is not None and row["band_low_pct"] <= 0
+            assert row["band_high_pct"] >= 0
