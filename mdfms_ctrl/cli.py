@@ -68,6 +68,8 @@ def _parser() -> argparse.ArgumentParser:
     move.add_argument("--tip-tol", type=float, default=None, metavar="M",
                       help="settling tolerance of the tip (m) from which EI shapers choose V")
     move.add_argument("--load-torque", type=float, default=0.0, help="load disturbance, N m")
+    move.add_argument("--tip-bound", type=float, default=10e-3, metavar="M",
+                      help="MPC's soft bound on the tip deflection, m (the plan keeps 60 %% of it)")
     move.add_argument("--seed", type=int, default=0, help="sensor-noise seed")
     move.add_argument("--no-band", action="store_true",
                       help="skip the settling band (first-mode frequency error) search")
@@ -254,11 +256,12 @@ def _cmd_move(args: argparse.Namespace, design: Design) -> None:
         _finite_option("--duration", args.duration, "s")
     if args.tip_tol is not None:
         _finite_option("--tip-tol", args.tip_tol, "m")
+    _finite_option("--tip-bound", args.tip_bound, "m")
     _finite_option("--load-torque", args.load_torque, "N m", positive=False)
     plant_design = apply_overrides(design, args.plant_overrides)
     spec = MoveSpec(distance=args.distance, v_max=args.vmax, a_max=args.amax,
                     profile=args.profile, j_max=args.jmax, dt=args.ts,
-                    tip_tolerance=args.tip_tol)
+                    tip_tolerance=args.tip_tol, tip_bound=args.tip_bound)
     setup = make_controller(args.controller, design, spec)
     result = simulate_move(setup, plant_design, spec, sensors=Sensors(seed=args.seed),
                            duration=args.duration, load_torque=args.load_torque)
@@ -281,6 +284,14 @@ def _cmd_move(args: argparse.Namespace, design: Design) -> None:
             "regulator_poles": [[p.real, p.imag] for p in lqg.regulator_poles],
             "estimator_poles": [[p.real, p.imag] for p in lqg.estimator_poles],
         }
+    if setup.plan is not None:
+        from .planner import rigid_minimum_time
+
+        rigid = rigid_minimum_time(spec.distance, spec.v_max, spec.a_max)
+        payload["plan"] = {"duration_s": setup.plan.duration,
+                           "predicted_residual_m": setup.plan.residual,
+                           "rigid_minimum_time_s": rigid,
+                           "gap_to_rigid_s": setup.plan.duration - rigid}
     if not args.no_band:
         band = settling_band(setup, design, spec)
         payload["settling_band"] = None if band is None else {

@@ -6,7 +6,8 @@ plant. The CLI's ``move`` command, the design scripts and the sweeps all go thro
 
 - :class:`MoveSpec` (distance, limits, profile, sample time, model sizes) and :func:`plan_move`;
 - :func:`make_controller` for ``unshaped``, ``zv``, ``zvd``, ``zvdd``, ``ei``, ``ei2``, ``ei3``,
-  ``lqr`` (full state) and ``lqg``;
+  ``lqr`` (full state), ``lqg``, ``mpc`` (OSQP, tracking the minimum-time plan) and ``mpc-plan``
+  (the minimum-time plan played open loop);
 - :func:`simulate_move` runs one on the nonlinear plant (Kloss law, two-way, ``plant_modes`` modes);
 - :func:`settling_band` finds the band of first-mode frequency error over which it still settles.
 """
@@ -23,7 +24,9 @@ from .closed_loop import ClosedLoopResult, Controller, Measurement, Sensors, run
 from .errors import ParameterError
 from .lqg import LQGController, LQGDesign, LQGWeights, design_lqg
 from .moves import FeedforwardController, Move, frequency_command, s_curve_move, trapezoidal_move
+from .mpc import MPCController, MPCLimits, MPCSettings, build_reference
 from .parameters import Design
+from .planner import MovePlan, minimum_time_plan
 from .plant import CoupledModel, build_model, coupled_modes, linear_model
 from .shaping import SHAPER_KINDS, Shaper, design_shaper, shape_move, tolerance_for_settling
 
@@ -40,7 +43,7 @@ __all__ = [
     "simulate_move",
 ]
 
-CONTROLLERS = ("unshaped", *SHAPER_KINDS, "lqr", "lqg")
+CONTROLLERS = ("unshaped", *SHAPER_KINDS, "lqr", "lqg", "mpc", "mpc-plan")
 
 
 def default_sample_time(name: str) -> float:
@@ -50,7 +53,7 @@ def default_sample_time(name: str) -> float:
     frequencies are 20 % off, and the LQG loses stability there; at 5 ms it stays stable over
     +/-36 % (tests/test_lqg.py; docs/controllers.md).
     """
-    return 0.005 if name in ("lqr", "lqg") else 0.01
+    return 0.005 if name in ("lqr", "lqg", "mpc", "mpc-plan") else 0.01
 
 
 @dataclass(frozen=True)
@@ -77,6 +80,8 @@ class MoveSpec:
         If given (m), the EI family's tolerance V is chosen from it (docs/controllers.md).
     settle_time
         Seconds simulated after the planned move ends.
+    tip_bound
+        The MPC's and the planner's bound on the tip deflection, m.
     """
 
     distance: float = 0.2
@@ -91,6 +96,7 @@ class MoveSpec:
     reference_modes: int = 6
     tip_tolerance: float | None = None
     settle_time: float = 3.5
+    tip_bound: float = 10e-3
 
     def __post_init__(self) -> None:
         if self.profile not in ("trapezoid", "s-curve"):
@@ -101,6 +107,8 @@ class MoveSpec:
             value = getattr(self, name)
             if not 1 <= value <= 30:
                 raise ParameterError(f"{name} = {value} is outside the allowed range [1, 30]")
+        if not (self.tip_bound > 0 and math.isfinite(self.tip_bound)):
+            raise ParameterError(f"tip_bound = {self.tip_bound} m must be finite and > 0 m")
         if not (self.settle_time >= 0 and math.isfinite(self.settle_time)):
             raise ParameterError(f"settle_time = {self.settle_time} s must be finite and >= 0 s")
 
@@ -132,6 +140,7 @@ class ControllerSetup:
     shaper: Shaper | None = None
     lqg: LQGDesign | None = None
     ei_tolerance: float | None = None
+    plan: MovePlan | None = None
 
     @property
     def planned_duration(self) -> float:
@@ -175,6 +184,14 @@ def make_controller(name: str, design: Design, spec: MoveSpec, *,
         return ControllerSetup(name=name, controller=FeedforwardController(command, spec.dt),
                                move=move, shaper=shaper,
                                ei_tolerance=tolerance if name.startswith("ei") else None)
+    if name == "mpc":
+        return _make_mpc(design, spec, model, drive_model, base, modes, lqg_weights)
+    if name == "mpc-plan":
+        planned = minimum_time_plan(model, distance=spec.distance, dt=spec.dt, v_max=spec.v_max,
+                                    a_max=spec.a_max, tip_bound=PLAN_MARGIN * spec.tip_bound)
+        return ControllerSetup(name=name, controller=FeedforwardController(planned.command,
+                                                                           spec.dt),
+                               move=_planned_move(spec, planned.duration), plan=planned)
     weights = lqg_weights or LQGWeights()
     filter_model = build_model(design, modes=spec.lqg_modes, coupling="two-way", torque_law="vf")
     lqg = design_lqg(filter_model, spec.dt, weights)
@@ -188,6 +205,57 @@ def make_controller(name: str, design: Design, spec: MoveSpec, *,
     controller: Controller = (FullStateLQR if name == "lqr" else LQGController)(
         lqg, feedforward, reference)
     return ControllerSetup(name=name, controller=controller, move=move, shaper=shaper, lqg=lqg)
+
+
+def mpc_limits(design: Design, spec: MoveSpec, model: CoupledModel,
+               tip_bound: float = 10e-3) -> MPCLimits:
+    """The MPC's constraints: the drive's, the screw's stroke, the rated torque and a tip bound."""
+    c = model.drive
+    return MPCLimits(max_frequency=design.drive.max_frequency,
+                     max_rate=design.drive.max_frequency_rate, stroke=design.screw.length,
+                     tip_bound=tip_bound, slip_limit=c.rated_torque / c.vf_gradient)
+
+
+PLAN_MARGIN = 0.6
+"""The planner keeps the tip within this fraction of the MPC's bound: room for the feedback."""
+
+
+def _planned_move(spec: MoveSpec, duration: float) -> Move:
+    """A stand-in Move for a planned command: its duration and end point (for reports)."""
+    base = trapezoidal_move(spec.distance, spec.v_max, spec.a_max)
+    return Move(distance=spec.distance, duration=duration, position=base.position,
+                velocity=base.velocity, acceleration=base.acceleration, name="planned")
+
+
+def _make_mpc(design: Design, spec: MoveSpec, model: CoupledModel, drive_model: CoupledModel,
+              base: Move, modes: list[tuple[float, float]], weights: LQGWeights | None,
+              settings: MPCSettings | None = None, plan: str = "planner") -> ControllerSetup:
+    filter_model = build_model(design, modes=spec.lqg_modes, coupling="two-way", torque_law="vf")
+    lqg = design_lqg(filter_model, spec.dt, weights or LQGWeights())
+    reference_model = linear_model(
+        build_model(design, modes=spec.reference_modes, coupling="two-way", torque_law="vf"),
+        supply_freq=0.0, dt=spec.dt)[:, "supply_freq"]
+    planned = None
+    if plan == "planner":
+        planned = minimum_time_plan(model, distance=spec.distance, dt=spec.dt, v_max=spec.v_max,
+                                    a_max=spec.a_max, tip_bound=PLAN_MARGIN * spec.tip_bound)
+        feedforward = planned.command
+        move = _planned_move(spec, planned.duration)
+        shaper = None
+    else:
+        shaper = design_shaper(plan, modes, dt=spec.dt)
+        move = shape_move(base, shaper)
+        feedforward = frequency_command(drive_model, move, spec.dt,
+                                        math.ceil(move.duration / spec.dt) + 1)
+    settings = settings or MPCSettings(horizon=round(0.5 / spec.dt))
+    padding = round((spec.settle_time + 1.0) / spec.dt) + settings.horizon
+    reference = build_reference(lqg, reference_model, feedforward, ratio=model.ratio,
+                                pole_pairs=model.drive.pole_pairs, dt=spec.dt, padding=padding)
+    limits = mpc_limits(design, spec, model, tip_bound=spec.tip_bound)
+    controller = MPCController(lqg, reference, limits, settings,
+                               pole_pairs=model.drive.pole_pairs, ratio=model.ratio)
+    return ControllerSetup(name="mpc", controller=controller, move=move, shaper=shaper, lqg=lqg,
+                           plan=planned)
 
 
 class FullStateLQR(LQGController):

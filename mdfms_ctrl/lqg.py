@@ -108,6 +108,11 @@ class LQGDesign:
         root_strain]``.
     regulator_poles, estimator_poles
         Eigenvalues of ``A - B K`` (augmented) and of ``A - A M C`` (the prior's error dynamics).
+    augmented_a, augmented_b
+        The augmented model ``[x, z]`` the regulator was designed on.
+    state_weight, input_weight, riccati
+        ``Q``, ``R`` and the DARE solution ``S`` of the regulator on the augmented model (with
+        zeros for the modes it does not regulate): an MPC's stage and terminal costs.
     controller
         The output-feedback controller as a ``control.StateSpace`` from ``[slider_pos,
         root_strain]`` to ``supply_freq`` (feedforward and reference left out).
@@ -126,6 +131,11 @@ class LQGDesign:
     phase_margin_deg: float
     crossover_hz: float
     weights: LQGWeights = field(default_factory=LQGWeights)
+    augmented_a: NDArray[np.float64] = field(default_factory=lambda: np.zeros((0, 0)))
+    augmented_b: NDArray[np.float64] = field(default_factory=lambda: np.zeros((0, 1)))
+    state_weight: NDArray[np.float64] = field(default_factory=lambda: np.zeros((0, 0)))
+    input_weight: float = 0.0
+    riccati: NDArray[np.float64] = field(default_factory=lambda: np.zeros((0, 0)))
 
     @property
     def dt(self) -> float:
@@ -177,9 +187,14 @@ def design_lqg(model: CoupledModel, dt: float, weights: LQGWeights | None = None
     # the regulator acts on the first `regulated` modes: a modal truncation of the augmented model,
     # its gain padded with zeros for the others (which the filter still estimates)
     keep = [0, 1, *range(2, 2 + regulated), *range(2 + n_modes, 2 + n_modes + regulated), n]
-    gain_kept, _, _ = ct.dlqr(a_aug[np.ix_(keep, keep)], b_aug[keep], q[np.ix_(keep, keep)], r)
+    gain_kept, riccati_kept, _ = ct.dlqr(a_aug[np.ix_(keep, keep)], b_aug[keep],
+                                         q[np.ix_(keep, keep)], r)
     gain = np.zeros((1, n + 1))
     gain[0, keep] = np.asarray(gain_kept)[0]
+    riccati = np.zeros((n + 1, n + 1))
+    riccati[np.ix_(keep, keep)] = np.asarray(riccati_kept)
+    q_kept = np.zeros_like(q)
+    q_kept[np.ix_(keep, keep)] = q[np.ix_(keep, keep)]
     regulator_poles = np.linalg.eigvals(a_aug - b_aug @ gain)
     # Kalman filter on [slider_pos, root_strain]
     c_meas = _output_rows(plant, ["slider_pos", "root_strain"])
@@ -198,7 +213,9 @@ def design_lqg(model: CoupledModel, dt: float, weights: LQGWeights | None = None
                      regulator_poles=np.asarray(regulator_poles),
                      estimator_poles=estimator_poles, controller=controller,
                      gain_margin=float(gm), phase_margin_deg=float(pm),
-                     crossover_hz=float(wgc) / (2 * math.pi), weights=weights)
+                     crossover_hz=float(wgc) / (2 * math.pi), weights=weights,
+                     augmented_a=a_aug, augmented_b=b_aug, state_weight=q_kept,
+                     input_weight=float(r[0, 0]), riccati=riccati)
 
 
 def _controller_system(a, b, c, gain, kalman, dt, pos_row) -> ct.StateSpace:

@@ -1,0 +1,489 @@
+"""Model-predictive control on OSQP: a condensed QP built once, vectors updated every step.
+
+The MPC works, like the LQG, on deviations from a planned move (docs/controllers.md, section 7): the
+plan's feedforward ``u_ff`` and the nominal model's prediction of it (slider position and speed,
+tip deflection, slip) are known in advance; the MPC chooses the corrections ``du`` over a horizon of
+``N`` samples on the augmented design model ``x+ = A x + B du`` (states: the deviation and the
+integral of the slider error), minimising::
+
+    sum_{j=1}^{N-1} x_j' Q x_j + x_N' P x_N + R sum du_j^2 + R_d sum (du_j - du_{j-1})^2
+    + rho * sum_t s_t
+
+with ``Q``, ``R`` the LQR's and ``P`` its Riccati solution (so without constraints and with
+``R_d = 0`` the MPC is the LQR), subject to, in absolute terms (plan plus deviation):
+
+- hard: ``|u_ff + du| <= max_frequency`` and ``|(u_ff + du)_j - (u_ff + du)_{j-1}| <= max_rate dt``;
+- soft, with one slack ``s_t >= 0`` per kind ``t`` (an exact L-infinity penalty, so the QP is always
+  feasible): ``|tip| <= tip_bound``, ``0 <= y <= stroke`` and the linearised torque limit
+  ``|2 pi f / p - omega| <= slip_limit`` (the slip speed of the rated torque by default).
+
+The move's own speed and acceleration limits are the plan's (the planner's constraints); the
+corrections around the plan are not held to them.
+
+The states are eliminated (``X = S_x x0 + S_u dU``), leaving ``N`` inputs and five slacks; the state
+constraints are imposed every ``constraint_stride`` samples. OSQP is set up once; each step only
+``q``, ``l`` and ``u`` change, and the solver starts from the previous solution shifted by one
+sample. A step whose status is not "solved" applies the previous plan shifted by one sample and is
+counted; the returned command is always finite and within the drive's limits.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import osqp
+import scipy.sparse as sp
+from numpy.typing import NDArray
+
+from .closed_loop import Measurement
+from .errors import ParameterError
+from .lqg import LQGDesign, run_reference
+
+__all__ = [
+    "SOFT_KINDS",
+    "CondensedMPC",
+    "MPCController",
+    "MPCLimits",
+    "MPCReference",
+    "MPCSettings",
+    "build_reference",
+]
+
+SOFT_KINDS = ("tip", "stroke", "slip")
+"""The soft constraints, one slack each."""
+
+OSQP_SOLVED = 1
+OSQP_SOLVED_INACCURATE = 2
+
+
+@dataclass(frozen=True)
+class MPCSettings:
+    """Horizon, weights and OSQP settings (docs/controllers.md, section 7, for how they were chosen).
+
+    Attributes
+    ----------
+    horizon
+        Prediction horizon ``N`` in samples.
+    rate_weight
+        ``R_d``, weight on the change of the correction, per Hz^2 (0: the MPC is the LQR when no
+        constraint is active).
+    soft_penalty
+        ``rho``, cost per unit of relative constraint violation (exact penalty when large enough).
+    constraint_stride
+        State constraints are imposed at every ``constraint_stride``-th predicted sample.
+    eps_abs, eps_rel, max_iter, rho_admm, polish, check_termination, scaling,
+    adaptive_rho_interval
+        OSQP settings (``adaptive_rho_interval = 0``: OSQP's automatic choice).
+    cost_scale
+        Divide the cost by the largest diagonal entry of its Hessian (the solution is the same;
+        OSQP converges in fewer iterations).
+    """
+
+    horizon: int = 50
+    rate_weight: float = 0.0
+    soft_penalty: float = 1e4
+    constraint_stride: int = 5
+    eps_abs: float = 1e-4
+    eps_rel: float = 1e-4
+    max_iter: int = 400
+    rho_admm: float = 0.1
+    polish: bool = False
+    check_termination: int = 5
+    scaling: int = 10
+    adaptive_rho_interval: int = 0
+    cost_scale: bool = True
+
+    def __post_init__(self) -> None:
+        if not 2 <= self.horizon <= 1000:
+            raise ParameterError(f"horizon = {self.horizon} is outside the allowed range [2, 1000]")
+        if not 1 <= self.constraint_stride <= self.horizon:
+            raise ParameterError(f"constraint_stride = {self.constraint_stride} is outside "
+                                 f"[1, horizon = {self.horizon}]")
+        for name in ("rate_weight", "soft_penalty", "eps_abs", "eps_rel", "rho_admm"):
+            value = getattr(self, name)
+            if not (value >= 0 and math.isfinite(value)):
+                raise ParameterError(f"MPC setting {name} = {value} must be finite and >= 0")
+
+
+@dataclass(frozen=True)
+class MPCLimits:
+    """The limits the MPC respects (SI): drive, move and arm.
+
+    Attributes
+    ----------
+    max_frequency, max_rate
+        Drive limits, Hz and Hz/s (hard).
+    stroke
+        Slider travel, m: ``0 <= y <= stroke`` (soft).
+    tip_bound
+        ``|tip deflection| <= tip_bound``, m (soft).
+    slip_limit
+        ``|slip speed| <= slip_limit``, rad/s: the linearised torque limit (soft).
+    """
+
+    max_frequency: float
+    max_rate: float
+    stroke: float
+    tip_bound: float
+    slip_limit: float
+
+
+@dataclass(frozen=True)
+class MPCReference:
+    """The plan: feedforward and the nominal model's prediction of it, one value per sample.
+
+    All arrays have the same length; past their end the plan holds its last value (at rest).
+    """
+
+    feedforward: NDArray[np.float64]
+    slider_pos: NDArray[np.float64]
+    slider_vel: NDArray[np.float64]
+    slider_accel: NDArray[np.float64]
+    tip: NDArray[np.float64]
+    slip: NDArray[np.float64]
+    measured: NDArray[np.float64]
+    states: NDArray[np.float64]
+
+
+class CondensedMPC:
+    """The condensed QP of the module docstring, set up once in OSQP.
+
+    ``PRIME_ITERATIONS`` bounds the one cold solve made at construction.
+
+    Parameters
+    ----------
+    design
+        The LQG design whose augmented model, weights and Riccati solution the MPC uses.
+    limits, settings
+        Constraints and settings.
+    pole_pairs, ratio
+        Of the drive: for the slip and speed rows.
+    """
+
+    PRIME_ITERATIONS = 20000
+
+    def __init__(self, design: LQGDesign, limits: MPCLimits, settings: MPCSettings, *,
+                 pole_pairs: int, ratio: float) -> None:
+        self.design, self.limits, self.settings = design, limits, settings
+        a, b = design.augmented_a, design.augmented_b
+        n, big_n = a.shape[0], settings.horizon
+        self.nx, self.n = n, big_n
+        dt = design.dt
+        # stacked predictions X~ = [x_0; ...; x_N] = sx x0 + su dU
+        powers = [np.eye(n)]
+        for _ in range(big_n):
+            powers.append(a @ powers[-1])
+        sx = np.vstack(powers)
+        su = np.zeros(((big_n + 1) * n, big_n))
+        for j in range(1, big_n + 1):
+            for i in range(j):
+                su[j * n:(j + 1) * n, i] = (powers[j - 1 - i] @ b)[:, 0]
+        self._sx, self._su = sx, su
+        # cost
+        q_bar = np.zeros(((big_n + 1) * n, (big_n + 1) * n))
+        for j in range(1, big_n):
+            q_bar[j * n:(j + 1) * n, j * n:(j + 1) * n] = design.state_weight
+        q_bar[big_n * n:, big_n * n:] = design.riccati
+        diff = np.eye(big_n) - np.eye(big_n, k=-1)
+        hessian = su.T @ q_bar @ su + design.input_weight * np.eye(big_n)
+        hessian += settings.rate_weight * diff.T @ diff
+        self._linear_x = su.T @ q_bar @ sx  # q = 2 (linear_x x0 - R_d du_prev e_0)
+        # soft rows: value = ref + gx x0 + gu dU
+        c_plant = design.plant.C
+        labels = design.plant.output_labels
+        tip_row = np.append(c_plant[labels.index("tip_deflection")], 0.0)
+        omega = np.zeros(n)
+        omega[1] = 1.0
+        pos = np.zeros(n)
+        pos[0] = 1.0
+        stride = settings.constraint_stride
+        later = list(range(stride, big_n + 1, stride))
+        earlier = list(range(0, big_n, stride))
+        rows_x, rows_u, kinds, steps = [], [], [], []
+
+        self.soft_rows: list[tuple[int, int, dict[int, NDArray], float]] = []
+
+        def add(kind: str, step: int, coeff: dict[int, NDArray], du_coeff: float = 0.0) -> None:
+            self.soft_rows.append((SOFT_KINDS.index(kind), step, coeff, du_coeff))
+            row = np.zeros((big_n + 1) * n)
+            for j, c in coeff.items():
+                row[j * n:(j + 1) * n] += c
+            rows_x.append(row @ sx)
+            u_row = row @ su
+            if du_coeff:
+                u_row[step] += du_coeff
+            rows_u.append(u_row)
+            kinds.append(SOFT_KINDS.index(kind))
+            steps.append(step)
+
+        for j in later:
+            add("tip", j, {j: tip_row})
+            add("stroke", j, {j: pos})
+        for j in earlier:
+            add("slip", j, {j: -omega}, du_coeff=2 * math.pi / pole_pairs)
+        gx, gu = np.array(rows_x), np.array(rows_u)
+        self._soft_gx, self._soft_kind, self._soft_step = gx, np.array(kinds), np.array(steps)
+        lim = limits
+        lower = {"tip": -lim.tip_bound, "stroke": 0.0, "slip": -lim.slip_limit}
+        upper = {"tip": lim.tip_bound, "stroke": lim.stroke, "slip": lim.slip_limit}
+        self._soft_lower = np.array([lower[SOFT_KINDS[k]] for k in kinds])
+        self._soft_upper = np.array([upper[SOFT_KINDS[k]] for k in kinds])
+        scale = 0.5 * (self._soft_upper - self._soft_lower)
+        n_soft, n_slack = len(kinds), len(SOFT_KINDS)
+        slack_cols = np.zeros((n_soft, n_slack))
+        slack_cols[np.arange(n_soft), self._soft_kind] = scale
+        # constraint matrix: [box; rate; soft upper; soft lower; slack >= 0]
+        a_rows = np.vstack([
+            np.hstack([np.eye(big_n), np.zeros((big_n, n_slack))]),
+            np.hstack([diff, np.zeros((big_n, n_slack))]),
+            np.hstack([gu, -slack_cols]),
+            np.hstack([gu, slack_cols]),
+            np.hstack([np.zeros((n_slack, big_n)), np.eye(n_slack)]),
+        ])
+        self.n_rows = a_rows.shape[0]
+        self.n_vars = big_n + n_slack
+        self.cost_factor = 1.0 / float(np.max(np.diag(hessian))) if settings.cost_scale else 1.0
+        hessian = hessian * self.cost_factor
+        self._linear_x = self._linear_x * self.cost_factor
+        p_full = np.zeros((self.n_vars, self.n_vars))
+        p_full[:big_n, :big_n] = 2 * hessian
+        p_full[big_n:, big_n:] = 2e-6 * np.eye(n_slack)  # keeps the KKT system regular
+        self._p = sp.csc_matrix(np.triu(p_full))
+        self._a = sp.csc_matrix(a_rows)
+        self._q = np.zeros(self.n_vars)
+        self._q[big_n:] = settings.soft_penalty * self.cost_factor
+        self._l = np.empty(self.n_rows)
+        self._u = np.empty(self.n_rows)
+        self._l[-n_slack:] = 0.0
+        self._u[-n_slack:] = np.inf
+        i0, i1, i2, i3 = big_n, 2 * big_n, 2 * big_n + n_soft, 2 * big_n + 2 * n_soft
+        self._slices = (slice(0, i0), slice(i0, i1), slice(i1, i2), slice(i2, i3))
+        self._l[i1:i2] = -np.inf
+        self._u[i2:i3] = np.inf
+        self._solver = osqp.OSQP()
+        self._solver.setup(self._p, self._q, self._a, -np.ones(self.n_rows),
+                           np.ones(self.n_rows), verbose=False, eps_abs=settings.eps_abs,
+                           eps_rel=settings.eps_rel, max_iter=settings.max_iter,
+                           rho=settings.rho_admm, polish=settings.polish,
+                           check_termination=settings.check_termination, warm_starting=True,
+                           scaling=settings.scaling,
+                           adaptive_rho_interval=settings.adaptive_rho_interval)
+        self._steps_inputs = np.arange(big_n)
+        self.hessian = hessian  # (scaled) cost Hessian in dU, for the reference layouts
+        self.soft_lower, self.soft_upper, self.soft_scale = (self._soft_lower, self._soft_upper,
+                                                             scale)
+
+    # ------------------------------------------------------------------
+    def soft_reference(self, ref: MPCReference, k: int) -> NDArray:
+        """The plan's value of each soft row at sample ``k``."""
+        last = len(ref.feedforward) - 1
+        return _soft_reference(ref, self._soft_kind, np.minimum(k + self._soft_step, last))
+
+    def qp_vectors(self, x0: NDArray, du_prev: float, u_prev: float, ref: MPCReference, k: int
+                   ) -> tuple[NDArray, NDArray, NDArray]:
+        """``q``, ``l``, ``u`` of the QP at sample ``k`` from the state deviation ``x0``."""
+        big_n = self.n
+        q = self._q
+        q[:big_n] = 2 * (self._linear_x @ x0)
+        q[0] -= 2 * self.settings.rate_weight * self.cost_factor * du_prev
+        last = len(ref.feedforward) - 1
+        idx = np.minimum(k + self._steps_inputs, last)
+        u_ff = ref.feedforward[idx]
+        lim = self.limits
+        box, rate, upper, lower = self._slices
+        self._l[box] = -lim.max_frequency - u_ff
+        self._u[box] = lim.max_frequency - u_ff
+        previous_ff = np.concatenate([[u_prev], u_ff[:-1]])
+        step = lim.max_rate * self.design.dt
+        offset = u_ff - previous_ff
+        offset[0] = u_ff[0] - u_prev  # the first row is du_0 alone: u_ff[k] + du_0 - u_prev
+        self._l[rate] = -step - offset
+        self._u[rate] = step - offset
+        ref_rows = _soft_reference(ref, self._soft_kind, np.minimum(k + self._soft_step, last))
+        moved = ref_rows + self._soft_gx @ x0
+        self._u[upper] = self._soft_upper - moved
+        self._l[lower] = self._soft_lower - moved
+        return q, self._l, self._u
+
+    def solve(self, q: NDArray, lower: NDArray, upper: NDArray, warm: NDArray | None
+              ) -> tuple[int, NDArray, int]:
+        """Update the vectors, warm-start, solve; returns (status, solution, iterations)."""
+        self._solver.update(q=q, l=lower, u=upper)
+        if warm is not None:
+            self._solver.warm_start(x=warm)
+        result = self._solver.solve(raise_error=False)
+        return int(result.info.status_val), result.x, int(result.info.iter)
+
+    def set_max_iter(self, max_iter: int) -> None:
+        """Change OSQP's iteration limit (the matrices stay)."""
+        self._solver.update_settings(max_iter=max_iter)
+
+    @property
+    def matrices(self) -> tuple[sp.csc_matrix, sp.csc_matrix]:
+        """The QP's ``P`` (upper triangle) and ``A``, for inspection and the reference layouts."""
+        return self._p, self._a
+
+
+def _soft_reference(ref: MPCReference, kinds: NDArray, index: NDArray) -> NDArray:
+    table = np.vstack([ref.tip, ref.slider_pos, ref.slip])
+    return table[kinds, index]
+
+
+def build_reference(design: LQGDesign, reference_model, feedforward: NDArray, *, ratio: float,
+                    pole_pairs: int, dt: float, padding: int) -> MPCReference:
+    """Run the plan through the nominal reference model and tabulate what the constraints need."""
+    ff = np.concatenate([np.asarray(feedforward, dtype=float), np.zeros(padding)])
+    states, measured = run_reference(reference_model, ff)
+    labels = reference_model.output_labels
+    c = reference_model.C
+    outputs = c @ states[:, :-1]
+    pos = outputs[labels.index("slider_pos")]
+    speed = outputs[labels.index("motor_speed")]
+    tip = outputs[labels.index("tip_deflection")]
+    vel = ratio * speed
+    accel = np.append(np.diff(vel) / dt, 0.0)
+    slip = 2 * math.pi * ff / pole_pairs - speed
+    return MPCReference(feedforward=ff, slider_pos=pos, slider_vel=vel, slider_accel=accel,
+                        tip=tip, slip=slip, measured=measured[:, :-1], states=states[:, :-1])
+
+
+class MPCController:
+    """The MPC in the loop: Kalman filter on deviations, condensed QP on OSQP, safe fallback.
+
+    Parameters
+    ----------
+    design
+        LQG design (filter, model, weights, Riccati solution).
+    reference
+        The plan, from :func:`build_reference`.
+    limits, settings
+        Constraints and MPC settings.
+    pole_pairs, ratio
+        Drive constants.
+    full_state
+        Use the plant's true state (``Measurement.plant_state``) instead of the filter.
+    """
+
+    def __init__(self, design: LQGDesign, reference: MPCReference, limits: MPCLimits,
+                 settings: MPCSettings, *, pole_pairs: int, ratio: float,
+                 full_state: bool = False) -> None:
+        self.design = design
+        self.dt = design.dt
+        self.reference = reference
+        self.limits = limits
+        self.qp = CondensedMPC(design, limits, settings, pole_pairs=pole_pairs, ratio=ratio)
+        self.full_state = full_state
+        n = design.plant.nstates
+        self._a, self._b = design.plant.A, design.plant.B[:, 0]
+        self._c = np.vstack([design.plant.C[design.plant.output_labels.index(k)]
+                             for k in ("slider_pos", "root_strain")])
+        self._m = design.kalman_gain
+        self._n = n
+        self._primed = self._prime()
+        self.reset()
+
+    def _prime(self) -> NDArray | None:
+        """Solve the first QP (at rest, on the plan) once, to warm-start the first sample."""
+        q, lower, upper = self.qp.qp_vectors(np.zeros(self._n + 1), 0.0, 0.0, self.reference, 0)
+        big = CondensedMPC.PRIME_ITERATIONS
+        self.qp.set_max_iter(big)
+        status, solution, _ = self.qp.solve(q, lower, upper, None)
+        self.qp.set_max_iter(self.qp.settings.max_iter)
+        ok = status in (OSQP_SOLVED, OSQP_SOLVED_INACCURATE) and np.all(np.isfinite(solution))
+        return solution.copy() if ok else None
+
+    def reset(self) -> None:
+        """Estimator, integral, plan and statistics back to the start."""
+        self._x = np.zeros(self._n)
+        self._z = 0.0
+        self._k = 0
+        self._du_prev = 0.0
+        self._u_prev = 0.0
+        self._plan: NDArray | None = None
+        self._solution: NDArray | None = None if self._primed is None else self._primed.copy()
+        self.fallbacks = 0
+        self.inaccurate = 0
+        self.solve_times: list[float] = []
+        self.iterations: list[int] = []
+        self.max_slack = np.zeros(len(SOFT_KINDS))
+
+    def _deviation_state(self, measurement: Measurement) -> NDArray:
+        k = min(self._k, self.reference.measured.shape[1] - 1)
+        if self.full_state:
+            if measurement.plant_state is None:
+                raise ParameterError("full_state MPC needs Measurement.plant_state")
+            state = measurement.plant_state
+            m, nn = (self._n - 2) // 2, (len(state) - 2) // 2
+            reduced = np.concatenate([state[:2], state[2:2 + m], state[2 + nn:2 + nn + m]])
+            ref = self.reference.states[:, k]
+            mr = (len(ref) - 2) // 2
+            ref_reduced = np.concatenate([ref[:2], ref[2:2 + m], ref[2 + mr:2 + mr + m]])
+            return reduced - ref_reduced
+        deviation = np.array([measurement.slider_pos, measurement.root_strain])
+        deviation -= self.reference.measured[:, k]
+        return self._x + self._m @ (deviation - self._c @ self._x)
+
+    def step(self, t: float, measurement: Measurement) -> float:
+        """One sample: estimate, solve the QP (or fall back), return the command in Hz."""
+        started = time.perf_counter()
+        x_post = self._deviation_state(measurement)
+        x0 = np.append(x_post, self._z)
+        k = self._k
+        q, lower, upper = self.qp.qp_vectors(x0, self._du_prev, self._u_prev, self.reference, k)
+        warm = None
+        if self._solution is not None:
+            warm = self._solution.copy()
+            if k > 0:  # shift the previous plan by one sample (the primed one is for k = 0)
+                warm[: self.qp.n - 1] = self._solution[1: self.qp.n]
+        status, solution, iterations = self.qp.solve(q, lower, upper, warm)
+        self.iterations.append(iterations)
+        ok = status in (OSQP_SOLVED, OSQP_SOLVED_INACCURATE) and np.all(np.isfinite(solution))
+        if ok:
+            if status == OSQP_SOLVED_INACCURATE:
+                self.inaccurate += 1
+            self._solution = solution
+            self._plan = solution[: self.qp.n].copy()
+            self.max_slack = np.maximum(self.max_slack, solution[self.qp.n:])
+            du = float(self._plan[0])
+        else:
+            self.fallbacks += 1
+            du = self._shifted_plan()
+        last = len(self.reference.feedforward) - 1
+        u = float(self.reference.feedforward[min(k, last)]) + du
+        u = self._within_limits(u)
+        du = u - float(self.reference.feedforward[min(k, last)])
+        self._z += self.dt * float(x_post[0])
+        self._x = self._a @ x_post + self._b * du
+        self._du_prev, self._u_prev = du, u
+        self._k += 1
+        self.solve_times.append(time.perf_counter() - started)
+        return u
+
+    def _shifted_plan(self) -> float:
+        """The previous plan's next correction (0 if there is none); the plan is shifted."""
+        if self._plan is None or len(self._plan) < 2:
+            return 0.0
+        self._plan = np.append(self._plan[1:], 0.0)
+        return float(self._plan[0])
+
+    def _within_limits(self, u: float) -> float:
+        lim = self.limits
+        step = lim.max_rate * self.dt
+        u = min(max(u, self._u_prev - step), self._u_prev + step)
+        return min(max(u, -lim.max_frequency), lim.max_frequency)
+
+    def stats(self) -> dict[str, Any]:
+        """Solve-time percentiles, iterations, fallbacks, inaccurate solves, largest slacks."""
+        times = np.array(self.solve_times) if self.solve_times else np.zeros(1)
+        return {
+            "step_time_median_s": float(np.median(times)),
+            "step_time_p99_s": float(np.percentile(times, 99)),
+            "iterations_median": float(np.median(self.iterations)) if self.iterations else 0.0,
+            "fallbacks": self.fallbacks,
+            "inaccurate_solves": self.inaccurate,
+            "max_relative_violation": dict(zip(SOFT_KINDS, self.max_slack.tolist(), strict=True)),
+        }

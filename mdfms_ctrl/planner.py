@@ -1,0 +1,236 @@
+"""The planner: one long-horizon QP for a whole vibration-free move, and a minimum-time search.
+
+For a move of ``M`` samples of ``dt`` the QP chooses the supply-frequency samples ``u_0..u_{M-1}`` of
+the design model (``vf`` law, two-way, at rest at ``t = 0``), in the sparse layout (states and inputs
+as variables, the dynamics as equalities; docs/controllers.md, section 8):
+
+- arrive: slider position ``y_M = distance`` and shaft speed ``omega_M = 0`` (equalities);
+- an optional tip bound ``|w(L)| <= tip_bound``;
+- limits: ``|u| <= max_frequency``, ``|u_j - u_{j-1}| <= max_rate dt`` (and ``u_{-1} = u_M = 0``),
+  ``|y'| <= v_max``, ``|y''| <= a_max`` (from successive shaft speeds), ``|slip speed| <= slip_limit``,
+  ``0 <= y <= stroke``;
+- minimise the arm's energy at the end, ``x_M' W x_M`` over the modal coordinates and rates
+  (``W = diag(omega_i^2, 1)``, the modal energy) plus a small weight on ``(u_j - u_{j-1})^2``.
+
+:func:`minimum_time_plan` bisects on ``M`` for the shortest move whose predicted residual tip
+vibration, ``sum_i |W_i(L) Phi_i| sqrt(eta_i^2 + (eta_i' / omega_i)^2)``, stays below a tolerance.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import clarabel
+import numpy as np
+import scipy.sparse as sp
+from numpy.typing import NDArray
+
+from .errors import ParameterError, SolverError
+from .plant import CoupledModel, linear_model
+
+__all__ = ["MovePlan", "minimum_time_plan", "plan_fixed_duration", "rigid_minimum_time"]
+
+
+@dataclass(frozen=True)
+class MovePlan:
+    """A planned move.
+
+    Attributes
+    ----------
+    command
+        Supply-frequency samples (Hz), one per ``dt``; zero afterwards.
+    dt
+        Sample time, s.
+    duration
+        ``len(command) * dt``, s.
+    residual
+        Predicted residual tip vibration amplitude on the design model at the end, m.
+    feasible
+        Whether the QP found a move that meets every constraint.
+    """
+
+    command: NDArray[np.float64]
+    dt: float
+    duration: float
+    residual: float
+    feasible: bool
+
+
+def rigid_minimum_time(distance: float, v_max: float, a_max: float) -> float:
+    """Minimum time of a rigid rest-to-rest move under ``v_max`` and ``a_max`` (the trapezoid)."""
+    d = abs(distance)
+    if d >= v_max * v_max / a_max:
+        return d / v_max + v_max / a_max
+    return 2 * math.sqrt(d / a_max)
+
+
+def plan_fixed_duration(model: CoupledModel, *, distance: float, samples: int, dt: float,
+                        v_max: float, a_max: float, slip_limit: float | None = None,
+                        tip_bound: float | None = None, smoothing: float = 1e-6) -> MovePlan:
+    """Solve the planning QP (module docstring) for a move of ``samples`` samples of ``dt``."""
+    if samples < 2:
+        raise ParameterError(f"a plan needs at least 2 samples, not {samples}")
+    design = model.design
+    sys = linear_model(model, supply_freq=0.0, dt=dt)
+    a, b = sys.A, sys.B[:, 0]
+    nx, n = a.shape[0], samples
+    modes = model.modes
+    r = model.ratio
+    c = model.drive
+    slip_limit = c.rated_torque / c.vf_gradient if slip_limit is None else slip_limit
+    n_x = (n + 1) * nx
+    n_var = n_x + n
+    # objective: modal energy at the end, smoothing on the input's changes
+    w = np.zeros(nx)
+    w[2:2 + modes] = model.arm_frequencies**2
+    w[2 + modes:] = 1.0
+    scale = 1.0 / max(1e-12, float(np.max(w)) * 1e-6)  # a residual of ~1e-3 m costs ~1
+    diff = sp.eye(n) - sp.eye(n, k=-1)
+    p = sp.block_diag([sp.csc_matrix((n * nx, n * nx)), sp.diags(w * scale),
+                       smoothing * (diff.T @ diff + sp.eye(n, k=0) * 0)], format="csc")
+    q = np.zeros(n_var)
+    # dynamics x_{j+1} = A x_j + B u_j, x_0 = 0
+    ax = sp.kron(sp.eye(n + 1), -sp.eye(nx)) + sp.kron(sp.eye(n + 1, k=-1), a)
+    bu = sp.kron(sp.vstack([sp.csc_matrix((1, n)), sp.eye(n)]), b.reshape(-1, 1))
+    rows = [sp.hstack([ax, bu])]
+    lower = [np.zeros(n_x)]
+    upper = [np.zeros(n_x)]
+
+    def state_rows(coeff: NDArray, steps: range) -> sp.csc_matrix:
+        m = sp.lil_matrix((len(steps), n_var))
+        for i, j in enumerate(steps):
+            m[i, j * nx:(j + 1) * nx] = coeff
+        return m.tocsc()
+
+    e_y = np.zeros(nx)
+    e_y[0] = 1.0
+    e_w = np.zeros(nx)
+    e_w[1] = 1.0
+    # arrival
+    rows.append(state_rows(e_y, range(n, n + 1)))
+    lower.append([distance])
+    upper.append([distance])
+    rows.append(state_rows(e_w, range(n, n + 1)))
+    lower.append([0.0])
+    upper.append([0.0])
+    # input range and rate (u_-1 = 0 and u_n = 0 implied by the last row)
+    rows.append(sp.hstack([sp.csc_matrix((n, n_x)), sp.eye(n)]))
+    lower.append(np.full(n, -design.drive.max_frequency))
+    upper.append(np.full(n, design.drive.max_frequency))
+    step = design.drive.max_frequency_rate * dt
+    rate = sp.vstack([diff, sp.csc_matrix(([1.0], ([0], [n - 1])), shape=(1, n))])
+    rows.append(sp.hstack([sp.csc_matrix((n + 1, n_x)), rate]))
+    lower.append(np.full(n + 1, -step))
+    upper.append(np.full(n + 1, step))
+    # speed, stroke
+    rows.append(state_rows(r * e_w, range(1, n + 1)))
+    lower.append(np.full(n, -v_max))
+    upper.append(np.full(n, v_max))
+    rows.append(state_rows(e_y, range(1, n + 1)))
+    lower.append(np.full(n, min(0.0, distance)))
+    upper.append(np.full(n, design.screw.length))
+    # acceleration from successive speeds
+    acc = sp.lil_matrix((n, n_var))
+    for j in range(n):
+        acc[j, j * nx + 1] = -r / dt
+        acc[j, (j + 1) * nx + 1] = r / dt
+    rows.append(acc.tocsc())
+    lower.append(np.full(n, -a_max))
+    upper.append(np.full(n, a_max))
+    # slip speed 2 pi u_j / p - omega_j
+    slip = sp.lil_matrix((n, n_var))
+    for j in range(n):
+        slip[j, j * nx + 1] = -1.0
+        slip[j, n_x + j] = 2 * math.pi / c.pole_pairs
+    rows.append(slip.tocsc())
+    lower.append(np.full(n, -slip_limit))
+    upper.append(np.full(n, slip_limit))
+    if tip_bound is not None:
+        tip = sys.C[sys.output_labels.index("tip_deflection")]
+        rows.append(state_rows(tip, range(1, n + 1)))
+        lower.append(np.full(n, -tip_bound))
+        upper.append(np.full(n, tip_bound))
+    a_all = sp.vstack(rows, format="csc")
+    z, feasible = _solve_interior_point(p, q, a_all, np.concatenate(lower), np.concatenate(upper))
+    if z is None:
+        return MovePlan(command=np.zeros(n), dt=dt, duration=n * dt, residual=math.inf,
+                        feasible=False)
+    u = z[n_x:]
+    x_end = z[n * nx:(n + 1) * nx]
+    return MovePlan(command=u, dt=dt, duration=n * dt, residual=_residual(model, x_end),
+                    feasible=feasible)
+
+
+def _solve_interior_point(p: sp.csc_matrix, q: NDArray, a: sp.csc_matrix, lower: NDArray,
+                          upper: NDArray) -> tuple[NDArray | None, bool]:
+    """``min 1/2 z'Pz + q'z`` s.t. ``lower <= A z <= upper`` with Clarabel (interior point).
+
+    The planning QP is one long horizon solved once, to high accuracy, where an interior-point
+    method converges in tens of iterations and ADMM (OSQP) needs hundreds of thousands.
+    """
+    equal = lower == upper
+    finite_upper = ~equal & np.isfinite(upper)
+    finite_lower = ~equal & np.isfinite(lower)
+    a_cone = sp.vstack([a[equal], a[finite_upper], -a[finite_lower]], format="csc")
+    b_cone = np.concatenate([upper[equal], upper[finite_upper], -lower[finite_lower]])
+    cones = [clarabel.ZeroConeT(int(equal.sum())),
+             clarabel.NonnegativeConeT(int(finite_upper.sum() + finite_lower.sum()))]
+    settings = clarabel.DefaultSettings()
+    settings.verbose = False
+    solver = clarabel.DefaultSolver(sp.triu(p, format="csc"), q, a_cone, b_cone, cones, settings)
+    solution = solver.solve()
+    status = str(solution.status)
+    z = np.asarray(solution.x)
+    if not np.all(np.isfinite(z)) or status not in ("Solved", "AlmostSolved"):
+        return None, False
+    return z, status == "Solved"
+
+
+def _residual(model: CoupledModel, x_end: NDArray) -> float:
+    m = model.modes
+    eta, rate = x_end[2:2 + m], x_end[2 + m:2 + 2 * m]
+    amplitude = np.sqrt(eta**2 + (rate / model.arm_frequencies) ** 2)
+    return float(np.sum(np.abs(model.tip_gain) * amplitude))
+
+
+def minimum_time_plan(model: CoupledModel, *, distance: float, dt: float, v_max: float,
+                      a_max: float, tolerance: float = 2e-5, tip_bound: float | None = None,
+                      longest: float | None = None) -> MovePlan:
+    """The shortest plan (to one sample) whose predicted residual stays below ``tolerance`` (m).
+
+    Bisection on the number of samples between the rigid-body minimum time and ``longest``
+    (default: the rigid minimum plus one period of the first mode).
+
+    Raises
+    ------
+    SolverError
+        If even the longest duration has no plan within the tolerance.
+    """
+    if not (tolerance > 0 and math.isfinite(tolerance)):
+        raise ParameterError(f"tolerance = {tolerance} m must be finite and > 0 m")
+    rigid = rigid_minimum_time(distance, v_max, a_max)
+    period = 2 * math.pi / float(model.arm_frequencies[0])
+    longest = rigid + period if longest is None else longest
+
+    def good(plan: MovePlan) -> bool:
+        return plan.feasible and plan.residual <= tolerance
+
+    lo = max(2, math.floor(rigid / dt))
+    hi = math.ceil(longest / dt)
+    best = plan_fixed_duration(model, distance=distance, samples=hi, dt=dt, v_max=v_max,
+                               a_max=a_max, tip_bound=tip_bound)
+    if not good(best):
+        raise SolverError(
+            f"no plan of {hi * dt:.3f} s keeps the residual below {tolerance:g} m "
+            f"(best {best.residual:.3g} m)"
+        )
+    while hi - lo > 1:
+        mid = (lo + hi) // 2
+        plan = plan_fixed_duration(model, distance=distance, samples=mid, dt=dt, v_max=v_max,
+                                   a_max=a_max, tip_bound=tip_bound)
+        if good(plan):
+            hi, best = mid, plan
+        else:
+            lo = mid
+    return best
