@@ -7,6 +7,7 @@ in the issues come from one place. Tests never assert on these times.
 from __future__ import annotations
 
 import time
+import warnings
 from collections.abc import Callable
 from typing import Any
 
@@ -16,7 +17,7 @@ from .parameters import Design, seed_design
 from .plant import build_model, linear_model
 from .simulate import simulate
 
-__all__ = ["run_benchmarks", "time_call"]
+__all__ = ["mpc_benchmark", "run_benchmarks", "time_call"]
 
 
 def time_call(fn: Callable[[], object], *, repeat: int, warmup: int = 1) -> dict[str, float]:
@@ -61,9 +62,85 @@ def run_benchmarks(design: Design | None = None, *, quick: bool = False) -> list
     results.append({"name": "simulate_1s_1khz_6_modes", "target_s": 0.2,
                     **time_call(run, repeat=max(3, repeat // 4))})
     results.append(_closed_loop_benchmark(design, repeat=max(3, repeat // 4)))
+    mpc = mpc_benchmark(design, steps=100 if quick else 300)
+    results.append({"name": "mpc_step_median", "target_s": mpc["target_median_s"],
+                    "median_s": mpc["mpc_median_s"], "p90_s": mpc["mpc_p99_s"],
+                    "min_s": mpc["mpc_median_s"], "repeat": mpc["steps"], "details": mpc})
     for row in results:
         row["meets_target"] = row["median_s"] <= row["target_s"]
+    results[-1]["meets_ratio_targets"] = results[-1]["details"]["meets_target"]
     return results
+
+
+def mpc_benchmark(design: Design | None = None, *, steps: int = 200) -> dict[str, Any]:
+    """The MPC step on the benchmark problem (issue 5) in three layouts, measured in one run.
+
+    Seed plant, 2 modes, two-way coupling, ``vf`` law, 10 ms, horizon 50, the MPC's constraints.
+    The MPC runs a nominal closed-loop move; each step's state is recorded and replayed through the
+    textbook sparse OSQP layout and through cvxpy (Parameters, OSQP with the same settings).
+    Returns medians and 99th percentiles (s) and the ratios.
+    """
+    from .closed_loop import run_closed_loop
+    from .controllers import MoveSpec, mpc_limits, plant_for
+    from .lqg import LQGWeights, design_lqg
+    from .mpc import MPCController, MPCSettings, build_reference
+    from .mpc_reference import CvxpyMPC, TextbookSparseMPC
+    from .planner import minimum_time_plan
+    from .plant import build_model, linear_model
+
+    design = seed_design() if design is None else design
+    spec = MoveSpec(dt=0.01)
+    model = build_model(design, modes=2, coupling="two-way", torque_law="vf")
+    lqg = design_lqg(model, spec.dt, LQGWeights())
+    plan = minimum_time_plan(model, distance=spec.distance, dt=spec.dt, v_max=spec.v_max,
+                             a_max=spec.a_max, tip_bound=0.6 * spec.tip_bound)
+    settings = MPCSettings(horizon=50)
+    reference = build_reference(lqg, linear_model(model, supply_freq=0.0, dt=spec.dt)[:, "supply_freq"],
+                                plan.command, ratio=model.ratio, pole_pairs=model.drive.pole_pairs,
+                                dt=spec.dt, padding=400)
+    limits = mpc_limits(design, spec, model)
+    controller = MPCController(lqg, reference, limits, settings,
+                               pole_pairs=model.drive.pole_pairs, ratio=model.ratio)
+    recorded: list[tuple[np.ndarray, float, float, int]] = []
+    original = controller.qp.qp_vectors
+
+    def recording(x0, du_prev, u_prev, ref, k):  # type: ignore[no-untyped-def]
+        recorded.append((x0.copy(), du_prev, u_prev, k))
+        return original(x0, du_prev, u_prev, ref, k)
+
+    controller.qp.qp_vectors = recording  # type: ignore[method-assign]
+    started = time.perf_counter()
+    run_closed_loop(plant_for(design, spec), controller, target=spec.distance,
+                    duration=steps * spec.dt)
+    loop_wall = time.perf_counter() - started
+    ours = np.array(controller.solve_times[1:])
+    textbook, cvx = TextbookSparseMPC(controller.qp), CvxpyMPC(controller.qp)
+
+    def replay(layout) -> np.ndarray:  # type: ignore[no-untyped-def]
+        times = []
+        for x0, du_prev, u_prev, k in recorded:
+            start = time.perf_counter()
+            layout.step(x0, du_prev, u_prev, reference, k)
+            times.append(time.perf_counter() - start)
+        return np.array(times[1:])
+
+    sparse_times = replay(textbook)
+    with warnings.catch_warnings():  # cvxpy warns of OSQP's "inaccurate" at the same tolerances
+        warnings.simplefilter("ignore", UserWarning)
+        cvxpy_times = replay(cvx)
+    out: dict[str, Any] = {"name": "mpc_step_benchmark", "horizon": settings.horizon,
+                           "sample_time_s": spec.dt, "steps": len(ours),
+                           "variables": controller.qp.n_vars, "constraints": controller.qp.n_rows}
+    for key, values in (("mpc", ours), ("textbook_sparse", sparse_times), ("cvxpy", cvxpy_times)):
+        out[f"{key}_median_s"] = float(np.median(values))
+        out[f"{key}_p99_s"] = float(np.percentile(values, 99))
+    out["closed_loop_real_time_factor"] = steps * spec.dt / loop_wall
+    out["target_median_s"] = 150e-6
+    out["ratio_to_textbook_sparse"] = out["mpc_median_s"] / out["textbook_sparse_median_s"]
+    out["ratio_to_cvxpy"] = out["mpc_median_s"] / out["cvxpy_median_s"]
+    out["meets_target"] = bool(out["ratio_to_textbook_sparse"] <= 0.5
+                               and out["ratio_to_cvxpy"] <= 1 / 30)
+    return out
 
 
 def _closed_loop_benchmark(design: Design, *, repeat: int) -> dict[str, Any]:

@@ -227,7 +227,15 @@ def _cmd_bench(args: argparse.Namespace, design: Design) -> None:
     for row in rows:
         verdict = "meets" if row["meets_target"] else "MISSES"
         print(f"{row['name']:<28} median {row['median_s'] * 1e3:9.3f} ms  p90 "
-              f"{row['p90_s'] * 1e3:9.3f} ms  target {row['target_s'] * 1e3:7.1f} ms  {verdict}")
+              f"{row['p90_s'] * 1e3:9.3f} ms  target {row['target_s'] * 1e3:7.3f} ms  {verdict}")
+        if "details" in row:
+            d = row["details"]
+            print(f"  MPC step (N={d['horizon']}, {d['sample_time_s'] * 1e3:.0f} ms): median "
+                  f"{d['mpc_median_s'] * 1e6:.0f} us, p99 {d['mpc_p99_s'] * 1e6:.0f} us; textbook "
+                  f"sparse OSQP {d['textbook_sparse_median_s'] * 1e6:.0f} us (ratio "
+                  f"{d['ratio_to_textbook_sparse']:.3f}, need <= 0.5); cvxpy "
+                  f"{d['cvxpy_median_s'] * 1e6:.0f} us (ratio {d['ratio_to_cvxpy']:.4f}, need "
+                  f"<= 0.0333); closed loop {d['closed_loop_real_time_factor']:.0f}x real time")
 
 
 def _finite_option(name: str, value: float, unit: str, positive: bool = True) -> None:

@@ -89,7 +89,7 @@ class MPCSettings:
     constraint_stride: int = 5
     eps_abs: float = 1e-4
     eps_rel: float = 1e-4
-    max_iter: int = 400
+    max_iter: int = 1000
     rho_admm: float = 0.1
     polish: bool = False
     check_termination: int = 5
@@ -172,7 +172,6 @@ class CondensedMPC:
         a, b = design.augmented_a, design.augmented_b
         n, big_n = a.shape[0], settings.horizon
         self.nx, self.n = n, big_n
-        dt = design.dt
         # stacked predictions X~ = [x_0; ...; x_N] = sx x0 + su dU
         powers = [np.eye(n)]
         for _ in range(big_n):
@@ -264,20 +263,25 @@ class CondensedMPC:
         self._slices = (slice(0, i0), slice(i0, i1), slice(i1, i2), slice(i2, i3))
         self._l[i1:i2] = -np.inf
         self._u[i2:i3] = np.inf
-        self._solver = osqp.OSQP()
-        self._solver.setup(self._p, self._q, self._a, -np.ones(self.n_rows),
-                           np.ones(self.n_rows), verbose=False, eps_abs=settings.eps_abs,
-                           eps_rel=settings.eps_rel, max_iter=settings.max_iter,
-                           rho=settings.rho_admm, polish=settings.polish,
-                           check_termination=settings.check_termination, warm_starting=True,
-                           scaling=settings.scaling,
-                           adaptive_rho_interval=settings.adaptive_rho_interval)
+        self._setup_solver()
         self._steps_inputs = np.arange(big_n)
         self.hessian = hessian  # (scaled) cost Hessian in dU, for the reference layouts
         self.soft_lower, self.soft_upper, self.soft_scale = (self._soft_lower, self._soft_upper,
                                                              scale)
 
     # ------------------------------------------------------------------
+    def _setup_solver(self) -> None:
+        """(Re)create the OSQP solver: a fresh one has no warm-start or adaptive-rho history."""
+        settings = self.settings
+        self._solver = osqp.OSQP()
+        self._solver.setup(self._p, self._q, self._a, -np.ones(self.n_rows),
+                           np.ones(self.n_rows), verbose=False, eps_abs=settings.eps_abs,
+                           eps_rel=settings.eps_rel, max_iter=settings.max_iter,
+                           rho=settings.rho_admm, polishing=settings.polish,
+                           check_termination=settings.check_termination, warm_starting=True,
+                           scaling=settings.scaling,
+                           adaptive_rho_interval=settings.adaptive_rho_interval)
+
     def soft_reference(self, ref: MPCReference, k: int) -> NDArray:
         """The plan's value of each soft row at sample ``k``."""
         last = len(ref.feedforward) - 1
@@ -316,7 +320,14 @@ class CondensedMPC:
         if warm is not None:
             self._solver.warm_start(x=warm)
         result = self._solver.solve(raise_error=False)
+        self.last_duals = result.y
         return int(result.info.status_val), result.x, int(result.info.iter)
+
+    def restart(self, x: NDArray | None, y: NDArray | None) -> None:
+        """A fresh solver warm-started at primal ``x`` and dual ``y`` (zeros where ``None``)."""
+        self._setup_solver()
+        self._solver.warm_start(x=np.zeros(self.n_vars) if x is None else x,
+                                y=np.zeros(self.n_rows) if y is None else y)
 
     def set_max_iter(self, max_iter: int) -> None:
         """Change OSQP's iteration limit (the matrices stay)."""
@@ -394,6 +405,7 @@ class MPCController:
         status, solution, _ = self.qp.solve(q, lower, upper, None)
         self.qp.set_max_iter(self.qp.settings.max_iter)
         ok = status in (OSQP_SOLVED, OSQP_SOLVED_INACCURATE) and np.all(np.isfinite(solution))
+        self._primed_duals = self.qp.last_duals.copy() if ok else None
         return solution.copy() if ok else None
 
     def reset(self) -> None:
@@ -410,6 +422,8 @@ class MPCController:
         self.solve_times: list[float] = []
         self.iterations: list[int] = []
         self.max_slack = np.zeros(len(SOFT_KINDS))
+        # the solver's own warm-start state goes back to the primed solution: equal runs
+        self.qp.restart(self._primed, self._primed_duals)
 
     def _deviation_state(self, measurement: Measurement) -> NDArray:
         k = min(self._k, self.reference.measured.shape[1] - 1)

@@ -52,7 +52,7 @@ class TextbookSparseMPC:
         bu = sp.kron(sp.vstack([sp.csc_matrix((1, n)), sp.eye(n)]), b)
         a_eq = sp.hstack([ax, bu, sp.csc_matrix(((n + 1) * nx, ns))])
         rows = []
-        for kind, step, coeff, du_coeff in mpc.soft_rows:
+        for _kind, step, coeff, du_coeff in mpc.soft_rows:
             row = np.zeros((n + 1) * nx + n + ns)
             for j, c in coeff.items():
                 row[j * nx:(j + 1) * nx] += c
@@ -72,7 +72,7 @@ class TextbookSparseMPC:
         self.solver.setup(self.P, np.zeros(self.P.shape[0]), self.A, -np.ones(self.A.shape[0]),
                           np.ones(self.A.shape[0]), verbose=False, eps_abs=st.eps_abs,
                           eps_rel=st.eps_rel, max_iter=st.max_iter, rho=st.rho_admm,
-                          polish=st.polish, check_termination=st.check_termination,
+                          polishing=st.polish, check_termination=st.check_termination,
                           warm_starting=True, scaling=st.scaling,
                           adaptive_rho_interval=st.adaptive_rho_interval)
 
@@ -88,11 +88,11 @@ class TextbookSparseMPC:
         step = lim.max_rate * mpc.design.dt
         c_ref = mpc.soft_reference(ref, k)
         l_eq = np.hstack([-x0, np.zeros(n * nx)])
-        l = np.hstack([l_eq, -lim.max_frequency - u_ff, -step - offset,
-                       np.full(self.n_soft, -np.inf), mpc.soft_lower - c_ref, np.zeros(ns)])
-        u = np.hstack([l_eq, lim.max_frequency - u_ff, step - offset,
-                       mpc.soft_upper - c_ref, np.full(self.n_soft, np.inf), np.full(ns, np.inf)])
-        self.solver.update(q=q, l=l, u=u)
+        lower = np.hstack([l_eq, -lim.max_frequency - u_ff, -step - offset,
+                           np.full(self.n_soft, -np.inf), mpc.soft_lower - c_ref, np.zeros(ns)])
+        upper = np.hstack([l_eq, lim.max_frequency - u_ff, step - offset, mpc.soft_upper - c_ref,
+                           np.full(self.n_soft, np.inf), np.full(ns, np.inf)])
+        self.solver.update(q=q, l=lower, u=upper)
         result = self.solver.solve(raise_error=False)
         start = (n + 1) * nx
         return int(result.info.status_val), result.x[start:start + n]
@@ -142,7 +142,7 @@ class CvxpyMPC:
         self.problem = cp.Problem(cp.Minimize(cost), constraints)
         self.solver = solver
         self.settings = dict(eps_abs=st.eps_abs, eps_rel=st.eps_rel, max_iter=st.max_iter,
-                             polish=st.polish) if solver == "OSQP" else {}
+                             polishing=st.polish) if solver == "OSQP" else {}
 
     def step(self, x0: NDArray, du_prev: float, u_prev: float, ref: MPCReference, k: int
              ) -> tuple[str, NDArray]:

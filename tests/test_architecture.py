@@ -12,7 +12,8 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 ORDER = [
     "errors", "parameters", "beam", "drive", "plant", "simulate", "closed_form", "metrics",
-    "closed_loop", "moves", "shaping", "lqg", "controllers", "plotting", "bench", "cli",
+    "closed_loop", "moves", "shaping", "lqg", "mpc", "mpc_reference", "planner", "controllers",
+    "plotting", "bench", "cli",
 ]
 
 

@@ -66,7 +66,11 @@ def test_bench_json(capsys):
     out = _json(capsys, "bench", "--quick", "--json")
     names = {row["name"] for row in out["benchmarks"]}
     assert names == {"build_model_10_modes", "simulate_1s_1khz_6_modes",
-                     "closed_loop_zv_5s_6_modes"}
+                     "closed_loop_zv_5s_6_modes", "mpc_step_median"}
+    mpc = next(row for row in out["benchmarks"] if row["name"] == "mpc_step_median")["details"]
+    for key in ("mpc_median_s", "mpc_p99_s", "textbook_sparse_median_s", "cvxpy_median_s",
+                "ratio_to_textbook_sparse", "ratio_to_cvxpy", "closed_loop_real_time_factor"):
+        assert mpc[key] > 0
     for row in out["benchmarks"]:
         assert row["median_s"] > 0 and row["target_s"] > 0
 

@@ -1,0 +1,154 @@
+"""The MPC: three formulations of one QP agree, the unconstrained MPC is the LQR, constraints hold,
+violations are reported, failures fall back safely; the planner; closed-loop results."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from mdfms_ctrl import Measurement, MoveSpec, ParameterError, SolverError, build_model
+from mdfms_ctrl.controllers import make_controller, scale_first_mode, simulate_move
+from mdfms_ctrl.mpc import CondensedMPC, MPCController, MPCLimits, MPCSettings
+from mdfms_ctrl.mpc_reference import CvxpyMPC, TextbookSparseMPC
+from mdfms_ctrl.planner import minimum_time_plan, plan_fixed_duration, rigid_minimum_time
+
+DT = 0.005
+TIGHT = dict(eps_abs=1e-9, eps_rel=1e-9, max_iter=200000, polish=True)
+
+
+@pytest.fixture(scope="module")
+def setup(seed):
+    return make_controller("mpc", seed, MoveSpec(dt=DT))
+
+
+@pytest.fixture(scope="module")
+def zv_settling(seed):
+    spec = MoveSpec(dt=0.01)
+    return simulate_move(make_controller("zv", seed, spec), seed, spec).metrics.settling_time
+
+
+def _random_case(rng, ctrl, nx):
+    x0 = rng.standard_normal(nx) * np.array([3e-3, 0.5, 3e-3, 3e-2, 3e-4])[:nx]
+    k = int(rng.integers(0, 300))
+    du_prev = 0.2 * rng.standard_normal()
+    u_prev = float(ctrl.reference.feedforward[max(k - 1, 0)]) + du_prev
+    return x0, du_prev, u_prev, k
+
+
+def test_condensed_textbook_and_cvxpy_agree(setup):
+    ctrl = setup.controller
+    qp = CondensedMPC(setup.lqg, ctrl.limits, MPCSettings(horizon=30, rate_weight=1e-3, **TIGHT),
+                      pole_pairs=2, ratio=0.005)
+    textbook, readable = TextbookSparseMPC(qp), CvxpyMPC(qp, solver="CLARABEL")
+    rng = np.random.default_rng(7)
+    for _ in range(4):
+        x0, du_prev, u_prev, k = _random_case(rng, ctrl, qp.nx)
+        status, z, _ = qp.solve(*qp.qp_vectors(x0, du_prev, u_prev, ctrl.reference, k), None)
+        assert status == 1
+        status_tb, du_tb = textbook.step(x0, du_prev, u_prev, ctrl.reference, k)
+        status_cv, du_cv = readable.step(x0, du_prev, u_prev, ctrl.reference, k)
+        assert status_tb == 1 and status_cv == "optimal"
+        scale = max(1.0, np.abs(du_cv).max())
+        np.testing.assert_allclose(z[:qp.n], du_cv, atol=1e-6 * scale)
+        np.testing.assert_allclose(du_tb, du_cv, atol=1e-6 * scale)
+
+
+def test_unconstrained_mpc_with_riccati_terminal_is_the_lqr(setup):
+    lqg = setup.lqg
+    loose = MPCLimits(max_frequency=1e6, max_rate=1e9, stroke=1e6, tip_bound=1e6, slip_limit=1e6)
+    qp = CondensedMPC(lqg, loose, MPCSettings(horizon=25, rate_weight=0.0, **TIGHT),
+                      pole_pairs=2, ratio=0.005)
+    rng = np.random.default_rng(3)
+    for _ in range(3):
+        x0 = rng.standard_normal(qp.nx) * np.array([1e-3, 0.1, 1e-3, 1e-2, 1e-4])
+        status, z, _ = qp.solve(*qp.qp_vectors(x0, 0.0, 0.0, setup.controller.reference, 400),
+                                None)
+        assert status == 1
+        assert z[0] == pytest.approx(-(lqg.gain @ x0)[0], rel=1e-6, abs=1e-9)
+
+
+def test_nominal_move_beats_zv_within_the_tip_bound(seed, setup, zv_settling):
+    spec = MoveSpec(dt=DT)
+    result = simulate_move(setup, seed, spec)
+    m = result.metrics
+    assert m.settling_time <= zv_settling
+    assert m.peak_tip_deflection <= 1.05 * spec.tip_bound
+    f = result.series["supply_freq"]
+    assert np.max(np.abs(f)) <= seed.drive.max_frequency
+    stats = result.controller_stats
+    assert stats["fallbacks"] == 0
+    assert set(stats["max_relative_violation"]) == {"tip", "stroke", "slip"}
+    assert 0 < stats["step_time_median_s"] < 0.05
+
+
+@pytest.mark.parametrize("error", [-0.2, 0.3])
+def test_estimator_mpc_settles_within_2_8_s(seed, setup, error):
+    # measured: -30 % settles at 3.36 s and -25 % at 2.96 s (docs/controllers.md, section 7)
+    spec = MoveSpec(dt=DT)
+    result = simulate_move(setup, scale_first_mode(seed, error), spec, duration=5.0)
+    assert result.metrics.settling_time is not None and result.metrics.settling_time <= 2.8
+
+
+def test_mpc_stays_stable_30_percent_off(seed, setup):
+    spec = MoveSpec(dt=DT)
+    result = simulate_move(setup, scale_first_mode(seed, -0.3), spec, duration=9.0)
+    assert result.metrics.settling_time is not None and result.metrics.settling_time < 4.0
+
+
+def _fresh(setup, **settings):
+    ctrl = setup.controller
+    return MPCController(setup.lqg, ctrl.reference, ctrl.limits,
+                         dataclasses.replace(ctrl.qp.settings, **settings), pole_pairs=2,
+                         ratio=0.005)
+
+
+def test_forced_solver_failure_falls_back_to_the_shifted_plan(setup):
+    ctrl = _fresh(setup, max_iter=1)
+    commands = [ctrl.step(k * DT, Measurement(slider_pos=1e-3 * k, root_strain=1e-6))
+                for k in range(40)]
+    assert ctrl.fallbacks > 0
+    assert np.all(np.isfinite(commands))
+    limits = ctrl.limits
+    assert np.max(np.abs(commands)) <= limits.max_frequency
+    assert np.max(np.abs(np.diff([0.0, *commands]))) <= limits.max_rate * DT + 1e-12
+
+
+def test_infeasible_start_is_handled_by_the_slacks(setup):
+    # the slider measured beyond the stroke and the arm far bent: the soft rows cannot all hold
+    ctrl = _fresh(setup)
+    u = ctrl.step(0.0, Measurement(slider_pos=1.2, root_strain=5e-3))
+    assert np.isfinite(u) and abs(u) <= ctrl.limits.max_frequency
+    assert abs(u) <= ctrl.limits.max_rate * DT  # from rest, within one rate step
+    stats = ctrl.stats()  # the event is reported: a fallback or a violated soft constraint
+    assert stats["fallbacks"] > 0 or max(stats["max_relative_violation"].values()) > 0
+
+
+def test_bad_settings_are_refused():
+    with pytest.raises(ParameterError, match="horizon"):
+        MPCSettings(horizon=1)
+    with pytest.raises(ParameterError, match="constraint_stride"):
+        MPCSettings(horizon=10, constraint_stride=20)
+
+
+def test_planner_minimum_time_and_gap_to_rigid(seed, zv_settling):
+    model = build_model(seed, modes=2, coupling="two-way", torque_law="vf")
+    plan = minimum_time_plan(model, distance=0.2, dt=DT, v_max=0.15, a_max=2.0, tip_bound=6e-3)
+    rigid = rigid_minimum_time(0.2, 0.15, 2.0)
+    assert rigid == pytest.approx(0.2 / 0.15 + 0.15 / 2.0)
+    assert rigid < plan.duration < zv_settling
+    assert plan.feasible and plan.residual <= 2e-5
+    shorter = plan_fixed_duration(model, distance=0.2, samples=round(plan.duration / DT) - 2,
+                                  dt=DT, v_max=0.15, a_max=2.0, tip_bound=6e-3)
+    assert not (shorter.feasible and shorter.residual <= 2e-5)  # one sample is the resolution
+    spec = MoveSpec(dt=DT)
+    result = simulate_move(make_controller("mpc-plan", seed, spec), seed, spec)
+    assert result.metrics.settling_time <= zv_settling
+    assert result.metrics.peak_tip_deflection <= 6e-3 * 1.05
+
+
+def test_planner_refuses_the_impossible(seed):
+    model = build_model(seed, modes=2, coupling="two-way", torque_law="vf")
+    with pytest.raises(SolverError, match="no plan"):
+        minimum_time_plan(model, distance=0.2, dt=DT, v_max=0.15, a_max=2.0, longest=1.2)
