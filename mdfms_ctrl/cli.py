@@ -12,6 +12,7 @@ import json
 import math
 import sys
 from collections.abc import Sequence
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -75,6 +76,9 @@ def _parser() -> argparse.ArgumentParser:
                       help="skip the settling band (first-mode frequency error) search")
     move.add_argument("--csv", metavar="FILE", help="write the sampled series as CSV")
     move.add_argument("--plot", metavar="FILE", help="write a PNG of the run")
+    bode = sub.add_parser("bode", parents=[common],
+                          help="Bode plots of every path, resonances, anti-resonances, modes")
+    bode.add_argument("--out", metavar="DIR", default=None, help="write the PNGs here")
     bench = sub.add_parser("bench", parents=[common], help="time the model's benchmarks")
     bench.add_argument("--quick", action="store_true", help="fewer repetitions")
     return parser
@@ -217,6 +221,33 @@ def _cmd_plant(args: argparse.Namespace, design: Design) -> None:
     _print_matrix("D", ss["D"], ss["outputs"], ss["inputs"])
 
 
+def _cmd_bode(args: argparse.Namespace, design: Design) -> None:
+    from .analysis import bode_summary, modal_table
+
+    model = build_model(design)
+    payload: dict[str, Any] = {"coupling": model.coupling, "torque_law": model.torque_law,
+                               "modes": model.modes, "paths": bode_summary(model),
+                               "one_way_paths": bode_summary(build_model(design,
+                                                                         coupling="one-way")),
+                               "modal_table": modal_table(model)}
+    if args.out:
+        from .plotting import save_bode_figures
+
+        payload["figures"] = save_bode_figures(design, args.out)
+        (Path(args.out) / "bode.json").write_text(json.dumps(_finite(payload), indent=2))
+    if args.json:
+        _emit(payload)
+        return
+    print(f"Plant: {model.coupling} coupling, {model.torque_law} law, {model.modes} modes")
+    for path, result in payload["paths"].items():
+        res = ", ".join(f"{p['freq_hz']:.4f}" for p in result["resonances"])
+        anti = ", ".join(f"{p['freq_hz']:.4f}" for p in result["antiresonances"])
+        print(f"  {path:<32} resonances [Hz] {res}")
+        print(f"  {'':<32} anti-resonances [Hz] {anti}")
+    if args.out:
+        print(f"figures in {args.out}: " + ", ".join(payload["figures"]))
+
+
 def _cmd_bench(args: argparse.Namespace, design: Design) -> None:
     from .bench import run_benchmarks
 
@@ -339,7 +370,8 @@ def _write_csv(path: str, series: dict[str, np.ndarray]) -> None:
         raise ParameterError(f"--csv {path}: cannot write the file ({exc.strerror})") from None
 
 
-_COMMANDS = {"modes": _cmd_modes, "plant": _cmd_plant, "move": _cmd_move, "bench": _cmd_bench}
+_COMMANDS = {"modes": _cmd_modes, "plant": _cmd_plant, "move": _cmd_move, "bode": _cmd_bode,
+             "bench": _cmd_bench}
 
 
 def main(argv: Sequence[str] | None = None) -> int:

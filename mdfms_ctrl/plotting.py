@@ -8,14 +8,18 @@ object-oriented API, so no global pyplot state is touched.
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
+from pathlib import Path
 
 import numpy as np
 from matplotlib.figure import Figure
 
+from .analysis import PATHS, path_system
 from .closed_loop import ClosedLoopResult
+from .parameters import Design
+from .plant import build_model
 from .shaping import Shaper, residual_vibration
 
-__all__ = ["plot_overlay", "plot_result", "plot_sensitivity"]
+__all__ = ["plot_overlay", "plot_result", "plot_sensitivity", "save_bode_figures"]
 
 
 def plot_result(result: ClosedLoopResult, *, title: str | None = None) -> Figure:
@@ -81,3 +85,53 @@ def plot_sensitivity(shapers: Mapping[str, Shaper], freq_hz: float, damping: flo
     ax.legend()
     ax.set_title("Shaper sensitivity, first mode")
     return fig
+
+
+def save_bode_figures(design: Design, out_dir: str | Path, *, max_modes: int | None = None
+                      ) -> list[str]:
+    """Bode plots of every path (one-way against two-way), of 1..N modes, and a pole-zero map.
+
+    Writes PNGs into ``out_dir`` and returns their file names. python-control's ``bode_plot`` and
+    ``pole_zero_plot`` draw on pyplot; every figure is closed after it is saved.
+    """
+    import control as ct
+    import matplotlib.pyplot as plt
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    n = design.model.modes if max_modes is None else max_modes
+    two = build_model(design, coupling="two-way")
+    one = build_model(design, coupling="one-way")
+    omega = 2 * np.pi * np.logspace(-1, np.log10(300), 3000)
+    names = []
+    for source, sink in PATHS:
+        systems = []
+        for model, label in ((one, "one-way"), (two, "two-way")):
+            sys = path_system(model, source, sink)
+            sys.name = f"{label}"
+            systems.append(sys)
+        plt.figure(figsize=(8, 6))
+        ct.bode_plot(systems, omega=omega, Hz=True, dB=True)
+        plt.suptitle(f"{source} -> {sink} ({design.model.torque_law} law)")
+        name = f"bode_{source}_to_{sink}.png"
+        plt.savefig(out / name, dpi=100)
+        plt.close("all")
+        names.append(name)
+    systems = []
+    for m in range(1, n + 1):
+        sys = path_system(build_model(design, modes=m), "supply_freq", "tip_deflection")
+        sys.name = f"{m} mode{'s' if m > 1 else ''}"
+        systems.append(sys)
+    plt.figure(figsize=(8, 6))
+    ct.bode_plot(systems, omega=omega, Hz=True, dB=True)
+    plt.suptitle("supply_freq -> tip_deflection, 1 to N assumed modes")
+    plt.savefig(out / "bode_modes.png", dpi=100)
+    plt.close("all")
+    names.append("bode_modes.png")
+    plt.figure(figsize=(6, 6))
+    ct.pole_zero_plot(path_system(two, "supply_freq", "tip_deflection"))
+    plt.title("poles and zeros: supply_freq -> tip_deflection (two-way)")
+    plt.savefig(out / "pole_zero.png", dpi=100)
+    plt.close("all")
+    names.append("pole_zero.png")
+    return names
