@@ -76,6 +76,9 @@ def _parser() -> argparse.ArgumentParser:
                       help="skip the settling band (first-mode frequency error) search")
     move.add_argument("--csv", metavar="FILE", help="write the sampled series as CSV")
     move.add_argument("--plot", metavar="FILE", help="write a PNG of the run")
+    paper = sub.add_parser("paper", parents=[common],
+                           help="reproduce the seed's Figs. 2-9 and check its claims")
+    paper.add_argument("--out", metavar="DIR", required=True, help="output folder")
     bode = sub.add_parser("bode", parents=[common],
                           help="Bode plots of every path, resonances, anti-resonances, modes")
     bode.add_argument("--out", metavar="DIR", default=None, help="write the PNGs here")
@@ -219,6 +222,18 @@ def _cmd_plant(args: argparse.Namespace, design: Design) -> None:
     _print_matrix("B", ss["B"], ss["states"], ss["inputs"])
     _print_matrix("C", ss["C"], ss["outputs"], ss["states"])
     _print_matrix("D", ss["D"], ss["outputs"], ss["inputs"])
+
+
+def _cmd_paper(args: argparse.Namespace, design: Design) -> None:
+    from .paper import write_paper
+
+    result = write_paper(design, args.out)
+    if args.json:
+        _emit({"out": args.out, "files": result["files"], "claims": result["claims"]})
+        return
+    print(f"wrote {len(result['files'])} files to {args.out}")
+    for row in result["claims"]:
+        print(f"  [{row['verdict']:^13}] {row['claim']} ({row['figure']})")
 
 
 def _cmd_bode(args: argparse.Namespace, design: Design) -> None:
@@ -370,7 +385,8 @@ def _write_csv(path: str, series: dict[str, np.ndarray]) -> None:
         raise ParameterError(f"--csv {path}: cannot write the file ({exc.strerror})") from None
 
 
-_COMMANDS = {"modes": _cmd_modes, "plant": _cmd_plant, "move": _cmd_move, "bode": _cmd_bode,
+_COMMANDS = {"modes": _cmd_modes, "plant": _cmd_plant, "move": _cmd_move, "paper": _cmd_paper,
+             "bode": _cmd_bode,
              "bench": _cmd_bench}
 
 

@@ -11,8 +11,9 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 ORDER = [
-    "errors", "parameters", "beam", "drive", "plant", "simulate", "closed_form", "metrics",
-    "closed_loop", "moves", "shaping", "lqg", "mpc", "mpc_reference", "planner", "controllers",
+    "errors", "parameters", "beam", "drive", "plant", "simulate", "closed_form", "analysis",
+    "metrics", "closed_loop", "moves", "shaping", "lqg", "mpc", "mpc_reference", "planner", "paper",
+    "controllers",
     "plotting", "bench", "cli",
 ]
 
