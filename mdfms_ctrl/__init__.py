@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import logging
 
+from . import plotting
 from .beam import clamped_free_roots, exact_frequencies_hz, rayleigh_ritz, tip_mass_roots
 from .closed_loop import ClosedLoopResult, Controller, Measurement, Sensors, run_closed_loop
 from .controllers import (
@@ -95,6 +96,7 @@ __all__ = [
     "plot_overlay",
     "plot_result",
     "plot_sensitivity",
+    "plotting",
     "rayleigh_ritz",
     "residual_vibration",
     "run_closed_loop",

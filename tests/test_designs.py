@@ -16,6 +16,8 @@ SCRIPTS = {
     "shaping.py": ["shaping_responses.png", "shaping_sensitivity.png", "shaping_bands.png",
                    "shaping_metrics.md", "shaping_parameters.json"],
     "lqg.py": ["lqg_responses.png", "lqg_bode.png", "lqg_metrics.md", "lqg_parameters.json"],
+    "seed_figures.py": ["fig2.png", "fig9.png", "claims.json", "seed_figures_parameters.json"],
+    "bode.py": ["bode_modes.png", "pole_zero.png", "bode_summary.json", "bode_parameters.json"],
 }
 
 
