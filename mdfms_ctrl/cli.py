@@ -82,6 +82,22 @@ def _parser() -> argparse.ArgumentParser:
     bode = sub.add_parser("bode", parents=[common],
                           help="Bode plots of every path, resonances, anti-resonances, modes")
     bode.add_argument("--out", metavar="DIR", default=None, help="write the PNGs here")
+    sweep = sub.add_parser("sweep", parents=[common],
+                           help="a controller's metric over a grid or Monte Carlo set of plants")
+    sweep.add_argument("--param", action="append", default=[], metavar="SECTION.KEY=START:STOP:COUNT",
+                       help="a swept key (repeatable; several make a grid)")
+    sweep.add_argument("--samples", type=int, default=None, help="Monte Carlo points instead")
+    sweep.add_argument("--seed", type=int, default=0, help="Monte Carlo seed")
+    sweep.add_argument("--controller", required=True, choices=CONTROLLERS)
+    sweep.add_argument("--metric", default="residual_vibration",
+                       help="move metric (residual_vibration, settling_time, ...)")
+    sweep.add_argument("--workers", type=int, default=2, help="local worker processes")
+    sweep.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                       help="run on the Dask scheduler at ADDRESS (tcp://host:port)")
+    sweep.add_argument("--redesign", action="store_true",
+                       help="design the controller on each point (default: on the nominal design)")
+    sweep.add_argument("--out", required=True, metavar="FILE",
+                       help="results as FILE.csv, FILE.json and FILE.png")
     bench = sub.add_parser("bench", parents=[common], help="time the model's benchmarks")
     bench.add_argument("--quick", action="store_true", help="fewer repetitions")
     return parser
@@ -263,6 +279,49 @@ def _cmd_bode(args: argparse.Namespace, design: Design) -> None:
         print(f"figures in {args.out}: " + ", ".join(payload["figures"]))
 
 
+def _cmd_sweep(args: argparse.Namespace, design: Design) -> None:
+    from .sweep import (
+        dask_executor,
+        grid_points,
+        parse_axis,
+        run_sweep,
+        sample_points,
+        text_progress,
+    )
+
+    if not args.param:
+        raise ParameterError("sweep needs at least one --param section.key=START:STOP:COUNT")
+    axes = [parse_axis(p) for p in args.param]
+    if args.samples is not None:
+        if args.samples < 1:
+            raise ParameterError(f"--samples = {args.samples} must be >= 1")
+        points = sample_points(axes, args.samples, args.seed)
+    else:
+        points = grid_points(axes)
+    if args.workers < 1:
+        raise ParameterError(f"--workers = {args.workers} must be >= 1")
+    executor, client = (None, None) if args.scheduler is None else dask_executor(args.scheduler)
+    try:
+        result = run_sweep(design, points, controller=args.controller, metric=args.metric,
+                           executor=executor, workers=args.workers, redesign=args.redesign,
+                           progress=None if args.json else text_progress("sweep"))
+    finally:
+        if client is not None:
+            client.close()
+    files = result.write(args.out)
+    failed = sum(1 for row in result.rows if "error" in row)
+    if args.json:
+        _emit({"controller": result.controller, "metric": result.metric, "keys": result.keys,
+               "points": len(result.rows), "failed": failed, "files": files,
+               "rows": result.rows})
+        return
+    values = [v for v in result.values() if v is not None]
+    summary = (f"min {min(values):.6g}, median {float(np.median(values)):.6g}, max {max(values):.6g}"
+               if values else "no value")
+    print(f"{len(result.rows)} points, {failed} failed; {args.metric}: {summary}")
+    print("wrote " + ", ".join(files))
+
+
 def _cmd_bench(args: argparse.Namespace, design: Design) -> None:
     from .bench import run_benchmarks
 
@@ -387,7 +446,7 @@ def _write_csv(path: str, series: dict[str, np.ndarray]) -> None:
 
 _COMMANDS = {"modes": _cmd_modes, "plant": _cmd_plant, "move": _cmd_move, "paper": _cmd_paper,
              "bode": _cmd_bode,
-             "bench": _cmd_bench}
+             "sweep": _cmd_sweep, "bench": _cmd_bench}
 
 
 def main(argv: Sequence[str] | None = None) -> int:
