@@ -26,6 +26,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 from .controllers import CONTROLLERS, MoveSpec, make_controller, simulate_move
 from .errors import MdfmsError, ParameterError
@@ -151,6 +152,14 @@ class SweepResult:
 def evaluate_point(task: tuple[dict, dict, str, str, dict, bool]) -> dict[str, Any]:
     """One sweep point (a pure, picklable function: the unit of work on any executor)."""
     nominal_map, point, controller, metric, spec_fields, redesign = task
+    # one BLAS thread, whatever the worker's environment: Dask workers run single-threaded BLAS,
+    # local processes would not, and threaded reductions round differently
+    with threadpool_limits(limits=1):
+        return _evaluate(nominal_map, point, controller, metric, spec_fields, redesign)
+
+
+def _evaluate(nominal_map: dict, point: dict, controller: str, metric: str, spec_fields: dict,
+              redesign: bool) -> dict[str, Any]:
     try:
         nominal = design_from_mapping(nominal_map)
         plant = apply_overrides(nominal, list(point.items()))

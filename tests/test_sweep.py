@@ -1,0 +1,73 @@
+"""Sweeps: grids and samples, failed points recorded, and a real Dask LocalCluster giving the same
+numbers as local processes."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from mdfms_ctrl import ParameterError
+from mdfms_ctrl.cli import main
+from mdfms_ctrl.sweep import grid_points, parse_axis, run_sweep, sample_points
+
+
+def test_axes_grid_and_samples():
+    axis = parse_axis("arm.youngs_modulus=150e9:250e9:3")
+    assert axis.values() == [150e9, 200e9, 250e9]
+    grid = grid_points([axis, parse_axis("arm.tip_mass=0.01:0.05:2")])
+    assert len(grid) == 6 and grid[0] == {"arm.youngs_modulus": 150e9, "arm.tip_mass": 0.01}
+    a = sample_points([axis], 5, seed=1)
+    assert a == sample_points([axis], 5, seed=1) != sample_points([axis], 5, seed=2)
+    assert all(150e9 <= p["arm.youngs_modulus"] <= 250e9 for p in a)
+    with pytest.raises(ParameterError, match="START:STOP:COUNT"):
+        parse_axis("arm.length=1")
+
+
+def test_failed_point_is_recorded_and_the_sweep_goes_on(seed):
+    points = [{"arm.tip_mass": 0.05}, {"arm.tip_mass": -1.0}, {"arm.tip_mass": 0.02}]
+    from concurrent.futures import ThreadPoolExecutor
+
+    with ThreadPoolExecutor(2) as pool:
+        result = run_sweep(seed, points, controller="zv", metric="residual_vibration",
+                           executor=pool)
+    assert [("error" in r) for r in result.rows] == [False, True, False]
+    assert "arm.tip_mass" in result.rows[1]["error"]
+    assert result.rows[0]["value"] < 1e-4
+
+
+def test_dask_local_cluster_gives_the_local_numbers(seed):
+    distributed = pytest.importorskip("dask.distributed")
+    points = grid_points([parse_axis("arm.youngs_modulus=170e9:230e9:4")])
+    local = run_sweep(seed, points, controller="ei", metric="residual_vibration", workers=2)
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                                  dashboard_address=None) as cluster, \
+            distributed.Client(cluster) as client:
+        remote = run_sweep(seed, points, controller="ei", metric="residual_vibration",
+                           executor=client.get_executor())
+        assert len(client.scheduler_info()["workers"]) == 2
+    assert local.values() == remote.values()
+    assert all(v is not None for v in local.values())
+
+
+def test_sweep_command_writes_csv_json_png(tmp_path, capsys):
+    out = tmp_path / "zv"
+    assert main(["sweep", "--param", "arm.youngs_modulus=180e9:210e9:3", "--param",
+                 "arm.tip_mass=0.03:0.06:2", "--controller", "zv", "--metric",
+                 "residual_vibration", "--out", str(out), "--json"]) == 0
+    payload = json.loads(capsys.readouterr().out)
+    assert payload["points"] == 6 and payload["failed"] == 0
+    data = np.loadtxt(tmp_path / "zv.csv", delimiter=",", skiprows=1, usecols=(0, 1, 2))
+    assert data.shape == (6, 3)
+    import matplotlib.image as mpimg
+
+    assert mpimg.imread(tmp_path / "zv.png").std() > 0.01
+
+
+def test_sweep_bad_input_exits_2(capsys, tmp_path):
+    assert main(["sweep", "--param", "arm.lenght=1:2:3", "--controller", "zv",
+                 "--out", str(tmp_path / "x")]) == 2
+    assert "did you mean 'length'" in capsys.readouterr().err
+    assert main(["sweep", "--param", "arm.length=0.7:0.9:2", "--controller", "zv", "--metric",
+                 "speed", "--out", str(tmp_path / "x")]) == 2
