@@ -76,6 +76,10 @@ def _parser() -> argparse.ArgumentParser:
                       help="skip the settling band (first-mode frequency error) search")
     move.add_argument("--csv", metavar="FILE", help="write the sampled series as CSV")
     move.add_argument("--plot", metavar="FILE", help="write a PNG of the run")
+    report = sub.add_parser("report", parents=[common],
+                            help="the main job: modes, Bode, seed study, every controller, sweep")
+    report.add_argument("--out", metavar="DIR", default="mdfms-report", help="output folder")
+    report.add_argument("--workers", type=int, default=2, help="local worker processes")
     paper = sub.add_parser("paper", parents=[common],
                            help="reproduce the seed's Figs. 2-9 and check its claims")
     paper.add_argument("--out", metavar="DIR", required=True, help="output folder")
@@ -238,6 +242,30 @@ def _cmd_plant(args: argparse.Namespace, design: Design) -> None:
     _print_matrix("B", ss["B"], ss["states"], ss["inputs"])
     _print_matrix("C", ss["C"], ss["outputs"], ss["states"])
     _print_matrix("D", ss["D"], ss["outputs"], ss["inputs"])
+
+
+def _cmd_report(args: argparse.Namespace, design: Design) -> None:
+    from .report import write_report
+
+    def progress(stage: str, done: int, total: int) -> None:
+        width = 30
+        filled = round(width * done / total)
+        sys.stderr.write(f"\rreport [{'#' * filled}{'.' * (width - filled)}] {done}/{total} "
+                         f"{stage:<12}")
+        if done == total:
+            sys.stderr.write("\n")
+        sys.stderr.flush()
+
+    if args.workers < 1:
+        raise ParameterError(f"--workers = {args.workers} must be >= 1")
+    report = write_report(design, args.out, workers=args.workers,
+                          progress=None if args.json else progress)
+    index = Path(args.out) / "index.html"
+    if args.json:
+        _emit({"index": str(index), "report": str(Path(args.out) / "report.json"),
+               "elapsed_s": report["elapsed_s"]})
+        return
+    print(f"wrote {index} and report.json in {report['elapsed_s']:.1f} s")
 
 
 def _cmd_paper(args: argparse.Namespace, design: Design) -> None:
@@ -444,7 +472,8 @@ def _write_csv(path: str, series: dict[str, np.ndarray]) -> None:
         raise ParameterError(f"--csv {path}: cannot write the file ({exc.strerror})") from None
 
 
-_COMMANDS = {"modes": _cmd_modes, "plant": _cmd_plant, "move": _cmd_move, "paper": _cmd_paper,
+_COMMANDS = {"modes": _cmd_modes, "plant": _cmd_plant, "move": _cmd_move, "report": _cmd_report,
+             "paper": _cmd_paper,
              "bode": _cmd_bode,
              "sweep": _cmd_sweep, "bench": _cmd_bench}
 

@@ -15,6 +15,7 @@ plant. The CLI's ``move`` command, the design scripts and the sweeps all go thro
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 from typing import Any
 
@@ -35,6 +36,7 @@ __all__ = [
     "ControllerSetup",
     "MoveSpec",
     "default_sample_time",
+    "error_band",
     "make_controller",
     "plan_move",
     "plant_for",
@@ -306,6 +308,35 @@ def simulate_move(setup: ControllerSetup, plant_design: Design, spec: MoveSpec, 
                            sensors=sensors, load_torque=load_torque, name=setup.name)
 
 
+def error_band(setup: ControllerSetup, design: Design, spec: MoveSpec,
+               accept: Callable[[ClosedLoopResult], bool], *, limit: float = 0.5,
+               resolution: float = 0.005) -> tuple[float, float] | None:
+    """The band of first-mode frequency error around 0 over which ``accept(result)`` holds.
+
+    Bisection on each side of 0 to ``resolution`` (assumes the accepted set is one interval);
+    ``None`` if the nominal plant is not accepted.
+    """
+    def ok(error: float) -> bool:
+        return accept(simulate_move(setup, scale_first_mode(design, error), spec))
+
+    if not ok(0.0):
+        return None
+    edges = []
+    for direction in (-1.0, 1.0):
+        good, bad = 0.0, direction * limit
+        if ok(bad):
+            edges.append(bad)
+            continue
+        while abs(bad - good) > resolution:
+            mid = 0.5 * (good + bad)
+            if ok(mid):
+                good = mid
+            else:
+                bad = mid
+        edges.append(good)
+    return edges[0], edges[1]
+
+
 def settling_band(setup: ControllerSetup, design: Design, spec: MoveSpec, *,
                   limit: float = 0.5, resolution: float = 0.005) -> tuple[float, float] | None:
     """The band ``(low, high)`` of first-mode frequency error over which the move settles to 0.1 mm.
@@ -314,26 +345,8 @@ def settling_band(setup: ControllerSetup, design: Design, spec: MoveSpec, *,
     ``resolution``; ``None`` if the nominal plant itself does not settle. The run lasts the planned
     move plus ``spec.settle_time``.
     """
-    def settles(error: float) -> bool:
-        result = simulate_move(setup, scale_first_mode(design, error), spec)
-        return result.metrics.settling_time is not None
-
-    if not settles(0.0):
-        return None
-    edges = []
-    for direction in (-1.0, 1.0):
-        good, bad = 0.0, direction * limit
-        if settles(bad):
-            edges.append(bad)
-            continue
-        while abs(bad - good) > resolution:
-            mid = 0.5 * (good + bad)
-            if settles(mid):
-                good = mid
-            else:
-                bad = mid
-        edges.append(good)
-    return edges[0], edges[1]
+    return error_band(setup, design, spec, lambda r: r.metrics.settling_time is not None,
+                      limit=limit, resolution=resolution)
 
 
 def with_spec(spec: MoveSpec, **changes: Any) -> MoveSpec:

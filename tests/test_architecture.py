@@ -14,7 +14,7 @@ ORDER = [
     "errors", "parameters", "beam", "drive", "plant", "simulate", "closed_form", "analysis",
     "metrics", "closed_loop", "moves", "shaping", "lqg", "mpc", "mpc_reference", "planner", "paper",
     "controllers",
-    "plotting", "bench", "cli",
+    "plotting", "sweep", "report", "bench", "cli",
 ]
 
 

@@ -1,0 +1,22 @@
+"""An MPC move on OSQP: the minimum-time plan tracked with the Kalman filter, on a plant 15 % softer.
+
+Run: python examples/mpc_move.py [OUTPUT_DIR]
+"""
+
+import sys
+from pathlib import Path
+
+import mdfms_ctrl as mc
+
+out = Path(sys.argv[1] if len(sys.argv) > 1 else ".")
+out.mkdir(parents=True, exist_ok=True)
+design = mc.load_design()
+spec = mc.MoveSpec(dt=0.005)  # 0.2 m, 0.15 m/s, 2 m/s^2
+setup = mc.make_controller("mpc", design, spec)
+plant = mc.scale_first_mode(design, -0.15)  # the real arm's first mode 15 % below the model's
+result = mc.simulate_move(setup, plant, spec)
+m = result.metrics
+print(f"plan {setup.plan.duration:.3f} s; settled at {m.settling_time} s; "
+      f"peak tip {1e3 * m.peak_tip_deflection:.2f} mm")
+print("solver:", result.controller_stats)
+mc.plot_result(result).savefig(out / "mpc_move.png", dpi=100)

@@ -1,0 +1,221 @@
+"""The main job: one command that tells everything about a manipulator, as an offline HTML page.
+
+:func:`write_report` runs, on a design (the seed plant by default): the modal analysis, the Bode plots,
+the seed's study, every controller on the reference move (0.2 m, 0.15 m/s, 2 m/s^2), each controller's
+band of first-mode frequency error over which its residual vibration stays below 5 % of the unshaped
+move's, and a robustness sweep; it writes ``index.html`` (figures beside it as PNG, so it opens
+offline) and ``report.json``.
+"""
+
+from __future__ import annotations
+
+import html
+import json
+import math
+import time
+from collections.abc import Callable
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .analysis import bode_summary, modal_table
+from .controllers import (
+    CONTROLLERS,
+    MoveSpec,
+    default_sample_time,
+    error_band,
+    make_controller,
+    simulate_move,
+)
+from .drive import drive_constants
+from .paper import write_paper
+from .parameters import Design, design_from_mapping, design_to_mapping
+from .plant import build_model
+from .plotting import plot_overlay, plot_sensitivity, save_bode_figures
+from .shaping import SHAPER_KINDS, single_mode_shaper
+from .sweep import grid_points, parse_axis, run_sweep
+
+__all__ = ["SECTIONS", "write_report"]
+
+SECTIONS = ("Plant", "Modes", "Frequency responses", "Controllers", "Time responses",
+            "Sensitivity", "Robustness sweep", "Seed claims")
+BAND_LEVEL = 0.05
+"""Residual vibration, as a fraction of the unshaped move's, that bounds a controller's band."""
+
+
+def _controller_row(task: tuple[dict, str, float]) -> dict[str, Any]:
+    """One controller on the nominal plant and its 5 % band (a picklable unit of work)."""
+    design_map, name, unshaped_residual = task
+    design = design_from_mapping(design_map)
+    spec = MoveSpec(dt=default_sample_time(name))
+    setup = make_controller(name, design, spec)
+    result = simulate_move(setup, design, spec)
+    level = BAND_LEVEL * unshaped_residual
+
+    def accept(r: Any) -> bool:
+        return r.metrics.residual_vibration is not None and r.metrics.residual_vibration <= level
+
+    band = None if name == "unshaped" else error_band(setup, design, spec, accept,
+                                                      resolution=0.01)
+    m = result.metrics
+    stats = result.controller_stats
+    row: dict[str, Any] = {
+        "controller": name, "sample_time_s": spec.dt,
+        "move_time_s": m.move_time, "settling_time_s": m.settling_time,
+        "residual_vibration_m": m.residual_vibration,
+        "peak_tip_deflection_m": m.peak_tip_deflection, "peak_torque_n_m": m.peak_torque,
+        "band_5pct_low": None if band is None else band[0],
+        "band_5pct_high": None if band is None else band[1],
+    }
+    if "step_time_median_s" in stats:
+        row["solve_time_median_s"] = stats["step_time_median_s"]
+        row["solve_time_p99_s"] = stats["step_time_p99_s"]
+    return {"row": row, "series": {k: result.series[k].tolist() for k in
+                                   ("t", "slider_pos", "tip_deflection")}}
+
+
+def write_report(design: Design, out_dir: str | Path, *, workers: int = 2,
+                 progress: Callable[[str, int, int], None] | None = None) -> dict[str, Any]:
+    """Write ``index.html`` and ``report.json`` into ``out_dir``; returns the report's data."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    steps = ["modes", "bode", "seed study", "controllers", "sweep", "page"]
+    started = time.perf_counter()
+
+    def tick(i: int) -> None:
+        if progress:
+            progress(steps[min(i, len(steps) - 1)], i, len(steps))
+
+    tick(0)
+    model = build_model(design)
+    constants = drive_constants(design)
+    report: dict[str, Any] = {"design": design_to_mapping(design),
+                              "constants": {k: float(v) for k, v in vars(constants).items()},
+                              "modal_table": modal_table(model)}
+    tick(1)
+    report["bode"] = bode_summary(model)
+    report["bode_figures"] = save_bode_figures(design, out)
+    tick(2)
+    paper = write_paper(design, out / "paper")
+    report["claims"] = paper["claims"]
+    tick(3)
+    design_map = design_to_mapping(design)
+    unshaped = _controller_row((design_map, "unshaped", 1.0))
+    residual = unshaped["row"]["residual_vibration_m"] or 1e-3
+    tasks = [(design_map, name, residual) for name in CONTROLLERS if name != "unshaped"]
+    with ProcessPoolExecutor(max_workers=workers) as pool:
+        rows = [unshaped, *pool.map(_controller_row, tasks)]
+    report["controllers"] = [r["row"] for r in rows]
+    _time_responses(rows, out / "responses.png")
+    mode1 = (float(model.arm_frequencies[0] / (2 * math.pi)), design.model.damping_ratio)
+    plot_sensitivity({k: single_mode_shaper(k, *mode1) for k in SHAPER_KINDS}, *mode1).savefig(
+        out / "sensitivity.png", dpi=100)
+    tick(4)
+    points = grid_points([parse_axis(
+        f"arm.youngs_modulus={design.arm.youngs_modulus * 0.49}:"
+        f"{design.arm.youngs_modulus * 1.69}:25")])
+    sweep = run_sweep(design, points, controller="ei", metric="residual_vibration",
+                      workers=workers)
+    sweep.figure().savefig(out / "sweep.png", dpi=100)
+    report["sweep"] = {"controller": "ei", "metric": "residual_vibration_m",
+                       "key": "arm.youngs_modulus", "rows": sweep.rows}
+    tick(5)
+    report["elapsed_s"] = time.perf_counter() - started
+    (out / "report.json").write_text(json.dumps(report, indent=2, default=_json_default))
+    (out / "index.html").write_text(_page(report), encoding="utf-8")
+    tick(6)
+    return report
+
+
+def _json_default(value: Any) -> Any:
+    if isinstance(value, np.generic):
+        return value.item()
+    raise TypeError(type(value).__name__)
+
+
+def _time_responses(rows: list[dict[str, Any]], path: Path) -> None:
+    from .closed_loop import ClosedLoopResult
+    from .metrics import MoveMetrics
+
+    results = []
+    for r in rows:
+        series = {k: np.array(v) for k, v in r["series"].items()}
+        dummy = MoveMetrics(None, None, False, None, 0.0, 0.0, 0.0, 0.0, 0.0)
+        results.append(ClosedLoopResult(name=r["row"]["controller"], dt=0.0, target=0.2,
+                                        series=series, sampled=series, metrics=dummy,
+                                        frequency_limit_hits=0, rate_limit_hits=0))
+    plot_overlay(results, title="Every controller on the reference move").savefig(path, dpi=100)
+
+
+def _fmt(value: Any, scale: float = 1.0, digits: int = 4) -> str:
+    if value is None:
+        return "never" if scale == 1.0 else "-"
+    if isinstance(value, str):
+        return html.escape(value)
+    return f"{value * scale:.{digits}g}"
+
+
+def _table(header: list[str], rows: list[list[str]]) -> str:
+    head = "".join(f"<th>{html.escape(h)}</th>" for h in header)
+    body = "".join("<tr>" + "".join(f"<td>{c}</td>" for c in row) + "</tr>" for row in rows)
+    return f"<table><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table>"
+
+
+def _page(report: dict[str, Any]) -> str:
+    design = report["design"]
+    parts = ["<!DOCTYPE html><html><head><meta charset='utf-8'><title>mdfms-ctrl report</title>",
+             "<style>body{font-family:sans-serif;max-width:1100px;margin:auto}"
+             "table{border-collapse:collapse;margin:8px 0}td,th{border:1px solid #bbb;"
+             "padding:3px 7px;font-size:13px}img{max-width:100%}</style></head><body>",
+             "<h1>mdfms-ctrl design report</h1>",
+             f"<p>Generated in {report['elapsed_s']:.1f} s.</p>"]
+    parts.append("<h2 id='plant'>Plant</h2>")
+    rows = [[f"{s}.{k}", html.escape(str(v))] for s, keys in design.items() for k, v in keys.items()]
+    parts.append(_table(["key", "value (SI)"], rows))
+    parts.append(_table(["derived constant", "value (SI)"],
+                        [[k, _fmt(v)] for k, v in report["constants"].items()]))
+    parts.append("<h2 id='modes'>Modes</h2>")
+    parts.append(_table(["mode", "exact arm [Hz]", "Rayleigh-Ritz [Hz]", "coupled plant [Hz]",
+                         "damping"],
+                        [[str(r["mode"]), _fmt(r["exact_arm_hz"], digits=8),
+                          _fmt(r["rayleigh_ritz_arm_hz"], digits=8),
+                          _fmt(r["coupled_plant_hz"], digits=8), _fmt(r["coupled_damping"])]
+                         for r in report["modal_table"]]))
+    parts.append("<h2 id='frequency-responses'>Frequency responses</h2>")
+    for name in report["bode_figures"]:
+        parts.append(f"<figure><img src='{name}' alt='{name}'><figcaption>{name}</figcaption>"
+                     "</figure>")
+    parts.append("<h2 id='controllers'>Controllers</h2>")
+    parts.append("<p>0.2 m, 0.15 m/s, 2 m/s<sup>2</sup> on the 6-mode nonlinear plant. Band: "
+                 "first-mode frequency error over which the residual vibration stays below 5 % "
+                 "of the unshaped move's.</p>")
+    rows = []
+    for r in report["controllers"]:
+        band = "-" if r["band_5pct_low"] is None else (
+            f"{100 * r['band_5pct_low']:+.1f} % .. {100 * r['band_5pct_high']:+.1f} %")
+        solve = "-" if "solve_time_median_s" not in r else (
+            f"{1e6 * r['solve_time_median_s']:.0f} us of {1e3 * r['sample_time_s']:.0f} ms")
+        rows.append([r["controller"], _fmt(r["move_time_s"]), _fmt(r["settling_time_s"]),
+                     _fmt(r["residual_vibration_m"], 1e3), _fmt(r["peak_tip_deflection_m"], 1e3),
+                     _fmt(r["peak_torque_n_m"]), band, solve])
+    parts.append(_table(["controller", "move time [s]", "settling [s]", "residual [mm]",
+                         "peak tip [mm]", "peak torque [N m]", "5 % band", "MPC solve time"],
+                        rows))
+    parts.append("<h2 id='time-responses'>Time responses</h2><img src='responses.png' "
+                 "alt='responses'>")
+    parts.append("<h2 id='sensitivity'>Sensitivity</h2><img src='sensitivity.png' "
+                 "alt='sensitivity'>")
+    parts.append("<h2 id='robustness-sweep'>Robustness sweep</h2><p>EI shaper, residual "
+                 "vibration over Young's modulus (first-mode frequency -30 % .. +30 %).</p>"
+                 "<img src='sweep.png' alt='sweep'>")
+    parts.append("<h2 id='seed-claims'>Seed claims</h2>")
+    parts.append(_table(["claim", "figure", "verdict", "seed", "corrected", "assumption"],
+                        [[html.escape(c["claim"]), c["figure"], c["verdict"],
+                          c["per_configuration"]["seed"], c["per_configuration"]["corrected"],
+                          html.escape(c["assumption"])] for c in report["claims"]]))
+    parts.append("<p>Figures of the seed study: " + ", ".join(
+        f"<a href='paper/fig{k}.png'>fig{k}</a>" for k in range(2, 10)) + "</p>")
+    parts.append("</body></html>")
+    return "\n".join(parts)
