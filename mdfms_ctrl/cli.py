@@ -246,15 +246,12 @@ def _cmd_plant(args: argparse.Namespace, design: Design) -> None:
 
 def _cmd_report(args: argparse.Namespace, design: Design) -> None:
     from .report import write_report
+    from .sweep import text_progress
+
+    bar = text_progress("report")
 
     def progress(stage: str, done: int, total: int) -> None:
-        width = 30
-        filled = round(width * done / total)
-        sys.stderr.write(f"\rreport [{'#' * filled}{'.' * (width - filled)}] {done}/{total} "
-                         f"{stage:<12}")
-        if done == total:
-            sys.stderr.write("\n")
-        sys.stderr.flush()
+        bar(done, total)
 
     if args.workers < 1:
         raise ParameterError(f"--workers = {args.workers} must be >= 1")

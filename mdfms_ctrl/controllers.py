@@ -23,7 +23,7 @@ import numpy as np
 
 from .closed_loop import ClosedLoopResult, Controller, Measurement, Sensors, run_closed_loop
 from .errors import ParameterError
-from .lqg import LQGController, LQGDesign, LQGWeights, design_lqg
+from .lqg import LQGController, LQGDesign, LQGWeights, design_lqg, reduce_state
 from .moves import FeedforwardController, Move, frequency_command, s_curve_move, trapezoidal_move
 from .mpc import MPCController, MPCLimits, MPCSettings, build_reference
 from .parameters import Design
@@ -274,20 +274,14 @@ class FullStateLQR(LQGController):
         if state is None:
             raise ParameterError("the full-state LQR needs Measurement.plant_state")
         k = min(self._k, self.reference_states.shape[1] - 1)
-        x_dev = _reduce(state, self._a.shape[0]) - _reduce(self.reference_states[:, k],
-                                                          self._a.shape[0])
+        size = self._a.shape[0]
+        x_dev = reduce_state(state, size) - reduce_state(self.reference_states[:, k], size)
         _, u_ff = self._ref(self._k)
         correction = -float(self._kx @ x_dev) - self._kz * self._z
         self._z += self.dt * float(self._pos @ x_dev)
         self._k += 1
         self._max_correction = max(self._max_correction, abs(correction))
         return u_ff + correction
-
-
-def _reduce(state: np.ndarray, size: int) -> np.ndarray:
-    """A plant state ``[y, w, eta_1..n, eta_1'..n']`` cut to ``size`` states of the same layout."""
-    m, n = (size - 2) // 2, (len(state) - 2) // 2
-    return np.concatenate([state[:2], state[2:2 + m], state[2 + n:2 + n + m]])
 
 
 def scale_first_mode(design: Design, error: float) -> Design:

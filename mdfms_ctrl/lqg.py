@@ -36,6 +36,7 @@ __all__ = [
     "LQGWeights",
     "bryson_weights",
     "design_lqg",
+    "reduce_state",
     "run_reference",
 ]
 
@@ -235,6 +236,13 @@ def _controller_system(a, b, c, gain, kalman, dt, pos_row) -> ct.StateSpace:
     b_c = np.vstack([a @ post_y + b @ d_u, dt * pos_row @ post_y])
     return ct.ss(a_c, b_c, c_u, d_u, dt, inputs=["slider_pos", "root_strain"],
                  outputs=["supply_freq"], name="lqg_controller")
+
+
+def reduce_state(state: NDArray[np.float64], size: int) -> NDArray[np.float64]:
+    """A plant state ``[y, w, eta_1..n, eta_1'..n']`` cut to ``size`` states of the same layout
+    (the lowest modes): how a state of a model with more modes maps onto a design model's."""
+    m, n = (size - 2) // 2, (len(state) - 2) // 2
+    return np.concatenate([state[:2], state[2:2 + m], state[2 + n:2 + n + m]])
 
 
 def run_reference(reference_model: ct.StateSpace, feedforward: NDArray[np.float64]

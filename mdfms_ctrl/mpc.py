@@ -41,7 +41,7 @@ from numpy.typing import NDArray
 
 from .closed_loop import Measurement
 from .errors import ParameterError
-from .lqg import LQGDesign, run_reference
+from .lqg import LQGDesign, reduce_state, run_reference
 
 __all__ = [
     "SOFT_KINDS",
@@ -430,13 +430,8 @@ class MPCController:
         if self.full_state:
             if measurement.plant_state is None:
                 raise ParameterError("full_state MPC needs Measurement.plant_state")
-            state = measurement.plant_state
-            m, nn = (self._n - 2) // 2, (len(state) - 2) // 2
-            reduced = np.concatenate([state[:2], state[2:2 + m], state[2 + nn:2 + nn + m]])
-            ref = self.reference.states[:, k]
-            mr = (len(ref) - 2) // 2
-            ref_reduced = np.concatenate([ref[:2], ref[2:2 + m], ref[2 + mr:2 + mr + m]])
-            return reduced - ref_reduced
+            return (reduce_state(measurement.plant_state, self._n)
+                    - reduce_state(self.reference.states[:, k], self._n))
         deviation = np.array([measurement.slider_pos, measurement.root_strain])
         deviation -= self.reference.measured[:, k]
         return self._x + self._m @ (deviation - self._c @ self._x)
