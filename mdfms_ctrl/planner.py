@@ -156,7 +156,7 @@ def plan_fixed_duration(model: CoupledModel, *, distance: float, samples: int, d
     if z is None:
         return MovePlan(command=np.zeros(n), dt=dt, duration=n * dt, residual=math.inf,
                         feasible=False)
-    u = z[n_x:]
+    u = z[n_x:n_x + n]
     x_end = z[n * nx:(n + 1) * nx]
     return MovePlan(command=u, dt=dt, duration=n * dt, residual=_residual(model, x_end),
                     feasible=feasible)
