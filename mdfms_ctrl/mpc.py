@@ -77,7 +77,9 @@ class MPCSettings:
         State constraints are imposed at every ``constraint_stride``-th predicted sample.
     eps_abs, eps_rel, max_iter, rho_admm, polish, check_termination, scaling,
     adaptive_rho_interval
-        OSQP settings (``adaptive_rho_interval = 0``: OSQP's automatic choice).
+        OSQP settings. ``adaptive_rho_interval = 0`` is OSQP's automatic choice; 25 measured 165 us
+        median against 269 us on the benchmark problem, but on the plant 30 % off the MPC then
+        settled at 4.0 s instead of 3.2 s, so the automatic choice is kept.
     cost_scale
         Divide the cost by the largest diagonal entry of its Hessian (the solution is the same;
         OSQP converges in fewer iterations).
@@ -147,6 +149,15 @@ class MPCReference:
     slip: NDArray[np.float64]
     measured: NDArray[np.float64]
     states: NDArray[np.float64]
+
+    @property
+    def soft_table(self) -> NDArray[np.float64]:
+        """Rows in the order of :data:`SOFT_KINDS` (tip, stroke, slip), computed once."""
+        table = self.__dict__.get("_soft_table")
+        if table is None:
+            table = np.vstack([self.tip, self.slider_pos, self.slip])
+            object.__setattr__(self, "_soft_table", table)
+        return table
 
 
 class CondensedMPC:
@@ -340,8 +351,7 @@ class CondensedMPC:
 
 
 def _soft_reference(ref: MPCReference, kinds: NDArray, index: NDArray) -> NDArray:
-    table = np.vstack([ref.tip, ref.slider_pos, ref.slip])
-    return table[kinds, index]
+    return ref.soft_table[kinds, index]
 
 
 def build_reference(design: LQGDesign, reference_model, feedforward: NDArray, *, ratio: float,
