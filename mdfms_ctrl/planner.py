@@ -178,6 +178,9 @@ def _solve_interior_point(p: sp.csc_matrix, q: NDArray, a: sp.csc_matrix, lower:
              clarabel.NonnegativeConeT(int(finite_upper.sum() + finite_lower.sum()))]
     settings = clarabel.DefaultSettings()
     settings.verbose = False
+    # more equilibration than the default 10 passes: with a lead screw the rows' scales differ by
+    # orders of magnitude and Clarabel otherwise stops with a numerical error (measured)
+    settings.equilibrate_max_iter = 50
     solver = clarabel.DefaultSolver(sp.triu(p, format="csc"), q, a_cone, b_cone, cones, settings)
     solution = solver.solve()
     status = str(solution.status)

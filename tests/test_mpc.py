@@ -152,3 +152,14 @@ def test_planner_refuses_the_impossible(seed):
     model = build_model(seed, modes=2, coupling="two-way", torque_law="vf")
     with pytest.raises(SolverError, match="no plan"):
         minimum_time_plan(model, distance=0.2, dt=DT, v_max=0.15, a_max=2.0, longest=1.2)
+
+
+def test_planner_and_mpc_on_a_lead_screw(seed):
+    # a real ball screw (10 mm lead): rows of very different scales, which once stopped the
+    # interior-point solver with a numerical error
+    design = seed.replace(**{"screw.transmission": "lead", "screw.lead": 0.01})
+    spec = MoveSpec(dt=DT)
+    setup = make_controller("mpc", design, spec)
+    assert setup.plan.feasible and setup.plan.residual < 2e-5
+    result = simulate_move(setup, design, spec)
+    assert result.metrics.settling_time is not None
