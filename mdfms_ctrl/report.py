@@ -149,6 +149,14 @@ def _time_responses(rows: list[dict[str, Any]], path: Path) -> None:
     plot_overlay(results, title="Every controller on the reference move").savefig(path, dpi=100)
 
 
+_UNITS = {
+    "rated_torque": "N m", "synchronous_speed": "rad/s", "critical_slip_speed": "rad/s",
+    "breakdown_torque": "N m", "vf_gradient": "N m s/rad", "transmission_ratio": "m/rad",
+    "rotor_inertia": "kg m^2", "screw_inertia": "kg m^2", "carried_mass": "kg",
+    "shaft_inertia": "kg m^2", "load_torque": "N m", "drive_time_constant": "s",
+}
+
+
 def _fmt(value: Any, scale: float = 1.0, digits: int = 4) -> str:
     if value is None:
         return "never" if scale == 1.0 else "-"
@@ -174,8 +182,8 @@ def _page(report: dict[str, Any]) -> str:
     parts.append("<h2 id='plant'>Plant</h2>")
     rows = [[f"{s}.{k}", html.escape(str(v))] for s, keys in design.items() for k, v in keys.items()]
     parts.append(_table(["key", "value (SI)"], rows))
-    parts.append(_table(["derived constant", "value (SI)"],
-                        [[k, _fmt(v)] for k, v in report["constants"].items()]))
+    parts.append(_table(["derived constant", "value", "unit"],
+                        [[k, _fmt(v), _UNITS.get(k, "-")] for k, v in report["constants"].items()]))
     parts.append("<h2 id='modes'>Modes</h2>")
     parts.append(_table(["mode", "exact arm [Hz]", "Rayleigh-Ritz [Hz]", "coupled plant [Hz]",
                          "damping"],
