@@ -27,7 +27,7 @@ from .lqg import LQGController, LQGDesign, LQGWeights, design_lqg, reduce_state
 from .moves import FeedforwardController, Move, frequency_command, s_curve_move, trapezoidal_move
 from .mpc import MPCController, MPCLimits, MPCSettings, build_reference
 from .parameters import Design
-from .planner import MovePlan, minimum_time_plan
+from .planner import MovePlan, kloss_command, minimum_time_plan
 from .plant import CoupledModel, build_model, coupled_modes, linear_model
 from .shaping import SHAPER_KINDS, Shaper, design_shaper, shape_move, tolerance_for_settling
 
@@ -191,8 +191,8 @@ def make_controller(name: str, design: Design, spec: MoveSpec, *,
     if name == "mpc-plan":
         planned = minimum_time_plan(model, distance=spec.distance, dt=spec.dt, v_max=spec.v_max,
                                     a_max=spec.a_max, tip_bound=PLAN_MARGIN * spec.tip_bound)
-        return ControllerSetup(name=name, controller=FeedforwardController(planned.command,
-                                                                           spec.dt),
+        command = kloss_command(planned, model)  # the plant's drive is on the Kloss curve
+        return ControllerSetup(name=name, controller=FeedforwardController(command, spec.dt),
                                move=_planned_move(spec, planned.duration), plan=planned)
     weights = lqg_weights or LQGWeights()
     filter_model = build_model(design, modes=spec.lqg_modes, coupling="two-way", torque_law="vf")
@@ -238,10 +238,12 @@ def _make_mpc(design: Design, spec: MoveSpec, model: CoupledModel, drive_model: 
         build_model(design, modes=spec.reference_modes, coupling="two-way", torque_law="vf"),
         supply_freq=0.0, dt=spec.dt)[:, "supply_freq"]
     planned = None
+    model_command = None
     if plan == "planner":
         planned = minimum_time_plan(model, distance=spec.distance, dt=spec.dt, v_max=spec.v_max,
                                     a_max=spec.a_max, tip_bound=PLAN_MARGIN * spec.tip_bound)
-        feedforward = planned.command
+        feedforward = kloss_command(planned, model)
+        model_command = planned.command
         move = _planned_move(spec, planned.duration)
         shaper = None
     else:
@@ -252,7 +254,8 @@ def _make_mpc(design: Design, spec: MoveSpec, model: CoupledModel, drive_model: 
     settings = settings or MPCSettings(horizon=round(0.5 / spec.dt))
     padding = round((spec.settle_time + 1.0) / spec.dt) + settings.horizon
     reference = build_reference(lqg, reference_model, feedforward, ratio=model.ratio,
-                                pole_pairs=model.drive.pole_pairs, dt=spec.dt, padding=padding)
+                                pole_pairs=model.drive.pole_pairs, dt=spec.dt, padding=padding,
+                                model_command=model_command)
     limits = mpc_limits(design, spec, model, tip_bound=spec.tip_bound)
     controller = MPCController(lqg, reference, limits, settings,
                                pole_pairs=model.drive.pole_pairs, ratio=model.ratio)

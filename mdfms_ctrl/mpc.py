@@ -355,10 +355,17 @@ def _soft_reference(ref: MPCReference, kinds: NDArray, index: NDArray) -> NDArra
 
 
 def build_reference(design: LQGDesign, reference_model, feedforward: NDArray, *, ratio: float,
-                    pole_pairs: int, dt: float, padding: int) -> MPCReference:
-    """Run the plan through the nominal reference model and tabulate what the constraints need."""
+                    pole_pairs: int, dt: float, padding: int,
+                    model_command: NDArray | None = None) -> MPCReference:
+    """Run the plan through the nominal reference model and tabulate what the constraints need.
+
+    ``model_command`` is the command that produces the planned motion on the (V/f) reference model,
+    when the ``feedforward`` sent to the drive differs from it (a Kloss-compensated plan).
+    """
     ff = np.concatenate([np.asarray(feedforward, dtype=float), np.zeros(padding)])
-    states, measured = run_reference(reference_model, ff)
+    driven = ff if model_command is None else np.concatenate(
+        [np.asarray(model_command, dtype=float), np.zeros(padding)])
+    states, measured = run_reference(reference_model, driven)
     labels = reference_model.output_labels
     c = reference_model.C
     outputs = c @ states[:, :-1]
@@ -367,7 +374,7 @@ def build_reference(design: LQGDesign, reference_model, feedforward: NDArray, *,
     tip = outputs[labels.index("tip_deflection")]
     vel = ratio * speed
     accel = np.append(np.diff(vel) / dt, 0.0)
-    slip = 2 * math.pi * ff / pole_pairs - speed
+    slip = 2 * math.pi * driven / pole_pairs - speed
     return MPCReference(feedforward=ff, slider_pos=pos, slider_vel=vel, slider_accel=accel,
                         tip=tip, slip=slip, measured=measured[:, :-1], states=states[:, :-1])
 

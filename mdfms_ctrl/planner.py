@@ -29,7 +29,8 @@ from numpy.typing import NDArray
 from .errors import ParameterError, SolverError
 from .plant import CoupledModel, linear_model
 
-__all__ = ["MovePlan", "minimum_time_plan", "plan_fixed_duration", "rigid_minimum_time"]
+__all__ = ["MovePlan", "kloss_command", "minimum_time_plan", "plan_fixed_duration",
+           "rigid_minimum_time"]
 
 
 @dataclass(frozen=True)
@@ -188,6 +189,32 @@ def _solve_interior_point(p: sp.csc_matrix, q: NDArray, a: sp.csc_matrix, lower:
     if not np.all(np.isfinite(z)) or status not in ("Solved", "AlmostSolved"):
         return None, False
     return z, status == "Solved"
+
+
+def kloss_command(plan: MovePlan, model: CoupledModel) -> NDArray[np.float64]:
+    """The plan's supply frequencies for a drive on the Kloss curve instead of the V/f line.
+
+    The plan is computed on the V/f model, where the torque is ``k_vf`` times the slip speed. Along
+    the planned motion the same torque needs, on the Kloss curve, the slip speed of its small root
+    (:func:`~mdfms_ctrl.moves.slip_speed_for_torque`); the command is the planned shaft speed plus
+    that slip. The two agree at small torques and differ by a few per cent near the rated torque.
+    """
+    from .moves import slip_speed_for_torque
+    from .plant import build_model
+
+    sys = linear_model(model, supply_freq=0.0, dt=plan.dt)
+    a, b = sys.A, sys.B[:, 0]
+    x = np.zeros(a.shape[0])
+    speeds = np.empty(len(plan.command))
+    for k, u in enumerate(plan.command):
+        speeds[k] = x[1]
+        x = a @ x + b * u
+    p = model.drive.pole_pairs
+    slip_vf = 2 * np.pi * plan.command / p - speeds
+    torque = model.drive.vf_gradient * slip_vf
+    kloss = build_model(model.design, modes=model.modes, coupling=model.coupling,
+                        torque_law="kloss")
+    return (speeds + slip_speed_for_torque(kloss, torque)) * p / (2 * np.pi)
 
 
 def _residual(model: CoupledModel, x_end: NDArray) -> float:

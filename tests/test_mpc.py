@@ -163,3 +163,12 @@ def test_planner_and_mpc_on_a_lead_screw(seed):
     assert setup.plan.feasible and setup.plan.residual < 2e-5
     result = simulate_move(setup, design, spec)
     assert result.metrics.settling_time is not None
+
+
+def test_planned_move_on_a_lead_screw_settles_open_loop(seed):
+    # the plan is computed on the V/f model; its Kloss-compensated command arrives on the Kloss plant
+    design = seed.replace(**{"screw.transmission": "lead", "screw.lead": 0.01})
+    spec = MoveSpec(dt=DT)
+    result = simulate_move(make_controller("mpc-plan", design, spec), design, spec)
+    assert result.metrics.settling_time is not None
+    assert abs(result.metrics.final_position_error) < 2e-5
