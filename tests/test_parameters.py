@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 import subprocess
 import sys
 import tomllib
@@ -125,3 +126,26 @@ def test_console_entry_exits_2_without_traceback():
     assert proc.returncode == 2
     assert "Traceback" not in proc.stderr
     assert proc.stderr.strip().startswith("mdfms-ctrl: error: arm.youngs_modulus = 197 Pa")
+
+
+from hypothesis import given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+KEYS = [key for key, _spec in describe_keys()]
+
+
+@settings(max_examples=150, deadline=None)
+@given(key=st.sampled_from(KEYS),
+       value=st.one_of(st.floats(allow_nan=True, allow_infinity=True), st.integers(-10**12, 10**12),
+                       st.text(max_size=8), st.booleans()))
+def test_any_override_loads_or_fails_with_one_line_naming_the_key(key, value):
+    try:
+        design = load_design(None, []).replace(**{key: value})
+    except ParameterError as exc:
+        message = str(exc)
+        assert "\n" not in message
+        # it names a key (the one set, or the one it contradicts, as rated speed and pole pairs)
+        assert re.search(r"\b(arm|slider|screw|motor|drive|model)\.[a-z_]+", message), message
+    else:
+        section, name = key.split(".")
+        assert getattr(getattr(design, section), name) == value
