@@ -109,17 +109,23 @@ def test_drive_limits_are_enforced_and_counted(seed, spec):
     assert result.frequency_limit_hits > 0 and result.rate_limit_hits > 0
 
 
+class _Probe(FeedforwardController):
+    """A constant command that records what it measures."""
+
+    def __init__(self, command, samples):
+        super().__init__(np.full(samples, command), 0.01)
+        self.seen = []
+
+    def step(self, t, measurement):
+        self.seen.append(measurement)
+        return super().step(t, measurement)
+
+
 def test_encoder_quantises_the_position(seed):
     plant = build_model(seed, modes=2, coupling="two-way", torque_law="kloss")
-    seen = []
-
-    class Probe(FeedforwardController):
-        def step(self, t, measurement):
-            seen.append(measurement.slider_pos)
-            return super().step(t, measurement)
-
-    run_closed_loop(plant, Probe(np.full(30, 3.0), 0.01), target=0.0, duration=0.3,
-                    sensors=Sensors(encoder_counts=1000))
+    probe = _Probe(3.0, 30)
+    run_closed_loop(plant, probe, target=0.0, duration=0.3, sensors=Sensors(encoder_counts=1000))
+    seen = [m.slider_pos for m in probe.seen]
     step = 2 * math.pi * plant.ratio / 1000
     counts = np.array(seen) / step
     np.testing.assert_allclose(counts, np.round(counts), atol=1e-9)
@@ -148,14 +154,9 @@ class _NaN:
 
 def test_accelerometer_reads_the_tip(seed):
     plant = build_model(seed, modes=2, coupling="two-way", torque_law="kloss")
-    seen = []
-
-    class Probe(FeedforwardController):
-        def step(self, t, measurement):
-            seen.append(measurement.tip_accel)
-            return super().step(t, measurement)
-
-    run_closed_loop(plant, Probe(np.full(50, 4.0), 0.01), target=0.0, duration=0.5,
+    probe = _Probe(4.0, 50)
+    run_closed_loop(plant, probe, target=0.0, duration=0.5,
                     sensors=Sensors(accelerometer=True, accel_noise=0.0))
+    seen = [m.tip_accel for m in probe.seen]
     assert all(a is not None and math.isfinite(a) for a in seen)
     assert max(abs(a) for a in seen) > 0.1
