@@ -81,19 +81,17 @@ def mpc_benchmark(design: Design | None = None, *, steps: int = 200) -> dict[str
     Returns medians and 99th percentiles (s) and the ratios.
     """
     from .closed_loop import run_closed_loop
-    from .controllers import MoveSpec, mpc_limits, plant_for
+    from .controllers import MoveSpec, mpc_limits, plan_for_move, plant_for
     from .lqg import LQGWeights, design_lqg
     from .mpc import MPCController, MPCSettings, build_reference
     from .mpc_reference import CvxpyMPC, TextbookSparseMPC
-    from .planner import minimum_time_plan
     from .plant import build_model, linear_model
 
     design = seed_design() if design is None else design
     spec = MoveSpec(dt=0.01)
     model = build_model(design, modes=2, coupling="two-way", torque_law="vf")
     lqg = design_lqg(model, spec.dt, LQGWeights())
-    plan = minimum_time_plan(model, distance=spec.distance, dt=spec.dt, v_max=spec.v_max,
-                             a_max=spec.a_max, tip_bound=0.6 * spec.tip_bound)
+    plan = plan_for_move(model, spec)
     settings = MPCSettings(horizon=50)
     reference = build_reference(lqg, linear_model(model, supply_freq=0.0, dt=spec.dt)[:, "supply_freq"],
                                 plan.command, ratio=model.ratio, pole_pairs=model.drive.pole_pairs,

@@ -19,6 +19,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, replace
 from typing import Any
 
+import control as ct
 import numpy as np
 
 from .closed_loop import ClosedLoopResult, Controller, Measurement, Sensors, run_closed_loop
@@ -150,9 +151,8 @@ class ControllerSetup:
         return self.move.duration
 
 
-def _unshaped_residual(design: Design, spec: MoveSpec, move: Move) -> float:
+def _unshaped_residual(plant: CoupledModel, spec: MoveSpec, move: Move) -> float:
     """Residual tip vibration of the unshaped move on the nominal design plant (for EI's V)."""
-    plant = build_model(design, modes=spec.design_modes, coupling="two-way", torque_law="kloss")
     command = frequency_command(plant, move, spec.dt, math.ceil(move.duration / spec.dt) + 1)
     result = run_closed_loop(plant, FeedforwardController(command, spec.dt), target=spec.distance,
                              duration=move.duration + 2.5)
@@ -178,7 +178,7 @@ def make_controller(name: str, design: Design, spec: MoveSpec, *,
             tolerance = 0.05
             if name.startswith("ei") and spec.tip_tolerance is not None:
                 tolerance = tolerance_for_settling(spec.tip_tolerance,
-                                                   _unshaped_residual(design, spec, base))
+                                                   _unshaped_residual(drive_model, spec, base))
             shaper = design_shaper(name, modes, tolerance=tolerance, dt=spec.dt)
             move = shape_move(base, shaper)
         samples = math.ceil(move.duration / spec.dt) + 1
@@ -187,19 +187,13 @@ def make_controller(name: str, design: Design, spec: MoveSpec, *,
                                move=move, shaper=shaper,
                                ei_tolerance=tolerance if name.startswith("ei") else None)
     if name == "mpc":
-        return _make_mpc(design, spec, model, drive_model, base, modes, lqg_weights)
+        return _make_mpc(design, spec, model, lqg_weights)
     if name == "mpc-plan":
-        planned = minimum_time_plan(model, distance=spec.distance, dt=spec.dt, v_max=spec.v_max,
-                                    a_max=spec.a_max, tip_bound=PLAN_MARGIN * spec.tip_bound)
+        planned = plan_for_move(model, spec)
         command = kloss_command(planned, model)  # the plant's drive is on the Kloss curve
         return ControllerSetup(name=name, controller=FeedforwardController(command, spec.dt),
                                move=_planned_move(spec, planned.duration), plan=planned)
-    weights = lqg_weights or LQGWeights()
-    filter_model = build_model(design, modes=spec.lqg_modes, coupling="two-way", torque_law="vf")
-    lqg = design_lqg(filter_model, spec.dt, weights)
-    reference_model = build_model(design, modes=spec.reference_modes, coupling="two-way",
-                                  torque_law="vf")
-    reference = linear_model(reference_model, supply_freq=0.0, dt=spec.dt)[:, "supply_freq"]
+    lqg, reference = _deviation_design(design, spec, lqg_weights)
     shaper = design_shaper("zvd", modes, dt=spec.dt)
     move = shape_move(base, shaper)
     feedforward = frequency_command(drive_model, move, spec.dt,
@@ -209,13 +203,12 @@ def make_controller(name: str, design: Design, spec: MoveSpec, *,
     return ControllerSetup(name=name, controller=controller, move=move, shaper=shaper, lqg=lqg)
 
 
-def mpc_limits(design: Design, spec: MoveSpec, model: CoupledModel,
-               tip_bound: float = 10e-3) -> MPCLimits:
+def mpc_limits(design: Design, spec: MoveSpec, model: CoupledModel) -> MPCLimits:
     """The MPC's constraints: the drive's, the screw's stroke, the rated torque and a tip bound."""
     c = model.drive
     return MPCLimits(max_frequency=design.drive.max_frequency,
                      max_rate=design.drive.max_frequency_rate, stroke=design.screw.length,
-                     tip_bound=tip_bound, slip_limit=c.rated_torque / c.vf_gradient)
+                     tip_bound=spec.tip_bound, slip_limit=c.rated_torque / c.vf_gradient)
 
 
 PLAN_MARGIN = 0.6
@@ -229,38 +222,37 @@ def _planned_move(spec: MoveSpec, duration: float) -> Move:
                 velocity=base.velocity, acceleration=base.acceleration, name="planned")
 
 
-def _make_mpc(design: Design, spec: MoveSpec, model: CoupledModel, drive_model: CoupledModel,
-              base: Move, modes: list[tuple[float, float]], weights: LQGWeights | None,
-              settings: MPCSettings | None = None, plan: str = "planner") -> ControllerSetup:
+def plan_for_move(model: CoupledModel, spec: MoveSpec) -> MovePlan:
+    """The minimum-time plan of a spec's move, its tip within ``PLAN_MARGIN`` of the bound."""
+    return minimum_time_plan(model, distance=spec.distance, dt=spec.dt, v_max=spec.v_max,
+                             a_max=spec.a_max, tip_bound=PLAN_MARGIN * spec.tip_bound)
+
+
+def _deviation_design(design: Design, spec: MoveSpec, weights: LQGWeights | None
+                      ) -> tuple[LQGDesign, ct.StateSpace]:
+    """The LQG of the deviation from a plan (``lqg_modes`` modes) and the nominal reference model
+    (``reference_modes`` modes) that predicts the plan: shared by the LQR, LQG and MPC."""
     filter_model = build_model(design, modes=spec.lqg_modes, coupling="two-way", torque_law="vf")
     lqg = design_lqg(filter_model, spec.dt, weights or LQGWeights())
-    reference_model = linear_model(
-        build_model(design, modes=spec.reference_modes, coupling="two-way", torque_law="vf"),
-        supply_freq=0.0, dt=spec.dt)[:, "supply_freq"]
-    planned = None
-    model_command = None
-    if plan == "planner":
-        planned = minimum_time_plan(model, distance=spec.distance, dt=spec.dt, v_max=spec.v_max,
-                                    a_max=spec.a_max, tip_bound=PLAN_MARGIN * spec.tip_bound)
-        feedforward = kloss_command(planned, model)
-        model_command = planned.command
-        move = _planned_move(spec, planned.duration)
-        shaper = None
-    else:
-        shaper = design_shaper(plan, modes, dt=spec.dt)
-        move = shape_move(base, shaper)
-        feedforward = frequency_command(drive_model, move, spec.dt,
-                                        math.ceil(move.duration / spec.dt) + 1)
-    settings = settings or MPCSettings(horizon=round(0.5 / spec.dt))
+    reference_model = build_model(design, modes=spec.reference_modes, coupling="two-way",
+                                  torque_law="vf")
+    return lqg, linear_model(reference_model, supply_freq=0.0, dt=spec.dt)[:, "supply_freq"]
+
+
+def _make_mpc(design: Design, spec: MoveSpec, model: CoupledModel,
+              weights: LQGWeights | None) -> ControllerSetup:
+    """The MPC tracking the Kloss-compensated minimum-time plan."""
+    lqg, reference_model = _deviation_design(design, spec, weights)
+    planned = plan_for_move(model, spec)
+    settings = MPCSettings(horizon=round(0.5 / spec.dt))
     padding = round((spec.settle_time + 1.0) / spec.dt) + settings.horizon
-    reference = build_reference(lqg, reference_model, feedforward, ratio=model.ratio,
-                                pole_pairs=model.drive.pole_pairs, dt=spec.dt, padding=padding,
-                                model_command=model_command)
-    limits = mpc_limits(design, spec, model, tip_bound=spec.tip_bound)
-    controller = MPCController(lqg, reference, limits, settings,
+    reference = build_reference(lqg, reference_model, kloss_command(planned, model),
+                                ratio=model.ratio, pole_pairs=model.drive.pole_pairs, dt=spec.dt,
+                                padding=padding, model_command=planned.command)
+    controller = MPCController(lqg, reference, mpc_limits(design, spec, model), settings,
                                pole_pairs=model.drive.pole_pairs, ratio=model.ratio)
-    return ControllerSetup(name="mpc", controller=controller, move=move, shaper=shaper, lqg=lqg,
-                           plan=planned)
+    return ControllerSetup(name="mpc", controller=controller,
+                           move=_planned_move(spec, planned.duration), lqg=lqg, plan=planned)
 
 
 class FullStateLQR(LQGController):
