@@ -114,6 +114,9 @@ class LQGDesign:
     state_weight, input_weight, riccati
         ``Q``, ``R`` and the DARE solution ``S`` of the regulator on the augmented model (with
         zeros for the modes it does not regulate): an MPC's stage and terminal costs.
+    innovation_covariance
+        ``C P C' + R_n``, the covariance of the filter's innovation ``y - C x_prior`` under its
+        noise model (the likelihood a multiple-model supervisor weighs the filters by).
     controller
         The output-feedback controller as a ``control.StateSpace`` from ``[slider_pos,
         root_strain]`` to ``supply_freq`` (feedforward and reference left out).
@@ -137,6 +140,7 @@ class LQGDesign:
     state_weight: NDArray[np.float64] = field(default_factory=lambda: np.zeros((0, 0)))
     input_weight: float = 0.0
     riccati: NDArray[np.float64] = field(default_factory=lambda: np.zeros((0, 0)))
+    innovation_covariance: NDArray[np.float64] = field(default_factory=lambda: np.zeros((0, 0)))
 
     @property
     def dt(self) -> float:
@@ -205,7 +209,8 @@ def design_lqg(model: CoupledModel, dt: float, weights: LQGWeights | None = None
     rn = np.diag([weights.position_noise**2, weights.strain_noise**2])
     _, p_prior, _ = ct.dlqe(a, g, c_meas, qn, rn)
     p_prior = np.asarray(p_prior)
-    kalman = p_prior @ c_meas.T @ np.linalg.inv(c_meas @ p_prior @ c_meas.T + rn)
+    innovation_covariance = c_meas @ p_prior @ c_meas.T + rn
+    kalman = p_prior @ c_meas.T @ np.linalg.inv(innovation_covariance)
     estimator_poles = np.linalg.eigvals(a - a @ kalman @ c_meas)
     controller = _controller_system(a, b, c_meas, gain, kalman, dt, pos_row)
     loop = -(controller * plant[["slider_pos", "root_strain"], :])
@@ -216,7 +221,8 @@ def design_lqg(model: CoupledModel, dt: float, weights: LQGWeights | None = None
                      gain_margin=float(gm), phase_margin_deg=float(pm),
                      crossover_hz=float(wgc) / (2 * math.pi), weights=weights,
                      augmented_a=a_aug, augmented_b=b_aug, state_weight=q_kept,
-                     input_weight=float(r[0, 0]), riccati=riccati)
+                     input_weight=float(r[0, 0]), riccati=riccati,
+                     innovation_covariance=innovation_covariance)
 
 
 def _controller_system(a, b, c, gain, kalman, dt, pos_row) -> ct.StateSpace:

@@ -442,21 +442,27 @@ class MPCController:
         # the solver's own warm-start state goes back to the primed solution: equal runs
         self.qp.restart(self._primed, self._primed_duals)
 
-    def _deviation_state(self, measurement: Measurement) -> NDArray:
+    def innovation(self, measurement: Measurement) -> NDArray:
+        """The filter's innovation: the measured deviation from the plan minus its prediction."""
         k = min(self._k, self.reference.measured.shape[1] - 1)
+        deviation = np.array([measurement.slider_pos, measurement.root_strain])
+        deviation -= self.reference.measured[:, k]
+        return deviation - self._c @ self._x
+
+    def estimate(self, measurement: Measurement, innovation: NDArray | None = None) -> NDArray:
+        """The deviation state after this sample's measurement (filtered, or the plant's own)."""
         if self.full_state:
             if measurement.plant_state is None:
                 raise ParameterError("full_state MPC needs Measurement.plant_state")
+            k = min(self._k, self.reference.measured.shape[1] - 1)
             return (reduce_state(measurement.plant_state, self._n)
                     - reduce_state(self.reference.states[:, k], self._n))
-        deviation = np.array([measurement.slider_pos, measurement.root_strain])
-        deviation -= self.reference.measured[:, k]
-        return self._x + self._m @ (deviation - self._c @ self._x)
+        if innovation is None:
+            innovation = self.innovation(measurement)
+        return self._x + self._m @ innovation
 
-    def step(self, t: float, measurement: Measurement) -> float:
-        """One sample: estimate, solve the QP (or fall back), return the command in Hz."""
-        started = time.perf_counter()
-        x_post = self._deviation_state(measurement)
+    def command(self, x_post: NDArray) -> float:
+        """Solve this sample's QP from ``x_post`` (or fall back); the command in Hz, within limits."""
         x0 = np.append(x_post, self._z)
         k = self._k
         q, lower, upper = self.qp.qp_vectors(x0, self._du_prev, self._u_prev, self.reference, k)
@@ -478,14 +484,26 @@ class MPCController:
         else:
             self.fallbacks += 1
             du = self._shifted_plan()
-        last = len(self.reference.feedforward) - 1
-        u = float(self.reference.feedforward[min(k, last)]) + du
-        u = self._within_limits(u)
-        du = u - float(self.reference.feedforward[min(k, last)])
+        return self._within_limits(self.feedforward(k) + du)
+
+    def feedforward(self, k: int) -> float:
+        """The plan's command at sample ``k`` (its last value past the end)."""
+        return float(self.reference.feedforward[min(k, len(self.reference.feedforward) - 1)])
+
+    def advance(self, x_post: NDArray, u: float) -> None:
+        """Predict the next sample's deviation after the command ``u`` was applied."""
+        du = u - self.feedforward(self._k)
         self._z += self.dt * float(x_post[0])
         self._x = self._a @ x_post + self._b * du
         self._du_prev, self._u_prev = du, u
         self._k += 1
+
+    def step(self, t: float, measurement: Measurement) -> float:
+        """One sample: estimate, solve the QP (or fall back), return the command in Hz."""
+        started = time.perf_counter()
+        x_post = self.estimate(measurement)
+        u = self.command(x_post)
+        self.advance(x_post, u)
         self.solve_times.append(time.perf_counter() - started)
         return u
 
