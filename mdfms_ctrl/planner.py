@@ -99,10 +99,11 @@ def plan_fixed_duration(model: CoupledModel, *, distance: float, samples: int, d
     upper = [np.zeros(n_x)]
 
     def state_rows(coeff: NDArray, steps: range) -> sp.csc_matrix:
-        m = sp.lil_matrix((len(steps), n_var))
-        for i, j in enumerate(steps):
-            m[i, j * nx:(j + 1) * nx] = coeff
-        return m.tocsc()
+        """Rows ``coeff @ x_j`` for ``j`` in ``steps`` (zero on the inputs)."""
+        pick = sp.csc_matrix((np.ones(len(steps)), (np.arange(len(steps)), np.asarray(steps))),
+                             shape=(len(steps), n + 1))
+        return sp.hstack([sp.kron(pick, sp.csr_matrix(coeff)), sp.csc_matrix((len(steps), n))],
+                         format="csc")
 
     e_y = np.zeros(nx)
     e_y[0] = 1.0
@@ -132,19 +133,14 @@ def plan_fixed_duration(model: CoupledModel, *, distance: float, samples: int, d
     lower.append(np.full(n, min(0.0, distance)))
     upper.append(np.full(n, design.screw.length))
     # acceleration from successive speeds
-    acc = sp.lil_matrix((n, n_var))
-    for j in range(n):
-        acc[j, j * nx + 1] = -r / dt
-        acc[j, (j + 1) * nx + 1] = r / dt
-    rows.append(acc.tocsc())
+    speed_diff = sp.eye(n, n + 1, k=1) - sp.eye(n, n + 1)
+    rows.append(sp.hstack([sp.kron(speed_diff, sp.csr_matrix(e_w * (r / dt))),
+                           sp.csc_matrix((n, n))], format="csc"))
     lower.append(np.full(n, -a_max))
     upper.append(np.full(n, a_max))
     # slip speed 2 pi u_j / p - omega_j
-    slip = sp.lil_matrix((n, n_var))
-    for j in range(n):
-        slip[j, j * nx + 1] = -1.0
-        slip[j, n_x + j] = 2 * math.pi / c.pole_pairs
-    rows.append(slip.tocsc())
+    rows.append(sp.hstack([sp.kron(sp.eye(n, n + 1), sp.csr_matrix(-e_w)),
+                           sp.eye(n) * (2 * math.pi / c.pole_pairs)], format="csc"))
     lower.append(np.full(n, -slip_limit))
     upper.append(np.full(n, slip_limit))
     if tip_bound is not None:
