@@ -22,6 +22,7 @@ from typing import Any
 import control as ct
 import numpy as np
 
+from .adaptive import AdaptiveMPC
 from .closed_loop import ClosedLoopResult, Controller, Measurement, Sensors, run_closed_loop
 from .errors import ParameterError
 from .lqg import LQGController, LQGDesign, LQGWeights, design_lqg, reduce_state
@@ -47,6 +48,12 @@ __all__ = [
 ]
 
 CONTROLLERS = ("unshaped", *SHAPER_KINDS, "lqr", "lqg", "mpc", "mpc-plan")
+
+MODEL_BANK = (-0.3, -0.275, -0.25, -0.225, -0.2, -0.175, -0.15, -0.125, -0.1, -0.05, 0.0, 0.1, 0.2,
+              0.3)
+"""The adaptive MPC's first-mode frequency errors over the +/-30 % it is asked to cover: 2.5 %
+apart where the arm is soft (a 2.5 % mismatch there costs about 0.5 s of settling), 10 % where it
+is stiff (docs/controllers.md, section 8)."""
 
 
 def default_sample_time(name: str) -> float:
@@ -85,6 +92,9 @@ class MoveSpec:
         Seconds simulated after the planned move ends.
     tip_bound
         The MPC's and the planner's bound on the tip deflection, m.
+    model_bank
+        First-mode frequency errors of the adaptive MPC's models (docs/controllers.md, section 8);
+        it must hold 0 (the nominal model); ``(0.0,)`` is the single-model MPC.
     """
 
     distance: float = 0.2
@@ -100,6 +110,7 @@ class MoveSpec:
     tip_tolerance: float | None = None
     settle_time: float = 3.5
     tip_bound: float = 10e-3
+    model_bank: tuple[float, ...] = MODEL_BANK
 
     def __post_init__(self) -> None:
         if self.profile not in ("trapezoid", "s-curve"):
@@ -114,6 +125,11 @@ class MoveSpec:
             raise ParameterError(f"tip_bound = {self.tip_bound} m must be finite and > 0 m")
         if not (self.settle_time >= 0 and math.isfinite(self.settle_time)):
             raise ParameterError(f"settle_time = {self.settle_time} s must be finite and >= 0 s")
+        bank = self.model_bank
+        if 0.0 not in bank or len(set(bank)) != len(bank) or not all(-0.9 < e < 3 for e in bank):
+            raise ParameterError(
+                f"model_bank = {list(bank)} must hold 0 and distinct first-mode frequency errors "
+                "in (-0.9, 3) (fractions: -0.3 is 30 % low)")
 
 
 def plan_move(spec: MoveSpec) -> Move:
@@ -187,7 +203,7 @@ def make_controller(name: str, design: Design, spec: MoveSpec, *,
                                move=move, shaper=shaper,
                                ei_tolerance=tolerance if name.startswith("ei") else None)
     if name == "mpc":
-        return _make_mpc(design, spec, model, lqg_weights)
+        return _make_mpc(design, spec, lqg_weights)
     if name == "mpc-plan":
         planned = plan_for_move(model, spec)
         command = kloss_command(planned, model)  # the plant's drive is on the Kloss curve
@@ -222,28 +238,56 @@ def _planned_move(spec: MoveSpec, duration: float) -> Move:
                 velocity=base.velocity, acceleration=base.acceleration, name="planned")
 
 
-def plan_for_move(model: CoupledModel, spec: MoveSpec) -> MovePlan:
-    """The minimum-time plan of a spec's move, its tip within ``PLAN_MARGIN`` of the bound."""
+def plan_for_move(model: CoupledModel, spec: MoveSpec, guess: float | None = None) -> MovePlan:
+    """The minimum-time plan of a spec's move, its tip within ``PLAN_MARGIN`` of the bound
+    (``guess``: a duration to start the search from, s)."""
     return minimum_time_plan(model, distance=spec.distance, dt=spec.dt, v_max=spec.v_max,
-                             a_max=spec.a_max, tip_bound=PLAN_MARGIN * spec.tip_bound)
+                             a_max=spec.a_max, tip_bound=PLAN_MARGIN * spec.tip_bound,
+                             guess=guess)
 
 
-def _deviation_design(design: Design, spec: MoveSpec, weights: LQGWeights | None
-                      ) -> tuple[LQGDesign, ct.StateSpace]:
+def _deviation_design(design: Design, spec: MoveSpec, weights: LQGWeights | None, *,
+                      margins: bool = True) -> tuple[LQGDesign, ct.StateSpace]:
     """The LQG of the deviation from a plan (``lqg_modes`` modes) and the nominal reference model
     (``reference_modes`` modes) that predicts the plan: shared by the LQR, LQG and MPC."""
     filter_model = build_model(design, modes=spec.lqg_modes, coupling="two-way", torque_law="vf")
-    lqg = design_lqg(filter_model, spec.dt, weights or LQGWeights())
+    lqg = design_lqg(filter_model, spec.dt, weights or LQGWeights(), margins=margins)
     reference_model = build_model(design, modes=spec.reference_modes, coupling="two-way",
                                   torque_law="vf")
     return lqg, linear_model(reference_model, supply_freq=0.0, dt=spec.dt)[:, "supply_freq"]
 
 
-def _make_mpc(design: Design, spec: MoveSpec, model: CoupledModel,
-              weights: LQGWeights | None) -> ControllerSetup:
-    """The MPC tracking the Kloss-compensated minimum-time plan."""
-    lqg, reference_model = _deviation_design(design, spec, weights)
-    planned = plan_for_move(model, spec)
+def _make_mpc(design: Design, spec: MoveSpec, weights: LQGWeights | None) -> ControllerSetup:
+    """The MPC: one per model of the spec's bank, each tracking its own Kloss-compensated
+    minimum-time plan; with more than one, the adaptive MPC's supervisor picks among them.
+
+    The members are built outward from the nominal one, each plan's search starting from its
+    neighbour's duration (the same plans in about half the solves)."""
+    members = {0.0: _single_mpc(design, spec, weights)}
+    for side in (sorted(e for e in spec.model_bank if e < 0)[::-1],
+                 sorted(e for e in spec.model_bank if e > 0)):
+        guess = members[0.0][2].duration
+        for error in side:
+            members[error] = _single_mpc(scale_first_mode(design, error), spec, weights,
+                                         guess=guess, margins=False)
+            guess = members[error][2].duration
+    nominal, lqg, planned, _ = members[0.0]
+    controller: Controller = nominal
+    if len(members) > 1:
+        order = list(spec.model_bank)
+        controller = AdaptiveMPC([members[e][0] for e in order], order,
+                                 [members[e][3] for e in order])
+    return ControllerSetup(name="mpc", controller=controller,
+                           move=_planned_move(spec, planned.duration), lqg=lqg, plan=planned)
+
+
+def _single_mpc(design: Design, spec: MoveSpec, weights: LQGWeights | None, *,
+                guess: float | None = None, margins: bool = True
+                ) -> tuple[MPCController, LQGDesign, MovePlan, ct.StateSpace]:
+    """The MPC of one model: its minimum-time plan, its filter, its QP and its reference model."""
+    model = design_model(design, spec)
+    lqg, reference_model = _deviation_design(design, spec, weights, margins=margins)
+    planned = plan_for_move(model, spec, guess)
     settings = MPCSettings(horizon=round(0.5 / spec.dt))
     padding = round((spec.settle_time + 1.0) / spec.dt) + settings.horizon
     reference = build_reference(lqg, reference_model, kloss_command(planned, model),
@@ -251,8 +295,7 @@ def _make_mpc(design: Design, spec: MoveSpec, model: CoupledModel,
                                 padding=padding, model_command=planned.command)
     controller = MPCController(lqg, reference, mpc_limits(design, spec, model), settings,
                                pole_pairs=model.drive.pole_pairs, ratio=model.ratio)
-    return ControllerSetup(name="mpc", controller=controller,
-                           move=_planned_move(spec, planned.duration), lqg=lqg, plan=planned)
+    return controller, lqg, planned, reference_model
 
 
 class FullStateLQR(LQGController):

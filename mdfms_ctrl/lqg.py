@@ -114,9 +114,6 @@ class LQGDesign:
     state_weight, input_weight, riccati
         ``Q``, ``R`` and the DARE solution ``S`` of the regulator on the augmented model (with
         zeros for the modes it does not regulate): an MPC's stage and terminal costs.
-    innovation_covariance
-        ``C P C' + R_n``, the covariance of the filter's innovation ``y - C x_prior`` under its
-        noise model (the likelihood a multiple-model supervisor weighs the filters by).
     controller
         The output-feedback controller as a ``control.StateSpace`` from ``[slider_pos,
         root_strain]`` to ``supply_freq`` (feedforward and reference left out).
@@ -140,7 +137,6 @@ class LQGDesign:
     state_weight: NDArray[np.float64] = field(default_factory=lambda: np.zeros((0, 0)))
     input_weight: float = 0.0
     riccati: NDArray[np.float64] = field(default_factory=lambda: np.zeros((0, 0)))
-    innovation_covariance: NDArray[np.float64] = field(default_factory=lambda: np.zeros((0, 0)))
 
     @property
     def dt(self) -> float:
@@ -153,14 +149,15 @@ def _output_rows(sys: ct.StateSpace, names: list[str]) -> NDArray[np.float64]:
 
 
 def design_lqg(model: CoupledModel, dt: float, weights: LQGWeights | None = None, *,
-               regulated_modes: int | None = None) -> LQGDesign:
+               regulated_modes: int | None = None, margins: bool = True) -> LQGDesign:
     """Design the LQG for the design ``model`` (few modes, ``vf`` law) at sample time ``dt``.
 
     ``regulated_modes`` (default: all) limits the regulator to the lowest modes; the Kalman filter
     still estimates every mode of the design model, so the regulator is not misled by the others.
 
     Returns the gains, the poles of regulator and estimator, the controller as a StateSpace and the
-    loop's stability margins at the plant input.
+    loop's stability margins at the plant input (``nan`` with ``margins=False``, which skips their
+    frequency sweep: a tenth of a second).
     """
     weights = weights or LQGWeights()
     full = linear_model(model, supply_freq=0.0, dt=dt)
@@ -209,20 +206,20 @@ def design_lqg(model: CoupledModel, dt: float, weights: LQGWeights | None = None
     rn = np.diag([weights.position_noise**2, weights.strain_noise**2])
     _, p_prior, _ = ct.dlqe(a, g, c_meas, qn, rn)
     p_prior = np.asarray(p_prior)
-    innovation_covariance = c_meas @ p_prior @ c_meas.T + rn
-    kalman = p_prior @ c_meas.T @ np.linalg.inv(innovation_covariance)
+    kalman = p_prior @ c_meas.T @ np.linalg.inv(c_meas @ p_prior @ c_meas.T + rn)
     estimator_poles = np.linalg.eigvals(a - a @ kalman @ c_meas)
     controller = _controller_system(a, b, c_meas, gain, kalman, dt, pos_row)
     loop = -(controller * plant[["slider_pos", "root_strain"], :])
-    gm, pm, _, _, wgc, _ = ct.stability_margins(loop, returnall=False, method="frd")
+    gm = pm = wgc = math.nan
+    if margins:
+        gm, pm, _, _, wgc, _ = ct.stability_margins(loop, returnall=False, method="frd")
     return LQGDesign(plant=plant, gain=gain, kalman_gain=kalman,
                      regulator_poles=np.asarray(regulator_poles),
                      estimator_poles=estimator_poles, controller=controller,
                      gain_margin=float(gm), phase_margin_deg=float(pm),
                      crossover_hz=float(wgc) / (2 * math.pi), weights=weights,
                      augmented_a=a_aug, augmented_b=b_aug, state_weight=q_kept,
-                     input_weight=float(r[0, 0]), riccati=riccati,
-                     innovation_covariance=innovation_covariance)
+                     input_weight=float(r[0, 0]), riccati=riccati)
 
 
 def _controller_system(a, b, c, gain, kalman, dt, pos_row) -> ct.StateSpace:

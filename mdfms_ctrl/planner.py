@@ -222,11 +222,13 @@ def _residual(model: CoupledModel, x_end: NDArray) -> float:
 
 def minimum_time_plan(model: CoupledModel, *, distance: float, dt: float, v_max: float,
                       a_max: float, tolerance: float = 2e-5, tip_bound: float | None = None,
-                      longest: float | None = None) -> MovePlan:
+                      longest: float | None = None, guess: float | None = None) -> MovePlan:
     """The shortest plan (to one sample) whose predicted residual stays below ``tolerance`` (m).
 
     Bisection on the number of samples between the rigid-body minimum time and ``longest``
-    (default: the rigid minimum plus one period of the first mode).
+    (default: the rigid minimum plus one period of the first mode). A ``guess`` of the duration
+    (s; say, a similar arm's) starts the search there instead, widening in steps of 1, 2, 4...
+    samples until the answer is bracketed: the same answer in fewer solves when the guess is close.
 
     Raises
     ------
@@ -238,25 +240,51 @@ def minimum_time_plan(model: CoupledModel, *, distance: float, dt: float, v_max:
     rigid = rigid_minimum_time(distance, v_max, a_max)
     period = 2 * math.pi / float(model.arm_frequencies[0])
     longest = rigid + period if longest is None else longest
+    cache: dict[int, MovePlan] = {}
 
-    def good(plan: MovePlan) -> bool:
+    def solve(samples: int) -> MovePlan:
+        if samples not in cache:
+            cache[samples] = plan_fixed_duration(model, distance=distance, samples=samples, dt=dt,
+                                                 v_max=v_max, a_max=a_max, tip_bound=tip_bound)
+        return cache[samples]
+
+    def good(samples: int) -> bool:
+        plan = solve(samples)
         return plan.feasible and plan.residual <= tolerance
 
-    lo = max(2, math.floor(rigid / dt))
+    lo = max(2, math.floor(rigid / dt))  # never good (or the rigid minimum itself)
     hi = math.ceil(longest / dt)
-    best = plan_fixed_duration(model, distance=distance, samples=hi, dt=dt, v_max=v_max,
-                               a_max=a_max, tip_bound=tip_bound)
-    if not good(best):
+    if guess is not None and lo < round(guess / dt) < hi:
+        lo, hi = _bracket(good, round(guess / dt), lo, hi)
+    if not good(hi):
+        best = solve(hi)
         raise SolverError(
             f"no plan of {hi * dt:.3f} s keeps the residual below {tolerance:g} m "
             f"(best {best.residual:.3g} m)"
         )
     while hi - lo > 1:
         mid = (lo + hi) // 2
-        plan = plan_fixed_duration(model, distance=distance, samples=mid, dt=dt, v_max=v_max,
-                                   a_max=a_max, tip_bound=tip_bound)
-        if good(plan):
-            hi, best = mid, plan
+        if good(mid):
+            hi = mid
         else:
             lo = mid
-    return best
+    return solve(hi)
+
+
+def _bracket(good, start: int, lo: int, hi: int) -> tuple[int, int]:
+    """Samples ``(bad, good)`` around the answer, searched outward from ``start`` within
+    ``[lo, hi]`` (``hi`` is returned unchecked when nothing below it was good)."""
+    step = 1
+    if good(start):
+        top = start
+        while top - step > lo:
+            if not good(top - step):
+                return top - step, top
+            top, step = top - step, 2 * step
+        return lo, top
+    bottom = start
+    while bottom + step < hi:
+        if good(bottom + step):
+            return bottom, bottom + step
+        bottom, step = bottom + step, 2 * step
+    return bottom, hi

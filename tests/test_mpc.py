@@ -1,5 +1,6 @@
 """The MPC: three formulations of one QP agree, the unconstrained MPC is the LQR, constraints hold,
-violations are reported, failures fall back safely; the planner; closed-loop results."""
+violations are reported, failures fall back safely; the planner; the adaptive MPC's supervisor;
+closed-loop results."""
 
 from __future__ import annotations
 
@@ -9,7 +10,8 @@ import numpy as np
 import pytest
 
 from mdfms_ctrl import Measurement, MoveSpec, ParameterError, SolverError, build_model
-from mdfms_ctrl.controllers import make_controller, scale_first_mode, simulate_move
+from mdfms_ctrl.adaptive import AdaptiveMPC, SupervisorSettings
+from mdfms_ctrl.controllers import MODEL_BANK, make_controller, scale_first_mode, simulate_move
 from mdfms_ctrl.mpc import CondensedMPC, MPCController, MPCLimits, MPCSettings
 from mdfms_ctrl.mpc_reference import CvxpyMPC, TextbookSparseMPC
 from mdfms_ctrl.planner import minimum_time_plan, plan_fixed_duration, rigid_minimum_time
@@ -20,7 +22,14 @@ TIGHT = dict(eps_abs=1e-9, eps_rel=1e-9, max_iter=200000, polish=True)
 
 @pytest.fixture(scope="module")
 def setup(seed):
+    """The default MPC: the adaptive bank."""
     return make_controller("mpc", seed, MoveSpec(dt=DT))
+
+
+@pytest.fixture(scope="module")
+def single(seed):
+    """The single-model MPC (a bank of the nominal model alone)."""
+    return make_controller("mpc", seed, MoveSpec(dt=DT, model_bank=(0.0,)))
 
 
 @pytest.fixture(scope="module")
@@ -37,9 +46,9 @@ def _random_case(rng, ctrl, nx):
     return x0, du_prev, u_prev, k
 
 
-def test_condensed_textbook_and_cvxpy_agree(setup):
-    ctrl = setup.controller
-    qp = CondensedMPC(setup.lqg, ctrl.limits, MPCSettings(horizon=30, rate_weight=1e-3, **TIGHT),
+def test_condensed_textbook_and_cvxpy_agree(single):
+    ctrl = single.controller
+    qp = CondensedMPC(single.lqg, ctrl.limits, MPCSettings(horizon=30, rate_weight=1e-3, **TIGHT),
                       pole_pairs=2, ratio=0.005)
     textbook, readable = TextbookSparseMPC(qp), CvxpyMPC(qp, solver="CLARABEL")
     rng = np.random.default_rng(7)
@@ -55,15 +64,15 @@ def test_condensed_textbook_and_cvxpy_agree(setup):
         np.testing.assert_allclose(du_tb, du_cv, atol=1e-6 * scale)
 
 
-def test_unconstrained_mpc_with_riccati_terminal_is_the_lqr(setup):
-    lqg = setup.lqg
+def test_unconstrained_mpc_with_riccati_terminal_is_the_lqr(single):
+    lqg = single.lqg
     loose = MPCLimits(max_frequency=1e6, max_rate=1e9, stroke=1e6, tip_bound=1e6, slip_limit=1e6)
     qp = CondensedMPC(lqg, loose, MPCSettings(horizon=25, rate_weight=0.0, **TIGHT),
                       pole_pairs=2, ratio=0.005)
     rng = np.random.default_rng(3)
     for _ in range(3):
         x0 = rng.standard_normal(qp.nx) * np.array([1e-3, 0.1, 1e-3, 1e-2, 1e-4])
-        status, z, _ = qp.solve(*qp.qp_vectors(x0, 0.0, 0.0, setup.controller.reference, 400),
+        status, z, _ = qp.solve(*qp.qp_vectors(x0, 0.0, 0.0, single.controller.reference, 400),
                                 None)
         assert status == 1
         assert z[0] == pytest.approx(-(lqg.gain @ x0)[0], rel=1e-6, abs=1e-9)
@@ -83,29 +92,64 @@ def test_nominal_move_beats_zv_within_the_tip_bound(seed, setup, zv_settling):
     assert 0 < stats["step_time_median_s"] < 0.05
 
 
-@pytest.mark.parametrize("error", [-0.2, 0.3])
-def test_estimator_mpc_settles_within_2_8_s(seed, setup, error):
-    # measured: -30 % settles at 3.36 s and -25 % at 2.96 s (docs/controllers.md, section 7)
+def test_single_model_mpc_is_one_controller(single):
+    assert isinstance(single.controller, MPCController)
+
+
+@pytest.mark.parametrize("error", [-0.3, -0.2875, -0.25, -0.2, -0.1625, -0.1, -0.05, 0.0625, 0.15,
+                                   0.3])
+def test_adaptive_mpc_settles_within_2_8_s_over_30_percent(seed, setup, error):
+    # the issue's criterion; the list holds the bank's ends and the worst points of a 1.25 % grid
+    # (designs/mpc.py measures the whole grid: worst 2.41 s at -16.25 %)
     spec = MoveSpec(dt=DT)
     result = simulate_move(setup, scale_first_mode(seed, error), spec, duration=5.0)
     assert result.metrics.settling_time is not None and result.metrics.settling_time <= 2.8
+    assert result.controller_stats["fallbacks"] == 0
 
 
-def test_mpc_stays_stable_30_percent_off(seed, setup):
+def test_single_model_mpc_alone_is_slower_30_percent_off(seed, single):
+    # why the bank exists (docs/controllers.md, section 8): measured 3.22 s at -30 %
     spec = MoveSpec(dt=DT)
-    result = simulate_move(setup, scale_first_mode(seed, -0.3), spec, duration=9.0)
-    assert result.metrics.settling_time is not None and result.metrics.settling_time < 4.0
+    result = simulate_move(single, scale_first_mode(seed, -0.3), spec, duration=9.0)
+    assert result.metrics.settling_time is not None
+    assert 2.8 < result.metrics.settling_time < 4.0
 
 
-def _fresh(setup, **settings):
+def test_supervisor_identifies_a_member_and_commits(seed, setup):
+    spec = MoveSpec(dt=DT)
     ctrl = setup.controller
-    return MPCController(setup.lqg, ctrl.reference, ctrl.limits,
+    assert isinstance(ctrl, AdaptiveMPC) and ctrl.frequency_errors == list(MODEL_BANK)
+    simulate_move(setup, scale_first_mode(seed, -0.2), spec, duration=2.0)
+    stats = ctrl.stats()
+    assert stats["identified_frequency_error"] == -0.2
+    assert all(s["t_s"] < ctrl.settings.window for s in stats["switches"])
+    simulate_move(setup, seed, spec, duration=2.0)  # the nominal arm: the nominal member stays
+    assert ctrl.stats()["switches"] == [] and ctrl.active_error == 0.0
+
+
+def test_bank_and_supervisor_settings_are_validated(setup):
+    with pytest.raises(ParameterError, match="model_bank"):
+        MoveSpec(model_bank=(-0.1, 0.1))
+    with pytest.raises(ParameterError, match="model_bank"):
+        MoveSpec(model_bank=(0.0, 0.0))
+    with pytest.raises(ParameterError, match="window"):
+        SupervisorSettings(window=-1.0)
+    with pytest.raises(ParameterError, match="strain_scale"):
+        SupervisorSettings(strain_scale=0.0)
+    members = setup.controller.members
+    with pytest.raises(ParameterError, match="nominal"):
+        AdaptiveMPC(members[:1], [0.1], [None])
+
+
+def _fresh(single, **settings):
+    ctrl = single.controller
+    return MPCController(single.lqg, ctrl.reference, ctrl.limits,
                          dataclasses.replace(ctrl.qp.settings, **settings), pole_pairs=2,
                          ratio=0.005)
 
 
-def test_forced_solver_failure_falls_back_to_the_shifted_plan(setup):
-    ctrl = _fresh(setup, max_iter=1)
+def test_forced_solver_failure_falls_back_to_the_shifted_plan(single):
+    ctrl = _fresh(single, max_iter=1)
     commands = [ctrl.step(k * DT, Measurement(slider_pos=1e-3 * k, root_strain=1e-6))
                 for k in range(40)]
     assert ctrl.fallbacks > 0
@@ -115,9 +159,9 @@ def test_forced_solver_failure_falls_back_to_the_shifted_plan(setup):
     assert np.max(np.abs(np.diff([0.0, *commands]))) <= limits.max_rate * DT + 1e-12
 
 
-def test_infeasible_start_is_handled_by_the_slacks(setup):
+def test_infeasible_start_is_handled_by_the_slacks(single):
     # the slider measured beyond the stroke and the arm far bent: the soft rows cannot all hold
-    ctrl = _fresh(setup)
+    ctrl = _fresh(single)
     u = ctrl.step(0.0, Measurement(slider_pos=1.2, root_strain=5e-3))
     assert np.isfinite(u) and abs(u) <= ctrl.limits.max_frequency
     assert abs(u) <= ctrl.limits.max_rate * DT  # from rest, within one rate step
@@ -158,7 +202,7 @@ def test_planner_and_mpc_on_a_lead_screw(seed):
     # a real ball screw (10 mm lead): rows of very different scales, which once stopped the
     # interior-point solver with a numerical error
     design = seed.replace(**{"screw.transmission": "lead", "screw.lead": 0.01})
-    spec = MoveSpec(dt=DT)
+    spec = MoveSpec(dt=DT, model_bank=(-0.1, 0.0, 0.1))
     setup = make_controller("mpc", design, spec)
     assert setup.plan.feasible and setup.plan.residual < 2e-5
     result = simulate_move(setup, design, spec)
