@@ -13,7 +13,7 @@ with Bryson's rule ``W = diag(1 / max^2)`` (:func:`bryson_weights`). A steady-st
 (``control.dlqe``) estimates the state from the motor encoder and the root strain gauge; the
 controller uses the filtered (current) estimate. The reference is the planned move run through the
 design model, so in the nominal case the feedback only corrects what the model did not foresee;
-the feedforward command is the planned move's (docs/controllers.md, section 4).
+the feedforward command is the planned move's (docs/controllers.md, section 5).
 """
 
 from __future__ import annotations

@@ -1,6 +1,6 @@
 """Model-predictive control on OSQP: a condensed QP built once, vectors updated every step.
 
-The MPC works, like the LQG, on deviations from a planned move (docs/controllers.md, section 7): the
+The MPC works, like the LQG, on deviations from a planned move (docs/controllers.md, section 6): the
 plan's feedforward ``u_ff`` and the nominal model's prediction of it (slider position and speed,
 tip deflection, slip) are known in advance; the MPC chooses the corrections ``du`` over a horizon of
 ``N`` samples on the augmented design model ``x+ = A x + B du`` (states: the deviation and the
@@ -62,7 +62,7 @@ OSQP_SOLVED_INACCURATE = 2
 
 @dataclass(frozen=True)
 class MPCSettings:
-    """Horizon, weights and OSQP settings (docs/controllers.md, section 7, for how they were chosen).
+    """Horizon, weights and OSQP settings (docs/controllers.md, section 6, for how they were chosen).
 
     Attributes
     ----------

@@ -2,7 +2,7 @@
 
 For a move of ``M`` samples of ``dt`` the QP chooses the supply-frequency samples ``u_0..u_{M-1}`` of
 the design model (``vf`` law, two-way, at rest at ``t = 0``), in the sparse layout (states and inputs
-as variables, the dynamics as equalities; docs/controllers.md, section 8):
+as variables, the dynamics as equalities; docs/controllers.md, section 7):
 
 - arrive: slider position ``y_M = distance`` and shaft speed ``omega_M = 0`` (equalities);
 - an optional tip bound ``|w(L)| <= tip_bound``;

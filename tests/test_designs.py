@@ -18,7 +18,10 @@ SCRIPTS = {
     "lqg.py": ["lqg_responses.png", "lqg_bode.png", "lqg_metrics.md", "lqg_parameters.json"],
     "seed_figures.py": ["fig2.png", "fig9.png", "claims.json", "seed_figures_parameters.json"],
     "bode.py": ["bode_modes.png", "pole_zero.png", "bode_summary.json", "bode_parameters.json"],
+    "mpc.py": ["mpc_robustness.png", "mpc_responses.png", "mpc_metrics.md", "mpc_metrics.json",
+               "mpc_parameters.json"],
 }
+ARGUMENTS = {"mpc.py": ["--step", "0.1"]}  # the 10 % grid: the 1.25 % one takes minutes
 
 
 @pytest.fixture(scope="module")
@@ -27,7 +30,8 @@ def ran(tmp_path_factory):
     folders = {}
     for script in SCRIPTS:
         folder = tmp_path_factory.mktemp(script.removesuffix(".py"))
-        proc = subprocess.run([sys.executable, str(ROOT / "designs" / script), str(folder)],
+        proc = subprocess.run([sys.executable, str(ROOT / "designs" / script), str(folder),
+                               *ARGUMENTS.get(script, [])],
                               capture_output=True, text=True, timeout=60, check=False)
         assert proc.returncode == 0, proc.stderr
         folders[script] = folder
