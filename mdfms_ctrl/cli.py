@@ -71,6 +71,10 @@ def _parser() -> argparse.ArgumentParser:
     move.add_argument("--load-torque", type=float, default=0.0, help="load disturbance, N m")
     move.add_argument("--tip-bound", type=float, default=10e-3, metavar="M",
                       help="MPC's soft bound on the tip deflection, m (the plan keeps 60 %% of it)")
+    move.add_argument("--model-bank", default=None, metavar="E1,E2,...",
+                      help="mpc: first-mode frequency errors of the adaptive bank's models "
+                           "(fractions, must hold 0; '0' is the single-model MPC; default: "
+                           "docs/controllers.md section 8; write --model-bank=-0.1,0,0.1)")
     move.add_argument("--seed", type=int, default=0, help="sensor-noise seed")
     move.add_argument("--no-band", action="store_true",
                       help="skip the settling band (first-mode frequency error) search")
@@ -374,6 +378,18 @@ def _finite_option(name: str, value: float, unit: str, positive: bool = True) ->
                                                                           else ""))
 
 
+def _model_bank(text: str) -> tuple[float, ...]:
+    """``--model-bank`` as a tuple of floats (MoveSpec checks the values)."""
+    try:
+        bank = tuple(float(part) for part in text.split(","))
+    except ValueError:
+        raise ParameterError(f"--model-bank = {text!r} is not a comma-separated list of "
+                             "first-mode frequency errors (fractions, e.g. -0.1,0,0.1)") from None
+    for value in bank:
+        _finite_option("--model-bank", value, "(fraction)", positive=False)
+    return bank
+
+
 def _cmd_move(args: argparse.Namespace, design: Design) -> None:
     from .closed_loop import Sensors
     from .controllers import (
@@ -397,9 +413,10 @@ def _cmd_move(args: argparse.Namespace, design: Design) -> None:
     _finite_option("--tip-bound", args.tip_bound, "m")
     _finite_option("--load-torque", args.load_torque, "N m", positive=False)
     plant_design = apply_overrides(design, args.plant_overrides)
+    bank = {} if args.model_bank is None else {"model_bank": _model_bank(args.model_bank)}
     spec = MoveSpec(distance=args.distance, v_max=args.vmax, a_max=args.amax,
                     profile=args.profile, j_max=args.jmax, dt=args.ts,
-                    tip_tolerance=args.tip_tol, tip_bound=args.tip_bound)
+                    tip_tolerance=args.tip_tol, tip_bound=args.tip_bound, **bank)
     setup = make_controller(args.controller, design, spec)
     result = simulate_move(setup, plant_design, spec, sensors=Sensors(seed=args.seed),
                            duration=args.duration, load_torque=args.load_torque)

@@ -115,7 +115,21 @@ def test_move_lqg_reports_poles_and_margins(capsys):
     assert all(np.hypot(*p) < 1 for p in out["lqg"]["regulator_poles"])
 
 
+def test_move_mpc_with_a_small_bank_reports_what_it_identified(capsys):
+    # plant arm 10 % low in frequency (E times 0.81): the supervisor passes to the -10 % member
+    out = _json(capsys, "move", "--controller", "mpc", "--model-bank=-0.1,0,0.1", "--json",
+                "--no-band", "--plant-set", f"arm.youngs_modulus={197e9 * 0.81}")
+    stats = out["controller_stats"]
+    assert stats["model_bank"] == [-0.1, 0.0, 0.1]
+    assert stats["identified_frequency_error"] == -0.1
+    assert out["metrics"]["settling_time_s"] is not None
+    assert out["plan"]["gap_to_rigid_s"] > 0
+
+
 @pytest.mark.parametrize("argv", [
+    ["move", "--controller", "mpc", "--model-bank", "0.1,x"],
+    ["move", "--controller", "mpc", "--model-bank", "0.1,0.2"],
+    ["move", "--controller", "mpc", "--model-bank", "0,inf"],
     ["move", "--controller", "zv", "--ts", "-1"],
     ["move", "--controller", "zv", "--vmax", "nan"],
     ["move", "--controller", "zv", "--plant-set", "arm.youngs_modulus=197"],
