@@ -28,7 +28,14 @@ from typing import Any
 import numpy as np
 from threadpoolctl import threadpool_limits
 
-from .controllers import CONTROLLERS, MoveSpec, make_controller, simulate_move
+from .controllers import (
+    CONTROLLERS,
+    ControllerSetup,
+    MoveSpec,
+    default_sample_time,
+    make_controller,
+    simulate_move,
+)
 from .errors import MdfmsError, ParameterError
 from .parameters import Design, apply_overrides, design_from_mapping, design_to_mapping
 
@@ -158,13 +165,28 @@ def evaluate_point(task: tuple[dict, dict, str, str, dict, bool]) -> dict[str, A
         return _evaluate(nominal_map, point, controller, metric, spec_fields, redesign)
 
 
+_NOMINAL_SETUPS: dict[str, ControllerSetup] = {}
+"""The nominal controller of the sweep a worker process is running, designed once per process (the
+adaptive MPC's bank takes about 10 s to build; every run starts with ``reset()``)."""
+
+
+def _nominal_setup(nominal: Design, nominal_map: dict, controller: str, spec: MoveSpec,
+                   spec_fields: dict) -> ControllerSetup:
+    key = json.dumps([nominal_map, controller, spec_fields], sort_keys=True, default=str)
+    if key not in _NOMINAL_SETUPS:
+        _NOMINAL_SETUPS.clear()  # one sweep at a time per process
+        _NOMINAL_SETUPS[key] = make_controller(controller, nominal, spec)
+    return _NOMINAL_SETUPS[key]
+
+
 def _evaluate(nominal_map: dict, point: dict, controller: str, metric: str, spec_fields: dict,
               redesign: bool) -> dict[str, Any]:
     try:
         nominal = design_from_mapping(nominal_map)
         plant = apply_overrides(nominal, list(point.items()))
         spec = MoveSpec(**spec_fields)
-        setup = make_controller(controller, plant if redesign else nominal, spec)
+        setup = (make_controller(controller, plant, spec) if redesign
+                 else _nominal_setup(nominal, nominal_map, controller, spec, spec_fields))
         result = simulate_move(setup, plant, spec)
         value = getattr(result.metrics, metric)
         return {"point": point, "value": None if value is None else float(value)}
@@ -177,6 +199,10 @@ def run_sweep(design: Design, points: Sequence[dict[str, float]], *, controller:
               workers: int = 2, redesign: bool = False,
               progress: Callable[[int, int], None] | None = None) -> SweepResult:
     """Evaluate ``metric`` of ``controller`` at every point, on ``executor`` (default: processes).
+
+    ``spec`` defaults to the default move at the controller's default sample time (as ``move``
+    runs it: 5 ms for the LQR, LQG and MPC). Without ``redesign`` the nominal controller is designed
+    once per worker process.
 
     Raises
     ------
@@ -191,7 +217,7 @@ def run_sweep(design: Design, points: Sequence[dict[str, float]], *, controller:
         raise ParameterError("a sweep needs at least one point")
     for key in points[0]:  # validate the keys (and the first point's values) before any work
         apply_overrides(design, [(key, points[0][key])])
-    spec = spec or MoveSpec()
+    spec = spec or MoveSpec(dt=default_sample_time(controller))  # as `move` runs it
     fields = {f.name: getattr(spec, f.name) for f in spec.__dataclass_fields__.values()}
     nominal_map = design_to_mapping(design)
     tasks = [(nominal_map, dict(p), controller, metric, fields, redesign) for p in points]
