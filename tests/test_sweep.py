@@ -71,3 +71,17 @@ def test_sweep_bad_input_exits_2(capsys, tmp_path):
     assert "did you mean 'length'" in capsys.readouterr().err
     assert main(["sweep", "--param", "arm.length=0.7:0.9:2", "--controller", "zv", "--metric",
                  "speed", "--out", str(tmp_path / "x")]) == 2
+
+
+def test_sweep_runs_the_controllers_default_sample_time(seed):
+    # the LQG at 5 ms, as `move` runs it (at 10 ms its loop is another one: docs/controllers.md)
+    from concurrent.futures import ThreadPoolExecutor
+
+    from mdfms_ctrl.controllers import MoveSpec, make_controller, simulate_move
+
+    with ThreadPoolExecutor(max_workers=1) as pool:
+        result = run_sweep(seed, [{"arm.youngs_modulus": 197e9}], controller="lqg",
+                           metric="settling_time", executor=pool)
+    spec = MoveSpec(dt=0.005)
+    direct = simulate_move(make_controller("lqg", seed, spec), seed, spec).metrics.settling_time
+    assert result.rows[0]["value"] == pytest.approx(direct, abs=1e-9)
