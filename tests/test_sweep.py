@@ -74,14 +74,17 @@ def test_sweep_bad_input_exits_2(capsys, tmp_path):
 
 
 def test_sweep_runs_the_controllers_default_sample_time(seed):
-    # the LQG at 5 ms, as `move` runs it (at 10 ms its loop is another one: docs/controllers.md)
+    # the LQG at 5 ms, as `move` runs it: on an arm 20 % low it settles (2.58 s); at 10 ms it
+    # does not (docs/controllers.md, section 5)
     from concurrent.futures import ThreadPoolExecutor
 
     from mdfms_ctrl.controllers import MoveSpec, make_controller, simulate_move
 
     with ThreadPoolExecutor(max_workers=1) as pool:
-        result = run_sweep(seed, [{"arm.youngs_modulus": 197e9}], controller="lqg",
+        result = run_sweep(seed, [{"arm.youngs_modulus": 197e9 * 0.8**2}], controller="lqg",
                            metric="settling_time", executor=pool)
     spec = MoveSpec(dt=0.005)
-    direct = simulate_move(make_controller("lqg", seed, spec), seed, spec).metrics.settling_time
+    plant = seed.replace(**{"arm.youngs_modulus": 197e9 * 0.8**2})
+    direct = simulate_move(make_controller("lqg", seed, spec), plant, spec).metrics.settling_time
+    assert direct is not None
     assert result.rows[0]["value"] == pytest.approx(direct, abs=1e-9)
