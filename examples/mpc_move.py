@@ -1,4 +1,5 @@
-"""An MPC move on OSQP: the minimum-time plan tracked with the Kalman filter, on a plant 15 % softer.
+"""An MPC move on OSQP on a plant whose first mode is 15 % low: the adaptive bank identifies the arm
+at the start of the move and tracks that arm's minimum-time plan with its Kalman filter.
 
 Run: python examples/mpc_move.py [OUTPUT_DIR]
 """
@@ -16,7 +17,10 @@ setup = mc.make_controller("mpc", design, spec)
 plant = mc.scale_first_mode(design, -0.15)  # the real arm's first mode 15 % below the model's
 result = mc.simulate_move(setup, plant, spec)
 m = result.metrics
-print(f"plan {setup.plan.duration:.3f} s; settled at {m.settling_time} s; "
+print(f"nominal plan {setup.plan.duration:.3f} s; settled at {m.settling_time} s; "
       f"peak tip {1e3 * m.peak_tip_deflection:.2f} mm")
-print("solver:", result.controller_stats)
+stats = result.controller_stats
+print(f"identified first-mode error {stats['identified_frequency_error']:+.3f}; "
+      f"hand-overs {stats['switches']}")
+print("solver:", {k: v for k, v in stats.items() if k not in ("switches", "model_bank")})
 mc.plot_result(result).savefig(out / "mpc_move.png", dpi=100)

@@ -6,8 +6,9 @@ plant. The CLI's ``move`` command, the design scripts and the sweeps all go thro
 
 - :class:`MoveSpec` (distance, limits, profile, sample time, model sizes) and :func:`plan_move`;
 - :func:`make_controller` for ``unshaped``, ``zv``, ``zvd``, ``zvdd``, ``ei``, ``ei2``, ``ei3``,
-  ``lqr`` (full state), ``lqg``, ``mpc`` (OSQP, tracking the minimum-time plan) and ``mpc-plan``
-  (the minimum-time plan played open loop);
+  ``lqr`` (full state), ``lqg``, ``mpc`` (OSQP, tracking a minimum-time plan; by default the
+  adaptive bank of :mod:`mdfms_ctrl.adaptive`, one model per entry of ``MoveSpec.model_bank``) and
+  ``mpc-plan`` (the nominal minimum-time plan played open loop);
 - :func:`simulate_move` runs one on the nonlinear plant (Kloss law, two-way, ``plant_modes`` modes);
 - :func:`settling_band` finds the band of first-mode frequency error over which it still settles.
 """
