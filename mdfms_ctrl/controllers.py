@@ -343,11 +343,14 @@ def simulate_move(setup: ControllerSetup, plant_design: Design, spec: MoveSpec, 
 
 def error_band(setup: ControllerSetup, design: Design, spec: MoveSpec,
                accept: Callable[[ClosedLoopResult], bool], *, limit: float = 0.5,
-               resolution: float = 0.005) -> tuple[float, float] | None:
+               resolution: float = 0.005, step: float = 0.05) -> tuple[float, float] | None:
     """The band of first-mode frequency error around 0 over which ``accept(result)`` holds.
 
-    Bisection on each side of 0 to ``resolution`` (assumes the accepted set is one interval);
-    ``None`` if the nominal plant is not accepted.
+    On each side of 0 the plants ``step, 2 step, ...`` (to ``limit``) are tried until one is
+    rejected; the edge is then found by bisection between the last accepted plant and that one, to
+    ``resolution``. So every plant of the ``step`` grid inside the band is accepted, and a band at
+    ``+/-limit`` is at least that wide; an accepted set with holes between grid points can still
+    hide them. ``None`` if the nominal plant is not accepted.
     """
     def ok(error: float) -> bool:
         return accept(simulate_move(setup, scale_first_mode(design, error), spec))
@@ -356,11 +359,14 @@ def error_band(setup: ControllerSetup, design: Design, spec: MoveSpec,
         return None
     edges = []
     for direction in (-1.0, 1.0):
-        good, bad = 0.0, direction * limit
-        if ok(bad):
-            edges.append(bad)
-            continue
-        while abs(bad - good) > resolution:
+        good, bad = 0.0, None
+        while bad is None and abs(good) < limit:
+            trial = direction * min(abs(good) + step, limit)
+            if ok(trial):
+                good = trial
+            else:
+                bad = trial
+        while bad is not None and abs(bad - good) > resolution:
             mid = 0.5 * (good + bad)
             if ok(mid):
                 good = mid

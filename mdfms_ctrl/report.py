@@ -43,6 +43,9 @@ SECTIONS = ("Plant", "Modes", "Frequency responses", "Controllers", "Time respon
             "Sensitivity", "Robustness sweep", "Seed claims")
 BAND_LEVEL = 0.05
 """Residual vibration, as a fraction of the unshaped move's, that bounds a controller's band."""
+BAND_LIMIT = 0.4
+"""The band is searched within +/-40 % of first-mode error (a band at the limit is at least that
+wide): past it the MPC's plants take seconds each to simulate, its solver at its iteration limit."""
 
 
 def _controller_row(task: tuple[dict, str, float]) -> dict[str, Any]:
@@ -58,7 +61,7 @@ def _controller_row(task: tuple[dict, str, float]) -> dict[str, Any]:
         return r.metrics.residual_vibration is not None and r.metrics.residual_vibration <= level
 
     band = None if name == "unshaped" else error_band(setup, design, spec, accept,
-                                                      resolution=0.01)
+                                                      limit=BAND_LIMIT, resolution=0.01)
     m = result.metrics
     stats = result.controller_stats
     row: dict[str, Any] = {
@@ -104,9 +107,12 @@ def write_report(design: Design, out_dir: str | Path, *, workers: int = 2,
     design_map = design_to_mapping(design)
     unshaped = _controller_row((design_map, "unshaped", 1.0))
     residual = unshaped["row"]["residual_vibration_m"] or 1e-3
-    tasks = [(design_map, name, residual) for name in CONTROLLERS if name != "unshaped"]
+    # the longest job (the MPC's bank, about 10 s to build) first, so the others fill the other worker
+    names = sorted((n for n in CONTROLLERS if n != "unshaped"), key=lambda n: n != "mpc")
     with ProcessPoolExecutor(max_workers=workers) as pool:
-        rows = [unshaped, *pool.map(_controller_row, tasks)]
+        done = dict(zip(names, pool.map(_controller_row, [(design_map, n, residual)
+                                                           for n in names]), strict=True))
+    rows = [unshaped, *(done[n] for n in CONTROLLERS if n != "unshaped")]
     report["controllers"] = [r["row"] for r in rows]
     _time_responses(rows, out / "responses.png")
     mode1 = (float(model.arm_frequencies[0] / (2 * math.pi)), design.model.damping_ratio)
