@@ -19,6 +19,7 @@ import itertools
 import json
 import math
 import sys
+import threading
 from collections.abc import Callable, Sequence
 from concurrent.futures import Executor, ProcessPoolExecutor
 from dataclasses import dataclass, field
@@ -165,18 +166,20 @@ def evaluate_point(task: tuple[dict, dict, str, str, dict, bool]) -> dict[str, A
         return _evaluate(nominal_map, point, controller, metric, spec_fields, redesign)
 
 
-_NOMINAL_SETUPS: dict[str, ControllerSetup] = {}
-"""The nominal controller of the sweep a worker process is running, designed once per process (the
-adaptive MPC's bank takes about 10 s to build; every run starts with ``reset()``)."""
+_NOMINAL_SETUPS = threading.local()
+"""The nominal controller of the sweep a worker thread is running, designed once per thread (the
+adaptive MPC's bank takes about 10 s to build; every run starts with ``reset()``). Per thread, not
+per process: a controller holds its run's state, and thread-pool or Dask workers run points
+concurrently in one process."""
 
 
 def _nominal_setup(nominal: Design, nominal_map: dict, controller: str, spec: MoveSpec,
                    spec_fields: dict) -> ControllerSetup:
     key = json.dumps([nominal_map, controller, spec_fields], sort_keys=True, default=str)
-    if key not in _NOMINAL_SETUPS:
-        _NOMINAL_SETUPS.clear()  # one sweep at a time per process
-        _NOMINAL_SETUPS[key] = make_controller(controller, nominal, spec)
-    return _NOMINAL_SETUPS[key]
+    if getattr(_NOMINAL_SETUPS, "key", None) != key:  # one sweep at a time per thread
+        _NOMINAL_SETUPS.setup = make_controller(controller, nominal, spec)
+        _NOMINAL_SETUPS.key = key
+    return _NOMINAL_SETUPS.setup
 
 
 def _evaluate(nominal_map: dict, point: dict, controller: str, metric: str, spec_fields: dict,

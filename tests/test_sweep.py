@@ -88,3 +88,17 @@ def test_sweep_runs_the_controllers_default_sample_time(seed):
     direct = simulate_move(make_controller("lqg", seed, spec), plant, spec).metrics.settling_time
     assert direct is not None
     assert result.rows[0]["value"] == pytest.approx(direct, abs=1e-9)
+
+
+def test_points_run_concurrently_in_threads_give_the_sequential_numbers(seed):
+    # each thread designs its own nominal controller: a shared one would mix two runs' states
+    from concurrent.futures import ThreadPoolExecutor
+
+    points = [{"arm.tip_mass": m} for m in (0.01, 0.02, 0.03, 0.04, 0.05, 0.06, 0.07, 0.08)]
+    results = []
+    for threads in (1, 4):
+        with ThreadPoolExecutor(threads) as pool:
+            results.append(run_sweep(seed, points, controller="zv", metric="residual_vibration",
+                                     executor=pool))
+    assert [r["value"] for r in results[0].rows] == [r["value"] for r in results[1].rows]
+    assert all(r["value"] is not None for r in results[1].rows)
