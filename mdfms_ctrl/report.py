@@ -32,6 +32,7 @@ from .controllers import (
 from .drive import drive_constants
 from .paper import write_paper
 from .parameters import Design, design_from_mapping, design_to_mapping
+from .planner import rigid_minimum_time
 from .plant import build_model
 from .plotting import plot_overlay, plot_sensitivity, save_bode_figures
 from .shaping import SHAPER_KINDS, single_mode_shaper
@@ -66,6 +67,7 @@ def _controller_row(task: tuple[dict, str, float]) -> dict[str, Any]:
     stats = result.controller_stats
     row: dict[str, Any] = {
         "controller": name, "sample_time_s": spec.dt,
+        "planned_duration_s": setup.planned_duration,
         "move_time_s": m.move_time, "settling_time_s": m.settling_time,
         "residual_vibration_m": m.residual_vibration,
         "peak_tip_deflection_m": m.peak_tip_deflection, "peak_torque_n_m": m.peak_torque,
@@ -114,6 +116,7 @@ def write_report(design: Design, out_dir: str | Path, *, workers: int = 2,
                                                            for n in names]), strict=True))
     rows = [unshaped, *(done[n] for n in CONTROLLERS if n != "unshaped")]
     report["controllers"] = [r["row"] for r in rows]
+    report["planner"] = _planner_summary(report["controllers"])
     _time_responses(rows, out / "responses.png")
     mode1 = (float(model.arm_frequencies[0] / (2 * math.pi)), design.model.damping_ratio)
     plot_sensitivity({k: single_mode_shaper(k, *mode1) for k in SHAPER_KINDS}, *mode1).savefig(
@@ -133,6 +136,18 @@ def write_report(design: Design, out_dir: str | Path, *, workers: int = 2,
     (out / "index.html").write_text(_page(report), encoding="utf-8")
     tick(6)
     return report
+
+
+def _planner_summary(rows: list[dict[str, Any]]) -> dict[str, float]:
+    """The minimum-time plan beside the rigid-body minimum time and the ZV- and ZVD-shaped moves."""
+    spec = MoveSpec()
+    by_name = {r["controller"]: r for r in rows}
+    rigid = rigid_minimum_time(spec.distance, spec.v_max, spec.a_max)
+    plan = by_name["mpc-plan"]["planned_duration_s"]
+    return {"plan_duration_s": plan, "rigid_minimum_time_s": rigid, "gap_to_rigid_s": plan - rigid,
+            "plan_settling_time_s": by_name["mpc-plan"]["settling_time_s"],
+            "zv_duration_s": by_name["zv"]["planned_duration_s"],
+            "zvd_duration_s": by_name["zvd"]["planned_duration_s"]}
 
 
 def _json_default(value: Any) -> Any:
@@ -211,12 +226,20 @@ def _page(report: dict[str, Any]) -> str:
             f"{100 * r['band_5pct_low']:+.1f} % .. {100 * r['band_5pct_high']:+.1f} %")
         solve = "-" if "solve_time_median_s" not in r else (
             f"{1e6 * r['solve_time_median_s']:.0f} us of {1e3 * r['sample_time_s']:.0f} ms")
-        rows.append([r["controller"], _fmt(r["move_time_s"]), _fmt(r["settling_time_s"]),
+        rows.append([r["controller"], _fmt(r["planned_duration_s"]), _fmt(r["move_time_s"]),
+                     _fmt(r["settling_time_s"]),
                      _fmt(r["residual_vibration_m"], 1e3), _fmt(r["peak_tip_deflection_m"], 1e3),
                      _fmt(r["peak_torque_n_m"]), band, solve])
-    parts.append(_table(["controller", "move time [s]", "settling [s]", "residual [mm]",
-                         "peak tip [mm]", "peak torque [N m]", "5 % band", "MPC solve time"],
-                        rows))
+    parts.append(_table(["controller", "planned [s]", "move time [s]", "settling [s]",
+                         "residual [mm]", "peak tip [mm]", "peak torque [N m]", "5 % band",
+                         "MPC solve time"], rows))
+    p = report["planner"]
+    parts.append(f"<p>Planner: the minimum-time plan lasts {p['plan_duration_s']:.3f} s against the "
+                 f"rigid-body minimum time {p['rigid_minimum_time_s']:.3f} s (gap "
+                 f"{p['gap_to_rigid_s']:.3f} s); the ZV- and ZVD-shaped moves last "
+                 f"{p['zv_duration_s']:.3f} s and {p['zvd_duration_s']:.3f} s. <code>mpc</code> is "
+                 "the adaptive bank (docs/controllers.md, section 8); its solve time is the "
+                 "median step.</p>")
     parts.append("<h2 id='time-responses'>Time responses</h2><img src='responses.png' "
                  "alt='responses'>")
     parts.append("<h2 id='sensitivity'>Sensitivity</h2><img src='sensitivity.png' "

@@ -63,6 +63,11 @@ def test_report_json_holds_the_comparison(report_dir):
     assert names[0] == "unshaped" and "mpc" in names and "lqg" in names
     mpc = next(row for row in report["controllers"] if row["controller"] == "mpc")
     assert 0 < mpc["solve_time_median_s"] < mpc["sample_time_s"]
+    planner = report["planner"]  # the issue: the plan's time beside rigid-body minimum, ZV, ZVD
+    assert planner["rigid_minimum_time_s"] == pytest.approx(0.2 / 0.15 + 0.15 / 2.0)
+    assert 0 < planner["gap_to_rigid_s"] < 0.3
+    assert planner["plan_duration_s"] < planner["zv_duration_s"] < planner["zvd_duration_s"]
+    assert planner["plan_settling_time_s"] <= planner["zv_duration_s"]
     assert len(report["sweep"]["rows"]) == 25
     assert len(report["claims"]) == 9
     assert report["elapsed_s"] < 120
