@@ -25,7 +25,7 @@ import numpy as np
 
 from .adaptive import AdaptiveMPC
 from .closed_loop import ClosedLoopResult, Controller, Measurement, Sensors, run_closed_loop
-from .errors import ParameterError
+from .errors import ParameterError, SolverError
 from .lqg import LQGController, LQGDesign, LQGWeights, design_lqg, reduce_state
 from .moves import FeedforwardController, Move, frequency_command, s_curve_move, trapezoidal_move
 from .mpc import MPCController, MPCLimits, MPCSettings, build_reference
@@ -269,8 +269,13 @@ def _make_mpc(design: Design, spec: MoveSpec, weights: LQGWeights | None) -> Con
                  sorted(e for e in spec.model_bank if e > 0)):
         guess = members[0.0][2].duration
         for error in side:
-            members[error] = _single_mpc(scale_first_mode(design, error), spec, weights,
-                                         guess=guess, margins=False)
+            try:
+                members[error] = _single_mpc(scale_first_mode(design, error), spec, weights,
+                                             guess=guess, margins=False)
+            except SolverError as exc:
+                raise SolverError(f"the MPC bank's model {100 * error:+.1f} % (first-mode "
+                                  f"frequency): {exc}; choose the bank with model_bank "
+                                  "(--model-bank)") from None
             guess = members[error][2].duration
     nominal, lqg, planned, _ = members[0.0]
     controller: Controller = nominal

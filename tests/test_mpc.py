@@ -216,3 +216,9 @@ def test_planned_move_on_a_lead_screw_settles_open_loop(seed):
     result = simulate_move(make_controller("mpc-plan", design, spec), design, spec)
     assert result.metrics.settling_time is not None
     assert abs(result.metrics.final_position_error) < 2e-5
+
+
+def test_a_bank_model_without_a_plan_is_named(seed):
+    # an arm 85 % low in frequency has no plan within one of its periods: the error says which model
+    with pytest.raises(SolverError, match=r"bank's model -85\.0 %.*model_bank"):
+        make_controller("mpc", seed, MoveSpec(dt=DT, model_bank=(0.0, -0.85)))
