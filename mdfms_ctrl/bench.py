@@ -76,12 +76,15 @@ def mpc_benchmark(design: Design | None = None, *, steps: int = 200) -> dict[str
     """The MPC step on the benchmark problem (issue 5) in three layouts, measured in one run.
 
     Seed plant, 2 modes, two-way coupling, ``vf`` law, 10 ms, horizon 50, the MPC's constraints.
-    The MPC runs a nominal closed-loop move; each step's state is recorded and replayed through the
-    textbook sparse OSQP layout and through cvxpy (Parameters, OSQP with the same settings).
+    The MPC runs a nominal closed-loop move on that plant; each step's state is recorded and
+    replayed through the textbook sparse OSQP layout and through cvxpy (Parameters, OSQP with the
+    same settings). (Until this was written the move ran on the 6-mode Kloss plant, on which this
+    2-mode, 10 ms loop rings after the move, docs/controllers.md section 5: its late steps took
+    hundreds of OSQP iterations, and the median was 0.16 ms, the 99th percentile 3-4 ms.)
     Returns medians and 99th percentiles (s) and the ratios.
     """
     from .closed_loop import run_closed_loop
-    from .controllers import MoveSpec, mpc_limits, plan_for_move, plant_for
+    from .controllers import MoveSpec, mpc_limits, plan_for_move
     from .lqg import LQGWeights, design_lqg
     from .mpc import MPCController, MPCSettings, build_reference
     from .mpc_reference import CvxpyMPC, TextbookSparseMPC
@@ -108,7 +111,7 @@ def mpc_benchmark(design: Design | None = None, *, steps: int = 200) -> dict[str
 
     controller.qp.qp_vectors = recording  # type: ignore[method-assign]
     started = time.perf_counter()
-    run_closed_loop(plant_for(design, spec), controller, target=spec.distance,
+    run_closed_loop(model, controller, target=spec.distance,
                     duration=steps * spec.dt)
     loop_wall = time.perf_counter() - started
     ours = np.array(controller.solve_times[1:])
@@ -138,6 +141,7 @@ def mpc_benchmark(design: Design | None = None, *, steps: int = 200) -> dict[str
     out["ratio_to_cvxpy"] = out["mpc_median_s"] / out["cvxpy_median_s"]
     out["meets_target"] = bool(out["ratio_to_textbook_sparse"] <= 0.5
                                and out["ratio_to_cvxpy"] <= 1 / 30)
+    out["meets_aim"] = bool(out["mpc_median_s"] <= out["target_median_s"])
     return out
 
 
