@@ -78,8 +78,9 @@ class MPCSettings:
     eps_abs, eps_rel, max_iter, rho_admm, polish, check_termination, scaling,
     adaptive_rho_interval
         OSQP settings. ``adaptive_rho_interval = 0`` is OSQP's automatic choice; 25 measured 165 us
-        median against 269 us on the benchmark problem, but on the plant 30 % off the MPC then
-        settled at 4.0 s instead of 3.2 s, so the automatic choice is kept.
+        median against 269 us on the benchmark move (then run on the 6-mode plant), but on the
+        plant 30 % off the single-model MPC then settled at 4.0 s instead of 3.2 s, so the
+        automatic choice is kept (docs/controllers.md, section 6).
     cost_scale
         Divide the cost by the largest diagonal entry of its Hessian (the solution is the same;
         OSQP converges in fewer iterations).
