@@ -263,7 +263,7 @@ def _make_mpc(design: Design, spec: MoveSpec, weights: LQGWeights | None) -> Con
     minimum-time plan; with more than one, the adaptive MPC's supervisor picks among them.
 
     The members are built outward from the nominal one, each plan's search starting from its
-    neighbour's duration (the same plans in about half the solves)."""
+    neighbour's duration (the same plans; 77 solves for the default bank instead of 107)."""
     members = {0.0: _single_mpc(design, spec, weights)}
     for side in (sorted(e for e in spec.model_bank if e < 0)[::-1],
                  sorted(e for e in spec.model_bank if e > 0)):
