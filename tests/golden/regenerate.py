@@ -23,7 +23,11 @@ TOLERANCES = {
     "lqg_gain": {"rel": 1e-6, "abs": 1e-9},
     "lqg_regulator_pole_magnitudes": {"abs": 1e-9},
     "lqg_estimator_pole_magnitudes": {"abs": 1e-9},
+    "settling_time_s_minus_30pct": {"abs": 0.002},
+    "settling_time_s_plus_30pct": {"abs": 0.002},
 }
+FEEDBACK = ("lqr", "lqg", "mpc")
+"""Controllers whose settling is also held on the plants with the first mode 30 % off."""
 
 
 def current() -> dict:
@@ -40,6 +44,11 @@ def current() -> dict:
             row["lqg_gain"] = setup.lqg.gain.ravel().tolist()
             row["lqg_regulator_pole_magnitudes"] = np.sort(np.abs(setup.lqg.regulator_poles)).tolist()
             row["lqg_estimator_pole_magnitudes"] = np.sort(np.abs(setup.lqg.estimator_poles)).tolist()
+        if name in FEEDBACK:
+            for error, key in ((-0.3, "minus_30pct"), (0.3, "plus_30pct")):
+                plant = mc.scale_first_mode(design, error)
+                off = mc.simulate_move(setup, plant, spec, duration=setup.planned_duration + 4.5)
+                row[f"settling_time_s_{key}"] = off.metrics.settling_time
         out[name] = row
     return out
 
