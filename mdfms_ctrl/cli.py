@@ -470,6 +470,11 @@ def _cmd_move(args: argparse.Namespace, design: Design) -> None:
             f"{100 * band['first_mode_error_low']:+.1f} % to "
             f"{100 * band['first_mode_error_high']:+.1f} % first-mode frequency error")
         print(f"  settling band (0.1 mm)       {text}")
+    stats = payload.get("controller_stats", {})
+    if "identified_frequency_error" in stats:
+        print(f"  identified model             first-mode error "
+              f"{100 * stats['identified_frequency_error']:+.1f} % of a bank of "
+              f"{len(stats['model_bank'])} (hand-overs: {len(stats['switches'])})")
 
 
 def _write_csv(path: str, series: dict[str, np.ndarray]) -> None:
