@@ -240,11 +240,11 @@ def _planned_move(spec: MoveSpec, duration: float) -> Move:
 
 
 def plan_for_move(model: CoupledModel, spec: MoveSpec, guess: float | None = None) -> MovePlan:
-    """The minimum-time plan of a spec's move, its tip within ``PLAN_MARGIN`` of the bound
-    (``guess``: a duration to start the search from, s)."""
+    """The minimum-time plan of a spec's move, its tip within ``PLAN_MARGIN`` of the bound, its
+    jerk within ``j_max`` for an s-curve spec (``guess``: a duration to start the search from, s)."""
     return minimum_time_plan(model, distance=spec.distance, dt=spec.dt, v_max=spec.v_max,
                              a_max=spec.a_max, tip_bound=PLAN_MARGIN * spec.tip_bound,
-                             guess=guess)
+                             guess=guess, j_max=spec.j_max if spec.profile == "s-curve" else None)
 
 
 def _deviation_design(design: Design, spec: MoveSpec, weights: LQGWeights | None, *,

@@ -7,7 +7,8 @@ as variables, the dynamics as equalities; docs/controllers.md, section 7):
 - arrive: slider position ``y_M = distance`` and shaft speed ``omega_M = 0`` (equalities);
 - an optional tip bound ``|w(L)| <= tip_bound``;
 - limits: ``|u| <= max_frequency``, ``|u_j - u_{j-1}| <= max_rate dt`` (and ``u_{-1} = u_M = 0``),
-  ``|y'| <= v_max``, ``|y''| <= a_max`` (from successive shaft speeds), ``|slip speed| <= slip_limit``,
+  ``|y'| <= v_max``, ``|y''| <= a_max`` (from successive shaft speeds), optionally the jerk
+  ``|y'''| <= j_max`` (from successive accelerations), ``|slip speed| <= slip_limit``,
   ``0 <= y <= stroke``;
 - minimise the arm's energy at the end, ``x_M' W x_M`` over the modal coordinates and rates
   (``W = diag(omega_i^2, 1)``, the modal energy) plus a small weight on ``(u_j - u_{j-1})^2``.
@@ -68,8 +69,10 @@ def rigid_minimum_time(distance: float, v_max: float, a_max: float) -> float:
 
 def plan_fixed_duration(model: CoupledModel, *, distance: float, samples: int, dt: float,
                         v_max: float, a_max: float, slip_limit: float | None = None,
-                        tip_bound: float | None = None, smoothing: float = 1e-6) -> MovePlan:
-    """Solve the planning QP (module docstring) for a move of ``samples`` samples of ``dt``."""
+                        tip_bound: float | None = None, smoothing: float = 1e-6,
+                        j_max: float | None = None) -> MovePlan:
+    """Solve the planning QP (module docstring) for a move of ``samples`` samples of ``dt``;
+    ``j_max`` (m/s^3) also bounds the jerk, from successive accelerations."""
     if samples < 2:
         raise ParameterError(f"a plan needs at least 2 samples, not {samples}")
     design = model.design
@@ -138,6 +141,15 @@ def plan_fixed_duration(model: CoupledModel, *, distance: float, samples: int, d
                            sp.csc_matrix((n, n))], format="csc"))
     lower.append(np.full(n, -a_max))
     upper.append(np.full(n, a_max))
+    if j_max is not None:
+        # jerk from successive accelerations, at rest before and after: (a_j - a_{j-1}) / dt for
+        # j = 0..n with a_{-1} = a_n = 0
+        empty = sp.csc_matrix((1, n + 1))
+        jerk = (sp.vstack([speed_diff, empty]) - sp.vstack([empty, speed_diff])) / dt
+        rows.append(sp.hstack([sp.kron(jerk, sp.csr_matrix(e_w * (r / dt))),
+                               sp.csc_matrix((n + 1, n))], format="csc"))
+        lower.append(np.full(n + 1, -j_max))
+        upper.append(np.full(n + 1, j_max))
     # slip speed 2 pi u_j / p - omega_j
     rows.append(sp.hstack([sp.kron(sp.eye(n, n + 1), sp.csr_matrix(-e_w)),
                            sp.eye(n) * (2 * math.pi / c.pole_pairs)], format="csc"))
@@ -222,7 +234,8 @@ def _residual(model: CoupledModel, x_end: NDArray) -> float:
 
 def minimum_time_plan(model: CoupledModel, *, distance: float, dt: float, v_max: float,
                       a_max: float, tolerance: float = 2e-5, tip_bound: float | None = None,
-                      longest: float | None = None, guess: float | None = None) -> MovePlan:
+                      longest: float | None = None, guess: float | None = None,
+                      j_max: float | None = None) -> MovePlan:
     """The shortest plan (to one sample) whose predicted residual stays below ``tolerance`` (m).
 
     Bisection on the number of samples between the rigid-body minimum time and ``longest``
@@ -245,7 +258,8 @@ def minimum_time_plan(model: CoupledModel, *, distance: float, dt: float, v_max:
     def solve(samples: int) -> MovePlan:
         if samples not in cache:
             cache[samples] = plan_fixed_duration(model, distance=distance, samples=samples, dt=dt,
-                                                 v_max=v_max, a_max=a_max, tip_bound=tip_bound)
+                                                 v_max=v_max, a_max=a_max, tip_bound=tip_bound,
+                                                 j_max=j_max)
         return cache[samples]
 
     def good(samples: int) -> bool:

@@ -222,3 +222,29 @@ def test_a_bank_model_without_a_plan_is_named(seed):
     # an arm 85 % low in frequency has no plan within one of its periods: the error says which model
     with pytest.raises(SolverError, match=r"bank's model -85\.0 %.*model_bank"):
         make_controller("mpc", seed, MoveSpec(dt=DT, model_bank=(0.0, -0.85)))
+
+
+def test_s_curve_plan_holds_the_jerk_limit(seed):
+    # the plan's command run through the design model: slider acceleration and its rate stay within
+    # a_max and j_max (the trapezoid's plan jumps its acceleration within one sample)
+    from mdfms_ctrl.controllers import design_model, plan_for_move
+    from mdfms_ctrl.plant import linear_model
+
+    for profile, j_max, jerk_bound in (("trapezoid", 40.0, None), ("s-curve", 10.0, 10.0)):
+        spec = MoveSpec(dt=DT, profile=profile, j_max=j_max)
+        model = design_model(seed, spec)
+        plan = plan_for_move(model, spec)
+        sys = linear_model(model, supply_freq=0.0, dt=DT)
+        x, speeds = np.zeros(sys.A.shape[0]), [0.0]
+        for u in plan.command:
+            x = sys.A @ x + sys.B[:, 0] * u
+            speeds.append(x[1])
+        accel = np.diff(model.ratio * np.array(speeds)) / DT
+        jerk = np.diff(np.concatenate([[0.0], accel, [0.0]])) / DT
+        assert np.max(np.abs(accel)) <= 2.0 + 1e-6
+        if jerk_bound is None:
+            assert np.max(np.abs(jerk)) > 100.0
+        else:
+            assert np.max(np.abs(jerk)) <= jerk_bound * (1 + 1e-6)
+            # no shorter than the rigid s-curve move: the trapezoid plus a_max / j_max
+            assert plan.duration >= rigid_minimum_time(0.2, 0.15, 2.0) + 2.0 / j_max
