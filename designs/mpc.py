@@ -19,6 +19,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 import mdfms_ctrl as mc
+from mdfms_ctrl.adaptive import AdaptiveMPC
 from mdfms_ctrl.controllers import MODEL_BANK
 
 DESIGN = mc.load_design()
@@ -36,7 +37,7 @@ CONTROLLERS = {
 def main(out: Path, step: float) -> None:
     out.mkdir(parents=True, exist_ok=True)
     errors = np.round(np.arange(-0.3, 0.3 + step / 2, step), 6)
-    rows, curves, at_minus_30 = [], {}, []
+    rows, curves, at_minus_30, bank = [], {}, [], None
     for label, (name, spec) in CONTROLLERS.items():
         setup = mc.make_controller(name, DESIGN, spec)
         settle = []
@@ -54,10 +55,8 @@ def main(out: Path, step: float) -> None:
                 result.name = f"{label}, plant {100 * error:+.0f} %"
                 at_minus_30.append(result)
         curves[label] = np.array(settle)
-        if label.startswith("mpc (adaptive"):
+        if isinstance(setup.controller, AdaptiveMPC):
             bank = setup.controller
-            plans = {e: m.reference.feedforward for e, m in zip(bank.frequency_errors,
-                                                               bank.members, strict=True)}
     _plot_settling(errors, curves, out / "mpc_robustness.png")
     mc.plot_overlay(at_minus_30, title="First mode 30 % below the design model").savefig(
         out / "mpc_responses.png", dpi=110)
@@ -72,9 +71,11 @@ def main(out: Path, step: float) -> None:
     (out / "mpc_metrics.json").write_text(json.dumps(rows, indent=2))
     (out / "mpc_parameters.json").write_text(json.dumps({
         "design": mc.design_to_mapping(DESIGN), "sample_time_s": SPEC.dt,
-        "model_bank": list(BANK), "supervisor": dataclasses.asdict(bank.settings),
-        "plan_duration_s": {f"{e:+.3f}": len(np.trim_zeros(p, "b")) * SPEC.dt
-                            for e, p in plans.items()},
+        "model_bank": list(BANK),
+        "supervisor": None if bank is None else dataclasses.asdict(bank.settings),
+        "plan_duration_s": None if bank is None else {
+            f"{e:+.3f}": len(np.trim_zeros(m.reference.feedforward, "b")) * SPEC.dt
+            for e, m in zip(bank.frequency_errors, bank.members, strict=True)},
         "error_grid_step": step}, indent=2))
     print("\n".join(lines))
 

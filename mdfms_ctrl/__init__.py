@@ -9,6 +9,7 @@ The package's modules, in the order of its architecture (each depends only on th
 ``plant``         the coupled model as python-control systems (``build_model``, ``linear_model``)
 ``simulate``      a fast fixed-step simulator of the nonlinear plant
 ``closed_form``   the seed's closed-form responses, as references for the one-way model
+``analysis``      frequency responses of every path, resonances, the modal table
 ``metrics``       move metrics with exact definitions
 ``closed_loop``   the controller protocol, sensors, drive limits and the closed-loop simulation
 ``moves``         rest-to-rest reference moves and their supply-frequency commands
@@ -17,8 +18,12 @@ The package's modules, in the order of its architecture (each depends only on th
 ``mpc``           model-predictive control on OSQP (condensed QP, safe fallback)
 ``mpc_reference`` the same QP in the textbook sparse OSQP layout and in cvxpy (tests, benchmarks)
 ``planner``       one long-horizon QP for a whole move; minimum-time search
+``adaptive``      the adaptive MPC: a bank of plans and MPCs, a supervisor that identifies the arm
+``paper``         the seed's study reproduced and its claims checked
 ``controllers``   named controllers on a design, simulated moves, settling bands
 ``plotting``      figures of results and shapers
+``sweep``         robustness sweeps on local processes or a Dask cluster
+``report``        the one-command HTML report
 ``bench``         speed benchmarks
 ``cli``           the ``mdfms-ctrl`` command
 """
