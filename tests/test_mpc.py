@@ -9,7 +9,7 @@ import dataclasses
 import numpy as np
 import pytest
 
-from mdfms_ctrl import Measurement, MoveSpec, ParameterError, SolverError, build_model
+from mdfms_ctrl import Measurement, MoveSpec, ParameterError, Sensors, SolverError, build_model
 from mdfms_ctrl.adaptive import AdaptiveMPC, SupervisorSettings
 from mdfms_ctrl.controllers import MODEL_BANK, make_controller, scale_first_mode, simulate_move
 from mdfms_ctrl.mpc import CondensedMPC, MPCController, MPCLimits, MPCSettings
@@ -125,6 +125,15 @@ def test_supervisor_identifies_a_member_and_commits(seed, setup):
     assert all(s["t_s"] < ctrl.settings.window for s in stats["switches"])
     simulate_move(setup, seed, spec, duration=2.0)  # the nominal arm: the nominal member stays
     assert ctrl.stats()["switches"] == [] and ctrl.active_error == 0.0
+
+
+def test_supervisor_identifies_through_ten_times_the_strain_noise(seed, setup):
+    # 1e-6 strain noise (the default sensor has 1e-7): the same member, on other noise seeds too
+    spec = MoveSpec(dt=DT)
+    for noise_seed in (1, 2):
+        sensors = Sensors(strain_noise=1e-6, seed=noise_seed)
+        simulate_move(setup, scale_first_mode(seed, -0.2), spec, sensors=sensors, duration=1.0)
+        assert setup.controller.active_error == -0.2
 
 
 def test_bank_and_supervisor_settings_are_validated(setup):
