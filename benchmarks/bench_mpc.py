@@ -12,7 +12,7 @@ import json
 import sys
 import time
 
-from mdfms_ctrl import MoveSpec, make_controller, seed_design, simulate_move
+from mdfms_ctrl import MoveSpec, make_controller, scale_first_mode, seed_design, simulate_move
 from mdfms_ctrl.bench import mpc_benchmark
 
 
@@ -23,7 +23,7 @@ def adaptive_move() -> dict[str, float]:
     started = time.perf_counter()
     setup = make_controller("mpc", design, spec)
     built = time.perf_counter() - started
-    plant = design.replace(**{"arm.youngs_modulus": design.arm.youngs_modulus * 0.8**2})
+    plant = scale_first_mode(design, -0.2)
     started = time.perf_counter()
     result = simulate_move(setup, plant, spec, duration=5.0)
     wall = time.perf_counter() - started

@@ -131,7 +131,7 @@ class AdaptiveMPC:
         """One sample: identify (during the window), the active member's QP, the predictions."""
         started = time.perf_counter()
         if self._k >= self._window:
-            u = self._committed_step(measurement)
+            u = self.members[self.active].step(t, measurement)
         else:
             u = self._identifying_step(t, measurement)
         self._k += 1
@@ -155,13 +155,6 @@ class AdaptiveMPC:
             du = u - member.feedforward(self._k)
             self._x[i] = self._a[i] @ self._x[i] + self._b[i] * du
             member.advance(x_post, u)
-        return u
-
-    def _committed_step(self, measurement: Measurement) -> float:
-        member = self.members[self.active]
-        x_post = member.estimate(measurement)
-        u = member.command(x_post)
-        member.advance(x_post, u)
         return u
 
     def stats(self) -> dict[str, Any]:

@@ -443,24 +443,17 @@ class MPCController:
         # the solver's own warm-start state goes back to the primed solution: equal runs
         self.qp.restart(self._primed, self._primed_duals)
 
-    def innovation(self, measurement: Measurement) -> NDArray:
-        """The filter's innovation: the measured deviation from the plan minus its prediction."""
-        k = min(self._k, self.reference.measured.shape[1] - 1)
-        deviation = np.array([measurement.slider_pos, measurement.root_strain])
-        deviation -= self.reference.measured[:, k]
-        return deviation - self._c @ self._x
-
-    def estimate(self, measurement: Measurement, innovation: NDArray | None = None) -> NDArray:
+    def estimate(self, measurement: Measurement) -> NDArray:
         """The deviation state after this sample's measurement (filtered, or the plant's own)."""
+        k = min(self._k, self.reference.measured.shape[1] - 1)
         if self.full_state:
             if measurement.plant_state is None:
                 raise ParameterError("full_state MPC needs Measurement.plant_state")
-            k = min(self._k, self.reference.measured.shape[1] - 1)
             return (reduce_state(measurement.plant_state, self._n)
                     - reduce_state(self.reference.states[:, k], self._n))
-        if innovation is None:
-            innovation = self.innovation(measurement)
-        return self._x + self._m @ innovation
+        deviation = np.array([measurement.slider_pos, measurement.root_strain])
+        deviation -= self.reference.measured[:, k]
+        return self._x + self._m @ (deviation - self._c @ self._x)
 
     def command(self, x_post: NDArray) -> float:
         """Solve this sample's QP from ``x_post`` (or fall back); the command in Hz, within limits."""
