@@ -1,6 +1,11 @@
-"""Shared fixtures and the tolerances of the test suite, declared once."""
+"""Shared fixtures and the tolerances of the test suite, declared once; and the clean-tree guard:
+the session fails if the tests left a file in the repository (outputs go to temporary folders)."""
 
 from __future__ import annotations
+
+import shutil
+import subprocess
+from pathlib import Path
 
 import matplotlib
 import pytest
@@ -8,6 +13,8 @@ import pytest
 from mdfms_ctrl import Design, seed_design
 
 matplotlib.use("Agg")
+
+ROOT = Path(__file__).resolve().parents[1]
 
 #: relative tolerance for results that are exact up to floating point (closed forms, roots)
 EXACT_RTOL = 1e-9
@@ -19,3 +26,35 @@ MODES_RTOL = 1e-6
 def seed() -> Design:
     """The embedded seed plant."""
     return seed_design()
+
+
+def _tree_status() -> set[str] | None:
+    """``git status`` of the repository (untracked files one by one), or None outside git."""
+    if shutil.which("git") is None:
+        return None
+    proc = subprocess.run(["git", "status", "--porcelain", "--untracked-files=all", "-z"],
+                          cwd=ROOT, capture_output=True, text=True, check=False)
+    if proc.returncode != 0:
+        return None
+    return {line for line in proc.stdout.split("\0") if line}
+
+
+def pytest_sessionstart(session: pytest.Session) -> None:
+    session.config.stash[_STATUS] = _tree_status()
+
+
+def pytest_sessionfinish(session: pytest.Session, exitstatus: int) -> None:
+    before = session.config.stash.get(_STATUS, None)
+    after = _tree_status()
+    if before is None or after is None:
+        return
+    left = sorted(after - before)
+    if left:
+        reporter = session.config.pluginmanager.get_plugin("terminalreporter")
+        text = "the tests changed the repository's tree (git status): " + ", ".join(left[:20])
+        if reporter is not None:
+            reporter.write_line(text, red=True)
+        session.exitstatus = pytest.ExitCode.TESTS_FAILED
+
+
+_STATUS = pytest.StashKey[set[str] | None]()
