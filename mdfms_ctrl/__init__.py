@@ -3,6 +3,7 @@
 The package's modules, in the order of its architecture (each depends only on those above it):
 
 ``errors``        the exception hierarchy
+``checks``        argument checks: one message shape for every bad argument
 ``parameters``    design files: load, validate, override (``load_design``)
 ``beam``          the arm: exact modes, the seed's assumed modes, Rayleigh-Ritz matrices
 ``drive``         the motor's constants and torque laws, the screw and the load torque

@@ -121,6 +121,7 @@ class AdaptiveMPC:
         self._k = 0
         self.switches: list[tuple[float, float]] = []
         self.solve_times: list[float] = []
+        self.rejected_samples = 0
 
     @property
     def active_error(self) -> float:
@@ -130,6 +131,8 @@ class AdaptiveMPC:
     def step(self, t: float, measurement: Measurement) -> float:
         """One sample: identify (during the window), the active member's QP, the predictions."""
         started = time.perf_counter()
+        if not (math.isfinite(measurement.slider_pos) and math.isfinite(measurement.root_strain)):
+            self.rejected_samples += 1  # every member's filter predicts through it, too
         if self._k >= self._window:
             u = self.members[self.active].step(t, measurement)
         else:
@@ -140,10 +143,13 @@ class AdaptiveMPC:
 
     def _identifying_step(self, t: float, measurement: Measurement) -> float:
         scale = self.settings.strain_scale
+        strain = measurement.root_strain
         for i, member in enumerate(self.members):
+            if not math.isfinite(strain):  # no evidence from a faulty sample
+                break
             ref = member.reference.measured
             predicted = ref[1, min(self._k, ref.shape[1] - 1)] + float(self._c[i] @ self._x[i])
-            self.evidence[i] += ((measurement.root_strain - predicted) / scale) ** 2
+            self.evidence[i] += ((strain - predicted) / scale) ** 2
         best = int(np.argmin(self.evidence))
         margin = 0.5 * (self.evidence[self.active] - self.evidence[best])
         if best != self.active and margin > self.settings.threshold:
@@ -168,8 +174,19 @@ class AdaptiveMPC:
             "iterations_median": float(np.median(iterations)) if iterations else 0.0,
             "fallbacks": sum(m.fallbacks for m in self.members),
             "inaccurate_solves": sum(m.inaccurate for m in self.members),
+            "rejected_samples": self.rejected_samples,
+            "solver_outcomes": _added([m.outcomes for m in self.members]),
             "max_relative_violation": dict(zip(SOFT_KINDS, slack.tolist(), strict=True)),
             "model_bank": list(self.frequency_errors),
             "identified_frequency_error": self.active_error,
             "switches": [{"t_s": t, "frequency_error": e} for t, e in self.switches],
         }
+
+
+def _added(counts: Sequence[dict[str, int]]) -> dict[str, int]:
+    """Counters of several members added up, by key."""
+    total: dict[str, int] = {}
+    for count in counts:
+        for key, value in count.items():
+            total[key] = total.get(key, 0) + value
+    return dict(sorted(total.items()))

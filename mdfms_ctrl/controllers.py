@@ -26,7 +26,7 @@ import numpy as np
 from .adaptive import AdaptiveMPC
 from .closed_loop import ClosedLoopResult, Controller, Measurement, Sensors, run_closed_loop
 from .errors import ParameterError, SolverError
-from .lqg import LQGController, LQGDesign, LQGWeights, design_lqg, reduce_state
+from .lqg import LQGController, LQGDesign, LQGWeights, ModalProjector, design_lqg
 from .moves import FeedforwardController, Move, frequency_command, s_curve_move, trapezoidal_move
 from .mpc import MPCController, MPCLimits, MPCSettings, build_reference
 from .parameters import Design
@@ -213,10 +213,14 @@ def make_controller(name: str, design: Design, spec: MoveSpec, *,
     lqg, reference = _deviation_design(design, spec, lqg_weights)
     shaper = design_shaper("zvd", modes, dt=spec.dt)
     move = shape_move(base, shaper)
-    feedforward = frequency_command(drive_model, move, spec.dt,
-                                    math.ceil(move.duration / spec.dt) + 1)
+    samples = math.ceil(move.duration / spec.dt) + 1
+    feedforward = frequency_command(drive_model, move, spec.dt, samples)
+    # the reference model (V/f, linear, no friction) is driven by the V/f command of the same
+    # motion, as the MPC's is by its V/f plan: one consistent reference (docs/controllers.md, 5)
+    model_command = frequency_command(model, move, spec.dt, samples, friction=False)
     controller: Controller = (FullStateLQR if name == "lqr" else LQGController)(
-        lqg, feedforward, reference)
+        lqg, feedforward, reference, model_command=model_command,
+        max_frequency=design.drive.max_frequency, max_rate=design.drive.max_frequency_rate)
     return ControllerSetup(name=name, controller=controller, move=move, shaper=shaper, lqg=lqg)
 
 
@@ -225,7 +229,8 @@ def mpc_limits(design: Design, spec: MoveSpec, model: CoupledModel) -> MPCLimits
     c = model.drive
     return MPCLimits(max_frequency=design.drive.max_frequency,
                      max_rate=design.drive.max_frequency_rate, stroke=design.screw.length,
-                     tip_bound=spec.tip_bound, slip_limit=c.rated_torque / c.vf_gradient)
+                     tip_bound=spec.tip_bound, slip_limit=c.rated_torque / c.vf_gradient,
+                     direction=1 if spec.distance > 0 else -1)
 
 
 PLAN_MARGIN = 0.6
@@ -307,10 +312,12 @@ def _single_mpc(design: Design, spec: MoveSpec, weights: LQGWeights | None, *,
 class FullStateLQR(LQGController):
     """The LQR with the true deviation state in place of the Kalman estimate (no estimator).
 
-    The deviation is the simulated plant's state less the reference model's, both reduced to the
-    design model's coordinates (slider position, motor speed, and the lowest modal coordinates and
-    rates). It separates what the estimator costs from what the regulator can do.
+    The deviation is the simulated plant's state less the reference model's, both projected onto
+    the design model's coordinates (:class:`~mdfms_ctrl.lqg.ModalProjector`). It separates what the
+    estimator costs from what the regulator can do.
     """
+
+    _projector: ModalProjector | None = None
 
     def step(self, t: float, measurement: Measurement) -> float:
         """One sample with the plant's deviation state in place of the estimate."""
@@ -318,14 +325,14 @@ class FullStateLQR(LQGController):
         if state is None:
             raise ParameterError("the full-state LQR needs Measurement.plant_state")
         k = min(self._k, self.reference_states.shape[1] - 1)
-        size = self._a.shape[0]
-        x_dev = reduce_state(state, size) - reduce_state(self.reference_states[:, k], size)
+        if self._projector is None:
+            if self.design.model is None:
+                raise ParameterError("the full-state LQR needs an LQG design with its model")
+            self._projector = ModalProjector(self.design.model)
+        x_dev = self._projector(state) - self._projector(self.reference_states[:, k])
         _, u_ff = self._ref(self._k)
         correction = -float(self._kx @ x_dev) - self._kz * self._z
-        self._z += self.dt * float(self._pos @ x_dev)
-        self._k += 1
-        self._max_correction = max(self._max_correction, abs(correction))
-        return u_ff + correction
+        return self._finish(x_dev, u_ff, correction, float(self._pos @ x_dev))
 
 
 def scale_first_mode(design: Design, error: float) -> Design:

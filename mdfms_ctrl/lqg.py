@@ -26,17 +26,18 @@ import control as ct
 import numpy as np
 from numpy.typing import NDArray
 
+from .checks import check_array, check_number
 from .closed_loop import Measurement
 from .errors import ParameterError
-from .plant import CoupledModel, linear_model
+from .plant import CoupledModel, build_model, linear_model, state_projection
 
 __all__ = [
     "LQGController",
     "LQGDesign",
     "LQGWeights",
+    "ModalProjector",
     "bryson_weights",
     "design_lqg",
-    "reduce_state",
     "run_reference",
 ]
 
@@ -117,6 +118,8 @@ class LQGDesign:
     controller
         The output-feedback controller as a ``control.StateSpace`` from ``[slider_pos,
         root_strain]`` to ``supply_freq`` (feedforward and reference left out).
+    model
+        The coupled design model the regulator and filter were designed on.
     gain_margin, phase_margin_deg, crossover_hz
         Stability margins of the loop broken at the plant input (``inf`` where the loop never
         crosses the corresponding line).
@@ -137,6 +140,7 @@ class LQGDesign:
     state_weight: NDArray[np.float64] = field(default_factory=lambda: np.zeros((0, 0)))
     input_weight: float = 0.0
     riccati: NDArray[np.float64] = field(default_factory=lambda: np.zeros((0, 0)))
+    model: CoupledModel | None = None
 
     @property
     def dt(self) -> float:
@@ -219,7 +223,7 @@ def design_lqg(model: CoupledModel, dt: float, weights: LQGWeights | None = None
                      gain_margin=float(gm), phase_margin_deg=float(pm),
                      crossover_hz=float(wgc) / (2 * math.pi), weights=weights,
                      augmented_a=a_aug, augmented_b=b_aug, state_weight=q_kept,
-                     input_weight=float(r[0, 0]), riccati=riccati)
+                     input_weight=float(r[0, 0]), riccati=riccati, model=model)
 
 
 def _controller_system(a, b, c, gain, kalman, dt, pos_row) -> ct.StateSpace:
@@ -241,11 +245,31 @@ def _controller_system(a, b, c, gain, kalman, dt, pos_row) -> ct.StateSpace:
                  outputs=["supply_freq"], name="lqg_controller")
 
 
-def reduce_state(state: NDArray[np.float64], size: int) -> NDArray[np.float64]:
-    """A plant state ``[y, w, eta_1..n, eta_1'..n']`` cut to ``size`` states of the same layout
-    (the lowest modes): how a state of a model with more modes maps onto a design model's."""
-    m, n = (size - 2) // 2, (len(state) - 2) // 2
-    return np.concatenate([state[:2], state[2:2 + m], state[2 + n:2 + n + m]])
+class ModalProjector:
+    """Carries states of the design's models of any size onto one design model's coordinates.
+
+    A state ``[y, w, eta_1..n, eta_1'..n']`` of the nominal design with ``n`` modes is projected
+    with :func:`~mdfms_ctrl.plant.state_projection` (not cut by index); the matrices are built once
+    per size. A simulated plant's state is read in the nominal model's modal basis (exact where the
+    plant differs from it only in Young's modulus, which scales the stiffness alone).
+    """
+
+    def __init__(self, target: CoupledModel) -> None:
+        self.target = target
+        self._matrices: dict[int, NDArray[np.float64]] = {}
+
+    def __call__(self, state: NDArray[np.float64]) -> NDArray[np.float64]:
+        """The state in the target's coordinates."""
+        size = len(state)
+        if size < 4 or size % 2:
+            raise ParameterError(f"a plant state has 2 + 2 n entries (n >= 1 modes), not {size}")
+        matrix = self._matrices.get(size)
+        if matrix is None:
+            t = self.target
+            source = build_model(t.design, modes=(size - 2) // 2, coupling=t.coupling,
+                                 torque_law=t.torque_law)
+            matrix = self._matrices[size] = state_projection(source, t)
+        return matrix @ state
 
 
 def run_reference(reference_model: ct.StateSpace, feedforward: NDArray[np.float64]
@@ -263,37 +287,61 @@ def run_reference(reference_model: ct.StateSpace, feedforward: NDArray[np.float6
 class LQGController:
     """The LQG on deviations from the planned move: ``u = u_ff - K [x_dev, z]``.
 
-    The planned move's feedforward ``u_ff`` is run through a reference model (the nominal plant,
-    possibly with more modes than the filter's design model) to predict the encoder and strain
-    signals; the Kalman filter estimates the *deviation* of the plant from that prediction, and the
-    regulator drives it to zero. On the nominal plant the deviation stays near zero and the move is
-    the planned one; off nominal, the filter sees the difference and the feedback damps it. Since
-    the model is linear, this is the usual LQG about a trajectory, and lets the filter's model be
-    smaller than the reference's.
+    The planned move's feedforward ``u_ff`` (what is sent to the drive, Kloss-compensated) and its
+    model command (the V/f command that makes the same motion on the linear reference model, the
+    nominal plant with possibly more modes than the filter's design model) are known in advance;
+    the model command run through the reference model predicts the encoder and strain signals, the
+    Kalman filter estimates the *deviation* of the plant from that prediction, and the regulator
+    drives it to zero. The MPC uses the same reference (docs/controllers.md, section 5). On the
+    nominal plant the deviation stays near zero and the move is the planned one; off nominal, the
+    filter sees the difference and the feedback damps it.
+
+    Every command is what the drive will apply: clipped to ``max_frequency`` and to
+    ``max_rate * dt`` from the previous one, and the filter advances with that applied command, not
+    the one the regulator asked for. While the command is clipped, the integral of the slider error
+    is held (clamping anti-windup). A sample with a non-finite encoder or strain reading is not
+    used: the filter predicts through it, and the sample is counted (``rejected_samples``).
 
     Parameters
     ----------
     design
         From :func:`design_lqg`.
     feedforward
-        The planned move's supply-frequency samples (Hz), from
+        The planned move's supply-frequency samples (Hz) sent to the drive, from
         :func:`~mdfms_ctrl.moves.frequency_command`; 0 Hz after its end.
     reference_model
         ZOH-discrete model at the same sample time with input ``supply_freq`` and outputs
         including ``slider_pos`` and ``root_strain``; default: the design's own model.
+    model_command
+        The command that makes the planned motion on ``reference_model`` (default: the
+        feedforward itself, when the drive and the reference model share one torque law).
+    max_frequency, max_rate
+        The drive's limits, Hz and Hz/s (default: none).
     """
 
     def __init__(self, design: LQGDesign, feedforward: NDArray[np.float64],
-                 reference_model: ct.StateSpace | None = None) -> None:
+                 reference_model: ct.StateSpace | None = None, *,
+                 model_command: NDArray[np.float64] | None = None,
+                 max_frequency: float = math.inf, max_rate: float = math.inf) -> None:
         self.design = design
         self.dt = design.dt
-        self.feedforward = np.asarray(feedforward, dtype=float)
+        self.feedforward = check_array("feedforward", feedforward, "Hz")
+        driven = self.feedforward if model_command is None else check_array(
+            "model_command", model_command, "Hz")
+        if len(driven) != len(self.feedforward):
+            raise ParameterError(f"model_command has {len(driven)} samples, the feedforward "
+                                 f"{len(self.feedforward)}")
+        self.max_frequency = check_number("max_frequency", max_frequency, "Hz", low=0,
+                                          low_open=True) if math.isfinite(max_frequency) \
+            else math.inf
+        self.max_rate = check_number("max_rate", max_rate, "Hz/s", low=0, low_open=True) \
+            if math.isfinite(max_rate) else math.inf
         reference = design.plant if reference_model is None else reference_model
         if not math.isclose(float(reference.dt), self.dt):
             raise ParameterError(
                 f"reference model sample time {reference.dt} s differs from the design's {self.dt} s"
             )
-        self.reference_states, self.reference = run_reference(reference, self.feedforward)
+        self.reference_states, self.reference = run_reference(reference, driven)
         n = design.plant.nstates
         self._a, self._b = design.plant.A, design.plant.B[:, 0]
         self._c = np.vstack([design.plant.C[design.plant.output_labels.index(k)]
@@ -304,29 +352,59 @@ class LQGController:
         self.reset()
 
     def reset(self) -> None:
-        """Deviation estimate and integral at zero."""
+        """Deviation estimate and integral at zero, the drive at rest, the counters at zero."""
         self._x = np.zeros(self._a.shape[0])
         self._z = 0.0
         self._k = 0
+        self._u_prev = 0.0
         self._max_correction = 0.0
+        self.rejected_samples = 0
+        self.clipped_commands = 0
 
     def _ref(self, k: int) -> tuple[NDArray[np.float64], float]:
         last = self.reference.shape[1] - 1
         u_ff = self.feedforward[k] if k < len(self.feedforward) else 0.0
         return self.reference[:, min(k, last)], float(u_ff)
 
-    def step(self, t: float, measurement: Measurement) -> float:
-        """One sample: filter the deviation, feed it back, predict."""
-        y_ref, u_ff = self._ref(self._k)
-        deviation = np.array([measurement.slider_pos, measurement.root_strain]) - y_ref
-        x_post = self._x + self._m @ (deviation - self._c @ self._x)
-        correction = -float(self._kx @ x_post) - self._kz * self._z
-        self._z += self.dt * float(self._pos @ x_post)
-        self._x = self._a @ x_post + self._b * correction
+    def _filtered(self, measurement: Measurement, y_ref: NDArray[np.float64]
+                  ) -> NDArray[np.float64]:
+        """The deviation estimate after this sample (the prediction alone if it is not finite)."""
+        measured = np.array([measurement.slider_pos, measurement.root_strain], dtype=float)
+        if not np.all(np.isfinite(measured)):
+            self.rejected_samples += 1
+            return self._x
+        return self._x + self._m @ (measured - y_ref - self._c @ self._x)
+
+    def _applied(self, u: float) -> float:
+        """``u`` clipped as the drive will apply it (range, then rate from the last command)."""
+        step = self.max_rate * self.dt
+        return min(max(u, self._u_prev - step, -self.max_frequency),
+                   self._u_prev + step, self.max_frequency)
+
+    def _finish(self, x_post: NDArray[np.float64], u_ff: float, correction: float,
+                position_error: float) -> float:
+        """Apply the limits, hold the integral while clipped, predict with the applied command."""
+        requested = u_ff + correction
+        u = self._applied(requested)
+        if u != requested:
+            self.clipped_commands += 1
+        else:
+            self._z += self.dt * position_error
+        self._x = self._a @ x_post + self._b * (u - u_ff)
+        self._u_prev = u
         self._k += 1
         self._max_correction = max(self._max_correction, abs(correction))
-        return u_ff + correction
+        return u
+
+    def step(self, t: float, measurement: Measurement) -> float:
+        """One sample: filter the deviation, feed it back, predict with the applied command."""
+        y_ref, u_ff = self._ref(self._k)
+        x_post = self._filtered(measurement, y_ref)
+        correction = -float(self._kx @ x_post) - self._kz * self._z
+        return self._finish(x_post, u_ff, correction, float(self._pos @ x_post))
 
     def stats(self) -> dict[str, Any]:
-        """Largest feedback correction (Hz) and the design's margins."""
-        return {"max_correction_hz": self._max_correction}
+        """Largest feedback correction (Hz), rejected sensor samples and clipped commands."""
+        return {"max_correction_hz": self._max_correction,
+                "rejected_samples": self.rejected_samples,
+                "clipped_commands": self.clipped_commands}

@@ -25,11 +25,14 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from .checks import check_integer, check_number
 from .closed_loop import Measurement
 from .errors import ParameterError
 from .plant import CoupledModel
 
 __all__ = [
+    "MAX_COMMAND_SAMPLES",
+    "MAX_MOVE_DURATION",
     "FeedforwardController",
     "Move",
     "frequency_command",
@@ -37,6 +40,14 @@ __all__ = [
     "slip_speed_for_torque",
     "trapezoidal_move",
 ]
+
+
+MAX_COMMAND_SAMPLES = 2_000_000
+"""The most samples a command may hold (an hour at 2 ms is 1.8 million): a cap against requests
+that would need gigabytes."""
+
+MAX_MOVE_DURATION = 3600.0
+"""The longest move, s: the seed's screw crosses its stroke in seconds; an hour is a typing slip."""
 
 
 @dataclass(frozen=True)
@@ -63,17 +74,18 @@ class Move:
     name: str = "move"
 
 
-def _check_move_args(distance: float, v_max: float, a_max: float) -> None:
-    for key, value, unit in (("distance", distance, "m"), ("v_max", v_max, "m/s"),
-                             ("a_max", a_max, "m/s^2")):
-        if not math.isfinite(value):
-            raise ParameterError(f"{key} = {value} {unit} is not finite")
+def _check_move_args(distance: float, v_max: float, a_max: float) -> tuple[float, float, float]:
+    distance = check_number("distance", distance, "m")
+    v_max = check_number("v_max", v_max, "m/s", low=0, low_open=True)
+    a_max = check_number("a_max", a_max, "m/s^2", low=0, low_open=True)
     if distance == 0:
         raise ParameterError("distance = 0 m: a move needs a non-zero distance")
-    if v_max <= 0 or a_max <= 0:
+    t_a, t_c, _ = _trapezoid_pieces(distance, v_max, a_max)
+    if 2 * t_a + t_c > MAX_MOVE_DURATION:
         raise ParameterError(
-            f"v_max = {v_max:g} m/s and a_max = {a_max:g} m/s^2 must both be > 0"
-        )
+            f"the move of distance = {distance:g} m at v_max = {v_max:g} m/s, a_max = {a_max:g} "
+            f"m/s^2 lasts {2 * t_a + t_c:.3g} s: at most {MAX_MOVE_DURATION:g} s allowed")
+    return distance, v_max, a_max
 
 
 def _trapezoid_pieces(distance: float, v_max: float, a_max: float) -> tuple[float, float, float]:
@@ -88,7 +100,7 @@ def _trapezoid_pieces(distance: float, v_max: float, a_max: float) -> tuple[floa
 
 def trapezoidal_move(distance: float, v_max: float, a_max: float) -> Move:
     """The trapezoidal-velocity move under ``v_max`` (m/s) and ``a_max`` (m/s^2)."""
-    _check_move_args(distance, v_max, a_max)
+    distance, v_max, a_max = _check_move_args(distance, v_max, a_max)
     t_a, t_c, v_p = _trapezoid_pieces(distance, v_max, a_max)
     sign = math.copysign(1.0, distance)
     a = v_p / t_a
@@ -144,9 +156,8 @@ def s_curve_move(distance: float, v_max: float, a_max: float, j_max: float) -> M
     The moving average of a trapezoidal velocity has trapezoidal acceleration ramps of slope at most
     ``a_max / t_j = j_max``; the distance is unchanged and the move is ``t_j`` longer.
     """
-    _check_move_args(distance, v_max, a_max)
-    if not (j_max > 0 and math.isfinite(j_max)):
-        raise ParameterError(f"j_max = {j_max} m/s^3 must be finite and > 0")
+    distance, v_max, a_max = _check_move_args(distance, v_max, a_max)
+    j_max = check_number("j_max", j_max, "m/s^3", low=0, low_open=True)
     base = trapezoidal_move(distance, v_max, a_max)
     t_j = a_max / j_max
     integral = _trapezoid_position_integral(distance, v_max, a_max)
@@ -187,14 +198,17 @@ def slip_speed_for_torque(model: CoupledModel, torque: NDArray[np.float64]) -> N
     return x * c.critical_slip_speed
 
 
-def frequency_command(model: CoupledModel, move: Move, dt: float, samples: int) -> NDArray:
+def frequency_command(model: CoupledModel, move: Move, dt: float, samples: int, *,
+                      friction: bool = True) -> NDArray:
     """Supply-frequency samples (Hz) that make the slider follow ``move`` on ``model``.
 
     Sample ``k`` is held over ``[k dt, (k + 1) dt)``; the mean shaft speed over it matches the move's
     position increment, and the slip is compensated for the rigid-body torque (module docstring).
+    ``friction=False`` leaves the slideway friction out of that torque: the command that makes the
+    move on the linear model, which has no friction (a feedback controller's reference).
     """
-    if not (dt > 0 and math.isfinite(dt)):
-        raise ParameterError(f"dt = {dt} s must be finite and > 0 s")
+    dt = check_number("dt", dt, "s", low=0, low_open=True)
+    samples = check_integer("samples", samples, low=1, high=MAX_COMMAND_SAMPLES)
     t = np.arange(samples + 1) * dt
     y = move.position(t)
     r = model.ratio
@@ -202,7 +216,7 @@ def frequency_command(model: CoupledModel, move: Move, dt: float, samples: int) 
     v = move.velocity(t)
     accel = np.diff(v) / (r * dt)
     c = model.drive
-    torque = c.shaft_inertia * accel + c.load_torque * np.sign(speed)
+    torque = c.shaft_inertia * accel + (c.load_torque * np.sign(speed) if friction else 0.0)
     sync = speed + slip_speed_for_torque(model, torque)
     return sync * c.pole_pairs / (2 * math.pi)
 

@@ -14,7 +14,8 @@ with ``Q``, ``R`` the LQR's and ``P`` its Riccati solution (so without constrain
 
 - hard: ``|u_ff + du| <= max_frequency`` and ``|(u_ff + du)_j - (u_ff + du)_{j-1}| <= max_rate dt``;
 - soft, with one slack ``s_t >= 0`` per kind ``t`` (an exact L-infinity penalty, so the QP is always
-  feasible): ``|tip| <= tip_bound``, ``0 <= y <= stroke`` and the linearised torque limit
+  feasible): ``|tip| <= tip_bound``, the stroke (``0 <= y <= stroke``, mirrored for a move in the
+  negative direction) and the linearised torque limit
   ``|2 pi f / p - omega| <= slip_limit`` (the slip speed of the rated torque by default).
 
 The move's own speed and acceleration limits are the plan's (the planner's constraints); the
@@ -23,8 +24,14 @@ corrections around the plan are not held to them.
 The states are eliminated (``X = S_x x0 + S_u dU``), leaving ``N`` inputs and five slacks; the state
 constraints are imposed every ``constraint_stride`` samples. OSQP is set up once; each step only
 ``q``, ``l`` and ``u`` change, and the solver starts from the previous solution shifted by one
-sample. A step whose status is not "solved" applies the previous plan shifted by one sample and is
-counted; the returned command is always finite and within the drive's limits.
+sample. Faults never reach the loop: vectors that are not finite or bounds with ``l > u`` are
+refused before OSQP sees them, an exception from OSQP is caught (and the solver set up anew), and a
+"solved" solution is used only if it is finite and within every row's bounds to a few times OSQP's
+tolerance (:meth:`CondensedMPC.plausible`). A step without a usable solution applies the previous
+plan shifted by one sample and is counted with its outcome; a non-finite encoder or strain sample is
+not used (the filter predicts through it) and is counted; the returned command is always finite and
+within the drive's limits. The stroke row holds the slider on the move's side of its start
+(``0 <= y <= stroke`` forward, ``-stroke <= y <= 0`` backward).
 """
 
 from __future__ import annotations
@@ -39,12 +46,15 @@ import osqp
 import scipy.sparse as sp
 from numpy.typing import NDArray
 
+from .checks import check_integer, check_number
 from .closed_loop import Measurement
 from .errors import ParameterError
-from .lqg import LQGDesign, reduce_state, run_reference
+from .lqg import LQGDesign, ModalProjector, run_reference
 
 __all__ = [
+    "FAULTS",
     "SOFT_KINDS",
+    "SOLVED",
     "CondensedMPC",
     "MPCController",
     "MPCLimits",
@@ -56,8 +66,16 @@ __all__ = [
 SOFT_KINDS = ("tip", "stroke", "slip")
 """The soft constraints, one slack each."""
 
-OSQP_SOLVED = 1
-OSQP_SOLVED_INACCURATE = 2
+SOLVED = (osqp.SolverStatus.OSQP_SOLVED, osqp.SolverStatus.OSQP_SOLVED_INACCURATE)
+"""OSQP's statuses that come with a solution (OSQP's own constants)."""
+
+FAULTS = ("exception", "bounds_crossed", "not_finite", "implausible")
+"""What can go wrong around a solve besides OSQP's statuses, as counted in the statistics: OSQP
+raised, the bounds had ``l > u`` (refused before OSQP sees them: it prints its error on standard
+output), a vector was not finite, or a "solved" solution failed the plausibility check."""
+
+MAX_PLAUSIBLE_SLACK = 100.0
+"""A solution whose slack says a soft bound is exceeded 100 times over is taken for garbage."""
 
 
 @dataclass(frozen=True)
@@ -101,15 +119,20 @@ class MPCSettings:
     cost_scale: bool = True
 
     def __post_init__(self) -> None:
-        if not 2 <= self.horizon <= 1000:
-            raise ParameterError(f"horizon = {self.horizon} is outside the allowed range [2, 1000]")
-        if not 1 <= self.constraint_stride <= self.horizon:
-            raise ParameterError(f"constraint_stride = {self.constraint_stride} is outside "
-                                 f"[1, horizon = {self.horizon}]")
-        for name in ("rate_weight", "soft_penalty", "eps_abs", "eps_rel", "rho_admm"):
-            value = getattr(self, name)
-            if not (value >= 0 and math.isfinite(value)):
-                raise ParameterError(f"MPC setting {name} = {value} must be finite and >= 0")
+        check_integer("MPC setting horizon", self.horizon, low=2, high=1000, unit="samples")
+        check_integer("MPC setting constraint_stride", self.constraint_stride, low=1,
+                      high=self.horizon, unit="samples")
+        check_integer("MPC setting max_iter", self.max_iter, low=1, high=10**7)
+        check_integer("MPC setting check_termination", self.check_termination, low=0)
+        check_integer("MPC setting scaling", self.scaling, low=0, high=100)
+        check_integer("MPC setting adaptive_rho_interval", self.adaptive_rho_interval, low=0)
+        for name in ("rate_weight", "soft_penalty", "eps_abs", "eps_rel"):
+            check_number(f"MPC setting {name}", getattr(self, name), low=0)
+        check_number("MPC setting rho_admm", self.rho_admm, low=0, low_open=True)
+        for name in ("polish", "cost_scale"):
+            if not isinstance(getattr(self, name), bool):
+                raise ParameterError(f"MPC setting {name} = {getattr(self, name)!r} must be "
+                                     "True or False")
 
 
 @dataclass(frozen=True)
@@ -126,6 +149,9 @@ class MPCLimits:
         ``|tip deflection| <= tip_bound``, m (soft).
     slip_limit
         ``|slip speed| <= slip_limit``, rad/s: the linearised torque limit (soft).
+    direction
+        ``+1`` for a move in the positive direction (``0 <= y <= stroke``), ``-1`` for a move in
+        the negative one (``-stroke <= y <= 0``): the slider starts at one end of its travel.
     """
 
     max_frequency: float
@@ -133,6 +159,19 @@ class MPCLimits:
     stroke: float
     tip_bound: float
     slip_limit: float
+    direction: int = 1
+
+    def __post_init__(self) -> None:
+        for name, unit in (("max_frequency", "Hz"), ("max_rate", "Hz/s"), ("stroke", "m"),
+                           ("tip_bound", "m"), ("slip_limit", "rad/s")):
+            check_number(f"MPC limit {name}", getattr(self, name), unit, low=0, low_open=True)
+        if self.direction not in (1, -1) or isinstance(self.direction, bool):
+            raise ParameterError(f"MPC limit direction = {self.direction!r} must be 1 or -1")
+
+    @property
+    def stroke_interval(self) -> tuple[float, float]:
+        """The slider's allowed positions ``(low, high)``, m, relative to the start."""
+        return (0.0, self.stroke) if self.direction > 0 else (-self.stroke, 0.0)
 
 
 @dataclass(frozen=True)
@@ -239,8 +278,9 @@ class CondensedMPC:
         gx, gu = np.array(rows_x), np.array(rows_u)
         self._soft_gx, self._soft_kind, self._soft_step = gx, np.array(kinds), np.array(steps)
         lim = limits
-        lower = {"tip": -lim.tip_bound, "stroke": 0.0, "slip": -lim.slip_limit}
-        upper = {"tip": lim.tip_bound, "stroke": lim.stroke, "slip": lim.slip_limit}
+        stroke_low, stroke_high = lim.stroke_interval
+        lower = {"tip": -lim.tip_bound, "stroke": stroke_low, "slip": -lim.slip_limit}
+        upper = {"tip": lim.tip_bound, "stroke": stroke_high, "slip": lim.slip_limit}
         self._soft_lower = np.array([lower[SOFT_KINDS[k]] for k in kinds])
         self._soft_upper = np.array([upper[SOFT_KINDS[k]] for k in kinds])
         scale = 0.5 * (self._soft_upper - self._soft_lower)
@@ -326,14 +366,53 @@ class CondensedMPC:
         return q, self._l, self._u
 
     def solve(self, q: NDArray, lower: NDArray, upper: NDArray, warm: NDArray | None
-              ) -> tuple[int, NDArray, int]:
-        """Update the vectors, warm-start, solve; returns (status, solution, iterations)."""
-        self._solver.update(q=q, l=lower, u=upper)
-        if warm is not None:
-            self._solver.warm_start(x=warm)
-        result = self._solver.solve(raise_error=False)
+              ) -> tuple[str, NDArray | None, int]:
+        """Update the vectors, warm-start, solve: ``(outcome, solution, iterations)``.
+
+        ``outcome`` is OSQP's status name (``"OSQP_SOLVED"`` ...) or one of :data:`FAULTS`; the
+        solution is ``None`` unless the outcome is in :data:`SOLVED` and it passed
+        :meth:`plausible`. Nothing here raises for a numerical fault, and OSQP never sees vectors
+        it would refuse (it would print on standard output).
+        """
+        self.last_duals = None
+        if not (np.all(np.isfinite(q)) and not np.any(np.isnan(lower))
+                and not np.any(np.isnan(upper))):
+            return "not_finite", None, 0
+        if np.any(lower > upper):
+            return "bounds_crossed", None, 0
+        try:
+            self._solver.update(q=q, l=lower, u=upper)
+            if warm is not None:
+                self._solver.warm_start(x=warm)
+            result = self._solver.solve(raise_error=False)
+            status = osqp.SolverStatus(int(result.info.status_val))
+            iterations = int(result.info.iter)
+        except (osqp.SolverError, ValueError, RuntimeError, ArithmeticError):
+            self._setup_solver()  # a solver in an unknown state is replaced
+            return "exception", None, 0
+        if status not in SOLVED:
+            return status.name, None, iterations
+        solution = None if result.x is None else np.asarray(result.x, dtype=float)
+        if solution is None or not self.plausible(solution, lower, upper):
+            return "implausible", None, iterations
         self.last_duals = result.y
-        return int(result.info.status_val), result.x, int(result.info.iter)
+        return status.name, solution, iterations
+
+    def plausible(self, solution: NDArray, lower: NDArray, upper: NDArray) -> bool:
+        """Whether a "solved" solution is one: finite, of the right size, within every row's
+        bounds to a few times OSQP's tolerance (the drive's limits and the predicted tip and
+        stroke with their slacks), with slacks that are not absurd."""
+        if solution.shape != (self.n_vars,) or not np.all(np.isfinite(solution)):
+            return False
+        slacks = solution[self.n:]
+        if np.any(slacks < -1e-3) or np.any(slacks > MAX_PLAUSIBLE_SLACK):
+            return False
+        rows = self._a @ solution
+        st = self.settings
+        scale = np.maximum(np.abs(rows), np.where(np.isfinite(lower), np.abs(lower), 0.0))
+        scale = np.maximum(scale, np.where(np.isfinite(upper), np.abs(upper), 0.0))
+        slack = 10 * (st.eps_abs + st.eps_rel * scale) + 1e-6
+        return bool(np.all(rows >= lower - slack) and np.all(rows <= upper + slack))
 
     def restart(self, x: NDArray | None, y: NDArray | None) -> None:
         """A fresh solver warm-started at primal ``x`` and dual ``y`` (zeros where ``None``)."""
@@ -406,6 +485,7 @@ class MPCController:
         self.limits = limits
         self.qp = CondensedMPC(design, limits, settings, pole_pairs=pole_pairs, ratio=ratio)
         self.full_state = full_state
+        self._projector: ModalProjector | None = None
         n = design.plant.nstates
         self._a, self._b = design.plant.A, design.plant.B[:, 0]
         self._c = np.vstack([design.plant.C[design.plant.output_labels.index(k)]
@@ -420,10 +500,10 @@ class MPCController:
         q, lower, upper = self.qp.qp_vectors(np.zeros(self._n + 1), 0.0, 0.0, self.reference, 0)
         big = CondensedMPC.PRIME_ITERATIONS
         self.qp.set_max_iter(big)
-        status, solution, _ = self.qp.solve(q, lower, upper, None)
+        _, solution, _ = self.qp.solve(q, lower, upper, None)
         self.qp.set_max_iter(self.qp.settings.max_iter)
-        ok = status in (OSQP_SOLVED, OSQP_SOLVED_INACCURATE) and np.all(np.isfinite(solution))
-        self._primed_duals = self.qp.last_duals.copy() if ok else None
+        ok = solution is not None and self.qp.last_duals is not None
+        self._primed_duals = np.array(self.qp.last_duals, dtype=float) if ok else None
         return solution.copy() if ok else None
 
     def reset(self) -> None:
@@ -437,6 +517,8 @@ class MPCController:
         self._solution: NDArray | None = None if self._primed is None else self._primed.copy()
         self.fallbacks = 0
         self.inaccurate = 0
+        self.rejected_samples = 0
+        self.outcomes: dict[str, int] = {}
         self.solve_times: list[float] = []
         self.iterations: list[int] = []
         self.max_slack = np.zeros(len(SOFT_KINDS))
@@ -449,9 +531,16 @@ class MPCController:
         if self.full_state:
             if measurement.plant_state is None:
                 raise ParameterError("full_state MPC needs Measurement.plant_state")
-            return (reduce_state(measurement.plant_state, self._n)
-                    - reduce_state(self.reference.states[:, k], self._n))
-        deviation = np.array([measurement.slider_pos, measurement.root_strain])
+            if self._projector is None:
+                if self.design.model is None:
+                    raise ParameterError("full_state MPC needs an LQG design with its model")
+                self._projector = ModalProjector(self.design.model)
+            return (self._projector(measurement.plant_state)
+                    - self._projector(self.reference.states[:, k]))
+        deviation = np.array([measurement.slider_pos, measurement.root_strain], dtype=float)
+        if not np.all(np.isfinite(deviation)):  # a sensor fault: predict through the sample
+            self.rejected_samples += 1
+            return self._x
         deviation -= self.reference.measured[:, k]
         return self._x + self._m @ (deviation - self._c @ self._x)
 
@@ -465,11 +554,11 @@ class MPCController:
             warm = self._solution.copy()
             if k > 0:  # shift the previous plan by one sample (the primed one is for k = 0)
                 warm[: self.qp.n - 1] = self._solution[1: self.qp.n]
-        status, solution, iterations = self.qp.solve(q, lower, upper, warm)
+        outcome, solution, iterations = self.qp.solve(q, lower, upper, warm)
         self.iterations.append(iterations)
-        ok = status in (OSQP_SOLVED, OSQP_SOLVED_INACCURATE) and np.all(np.isfinite(solution))
-        if ok:
-            if status == OSQP_SOLVED_INACCURATE:
+        self.outcomes[outcome] = self.outcomes.get(outcome, 0) + 1
+        if solution is not None:
+            if outcome == osqp.SolverStatus.OSQP_SOLVED_INACCURATE.name:
                 self.inaccurate += 1
             self._solution = solution
             self._plan = solution[: self.qp.n].copy()
@@ -515,7 +604,9 @@ class MPCController:
         return min(max(u, -lim.max_frequency), lim.max_frequency)
 
     def stats(self) -> dict[str, Any]:
-        """Solve-time percentiles, iterations, fallbacks, inaccurate solves, largest slacks."""
+        """Solve-time percentiles, iterations, fallbacks, inaccurate solves, rejected sensor
+        samples, the count of every solve outcome (OSQP's statuses and :data:`FAULTS`), largest
+        slacks."""
         times = np.array(self.solve_times) if self.solve_times else np.zeros(1)
         return {
             "step_time_median_s": float(np.median(times)),
@@ -523,5 +614,7 @@ class MPCController:
             "iterations_median": float(np.median(self.iterations)) if self.iterations else 0.0,
             "fallbacks": self.fallbacks,
             "inaccurate_solves": self.inaccurate,
+            "rejected_samples": self.rejected_samples,
+            "solver_outcomes": dict(sorted(self.outcomes.items())),
             "max_relative_violation": dict(zip(SOFT_KINDS, self.max_slack.tolist(), strict=True)),
         }

@@ -47,6 +47,7 @@ __all__ = [
     "linear_model",
     "nonlinear_system",
     "operating_point",
+    "state_projection",
 ]
 
 INPUTS = ("supply_freq", "load_torque")
@@ -169,6 +170,9 @@ def build_model(
     arm = rayleigh_ritz(design.arm, n)
     drive = drive_constants(design, settings.coupling)
     eigenvalues, shapes = linalg.eigh(arm.stiffness, arm.mass)
+    # LAPACK returns each eigenvector with whatever sign: fix it (every mode's tip gain positive),
+    # so that mode i means the same coordinate in models of any size (docs/model.md, section 4)
+    shapes = shapes * np.where(arm.tip_shape @ shapes < 0, -1.0, 1.0)
     omega = np.sqrt(eigenvalues)
     g = shapes.T @ arm.coupling
     r = drive.transmission_ratio
@@ -196,6 +200,27 @@ def build_model(
         tip_gain=arm.tip_shape @ shapes, strain_gain=half_thickness * arm.root_curvature @ shapes,
         mass_matrix=mass, a_mech=a, b_torque=b, state_names=names,
     )
+
+
+def state_projection(source: CoupledModel, target: CoupledModel) -> NDArray[np.float64]:
+    """The matrix that maps a state of ``source`` onto the coordinates of ``target``.
+
+    The slider position and motor speed carry over; the arm's deflection ``w = W^T Phi_s eta_s``
+    (and its rate) is projected onto the target's modes in the target's mass inner product,
+    ``eta_t = Phi_t^T M_ts Phi_s eta_s`` with ``M_ts`` the target arm's mass matrix between its
+    ``m`` and the source's ``n`` assumed modes (the assumed modes are nested, so ``M_ts`` is the
+    leading ``m x n`` block of the larger model's). For equal models it is the identity; cutting a
+    state by index instead would mix modes whenever the bases differ (docs/model.md, section 4).
+    """
+    m, n = target.modes, source.modes
+    arm = rayleigh_ritz(target.design.arm, max(m, n))
+    cross = arm.mass[:m, :n]
+    modal = target.arm_modes.T @ cross @ source.arm_modes
+    projection = np.zeros((target.n_states, source.n_states))
+    projection[0, 0] = projection[1, 1] = 1.0
+    projection[2:2 + m, 2:2 + n] = modal
+    projection[2 + m:, 2 + n:] = modal
+    return projection
 
 
 @dataclass(frozen=True)

@@ -35,8 +35,9 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from .checks import check_number
 from .errors import ParameterError
-from .moves import Move
+from .moves import MAX_MOVE_DURATION, Move
 
 __all__ = [
     "SHAPER_KINDS",
@@ -50,6 +51,9 @@ __all__ = [
 ]
 
 SHAPER_KINDS = ("zv", "zvd", "zvdd", "ei", "ei2", "ei3")
+
+SHAPER_IMPULSES = {"zv": 1, "zvd": 2, "zvdd": 3, "ei": 2, "ei2": 3, "ei3": 4}
+"""Each shaper's duration in half periods of its mode."""
 
 
 @dataclass(frozen=True)
@@ -98,11 +102,10 @@ def _merge(times: NDArray, amps: NDArray, name: str, tol: float = 1e-12) -> Shap
     return Shaper(amplitudes=np.array(merged_a), times=np.array(merged_t), name=name)
 
 
-def _check_mode(freq_hz: float, damping: float) -> None:
-    if not (freq_hz > 0 and math.isfinite(freq_hz)):
-        raise ParameterError(f"mode frequency = {freq_hz} Hz must be finite and > 0 Hz")
-    if not (0 <= damping < 1):
-        raise ParameterError(f"mode damping ratio = {damping} is outside the allowed range [0, 1)")
+def _check_mode(freq_hz: float, damping: float) -> tuple[float, float]:
+    freq_hz = check_number("mode frequency", freq_hz, "Hz", low=0, low_open=True)
+    damping = check_number("mode damping ratio", damping, low=0, high=1, high_open=True)
+    return freq_hz, damping
 
 
 def single_mode_shaper(kind: str, freq_hz: float, damping: float = 0.0, *,
@@ -118,13 +121,19 @@ def single_mode_shaper(kind: str, freq_hz: float, damping: float = 0.0, *,
     tolerance
         ``V``, the residual vibration the EI family allows at the design frequency (0 < V < 1).
     """
-    _check_mode(freq_hz, damping)
+    freq_hz, damping = _check_mode(freq_hz, damping)
     if kind not in SHAPER_KINDS:
         raise ParameterError(f"shaper = {kind!r} is not one of " + ", ".join(SHAPER_KINDS))
-    if kind.startswith("ei") and not (0 < tolerance < 1):
-        raise ParameterError(f"tolerance V = {tolerance} is outside the allowed range (0, 1)")
+    if kind.startswith("ei"):
+        tolerance = check_number("tolerance V", tolerance, low=0, high=1, low_open=True,
+                                 high_open=True)
     root = math.sqrt(1 - damping * damping)
     half_period = 0.5 / (freq_hz * root)
+    if half_period * SHAPER_IMPULSES[kind] > MAX_MOVE_DURATION:
+        raise ParameterError(
+            f"mode frequency = {freq_hz:g} Hz makes a {kind} shaper "
+            f"{half_period * SHAPER_IMPULSES[kind]:.3g} s long: at most {MAX_MOVE_DURATION:g} s "
+            "allowed (is the arm's first mode far below what a drive can shape?)")
     k = math.exp(-damping * math.pi / root)
     amps = _damped(_undamped_amplitudes(kind, tolerance), k)
     if kind in ("ei", "ei3") and damping > 0:
@@ -229,6 +238,10 @@ def tolerance_for_settling(tip_tolerance: float, unshaped_residual: float) -> fl
 def shape_move(move: Move, shaper: Shaper) -> Move:
     """The move convolved with the shaper: ``y_s(t) = sum_i A_i y(t - t_i)``, likewise y' and y''."""
     amps, times = shaper.amplitudes, shaper.times
+    if move.duration + shaper.duration > MAX_MOVE_DURATION:
+        raise ParameterError(
+            f"the shaped move would last {move.duration + shaper.duration:.3g} s: at most "
+            f"{MAX_MOVE_DURATION:g} s allowed")
 
     def combine(fn):
         def shaped(t: ArrayLike) -> NDArray[np.float64]:

@@ -11,7 +11,7 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 ORDER = [
-    "errors", "parameters", "beam", "drive", "plant", "simulate", "closed_form", "analysis",
+    "errors", "checks", "parameters", "beam", "drive", "plant", "simulate", "closed_form", "analysis",
     "metrics", "closed_loop", "moves", "shaping", "lqg", "mpc", "mpc_reference", "planner",
     "adaptive", "paper", "controllers",
     "plotting", "sweep", "report", "bench", "cli",

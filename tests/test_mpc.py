@@ -55,7 +55,7 @@ def test_condensed_textbook_and_cvxpy_agree(single):
     for _ in range(4):
         x0, du_prev, u_prev, k = _random_case(rng, ctrl, qp.nx)
         status, z, _ = qp.solve(*qp.qp_vectors(x0, du_prev, u_prev, ctrl.reference, k), None)
-        assert status == 1
+        assert status == "OSQP_SOLVED"
         status_tb, du_tb = textbook.step(x0, du_prev, u_prev, ctrl.reference, k)
         status_cv, du_cv = readable.step(x0, du_prev, u_prev, ctrl.reference, k)
         assert status_tb == 1 and status_cv == "optimal"
@@ -74,7 +74,7 @@ def test_unconstrained_mpc_with_riccati_terminal_is_the_lqr(single):
         x0 = rng.standard_normal(qp.nx) * np.array([1e-3, 0.1, 1e-3, 1e-2, 1e-4])
         status, z, _ = qp.solve(*qp.qp_vectors(x0, 0.0, 0.0, single.controller.reference, 400),
                                 None)
-        assert status == 1
+        assert status == "OSQP_SOLVED"
         assert z[0] == pytest.approx(-(lqg.gain @ x0)[0], rel=1e-6, abs=1e-9)
 
 
