@@ -74,8 +74,9 @@ FAULTS = ("exception", "bounds_crossed", "not_finite", "implausible")
 raised, the bounds had ``l > u`` (refused before OSQP sees them: it prints its error on standard
 output), a vector was not finite, or a "solved" solution failed the plausibility check."""
 
-MAX_PLAUSIBLE_SLACK = 100.0
-"""A solution whose slack says a soft bound is exceeded 100 times over is taken for garbage."""
+MAX_PLAUSIBLE_SLACK = 1e6
+"""A solution whose slack says a soft bound is exceeded a million times its half-width is taken for
+garbage (a slider 0.5 m off its plan legitimately needs a slip slack of about 4000)."""
 
 
 @dataclass(frozen=True)
@@ -316,6 +317,7 @@ class CondensedMPC:
         self._l[i1:i2] = -np.inf
         self._u[i2:i3] = np.inf
         self._setup_solver()
+        self._last_good: tuple[NDArray | None, NDArray | None] = (None, None)
         self._steps_inputs = np.arange(big_n)
         self.hessian = hessian  # (scaled) cost Hessian in dU, for the reference layouts
         self.soft_lower, self.soft_upper, self.soft_scale = (self._soft_lower, self._soft_upper,
@@ -387,8 +389,9 @@ class CondensedMPC:
             result = self._solver.solve(raise_error=False)
             status = osqp.SolverStatus(int(result.info.status_val))
             iterations = int(result.info.iter)
-        except (osqp.SolverError, ValueError, RuntimeError, ArithmeticError):
-            self._setup_solver()  # a solver in an unknown state is replaced
+        except (osqp.OSQPException, ValueError, RuntimeError, ArithmeticError):
+            # a solver in an unknown state is replaced, warm-started at the last good solution
+            self.restart(self._last_good[0], self._last_good[1])
             return "exception", None, 0
         if status not in SOLVED:
             return status.name, None, iterations
@@ -396,6 +399,7 @@ class CondensedMPC:
         if solution is None or not self.plausible(solution, lower, upper):
             return "implausible", None, iterations
         self.last_duals = result.y
+        self._last_good = (solution, np.asarray(result.y, dtype=float))
         return status.name, solution, iterations
 
     def plausible(self, solution: NDArray, lower: NDArray, upper: NDArray) -> bool:

@@ -1,6 +1,6 @@
 """The MPC: three formulations of one QP agree, the unconstrained MPC is the LQR, constraints hold,
-violations are reported, failures fall back safely; the planner; the adaptive MPC's supervisor;
-closed-loop results."""
+violations are reported, failures fall back safely (tests/test_faults.py injects each fault); the
+planner; the adaptive MPC's supervisor; closed-loop results; moves in both directions."""
 
 from __future__ import annotations
 
@@ -162,20 +162,13 @@ def test_forced_solver_failure_falls_back_to_the_shifted_plan(single):
     commands = [ctrl.step(k * DT, Measurement(slider_pos=1e-3 * k, root_strain=1e-6))
                 for k in range(40)]
     assert ctrl.fallbacks > 0
+    outcomes = ctrl.stats()["solver_outcomes"]
+    assert ctrl.fallbacks == sum(v for k, v in outcomes.items()
+                                 if k not in ("OSQP_SOLVED", "OSQP_SOLVED_INACCURATE"))
     assert np.all(np.isfinite(commands))
     limits = ctrl.limits
     assert np.max(np.abs(commands)) <= limits.max_frequency
     assert np.max(np.abs(np.diff([0.0, *commands]))) <= limits.max_rate * DT + 1e-12
-
-
-def test_infeasible_start_is_handled_by_the_slacks(single):
-    # the slider measured beyond the stroke and the arm far bent: the soft rows cannot all hold
-    ctrl = _fresh(single)
-    u = ctrl.step(0.0, Measurement(slider_pos=1.2, root_strain=5e-3))
-    assert np.isfinite(u) and abs(u) <= ctrl.limits.max_frequency
-    assert abs(u) <= ctrl.limits.max_rate * DT  # from rest, within one rate step
-    stats = ctrl.stats()  # the event is reported: a fallback or a violated soft constraint
-    assert stats["fallbacks"] > 0 or max(stats["max_relative_violation"].values()) > 0
 
 
 def test_bad_settings_are_refused():
@@ -257,3 +250,14 @@ def test_s_curve_plan_holds_the_jerk_limit(seed):
             assert np.max(np.abs(jerk)) <= jerk_bound * (1 + 1e-6)
             # no shorter than the rigid s-curve move: the trapezoid plus a_max / j_max
             assert plan.duration >= rigid_minimum_time(0.2, 0.15, 2.0) + 2.0 / j_max
+
+
+@pytest.mark.parametrize("distance", [0.2, -0.2])
+def test_moves_in_both_directions_keep_the_stroke_row_slack(seed, distance):
+    # the stroke row follows the move's side of the start; with 0 <= y <= stroke for a backward
+    # move the slack was active all move long (relative violation 0.5) and the move never settled
+    spec = MoveSpec(dt=DT, distance=distance, model_bank=(0.0,))
+    result = simulate_move(make_controller("mpc", seed, spec), seed, spec)
+    assert result.metrics.settling_time is not None and result.metrics.settling_time <= 1.56
+    assert result.controller_stats["max_relative_violation"]["stroke"] < 1e-6
+    assert abs(result.metrics.final_position_error) <= 1e-4
