@@ -64,8 +64,8 @@ def run_benchmarks(design: Design | None = None, *, quick: bool = False) -> list
     results.append(_closed_loop_benchmark(design, repeat=max(3, repeat // 4)))
     mpc = mpc_benchmark(design, steps=100 if quick else 300)
     results.append({"name": "mpc_step_median", "target_s": mpc["target_median_s"],
-                    "median_s": mpc["mpc_median_s"], "p90_s": mpc["mpc_p99_s"],
-                    "min_s": mpc["mpc_median_s"], "repeat": mpc["steps"], "details": mpc})
+                    "median_s": mpc["mpc_median_s"], "p99_s": mpc["mpc_p99_s"],
+                    "repeat": mpc["steps"], "details": mpc})
     for row in results:
         row["meets_target"] = row["median_s"] <= row["target_s"]
     results[-1]["meets_ratio_targets"] = results[-1]["details"]["meets_target"]

@@ -10,25 +10,36 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import sys
+import tempfile
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, NoReturn
 
 import numpy as np
 
 from . import __version__
 from .beam import exact_frequencies_hz, tip_mass_roots
+from .checks import check_integer, check_number
 from .controllers import CONTROLLERS
 from .errors import MdfmsError, ParameterError
 from .parameters import Design, apply_overrides, design_to_mapping, load_design
 from .plant import build_model, coupled_modes, linear_model, operating_point
+from .sweep import MAX_SWEEP_POINTS, METRICS
 
 __all__ = ["main"]
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse with its errors on one line (no usage block) and exit status 2."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
 def _design_options() -> argparse.ArgumentParser:
-    common = argparse.ArgumentParser(add_help=False)
+    common = _Parser(add_help=False)
     common.add_argument("--design", metavar="FILE", default=None,
                         help="TOML design file (default: the embedded seed plant)")
     common.add_argument("--set", metavar="SECTION.KEY=VALUE", action="append", default=[],
@@ -38,7 +49,7 @@ def _design_options() -> argparse.ArgumentParser:
 
 
 def _parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="mdfms-ctrl",
         description="Control design for motor-driven flexible manipulators.",
     )
@@ -60,9 +71,10 @@ def _parser() -> argparse.ArgumentParser:
     move.add_argument("--profile", choices=("trapezoid", "s-curve"), default="trapezoid")
     move.add_argument("--jmax", type=float, default=40.0, help="jerk limit of s-curve, m/s^3")
     move.add_argument("--ts", type=float, default=None,
-                      help="controller sample time, s (default 0.01; 0.005 for lqr and lqg)")
+                      help="controller sample time, s (default 0.01 for the open-loop commands; "
+                           "0.005 for lqr, lqg, mpc and mpc-plan)")
     move.add_argument("--duration", type=float, default=None,
-                      help="simulated time, s (default: planned move + 3 s)")
+                      help="simulated time, s (default: planned move + 3.5 s)")
     move.add_argument("--plant-set", metavar="SECTION.KEY=VALUE", action="append", default=[],
                       dest="plant_overrides",
                       help="change only the simulated plant (repeatable): the robustness check")
@@ -75,7 +87,7 @@ def _parser() -> argparse.ArgumentParser:
                       help="mpc: first-mode frequency errors of the adaptive bank's models "
                            "(fractions, must hold 0; '0' is the single-model MPC; default: "
                            "docs/controllers.md section 8; write --model-bank=-0.1,0,0.1)")
-    move.add_argument("--seed", type=int, default=0, help="sensor-noise seed")
+    move.add_argument("--seed", type=int, default=0, help="sensor-noise seed, >= 0 (default 0)")
     move.add_argument("--no-band", action="store_true",
                       help="skip the settling band (first-mode frequency error) search")
     move.add_argument("--csv", metavar="FILE", help="write the sampled series as CSV")
@@ -83,7 +95,8 @@ def _parser() -> argparse.ArgumentParser:
     report = sub.add_parser("report", parents=[common],
                             help="the main job: modes, Bode, seed study, every controller, sweep")
     report.add_argument("--out", metavar="DIR", default="mdfms-report", help="output folder")
-    report.add_argument("--workers", type=int, default=2, help="local worker processes")
+    report.add_argument("--workers", type=int, default=2,
+                        help=f"local worker processes, 1 to {MAX_WORKERS} (default 2)")
     paper = sub.add_parser("paper", parents=[common],
                            help="reproduce the seed's Figs. 2-9 and check its claims")
     paper.add_argument("--out", metavar="DIR", required=True, help="output folder")
@@ -93,13 +106,15 @@ def _parser() -> argparse.ArgumentParser:
     sweep = sub.add_parser("sweep", parents=[common],
                            help="a controller's metric over a grid or Monte Carlo set of plants")
     sweep.add_argument("--param", action="append", default=[], metavar="SECTION.KEY=START:STOP:COUNT",
-                       help="a swept key (repeatable; several make a grid)")
+                       help="a swept key (repeatable, each key once; several make a grid); with "
+                            "--samples, START:STOP is the range and COUNT is left out")
     sweep.add_argument("--samples", type=int, default=None, help="Monte Carlo points instead")
     sweep.add_argument("--seed", type=int, default=0, help="Monte Carlo seed")
     sweep.add_argument("--controller", required=True, choices=CONTROLLERS)
-    sweep.add_argument("--metric", default="residual_vibration",
-                       help="move metric (residual_vibration, settling_time, ...)")
-    sweep.add_argument("--workers", type=int, default=2, help="local worker processes")
+    sweep.add_argument("--metric", default="residual_vibration", choices=METRICS,
+                       help="move metric (default residual_vibration)")
+    sweep.add_argument("--workers", type=int, default=2,
+                       help=f"local worker processes, 1 to {MAX_WORKERS} (default 2)")
     sweep.add_argument("--scheduler", default=None, metavar="ADDRESS",
                        help="run on the Dask scheduler at ADDRESS (tcp://host:port)")
     sweep.add_argument("--redesign", action="store_true",
@@ -126,6 +141,57 @@ def _finite(value: Any) -> Any:
             raise MdfmsError(f"a result is not finite ({value}); refusing to print it")
         return float(value)
     return value
+
+
+MAX_WORKERS = 64
+"""The most local worker processes a command starts (this is a 2-core tool; 64 is already many)."""
+
+
+def _probe_folder(flag: str, path: str, folder: Path) -> None:
+    """Write and remove a scratch file in ``folder``: the only sure test that outputs can land."""
+    try:
+        with tempfile.NamedTemporaryFile(dir=folder, prefix=".mdfms-write-check-"):
+            pass
+    except OSError as exc:
+        raise ParameterError(f"{flag} {path}: cannot write into {folder} ({exc.strerror})"
+                             ) from None
+
+
+def _output_file(flag: str, path: str | None) -> Path | None:
+    """Check, before any work, that the file ``path`` can be written (its folder must exist)."""
+    if path is None:
+        return None
+    if not path.strip():
+        raise ParameterError(f"{flag} '' is an empty file name: give a file to write")
+    target = Path(path)
+    if target.is_dir():
+        raise ParameterError(f"{flag} {path} is a folder: give a file name in it")
+    folder = target.parent
+    if not folder.is_dir():
+        raise ParameterError(f"{flag} {path}: the folder {folder} does not exist")
+    _probe_folder(flag, path, folder)
+    return target
+
+
+def _output_folder(flag: str, path: str | None) -> Path | None:
+    """Check, before any work, that the folder ``path`` exists or can be made, and is writable."""
+    if path is None:
+        return None
+    if not path.strip():
+        raise ParameterError(f"{flag} '' is an empty folder name: give a folder to write into")
+    folder = Path(path)
+    if folder.exists() and not folder.is_dir():
+        raise ParameterError(f"{flag} {path} is a file: give a folder")
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise ParameterError(f"{flag} {path}: cannot make the folder ({exc.strerror})") from None
+    _probe_folder(flag, path, folder)
+    return folder
+
+
+def _workers(value: int) -> int:
+    return check_integer("--workers", value, low=1, high=MAX_WORKERS, unit="processes")
 
 
 def _emit(payload: dict[str, Any]) -> None:
@@ -257,8 +323,8 @@ def _cmd_report(args: argparse.Namespace, design: Design) -> None:
     def progress(stage: str, done: int, total: int) -> None:
         bar(done, total)
 
-    if args.workers < 1:
-        raise ParameterError(f"--workers = {args.workers} must be >= 1")
+    _workers(args.workers)
+    _output_folder("--out", args.out)
     report = write_report(design, args.out, workers=args.workers,
                           progress=None if args.json else progress)
     index = Path(args.out) / "index.html"
@@ -272,6 +338,7 @@ def _cmd_report(args: argparse.Namespace, design: Design) -> None:
 def _cmd_paper(args: argparse.Namespace, design: Design) -> None:
     from .paper import write_paper
 
+    _output_folder("--out", args.out)
     result = write_paper(design, args.out)
     if args.json:
         _emit({"out": args.out, "files": result["files"], "claims": result["claims"]})
@@ -284,6 +351,7 @@ def _cmd_paper(args: argparse.Namespace, design: Design) -> None:
 def _cmd_bode(args: argparse.Namespace, design: Design) -> None:
     from .analysis import bode_summary, modal_table
 
+    _output_folder("--out", args.out)
     model = build_model(design)
     payload: dict[str, Any] = {"coupling": model.coupling, "torque_law": model.torque_law,
                                "modes": model.modes, "paths": bode_summary(model),
@@ -308,11 +376,13 @@ def _cmd_bode(args: argparse.Namespace, design: Design) -> None:
         print(f"figures in {args.out}: " + ", ".join(payload["figures"]))
 
 
-def _cmd_sweep(args: argparse.Namespace, design: Design) -> None:
+def _cmd_sweep(args: argparse.Namespace, design: Design) -> int:
     from .sweep import (
+        check_sweep_axes,
         dask_executor,
         grid_points,
         parse_axis,
+        parse_scheduler,
         run_sweep,
         sample_points,
         text_progress,
@@ -320,16 +390,20 @@ def _cmd_sweep(args: argparse.Namespace, design: Design) -> None:
 
     if not args.param:
         raise ParameterError("sweep needs at least one --param section.key=START:STOP:COUNT")
-    axes = [parse_axis(p) for p in args.param]
-    if args.samples is not None:
-        if args.samples < 1:
-            raise ParameterError(f"--samples = {args.samples} must be >= 1")
-        points = sample_points(axes, args.samples, args.seed)
+    monte_carlo = args.samples is not None
+    axes = [parse_axis(p, need_count=not monte_carlo) for p in args.param]
+    check_sweep_axes(design, axes, monte_carlo=monte_carlo)
+    if monte_carlo:
+        samples = check_integer("--samples", args.samples, low=1, high=MAX_SWEEP_POINTS,
+                                unit="points")
+        seed = check_integer("--seed", args.seed, low=0)
+        points = sample_points(axes, samples, seed)
     else:
         points = grid_points(axes)
-    if args.workers < 1:
-        raise ParameterError(f"--workers = {args.workers} must be >= 1")
-    executor, client = (None, None) if args.scheduler is None else dask_executor(args.scheduler)
+    _workers(args.workers)
+    scheduler = None if args.scheduler is None else parse_scheduler(args.scheduler)
+    out = _sweep_output(args.out)
+    executor, client = (None, None) if scheduler is None else dask_executor(scheduler)
     try:
         result = run_sweep(design, points, controller=args.controller, metric=args.metric,
                            executor=executor, workers=args.workers, redesign=args.redesign,
@@ -337,18 +411,32 @@ def _cmd_sweep(args: argparse.Namespace, design: Design) -> None:
     finally:
         if client is not None:
             client.close()
-    files = result.write(args.out)
+    files = result.write(out)
     failed = sum(1 for row in result.rows if "error" in row)
     if args.json:
         _emit({"controller": result.controller, "metric": result.metric, "keys": result.keys,
                "points": len(result.rows), "failed": failed, "files": files,
                "rows": result.rows})
-        return
-    values = [v for v in result.values() if v is not None]
-    summary = (f"min {min(values):.6g}, median {float(np.median(values)):.6g}, max {max(values):.6g}"
-               if values else "no value")
-    print(f"{len(result.rows)} points, {failed} failed; {args.metric}: {summary}")
-    print("wrote " + ", ".join(files))
+    else:
+        values = [v for v in result.values() if v is not None]
+        summary = (f"min {min(values):.6g}, median {float(np.median(values)):.6g}, max "
+                   f"{max(values):.6g}" if values else "no value")
+        print(f"{len(result.rows)} points, {failed} failed; {args.metric}: {summary}")
+        print("wrote " + ", ".join(files))
+    if failed:
+        print(f"mdfms-ctrl: warning: {failed} of {len(result.rows)} sweep points failed (their "
+              "errors are in the CSV and JSON)", file=sys.stderr)
+        return 1
+    return 0
+
+
+def _sweep_output(path: str) -> Path:
+    """The sweep's FILE (it writes FILE.csv, FILE.json and FILE.png): checked before any work."""
+    base = _output_file("--out", path)
+    assert base is not None
+    for suffix in (".csv", ".json", ".png"):
+        _output_file("--out", str(base.with_suffix(suffix)))
+    return base
 
 
 def _cmd_bench(args: argparse.Namespace, design: Design) -> None:
@@ -360,8 +448,10 @@ def _cmd_bench(args: argparse.Namespace, design: Design) -> None:
         return
     for row in rows:
         verdict = "meets" if row["meets_target"] else "MISSES"
-        print(f"{row['name']:<28} median {row['median_s'] * 1e3:9.3f} ms  p90 "
-              f"{row['p90_s'] * 1e3:9.3f} ms  target {row['target_s'] * 1e3:7.3f} ms  {verdict}")
+        spread = "p99" if "p99_s" in row else "p90"
+        print(f"{row['name']:<28} median {row['median_s'] * 1e3:9.3f} ms  {spread} "
+              f"{row[spread + '_s'] * 1e3:9.3f} ms  target {row['target_s'] * 1e3:7.3f} ms  "
+              f"{verdict}")
         if "details" in row:
             d = row["details"]
             print(f"  MPC step (N={d['horizon']}, {d['sample_time_s'] * 1e3:.0f} ms): median "
@@ -372,12 +462,6 @@ def _cmd_bench(args: argparse.Namespace, design: Design) -> None:
                   f"<= 0.0333); closed loop {d['closed_loop_real_time_factor']:.0f}x real time")
 
 
-def _finite_option(name: str, value: float, unit: str, positive: bool = True) -> None:
-    if not math.isfinite(value) or (positive and value <= 0):
-        raise ParameterError(f"{name} = {value} {unit} must be finite" + (" and > 0" if positive
-                                                                          else ""))
-
-
 def _model_bank(text: str) -> tuple[float, ...]:
     """``--model-bank`` as a tuple of floats (MoveSpec checks the values)."""
     try:
@@ -386,14 +470,16 @@ def _model_bank(text: str) -> tuple[float, ...]:
         raise ParameterError(f"--model-bank = {text!r} is not a comma-separated list of "
                              "first-mode frequency errors (fractions, e.g. -0.1,0,0.1)") from None
     for value in bank:
-        _finite_option("--model-bank", value, "(fraction)", positive=False)
+        check_number("--model-bank entry", value, "(fraction)", low=-0.9, high=3, low_open=True,
+                     high_open=True)
     return bank
 
 
 def _cmd_move(args: argparse.Namespace, design: Design) -> None:
-    from .closed_loop import Sensors
+    from .closed_loop import MAX_SIMULATION_STEPS, Sensors
     from .controllers import (
         MoveSpec,
+        check_load_torque,
         default_sample_time,
         make_controller,
         settling_band,
@@ -405,20 +491,34 @@ def _cmd_move(args: argparse.Namespace, design: Design) -> None:
     for name, value, unit in (("--distance", args.distance, "m"), ("--vmax", args.vmax, "m/s"),
                               ("--amax", args.amax, "m/s^2"), ("--ts", args.ts, "s"),
                               ("--jmax", args.jmax, "m/s^3")):
-        _finite_option(name, value, unit)
+        check_number(name, value, unit, low=None if name == "--distance" else 0,
+                     low_open=name != "--distance")
     if args.duration is not None:
-        _finite_option("--duration", args.duration, "s")
+        check_number("--duration", args.duration, "s", low=0, low_open=True)
     if args.tip_tol is not None:
-        _finite_option("--tip-tol", args.tip_tol, "m")
-    _finite_option("--tip-bound", args.tip_bound, "m")
-    _finite_option("--load-torque", args.load_torque, "N m", positive=False)
+        check_number("--tip-tol", args.tip_tol, "m", low=0, low_open=True)
+    check_number("--tip-bound", args.tip_bound, "m", low=0, low_open=True)
+    check_number("--load-torque", args.load_torque, "N m")
+    sensors = Sensors(seed=check_integer("--seed", args.seed, low=0, high=2**63 - 1))
+    csv_path = _output_file("--csv", args.csv)
+    plot_path = _output_file("--plot", args.plot)
     plant_design = apply_overrides(design, args.plant_overrides)
     bank = {} if args.model_bank is None else {"model_bank": _model_bank(args.model_bank)}
     spec = MoveSpec(distance=args.distance, v_max=args.vmax, a_max=args.amax,
                     profile=args.profile, j_max=args.jmax, dt=args.ts,
                     tip_tolerance=args.tip_tol, tip_bound=args.tip_bound, **bank)
+    spec.check_stroke(design)
+    spec.check_stroke(plant_design)
+    check_load_torque(plant_design, spec, args.load_torque)
+    if args.duration is not None:
+        steps = args.duration / args.ts * max(1, math.ceil(args.ts / 1e-3 - 1e-9))
+        if steps > MAX_SIMULATION_STEPS:
+            raise ParameterError(
+                f"--duration {args.duration:g} s at --ts {args.ts:g} s needs {steps:.3g} "
+                f"integration steps (of at most 1 ms): at most {MAX_SIMULATION_STEPS:.3g} "
+                "allowed; shorten --duration")
     setup = make_controller(args.controller, design, spec)
-    result = simulate_move(setup, plant_design, spec, sensors=Sensors(seed=args.seed),
+    result = simulate_move(setup, plant_design, spec, sensors=sensors,
                            duration=args.duration, load_torque=args.load_torque)
     payload = result.as_json()
     payload["planned_duration_s"] = setup.planned_duration
@@ -451,12 +551,12 @@ def _cmd_move(args: argparse.Namespace, design: Design) -> None:
         band = settling_band(setup, design, spec)
         payload["settling_band"] = None if band is None else {
             "first_mode_error_low": band[0], "first_mode_error_high": band[1]}
-    if args.csv:
-        _write_csv(args.csv, result.sampled)
-    if args.plot:
+    if csv_path is not None:
+        _write_csv(str(csv_path), result.sampled)
+    if plot_path is not None:
         from .plotting import plot_result
 
-        plot_result(result).savefig(args.plot, dpi=110)
+        plot_result(result).savefig(plot_path, dpi=110)
     if args.json:
         _emit(payload)
         return
@@ -498,14 +598,43 @@ _COMMANDS = {"modes": _cmd_modes, "plant": _cmd_plant, "move": _cmd_move, "repor
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Run the command line; returns the exit status (2 for bad input)."""
-    args = _parser().parse_args(argv)
+    """Run the command line; returns the exit status.
+
+    0 on success; 1 when a sweep wrote its results but some points failed; 2 for bad input (one
+    line on standard error naming the key, its value and the allowed range; argparse's errors
+    too); 130 on Ctrl-C. A closed pipe (``mdfms-ctrl ... | head``) ends quietly. Anything else
+    is a bug and ends in a traceback.
+    """
+    try:
+        args = _parser().parse_args(argv)
+    except SystemExit as exc:  # --help, --version, and argparse's one-line errors
+        return exc.code if isinstance(exc.code, int) else 2
     try:
         design = load_design(args.design, args.overrides)
-        _COMMANDS[args.command](args, design)
+        status = _COMMANDS[args.command](args, design)
+        sys.stdout.flush()
     except MdfmsError as exc:
         print(f"mdfms-ctrl: error: {exc}", file=sys.stderr)
         return 2
+    except OSError as exc:  # writing an output failed after the checks (disk full, ...)
+        if isinstance(exc, BrokenPipeError):
+            return _closed_pipe()
+        where = f"{exc.filename}: " if exc.filename else ""
+        print(f"mdfms-ctrl: error: {where}{exc.strerror or exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("mdfms-ctrl: interrupted", file=sys.stderr)
+        return 130
+    return int(status or 0)
+
+
+def _closed_pipe() -> int:
+    """The reader of standard output went away: leave quietly (no second error at exit)."""
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+    except (OSError, ValueError):
+        pass
     return 0
 
 

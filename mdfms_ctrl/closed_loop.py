@@ -18,6 +18,7 @@ fall back to a safe command themselves and never return NaN.
 from __future__ import annotations
 
 import math
+import numbers
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any, Protocol, runtime_checkable
@@ -25,18 +26,25 @@ from typing import Any, Protocol, runtime_checkable
 import numpy as np
 from numpy.typing import NDArray
 
+from .checks import check_integer, check_number
 from .errors import ParameterError, SolverError
 from .metrics import MoveMetrics, Tolerances, move_metrics
 from .plant import NONLINEAR_OUTPUTS, CoupledModel
 from .simulate import FixedStepIntegrator, plant_outputs
 
 __all__ = [
+    "MAX_SIMULATION_STEPS",
     "ClosedLoopResult",
     "Controller",
     "Measurement",
     "Sensors",
     "run_closed_loop",
 ]
+
+
+MAX_SIMULATION_STEPS = 2_000_000
+"""The most internal integration steps of one run (2000 s at 1 ms; about 0.5 GB of series for the
+6-mode plant): a cap against durations or steps that would need gigabytes."""
 
 
 @dataclass(frozen=True)
@@ -102,6 +110,18 @@ class Sensors:
     accelerometer: bool = False
     accel_noise: float = 0.01
     seed: int = 0
+
+    def __post_init__(self) -> None:
+        check_integer("encoder_counts", self.encoder_counts, low=1, high=2**31,
+                      unit="counts/rev")
+        object.__setattr__(self, "strain_noise",
+                           check_number("strain_noise", self.strain_noise, low=0, high=1.0))
+        object.__setattr__(self, "accel_noise",
+                           check_number("accel_noise", self.accel_noise, "m/s^2", low=0,
+                                        high=1e4))
+        if not isinstance(self.accelerometer, bool):
+            raise ParameterError(f"accelerometer = {self.accelerometer!r} must be True or False")
+        check_integer("seed", self.seed, low=0, high=2**63 - 1)
 
     def encoder_resolution(self, ratio: float) -> float:
         """Slider travel per encoder count, m."""
@@ -179,20 +199,38 @@ def run_closed_loop(
     name
         Name of the run (the controller's name in reports).
     """
-    dt = float(controller.dt)
-    if not (dt > 0 and math.isfinite(dt)):
-        raise ParameterError(f"controller sample time dt = {dt} s must be finite and > 0 s")
-    if not (duration > dt and math.isfinite(duration)):
-        raise ParameterError(f"duration = {duration} s must be finite and longer than dt = {dt} s")
+    dt = check_number("controller sample time dt", controller.dt, "s", low=0, low_open=True)
+    duration = check_number("duration", duration, "s", low=dt, low_open=True)
+    target = check_number("target", target, "m")
+    max_step = check_number("max_step", max_step, "s", low=0, low_open=True)
     samples = round(duration / dt)
     substeps = max(1, math.ceil(dt / max_step - 1e-9))
+    if samples * substeps > MAX_SIMULATION_STEPS:
+        raise ParameterError(
+            f"duration = {duration:g} s at dt = {dt:g} s and max_step = {max_step:g} s needs "
+            f"{samples * substeps:.3g} integration steps: at most {MAX_SIMULATION_STEPS:.3g} "
+            "(shorten the duration or lengthen the steps)")
+    if not isinstance(sensors, Sensors):
+        raise ParameterError(f"sensors = {sensors!r} is not a Sensors")
     h = dt / substeps
     integrator = FixedStepIntegrator(plant, h)
     drive = plant.design.drive
     max_f, max_df = drive.max_frequency, drive.max_frequency_rate * h
     rng = np.random.default_rng(sensors.seed)
     resolution = sensors.encoder_resolution(plant.ratio)
-    load_fn = load_torque if callable(load_torque) else (lambda _t, v=float(load_torque): v)
+    if callable(load_torque):
+        def load_fn(t: float) -> float:
+            value = load_torque(t)
+            if isinstance(value, bool) or not isinstance(value, numbers.Real) or not math.isfinite(
+                    value):
+                raise ParameterError(f"load_torque(t) returned {value!r} at t = {t:g} s: a "
+                                     "finite torque in N m is needed")
+            return float(value)
+    else:
+        constant = check_number("load_torque", load_torque, "N m")
+
+        def load_fn(t: float) -> float:
+            return constant
     n_int = samples * substeps + 1
     states = np.empty((plant.n_states, n_int))
     applied = np.empty(n_int)

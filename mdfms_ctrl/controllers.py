@@ -24,6 +24,7 @@ import control as ct
 import numpy as np
 
 from .adaptive import AdaptiveMPC
+from .checks import check_integer, check_number
 from .closed_loop import ClosedLoopResult, Controller, Measurement, Sensors, run_closed_loop
 from .errors import ParameterError, SolverError
 from .lqg import LQGController, LQGDesign, LQGWeights, ModalProjector, design_lqg
@@ -38,6 +39,7 @@ __all__ = [
     "CONTROLLERS",
     "ControllerSetup",
     "MoveSpec",
+    "check_load_torque",
     "default_sample_time",
     "error_band",
     "make_controller",
@@ -49,6 +51,10 @@ __all__ = [
 ]
 
 CONTROLLERS = ("unshaped", *SHAPER_KINDS, "lqr", "lqg", "mpc", "mpc-plan")
+
+MIN_SAMPLE_TIME = 5e-4
+"""The shortest controller sample time, s: 0.5 ms (the MPC's 0.5 s horizon is then its largest,
+1000 samples)."""
 
 MODEL_BANK = (-0.3, -0.275, -0.25, -0.225, -0.2, -0.175, -0.15, -0.125, -0.1, -0.05, 0.0, 0.1, 0.2,
               0.3)
@@ -114,23 +120,43 @@ class MoveSpec:
     model_bank: tuple[float, ...] = MODEL_BANK
 
     def __post_init__(self) -> None:
+        def number(name: str, unit: str, **bounds: Any) -> None:
+            object.__setattr__(self, name, check_number(name, getattr(self, name), unit, **bounds))
+
         if self.profile not in ("trapezoid", "s-curve"):
             raise ParameterError(f'profile = {self.profile!r} is not one of "trapezoid", "s-curve"')
-        if not (0 < self.dt <= 0.1):
-            raise ParameterError(f"ts = {self.dt} s is outside the allowed range (0, 0.1] s")
+        number("distance", "m")
+        if self.distance == 0:
+            raise ParameterError("distance = 0 m: a move needs a non-zero distance")
+        number("v_max", "m/s", low=0, low_open=True)
+        number("a_max", "m/s^2", low=0, low_open=True)
+        number("j_max", "m/s^3", low=0, low_open=True)
+        number("dt", "s", low=MIN_SAMPLE_TIME, high=0.1)
         for name in ("design_modes", "plant_modes", "lqg_modes", "reference_modes"):
-            value = getattr(self, name)
-            if not 1 <= value <= 30:
-                raise ParameterError(f"{name} = {value} is outside the allowed range [1, 30]")
-        if not (self.tip_bound > 0 and math.isfinite(self.tip_bound)):
-            raise ParameterError(f"tip_bound = {self.tip_bound} m must be finite and > 0 m")
-        if not (self.settle_time >= 0 and math.isfinite(self.settle_time)):
-            raise ParameterError(f"settle_time = {self.settle_time} s must be finite and >= 0 s")
-        bank = self.model_bank
+            object.__setattr__(self, name, check_integer(name, getattr(self, name), low=1,
+                                                         high=30))
+        number("tip_bound", "m", low=0, low_open=True)
+        number("settle_time", "s", low=0, high=600)
+        if self.tip_tolerance is not None:
+            number("tip_tolerance", "m", low=0, low_open=True)
+        try:
+            bank = tuple(check_number("model_bank entry", e) for e in self.model_bank)
+        except TypeError:
+            raise ParameterError(f"model_bank = {self.model_bank!r} is not a sequence of "
+                                 "first-mode frequency errors") from None
+        object.__setattr__(self, "model_bank", bank)
         if 0.0 not in bank or len(set(bank)) != len(bank) or not all(-0.9 < e < 3 for e in bank):
             raise ParameterError(
                 f"model_bank = {list(bank)} must hold 0 and distinct first-mode frequency errors "
                 "in (-0.9, 3) (fractions: -0.3 is 30 % low)")
+
+    def check_stroke(self, design: Design) -> None:
+        """Refuse a move longer than the screw's stroke (the slider starts at one end)."""
+        stroke = design.screw.length
+        if abs(self.distance) > stroke:
+            raise ParameterError(
+                f"distance = {self.distance:g} m is beyond the screw's stroke screw.length = "
+                f"{stroke:g} m: allowed 0 < |distance| <= {stroke:g} m")
 
 
 def plan_move(spec: MoveSpec) -> Move:
@@ -182,6 +208,9 @@ def make_controller(name: str, design: Design, spec: MoveSpec, *,
     """Build the named controller from the nominal ``design`` (never from the simulated plant)."""
     if name not in CONTROLLERS:
         raise ParameterError(f"controller = {name!r} is not one of " + ", ".join(CONTROLLERS))
+    if not isinstance(design, Design) or not isinstance(spec, MoveSpec):
+        raise ParameterError("make_controller needs a Design (load_design) and a MoveSpec")
+    spec.check_stroke(design)
     base = plan_move(spec)
     model = design_model(design, spec)
     modes = coupled_modes(model, 0.0)[: spec.design_modes]
@@ -337,20 +366,40 @@ class FullStateLQR(LQGController):
 
 def scale_first_mode(design: Design, error: float) -> Design:
     """The design with its arm's frequencies scaled by ``1 + error`` (Young's modulus by its square)."""
-    if not (-0.9 < error < 3):
-        raise ParameterError(f"frequency error {error} is outside the allowed range (-0.9, 3)")
+    error = check_number("frequency error", error, "(fraction)", low=-0.9, high=3, low_open=True,
+                         high_open=True)
     return design.replace(**{"arm.youngs_modulus": design.arm.youngs_modulus * (1 + error) ** 2})
+
+
+def check_load_torque(plant_design: Design, spec: MoveSpec, load_torque: float, *,
+                      plant: CoupledModel | None = None) -> float:
+    """``load_torque`` (N m) if the motor can still turn against it and the friction, or an error."""
+    load = check_number("load_torque", load_torque, "N m")
+    drive = (plant or plant_for(plant_design, spec)).drive
+    headroom = drive.breakdown_torque - drive.load_torque
+    if abs(load) >= headroom:
+        raise ParameterError(
+            f"load_torque = {load:g} N m with the friction {drive.load_torque:.3g} N m reaches "
+            f"the motor's breakdown torque {drive.breakdown_torque:.3g} N m: the motor stalls; "
+            f"allowed |load_torque| < {headroom:.3g} N m")
+    return load
 
 
 def simulate_move(setup: ControllerSetup, plant_design: Design, spec: MoveSpec, *,
                   sensors: Sensors | None = None, duration: float | None = None,
                   load_torque: float = 0.0) -> ClosedLoopResult:
-    """Run a controller setup on the nonlinear plant built from ``plant_design``."""
+    """Run a controller setup on the nonlinear plant built from ``plant_design``.
+
+    ``load_torque`` (N m at the shaft, on top of the friction) must leave the motor able to turn:
+    with the friction it stays below the breakdown torque.
+    """
     sensors = sensors or Sensors()
+    spec.check_stroke(plant_design)
     plant = plant_for(plant_design, spec)
+    load = check_load_torque(plant_design, spec, load_torque, plant=plant)
     run_for = setup.planned_duration + spec.settle_time if duration is None else duration
     return run_closed_loop(plant, setup.controller, target=spec.distance, duration=run_for,
-                           sensors=sensors, load_torque=load_torque, name=setup.name)
+                           sensors=sensors, load_torque=load, name=setup.name)
 
 
 def error_band(setup: ControllerSetup, design: Design, spec: MoveSpec,
@@ -364,6 +413,10 @@ def error_band(setup: ControllerSetup, design: Design, spec: MoveSpec,
     ``+/-limit`` is at least that wide; an accepted set with holes between grid points can still
     hide them. ``None`` if the nominal plant is not accepted.
     """
+    limit = check_number("limit", limit, "(fraction)", low=0, high=0.9, low_open=True)
+    resolution = check_number("resolution", resolution, "(fraction)", low=1e-4, high=limit)
+    step = check_number("step", step, "(fraction)", low=resolution, high=limit)
+
     def ok(error: float) -> bool:
         return accept(simulate_move(setup, scale_first_mode(design, error), spec))
 

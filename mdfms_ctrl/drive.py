@@ -130,6 +130,12 @@ def drive_constants(design: Design, coupling: str | None = None) -> DriveConstan
     normal_force = carried * GRAVITY  # Eq. 36 with N = the carried weight
     load = (slider.friction * normal_force * r
             + screw.friction * normal_force * screw.diameter / 2) / screw.efficiency  # Eq. 38
+    if load >= lam * rated_torque:
+        raise ParameterError(
+            f"the friction load {load:.3g} N m (seed Eq. 38 from slider.mass, slider.friction, "
+            f"screw.friction, screw.efficiency) is at or above the motor's breakdown torque "
+            f"{lam * rated_torque:.3g} N m: the motor could never move the slider; allowed below "
+            f"{lam * rated_torque:.3g} N m")
     return DriveConstants(
         pole_pairs=p,
         rated_torque=rated_torque,

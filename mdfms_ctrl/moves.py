@@ -25,7 +25,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .checks import check_integer, check_number
+from .checks import check_array, check_integer, check_number
 from .closed_loop import Measurement
 from .errors import ParameterError
 from .plant import CoupledModel
@@ -233,10 +233,9 @@ class FeedforwardController:
     """
 
     def __init__(self, command: ArrayLike, dt: float) -> None:
-        self.command = np.asarray(command, dtype=float)
-        if not np.all(np.isfinite(self.command)):
-            raise ParameterError("the feedforward command holds non-finite values")
-        self.dt = float(dt)
+        self.command = check_array("feedforward command", command, "Hz",
+                                   max_size=MAX_COMMAND_SAMPLES)
+        self.dt = check_number("dt", dt, "s", low=0, low_open=True)
         self._k = 0
 
     def reset(self) -> None:

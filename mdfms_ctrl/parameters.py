@@ -17,6 +17,8 @@ from __future__ import annotations
 import dataclasses
 import difflib
 import math
+import numbers
+import os
 import tomllib
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
@@ -38,6 +40,7 @@ __all__ = [
     "describe_keys",
     "design_from_mapping",
     "design_to_mapping",
+    "first_mode_estimate_hz",
     "load_design",
     "seed_design",
 ]
@@ -274,21 +277,27 @@ def _check_value(key: str, value: Any, spec: KeySpec) -> Any:
                 + _closest(value, spec.choices)
             )
         return value
-    if isinstance(value, bool) or not isinstance(value, int | float):
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):  # numpy scalars are Real
         expected = "an integer" if spec.kind is int else "a number"
         raise ParameterError(
             f"{key} = {value!r} has the wrong type: expected {expected} in {spec.range_text()}"
         )
-    if not math.isfinite(value):
+    try:
+        number = float(value)
+    except OverflowError:
+        digits = int(value.bit_length() * math.log10(2)) + 1
+        raise ParameterError(f"{key} = an integer of about {digits} digits is too large for a "
+                             f"number{unit and ' in' + unit}: allowed {spec.range_text()}") from None
+    if not math.isfinite(number):
         raise ParameterError(f"{key} = {value}{unit} is not finite: allowed {spec.range_text()}")
     if spec.kind is int:
-        if float(value) != int(value):
+        if number != int(number):
             raise ParameterError(
                 f"{key} = {value}{unit} is not an integer: allowed integers in {spec.range_text()}"
             )
-        value = int(value)
+        value = int(number)
     else:
-        value = float(value)
+        value = number
     too_low = spec.low is not None and (value < spec.low or (spec.low_open and value == spec.low))
     too_high = spec.high is not None and (
         value > spec.high or (spec.high_open and value == spec.high)
@@ -328,6 +337,47 @@ def _build_section(section: str, values: Mapping[str, Any]) -> Any:
     return cls(**checked)
 
 
+MIN_RATED_SLIP = 1e-3
+"""The smallest rated slip ``1 - n_N / n_sync`` accepted (0.1 %): closer to synchronous speed the
+motor's torque gradient (seed Eq. 34) is beyond any real machine's."""
+
+MIN_FIRST_MODE_HZ = 0.05
+"""The lowest first arm mode accepted, Hz: a 20 s period, already beyond what a drive can shape
+(a ZVD shaper would add 20 s to every move)."""
+
+MAX_SLIDER_TO_ARM = 100.0
+"""The heaviest slider accepted, in multiples of the arm and end effector it carries: heavier, the
+arm no longer matters to the drive, and the value was most likely typed in grams."""
+
+
+def first_mode_estimate_hz(arm: ArmParameters) -> float:
+    """Rayleigh's estimate of the clamped arm's first natural frequency, Hz (docs/design-files.md).
+
+    ``f1 = sqrt(3 E I / (L^3 (m_t + 33/140 rho A L))) / (2 pi)``: the static tip stiffness with the
+    end effector and the arm's effective mass; 1.5 % above the exact root without a tip mass
+    (1.8751^2 / (2 pi L^2) sqrt(E I / (rho A))), 1 % with the seed's. For validation only.
+    """
+    stiffness = 3.0 * arm.youngs_modulus * arm.second_moment / arm.length**3
+    return math.sqrt(stiffness / (arm.tip_mass + 33.0 / 140.0 * arm.mass)) / (2.0 * math.pi)
+
+
+def _check_arm(arm: ArmParameters) -> None:
+    """The arm's section, mass and first mode must be representable and within reach of a drive."""
+    section = "arm.width and arm.thickness"
+    if not (arm.area > 0 and arm.second_moment > 0 and arm.mass > 0):
+        raise ParameterError(
+            f"{section} = {arm.width:g} m and {arm.thickness:g} m give a cross-section (area "
+            f"{arm.area:.3g} m^2, second moment {arm.second_moment:.3g} m^4) that underflows to "
+            "zero: give them in metres, e.g. width = 0.08 and thickness = 0.002")
+    f1 = first_mode_estimate_hz(arm)
+    if not f1 >= MIN_FIRST_MODE_HZ:
+        raise ParameterError(
+            f"arm.thickness = {arm.thickness:g} m (with arm.length = {arm.length:g} m, width "
+            f"{arm.width:g} m, E = {arm.youngs_modulus:g} Pa, tip mass {arm.tip_mass:g} kg) puts "
+            f"the arm's first mode at {f1:.3g} Hz, below the allowed {MIN_FIRST_MODE_HZ:g} Hz: no "
+            "drive can shape a move around it (is the thickness in metres?)")
+
+
 def _check_relations(design: Design) -> None:
     """Checks that involve more than one key."""
     screw, motor, arm = design.screw, design.motor, design.arm
@@ -350,6 +400,12 @@ def _check_relations(design: Design) -> None:
             f"(0, {_fmt(synchronous_rpm)}) rpm (a 1430 rpm, 50 Hz motor has pole_pairs = 2)"
         )
     rated_slip = 1.0 - motor.rated_speed_rpm / synchronous_rpm
+    if rated_slip < MIN_RATED_SLIP:
+        raise ParameterError(
+            f"motor.rated_speed_rpm = {motor.rated_speed_rpm:.10g} rpm is within a hair of the "
+            f"synchronous speed {_fmt(synchronous_rpm)} rpm (rated slip {rated_slip:.3g}); allowed "
+            f"(0, {synchronous_rpm * (1 - MIN_RATED_SLIP):.6g}] rpm, a rated slip of at least "
+            f"{MIN_RATED_SLIP:g} (induction motors have 0.5-10 %)")
     lam = motor.overload_factor
     critical_slip = rated_slip * (lam + math.sqrt(lam * lam - 1.0))  # seed Eq. 34
     if critical_slip >= 1.0:
@@ -359,11 +415,18 @@ def _check_relations(design: Design) -> None:
             f">= 1 (seed Eq. 34 with rated slip {rated_slip:.3g}); allowed (1, "
             f"{largest_lambda:.3g}) for this rated speed"
         )
+    _check_arm(arm)
     if arm.tip_mass > 20.0 * arm.mass:
         raise ParameterError(
             f"arm.tip_mass = {_fmt(arm.tip_mass)} kg is more than 20 times the arm's own mass "
             f"({arm.mass:.3g} kg); allowed [0, {20 * arm.mass:.3g}] kg; {_G}"
         )
+    carried = arm.mass + arm.tip_mass
+    if design.slider.mass > MAX_SLIDER_TO_ARM * carried:
+        raise ParameterError(
+            f"slider.mass = {_fmt(design.slider.mass)} kg is more than {MAX_SLIDER_TO_ARM:g} times "
+            f"the arm and end effector it carries ({carried:.3g} kg); allowed (0, "
+            f"{MAX_SLIDER_TO_ARM * carried:.3g}] kg; {_G}")
     if design.drive.max_frequency < motor.rated_frequency / 10:
         raise ParameterError(
             f"drive.max_frequency = {_fmt(design.drive.max_frequency)} Hz is below a tenth of "
@@ -414,11 +477,40 @@ def design_to_mapping(design: Design) -> dict[str, dict[str, Any]]:
     return out
 
 
+MAX_DESIGN_FILE_BYTES = 1_000_000
+"""A design file is a page of TOML; anything larger than a megabyte is not one (``/dev/zero``)."""
+
+
 def _read_toml(text: str, source: str) -> dict[str, Any]:
     try:
         return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ParameterError(f"{source} is not valid TOML: {exc}") from None
+    except RecursionError:
+        raise ParameterError(f"{source} is not a design file: its TOML is nested too deeply"
+                             ) from None
+    except ValueError as exc:  # an integer of more than 4300 digits, which Python will not read
+        raise ParameterError(f"{source} is not a design file: it holds a number too long to "
+                             f"read ({str(exc).split(':')[0]})") from None
+
+
+def _read_design_text(path: str | Path) -> str:
+    """The text of a design file: at most a megabyte of UTF-8 (a byte-order mark is accepted)."""
+    try:
+        with open(path, "rb") as handle:
+            data = handle.read(MAX_DESIGN_FILE_BYTES + 1)
+    except OSError as exc:
+        raise ParameterError(f"--design {path}: cannot read the file ({exc.strerror})") from None
+    if len(data) > MAX_DESIGN_FILE_BYTES:
+        raise ParameterError(f"--design {path}: larger than {MAX_DESIGN_FILE_BYTES} bytes, not a "
+                             "design file (docs/design-files.md)")
+    if b"\0" in data:
+        raise ParameterError(f"--design {path}: a binary file, not a TOML design file")
+    try:
+        return data.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        raise ParameterError(f"--design {path}: not UTF-8 text (byte {exc.start} is "
+                             f"0x{data[exc.start]:02x}; save the file as UTF-8)") from None
 
 
 def seed_design() -> Design:
@@ -443,18 +535,19 @@ def load_design(path: str | Path | None = None, overrides: Iterable[str] = ()) -
     ParameterError
         If the file cannot be read or any value is invalid.
     """
+    overrides = [overrides] if isinstance(overrides, str) else list(overrides)
+    if not all(isinstance(o, str) for o in overrides):
+        raise ParameterError(f"overrides = {overrides!r} must be a list of 'section.key=value' "
+                             "strings")
+    if path is not None and not isinstance(path, str | os.PathLike):
+        raise ParameterError(f"--design {path!r} is not a file name")
     if path is None:
         text, source = (
             resources.files("mdfms_ctrl").joinpath("data/seed.toml").read_text(encoding="utf-8"),
             "embedded seed design",
         )
     else:
-        try:
-            text, source = Path(path).read_text(encoding="utf-8"), str(path)
-        except OSError as exc:
-            raise ParameterError(
-                f"--design {path}: cannot read the file ({exc.strerror})"
-            ) from None
+        text, source = _read_design_text(path), str(path)
     data = _read_toml(text, source)
     for section, values in parse_overrides(overrides).items():
         target = data.setdefault(section, {})

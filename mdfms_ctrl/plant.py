@@ -31,6 +31,7 @@ from numpy.typing import NDArray
 from scipy import linalg
 
 from .beam import ArmMatrices, rayleigh_ritz
+from .checks import check_number
 from .drive import DriveConstants, drive_constants, electromagnetic_torque, torque_gradients
 from .errors import ParameterError
 from .parameters import Design
@@ -160,6 +161,8 @@ def build_model(
     modes, coupling, torque_law
         Override ``design.model``; validated as the design keys are.
     """
+    if not isinstance(design, Design):
+        raise ParameterError(f"design = {design!r:.80} is not a Design (load one with load_design)")
     changes = {k: v for k, v in
                {"model.modes": modes, "model.coupling": coupling, "model.torque_law": torque_law}
                .items() if v is not None}
@@ -254,9 +257,8 @@ def operating_point(model: CoupledModel, supply_freq: float | None = None) -> Op
     The friction opposes the motion, which has the supply frequency's sign; at 0 Hz the plant
     rests and the friction holds it (zero torque).
     """
-    f = model.design.motor.rated_frequency if supply_freq is None else float(supply_freq)
-    if not math.isfinite(f):
-        raise ParameterError(f"operating supply_freq = {f} Hz is not finite")
+    f = (model.design.motor.rated_frequency if supply_freq is None
+         else check_number("operating supply_freq", supply_freq, "Hz"))
     c = model.drive
     p = c.pole_pairs
     load = math.copysign(c.load_torque, f) if f != 0 else 0.0
@@ -315,6 +317,9 @@ def linear_model(
         states ``slider_pos``, ``motor_speed``, ``mode<i>``, ``mode<i>_rate``. All signals are
         deviations from the operating point (:func:`operating_point`).
     """
+    if not isinstance(model, CoupledModel):
+        raise ParameterError(f"model = {model!r:.80} is not a CoupledModel (build one with "
+                             "build_model)")
     op = operating_point(model, supply_freq)
     d_freq, d_speed = torque_gradients(model.torque_law, model.drive, op.supply_freq,
                                        op.motor_speed)
@@ -329,8 +334,7 @@ def linear_model(
                 states=list(model.state_names), name=name)
     if dt is None:
         return sys
-    if not (dt > 0 and math.isfinite(dt)):
-        raise ParameterError(f"dt = {dt} s must be a finite sample time > 0 s")
+    dt = check_number("dt", dt, "s", low=0, low_open=True)
     return sys.sample(dt, method="zoh", name=name)
 
 

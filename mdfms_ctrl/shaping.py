@@ -77,8 +77,7 @@ class Shaper:
 
     def aligned(self, dt: float) -> Shaper:
         """The shaper on the sample grid ``k dt``: each impulse split between its neighbours."""
-        if not (dt > 0 and math.isfinite(dt)):
-            raise ParameterError(f"dt = {dt} s must be finite and > 0 s")
+        dt = check_number("dt", dt, "s", low=0, low_open=True)
         pos = self.times / dt
         low = np.floor(pos + 1e-9)
         frac = np.clip(pos - low, 0.0, 1.0)
@@ -194,7 +193,11 @@ def design_shaper(kind: str, modes: Sequence[tuple[float, float]], *, tolerance:
 def residual_vibration(shaper: Shaper, freq_hz: ArrayLike, damping: float = 0.0
                        ) -> NDArray[np.float64]:
     """Residual vibration of a mode after the shaper, relative to one unit impulse (module doc)."""
-    w = 2 * math.pi * np.asarray(freq_hz, dtype=float)[..., None]
+    freq = np.asarray(freq_hz, dtype=float)
+    if not np.all(np.isfinite(freq)):
+        raise ParameterError("freq_hz must be finite (Hz)")
+    damping = check_number("damping", damping, low=0, high=1, high_open=True)
+    w = 2 * math.pi * freq[..., None]
     wd = w * math.sqrt(1 - damping * damping)
     t = shaper.times
     weight = shaper.amplitudes * np.exp(damping * w * (t - t[-1]))

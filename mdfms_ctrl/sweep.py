@@ -8,8 +8,10 @@ its controller is designed on it.
 
 Points run on any :class:`concurrent.futures.Executor`: local processes by default, or a Dask cluster's
 executor (``dask.distributed.Client(address).get_executor()``). A point is a pure function of its inputs
-(the sensor noise is seeded), so every executor gives the same numbers. A point that fails is recorded
-with its error and the sweep goes on.
+(the sensor noise is seeded), so every executor gives the same numbers. A point that fails (an error
+of the toolbox's, an overflow, a singular matrix, memory, or a worker that died under it) is recorded
+with its error and the sweep writes every other point; an error of any other kind is a bug and stops
+the sweep with its traceback (:data:`POINT_FAILURES`).
 """
 
 from __future__ import annotations
@@ -18,10 +20,11 @@ import csv
 import itertools
 import json
 import math
+import re
 import sys
 import threading
 from collections.abc import Callable, Sequence
-from concurrent.futures import Executor, ProcessPoolExecutor
+from concurrent.futures import BrokenExecutor, Executor, ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -41,12 +44,15 @@ from .errors import MdfmsError, ParameterError
 from .parameters import Design, apply_overrides, design_from_mapping, design_to_mapping
 
 __all__ = [
+    "MAX_SWEEP_POINTS",
     "METRICS",
     "SweepAxis",
     "SweepResult",
+    "check_sweep_axes",
     "dask_executor",
     "grid_points",
     "parse_axis",
+    "parse_scheduler",
     "run_sweep",
     "sample_points",
     "text_progress",
@@ -70,21 +76,80 @@ class SweepAxis:
         return [float(v) for v in np.linspace(self.start, self.stop, self.count)]
 
 
-def parse_axis(text: str) -> SweepAxis:
-    """Parse ``section.key=START:STOP:COUNT`` (COUNT may be omitted for Monte Carlo ranges)."""
+MAX_SWEEP_POINTS = 100_000
+"""The most points one sweep may hold (a grid's product of counts, or Monte Carlo samples): at about
+ten moves a second per core, already more than a day."""
+
+INEFFECTIVE_KEYS = {
+    "model.modes": "the simulated plant has MoveSpec.plant_modes (6) modes and the controllers "
+                   "their own model sizes",
+    "model.coupling": "the simulated plant is always the two-way coupled one",
+    "model.torque_law": "the simulated plant always runs on the Kloss law",
+}
+"""Design keys that change nothing a sweep simulates, and why (sweeping them is refused)."""
+
+
+def parse_axis(text: str, *, need_count: bool = True) -> SweepAxis:
+    """Parse ``section.key=START:STOP:COUNT``.
+
+    COUNT is required on a grid (``need_count``); for Monte Carlo ranges it is left out (and if
+    given, unused).
+    """
     key, sep, spec = text.partition("=")
     parts = spec.split(":")
     if not sep or "." not in key or len(parts) not in (2, 3):
         raise ParameterError(f"--param {text!r} is not of the form section.key=START:STOP:COUNT")
+    if need_count and len(parts) == 2:
+        raise ParameterError(f"--param {text!r} has no COUNT: a grid needs "
+                             "section.key=START:STOP:COUNT (START:STOP alone is for --samples)")
     try:
         start, stop = float(parts[0]), float(parts[1])
         count = int(parts[2]) if len(parts) == 3 else 2
     except ValueError:
         raise ParameterError(f"--param {text!r}: START and STOP must be numbers, COUNT an integer"
                              ) from None
-    if not (math.isfinite(start) and math.isfinite(stop)) or count < 1:
-        raise ParameterError(f"--param {text!r}: finite START, STOP and COUNT >= 1 needed")
+    if not (math.isfinite(start) and math.isfinite(stop)):
+        raise ParameterError(f"--param {text!r}: START and STOP must be finite numbers")
+    if not 1 <= count <= MAX_SWEEP_POINTS:
+        raise ParameterError(f"--param {text!r}: COUNT = {count} is outside the allowed range "
+                             f"[1, {MAX_SWEEP_POINTS}]")
     return SweepAxis(key=key.strip(), start=start, stop=stop, count=count)
+
+
+def check_sweep_axes(design: Design, axes: Sequence[SweepAxis], *, monte_carlo: bool = False
+                     ) -> None:
+    """Refuse, before any work, what a sweep cannot mean: a key given twice, a key with no effect
+    on the simulated move, a range whose ends are not valid values, or a grid too large to hold."""
+    seen: set[str] = set()
+    for axis in axes:
+        if axis.key in seen:
+            raise ParameterError(f"--param {axis.key} is given twice: give each key once")
+        seen.add(axis.key)
+        if axis.key in INEFFECTIVE_KEYS:
+            raise ParameterError(f"--param {axis.key} has no effect on a sweep: "
+                                 f"{INEFFECTIVE_KEYS[axis.key]}")
+        for end in (axis.start, axis.stop):
+            apply_overrides(design, [(axis.key, end)])
+    if not monte_carlo:
+        total = math.prod(axis.count for axis in axes)
+        if total > MAX_SWEEP_POINTS:
+            raise ParameterError(f"the grid of --param counts has {total:.3g} points: at most "
+                                 f"{MAX_SWEEP_POINTS} allowed")
+
+
+_SCHEDULER = re.compile(r"^(?:(?P<scheme>tcp|tls|ws|wss|ucx)://)?"
+                        r"(?P<host>\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9](?:[A-Za-z0-9.\-]*[A-Za-z0-9])?)"
+                        r":(?P<port>[0-9]{1,5})$")
+
+
+def parse_scheduler(address: str) -> str:
+    """A Dask scheduler address ``[tcp://]host:port`` (port 1-65535), as Dask takes it."""
+    match = _SCHEDULER.match(address.strip())
+    if match is None or not 1 <= int(match["port"]) <= 65535:
+        raise ParameterError(f"--scheduler {address!r} is not a scheduler address: give "
+                             "host:port or tcp://host:port (port 1-65535), e.g. tcp://127.0.0.1:8786")
+    scheme = match["scheme"] or "tcp"
+    return f"{scheme}://{match['host']}:{match['port']}"
 
 
 def grid_points(axes: Sequence[SweepAxis]) -> list[dict[str, float]]:
@@ -192,9 +257,74 @@ def _evaluate(nominal_map: dict, point: dict, controller: str, metric: str, spec
                  else _nominal_setup(nominal, nominal_map, controller, spec, spec_fields))
         result = simulate_move(setup, plant, spec)
         value = getattr(result.metrics, metric)
-        return {"point": point, "value": None if value is None else float(value)}
-    except (MdfmsError, ValueError, ArithmeticError, np.linalg.LinAlgError) as exc:
-        return {"point": point, "value": None, "error": f"{type(exc).__name__}: {exc}"}
+    except POINT_FAILURES as exc:
+        return _failed(point, exc)
+    if value is not None and not math.isfinite(value):
+        return {"point": point, "value": None, "error": f"the metric {metric} is {value}"}
+    return {"point": point, "value": None if value is None else float(value)}
+
+
+POINT_FAILURES = (MdfmsError, ArithmeticError, np.linalg.LinAlgError, MemoryError)
+"""What makes one sweep point fail, to be recorded with its error while the sweep goes on: the
+toolbox's own errors (a plant outside the valid ranges, a solver that failed), overflow, a singular
+matrix, memory. Anything else raised inside a point is a bug and stops the sweep with its
+traceback."""
+
+LOST_WORKER = ("KilledWorker", "CommClosedError")
+"""Dask's exceptions for a worker that died under a point (out of memory, killed): the point fails."""
+
+
+def _failed(point: dict, exc: BaseException) -> dict[str, Any]:
+    return {"point": point, "value": None, "error": f"{type(exc).__name__}: {exc}"}
+
+
+def _lost_worker(exc: BaseException) -> bool:
+    return isinstance(exc, BrokenExecutor | MemoryError) or type(exc).__name__ in LOST_WORKER
+
+
+def _run_tasks(tasks: list[tuple], executor: Executor | None, workers: int,
+               progress: Callable[[int, int], None] | None) -> list[dict[str, Any]]:
+    """Every task's row, in task order. A worker that dies (a point that ran out of memory or
+    crashed the process) loses the points in flight: they run again, each in a process of its
+    own, and a point that kills its process again is recorded as failed."""
+    rows: list[dict[str, Any] | None] = [None] * len(tasks)
+    done = 0
+
+    def record(i: int, row: dict[str, Any]) -> None:
+        nonlocal done
+        rows[i] = row
+        done += 1
+        if progress:
+            progress(done, len(tasks))
+
+    def run(pool: Executor, indices: list[int]) -> list[int]:
+        """Run ``indices`` on ``pool``; returns those lost with a broken process pool."""
+        lost = []
+        futures = {pool.submit(evaluate_point, tasks[i]): i for i in indices}
+        for future in as_completed(futures):
+            i = futures[future]
+            try:
+                record(i, future.result())
+            except BrokenExecutor:
+                lost.append(i)
+            except Exception as exc:
+                if not _lost_worker(exc):
+                    raise  # a bug inside the point: stop the sweep with its traceback
+                record(i, _failed(tasks[i][1], exc))
+        return sorted(lost)
+
+    if executor is not None:
+        lost = run(executor, list(range(len(tasks))))
+    else:
+        with ProcessPoolExecutor(max_workers=workers) as pool:
+            lost = run(pool, list(range(len(tasks))))
+    for i in lost:  # isolate the point that broke the pool
+        with ProcessPoolExecutor(max_workers=1) as alone:
+            if run(alone, [i]):
+                record(i, {"point": tasks[i][1], "value": None,
+                           "error": "the worker process died running this point (out of "
+                                    "memory, or killed)"})
+    return [row for row in rows if row is not None]
 
 
 def run_sweep(design: Design, points: Sequence[dict[str, float]], *, controller: str,
@@ -225,16 +355,7 @@ def run_sweep(design: Design, points: Sequence[dict[str, float]], *, controller:
     nominal_map = design_to_mapping(design)
     tasks = [(nominal_map, dict(p), controller, metric, fields, redesign) for p in points]
     result = SweepResult(controller=controller, metric=metric, keys=list(points[0]))
-    own = executor is None
-    pool = ProcessPoolExecutor(max_workers=workers) if own else executor
-    try:
-        for done, row in enumerate(pool.map(evaluate_point, tasks), start=1):
-            result.rows.append(row)
-            if progress:
-                progress(done, len(tasks))
-    finally:
-        if own:
-            pool.shutdown()
+    result.rows = _run_tasks(tasks, executor, workers, progress)
     return result
 
 

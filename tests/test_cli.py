@@ -73,6 +73,10 @@ def test_bench_json(capsys):
         assert mpc[key] > 0
     for row in out["benchmarks"]:
         assert row["median_s"] > 0 and row["target_s"] > 0
+    row = next(row for row in out["benchmarks"] if row["name"] == "mpc_step_median")
+    # the MPC row's spread is its 99th percentile, under its own name (it was labelled p90_s)
+    assert row["median_s"] == mpc["mpc_median_s"] and row["p99_s"] == mpc["mpc_p99_s"]
+    assert "p90_s" not in row and "min_s" not in row
 
 
 def test_move_json_metrics_series_and_band(capsys, tmp_path):

@@ -1,9 +1,10 @@
-"""Sweeps: grids and samples, failed points recorded, and a real Dask LocalCluster giving the same
-numbers as local processes."""
+"""Sweeps: grids and samples, failed points recorded (memory and dead workers included, bugs not
+dressed up as failures), and a real Dask LocalCluster giving the same numbers as local processes."""
 
 from __future__ import annotations
 
 import json
+import multiprocessing
 
 import numpy as np
 import pytest
@@ -102,3 +103,78 @@ def test_points_run_concurrently_in_threads_give_the_sequential_numbers(seed):
                                      executor=pool))
     assert [r["value"] for r in results[0].rows] == [r["value"] for r in results[1].rows]
     assert all(r["value"] is not None for r in results[1].rows)
+
+
+def _failing_at(monkeypatch, mass: float, fault):
+    """Make the sweep's simulation call ``fault()`` at the point with tip mass ``mass`` (worker
+    processes are forked, so they inherit the patch)."""
+    import mdfms_ctrl.sweep as sweep
+
+    real = sweep.simulate_move
+
+    def simulate(setup, plant, spec, **kwargs):
+        if abs(plant.arm.tip_mass - mass) < 1e-12:
+            fault()
+        return real(setup, plant, spec, **kwargs)
+
+    monkeypatch.setattr(sweep, "simulate_move", simulate)
+
+
+POINTS = [{"arm.tip_mass": m} for m in (0.03, 0.04, 0.05)]
+
+
+def _out_of_memory():
+    raise MemoryError("injected: 8 GiB needed")
+
+
+def test_a_point_out_of_memory_is_recorded_and_every_other_point_written(seed, monkeypatch):
+    from concurrent.futures import ThreadPoolExecutor
+
+    _failing_at(monkeypatch, 0.04, _out_of_memory)
+    with ThreadPoolExecutor(2) as pool:
+        result = run_sweep(seed, POINTS, controller="zv", metric="residual_vibration",
+                           executor=pool)
+    assert [row["point"] for row in result.rows] == POINTS  # in point order
+    assert "MemoryError" in result.rows[1]["error"]
+    assert result.rows[0]["value"] is not None and result.rows[2]["value"] is not None
+
+
+def test_a_bug_inside_a_point_stops_the_sweep_with_its_traceback(seed, monkeypatch):
+    from concurrent.futures import ThreadPoolExecutor
+
+    def bug():
+        raise TypeError("injected programming error")
+
+    _failing_at(monkeypatch, 0.04, bug)
+    with ThreadPoolExecutor(2) as pool, pytest.raises(TypeError, match="injected"):
+        run_sweep(seed, POINTS, controller="zv", metric="residual_vibration", executor=pool)
+
+
+forked = pytest.mark.skipif(multiprocessing.get_start_method() != "fork",
+                            reason="the fault is patched into forked worker processes")
+
+
+@forked
+def test_a_worker_process_that_dies_loses_only_its_point(seed, monkeypatch):
+    import os
+
+    _failing_at(monkeypatch, 0.04, lambda: os._exit(9))  # the process dies, as under the OOM killer
+    result = run_sweep(seed, POINTS, controller="zv", metric="residual_vibration", workers=2)
+    assert [row["point"] for row in result.rows] == POINTS
+    assert "worker process died" in result.rows[1]["error"]
+    assert result.rows[0]["value"] is not None and result.rows[2]["value"] is not None
+
+
+@forked
+def test_sweep_command_with_failed_points_writes_them_and_exits_1(seed, monkeypatch, tmp_path,
+                                                                  capsys):
+    _failing_at(monkeypatch, 0.04, _out_of_memory)
+    out = tmp_path / "mem"
+    status = main(["sweep", "--param", "arm.tip_mass=0.03:0.05:3", "--controller", "zv",
+                   "--workers", "1", "--out", str(out)])
+    captured = capsys.readouterr()
+    assert status == 1
+    assert "3 points, 1 failed" in captured.out
+    assert "1 of 3 sweep points failed" in captured.err
+    rows = (tmp_path / "mem.csv").read_text().splitlines()
+    assert len(rows) == 4 and "MemoryError" in rows[2]
