@@ -557,6 +557,8 @@ def _cmd_move(args: argparse.Namespace, design: Design) -> None:
         from .plotting import plot_result
 
         plot_result(result).savefig(plot_path, dpi=110)
+    for warning in payload["warnings"]:
+        print(f"mdfms-ctrl: warning: {warning}", file=sys.stderr)
     if args.json:
         _emit(payload)
         return
@@ -571,6 +573,11 @@ def _cmd_move(args: argparse.Namespace, design: Design) -> None:
             f"{100 * band['first_mode_error_high']:+.1f} % first-mode frequency error")
         print(f"  settling band (0.1 mm)       {text}")
     stats = payload.get("controller_stats", {})
+    if "fallbacks" in stats or "rejected_samples" in stats:
+        outcomes = ", ".join(f"{k} {v}" for k, v in stats.get("solver_outcomes", {}).items())
+        print(f"  solver fallbacks             {stats.get('fallbacks', 0)}"
+              + (f" (outcomes: {outcomes})" if outcomes else ""))
+        print(f"  rejected sensor samples      {stats.get('rejected_samples', 0)}")
     if "identified_frequency_error" in stats:
         print(f"  identified model             first-mode error "
               f"{100 * stats['identified_frequency_error']:+.1f} % of a bank of "

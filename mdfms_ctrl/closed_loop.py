@@ -148,6 +148,21 @@ class ClosedLoopResult:
     rate_limit_hits: int
     controller_stats: dict[str, Any] = field(default_factory=dict)
 
+    def warnings(self) -> list[str]:
+        """What went wrong inside the controller during the run, one sentence each: solver
+        fallbacks (with the solver's outcomes) and sensor samples it could not use."""
+        stats = self.controller_stats
+        out = []
+        if stats.get("fallbacks"):
+            outcomes = ", ".join(f"{k} x{v}" for k, v in stats.get("solver_outcomes", {}).items()
+                                 if k not in ("OSQP_SOLVED", "OSQP_SOLVED_INACCURATE"))
+            out.append(f"{self.name}: {stats['fallbacks']} steps fell back to the previous plan "
+                       f"({outcomes or 'no solution'})")
+        if stats.get("rejected_samples"):
+            out.append(f"{self.name}: {stats['rejected_samples']} sensor samples were not finite "
+                       "and were not used (the estimate was predicted through them)")
+        return out
+
     def as_json(self, *, with_series: bool = True) -> dict[str, Any]:
         """The result as the ``move`` command's JSON (docs/cli.md)."""
         metrics = self.metrics.as_json()
@@ -155,7 +170,8 @@ class ClosedLoopResult:
         metrics["rate_limit_hits"] = self.rate_limit_hits
         out: dict[str, Any] = {"controller": self.name, "sample_time_s": self.dt,
                                "target_m": self.target, "metrics": metrics,
-                               "controller_stats": self.controller_stats}
+                               "controller_stats": self.controller_stats,
+                               "warnings": self.warnings()}
         if with_series:
             s = self.sampled
             out["series"] = {"t": s["t"].tolist(), "supply_freq_hz": s["supply_freq"].tolist(),

@@ -77,6 +77,10 @@ def _controller_row(task: tuple[dict, str, float]) -> dict[str, Any]:
     if "step_time_median_s" in stats:
         row["solve_time_median_s"] = stats["step_time_median_s"]
         row["solve_time_p99_s"] = stats["step_time_p99_s"]
+    for key in ("fallbacks", "rejected_samples", "solver_outcomes"):
+        if key in stats:
+            row[key] = stats[key]
+    row["warnings"] = result.warnings()
     return {"row": row, "series": {k: result.series[k].tolist() for k in
                                    ("t", "slider_pos", "tip_deflection")}}
 
@@ -225,14 +229,22 @@ def _page(report: dict[str, Any]) -> str:
         band = "-" if r["band_5pct_low"] is None else (
             f"{100 * r['band_5pct_low']:+.1f} % .. {100 * r['band_5pct_high']:+.1f} %")
         solve = "-" if "solve_time_median_s" not in r else (
-            f"{1e6 * r['solve_time_median_s']:.0f} us of {1e3 * r['sample_time_s']:.0f} ms")
+            f"median {1e6 * r['solve_time_median_s']:.0f} us, p99 "
+            f"{1e6 * r['solve_time_p99_s']:.0f} us of {1e3 * r['sample_time_s']:.0f} ms")
+        if "fallbacks" in r or "rejected_samples" in r:
+            solve += (f"; {r.get('fallbacks', 0)} fallbacks, {r.get('rejected_samples', 0)} "
+                      "rejected samples")
         rows.append([r["controller"], _fmt(r["planned_duration_s"]), _fmt(r["move_time_s"]),
                      _fmt(r["settling_time_s"]),
                      _fmt(r["residual_vibration_m"], 1e3), _fmt(r["peak_tip_deflection_m"], 1e3),
                      _fmt(r["peak_torque_n_m"]), band, solve])
     parts.append(_table(["controller", "planned [s]", "move time [s]", "settling [s]",
                          "residual [mm]", "peak tip [mm]", "peak torque [N m]", "5 % band",
-                         "MPC solve time"], rows))
+                         "solver (step time, faults)"], rows))
+    warnings = [w for r in report["controllers"] for w in r.get("warnings", [])]
+    if warnings:
+        parts.append("<p class='warning'><strong>Warning:</strong> "
+                     + "; ".join(html.escape(w) for w in warnings) + ".</p>")
     p = report["planner"]
     parts.append(f"<p>Planner: the minimum-time plan lasts {p['plan_duration_s']:.3f} s against the "
                  f"rigid-body minimum time {p['rigid_minimum_time_s']:.3f} s (gap "

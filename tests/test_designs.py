@@ -22,6 +22,10 @@ SCRIPTS = {
                "mpc_parameters.json"],
 }
 ARGUMENTS = {"mpc.py": ["--step", "0.1"]}  # the 10 % grid: the 1.25 % one takes minutes
+SCRIPT_TIMEOUT = 300
+"""Seconds a design script may take: a hang guard, not a speed test. designs/mpc.py on the 10 % grid
+takes 22 s wall (34 s CPU) on a quiet 2-core machine, and about twice that with another process
+busy; the limit was 60 s, which a loaded machine could miss."""
 
 
 @pytest.fixture(scope="module")
@@ -32,7 +36,8 @@ def ran(tmp_path_factory):
         folder = tmp_path_factory.mktemp(script.removesuffix(".py"))
         proc = subprocess.run([sys.executable, str(ROOT / "designs" / script), str(folder),
                                *ARGUMENTS.get(script, [])],
-                              capture_output=True, text=True, timeout=60, check=False)
+                              capture_output=True, text=True, timeout=SCRIPT_TIMEOUT,
+                              check=False)
         assert proc.returncode == 0, proc.stderr
         folders[script] = folder
     return folders

@@ -112,3 +112,34 @@ def test_full_state_lqr_settles_on_nominal_plant(seed):
     result = simulate_move(make_controller("lqr", seed, spec), seed, spec)
     assert result.metrics.settling_time is not None
     assert result.metrics.settling_time < 3.0
+
+
+def test_two_mode_full_state_lqr_settles(seed):
+    # with modal coordinates cut by index, mode 1 of the 2-mode design model had the opposite sign
+    # of the 6-mode plant's and the full-state feedback pushed the wrong way
+    spec = MoveSpec(dt=DT, lqg_modes=2)
+    result = simulate_move(make_controller("lqr", seed, spec), seed, spec)
+    assert result.metrics.settling_time is not None and result.metrics.settling_time < 2.0
+
+
+def test_lqg_filter_advances_with_the_applied_command_and_holds_its_integral(seed):
+    # a drive that can slew 1 Hz/s: every command is clipped. The filter's prediction must use the
+    # applied command, and the integral of the slider error must not wind up while clipped
+    setup = make_controller("lqg", seed, MoveSpec(dt=DT))
+    base = setup.controller
+    slow = LQGController(base.design, base.feedforward, reference_model=None, max_rate=1.0,
+                         max_frequency=100.0)
+    u_prev = 0.0
+    for k in range(40):
+        x_before = slow._x.copy()
+        y_ref, u_ff = slow._ref(k)
+        measured = Measurement(slider_pos=float(y_ref[0]) + 1e-3, root_strain=float(y_ref[1]))
+        u = slow.step(k * DT, measured)
+        assert abs(u - u_prev) <= 1.0 * DT + 1e-12  # what the drive applies
+        deviation = np.array([1e-3, 0.0])
+        x_post = x_before + slow._m @ (deviation - slow._c @ x_before)
+        np.testing.assert_allclose(slow._x, slow._a @ x_post + slow._b * (u - u_ff),
+                                   rtol=1e-12, atol=1e-15)
+        u_prev = u
+    assert slow.clipped_commands == 40
+    assert slow._z == 0.0  # held throughout

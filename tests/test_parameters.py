@@ -25,10 +25,13 @@ def test_designs_seed_toml_is_the_embedded_default():
     assert embedded["arm"]["youngs_modulus"] == 197e9
 
 
-def test_every_key_is_documented():
+def test_every_key_is_documented_with_the_range_its_message_gives():
     doc = (ROOT / "docs" / "design-files.md").read_text()
+    rows = {cells[1].strip("` "): cells[3].strip() for line in doc.splitlines()
+            if line.startswith("| `") and len(cells := line.split("|")) > 4}
     for key, spec in describe_keys():
-        assert f"`{key}`" in doc, key
+        assert key in rows, key
+        assert rows[key].startswith(spec.range_text()), (key, rows[key], spec.range_text())
         assert spec.doc
 
 

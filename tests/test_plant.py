@@ -148,3 +148,47 @@ def test_operating_point_slip_is_seed_eq48(seed):
     s_v = ((0.004 + 0.001) * 0.5 * 9.80665 * 0.01 * c.critical_slip
            / (4 * 1.8 * c.rated_torque * 0.9))  # Eq. 48
     assert op.slip == pytest.approx(s_v, rel=1e-9)
+
+
+@pytest.mark.parametrize("n", [1, 2, 3, 6, 8])
+def test_every_mode_is_signed_with_a_positive_tip_gain(seed, n):
+    # LAPACK's eigenvector signs changed with the model size (mode 1's tip gain was +1.822 with
+    # one mode, -1.829 with two); every size now means the same coordinate by each mode
+    model = build_model(seed, modes=n)
+    assert np.all(model.tip_gain > 0)
+    assert model.tip_gain[0] == pytest.approx(1.83, abs=0.01)
+
+
+def test_state_projection_is_the_mass_orthogonal_projection(seed):
+    # checked by quadrature of the assumed modes, not through the mass matrix the code uses: the
+    # deflection left over after projecting a 6-mode state onto 2 modes is mass-orthogonal to
+    # the target's modes (int rho A r w_t dx + m_t r(L) w_t(L) = 0)
+    from mdfms_ctrl.beam import seed_mode_shape
+    from mdfms_ctrl.plant import state_projection
+
+    source, target = build_model(seed, modes=6), build_model(seed, modes=2)
+    assert np.allclose(state_projection(source, source), np.eye(source.n_states), atol=1e-12)
+    projection = state_projection(source, target)
+    rng = np.random.default_rng(5)
+    eta = rng.standard_normal(6)
+    state = np.concatenate([[0.1, 2.0], eta, 0.5 * eta])
+    projected = projection @ state
+    assert projected[:2] == pytest.approx([0.1, 2.0])
+    arm = seed.arm
+    nodes, weights = np.polynomial.legendre.leggauss(300)
+    xi = 0.5 * (nodes + 1)
+    shapes = seed_mode_shape(source.arm.beta_l, np.append(xi, 1.0))  # (6, nodes + tip)
+    deflection = (source.arm_modes @ eta) @ shapes
+    approx = (target.arm_modes @ projected[2:4]) @ shapes[:2]
+    residual = deflection - approx
+    for i in range(2):
+        mode = target.arm_modes[:, i] @ shapes[:2]
+        inner = (arm.density * arm.area * arm.length * 0.5 * np.sum(weights * residual[:-1]
+                                                                    * mode[:-1])
+                 + arm.tip_mass * residual[-1] * mode[-1])
+        scale = arm.mass * np.max(np.abs(deflection)) * np.max(np.abs(mode))
+        assert abs(inner) < 1e-9 * scale
+    # a first-mode state of the 6-mode model is the first mode of the 2-mode one, same sign
+    first = np.zeros(source.n_states)
+    first[2] = 1.0
+    assert (projection @ first)[2] == pytest.approx(1.0, abs=0.01)
