@@ -207,7 +207,8 @@ def run_closed_loop(
     sensors
         Sensor models and noise seed.
     load_torque
-        Load-torque disturbance at the shaft in N m, constant or a function of time.
+        Load-torque disturbance at the shaft in N m, constant or a function of time; it must stay
+        finite and, with the friction, below the motor's breakdown torque.
     max_step
         Largest internal integration step in s.
     tolerances
@@ -234,6 +235,15 @@ def run_closed_loop(
     max_f, max_df = drive.max_frequency, drive.max_frequency_rate * h
     rng = np.random.default_rng(sensors.seed)
     resolution = sensors.encoder_resolution(plant.ratio)
+    headroom = plant.drive.breakdown_torque - plant.drive.load_torque
+
+    def stalls(value: float, t: float) -> ParameterError:
+        return ParameterError(
+            f"load_torque = {value:g} N m at t = {t:g} s with the friction "
+            f"{plant.drive.load_torque:.3g} N m reaches the motor's breakdown torque "
+            f"{plant.drive.breakdown_torque:.3g} N m: the motor stalls; allowed |load_torque| < "
+            f"{headroom:.3g} N m")
+
     if callable(load_torque):
         def load_fn(t: float) -> float:
             value = load_torque(t)
@@ -241,9 +251,13 @@ def run_closed_loop(
                     value):
                 raise ParameterError(f"load_torque(t) returned {value!r} at t = {t:g} s: a "
                                      "finite torque in N m is needed")
+            if abs(value) >= headroom:
+                raise stalls(float(value), t)
             return float(value)
     else:
         constant = check_number("load_torque", load_torque, "N m")
+        if abs(constant) >= headroom:
+            raise stalls(constant, 0.0)
 
         def load_fn(t: float) -> float:
             return constant

@@ -387,16 +387,17 @@ def check_load_torque(plant_design: Design, spec: MoveSpec, load_torque: float, 
 
 def simulate_move(setup: ControllerSetup, plant_design: Design, spec: MoveSpec, *,
                   sensors: Sensors | None = None, duration: float | None = None,
-                  load_torque: float = 0.0) -> ClosedLoopResult:
+                  load_torque: float | Callable[[float], float] = 0.0) -> ClosedLoopResult:
     """Run a controller setup on the nonlinear plant built from ``plant_design``.
 
-    ``load_torque`` (N m at the shaft, on top of the friction) must leave the motor able to turn:
-    with the friction it stays below the breakdown torque.
+    ``load_torque`` (N m at the shaft, on top of the friction; a number or a function of time in
+    s) must leave the motor able to turn: with the friction it stays below the breakdown torque.
     """
     sensors = sensors or Sensors()
     spec.check_stroke(plant_design)
     plant = plant_for(plant_design, spec)
-    load = check_load_torque(plant_design, spec, load_torque, plant=plant)
+    load = load_torque if callable(load_torque) else check_load_torque(
+        plant_design, spec, load_torque, plant=plant)
     run_for = setup.planned_duration + spec.settle_time if duration is None else duration
     return run_closed_loop(plant, setup.controller, target=spec.distance, duration=run_for,
                            sensors=sensors, load_torque=load, name=setup.name)

@@ -272,9 +272,12 @@ def minimum_time_plan(model: CoupledModel, *, distance: float, dt: float, v_max:
         lo, hi = _bracket(good, round(guess / dt), lo, hi)
     if not good(hi):
         best = solve(hi)
+        found = (f"the best leaves {best.residual:.3g} m" if best.feasible
+                 and math.isfinite(best.residual) else "the planning QP has no solution there: "
+                 "the drive's limits or the tip bound cannot be met")
         raise SolverError(
-            f"no plan of {hi * dt:.3f} s keeps the residual below {tolerance:g} m "
-            f"(best {best.residual:.3g} m)"
+            f"no plan of {hi * dt:.3f} s keeps the residual below {tolerance:g} m ({found}; "
+            "lower a_max or v_max, or raise the tip bound)"
         )
     while hi - lo > 1:
         mid = (lo + hi) // 2

@@ -281,6 +281,11 @@ API_CASES = [
         zv, d, mc.MoveSpec(), load_torque=math.nan), "load_torque"),
     ("simulate_move load stalls", lambda d, m, zv: mc.simulate_move(
         zv, d, mc.MoveSpec(), load_torque=100.0), "breakdown"),
+    ("simulate_move load callable nan", lambda d, m, zv: mc.simulate_move(
+        zv, d, mc.MoveSpec(), load_torque=lambda t: math.nan if t > 0.5 else 0.0),
+     "load_torque(t)"),
+    ("simulate_move load callable stalls", lambda d, m, zv: mc.simulate_move(
+        zv, d, mc.MoveSpec(), load_torque=lambda t: 50.0 * t), "stalls"),
     ("MPCSettings nan", lambda d, m, zv: MPCSettings(soft_penalty=math.nan), "soft_penalty"),
     ("MPCSettings max_iter 0", lambda d, m, zv: MPCSettings(max_iter=0), "max_iter"),
     ("MPCSettings float horizon", lambda d, m, zv: MPCSettings(horizon=10.5), "horizon"),
