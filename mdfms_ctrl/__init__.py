@@ -13,6 +13,7 @@ The package's modules, in the order of its architecture (each depends only on th
 ``analysis``      frequency responses of every path, resonances, the modal table
 ``metrics``       move metrics with exact definitions
 ``closed_loop``   the controller protocol, sensors, drive limits and the closed-loop simulation
+``records``       records of a rig's measurements: the CSV format, read, written, checked
 ``moves``         rest-to-rest reference moves and their supply-frequency commands
 ``shaping``       input shapers (ZV ... three-hump EI), multi-mode and sample-aligned
 ``lqg``           LQR/LQG with integral action and a Kalman filter
@@ -22,6 +23,8 @@ The package's modules, in the order of its architecture (each depends only on th
 ``adaptive``      the adaptive MPC: a bank of plans and MPCs, a supervisor that identifies the arm
 ``paper``         the seed's study reproduced and its claims checked
 ``controllers``   named controllers on a design, simulated moves, settling bands
+``excitation``    excitation tests a rig can safely run, for identification
+``identification`` grey-box identification of the arm from records: a calibrated design
 ``plotting``      figures of results and shapers
 ``sweep``         robustness sweeps on local processes or a Dask cluster
 ``report``        the one-command HTML report

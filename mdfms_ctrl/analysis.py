@@ -57,7 +57,7 @@ def base_excitation_model(model: CoupledModel) -> ct.StateSpace:
     (m) and ``root_strain``; states the clamped arm's modal coordinates and rates."""
     n = model.modes
     w = model.arm_frequencies
-    zeta = model.design.model.damping_ratio
+    zeta = np.array(model.design.model.damping(n))
     a = np.block([[np.zeros((n, n)), np.eye(n)], [-np.diag(w**2), -np.diag(2 * zeta * w)]])
     b = np.concatenate([np.zeros(n), -model.modal_coupling])[:, None]
     c = np.vstack([np.concatenate([model.tip_gain, np.zeros(n)]),

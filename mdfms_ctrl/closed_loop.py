@@ -103,6 +103,9 @@ class Sensors:
         Standard deviation of its noise, m/s^2.
     seed
         Seed of the noise generator: equal seeds give equal runs.
+    strain_gain
+        The strain gauge's gain and sign relative to the true root surface strain (a rig's gauge
+        is known to about 10 %; identification fits it, docs/identification.md).
     """
 
     encoder_counts: int = 4096
@@ -110,6 +113,7 @@ class Sensors:
     accelerometer: bool = False
     accel_noise: float = 0.01
     seed: int = 0
+    strain_gain: float = 1.0
 
     def __post_init__(self) -> None:
         check_integer("encoder_counts", self.encoder_counts, low=1, high=2**31,
@@ -122,6 +126,11 @@ class Sensors:
         if not isinstance(self.accelerometer, bool):
             raise ParameterError(f"accelerometer = {self.accelerometer!r} must be True or False")
         check_integer("seed", self.seed, low=0, high=2**63 - 1)
+        gain = check_number("strain_gain", self.strain_gain, low=-10, high=10)
+        if abs(gain) < 0.1:
+            raise ParameterError(f"strain_gain = {gain:g} is outside the allowed range: "
+                                 "0.1 <= |strain_gain| <= 10")
+        object.__setattr__(self, "strain_gain", gain)
 
     def encoder_resolution(self, ratio: float) -> float:
         """Slider travel per encoder count, m."""
@@ -134,8 +143,11 @@ class ClosedLoopResult:
 
     ``series`` holds, on the internal grid ``t``: ``supply_freq`` (applied, Hz), ``command`` (Hz),
     ``motor_speed`` (rad/s), ``slider_pos`` (m), ``slider_vel`` (m/s), ``tip_deflection`` (m),
-    ``root_strain``, ``motor_torque`` (N m), ``slip_speed`` (rad/s), ``load_torque`` (N m).
-    ``sampled`` holds the same at the controller's samples (``sampled["t"]``).
+    ``root_strain``, ``motor_torque`` (N m), ``slip_speed`` (rad/s), ``load_torque`` (N m), and
+    what a recorder reads through the same sensors on that grid, ``meas_slider_pos`` (m),
+    ``meas_root_strain`` and, with an accelerometer, ``meas_tip_accel`` (m/s^2) (noise of its own;
+    :func:`mdfms_ctrl.records.record_from_result`). ``sampled`` holds the plant's signals at the
+    controller's samples (``sampled["t"]``) and the ``meas_*`` channels the controller saw.
     """
 
     name: str
@@ -271,13 +283,15 @@ def run_closed_loop(
     f_applied = 0.0
     freq_hits = rate_hits = 0
     strain_row = plant.output_matrices()[0][4]
+    seen = np.full((3, samples + 1), np.nan)  # what the controller saw: encoder, strain, accel
     controller.reset()
     command = 0.0
     j = 0
     for k in range(samples):
         t_k = k * dt
         load_now = float(load_fn(t_k))
-        strain = float(strain_row @ x) + sensors.strain_noise * rng.standard_normal()
+        strain = (sensors.strain_gain * float(strain_row @ x)
+                  + sensors.strain_noise * rng.standard_normal())
         accel = None
         if sensors.accelerometer:
             net = float(plant_outputs(plant, x[:, None], np.array([f_applied]),
@@ -285,6 +299,7 @@ def run_closed_loop(
             accel = net + sensors.accel_noise * rng.standard_normal()
         measured = Measurement(slider_pos=resolution * round(x[0] / resolution),
                                root_strain=strain, tip_accel=accel, plant_state=x)
+        seen[:, k] = (measured.slider_pos, strain, math.nan if accel is None else accel)
         command = float(controller.step(t_k, measured))
         if not math.isfinite(command):
             raise SolverError(f"controller {name!r} returned a non-finite command at t = {t_k:g} s")
@@ -316,7 +331,28 @@ def run_closed_loop(
     for key in ("motor_speed", "slider_pos", "slider_vel", "tip_deflection", "root_strain",
                 "motor_torque", "slip_speed"):
         series[key] = outputs[names.index(key)]
-    sampled = {key: value[::substeps] for key, value in series.items()}
+    # the recorder: the same sensors read on the internal grid, with noise of their own (the
+    # controller's noise stream is untouched), for records of the run (mdfms_ctrl.records)
+    recorder = np.random.default_rng([sensors.seed, 1])
+    series["meas_slider_pos"] = resolution * np.round(series["slider_pos"] / resolution)
+    series["meas_root_strain"] = (sensors.strain_gain * series["root_strain"]
+                                  + sensors.strain_noise * recorder.standard_normal(n_int))
+    if sensors.accelerometer:
+        series["meas_tip_accel"] = (outputs[names.index("tip_accel")]
+                                    + sensors.accel_noise * recorder.standard_normal(n_int))
+    sampled = {key: value[::substeps] for key, value in series.items()
+               if not key.startswith("meas_")}
+    # the last sample (after the run: no controller saw it) as the sensors read it
+    seen[:2, -1] = (resolution * round(x[0] / resolution),
+                    sensors.strain_gain * float(strain_row @ x)
+                    + sensors.strain_noise * rng.standard_normal())
+    if sensors.accelerometer:
+        seen[2, -1] = (outputs[names.index("tip_accel"), -1]
+                       + sensors.accel_noise * rng.standard_normal())
+    sampled["meas_slider_pos"] = seen[0]
+    sampled["meas_root_strain"] = seen[1]
+    if sensors.accelerometer:
+        sampled["meas_tip_accel"] = seen[2]
     metrics = move_metrics(t, series["slider_pos"], series["slider_vel"],
                            series["tip_deflection"], series["motor_torque"], series["slip_speed"],
                            target=target, critical_slip_speed=plant.drive.critical_slip_speed,

@@ -20,7 +20,7 @@ import math
 import numbers
 import os
 import tomllib
-from collections.abc import Iterable, Mapping
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
@@ -40,6 +40,7 @@ __all__ = [
     "describe_keys",
     "design_from_mapping",
     "design_to_mapping",
+    "design_to_toml",
     "first_mode_estimate_hz",
     "load_design",
     "seed_design",
@@ -217,6 +218,15 @@ class ModelSettings:
                            choices=("vf", "seed", "kloss"))
     damping_ratio: float = _key(float, "-", "modal damping ratio of every arm mode", low=0, high=1,
                                 high_open=True)
+    mode_damping: tuple[float, ...] | None = _optional_key(
+        tuple, "-", "per-mode damping ratios of the lowest modes, e.g. [0.012, 0.008] (an "
+        "identified design, docs/identification.md); the modes past the list keep damping_ratio",
+        low=0, high=1, high_open=True)
+
+    def damping(self, modes: int) -> tuple[float, ...]:
+        """The damping ratio of each of the lowest ``modes`` arm modes."""
+        given = self.mode_damping or ()
+        return tuple(given[i] if i < len(given) else self.damping_ratio for i in range(modes))
 
 
 @dataclass(frozen=True)
@@ -266,6 +276,13 @@ def _closest(name: str, options: Iterable[str]) -> str:
 
 def _check_value(key: str, value: Any, spec: KeySpec) -> Any:
     unit = "" if spec.unit == "-" else f" {spec.unit}"
+    if spec.kind is tuple:
+        if not isinstance(value, list | tuple) or not 1 <= len(value) <= 30:
+            raise ParameterError(
+                f"{key} = {value!r:.60} has the wrong type: expected a list of 1 to 30 numbers, "
+                f"each in {spec.range_text()}")
+        item = dataclasses.replace(spec, kind=float)
+        return tuple(_check_value(f"{key}[{i}]", v, item) for i, v in enumerate(value))
     if spec.kind is str:
         if not isinstance(value, str):
             raise ParameterError(
@@ -554,6 +571,23 @@ def load_design(path: str | Path | None = None, overrides: Iterable[str] = ()) -
         if isinstance(target, dict):
             target.update(values)
     return design_from_mapping(data)
+
+
+def design_to_toml(design: Design, *, header: Sequence[str] = (),
+                   notes: Mapping[str, str] | None = None) -> str:
+    """The design as a design file: ``header`` lines as a leading comment block and a comment
+    after any ``section.key`` in ``notes`` (where its value came from). Loads back to ``design``."""
+    notes = notes or {}
+    lines = [f"# {line}".rstrip() for line in header]
+    for section, values in design_to_mapping(design).items():
+        lines += ["", f"[{section}]"]
+        for key, value in values.items():
+            text = (f'"{value}"' if isinstance(value, str)
+                    else "[" + ", ".join(repr(float(v)) for v in value) + "]"
+                    if isinstance(value, tuple | list) else repr(value))
+            note = notes.get(f"{section}.{key}")
+            lines.append(f"{key} = {text}" + (f"  # {note}" if note else ""))
+    return "\n".join(lines) + "\n"
 
 
 def parse_overrides(overrides: Iterable[str]) -> dict[str, dict[str, Any]]:

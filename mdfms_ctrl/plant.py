@@ -185,7 +185,7 @@ def build_model(
     if settings.coupling == "two-way":
         mass[0, 1:] = r * g
     inverse = linalg.inv(mass)
-    zeta = settings.damping_ratio
+    zeta = np.array(settings.damping(n))
     a = np.zeros((2 + 2 * n, 2 + 2 * n))
     a[0, 1] = r
     a[2:2 + n, 2 + n:] = np.eye(n)

@@ -12,8 +12,8 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 ORDER = [
     "errors", "checks", "parameters", "beam", "drive", "plant", "simulate", "closed_form", "analysis",
-    "metrics", "closed_loop", "moves", "shaping", "lqg", "mpc", "mpc_reference", "planner",
-    "adaptive", "paper", "controllers",
+    "metrics", "closed_loop", "records", "moves", "shaping", "lqg", "mpc", "mpc_reference", "planner",
+    "adaptive", "paper", "controllers", "excitation", "identification",
     "plotting", "sweep", "report", "bench", "cli",
 ]
 
