@@ -22,6 +22,7 @@ import numpy as np
 from . import __version__
 from .beam import exact_frequencies_hz, tip_mass_roots
 from .checks import check_integer, check_number
+from .closed_loop import Sensors
 from .controllers import CONTROLLERS
 from .errors import MdfmsError, ParameterError
 from .parameters import Design, apply_overrides, design_to_mapping, load_design
@@ -92,6 +93,8 @@ def _parser() -> argparse.ArgumentParser:
                       help="skip the settling band (first-mode frequency error) search")
     move.add_argument("--csv", metavar="FILE", help="write the sampled series as CSV")
     move.add_argument("--plot", metavar="FILE", help="write a PNG of the run")
+    move.add_argument("--record", metavar="FILE",
+                      help="write the run's record (docs/identification.md) for identify")
     report = sub.add_parser("report", parents=[common],
                             help="the main job: modes, Bode, seed study, every controller, sweep")
     report.add_argument("--out", metavar="DIR", default="mdfms-report", help="output folder")
@@ -121,6 +124,45 @@ def _parser() -> argparse.ArgumentParser:
                        help="design the controller on each point (default: on the nominal design)")
     sweep.add_argument("--out", required=True, metavar="FILE",
                        help="results as FILE.csv, FILE.json and FILE.png")
+    excite = sub.add_parser("excite", parents=[common],
+                            help="an excitation test for identification: a safe command table")
+    excite.add_argument("--kind", choices=("chirp", "multisine", "moves"), default="chirp",
+                        help="sweeps per mode band, multisines per band, or out-and-back moves "
+                             "(default chirp)")
+    excite.add_argument("--duration", type=float, default=40.0,
+                        help="length of the test, s, 10 to 60 (default 40)")
+    excite.add_argument("--ts", type=float, default=0.005,
+                        help="the drive's control period, s (default 0.005)")
+    excite.add_argument("--tip-bound", type=float, default=10e-3, metavar="M",
+                        help="largest tip deflection, m (the design's model keeps half; "
+                             "default 0.01)")
+    excite.add_argument("--modes", type=int, default=3, choices=(1, 2, 3),
+                        help="lowest modes to cover (default 3)")
+    excite.add_argument("--out", required=True, metavar="FILE",
+                        help="the test command, CSV: t_s, supply_freq_hz")
+    excite.add_argument("--record", metavar="FILE", default=None,
+                        help="also run the test on the simulated rig and write its record")
+    excite.add_argument("--plant-set", metavar="SECTION.KEY=VALUE", action="append", default=[],
+                        dest="plant_overrides",
+                        help="the simulated rig's differences from the design (repeatable)")
+    excite.add_argument("--gauge-gain", type=float, default=1.0,
+                        help="the simulated rig's strain-gauge gain and sign (default 1)")
+    excite.add_argument("--accelerometer", action="store_true",
+                        help="the simulated rig has a tip accelerometer")
+    excite.add_argument("--strain-noise", type=float, default=1e-7,
+                        help="the simulated gauge's noise, strain (default 1e-7)")
+    excite.add_argument("--seed", type=int, default=0, help="noise seed, >= 0 (default 0)")
+    identify = sub.add_parser("identify", parents=[common],
+                              help="fit the design's physical parameters to records")
+    identify.add_argument("--data", action="append", required=True, metavar="REC.csv",
+                          help="a record (repeatable; docs/identification.md has the format)")
+    identify.add_argument("--free", action="extend", nargs="+", metavar="KEY", default=None,
+                          help="parameters to fit (default: arm.youngs_modulus arm.tip_mass "
+                               "model.mode_damping[0..2] gauge.strain_gain)")
+    identify.add_argument("--out", metavar="FILE", default=None,
+                          help="write the calibrated design file")
+    identify.add_argument("--report", metavar="DIR", default=None,
+                          help="write the plots and a short HTML page")
     bench = sub.add_parser("bench", parents=[common], help="time the model's benchmarks")
     bench.add_argument("--quick", action="store_true", help="fewer repetitions")
     return parser
@@ -476,7 +518,7 @@ def _model_bank(text: str) -> tuple[float, ...]:
 
 
 def _cmd_move(args: argparse.Namespace, design: Design) -> None:
-    from .closed_loop import MAX_SIMULATION_STEPS, Sensors
+    from .closed_loop import MAX_SIMULATION_STEPS
     from .controllers import (
         MoveSpec,
         check_load_torque,
@@ -502,6 +544,7 @@ def _cmd_move(args: argparse.Namespace, design: Design) -> None:
     sensors = Sensors(seed=check_integer("--seed", args.seed, low=0, high=2**63 - 1))
     csv_path = _output_file("--csv", args.csv)
     plot_path = _output_file("--plot", args.plot)
+    record_path = _output_file("--record", args.record)
     plant_design = apply_overrides(design, args.plant_overrides)
     bank = {} if args.model_bank is None else {"model_bank": _model_bank(args.model_bank)}
     spec = MoveSpec(distance=args.distance, v_max=args.vmax, a_max=args.amax,
@@ -557,6 +600,12 @@ def _cmd_move(args: argparse.Namespace, design: Design) -> None:
         from .plotting import plot_result
 
         plot_result(result).savefig(plot_path, dpi=110)
+    if record_path is not None:
+        from .records import record_from_result, write_record
+
+        write_record(record_path, record_from_result(
+            result, comments=(f"move --controller {args.controller}, distance {args.distance} m",
+                              *_plant_comment(args.plant_overrides))))
     for warning in payload["warnings"]:
         print(f"mdfms-ctrl: warning: {warning}", file=sys.stderr)
     if args.json:
@@ -598,10 +647,112 @@ def _write_csv(path: str, series: dict[str, np.ndarray]) -> None:
         raise ParameterError(f"--csv {path}: cannot write the file ({exc.strerror})") from None
 
 
+def _plant_comment(overrides: Sequence[str]) -> list[str]:
+    return [f"simulated rig: {', '.join(overrides)}"] if overrides else []
+
+
+def _cmd_excite(args: argparse.Namespace, design: Design) -> None:
+    from .excitation import excitation_test, run_test
+    from .records import record_from_result, write_record
+
+    out = _output_file("--out", args.out)
+    record_path = _output_file("--record", args.record)
+    plant = apply_overrides(design, args.plant_overrides)
+    sensors = Sensors(seed=check_integer("--seed", args.seed, low=0, high=2**63 - 1),
+                      strain_gain=check_number("--gauge-gain", args.gauge_gain, low=-10, high=10),
+                      strain_noise=check_number("--strain-noise", args.strain_noise, low=0,
+                                                high=1.0),
+                      accelerometer=args.accelerometer)
+    test = excitation_test(design, kind=args.kind, duration=args.duration, dt=args.ts,
+                           tip_bound=args.tip_bound, modes=args.modes)
+    assert out is not None
+    t = np.arange(len(test.command)) * test.dt
+    summary = test.as_json()
+    header = [f"mdfms-ctrl excite --kind {test.kind}: {summary['duration_s']:.3f} s at "
+              f"{1e3 * test.dt:g} ms, modes " + ", ".join(f"{f:.4g}" for f in test.modes_hz)
+              + " Hz, bands " + ", ".join(f"{lo:.3g}-{hi:.3g}" for lo, hi in test.bands_hz) + " Hz",
+              f"predicted on the design: stroke {summary['predicted_stroke_m'][0]:.4g} .. "
+              f"{summary['predicted_stroke_m'][1]:.4g} m, peak tip "
+              f"{1e3 * test.predicted_peak_tip_m:.3g} mm, final position "
+              f"{1e3 * test.predicted_final_position_m:.3g} mm"]
+    out.write_text("\n".join(f"# {h}" for h in header) + "\nt_s,supply_freq_hz\n"
+                   + "\n".join(f"{a:.6f},{b:.9g}" for a, b in zip(t, test.command, strict=True))
+                   + "\n", encoding="utf-8")
+    summary["out"] = str(out)
+    if record_path is not None:
+        result = run_test(plant, test.command, test.dt, sensors=sensors)
+        record = record_from_result(result, comments=(*header, *_plant_comment(
+            args.plant_overrides)))
+        write_record(record_path, record)
+        summary["record"] = {"file": str(record_path), "rate_hz": 1.0 / record.dt,
+                             "samples": len(record.t),
+                             "peak_tip_m": float(np.max(np.abs(
+                                 result.series["tip_deflection"])))}
+    if args.json:
+        _emit(summary)
+        return
+    print(header[0])
+    print(header[1])
+    print(f"wrote {out}" + (f" and the simulated record {record_path}" if record_path else ""))
+
+
+def _cmd_identify(args: argparse.Namespace, design: Design) -> None:
+    from .identification import identify
+    from .parameters import design_to_toml
+    from .records import read_record
+
+    out = _output_file("--out", args.out)
+    report = _output_folder("--report", args.report)
+    records = [read_record(path) for path in args.data]
+    result = identify(records, design, free=args.free)
+    if out is not None:
+        notes = {key.split("[")[0]: "identified (95 % intervals in the header)"
+                 for key in result.estimates if key != "gauge.strain_gain"}
+        header = ["calibrated by mdfms-ctrl identify from " + ", ".join(result.records),
+                  "every value not marked 'identified' is the input design's"]
+        for key, value in result.estimates.items():
+            low, high = result.intervals[key]
+            header.append(f"{key} = {value:.6g}, 95 % interval {low:.6g} .. {high:.6g}")
+        header += [f"held: {k}: {v}" for k, v in result.held.items()]
+        header += [f"note: {n}" for n in result.not_separable]
+        out.write_text(design_to_toml(result.design, header=header, notes=notes),
+                       encoding="utf-8")
+    if report is not None:
+        from .report import write_identification_report
+
+        write_identification_report(result, report)
+    payload = result.as_json()
+    payload.update({"out": None if out is None else str(out),
+                    "report": None if report is None else str(report / "index.html")})
+    if args.json:
+        _emit(payload)
+        return
+    print("identified from " + ", ".join(result.records))
+    for key, value in result.estimates.items():
+        low, high = result.intervals[key]
+        print(f"  {key:<24} {value:12.6g}   95 % [{low:.6g}, {high:.6g}]")
+    for key, why in result.held.items():
+        print(f"  held {key}: {why}")
+    for sentence in result.not_separable:
+        print(f"  note: {sentence}")
+    for fit in result.fit:
+        print(f"  fit {fit['channel']:<12} NRMSE {fit['nrmse']:.4f}, VAF {fit['vaf_pct']:.2f} %")
+    print(f"  {'mode':>4} {'design Hz':>10} {'identified Hz':>14} {'design zeta':>12} "
+          f"{'identified zeta':>16}")
+    for m in result.modes[:3]:
+        print(f"  {m['index']:>4} {m['design_freq_hz']:>10.5g} {m['identified_freq_hz']:>14.6g} "
+              f"{m['design_damping']:>12.4f} {m['identified_damping']:>16.4f}")
+    if out is not None:
+        print(f"wrote {out}")
+    if report is not None:
+        print(f"wrote {report / 'index.html'}")
+
+
 _COMMANDS = {"modes": _cmd_modes, "plant": _cmd_plant, "move": _cmd_move, "report": _cmd_report,
              "paper": _cmd_paper,
              "bode": _cmd_bode,
-             "sweep": _cmd_sweep, "bench": _cmd_bench}
+             "sweep": _cmd_sweep, "bench": _cmd_bench, "excite": _cmd_excite,
+             "identify": _cmd_identify}
 
 
 def main(argv: Sequence[str] | None = None) -> int:

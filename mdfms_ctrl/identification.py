@@ -124,6 +124,8 @@ class IdentificationResult:
     frequency_response: list[dict[str, NDArray]] = field(repr=False)
     records: list[str] = field(default_factory=list)
     predictions: list[dict[str, NDArray]] = field(default_factory=list, repr=False)
+    measured: list[dict[str, NDArray]] = field(default_factory=list, repr=False)
+    """Per record, ``t`` and the measured channels as the fit compared them (filtered)."""
 
     def as_json(self) -> dict[str, Any]:
         """The result as plain JSON values (the ``identify --json`` payload)."""
@@ -602,7 +604,7 @@ def _refit_without(records, design, free, held, not_separable, bootstrap, seed
         standard_errors=inner.standard_errors, correlation=inner.correlation,
         not_separable=not_separable + inner.not_separable, held={**held, **inner.held},
         fit=inner.fit, modes=inner.modes, frequency_response=inner.frequency_response,
-        records=inner.records, predictions=inner.predictions)
+        records=inner.records, predictions=inner.predictions, measured=inner.measured)
 
 
 def _covariance(problem: _Problem, result: optimize.OptimizeResult) -> tuple[NDArray, float]:
@@ -763,7 +765,8 @@ def _result(problem: _Problem, result: optimize.OptimizeResult, covariance: NDAr
         design=calibrated, estimates=values, intervals=intervals, standard_errors=errors,
         correlation=correlation, not_separable=not_separable, held=held, fit=fit, modes=modes,
         frequency_response=responses, records=[ch.record.source for ch in problem.channels],
-        predictions=predictions)
+        predictions=predictions,
+        measured=[{"t": ch.record.t, **_measured(ch)} for ch in problem.channels])
 
 
 def _modes_table(problem: _Problem, result: optimize.OptimizeResult, covariance: NDArray,

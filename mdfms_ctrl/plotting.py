@@ -15,11 +15,13 @@ from matplotlib.figure import Figure
 
 from .analysis import PATHS, path_system
 from .closed_loop import ClosedLoopResult
+from .identification import IdentificationResult
 from .parameters import Design
 from .plant import build_model
 from .shaping import Shaper, residual_vibration
 
-__all__ = ["plot_overlay", "plot_result", "plot_sensitivity", "save_bode_figures"]
+__all__ = ["identification_figures", "plot_overlay", "plot_result", "plot_sensitivity",
+           "save_bode_figures"]
 
 
 def plot_result(result: ClosedLoopResult, *, title: str | None = None) -> Figure:
@@ -135,3 +137,64 @@ def save_bode_figures(design: Design, out_dir: str | Path, *, max_modes: int | N
     plt.close("all")
     names.append("pole_zero.png")
     return names
+
+
+def identification_figures(result: IdentificationResult) -> dict[str, Figure]:
+    """The identification's figures, by file stem: per record the measured and simulated channels
+    (``fit_<i>``) and their residuals (``residuals_<i>``), and the empirical frequency response
+    slider position -> root strain over the fitted model's (``frequency_response_<i>``)."""
+    figures: dict[str, Figure] = {}
+    for i, (source, prediction, response) in enumerate(zip(
+            result.records, result.predictions, result.frequency_response, strict=True)):
+        measured = result.measured[i]
+        t = measured["t"]
+        channels = [c for c in ("root_strain", "tip_accel") if c in prediction]
+        units = {"root_strain": ("root strain [ue]", 1e6),
+                 "tip_accel": ("tip accel., integrated [mm]", 1e3)}
+        fig = Figure(figsize=(9, 2.8 * len(channels) + 0.6), layout="constrained")
+        axes = np.atleast_1d(fig.subplots(len(channels), 1, sharex=True))
+        for ax, name in zip(axes, channels, strict=True):
+            label, scale = units[name]
+            ax.plot(t, scale * measured[name], lw=0.8, label="measured (filtered)")
+            ax.plot(t, scale * prediction[name], lw=0.8, ls="--", label="identified model")
+            ax.set_ylabel(label)
+            ax.grid(True, alpha=0.3)
+        axes[0].legend(loc="upper right")
+        axes[-1].set_xlabel("time [s]")
+        fig.suptitle(f"{source}: measured and simulated")
+        figures[f"fit_{i + 1}"] = fig
+        fig = Figure(figsize=(9, 2.4 * len(channels) + 0.6), layout="constrained")
+        axes = np.atleast_1d(fig.subplots(len(channels), 1, sharex=True))
+        for ax, name in zip(axes, channels, strict=True):
+            label, scale = units[name]
+            ax.plot(t, scale * (prediction[name] - measured[name]), lw=0.7, color="C3")
+            ax.set_ylabel("residual, " + label)
+            ax.grid(True, alpha=0.3)
+        axes[-1].set_xlabel("time [s]")
+        fig.suptitle(f"{source}: residuals (model - measured)")
+        figures[f"residuals_{i + 1}"] = fig
+        if response:
+            fig = Figure(figsize=(8, 6), layout="constrained")
+            mag, phase = fig.subplots(2, 1, sharex=True)
+            f = response["freq_hz"]
+            good = response["coherence"] > 0.8
+            mag.loglog(f, np.abs(response["measured"]), ".", ms=2, color="0.6",
+                       label="empirical (all)")
+            mag.loglog(f[good], np.abs(response["measured"][good]), ".", ms=3, color="C0",
+                       label="empirical, coherence > 0.8")
+            mag.loglog(f, np.abs(response["model"]), color="C1", label="identified model")
+            mag.set_ylabel("|root strain / slider position| [1/m]")
+            mag.legend(loc="lower right")
+            mag.grid(True, which="both", alpha=0.3)
+            phase.semilogx(f[good], np.degrees(np.angle(response["measured"][good])), ".", ms=3)
+            phase.semilogx(f, np.degrees(np.angle(response["model"])), color="C1")
+            phase.set_ylabel("phase [deg]")
+            phase.set_xlabel("frequency [Hz]")
+            phase.grid(True, which="both", alpha=0.3)
+            for row in result.modes[:3]:
+                for ax in (mag, phase):
+                    ax.axvline(row["identified_freq_hz"], color="C1", lw=0.6, ls=":")
+            fig.suptitle(f"{source}: slider position -> root strain, Welch estimate over the "
+                         "fitted model")
+            figures[f"frequency_response_{i + 1}"] = fig
+    return figures

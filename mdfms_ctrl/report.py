@@ -30,15 +30,16 @@ from .controllers import (
     simulate_move,
 )
 from .drive import drive_constants
+from .identification import IdentificationResult
 from .paper import write_paper
 from .parameters import Design, design_from_mapping, design_to_mapping
 from .planner import rigid_minimum_time
 from .plant import build_model
-from .plotting import plot_overlay, plot_sensitivity, save_bode_figures
+from .plotting import identification_figures, plot_overlay, plot_sensitivity, save_bode_figures
 from .shaping import SHAPER_KINDS, single_mode_shaper
 from .sweep import grid_points, parse_axis, run_sweep
 
-__all__ = ["SECTIONS", "write_report"]
+__all__ = ["SECTIONS", "calibration_section", "write_identification_report", "write_report"]
 
 SECTIONS = ("Plant", "Modes", "Frequency responses", "Controllers", "Time responses",
             "Sensitivity", "Robustness sweep", "Seed claims")
@@ -268,3 +269,54 @@ def _page(report: dict[str, Any]) -> str:
         f"<a href='paper/fig{k}.png'>fig{k}</a>" for k in range(2, 10)) + "</p>")
     parts.append("</body></html>")
     return "\n".join(parts)
+
+
+def calibration_section(result: IdentificationResult, out_dir: str | Path) -> str:
+    """The calibration as an HTML section (its figures saved into ``out_dir``): the estimates
+    with their intervals and where they came from, separability, the fit per channel, the modes
+    of the calibrated design beside the design's, and the figures."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    parts = ["<h2 id='calibration'>Calibration from records</h2>",
+             "<p>Records: " + ", ".join(html.escape(r) for r in result.records) + ".</p>"]
+    rows = []
+    for key, value in result.estimates.items():
+        low, high = result.intervals[key]
+        jac, boot = result.standard_errors[key]
+        rows.append([html.escape(key), f"{value:.6g}", f"{low:.6g} .. {high:.6g}",
+                     f"{jac:.3g}", "-" if math.isnan(boot) else f"{boot:.3g}"])
+    parts.append(_table(["parameter (SI)", "estimate", "95 % interval", "s.e. (Jacobian)",
+                         "s.e. (bootstrap)"], rows))
+    notes = [*result.not_separable, *(f"{k}: {v}" for k, v in result.held.items())]
+    if notes:
+        parts.append("<p class='warning'><strong>Note:</strong> "
+                     + "; ".join(html.escape(n) for n in notes) + ".</p>")
+    parts.append(_table(["record", "channel", "NRMSE", "VAF [%]"],
+                        [[html.escape(f["record"]), f["channel"], f"{f['nrmse']:.4f}",
+                          f"{f['vaf_pct']:.2f}"] for f in result.fit]))
+    parts.append(_table(["mode", "design [Hz]", "identified [Hz]", "95 % interval [Hz]",
+                         "design damping", "identified damping"],
+                        [[str(m["index"]), f"{m['design_freq_hz']:.5g}",
+                          f"{m['identified_freq_hz']:.5g}",
+                          " .. ".join(f"{v:.5g}" for v in m.get("freq_interval_hz", [])) or "-",
+                          f"{m['design_damping']:.4f}", f"{m['identified_damping']:.4f}"]
+                         for m in result.modes]))
+    for name, fig in identification_figures(result).items():
+        fig.savefig(out / f"{name}.png", dpi=90)
+        parts.append(f"<figure><img src='{name}.png' alt='{name}'><figcaption>"
+                     f"{html.escape(name.replace('_', ' '))}</figcaption></figure>")
+    return "\n".join(parts)
+
+
+def write_identification_report(result: IdentificationResult, out_dir: str | Path) -> Path:
+    """A short offline HTML page of an identification (``identify --report DIR``)."""
+    out = Path(out_dir)
+    body = calibration_section(result, out)
+    page = ("<!doctype html><html><head><meta charset='utf-8'><title>mdfms-ctrl identification"
+            "</title><style>body{font-family:sans-serif;max-width:1000px;margin:auto}"
+            "table{border-collapse:collapse}td,th{border:1px solid #ccc;padding:2px 6px}"
+            "img{max-width:100%}.warning{background:#fff3cd;padding:6px}</style></head><body>"
+            f"<h1>Identification</h1>{body}</body></html>")
+    index = out / "index.html"
+    index.write_text(page, encoding="utf-8")
+    return index
