@@ -74,6 +74,14 @@ the design's value (the records do not tell it)."""
 PLANT_MODES = 6
 """Modes of the fitted model: the simulated plant's (MoveSpec.plant_modes)."""
 
+SYSTEMATIC = {"arm.youngs_modulus": 3e-4, "arm.tip_mass": 5e-3, "model.mode_damping[0]": 4e-3,
+              "model.mode_damping[1]": 4e-3, "model.mode_damping[2]": 8e-3, GAUGE: 3.5e-3}
+"""The method's own error, a relative standard uncertainty added to each estimate's (a Type-B
+term): the largest bias measured on eight simulated rigs whose gauges had no noise (first-mode
+errors -30..+30 %, tip masses 0.02-0.15 kg, damping 0.5-3 %; the encoder's quantisation and the
+drive's 5 ms steps between samples remain), rounded up (docs/identification.md, section 4). The
+rigs of tests/test_identification.py are others."""
+
 BOOTSTRAP_SAMPLES = 10
 """Refits of the moving-block residual bootstrap that checks the Jacobian's intervals."""
 
@@ -563,12 +571,16 @@ def identify(records: Record | Sequence[Record], design: Design, *,
     result = _fit(problem, start)
     _reweight(problem, params.to_values(result.x))
     result = _fit(problem, params.to_values(result.x))
-    covariance, tau = _covariance(problem, result)
+    statistical, tau = _covariance(problem, result)
     spread = _model_form_spread(problem, result, records, max(2.5 * highest, 30.0),
                                 0.2 * modes[0][0])
-    covariance = covariance + np.diag(spread**2)
+    values = params.to_values(result.x)
+    systematic = [SYSTEMATIC.get(k, 0.0) * (1.0 if kind == "log" else abs(values[k]))
+                  for k, (kind, *_rest) in zip(params.keys, params._spec, strict=True)]
+    covariance = statistical + np.diag(spread**2 + np.square(systematic))
     widths = _relative_widths(params, result.x, covariance)
-    not_separable, correlation = _separability(params.keys, covariance, widths)
+    # correlations from what the records tell (the added model-form terms are independent)
+    not_separable, correlation = _separability(params.keys, statistical, widths)
     pair = "arm.youngs_modulus / arm.tip_mass"
     if any(s.startswith("arm.youngs_modulus and arm.tip_mass") for s in not_separable):
         held["arm.tip_mass"] = (f"not separable from arm.youngs_modulus by these records "
