@@ -97,7 +97,11 @@ def _parser() -> argparse.ArgumentParser:
                       help="write the run's record (docs/identification.md) for identify")
     report = sub.add_parser("report", parents=[common],
                             help="the main job: modes, Bode, seed study, every controller, sweep")
-    report.add_argument("--out", metavar="DIR", default="mdfms-report", help="output folder")
+    report.add_argument("--out", metavar="DIR", default="mdfms-report",
+                        help="output folder (default mdfms-report)")
+    report.add_argument("--data", action="append", default=None, metavar="REC.csv",
+                        help="calibrate the design from a rig's record first (repeatable; "
+                             "docs/identification.md): the report is of the calibrated design")
     report.add_argument("--workers", type=int, default=2,
                         help=f"local worker processes, 1 to {MAX_WORKERS} (default 2)")
     paper = sub.add_parser("paper", parents=[common],
@@ -367,8 +371,14 @@ def _cmd_report(args: argparse.Namespace, design: Design) -> None:
 
     _workers(args.workers)
     _output_folder("--out", args.out)
+    calibration = None
+    if args.data:
+        from .identification import identify
+        from .records import read_record
+
+        calibration = identify([read_record(path) for path in args.data], design)
     report = write_report(design, args.out, workers=args.workers,
-                          progress=None if args.json else progress)
+                          progress=None if args.json else progress, calibration=calibration)
     index = Path(args.out) / "index.html"
     if args.json:
         _emit({"index": str(index), "report": str(Path(args.out) / "report.json"),

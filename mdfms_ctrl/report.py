@@ -87,10 +87,21 @@ def _controller_row(task: tuple[dict, str, float]) -> dict[str, Any]:
 
 
 def write_report(design: Design, out_dir: str | Path, *, workers: int = 2,
-                 progress: Callable[[str, int, int], None] | None = None) -> dict[str, Any]:
-    """Write ``index.html`` and ``report.json`` into ``out_dir``; returns the report's data."""
+                 progress: Callable[[str, int, int], None] | None = None,
+                 calibration: IdentificationResult | None = None) -> dict[str, Any]:
+    """Write ``index.html`` and ``report.json`` into ``out_dir``; returns the report's data.
+
+    With ``calibration`` (an identification of ``design`` from a rig's records) the report is of
+    the calibrated design, and its page opens with the calibration (figures in
+    ``out_dir/calibration/``; ``report.json`` key ``calibration``).
+    """
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
+    calibration_html = ""
+    if calibration is not None:
+        design = calibration.design
+        calibration_html = calibration_section(calibration, out / "calibration").replace(
+            "src='", "src='calibration/")
     steps = ["modes", "bode", "seed study", "controllers", "sweep", "page"]
     started = time.perf_counter()
 
@@ -136,9 +147,16 @@ def write_report(design: Design, out_dir: str | Path, *, workers: int = 2,
     report["sweep"] = {"controller": "ei", "metric": "residual_vibration_m",
                        "key": "arm.youngs_modulus", "rows": sweep.rows}
     tick(5)
+    if calibration is not None:
+        report["calibration"] = calibration.as_json()
     report["elapsed_s"] = time.perf_counter() - started
     (out / "report.json").write_text(json.dumps(report, indent=2, default=_json_default))
-    (out / "index.html").write_text(_page(report), encoding="utf-8")
+    page = _page(report)
+    if calibration_html:
+        marker = "<h2 id='plant'>"
+        page = (page.replace(marker, calibration_html + "\n" + marker, 1) if marker in page
+                else page.replace("</body>", calibration_html + "</body>", 1))
+    (out / "index.html").write_text(page, encoding="utf-8")
     tick(6)
     return report
 

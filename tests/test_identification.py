@@ -256,3 +256,19 @@ def test_a_record_needs_an_output_channel():
     t = np.arange(1000) * 1e-3
     with pytest.raises(mc.ParameterError, match="root_strain"):
         Record(t=t, supply_freq=t, slider_pos=t)
+
+
+def test_the_report_takes_records_its_calibration_section_shows_the_fit(tmp_path, seed, capsys,
+                                                                         test_command):
+    from mdfms_ctrl.report import calibration_section
+
+    bad = _write(tmp_path / "bad.csv", "t_s,slider_pos_m", [[0.0, 0.0]])
+    assert main(["report", "--data", bad, "--out", str(tmp_path / "r")]) == 2
+    assert "supply_freq_hz" in capsys.readouterr().err
+    rig = _rig(seed, -0.08, 0.07, 0.011)
+    record = record_from_result(run_test(rig, test_command.command, test_command.dt))
+    result = identify(record, seed, bootstrap=0)
+    section = calibration_section(result, tmp_path / "calibration")
+    assert "Calibration from records" in section and "arm.youngs_modulus" in section
+    for name in ("fit_1.png", "residuals_1.png", "frequency_response_1.png"):
+        assert f"src='{name}'" in section and (tmp_path / "calibration" / name).exists()
