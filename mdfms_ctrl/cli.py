@@ -162,7 +162,9 @@ def _parser() -> argparse.ArgumentParser:
                           help="a record (repeatable; docs/identification.md has the format)")
     identify.add_argument("--free", action="extend", nargs="+", metavar="KEY", default=None,
                           help="parameters to fit (default: arm.youngs_modulus arm.tip_mass "
-                               "model.mode_damping[0..2] gauge.strain_gain)")
+                               "model.mode_damping[0..2] gauge.strain_gain; the drive's "
+                               "slider.friction motor.rotor_inertia motor.overload_factor can be "
+                               "added)")
     identify.add_argument("--out", metavar="FILE", default=None,
                           help="write the calibrated design file")
     identify.add_argument("--report", metavar="DIR", default=None,

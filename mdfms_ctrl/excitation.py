@@ -233,7 +233,7 @@ def excitation_test(design: Design, *, kind: str = "chirp", duration: float = 40
     bands = [(f * (1 - BAND), f * (1 + BAND)) for f in covered]
     if kind == "moves":
         pieces = _moves_segment(design, dt, budget, tip_bound,
-                                distance=min(0.1, design.screw.length - 2 * offset))
+                                distance=min(0.05, design.screw.length - 2 * offset))
     else:
         weights = np.array([2.0, 1.0, 1.0][:modes])  # the first mode rings slowest: more time
         times = budget * weights / weights.sum()
@@ -263,7 +263,7 @@ def _moves_segment(design: Design, dt: float, budget: float, tip_bound: float, *
     model = build_model(design, modes=2, coupling="two-way", torque_law="kloss")
     pieces: list[NDArray] = []
     used = 0.0
-    for accel in (0.25, 0.5, 0.75, 1.0, 1.5, 2.0, 3.0):
+    for accel in (0.04, 0.07, 0.1, 0.15, 0.2, 0.3, 0.5, 0.75, 1.0):
         pair = []
         for step in (distance, -distance):
             move = trapezoidal_move(step, 0.15, accel)
@@ -277,7 +277,7 @@ def _moves_segment(design: Design, dt: float, budget: float, tip_bound: float, *
         pieces.append(segment)
         used += len(segment) * dt
     if not pieces:
-        raise ParameterError("even a 0.25 m/s^2 move bends the arm past half of --tip-bound on a "
+        raise ParameterError("even a 0.04 m/s^2 move bends the arm past half of --tip-bound on a "
                              "soft rig: raise it")
     return pieces
 

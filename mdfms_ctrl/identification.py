@@ -45,7 +45,7 @@ from .parameters import Design
 from .plant import CoupledModel, build_model, coupled_modes
 from .records import Record, first_mode_period_check
 
-__all__ = ["DEFAULT_FREE", "FREE_KEYS", "IdentificationResult", "identify"]
+__all__ = ["DEFAULT_FREE", "DRIVE_KEYS", "FREE_KEYS", "IdentificationResult", "identify"]
 
 GAUGE = "gauge.strain_gain"
 """The strain gauge's gain and sign: identified, but a property of the sensor, not of the design."""
@@ -59,6 +59,16 @@ DEFAULT_FREE = ("arm.youngs_modulus", "arm.tip_mass", "model.mode_damping[0]",
 """The default free parameters: the two that set the modes, the lowest three modes' damping (those
 the records cannot tell are held, :data:`VAGUE_DAMPING`), the gauge (dropped when no record has a
 strain channel)."""
+
+DRIVE_KEYS = ("slider.friction", "motor.rotor_inertia", "motor.overload_factor")
+"""The drive's parameters ``--free`` can add: fitted from the command to the measured slider motion
+(the friction torque, the shaft's inertia and the torque curve's slope set how the slider lags the
+drive's synchronous speed). On the seed rig the friction's slip moves the slider by less than an
+encoder count, and the inertia and the overload factor act through their ratio: the fit says so
+(``held``, ``not_separable``)."""
+
+VAGUE_DRIVE = 0.5
+"""Relative 95 % half-width beyond which a drive parameter is held at the design's value."""
 
 NOT_SEPARABLE = 0.95
 """Correlation above which two estimates may be not separable by the records: they are reported so
@@ -520,6 +530,10 @@ def identify(records: Record | Sequence[Record], design: Design, *,
              seed: int = 0) -> IdentificationResult:
     """Fit the design's free parameters to one or more records (module docstring).
 
+    The arm's parameters are fitted first (from the measured slider motion to the strain and the
+    accelerometer); the drive's (:data:`DRIVE_KEYS`, when asked for) then from the command to the
+    measured slider motion, on the nonlinear plant with the identified arm.
+
     Parameters
     ----------
     records
@@ -546,11 +560,24 @@ def identify(records: Record | Sequence[Record], design: Design, *,
         raise ParameterError("identify needs a Design (load one with load_design)")
     free = list(DEFAULT_FREE if free is None else free)
     for key in free:
-        if key not in FREE_KEYS:
+        if key not in FREE_KEYS + DRIVE_KEYS:
             raise ParameterError(f"--free {key} cannot be identified here; identifiable keys: "
-                                 + ", ".join(FREE_KEYS))
+                                 + ", ".join(FREE_KEYS + DRIVE_KEYS))
     if len(set(free)) != len(free):
         raise ParameterError("--free lists a key twice")
+    drive = [k for k in free if k in DRIVE_KEYS]
+    arm = [k for k in free if k not in DRIVE_KEYS]
+    if not arm:
+        raise ParameterError("--free needs at least one of the arm's parameters ("
+                             + ", ".join(FREE_KEYS) + "): the drive is fitted with the arm known")
+    result = _identify_arm(records, design, free=arm, bootstrap=bootstrap, seed=seed)
+    return _with_drive(result, records, drive) if drive else result
+
+
+def _identify_arm(records: list[Record], design: Design, *, free: list[str], bootstrap: int,
+                  seed: int) -> IdentificationResult:
+    """The arm's stage of :func:`identify`."""
+    free = list(free)
     held: dict[str, str] = {}
     if GAUGE in free and all(r.root_strain is None for r in records):
         free.remove(GAUGE)
@@ -610,7 +637,7 @@ def _relative_widths(params: _Parameters, theta: NDArray, covariance: NDArray) -
 
 def _refit_without(records, design, free, held, not_separable, bootstrap, seed
                    ) -> IdentificationResult:
-    inner = identify(records, design, free=free, bootstrap=bootstrap, seed=seed)
+    inner = _identify_arm(records, design, free=free, bootstrap=bootstrap, seed=seed)
     return IdentificationResult(
         design=inner.design, estimates=inner.estimates, intervals=inner.intervals,
         standard_errors=inner.standard_errors, correlation=inner.correlation,
@@ -831,3 +858,150 @@ def _frequency_response(channels: _Channels, model: CoupledModel, gauge: float
         response += sg * (-g * s * s) / (s * s + 2 * z * w * s + w * w)
     return {"freq_hz": f[keep], "measured": pys[keep] / np.maximum(pyy[keep], 1e-300),
             "coherence": coherence[keep], "model": gauge * response}
+
+
+# --------------------------------------------------------------------------------------------
+# The drive's stage: command -> slider position on the nonlinear plant.
+# --------------------------------------------------------------------------------------------
+
+
+def _applied_frequency(record: Record, design: Design) -> NDArray:
+    """The supply frequency the drive applies for the recorded command (range, then rate), held
+    over each sample interval, as :func:`~mdfms_ctrl.closed_loop.run_closed_loop` applies it."""
+    limit, step = design.drive.max_frequency, design.drive.max_frequency_rate * record.dt
+    command = np.clip(record.supply_freq, -limit, limit)
+    applied = np.empty(len(command))
+    value = 0.0
+    for k in range(len(command) - 1):
+        value += min(max(command[k + 1] - value, -step), step)
+        applied[k] = value
+    applied[-1] = value
+    return applied
+
+
+class _DriveProblem:
+    def __init__(self, design: Design, records: list[Record], keys: list[str]) -> None:
+        self.design, self.records, self.keys = design, records, keys
+        self.applied = [_applied_frequency(r, design) for r in records]
+        self.scale = [max(_quantum(r.slider_pos) / math.sqrt(12), 1e-9) for r in records]
+        self.start = np.array([math.log(_value(design, k)) for k in keys])
+
+    def design_at(self, theta: NDArray) -> Design:
+        return self.design.replace(**{k: float(math.exp(t)) for k, t in
+                                      zip(self.keys, theta, strict=True)})
+
+    def positions(self, theta: NDArray) -> list[NDArray]:
+        from .simulate import simulate
+
+        model = build_model(self.design_at(theta), modes=PLANT_MODES, coupling="two-way",
+                            torque_law="kloss")
+        return [simulate(model, r.t - r.t[0], f).outputs[0] for r, f in
+                zip(self.records, self.applied, strict=True)]
+
+    def residuals(self, theta: NDArray) -> NDArray:
+        try:
+            simulated = self.positions(theta)
+        except (ParameterError, SolverError, np.linalg.LinAlgError, ValueError):
+            return np.full(sum(len(r.t) for r in self.records), 1e3)
+        return np.concatenate([(y - r.slider_pos) / scale for y, r, scale in
+                               zip(simulated, self.records, self.scale, strict=True)])
+
+
+def _value(design: Design, key: str) -> float:
+    section, name = key.split(".")
+    return float(getattr(getattr(design, section), name))
+
+
+def _with_drive(result: IdentificationResult, records: list[Record], keys: list[str]
+                ) -> IdentificationResult:
+    """Fit the drive's ``keys`` with the identified arm and merge them into ``result``.
+
+    The keys are screened first with the Jacobian at the design's values: a key the records cannot
+    tell even with white residuals (95 % half-width over :data:`VAGUE_DRIVE`) is held, and of two
+    keys whose columns correlate over :data:`NOT_SEPARABLE` the weaker is held (the pair is
+    reported not separable): an unidentifiable parameter would only stall the fit."""
+    held = dict(result.held)
+    not_separable = list(result.not_separable)
+    problem = _DriveProblem(result.design, records, list(keys))
+    jac = _drive_jacobian(problem, problem.start)
+    norms = np.sqrt(np.sum(jac**2, axis=0))
+    kept = []
+    for i, key in enumerate(problem.keys):
+        width = 1.96 / max(norms[i], 1e-300)
+        if width > VAGUE_DRIVE:
+            held[key] = (f"the records do not tell it (+/-{100 * width:.0f} % at 95 % even with "
+                         "white residuals): held at the design's value")
+        else:
+            kept.append(i)
+    for a in list(kept):
+        for b in list(kept):
+            if a < b and a in kept and b in kept:
+                corr = float(jac[:, a] @ jac[:, b] / (norms[a] * norms[b]))
+                if abs(corr) > NOT_SEPARABLE:
+                    weak = a if norms[a] < norms[b] else b
+                    kept.remove(weak)
+                    other = b if weak == a else a
+                    not_separable.append(
+                        f"{problem.keys[a]} and {problem.keys[b]} are not separable by these "
+                        f"records (correlation {corr:+.3f})")
+                    held[problem.keys[weak]] = (f"not separable from {problem.keys[other]}: held "
+                                                "at the design's value")
+    estimates, intervals, errors = dict(result.estimates), dict(result.intervals), dict(
+        result.standard_errors)
+    design = result.design
+    rows = list(result.fit)
+    if kept:
+        problem = _DriveProblem(result.design, records, [problem.keys[i] for i in kept])
+        fit = optimize.least_squares(problem.residuals, problem.start, method="trf",
+                                     diff_step=1e-2, max_nfev=30)
+        # the encoder's steps are an error in the measured position that least squares does not
+        # see as noise: refit on the position quantised once more, and count the shift
+        rng = np.random.default_rng(2)
+        requantised = _DriveProblem(result.design, [dataclasses.replace(
+            r, slider_pos=r.slider_pos + _quantum(r.slider_pos) * rng.uniform(
+                -0.5, 0.5, len(r.t))) for r in records], problem.keys)
+        shifted = optimize.least_squares(requantised.residuals, fit.x, method="trf",
+                                         diff_step=1e-2, max_nfev=15)
+        sd = np.sqrt(_drive_errors(problem, fit) ** 2 + (shifted.x - fit.x) ** 2)
+        for i, key in enumerate(problem.keys):
+            value = float(math.exp(fit.x[i]))
+            estimates[key] = value
+            intervals[key] = (float(math.exp(fit.x[i] - 1.96 * sd[i])),
+                              float(math.exp(fit.x[i] + 1.96 * sd[i])))
+            errors[key] = (float(sd[i] * value), math.nan)
+            design = design.replace(**{key: value})
+        theta = fit.x
+    else:
+        theta = problem.start
+    for record, y in zip(records, problem.positions(theta), strict=True):
+        residual = y - record.slider_pos
+        spread = float(np.std(record.slider_pos))
+        rows.append({"record": record.source, "channel": "slider_pos",
+                     "nrmse": float(np.sqrt(np.mean(residual**2))) / spread,
+                     "vaf_pct": 100 * (1 - float(np.var(residual)) / spread**2)})
+    return dataclasses.replace(result, design=design, estimates=estimates, intervals=intervals,
+                               standard_errors=errors, held=held, fit=rows,
+                               not_separable=not_separable)
+
+
+def _drive_jacobian(problem: _DriveProblem, theta: NDArray, step: float = 0.02) -> NDArray:
+    """Forward differences of the normalised position residual in the log-parameters."""
+    base = problem.residuals(theta)
+    columns = []
+    for i in range(len(theta)):
+        shifted = theta.copy()
+        shifted[i] += step
+        columns.append((problem.residuals(shifted) - base) / step)
+    return np.column_stack(columns)
+
+
+def _drive_errors(problem: _DriveProblem, fit: optimize.OptimizeResult) -> NDArray:
+    """Standard errors of the drive's log-parameters: the sandwich covariance with the position
+    residual's autocorrelation time (the residual of a position is smooth: few independent
+    samples)."""
+    r, jac = fit.fun, fit.jac
+    a = jac.T @ jac
+    tau = _autocorrelation_time(r, max_lag=round(1.0 / problem.records[0].dt))
+    variance = float(r @ r) / max(1, len(r) - len(fit.x))
+    covariance = np.linalg.pinv(a) * variance * tau
+    return np.sqrt(np.maximum(np.diag(covariance), 0.0))

@@ -272,3 +272,31 @@ def test_the_report_takes_records_its_calibration_section_shows_the_fit(tmp_path
     assert "Calibration from records" in section and "arm.youngs_modulus" in section
     for name in ("fit_1.png", "residuals_1.png", "frequency_response_1.png"):
         assert f"src='{name}'" in section and (tmp_path / "calibration" / name).exists()
+
+
+@pytest.mark.parametrize("kind", ["multisine", "moves"])
+def test_every_kind_of_test_is_safe_on_rigs_far_off_the_design(seed, kind):
+    test = excitation_test(seed, kind=kind)
+    assert test.duration <= 60 and abs(test.predicted_final_position_m) < 1e-4
+    for error in (-0.38, 0.38):
+        result = run_test(_rig(seed, error, 0.02, 0.005), test.command, test.dt)
+        assert np.max(np.abs(result.series["tip_deflection"])) < 10e-3
+        assert abs(result.series["slider_pos"][-1]) < 1e-3
+        assert np.max(np.abs(result.series["command"])) <= seed.drive.max_frequency
+
+
+def test_the_drive_stage_tells_the_shafts_inertia_and_says_what_it_cannot(seed):
+    # a rig whose rotor is 30 % heavier than the catalogue's: the moves test shows it in the
+    # slider's lag; the overload factor acts through the same ratio and is reported so
+    rig = seed.replace(**{"motor.rotor_inertia": 0.0070})
+    test = excitation_test(seed, kind="moves")
+    record = record_from_result(run_test(rig, test.command, test.dt, sensors=mc.Sensors(seed=2)))
+    result = identify(record, seed, free=["arm.youngs_modulus", "model.mode_damping[0]",
+                                          "gauge.strain_gain", "motor.rotor_inertia",
+                                          "motor.overload_factor"], bootstrap=0)
+    low, high = result.intervals["motor.rotor_inertia"]
+    assert low <= 0.0070 <= high and abs(result.estimates["motor.rotor_inertia"] / 0.007 - 1) < 0.01
+    assert "motor.overload_factor" in result.held
+    assert any("motor.rotor_inertia and motor.overload_factor" in s for s in result.not_separable)
+    assert result.design.motor.rotor_inertia == result.estimates["motor.rotor_inertia"]
+    assert any(f["channel"] == "slider_pos" for f in result.fit)
