@@ -183,10 +183,20 @@ class _Channels:
     accel_filtered: NDArray | None
     lowpass: tuple[NDArray, NDArray]
     drive: NDArray | None = None  # s^2 L(s) y, the filtered slider acceleration
+    step: int = 1  # every step-th sample of the record (a decimated copy for the grid search)
 
     @property
     def dt(self) -> float:
-        return self.record.dt
+        return self.record.dt * self.step
+
+    def decimated(self, step: int) -> _Channels:
+        """Every ``step``-th sample (the channels are low-passed already)."""
+        def cut(x: NDArray | None) -> NDArray | None:
+            return None if x is None else x[::step]
+
+        return _Channels(record=self.record, y=self.y[::step], strain=cut(self.strain),
+                         accel_filtered=cut(self.accel_filtered), lowpass=self.lowpass,
+                         drive=cut(self.drive), step=self.step * step)
 
 
 def _prepare(record: Record, cutoff_hz: float, integrate_hz: float) -> _Channels:
@@ -432,16 +442,24 @@ class _Problem:
         return sum(len(v) for ch in self.channels for v in _measured(ch).values())
 
 
-def _grid_start(problem: _Problem, params: _Parameters) -> dict[str, float]:
-    """The best (first-mode frequency factor, tip mass) of a grid, the gauge solved linearly."""
+def _grid_start(problem: _Problem, params: _Parameters, cutoff_hz: float) -> dict[str, float]:
+    """The best (first-mode frequency factor, tip mass) of a grid, the gauge solved linearly; the
+    costs are evaluated on the channels decimated to 2.4 times the low-pass cutoff (they are
+    low-passed already: a quarter of the work at 1 kHz, the same grid point chosen)."""
+    step = max(1, math.floor(1.0 / (problem.channels[0].dt * 2.4 * cutoff_hz)))
+    if step > 1:
+        coarse_problem = _Problem(problem.design, [ch.decimated(step) for ch in problem.channels],
+                                  params)
+        coarse_problem.fixed_gauge = problem.fixed_gauge
+        problem = coarse_problem
     design = problem.design
     start = params.initial()
     free_mass = "arm.tip_mass" in params.keys
     masses = (np.unique(np.concatenate([[design.arm.tip_mass], np.linspace(
-        0.0, min(4 * max(design.arm.tip_mass, 0.05), 20 * design.arm.mass), 6)]))
+        0.0, min(4 * max(design.arm.tip_mass, 0.05), 20 * design.arm.mass), 5)]))
         if free_mass else [design.arm.tip_mass])
     coarse = [(m, f) for m in masses for f in np.exp(np.linspace(math.log(0.55), math.log(1.6),
-                                                                 49))]
+                                                                 33))]
     best = _grid_best(problem, params, start, coarse)
     factor = math.sqrt(best["arm.youngs_modulus"] / design.arm.youngs_modulus) if (
         "arm.youngs_modulus" in best) else 1.0
@@ -594,7 +612,7 @@ def _identify_arm(records: list[Record], design: Design, *, free: list[str], boo
                          integrate_hz=0.2 * modes[0][0]) for r in records]
     params = _Parameters(design, free)
     problem = _Problem(design, channels, params)
-    start = _grid_start(problem, params)
+    start = _grid_start(problem, params, max(2.5 * highest, 30.0))
     result = _fit(problem, start)
     _reweight(problem, params.to_values(result.x))
     result = _fit(problem, params.to_values(result.x))
