@@ -20,6 +20,7 @@ import numpy as np
 
 import mdfms_ctrl as mc
 from mdfms_ctrl.adaptive import AdaptiveMPC
+from mdfms_ctrl.console import progress_bar
 from mdfms_ctrl.controllers import MODEL_BANK
 
 DESIGN = mc.load_design()
@@ -38,10 +39,13 @@ def main(out: Path, step: float) -> None:
     out.mkdir(parents=True, exist_ok=True)
     errors = np.round(np.arange(-0.3, 0.3 + step / 2, step), 6)
     rows, curves, at_minus_30, bank = [], {}, [], None
-    for label, (name, spec) in CONTROLLERS.items():
+    bar = progress_bar("plants")  # on a terminal only
+    for index, (label, (name, spec)) in enumerate(CONTROLLERS.items()):
         setup = mc.make_controller(name, DESIGN, spec)
         settle = []
-        for error in errors:
+        for j, error in enumerate(errors):
+            if bar:
+                bar(index * len(errors) + j + 1, len(CONTROLLERS) * len(errors))
             result = mc.simulate_move(setup, mc.scale_first_mode(DESIGN, float(error)), spec,
                                       duration=RUN)
             m, stats = result.metrics, result.controller_stats

@@ -23,20 +23,61 @@ from . import __version__
 from .beam import exact_frequencies_hz, tip_mass_roots
 from .checks import check_integer, check_number
 from .closed_loop import Sensors
+from .console import eng, progress_bar, unit_of_key
 from .controllers import CONTROLLERS
 from .errors import MdfmsError, ParameterError
 from .parameters import Design, apply_overrides, design_to_mapping, load_design
 from .plant import build_model, coupled_modes, linear_model, operating_point
-from .sweep import MAX_SWEEP_POINTS, METRICS
+from .sweep import MAX_SWEEP_POINTS, METRIC_UNITS, METRICS
 
 __all__ = ["main"]
+
+
+class _Formatter(argparse.HelpFormatter):
+    """Help with every option's default (where it has one that the text does not already say)."""
+
+    def _get_help_string(self, action: argparse.Action) -> str:
+        text = action.help or ""
+        default = action.default
+        if ("default" not in text and default not in (None, False, [], argparse.SUPPRESS)
+                and action.option_strings):
+            text += f" (default: {default})"
+        return text
 
 
 class _Parser(argparse.ArgumentParser):
     """argparse with its errors on one line (no usage block) and exit status 2."""
 
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        kwargs.setdefault("formatter_class", _Formatter)
+        super().__init__(*args, **kwargs)
+
     def error(self, message: str) -> NoReturn:
         self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
+DESCRIPTIONS = {
+    "modes": "The arm's exact natural frequencies (the frequency equation with the tip mass) and the "
+             "linear coupled plant's modes (frequency and damping).",
+    "plant": "The drive train's derived constants and the linear plant's A, B, C, D with the names "
+             "of its signals.",
+    "move": "Simulate a rest-to-rest move under a controller on the 6-mode nonlinear plant (two-way "
+            "coupling, Kloss law): metrics, the settling band over first-mode error, and the "
+            "controller's statistics. Controllers run at their own default sample time.",
+    "report": "The main job: modes, Bode plots, the seed's study and claims, every controller with "
+              "its robustness band, and a robustness sweep, as an offline HTML page.",
+    "paper": "Reproduce the seed paper's Figs. 2-9 (PNG and CSV) and check its claims.",
+    "bode": "Bode plots of every input-output path, resonances and anti-resonances, the modal "
+            "table and a pole-zero map.",
+    "sweep": "A controller's metric over a grid (--param KEY=START:STOP:COUNT, repeatable) or a "
+             "Monte Carlo set (--samples N) of plants, on local processes or a Dask cluster. "
+             "Exit status 1 when some points failed (their errors are in the CSV).",
+    "excite": "Build an excitation test for identification: a supply-frequency command table "
+              "that excites the lowest modes safely (docs/identification.md).",
+    "identify": "Fit Young's modulus, the tip mass, per-mode damping and the gauge's gain to rig "
+                "records, with 95 % intervals; write a calibrated design file.",
+    "bench": "Time the model's and the MPC's benchmarks against their targets.",
+}
 
 
 def _design_options() -> argparse.ArgumentParser:
@@ -57,19 +98,21 @@ def _parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"mdfms-ctrl {__version__}")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     common = _design_options()
-    modes = sub.add_parser("modes", parents=[common],
+    modes = sub.add_parser("modes", parents=[common], description=DESCRIPTIONS["modes"],
                            help="the arm's exact modes and the coupled plant's modes")
     modes.add_argument("--modes", type=int, default=None, metavar="N",
                        help="number of modes (default: model.modes of the design)")
-    sub.add_parser("plant", parents=[common],
+    sub.add_parser("plant", parents=[common], description=DESCRIPTIONS["plant"],
                    help="derived constants and the linear state-space matrices")
-    move = sub.add_parser("move", parents=[common],
+    move = sub.add_parser("move", parents=[common], description=DESCRIPTIONS["move"],
                           help="simulate a rest-to-rest move under a controller")
-    move.add_argument("--controller", required=True, choices=CONTROLLERS)
+    move.add_argument("--controller", required=True, choices=CONTROLLERS,
+                      help="the controller (docs/controllers.md)")
     move.add_argument("--distance", type=float, default=0.2, help="travel, m (default 0.2)")
     move.add_argument("--vmax", type=float, default=0.15, help="speed limit, m/s (default 0.15)")
-    move.add_argument("--amax", type=float, default=2.0, help="acceleration limit, m/s^2 (2.0)")
-    move.add_argument("--profile", choices=("trapezoid", "s-curve"), default="trapezoid")
+    move.add_argument("--amax", type=float, default=2.0, help="acceleration limit, m/s^2")
+    move.add_argument("--profile", choices=("trapezoid", "s-curve"), default="trapezoid",
+                      help="the reference move's profile")
     move.add_argument("--jmax", type=float, default=40.0, help="jerk limit of s-curve, m/s^3")
     move.add_argument("--ts", type=float, default=None,
                       help="controller sample time, s (default 0.01 for the open-loop commands; "
@@ -81,7 +124,8 @@ def _parser() -> argparse.ArgumentParser:
                       help="change only the simulated plant (repeatable): the robustness check")
     move.add_argument("--tip-tol", type=float, default=None, metavar="M",
                       help="settling tolerance of the tip (m) from which EI shapers choose V")
-    move.add_argument("--load-torque", type=float, default=0.0, help="load disturbance, N m")
+    move.add_argument("--load-torque", type=float, default=0.0,
+                      help="load disturbance at the shaft, N m (default 0)")
     move.add_argument("--tip-bound", type=float, default=10e-3, metavar="M",
                       help="MPC's soft bound on the tip deflection, m (the plan keeps 60 %% of it)")
     move.add_argument("--model-bank", default=None, metavar="E1,E2,...",
@@ -95,7 +139,7 @@ def _parser() -> argparse.ArgumentParser:
     move.add_argument("--plot", metavar="FILE", help="write a PNG of the run")
     move.add_argument("--record", metavar="FILE",
                       help="write the run's record (docs/identification.md) for identify")
-    report = sub.add_parser("report", parents=[common],
+    report = sub.add_parser("report", parents=[common], description=DESCRIPTIONS["report"],
                             help="the main job: modes, Bode, seed study, every controller, sweep")
     report.add_argument("--out", metavar="DIR", default="mdfms-report",
                         help="output folder (default mdfms-report)")
@@ -104,20 +148,22 @@ def _parser() -> argparse.ArgumentParser:
                              "docs/identification.md): the report is of the calibrated design")
     report.add_argument("--workers", type=int, default=2,
                         help=f"local worker processes, 1 to {MAX_WORKERS} (default 2)")
-    paper = sub.add_parser("paper", parents=[common],
+    paper = sub.add_parser("paper", parents=[common], description=DESCRIPTIONS["paper"],
                            help="reproduce the seed's Figs. 2-9 and check its claims")
     paper.add_argument("--out", metavar="DIR", required=True, help="output folder")
-    bode = sub.add_parser("bode", parents=[common],
+    bode = sub.add_parser("bode", parents=[common], description=DESCRIPTIONS["bode"],
                           help="Bode plots of every path, resonances, anti-resonances, modes")
     bode.add_argument("--out", metavar="DIR", default=None, help="write the PNGs here")
-    sweep = sub.add_parser("sweep", parents=[common],
+    sweep = sub.add_parser("sweep", parents=[common], description=DESCRIPTIONS["sweep"],
                            help="a controller's metric over a grid or Monte Carlo set of plants")
     sweep.add_argument("--param", action="append", default=[], metavar="SECTION.KEY=START:STOP:COUNT",
                        help="a swept key (repeatable, each key once; several make a grid); with "
                             "--samples, START:STOP is the range and COUNT is left out")
-    sweep.add_argument("--samples", type=int, default=None, help="Monte Carlo points instead")
+    sweep.add_argument("--samples", type=int, default=None,
+                       help="Monte Carlo points instead of a grid")
     sweep.add_argument("--seed", type=int, default=0, help="Monte Carlo seed")
-    sweep.add_argument("--controller", required=True, choices=CONTROLLERS)
+    sweep.add_argument("--controller", required=True, choices=CONTROLLERS,
+                       help="the controller (docs/controllers.md)")
     sweep.add_argument("--metric", default="residual_vibration", choices=METRICS,
                        help="move metric (default residual_vibration)")
     sweep.add_argument("--workers", type=int, default=2,
@@ -128,7 +174,7 @@ def _parser() -> argparse.ArgumentParser:
                        help="design the controller on each point (default: on the nominal design)")
     sweep.add_argument("--out", required=True, metavar="FILE",
                        help="results as FILE.csv, FILE.json and FILE.png")
-    excite = sub.add_parser("excite", parents=[common],
+    excite = sub.add_parser("excite", parents=[common], description=DESCRIPTIONS["excite"],
                             help="an excitation test for identification: a safe command table")
     excite.add_argument("--kind", choices=("chirp", "multisine", "moves"), default="chirp",
                         help="sweeps per mode band, multisines per band, or out-and-back moves "
@@ -156,7 +202,7 @@ def _parser() -> argparse.ArgumentParser:
     excite.add_argument("--strain-noise", type=float, default=1e-7,
                         help="the simulated gauge's noise, strain (default 1e-7)")
     excite.add_argument("--seed", type=int, default=0, help="noise seed, >= 0 (default 0)")
-    identify = sub.add_parser("identify", parents=[common],
+    identify = sub.add_parser("identify", parents=[common], description=DESCRIPTIONS["identify"],
                               help="fit the design's physical parameters to records")
     identify.add_argument("--data", action="append", required=True, metavar="REC.csv",
                           help="a record (repeatable; docs/identification.md has the format)")
@@ -169,7 +215,8 @@ def _parser() -> argparse.ArgumentParser:
                           help="write the calibrated design file")
     identify.add_argument("--report", metavar="DIR", default=None,
                           help="write the plots and a short HTML page")
-    bench = sub.add_parser("bench", parents=[common], help="time the model's benchmarks")
+    bench = sub.add_parser("bench", parents=[common], description=DESCRIPTIONS["bench"],
+                           help="time the model's benchmarks")
     bench.add_argument("--quick", action="store_true", help="fewer repetitions")
     return parser
 
@@ -364,12 +411,11 @@ def _cmd_plant(args: argparse.Namespace, design: Design) -> None:
 
 def _cmd_report(args: argparse.Namespace, design: Design) -> None:
     from .report import write_report
-    from .sweep import text_progress
-
-    bar = text_progress("report")
+    bar = progress_bar("report", enabled=not args.json)
 
     def progress(stage: str, done: int, total: int) -> None:
-        bar(done, total)
+        if bar is not None:
+            bar(done, total)
 
     _workers(args.workers)
     _output_folder("--out", args.out)
@@ -473,9 +519,13 @@ def _cmd_sweep(args: argparse.Namespace, design: Design) -> int:
                "rows": result.rows})
     else:
         values = [v for v in result.values() if v is not None]
-        summary = (f"min {min(values):.6g}, median {float(np.median(values)):.6g}, max "
-                   f"{max(values):.6g}" if values else "no value")
-        print(f"{len(result.rows)} points, {failed} failed; {args.metric}: {summary}")
+        unit = {"N_m": "N m", "rad_s": "rad/s"}.get(METRIC_UNITS[args.metric],
+                                                    METRIC_UNITS[args.metric])
+        summary = (f"min {eng(min(values), unit)}, median {eng(float(np.median(values)), unit)}, "
+                   f"max {eng(max(values), unit)}" if values else "no value")
+        never = sum(1 for row in result.rows if "reason" in row)
+        print(f"{len(result.rows)} points, {failed} failed, {never} without a value; "
+              f"{args.metric}: {summary}")
         print("wrote " + ", ".join(files))
     if failed:
         print(f"mdfms-ctrl: warning: {failed} of {len(result.rows)} sweep points failed (their "
@@ -572,7 +622,8 @@ def _cmd_move(args: argparse.Namespace, design: Design) -> None:
                 f"--duration {args.duration:g} s at --ts {args.ts:g} s needs {steps:.3g} "
                 f"integration steps (of at most 1 ms): at most {MAX_SIMULATION_STEPS:.3g} "
                 "allowed; shorten --duration")
-    setup = make_controller(args.controller, design, spec)
+    setup = make_controller(args.controller, design, spec,
+                            progress=progress_bar("designing the MPC bank", enabled=not args.json))
     result = simulate_move(setup, plant_design, spec, sensors=sensors,
                            duration=args.duration, load_torque=args.load_torque)
     payload = result.as_json()
@@ -603,7 +654,8 @@ def _cmd_move(args: argparse.Namespace, design: Design) -> None:
                            "rigid_minimum_time_s": rigid,
                            "gap_to_rigid_s": setup.plan.duration - rigid}
     if not args.no_band:
-        band = settling_band(setup, design, spec)
+        band = settling_band(setup, design, spec, progress=progress_bar(
+            "settling band", enabled=not args.json))
         payload["settling_band"] = None if band is None else {
             "first_mode_error_low": band[0], "first_mode_error_high": band[1]}
     if csv_path is not None:
@@ -626,7 +678,7 @@ def _cmd_move(args: argparse.Namespace, design: Design) -> None:
     m = payload["metrics"]
     print(f"controller {args.controller}: planned move {setup.planned_duration:.3f} s")
     for key, value in m.items():
-        print(f"  {key:<28} {value if value is not None else 'none'}")
+        print(f"  {key:<28} {eng(value, unit_of_key(key))}")
     if "settling_band" in payload:
         band = payload["settling_band"]
         text = "none (the nominal move does not settle)" if band is None else (

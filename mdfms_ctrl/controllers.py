@@ -204,8 +204,11 @@ def _unshaped_residual(plant: CoupledModel, spec: MoveSpec, move: Move) -> float
 
 
 def make_controller(name: str, design: Design, spec: MoveSpec, *,
-                    lqg_weights: LQGWeights | None = None) -> ControllerSetup:
-    """Build the named controller from the nominal ``design`` (never from the simulated plant)."""
+                    lqg_weights: LQGWeights | None = None,
+                    progress: Callable[[int, int], None] | None = None) -> ControllerSetup:
+    """Build the named controller from the nominal ``design`` (never from the simulated plant).
+
+    ``progress(done, total)`` is called as the MPC's bank is built (one member at a time)."""
     if name not in CONTROLLERS:
         raise ParameterError(f"controller = {name!r} is not one of " + ", ".join(CONTROLLERS))
     if not isinstance(design, Design) or not isinstance(spec, MoveSpec):
@@ -233,7 +236,7 @@ def make_controller(name: str, design: Design, spec: MoveSpec, *,
                                move=move, shaper=shaper,
                                ei_tolerance=tolerance if name.startswith("ei") else None)
     if name == "mpc":
-        return _make_mpc(design, spec, lqg_weights)
+        return _make_mpc(design, spec, lqg_weights, progress)
     if name == "mpc-plan":
         planned = plan_for_move(model, spec)
         command = kloss_command(planned, model)  # the plant's drive is on the Kloss curve
@@ -292,13 +295,16 @@ def _deviation_design(design: Design, spec: MoveSpec, weights: LQGWeights | None
     return lqg, linear_model(reference_model, supply_freq=0.0, dt=spec.dt)[:, "supply_freq"]
 
 
-def _make_mpc(design: Design, spec: MoveSpec, weights: LQGWeights | None) -> ControllerSetup:
+def _make_mpc(design: Design, spec: MoveSpec, weights: LQGWeights | None,
+              progress: Callable[[int, int], None] | None = None) -> ControllerSetup:
     """The MPC: one per model of the spec's bank, each tracking its own Kloss-compensated
     minimum-time plan; with more than one, the adaptive MPC's supervisor picks among them.
 
     The members are built outward from the nominal one, each plan's search starting from its
     neighbour's duration (the same plans; 77 solves for the default bank instead of 107)."""
     members = {0.0: _single_mpc(design, spec, weights)}
+    if progress:
+        progress(1, len(spec.model_bank))
     for side in (sorted(e for e in spec.model_bank if e < 0)[::-1],
                  sorted(e for e in spec.model_bank if e > 0)):
         guess = members[0.0][2].duration
@@ -311,6 +317,8 @@ def _make_mpc(design: Design, spec: MoveSpec, weights: LQGWeights | None) -> Con
                                   f"frequency): {exc}; choose the bank with model_bank "
                                   "(--model-bank)") from None
             guess = members[error][2].duration
+            if progress:
+                progress(len(members), len(spec.model_bank))
     nominal, lqg, planned, _ = members[0.0]
     controller: Controller = nominal
     if len(members) > 1:
@@ -405,7 +413,9 @@ def simulate_move(setup: ControllerSetup, plant_design: Design, spec: MoveSpec, 
 
 def error_band(setup: ControllerSetup, design: Design, spec: MoveSpec,
                accept: Callable[[ClosedLoopResult], bool], *, limit: float = 0.5,
-               resolution: float = 0.005, step: float = 0.05) -> tuple[float, float] | None:
+               resolution: float = 0.005, step: float = 0.05,
+               progress: Callable[[int, int], None] | None = None
+               ) -> tuple[float, float] | None:
     """The band of first-mode frequency error around 0 over which ``accept(result)`` holds.
 
     On each side of 0 the plants ``step, 2 step, ...`` (to ``limit``) are tried until one is
@@ -418,7 +428,13 @@ def error_band(setup: ControllerSetup, design: Design, spec: MoveSpec,
     resolution = check_number("resolution", resolution, "(fraction)", low=1e-4, high=limit)
     step = check_number("step", step, "(fraction)", low=resolution, high=limit)
 
+    total = 1 + 2 * (math.ceil(limit / step) + math.ceil(math.log2(step / resolution)) + 1)
+    runs = [0]
+
     def ok(error: float) -> bool:
+        runs[0] += 1
+        if progress:
+            progress(min(runs[0], total - 1), total)
         return accept(simulate_move(setup, scale_first_mode(design, error), spec))
 
     if not ok(0.0):
@@ -439,11 +455,15 @@ def error_band(setup: ControllerSetup, design: Design, spec: MoveSpec,
             else:
                 bad = mid
         edges.append(good)
+    if progress:
+        progress(total, total)
     return edges[0], edges[1]
 
 
 def settling_band(setup: ControllerSetup, design: Design, spec: MoveSpec, *,
-                  limit: float = 0.5, resolution: float = 0.005) -> tuple[float, float] | None:
+                  limit: float = 0.5, resolution: float = 0.005,
+                  progress: Callable[[int, int], None] | None = None
+                  ) -> tuple[float, float] | None:
     """The band ``(low, high)`` of first-mode frequency error over which the move settles to 0.1 mm.
 
     Found by bisection on each side of 0 (the connected band around the nominal plant), to
@@ -451,7 +471,7 @@ def settling_band(setup: ControllerSetup, design: Design, spec: MoveSpec, *,
     move plus ``spec.settle_time``.
     """
     return error_band(setup, design, spec, lambda r: r.metrics.settling_time is not None,
-                      limit=limit, resolution=resolution)
+                      limit=limit, resolution=resolution, progress=progress)
 
 
 def with_spec(spec: MoveSpec, **changes: Any) -> MoveSpec:

@@ -21,7 +21,6 @@ import itertools
 import json
 import math
 import re
-import sys
 import threading
 from collections.abc import Callable, Sequence
 from concurrent.futures import BrokenExecutor, Executor, ProcessPoolExecutor, as_completed
@@ -184,10 +183,14 @@ class SweepResult:
         base.parent.mkdir(parents=True, exist_ok=True)
         with open(f"{base}.csv", "w", newline="") as handle:
             writer = csv.writer(handle)
-            writer.writerow([*self.keys, self.metric, "error"])
+            writer.writerow([*(_column(k) for k in self.keys),
+                             f"{self.metric}_{METRIC_UNITS[self.metric]}", "error_or_reason"])
             for row in self.rows:
-                writer.writerow([*(row["point"][k] for k in self.keys), row.get("value"),
-                                 row.get("error", "")])
+                value = row.get("value")
+                writer.writerow([*(row["point"][k] for k in self.keys),
+                                 "never" if value is None and "reason" in row else (
+                                     "" if value is None else value),
+                                 row.get("error", row.get("reason", ""))])
         Path(f"{base}.json").write_text(json.dumps(
             {"controller": self.controller, "metric": self.metric, "keys": self.keys,
              "rows": self.rows}, indent=2))
@@ -220,6 +223,17 @@ class SweepResult:
             ax.grid(True, alpha=0.3)
         ax.set_title(f"{self.controller}: {self.metric} over {len(self.rows)} plants")
         return fig
+
+
+def _column(key: str) -> str:
+    """A design key as a CSV column with its unit: ``arm.youngs_modulus_Pa``."""
+    from .parameters import describe_keys
+
+    units = {k: spec.unit for k, spec in describe_keys()}
+    unit = units.get(key, "-")
+    suffix = {"-": "", "m^3": "m3", "kg/m^3": "kg_m3", "kg m^2": "kg_m2", "Hz/s": "Hz_s"}.get(
+        unit, unit.replace(" ", "_").replace("/", "_"))
+    return f"{key}_{suffix}" if suffix else key
 
 
 def evaluate_point(task: tuple[dict, dict, str, str, dict, bool]) -> dict[str, Any]:
@@ -261,7 +275,23 @@ def _evaluate(nominal_map: dict, point: dict, controller: str, metric: str, spec
         return _failed(point, exc)
     if value is not None and not math.isfinite(value):
         return {"point": point, "value": None, "error": f"the metric {metric} is {value}"}
-    return {"point": point, "value": None if value is None else float(value)}
+    if value is None:
+        return {"point": point, "value": None, "reason": NO_VALUE.get(
+            metric, "undefined for this run")}
+    return {"point": point, "value": float(value)}
+
+
+NO_VALUE = {
+    "settling_time": "never settled: slider and tip not within 0.1 mm by the end of the run",
+    "move_time": "never arrived: the slider not within 0.1 mm of the target by the end of the run",
+    "residual_vibration": "the run ended before the residual window (docs/controllers.md, 2)",
+}
+"""Why a metric has no value at a point (recorded beside it, and ``never`` in the CSV)."""
+
+METRIC_UNITS = {"move_time": "s", "residual_vibration": "m", "settling_time": "s",
+                "peak_tip_deflection": "m", "peak_torque": "N_m", "peak_slip_speed": "rad_s",
+                "final_position_error": "m"}
+"""The unit suffix of each metric's CSV column."""
 
 
 POINT_FAILURES = (MdfmsError, ArithmeticError, np.linalg.LinAlgError, MemoryError)
@@ -375,13 +405,8 @@ def dask_executor(address: str) -> tuple[Executor, Any]:
     return client.get_executor(), client
 
 
-def text_progress(label: str) -> Callable[[int, int], None]:
-    """A progress bar on standard error: ``label [#####.....] 12/40``."""
-    def show(done: int, total: int) -> None:
-        width = 30
-        filled = round(width * done / total)
-        sys.stderr.write(f"\r{label} [{'#' * filled}{'.' * (width - filled)}] {done}/{total}")
-        if done == total:
-            sys.stderr.write("\n")
-        sys.stderr.flush()
-    return show
+def text_progress(label: str) -> Callable[[int, int], None] | None:
+    """A progress bar on standard error (tqdm), or ``None`` when it is not a terminal."""
+    from .console import progress_bar
+
+    return progress_bar(label)

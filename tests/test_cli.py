@@ -145,3 +145,71 @@ def test_move_bad_input_exits_2(capsys, argv):
         raise SystemExit(status)
     assert exc.value.code == 2
     assert "Traceback" not in capsys.readouterr().err
+
+
+COMMANDS = ["modes", "plant", "move", "report", "paper", "bode", "sweep", "excite", "identify",
+            "bench"]
+
+
+@pytest.mark.parametrize("command", COMMANDS)
+def test_every_command_help_has_a_description_and_its_defaults(command, capsys):
+    from mdfms_ctrl.cli import DESCRIPTIONS
+
+    assert main([command, "--help"]) == 0
+    text = " ".join(capsys.readouterr().out.split())
+    assert " ".join(DESCRIPTIONS[command].split())[:60] in text
+    if command in ("report", "sweep"):
+        assert "(default: 2)" in text or "(default 2)" in text  # --workers
+    if command == "sweep":
+        assert "{move_time,residual_vibration" in text  # the metric's choices
+
+
+def test_engineering_notation():
+    from mdfms_ctrl.console import eng, unit_of_key
+
+    assert eng(8.463953584225438e-06, "m") == "8.46 um"
+    assert eng(197e9, "Pa") == "197 GPa"
+    assert eng(1.5594, "s") == "1.559 s" and eng(0.0004, "s") == "400 us"
+    assert eng(999.7e-6, "m") == "1 mm" and eng(None, "s") == "never"
+    assert unit_of_key("peak_torque_n_m") == "N m" and unit_of_key("settling_time_s") == "s"
+
+
+def test_move_text_is_rounded_with_units_and_json_keeps_precision(capsys):
+    assert main(["move", "--controller", "zv", "--no-band"]) == 0
+    text = capsys.readouterr().out
+    assert "residual_vibration_m         8.46 um" in text
+    out = _json(capsys, "move", "--controller", "zv", "--no-band", "--json")
+    assert out["metrics"]["residual_vibration_m"] == pytest.approx(8.4639535842e-06, rel=1e-9)
+
+
+def test_sweep_csv_has_units_and_says_why_a_point_has_no_value(tmp_path, capsys):
+    out = tmp_path / "never"
+    assert main(["sweep", "--controller", "unshaped", "--metric", "settling_time", "--param",
+                 "arm.tip_mass=0.02:0.1:2", "--out", str(out)]) == 0
+    assert "2 without a value" in capsys.readouterr().out
+    lines = (tmp_path / "never.csv").read_text().splitlines()
+    assert lines[0] == "arm.tip_mass_kg,settling_time_s,error_or_reason"
+    assert lines[1].split(",")[1] == "never" and "never settled" in lines[1]
+
+
+def test_progress_bars_only_on_a_terminal(monkeypatch, capsys):
+    import sys
+
+    from mdfms_ctrl.console import progress_bar
+
+    assert progress_bar("x") is None  # pytest's stderr is not a terminal
+    monkeypatch.setattr(sys.stderr, "isatty", lambda: True, raising=False)
+    assert progress_bar("x", enabled=False) is None
+    bar = progress_bar("bank")
+    for done in range(1, 4):
+        bar(done, 3)
+    assert "bank" in capsys.readouterr().err
+
+
+def test_a_closed_pipe_ends_quietly():
+    import subprocess
+    import sys
+
+    proc = subprocess.run(f"{sys.executable} -m mdfms_ctrl plant | head -c 10", shell=True,
+                          capture_output=True, text=True, timeout=120, check=False)
+    assert proc.returncode == 0 and "Traceback" not in proc.stderr and "Error" not in proc.stderr
