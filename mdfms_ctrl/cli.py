@@ -137,6 +137,11 @@ def _parser() -> argparse.ArgumentParser:
                       help="skip the settling band (first-mode frequency error) search")
     move.add_argument("--csv", metavar="FILE", help="write the sampled series as CSV")
     move.add_argument("--plot", metavar="FILE", help="write a PNG of the run")
+    move.add_argument("--payload-change", metavar="T:MASS", default=None,
+                      help="the end effector's mass becomes MASS kg at T s (a part picked or "
+                           "dropped), unknown to the controller")
+    move.add_argument("--delay", type=int, default=0, metavar="N",
+                      help="computation delay: each command reaches the drive N samples late")
     move.add_argument("--record", metavar="FILE",
                       help="write the run's record (docs/identification.md) for identify")
     report = sub.add_parser("report", parents=[common], description=DESCRIPTIONS["report"],
@@ -566,6 +571,21 @@ def _cmd_bench(args: argparse.Namespace, design: Design) -> None:
                   f"<= 0.0333); closed loop {d['closed_loop_real_time_factor']:.0f}x real time")
 
 
+def _payload_change(text: str) -> tuple[float, float]:
+    """``--payload-change T:MASS`` as ``(T s, MASS kg)``."""
+    time_text, sep, mass_text = text.partition(":")
+    try:
+        if not sep:
+            raise ValueError
+        change = (float(time_text), float(mass_text))
+    except ValueError:
+        raise ParameterError(f"--payload-change {text!r} is not T:MASS (seconds:kilograms, "
+                             "e.g. 0:0.15)") from None
+    check_number("--payload-change time", change[0], "s", low=0)
+    check_number("--payload-change mass", change[1], "kg", low=0, high=100)
+    return change
+
+
 def _model_bank(text: str) -> tuple[float, ...]:
     """``--model-bank`` as a tuple of floats (MoveSpec checks the values)."""
     try:
@@ -603,6 +623,8 @@ def _cmd_move(args: argparse.Namespace, design: Design) -> None:
         check_number("--tip-tol", args.tip_tol, "m", low=0, low_open=True)
     check_number("--tip-bound", args.tip_bound, "m", low=0, low_open=True)
     check_number("--load-torque", args.load_torque, "N m")
+    check_integer("--delay", args.delay, low=0, high=100, unit="samples")
+    payload = None if args.payload_change is None else _payload_change(args.payload_change)
     sensors = Sensors(seed=check_integer("--seed", args.seed, low=0, high=2**63 - 1))
     csv_path = _output_file("--csv", args.csv)
     plot_path = _output_file("--plot", args.plot)
@@ -625,7 +647,8 @@ def _cmd_move(args: argparse.Namespace, design: Design) -> None:
     setup = make_controller(args.controller, design, spec,
                             progress=progress_bar("designing the MPC bank", enabled=not args.json))
     result = simulate_move(setup, plant_design, spec, sensors=sensors,
-                           duration=args.duration, load_torque=args.load_torque)
+                           duration=args.duration, load_torque=args.load_torque,
+                           delay_samples=args.delay, payload_change=payload)
     payload = result.as_json()
     payload["planned_duration_s"] = setup.planned_duration
     if setup.shaper is not None:

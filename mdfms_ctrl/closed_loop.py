@@ -29,7 +29,7 @@ from numpy.typing import NDArray
 from .checks import check_integer, check_number
 from .errors import ParameterError, SolverError
 from .metrics import MoveMetrics, Tolerances, move_metrics
-from .plant import NONLINEAR_OUTPUTS, CoupledModel
+from .plant import NONLINEAR_OUTPUTS, CoupledModel, build_model, state_projection
 from .simulate import FixedStepIntegrator, plant_outputs
 
 __all__ = [
@@ -203,6 +203,8 @@ def run_closed_loop(
     max_step: float = 1e-3,
     tolerances: Tolerances | None = None,
     name: str = "controller",
+    delay_samples: int = 0,
+    payload_change: tuple[float, float] | None = None,
 ) -> ClosedLoopResult:
     """Run ``controller`` on the nonlinear ``plant`` from rest for ``duration`` seconds.
 
@@ -227,12 +229,34 @@ def run_closed_loop(
         Settling tolerances of the metrics.
     name
         Name of the run (the controller's name in reports).
+    delay_samples
+        Computation delay: the command computed at sample ``k`` reaches the drive at sample
+        ``k + delay_samples`` (the previous command is held meanwhile). 0: at once.
+    payload_change
+        ``(t, mass)``: at the first sample at or after ``t`` s the end effector's mass becomes
+        ``mass`` kg (a part picked, or dropped), unknown to the controller. The arm's deflection
+        and its rate are carried onto the new plant's modes by mass-orthogonal projection
+        (:func:`~mdfms_ctrl.plant.state_projection`): the picked part is taken at rest.
     """
     dt = check_number("controller sample time dt", controller.dt, "s", low=0, low_open=True)
     duration = check_number("duration", duration, "s", low=dt, low_open=True)
     target = check_number("target", target, "m")
     max_step = check_number("max_step", max_step, "s", low=0, low_open=True)
     samples = round(duration / dt)
+    delay = check_integer("delay_samples", delay_samples, low=0, high=100, unit="samples")
+    change_at = None
+    if payload_change is not None:
+        try:
+            change_time, change_mass = payload_change
+        except (TypeError, ValueError):
+            raise ParameterError(f"payload_change = {payload_change!r} must be (time s, mass kg)"
+                                 ) from None
+        change_time = check_number("payload change time", change_time, "s", low=0)
+        changed = plant.design.replace(**{"arm.tip_mass": check_number(
+            "payload change mass", change_mass, "kg", low=0, high=100)})
+        new_plant = build_model(changed, modes=plant.modes, coupling=plant.coupling,
+                                torque_law=plant.torque_law)
+        change_at = math.ceil(change_time / dt - 1e-9)
     substeps = max(1, math.ceil(dt / max_step - 1e-9))
     if samples * substeps > MAX_SIMULATION_STEPS:
         raise ParameterError(
@@ -286,9 +310,18 @@ def run_closed_loop(
     seen = np.full((3, samples + 1), np.nan)  # what the controller saw: encoder, strain, accel
     controller.reset()
     command = 0.0
+    pending = [0.0] * delay  # commands computed but not yet at the drive
+    segments = [(0, plant)]  # (first internal index, plant model) for the outputs
     j = 0
     for k in range(samples):
         t_k = k * dt
+        if change_at is not None and k == change_at:
+            x = state_projection(plant, new_plant) @ x
+            states[:, j] = x  # this sample in the new plant's coordinates, as its outputs are
+            plant = new_plant
+            integrator = FixedStepIntegrator(plant, h)
+            strain_row = plant.output_matrices()[0][4]
+            segments.append((j, plant))
         load_now = float(load_fn(t_k))
         strain = (sensors.strain_gain * float(strain_row @ x)
                   + sensors.strain_noise * rng.standard_normal())
@@ -303,6 +336,9 @@ def run_closed_loop(
         command = float(controller.step(t_k, measured))
         if not math.isfinite(command):
             raise SolverError(f"controller {name!r} returned a non-finite command at t = {t_k:g} s")
+        if delay:
+            pending.append(command)
+            command = pending.pop(0)
         if abs(command) > max_f:
             freq_hits += 1
             command = math.copysign(max_f, command)
@@ -325,7 +361,10 @@ def run_closed_loop(
     if not np.all(np.isfinite(states)):
         raise SolverError("the closed-loop state became non-finite")
     t = np.arange(n_int) * h
-    outputs = plant_outputs(plant, states, applied, loads)
+    bounds = [start for start, _model in segments[1:]] + [n_int]
+    outputs = np.hstack([plant_outputs(model, states[:, start:stop], applied[start:stop],
+                                       loads[start:stop])
+                         for (start, model), stop in zip(segments, bounds, strict=True)])
     names = list(NONLINEAR_OUTPUTS)
     series = {"t": t, "supply_freq": applied, "command": command_series, "load_torque": loads}
     for key in ("motor_speed", "slider_pos", "slider_vel", "tip_deflection", "root_strain",

@@ -395,11 +395,15 @@ def check_load_torque(plant_design: Design, spec: MoveSpec, load_torque: float, 
 
 def simulate_move(setup: ControllerSetup, plant_design: Design, spec: MoveSpec, *,
                   sensors: Sensors | None = None, duration: float | None = None,
-                  load_torque: float | Callable[[float], float] = 0.0) -> ClosedLoopResult:
+                  load_torque: float | Callable[[float], float] = 0.0, delay_samples: int = 0,
+                  payload_change: tuple[float, float] | None = None) -> ClosedLoopResult:
     """Run a controller setup on the nonlinear plant built from ``plant_design``.
 
     ``load_torque`` (N m at the shaft, on top of the friction; a number or a function of time in
     s) must leave the motor able to turn: with the friction it stays below the breakdown torque.
+    ``delay_samples`` and ``payload_change`` are those of
+    :func:`~mdfms_ctrl.closed_loop.run_closed_loop` (a computation delay; a part picked or dropped
+    at a given time, unknown to the controller).
     """
     sensors = sensors or Sensors()
     spec.check_stroke(plant_design)
@@ -408,7 +412,8 @@ def simulate_move(setup: ControllerSetup, plant_design: Design, spec: MoveSpec, 
         plant_design, spec, load_torque, plant=plant)
     run_for = setup.planned_duration + spec.settle_time if duration is None else duration
     return run_closed_loop(plant, setup.controller, target=spec.distance, duration=run_for,
-                           sensors=sensors, load_torque=load, name=setup.name)
+                           sensors=sensors, load_torque=load, name=setup.name,
+                           delay_samples=delay_samples, payload_change=payload_change)
 
 
 def error_band(setup: ControllerSetup, design: Design, spec: MoveSpec,

@@ -11,6 +11,7 @@ import pytest
 from mdfms_ctrl import (
     FeedforwardController,
     MoveSpec,
+    ParameterError,
     Sensors,
     SolverError,
     build_model,
@@ -160,3 +161,38 @@ def test_accelerometer_reads_the_tip(seed):
     seen = [m.tip_accel for m in probe.seen]
     assert all(a is not None and math.isfinite(a) for a in seen)
     assert max(abs(a) for a in seen) > 0.1
+
+
+def test_a_payload_picked_at_the_start_is_the_plant_with_that_tip_mass(seed):
+    # two formulations of one plant: the change at t = 0 against the design with that tip mass
+    spec = MoveSpec()
+    setup = make_controller("zv", seed, spec)
+    changed = simulate_move(setup, seed, spec, payload_change=(0.0, 0.15))
+    direct = simulate_move(setup, seed.replace(**{"arm.tip_mass": 0.15}), spec)
+    np.testing.assert_allclose(changed.series["tip_deflection"], direct.series["tip_deflection"],
+                               rtol=0, atol=1e-15)
+
+
+def test_a_payload_picked_during_the_move_keeps_the_arm_where_it_was(seed):
+    spec = MoveSpec()
+    setup = make_controller("unshaped", seed, spec)
+    plain = simulate_move(setup, seed, spec)
+    picked = simulate_move(setup, seed, spec, payload_change=(0.5, 0.15))
+    t, tip = picked.series["t"], picked.series["tip_deflection"]
+    j = int(np.searchsorted(t, 0.5))
+    np.testing.assert_allclose(tip[:j], plain.series["tip_deflection"][:j], rtol=0, atol=1e-15)
+    # the deflection carries over the switch (projection, not a jump): its step at the switch is
+    # no larger than one step of the motion either side of it
+    steps = np.abs(np.diff(tip[j - 3:j + 3]))
+    assert steps[2] <= 3 * max(steps[0], steps[-1]) + 1e-9
+    assert np.max(np.abs(tip[j + 10:] - plain.series["tip_deflection"][j + 10:])) > 1e-4
+
+
+def test_a_computation_delay_shifts_the_command_by_whole_samples(seed):
+    spec = MoveSpec()
+    setup = make_controller("zv", seed, spec)
+    prompt = simulate_move(setup, seed, spec)
+    late = simulate_move(setup, seed, spec, delay_samples=2)
+    np.testing.assert_allclose(late.sampled["command"][3:], prompt.sampled["command"][1:-2])
+    with pytest.raises(ParameterError, match="delay_samples"):
+        simulate_move(setup, seed, spec, delay_samples=-1)

@@ -20,8 +20,10 @@ SCRIPTS = {
     "bode.py": ["bode_modes.png", "pole_zero.png", "bode_summary.json", "bode_parameters.json"],
     "mpc.py": ["mpc_robustness.png", "mpc_responses.png", "mpc_metrics.md", "mpc_metrics.json",
                "mpc_parameters.json"],
+    "robustness.py": ["robustness.png", "robustness.md", "robustness.json", "robustness.csv"],
 }
-ARGUMENTS = {"mpc.py": ["--step", "0.1"]}  # the 10 % grid: the 1.25 % one takes minutes
+ARGUMENTS = {"mpc.py": ["--step", "0.1"],  # the 10 % grid: the 1.25 % one takes minutes
+             "robustness.py": ["--points", "2"]}  # the study takes 200: about half an hour
 SCRIPT_TIMEOUT = 300
 """Seconds a design script may take: a hang guard, not a speed test. designs/mpc.py on the 10 % grid
 takes 22 s wall (34 s CPU) on a quiet 2-core machine, and about twice that with another process
