@@ -31,7 +31,8 @@ import numpy as np
 
 import mdfms_ctrl as mc
 from mdfms_ctrl.console import progress_bar
-from mdfms_ctrl.controllers import MODEL_BANK, design_model, plan_for_move
+from mdfms_ctrl.controllers import MODEL_BANK, design_model
+from mdfms_ctrl.planner import minimum_time_plan
 
 DESIGN = mc.load_design()
 SEED = 2026
@@ -57,6 +58,18 @@ def draw(rng: np.random.Generator, count: int) -> list[dict]:
     return points
 
 
+def lp_limit(plant: mc.Design) -> float | None:
+    """The arm's own vibration-free minimum time: the planner's shortest plan on its model under
+    the move's and the drive's limits, with no tip bound (None if there is none within 3 s)."""
+    spec = mc.MoveSpec(dt=0.005)
+    model = design_model(plant, spec)
+    try:
+        return minimum_time_plan(model, distance=spec.distance, dt=spec.dt, v_max=spec.v_max,
+                                 a_max=spec.a_max, longest=3.0).duration
+    except mc.SolverError:
+        return None
+
+
 def plant_of(point: dict) -> mc.Design:
     motor = DESIGN.motor
     sync = 60 * motor.rated_frequency / motor.pole_pairs
@@ -76,8 +89,7 @@ def main(out: Path, count: int) -> None:
     bar = progress_bar("points")
     for i, point in enumerate(points):
         plant = plant_of(point)
-        spec = mc.MoveSpec(dt=0.005)
-        limit = plan_for_move(design_model(plant, spec), spec).duration
+        limit = lp_limit(plant)
         for name, setup in setups.items():
             run_spec = mc.MoveSpec(dt=mc.default_sample_time(name))
             result = mc.simulate_move(setup, plant, run_spec, duration=RUN,
@@ -107,7 +119,7 @@ def _summary(rows: list[dict]) -> list[dict]:
             settled = np.array([r["settling_time_s"] for r in picked
                                 if r["settling_time_s"] is not None])
             gaps = np.array([r["settling_time_s"] - r["lp_limit_s"] for r in picked
-                             if r["settling_time_s"] is not None])
+                             if r["settling_time_s"] is not None and r["lp_limit_s"] is not None])
             out.append({"controller": name, "delay_samples": delay, "points": len(picked),
                         "never_settled": len(picked) - len(settled),
                         "median_s": float(np.median(settled)) if len(settled) else None,
@@ -135,7 +147,7 @@ def _plot(rows: list[dict], path: Path) -> None:
     fig, axes = plt.subplots(1, 2, figsize=(12, 4.5), sharey=True, layout="constrained")
     for ax, delay in zip(axes, (0, 1), strict=True):
         limits = sorted({(r["first_mode_error"], r["lp_limit_s"]) for r in rows
-                         if r["delay"] == delay})
+                         if r["delay"] == delay and r["lp_limit_s"] is not None})
         ax.plot([100 * e for e, _ in limits], [v for _, v in limits], "k.", ms=4,
                 label="LP limit (the arm's own minimum time)")
         for name, marker in zip(CONTROLLERS, "os^", strict=True):

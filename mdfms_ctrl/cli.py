@@ -77,6 +77,9 @@ DESCRIPTIONS = {
     "identify": "Fit Young's modulus, the tip mass, per-mode damping and the gauge's gain to rig "
                 "records, with 95 % intervals; write a calibrated design file.",
     "bench": "Time the model's and the MPC's benchmarks against their targets.",
+    "export": "Export a controller for the machine: open-loop controllers as command tables (CSV, "
+              "JSON) a drive or PLC replays, the LQG as JSON or portable C99 with a CMakeLists "
+              "(docs/deploy.md).",
 }
 
 
@@ -220,6 +223,19 @@ def _parser() -> argparse.ArgumentParser:
                           help="write the calibrated design file")
     identify.add_argument("--report", metavar="DIR", default=None,
                           help="write the plots and a short HTML page")
+    export = sub.add_parser("export", parents=[common], description=DESCRIPTIONS["export"],
+                            help="a controller as command tables or C, for the machine")
+    export.add_argument("--controller", required=True, choices=CONTROLLERS,
+                        help="the controller to export")
+    export.add_argument("--format", required=True, choices=("csv", "json", "c"),
+                        help="csv/json for command tables, json/c for the lqg")
+    export.add_argument("--out", required=True, metavar="DIR", help="output folder")
+    export.add_argument("--float32", action="store_true", help="C in float instead of double")
+    export.add_argument("--distance", type=float, default=0.2, help="travel, m")
+    export.add_argument("--vmax", type=float, default=0.15, help="speed limit, m/s")
+    export.add_argument("--amax", type=float, default=2.0, help="acceleration limit, m/s^2")
+    export.add_argument("--ts", type=float, default=None,
+                        help="sample time, s (default: the controller's own)")
     bench = sub.add_parser("bench", parents=[common], description=DESCRIPTIONS["bench"],
                            help="time the model's benchmarks")
     bench.add_argument("--quick", action="store_true", help="fewer repetitions")
@@ -722,10 +738,15 @@ def _cmd_move(args: argparse.Namespace, design: Design) -> None:
 
 def _write_csv(path: str, series: dict[str, np.ndarray]) -> None:
     keys = ["t", "command", "supply_freq", "motor_speed", "slider_pos", "slider_vel",
-            "tip_deflection", "root_strain", "motor_torque", "slip_speed", "load_torque"]
+            "tip_deflection", "root_strain", "motor_torque", "slip_speed", "load_torque",
+            "meas_slider_pos", "meas_root_strain"]
+    if "meas_tip_accel" in series:
+        keys.append("meas_tip_accel")
+    # the meas_* columns are what the controller saw at each sample: a run can be replayed
     units = {"t": "s", "command": "hz", "supply_freq": "hz", "motor_speed": "rad_s",
              "slider_pos": "m", "slider_vel": "m_s", "tip_deflection": "m", "root_strain": "1",
-             "motor_torque": "n_m", "slip_speed": "rad_s", "load_torque": "n_m"}
+             "motor_torque": "n_m", "slip_speed": "rad_s", "load_torque": "n_m",
+             "meas_slider_pos": "m", "meas_root_strain": "1", "meas_tip_accel": "m_s2"}
     data = np.column_stack([series[k] for k in keys])
     try:
         np.savetxt(path, data, delimiter=",", header=",".join(f"{k}_{units[k]}" for k in keys),
@@ -781,6 +802,27 @@ def _cmd_excite(args: argparse.Namespace, design: Design) -> None:
     print(header[0])
     print(header[1])
     print(f"wrote {out}" + (f" and the simulated record {record_path}" if record_path else ""))
+
+
+def _cmd_export(args: argparse.Namespace, design: Design) -> None:
+    from .controllers import MoveSpec, default_sample_time, make_controller
+    from .export import export_controller, refusal
+
+    reason = refusal(args.controller, args.format)
+    if reason:  # before any design work
+        raise ParameterError(reason)
+    out = _output_folder("--out", args.out)
+    ts = default_sample_time(args.controller) if args.ts is None else args.ts
+    spec = MoveSpec(distance=args.distance, v_max=args.vmax, a_max=args.amax, dt=ts)
+    spec.check_stroke(design)
+    setup = make_controller(args.controller, design, spec)
+    files = export_controller(setup, design, spec, fmt=args.format, out_dir=out,
+                              float32=args.float32)
+    if args.json:
+        _emit({"controller": args.controller, "format": args.format,
+               "files": [str(f) for f in files]})
+        return
+    print("wrote " + ", ".join(str(f) for f in files))
 
 
 def _cmd_identify(args: argparse.Namespace, design: Design) -> None:
@@ -839,7 +881,7 @@ _COMMANDS = {"modes": _cmd_modes, "plant": _cmd_plant, "move": _cmd_move, "repor
              "paper": _cmd_paper,
              "bode": _cmd_bode,
              "sweep": _cmd_sweep, "bench": _cmd_bench, "excite": _cmd_excite,
-             "identify": _cmd_identify}
+             "identify": _cmd_identify, "export": _cmd_export}
 
 
 def main(argv: Sequence[str] | None = None) -> int:

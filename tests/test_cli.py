@@ -98,7 +98,9 @@ def test_move_json_metrics_series_and_band(capsys, tmp_path):
     assert band["first_mode_error_low"] < 0 < band["first_mode_error_high"]
     assert out["shaper"]["duration_s"] > 0
     data = np.loadtxt(csv, delimiter=",", skiprows=1)
-    assert data.shape[1] == 11 and data.shape[0] > 100
+    assert data.shape[1] == 13 and data.shape[0] > 100
+    header = csv.read_text().splitlines()[0].split(",")
+    assert header[-2:] == ["meas_slider_pos_m", "meas_root_strain_1"]  # what the controller saw
     import matplotlib.image as mpimg
 
     assert mpimg.imread(png).std() > 0.01

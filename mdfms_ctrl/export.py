@@ -1,0 +1,266 @@
+"""Controllers leave the simulator: command tables for a drive, and the LQG as portable C.
+
+docs/deploy.md says how each export maps onto a drive, a PLC or a microcontroller. What is exported:
+
+- open-loop controllers (``unshaped``, every shaper, ``mpc-plan``): the command table ``t_s,
+  supply_freq_hz`` at the controller's sample time, as CSV (a ``#`` header block) and JSON, with the
+  design file's SHA-256 digest, the move, the drive's limits, the controller and the move and
+  settling times expected on the design's nonlinear plant; shapers add their impulse sequence;
+- ``lqg``: the discrete controller as JSON (the filter's and the regulator's matrices, the
+  feedforward and the reference tables, the drive's limits) and as C99: ``mdfms_controller.h`` with
+  ``mdfms_init``, ``mdfms_step`` and ``mdfms_status``, ``mdfms_controller.c`` (no heap, fixed-size
+  static arrays, ``double`` or, with ``float32``, ``float``) and a ``CMakeLists.txt`` that builds a
+  static and a shared library. The C step is :meth:`~mdfms_ctrl.lqg.LQGController.step` line for
+  line: the filter (a non-finite sample is not used, ``mdfms_status`` counts them), the regulator,
+  the drive's range and rate, the integrator held while clipped.
+
+``lqr`` needs the plant's full state and the ``mpc`` its QP solver: both are refused with a
+one-line reason (the MPC's C export, OSQP's generated solver, is not built yet).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .controllers import ControllerSetup, MoveSpec, simulate_move
+from .errors import ParameterError
+from .lqg import LQGController
+from .moves import FeedforwardController
+from .parameters import Design, design_to_toml
+
+__all__ = ["EXPORT_FORMATS", "export_controller", "refusal"]
+
+EXPORT_FORMATS = ("csv", "json", "c")
+
+
+def _digest(design: Design) -> str:
+    return hashlib.sha256(design_to_toml(design).encode()).hexdigest()
+
+
+def _header(setup: ControllerSetup, design: Design, spec: MoveSpec) -> dict[str, Any]:
+    result = simulate_move(setup, design, spec)
+    return {"controller": setup.name, "design_sha256": _digest(design),
+            "move": {"distance_m": spec.distance, "v_max_m_s": spec.v_max,
+                     "a_max_m_s2": spec.a_max, "profile": spec.profile},
+            "sample_time_s": spec.dt,
+            "limits": {"max_frequency_hz": design.drive.max_frequency,
+                       "max_frequency_rate_hz_s": design.drive.max_frequency_rate},
+            "expected_move_time_s": result.metrics.move_time,
+            "expected_settling_time_s": result.metrics.settling_time}
+
+
+def export_controller(setup: ControllerSetup, design: Design, spec: MoveSpec, *, fmt: str,
+                      out_dir: str | Path, float32: bool = False) -> list[Path]:
+    """Write the controller ``setup`` (made from ``design`` and ``spec``) in format ``fmt``
+    (``csv``, ``json`` or ``c``) into ``out_dir``; returns the files written.
+
+    Raises
+    ------
+    ParameterError
+        For a format that does not fit the controller (a command table has no C; the LQG has no
+        CSV), ``lqr`` and ``mpc``.
+    """
+    reason = refusal(setup.name, fmt)
+    if reason:
+        raise ParameterError(reason)
+    controller = setup.controller
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    header = _header(setup, design, spec)
+    if isinstance(controller, FeedforwardController):
+        return [_write_table(setup, controller, header, out, fmt)]
+    if isinstance(controller, LQGController):
+        data = _lqg_data(controller)
+        if fmt == "json":
+            path = out / "lqg.json"
+            path.write_text(json.dumps({**header, **_listed(data)}, indent=2))
+            return [path]
+        return _write_c(data, header, out, float32=float32)
+    raise ParameterError(f"--controller {setup.name} cannot be exported")
+
+
+def refusal(name: str, fmt: str) -> str | None:
+    """Why controller ``name`` cannot be exported as ``fmt`` (one line), or ``None``."""
+    if fmt not in EXPORT_FORMATS:
+        return f"--format {fmt!r} is not one of " + ", ".join(EXPORT_FORMATS)
+    if name == "lqr":
+        return ("--controller lqr feeds back the plant's full state, which a rig does not "
+                "measure: export lqg, its output-feedback form")
+    if name == "mpc":
+        return ("--controller mpc: the MPC's C export (OSQP's generated solver) is not built "
+                "yet; export mpc-plan (its plan as a table) or lqg")
+    if name == "lqg" and fmt == "csv":
+        return "--controller lqg is a feedback controller: export it as json or c"
+    if name != "lqg" and fmt == "c":
+        return (f"--controller {name} is a command table: export it as csv or json (a drive or "
+                "PLC replays it)")
+    return None
+
+
+def _write_table(setup: ControllerSetup, controller: FeedforwardController,
+                 header: dict[str, Any], out: Path, fmt: str) -> Path:
+    command = controller.command
+    t = np.arange(len(command)) * controller.dt
+    if setup.shaper is not None:
+        header["shaper"] = {"name": setup.shaper.name,
+                            "times_s": setup.shaper.times.tolist(),
+                            "amplitudes": setup.shaper.amplitudes.tolist()}
+    if fmt == "json":
+        path = out / f"{setup.name}.json"
+        path.write_text(json.dumps({**header, "t_s": t.tolist(),
+                                    "supply_freq_hz": command.tolist()}, indent=2))
+        return path
+    path = out / f"{setup.name}.csv"
+    lines = [f"# {key}: {json.dumps(value)}" for key, value in header.items()]
+    lines.append("t_s,supply_freq_hz")
+    lines += [f"{a:.6f},{b:.17g}" for a, b in zip(t, command, strict=True)]
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
+def _lqg_data(controller: LQGController) -> dict[str, NDArray | float]:
+    design = controller.design
+    n = design.plant.nstates
+    return {"dt": controller.dt, "a": controller._a, "b": controller._b, "c": controller._c,
+            "m": controller._m, "kx": controller._kx, "kz": controller._kz,
+            "position_row": controller._pos, "feedforward": controller.feedforward,
+            "reference": controller.reference, "max_frequency": controller.max_frequency,
+            "max_rate": controller.max_rate, "states": float(n)}
+
+
+def _listed(data: dict[str, Any]) -> dict[str, Any]:
+    return {k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in data.items()}
+
+
+def _c_values(flat: NDArray) -> str:
+    return ",\n    ".join(", ".join(f"{v:.17g}" for v in flat[i:i + 4])
+                          for i in range(0, len(flat), 4))
+
+
+def _c_array(name: str, values: NDArray, real: str) -> str:
+    """A ``static const`` C array (one level of braces per dimension, as -Wextra asks)."""
+    array = np.asarray(values, dtype=float)
+    shape = "".join(f"[{d}]" for d in array.shape)
+    if array.ndim == 1:
+        body = _c_values(array)
+    else:
+        body = ",\n    ".join("{" + _c_values(row) + "}" for row in array)
+    return f"static const {real} {name}{shape} = {{\n    {body}\n}};\n"
+
+
+HEADER_TEXT = """/* mdfms_controller.h: a controller exported by mdfms-ctrl (docs/deploy.md).
+ *
+ *   void   mdfms_init(void);    reset to the start of the move (call once before it)
+ *   double mdfms_step(double t_s, double slider_pos_m, double root_strain);
+ *          one sample, every {dt_ms} ms: the encoder's slider position (m, from the start of the
+ *          move, positive the move's way) and the root strain gauge's reading (the gauge's own
+ *          sign and gain, as in the design); returns the supply-frequency command in Hz for this
+ *          sample, already within the drive's range and rate. t_s is for the caller's logs.
+ *   int    mdfms_status(void);  0 normally; > 0: sensor samples that were not finite and were
+ *          not used since mdfms_init (the filter predicted through them).
+ */
+#ifndef MDFMS_CONTROLLER_H
+#define MDFMS_CONTROLLER_H
+
+void mdfms_init(void);
+double mdfms_step(double t_s, double slider_pos_m, double root_strain);
+int mdfms_status(void);
+
+#endif
+"""
+
+CMAKE_TEXT = """cmake_minimum_required(VERSION 3.10)
+project(mdfms_controller C)
+set(CMAKE_C_STANDARD 99)
+set(CMAKE_C_STANDARD_REQUIRED ON)
+add_library(mdfms_controller_static STATIC mdfms_controller.c)
+add_library(mdfms_controller SHARED mdfms_controller.c)
+set_target_properties(mdfms_controller_static PROPERTIES OUTPUT_NAME mdfms_controller)
+foreach(target mdfms_controller_static mdfms_controller)
+  target_compile_options(${target} PRIVATE -Wall -Wextra -Werror)
+  target_link_libraries(${target} m)
+endforeach()
+"""
+
+
+def _write_c(data: dict[str, Any], header: dict[str, Any], out: Path, *, float32: bool
+             ) -> list[Path]:
+    real = "float" if float32 else "double"
+    n = int(data["states"])
+    ff = np.asarray(data["feedforward"])
+    ref = np.asarray(data["reference"])
+    limit = data["max_frequency"]
+    rate = data["max_rate"] * data["dt"]
+    lines = [f"/* mdfms_controller.c: the LQG exported by mdfms-ctrl for {header['controller']}, "
+             f"design sha256 {header['design_sha256'][:16]}..., "
+             f"{header['sample_time_s'] * 1e3:g} ms. Generated: edit the design, not this file. */",
+             "#include <math.h>", '#include "mdfms_controller.h"', "",
+             f"#define NX {n}", f"#define NFF {len(ff)}", f"#define NREF {ref.shape[1]}",
+             f"typedef {real} real;", "",
+             _c_array("A", data["a"], "real"), _c_array("B", data["b"], "real"),
+             _c_array("C", data["c"], "real"), _c_array("M", data["m"], "real"),
+             _c_array("KX", data["kx"], "real"), _c_array("POS", data["position_row"], "real"),
+             _c_array("FF", ff, "real"), _c_array("REF", ref, "real"),
+             f"static const real KZ = {data['kz']:.17g};",
+             f"static const real DT = {data['dt']:.17g};",
+             f"static const real MAX_F = {limit if np.isfinite(limit) else 1e300:.17g};",
+             f"static const real MAX_STEP = {rate if np.isfinite(rate) else 1e300:.17g};",
+             "",
+             "static real x[NX];", "static real z;", "static real u_prev;", "static long k;",
+             "static int rejected;", "",
+             "void mdfms_init(void)", "{", "    int i;",
+             "    for (i = 0; i < NX; ++i) x[i] = 0;",
+             "    z = 0; u_prev = 0; k = 0; rejected = 0;", "}", "",
+             "int mdfms_status(void) { return rejected; }", "",
+             "double mdfms_step(double t_s, double slider_pos_m, double root_strain)", "{",
+             "    real post[NX], inn[2], y[2], u_ff, correction, requested, u, lo, hi;",
+             "    long r = k < NREF ? k : NREF - 1;", "    int i, j;", "    (void)t_s;",
+             "    u_ff = k < NFF ? FF[k] : 0;",
+             "    y[0] = (real)slider_pos_m; y[1] = (real)root_strain;",
+             "    if (!isfinite(slider_pos_m) || !isfinite(root_strain)) {",
+             "        ++rejected;",
+             "        for (i = 0; i < NX; ++i) post[i] = x[i];",
+             "    } else {",
+             "        for (j = 0; j < 2; ++j) {",
+             "            inn[j] = y[j] - REF[j][r];",
+             "            for (i = 0; i < NX; ++i) inn[j] -= C[j][i] * x[i];",
+             "        }",
+             "        for (i = 0; i < NX; ++i)",
+             "            post[i] = x[i] + M[i][0] * inn[0] + M[i][1] * inn[1];",
+             "    }",
+             "    correction = -KZ * z;",
+             "    for (i = 0; i < NX; ++i) correction -= KX[i] * post[i];",
+             "    requested = u_ff + correction;",
+             "    /* as the drive will apply it: the rate from the last command, then the range */",
+             "    lo = requested;",
+             "    if (u_prev - MAX_STEP > lo) lo = u_prev - MAX_STEP;",
+             "    if (-MAX_F > lo) lo = -MAX_F;",
+             "    hi = u_prev + MAX_STEP < MAX_F ? u_prev + MAX_STEP : MAX_F;",
+             "    u = lo < hi ? lo : hi;",
+             "    if (u == requested) {",
+             "        real p = 0;",
+             "        for (i = 0; i < NX; ++i) p += POS[i] * post[i];",
+             "        z += DT * p;",
+             "    }",
+             "    for (i = 0; i < NX; ++i) {",
+             "        real s = B[i] * (u - u_ff);",
+             "        for (j = 0; j < NX; ++j) s += A[i][j] * post[j];",
+             "        x[i] = s;",
+             "    }",
+             "    u_prev = u;", "    ++k;", "    return (double)u;", "}", ""]
+    files = {"mdfms_controller.h": HEADER_TEXT.replace("{dt_ms}", f"{data['dt'] * 1e3:g}"),
+             "mdfms_controller.c": "\n".join(lines), "CMakeLists.txt": CMAKE_TEXT}
+    written = []
+    for name, text in files.items():
+        path = out / name
+        path.write_text(text)
+        written.append(path)
+    (out / "controller.json").write_text(json.dumps({**header, **_listed(data)}, indent=2))
+    written.append(out / "controller.json")
+    return written

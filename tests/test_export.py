@@ -1,0 +1,181 @@
+"""Exports: command tables that re-simulate to the same move, and the LQG in C, compiled with the
+system compiler and checked step for step against the Python controller, then in closed loop."""
+
+from __future__ import annotations
+
+import ctypes
+import json
+import math
+import shutil
+import subprocess
+
+import numpy as np
+import pytest
+
+import mdfms_ctrl as mc
+from mdfms_ctrl.cli import main
+from mdfms_ctrl.export import export_controller
+from mdfms_ctrl.moves import FeedforwardController
+
+FLAGS = ["-std=c99", "-Wall", "-Wextra", "-Werror", "-O2"]
+needs_cc = pytest.mark.skipif(shutil.which("cc") is None, reason="no C compiler")
+
+
+def _read_table(path):
+    rows = [line for line in path.read_text().splitlines() if not line.startswith("#")]
+    assert rows[0] == "t_s,supply_freq_hz"
+    return np.array([[float(v) for v in row.split(",")] for row in rows[1:]])
+
+
+@pytest.mark.parametrize("name", ["unshaped", "zvd", "ei", "mpc-plan"])
+def test_command_tables_replay_the_move(seed, tmp_path, name):
+    spec = mc.MoveSpec(dt=mc.default_sample_time(name))
+    setup = mc.make_controller(name, seed, spec)
+    csv_path, = export_controller(setup, seed, spec, fmt="csv", out_dir=tmp_path)
+    json_path, = export_controller(setup, seed, spec, fmt="json", out_dir=tmp_path)
+    table = _read_table(csv_path)
+    data = json.loads(json_path.read_text())
+    np.testing.assert_array_equal(table[:, 1], data["supply_freq_hz"])
+    original = mc.simulate_move(setup, seed, spec)
+    replay = dataclass_replace(setup, FeedforwardController(table[:, 1], spec.dt))
+    replayed = mc.simulate_move(replay, seed, spec)
+    assert replayed.metrics == original.metrics
+    assert data["expected_settling_time_s"] == original.metrics.settling_time
+    assert len(data["design_sha256"]) == 64 and data["limits"]["max_frequency_hz"] == 100.0
+    if name in ("zvd", "ei"):
+        assert sum(data["shaper"]["amplitudes"]) == pytest.approx(1.0)
+
+
+def dataclass_replace(setup, controller):
+    import dataclasses
+
+    return dataclasses.replace(setup, controller=controller)
+
+
+class Recorder:
+    """Wraps a controller and records every measurement and command."""
+
+    def __init__(self, inner) -> None:
+        self.inner, self.dt = inner, inner.dt
+        self.seen: list[tuple[float, float, float]] = []
+        self.commands: list[float] = []
+
+    def reset(self) -> None:
+        self.seen, self.commands = [], []
+        self.inner.reset()
+
+    def step(self, t, measurement):
+        u = self.inner.step(t, measurement)
+        self.seen.append((t, measurement.slider_pos, measurement.root_strain))
+        self.commands.append(u)
+        return u
+
+    def stats(self):
+        return self.inner.stats()
+
+
+class CController:
+    """The exported C controller behind the toolbox's Controller protocol."""
+
+    def __init__(self, library: ctypes.CDLL, dt: float) -> None:
+        self.lib, self.dt = library, dt
+        library.mdfms_step.restype = ctypes.c_double
+        library.mdfms_step.argtypes = [ctypes.c_double] * 3
+        library.mdfms_status.restype = ctypes.c_int
+
+    def reset(self) -> None:
+        self.lib.mdfms_init()
+
+    def step(self, t, measurement):
+        return self.lib.mdfms_step(t, measurement.slider_pos, measurement.root_strain)
+
+    def stats(self):
+        return {"rejected_samples": self.lib.mdfms_status()}
+
+
+def _build(folder, *extra: str) -> ctypes.CDLL:
+    library = folder / "libmdfms_controller.so"
+    subprocess.run(["cc", *FLAGS, *extra, "-shared", "-fPIC", "-o", str(library),
+                    str(folder / "mdfms_controller.c"), "-lm"], check=True, capture_output=True)
+    return ctypes.CDLL(str(library))
+
+
+@pytest.fixture(scope="module")
+def lqg_export(seed, tmp_path_factory):
+    spec = mc.MoveSpec(dt=mc.default_sample_time("lqg"))
+    setup = mc.make_controller("lqg", seed, spec)
+    folder = tmp_path_factory.mktemp("lqg_c")
+    export_controller(setup, seed, spec, fmt="c", out_dir=folder)
+    return setup, spec, folder
+
+
+@needs_cc
+def test_lqg_in_c_equals_python_step_for_step(seed, lqg_export):
+    setup, spec, folder = lqg_export
+    recorder = Recorder(setup.controller)
+    plant = mc.scale_first_mode(seed, -0.17)  # off nominal: the feedback works
+    python = mc.simulate_move(dataclass_replace(setup, recorder), plant, spec)
+    library = _build(folder)
+    library.mdfms_step.restype = ctypes.c_double
+    library.mdfms_step.argtypes = [ctypes.c_double] * 3
+    library.mdfms_init()
+    commands = [library.mdfms_step(t, pos, strain) for t, pos, strain in recorder.seen]
+    np.testing.assert_allclose(commands, recorder.commands, rtol=0, atol=1e-9)
+    assert python.metrics.settling_time is not None
+    # a NaN strain sample: both predict through it and count it
+    library.mdfms_init()
+    for t, pos, strain in recorder.seen[:60]:
+        library.mdfms_step(t, pos, math.nan if t == recorder.seen[50][0] else strain)
+    assert library.mdfms_status() == 1
+
+
+@needs_cc
+def test_lqg_in_c_settles_the_move_in_closed_loop_as_python_does(seed, lqg_export):
+    setup, spec, folder = lqg_export
+    library = _build(folder)
+    for plant in (seed, mc.scale_first_mode(seed, 0.23)):
+        python = mc.simulate_move(setup, plant, spec)
+        native = mc.simulate_move(dataclass_replace(setup, CController(library, spec.dt)),
+                                  plant, spec)
+        assert native.metrics.settling_time is not None
+        assert abs(native.metrics.settling_time - python.metrics.settling_time) <= 1e-3
+
+
+@needs_cc
+def test_float32_export_and_cmake_build(seed, tmp_path):
+    spec = mc.MoveSpec(dt=mc.default_sample_time("lqg"))
+    setup = mc.make_controller("lqg", seed, spec)
+    export_controller(setup, seed, spec, fmt="c", out_dir=tmp_path, float32=True)
+    assert "typedef float real;" in (tmp_path / "mdfms_controller.c").read_text()
+    subprocess.run(["cc", *FLAGS, "-c", str(tmp_path / "mdfms_controller.c"), "-o",
+                    str(tmp_path / "x.o")], check=True, capture_output=True)
+    if shutil.which("cmake") is None:
+        pytest.skip("no cmake")
+    build = tmp_path / "build"
+    subprocess.run(["cmake", "-S", str(tmp_path), "-B", str(build)], check=True,
+                   capture_output=True)
+    subprocess.run(["cmake", "--build", str(build)], check=True, capture_output=True)
+    assert (build / "libmdfms_controller.a").exists()
+    assert (build / "libmdfms_controller.so").exists()
+
+
+@pytest.mark.parametrize(("argv", "fragment"), [
+    (["--controller", "mpc", "--format", "c"], "not built yet"),
+    (["--controller", "lqr", "--format", "json"], "full state"),
+    (["--controller", "zv", "--format", "c"], "command table"),
+    (["--controller", "lqg", "--format", "csv"], "feedback controller"),
+])
+def test_bad_combinations_are_refused_with_one_line(argv, fragment, tmp_path, capsys):
+    assert main(["export", *argv, "--out", str(tmp_path / "x")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and fragment in err[0]
+    assert not (tmp_path / "x").exists()
+
+
+def test_export_command_writes_the_files(tmp_path, capsys):
+    assert main(["export", "--controller", "lqg", "--format", "json", "--out", str(tmp_path),
+                 "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    data = json.loads((tmp_path / "lqg.json").read_text())
+    assert out["files"] == [str(tmp_path / "lqg.json")]
+    assert len(data["kx"]) == len(data["a"]) and data["sample_time_s"] == 0.005
