@@ -18,6 +18,9 @@ __all__ = ["UNIT_SUFFIXES", "eng", "progress_bar", "unit_of_key"]
 _PREFIXES = {-15: "f", -12: "p", -9: "n", -6: "u", -3: "m", 0: "", 3: "k", 6: "M", 9: "G",
              12: "T"}
 
+PREFIXABLE = {"m", "s", "Pa", "Hz", "W", "N"}
+"""Units that take an SI prefix here (a compound unit such as kg/m^3 is printed plainly)."""
+
 UNIT_SUFFIXES = {"_m": "m", "_s": "s", "_n_m": "N m", "_rad_s": "rad/s", "_hz": "Hz", "_pa": "Pa",
                  "_kg": "kg", "_m_s": "m/s", "_m_s2": "m/s^2", "_pct": "%"}
 """Suffixes of the toolbox's JSON keys and the units they stand for."""
@@ -34,8 +37,9 @@ def unit_of_key(key: str) -> str:
 def eng(value: Any, unit: str = "", digits: int = 3) -> str:
     """``value`` rounded to ``digits`` significant figures with an SI prefix: ``8.46 um``.
 
-    Units that take no prefix (``%``, ``rad/s``, ``N m``, ``s`` above a second, ``kg``) are
-    printed plainly in ``%g``; ``None`` prints as ``never``; booleans and text as they are.
+    Units outside :data:`PREFIXABLE` (``%``, ``rad/s``, ``N m``, ``kg``, ``kg/m^3``...) and seconds
+    above one are printed plainly in ``%g``; ``None`` prints as ``never``; booleans and text as
+    they are.
     """
     if value is None:
         return "never"
@@ -45,8 +49,7 @@ def eng(value: Any, unit: str = "", digits: int = 3) -> str:
         return f"{value}"
     if unit == "s" and abs(value) >= 1:
         digits = max(digits, 4)  # a move's times matter to the millisecond
-    plain = unit in ("%", "rad/s", "N m", "kg", "m/s", "m/s^2", "") or (
-        unit == "s" and abs(value) >= 1)
+    plain = unit not in PREFIXABLE or (unit == "s" and abs(value) >= 1)
     if plain or value == 0:
         text = f"{value:.{digits}g}"
         return f"{text} {unit}".rstrip()

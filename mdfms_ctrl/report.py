@@ -21,6 +21,7 @@ from typing import Any
 import numpy as np
 
 from .analysis import bode_summary, modal_table
+from .console import eng
 from .controllers import (
     CONTROLLERS,
     MoveSpec,
@@ -32,7 +33,7 @@ from .controllers import (
 from .drive import drive_constants
 from .identification import IdentificationResult
 from .paper import write_paper
-from .parameters import Design, design_from_mapping, design_to_mapping
+from .parameters import Design, describe_keys, design_from_mapping, design_to_mapping
 from .planner import rigid_minimum_time
 from .plant import build_model
 from .plotting import identification_figures, plot_overlay, plot_sensitivity, save_bode_figures
@@ -43,6 +44,10 @@ __all__ = ["SECTIONS", "calibration_section", "write_identification_report", "wr
 
 SECTIONS = ("Plant", "Modes", "Frequency responses", "Controllers", "Time responses",
             "Sensitivity", "Robustness sweep", "Seed claims")
+SETTLING_TOLERANCE = 1e-4
+"""The settling tolerance of the tip, m (the metrics' 0.1 mm), from which the EI shapers' V is set."""
+BAND_RESOLUTION = 0.01
+"""The band search's resolution (a fraction): bands are printed to it."""
 BAND_LEVEL = 0.05
 """Residual vibration, as a fraction of the unshaped move's, that bounds a controller's band."""
 BAND_LIMIT = 0.4
@@ -54,7 +59,9 @@ def _controller_row(task: tuple[dict, str, float]) -> dict[str, Any]:
     """One controller on the nominal plant and its 5 % band (a picklable unit of work)."""
     design_map, name, unshaped_residual = task
     design = design_from_mapping(design_map)
-    spec = MoveSpec(dt=default_sample_time(name))
+    # the EI family's V from the settling tolerance, as docs/controllers.md designs them (with V at
+    # the band's own 5 % they never settled)
+    spec = MoveSpec(dt=default_sample_time(name), tip_tolerance=SETTLING_TOLERANCE)
     setup = make_controller(name, design, spec)
     result = simulate_move(setup, design, spec)
     level = BAND_LEVEL * unshaped_residual
@@ -63,7 +70,8 @@ def _controller_row(task: tuple[dict, str, float]) -> dict[str, Any]:
         return r.metrics.residual_vibration is not None and r.metrics.residual_vibration <= level
 
     band = None if name == "unshaped" else error_band(setup, design, spec, accept,
-                                                      limit=BAND_LIMIT, resolution=0.01)
+                                                      limit=BAND_LIMIT,
+                                                      resolution=BAND_RESOLUTION)
     m = result.metrics
     stats = result.controller_stats
     row: dict[str, Any] = {
@@ -209,6 +217,22 @@ def _fmt(value: Any, scale: float = 1.0, digits: int = 4) -> str:
     return f"{value * scale:.{digits}g}"
 
 
+def _edge(value: float) -> str:
+    """A band edge at the search's resolution; one at the search's limit as ``> +40 %``."""
+    if abs(value) >= BAND_LIMIT - 1e-9:
+        return f"{'&lt;' if value < 0 else '&gt;'} {100 * value:+.0f} %"
+    return f"{100 * value:+.0f} %"
+
+
+def _with_unit(value: Any, unit: str) -> str:
+    """A design value for the page: numbers in engineering notation with the unit."""
+    if isinstance(value, str) or unit in ("-", ""):
+        return str(value)
+    if isinstance(value, list | tuple):
+        return ", ".join(eng(v, "") for v in value)
+    return eng(value, {"m^3": "m3"}.get(unit, unit), digits=4)
+
+
 def _table(header: list[str], rows: list[list[str]]) -> str:
     head = "".join(f"<th>{html.escape(h)}</th>" for h in header)
     body = "".join("<tr>" + "".join(f"<td>{c}</td>" for c in row) + "</tr>" for row in rows)
@@ -224,8 +248,10 @@ def _page(report: dict[str, Any]) -> str:
              "<h1>mdfms-ctrl design report</h1>",
              f"<p>Generated in {report['elapsed_s']:.1f} s.</p>"]
     parts.append("<h2 id='plant'>Plant</h2>")
-    rows = [[f"{s}.{k}", html.escape(str(v))] for s, keys in design.items() for k, v in keys.items()]
-    parts.append(_table(["key", "value (SI)"], rows))
+    units = dict((k, spec.unit) for k, spec in describe_keys())
+    rows = [[f"{s}.{k}", html.escape(_with_unit(v, units.get(f"{s}.{k}", "-")))]
+            for s, keys in design.items() for k, v in keys.items()]
+    parts.append(_table(["key", "value"], rows))
     parts.append(_table(["derived constant", "value", "unit"],
                         [[k, _fmt(v), _UNITS.get(k, "-")] for k, v in report["constants"].items()]))
     parts.append("<h2 id='modes'>Modes</h2>")
@@ -240,19 +266,27 @@ def _page(report: dict[str, Any]) -> str:
         parts.append(f"<figure><img src='{name}' alt='{name}'><figcaption>{name}</figcaption>"
                      "</figure>")
     parts.append("<h2 id='controllers'>Controllers</h2>")
-    parts.append("<p>0.2 m, 0.15 m/s, 2 m/s<sup>2</sup> on the 6-mode nonlinear plant. Band: "
+    parts.append("<p>0.2 m, 0.15 m/s, 2 m/s<sup>2</sup>. Every controller is designed on the "
+                 "design's linear V/f model and runs on the 6-mode nonlinear plant (two-way "
+                 "coupling, Kloss law), whatever <code>model.torque_law</code> above says. Band: "
                  "first-mode frequency error over which the residual vibration stays below 5 % "
-                 "of the unshaped move's.</p>")
+                 "of the unshaped move's, searched in 1 % steps within +/-40 % (an edge at the "
+                 "limit is shown as &gt; 40 %). The EI shapers' V comes from the 0.1 mm settling "
+                 "tolerance.</p>")
     rows = []
     for r in report["controllers"]:
         band = "-" if r["band_5pct_low"] is None else (
-            f"{100 * r['band_5pct_low']:+.1f} % .. {100 * r['band_5pct_high']:+.1f} %")
-        solve = "-" if "solve_time_median_s" not in r else (
-            f"median {1e6 * r['solve_time_median_s']:.0f} us, p99 "
-            f"{1e6 * r['solve_time_p99_s']:.0f} us of {1e3 * r['sample_time_s']:.0f} ms")
+            "narrower than the 1 % step" if r["band_5pct_low"] == r["band_5pct_high"] == 0 else
+            f"{_edge(r['band_5pct_low'])} .. {_edge(r['band_5pct_high'])}")
+        parts_solve = []
+        if "solve_time_median_s" in r:
+            parts_solve.append(f"median {1e6 * r['solve_time_median_s']:.0f} us, p99 "
+                               f"{1e6 * r['solve_time_p99_s']:.0f} us of "
+                               f"{1e3 * r['sample_time_s']:.0f} ms")
         if "fallbacks" in r or "rejected_samples" in r:
-            solve += (f"; {r.get('fallbacks', 0)} fallbacks, {r.get('rejected_samples', 0)} "
-                      "rejected samples")
+            parts_solve.append(f"{r.get('fallbacks', 0)} fallbacks, "
+                               f"{r.get('rejected_samples', 0)} rejected samples")
+        solve = "; ".join(parts_solve) or "-"
         rows.append([r["controller"], _fmt(r["planned_duration_s"]), _fmt(r["move_time_s"]),
                      _fmt(r["settling_time_s"]),
                      _fmt(r["residual_vibration_m"], 1e3), _fmt(r["peak_tip_deflection_m"], 1e3),
