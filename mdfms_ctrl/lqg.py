@@ -29,6 +29,7 @@ from numpy.typing import NDArray
 from .checks import check_array, check_number
 from .closed_loop import Measurement
 from .errors import ParameterError
+from .parameters import Design
 from .plant import CoupledModel, build_model, linear_model, state_projection
 
 __all__ = [
@@ -37,6 +38,7 @@ __all__ = [
     "LQGWeights",
     "ModalProjector",
     "bryson_weights",
+    "closed_loop_spectral_radius",
     "design_lqg",
     "run_reference",
 ]
@@ -408,3 +410,20 @@ class LQGController:
         return {"max_correction_hz": self._max_correction,
                 "rejected_samples": self.rejected_samples,
                 "clipped_commands": self.clipped_commands}
+
+
+def closed_loop_spectral_radius(design: LQGDesign, plant: Design, *, modes: int = 6,
+                                delay_samples: int = 0) -> float:
+    """The largest pole magnitude of the LQG's linear closed loop with ``plant`` (its linear model,
+    ``modes`` modes, two-way, ``vf``, ZOH at the LQG's sample time), the command reaching the drive
+    ``delay_samples`` late: below 1 is stable.
+
+    Without active constraints the MPC's law is the LQR's (tests/test_mpc.py), so this is also the
+    linear stability check of an MPC member with this LQG's filter and gain.
+    """
+    model = build_model(plant, modes=modes, coupling="two-way", torque_law="vf")
+    sys = linear_model(model, supply_freq=0.0, dt=design.dt)[["slider_pos", "root_strain"],
+                                                            "supply_freq"]
+    for _ in range(delay_samples):
+        sys = sys * ct.ss([[0.0]], [[1.0]], [[1.0]], [[0.0]], design.dt)
+    return float(np.max(np.abs(ct.feedback(sys, design.controller, sign=+1).poles())))

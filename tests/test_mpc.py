@@ -261,3 +261,20 @@ def test_moves_in_both_directions_keep_the_stroke_row_slack(seed, distance):
     assert result.metrics.settling_time is not None and result.metrics.settling_time <= 1.56
     assert result.controller_stats["max_relative_violation"]["stroke"] < 1e-6
     assert abs(result.metrics.final_position_error) <= 1e-4
+
+
+def test_every_bank_member_is_linearly_stable_around_its_own_arm(seed, setup):
+    # the unconstrained MPC's law is its LQG's (the Riccati terminal cost): each member's filter
+    # and gain in closed loop with the linear 6-mode plant, on plants within 25 % of the member's
+    # own first-mode error, at errors off every bank member and grid node (a 2.5 % grid shifted by
+    # 0.9 %). (Far from its arm a member can be unstable in narrow windows: the +30 % member on a
+    # plant at -19.2..-19.0 %, spectral radius 1.00005; docs/controllers.md, section 10.)
+    from mdfms_ctrl.lqg import closed_loop_spectral_radius
+
+    errors = np.arange(-0.45, 0.451, 0.025) + 0.009
+    for member, own in zip(setup.controller.members, setup.controller.frequency_errors,
+                           strict=True):
+        for error in errors[np.abs(errors - own) <= 0.25]:
+            radius = closed_loop_spectral_radius(member.design,
+                                                 scale_first_mode(seed, float(error)))
+            assert radius < 1, (own, error, radius)
