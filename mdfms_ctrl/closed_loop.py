@@ -38,6 +38,7 @@ __all__ = [
     "Controller",
     "Measurement",
     "Sensors",
+    "check_load",
     "run_closed_loop",
 ]
 
@@ -192,6 +193,20 @@ class ClosedLoopResult:
         return out
 
 
+def check_load(plant: CoupledModel, value: float, t: float = 0.0) -> float:
+    """``value`` (N m at the shaft) if the motor can still turn against it and the friction, or
+    :class:`~mdfms_ctrl.errors.ParameterError` (the load, with the friction, at or above the
+    breakdown torque: the motor would stall)."""
+    drive = plant.drive
+    headroom = drive.breakdown_torque - drive.load_torque
+    if abs(value) >= headroom:
+        raise ParameterError(
+            f"load_torque = {value:g} N m at t = {t:g} s with the friction {drive.load_torque:.3g} "
+            f"N m reaches the motor's breakdown torque {drive.breakdown_torque:.3g} N m: the "
+            f"motor stalls; allowed |load_torque| < {headroom:.3g} N m")
+    return value
+
+
 def run_closed_loop(
     plant: CoupledModel,
     controller: Controller,
@@ -271,15 +286,6 @@ def run_closed_loop(
     max_f, max_df = drive.max_frequency, drive.max_frequency_rate * h
     rng = np.random.default_rng(sensors.seed)
     resolution = sensors.encoder_resolution(plant.ratio)
-    headroom = plant.drive.breakdown_torque - plant.drive.load_torque
-
-    def stalls(value: float, t: float) -> ParameterError:
-        return ParameterError(
-            f"load_torque = {value:g} N m at t = {t:g} s with the friction "
-            f"{plant.drive.load_torque:.3g} N m reaches the motor's breakdown torque "
-            f"{plant.drive.breakdown_torque:.3g} N m: the motor stalls; allowed |load_torque| < "
-            f"{headroom:.3g} N m")
-
     if callable(load_torque):
         def load_fn(t: float) -> float:
             value = load_torque(t)
@@ -287,13 +293,9 @@ def run_closed_loop(
                     value):
                 raise ParameterError(f"load_torque(t) returned {value!r} at t = {t:g} s: a "
                                      "finite torque in N m is needed")
-            if abs(value) >= headroom:
-                raise stalls(float(value), t)
-            return float(value)
+            return check_load(plant, float(value), t)
     else:
-        constant = check_number("load_torque", load_torque, "N m")
-        if abs(constant) >= headroom:
-            raise stalls(constant, 0.0)
+        constant = check_load(plant, check_number("load_torque", load_torque, "N m"))
 
         def load_fn(t: float) -> float:
             return constant
@@ -312,6 +314,18 @@ def run_closed_loop(
     command = 0.0
     pending = [0.0] * delay  # commands computed but not yet at the drive
     segments = [(0, plant)]  # (first internal index, plant model) for the outputs
+
+    def read(x: NDArray, f_applied: float, load_now: float) -> tuple[float, float, float | None]:
+        """The encoder (quantised), the gauge and the accelerometer (noisy) on the plant in use."""
+        strain = (sensors.strain_gain * float(strain_row @ x)
+                  + sensors.strain_noise * rng.standard_normal())
+        accel = None
+        if sensors.accelerometer:
+            net = float(plant_outputs(plant, x[:, None], np.array([f_applied]),
+                                      np.array([load_now]))[5, 0])
+            accel = net + sensors.accel_noise * rng.standard_normal()
+        return resolution * round(x[0] / resolution), strain, accel
+
     j = 0
     for k in range(samples):
         t_k = k * dt
@@ -323,16 +337,10 @@ def run_closed_loop(
             strain_row = plant.output_matrices()[0][4]
             segments.append((j, plant))
         load_now = float(load_fn(t_k))
-        strain = (sensors.strain_gain * float(strain_row @ x)
-                  + sensors.strain_noise * rng.standard_normal())
-        accel = None
-        if sensors.accelerometer:
-            net = float(plant_outputs(plant, x[:, None], np.array([f_applied]),
-                                      np.array([load_now]))[5, 0])
-            accel = net + sensors.accel_noise * rng.standard_normal()
-        measured = Measurement(slider_pos=resolution * round(x[0] / resolution),
-                               root_strain=strain, tip_accel=accel, plant_state=x)
-        seen[:, k] = (measured.slider_pos, strain, math.nan if accel is None else accel)
+        position, strain, accel = read(x, f_applied, load_now)
+        measured = Measurement(slider_pos=position, root_strain=strain, tip_accel=accel,
+                               plant_state=x)
+        seen[:, k] = (position, strain, math.nan if accel is None else accel)
         command = float(controller.step(t_k, measured))
         if not math.isfinite(command):
             raise SolverError(f"controller {name!r} returned a non-finite command at t = {t_k:g} s")
@@ -382,12 +390,8 @@ def run_closed_loop(
     sampled = {key: value[::substeps] for key, value in series.items()
                if not key.startswith("meas_")}
     # the last sample (after the run: no controller saw it) as the sensors read it
-    seen[:2, -1] = (resolution * round(x[0] / resolution),
-                    sensors.strain_gain * float(strain_row @ x)
-                    + sensors.strain_noise * rng.standard_normal())
-    if sensors.accelerometer:
-        seen[2, -1] = (outputs[names.index("tip_accel"), -1]
-                       + sensors.accel_noise * rng.standard_normal())
+    position, strain, accel = read(x, f_applied, load_now)
+    seen[:, -1] = (position, strain, math.nan if accel is None else accel)
     sampled["meas_slider_pos"] = seen[0]
     sampled["meas_root_strain"] = seen[1]
     if sensors.accelerometer:

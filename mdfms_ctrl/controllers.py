@@ -25,7 +25,14 @@ import numpy as np
 
 from .adaptive import AdaptiveMPC
 from .checks import check_integer, check_number
-from .closed_loop import ClosedLoopResult, Controller, Measurement, Sensors, run_closed_loop
+from .closed_loop import (
+    ClosedLoopResult,
+    Controller,
+    Measurement,
+    Sensors,
+    check_load,
+    run_closed_loop,
+)
 from .errors import ParameterError, SolverError
 from .lqg import LQGController, LQGDesign, LQGWeights, ModalProjector, design_lqg
 from .moves import FeedforwardController, Move, frequency_command, s_curve_move, trapezoidal_move
@@ -379,18 +386,12 @@ def scale_first_mode(design: Design, error: float) -> Design:
     return design.replace(**{"arm.youngs_modulus": design.arm.youngs_modulus * (1 + error) ** 2})
 
 
-def check_load_torque(plant_design: Design, spec: MoveSpec, load_torque: float, *,
-                      plant: CoupledModel | None = None) -> float:
-    """``load_torque`` (N m) if the motor can still turn against it and the friction, or an error."""
-    load = check_number("load_torque", load_torque, "N m")
-    drive = (plant or plant_for(plant_design, spec)).drive
-    headroom = drive.breakdown_torque - drive.load_torque
-    if abs(load) >= headroom:
-        raise ParameterError(
-            f"load_torque = {load:g} N m with the friction {drive.load_torque:.3g} N m reaches "
-            f"the motor's breakdown torque {drive.breakdown_torque:.3g} N m: the motor stalls; "
-            f"allowed |load_torque| < {headroom:.3g} N m")
-    return load
+def check_load_torque(plant_design: Design, spec: MoveSpec, load_torque: float) -> float:
+    """``load_torque`` (N m) if the motor of the simulated plant can still turn against it and the
+    friction, or an error (:func:`~mdfms_ctrl.closed_loop.check_load`): for a check before any
+    controller is designed."""
+    return check_load(plant_for(plant_design, spec),
+                      check_number("load_torque", load_torque, "N m"))
 
 
 def simulate_move(setup: ControllerSetup, plant_design: Design, spec: MoveSpec, *,
@@ -408,11 +409,9 @@ def simulate_move(setup: ControllerSetup, plant_design: Design, spec: MoveSpec, 
     sensors = sensors or Sensors()
     spec.check_stroke(plant_design)
     plant = plant_for(plant_design, spec)
-    load = load_torque if callable(load_torque) else check_load_torque(
-        plant_design, spec, load_torque, plant=plant)
     run_for = setup.planned_duration + spec.settle_time if duration is None else duration
     return run_closed_loop(plant, setup.controller, target=spec.distance, duration=run_for,
-                           sensors=sensors, load_torque=load, name=setup.name,
+                           sensors=sensors, load_torque=load_torque, name=setup.name,
                            delay_samples=delay_samples, payload_change=payload_change)
 
 

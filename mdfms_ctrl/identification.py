@@ -181,7 +181,6 @@ class _Channels:
     y: NDArray
     strain: NDArray | None
     accel_filtered: NDArray | None
-    lowpass: tuple[NDArray, NDArray]
     drive: NDArray | None = None  # s^2 L(s) y, the filtered slider acceleration
     step: int = 1  # every step-th sample of the record (a decimated copy for the grid search)
 
@@ -195,8 +194,8 @@ class _Channels:
             return None if x is None else x[::step]
 
         return _Channels(record=self.record, y=self.y[::step], strain=cut(self.strain),
-                         accel_filtered=cut(self.accel_filtered), lowpass=self.lowpass,
-                         drive=cut(self.drive), step=self.step * step)
+                         accel_filtered=cut(self.accel_filtered), drive=cut(self.drive),
+                         step=self.step * step)
 
 
 def _prepare(record: Record, cutoff_hz: float, integrate_hz: float) -> _Channels:
@@ -225,8 +224,7 @@ def _prepare(record: Record, cutoff_hz: float, integrate_hz: float) -> _Channels
         accel = signal.lfilter(*_foh([1.0], den2, dt), _hold_compensated(record.tip_accel))
         drive = signal.lfilter(*_foh([1.0, 0.0, 0.0], den2, dt),
                                _hold_compensated(record.slider_pos))
-    return _Channels(record=record, y=y, strain=strain, accel_filtered=accel, lowpass=lowpass,
-                     drive=drive)
+    return _Channels(record=record, y=y, strain=strain, accel_filtered=accel, drive=drive)
 
 
 def _mode_filter(w: float, zeta: float, dt: float) -> tuple[NDArray, NDArray]:
@@ -362,6 +360,11 @@ class _Parameters:
                 self._spec.append(("log", design.model.damping(i + 1)[i], 1e-4, 0.5))
             elif key == GAUGE:
                 self._spec.append(("lin", 1.0, -10.0, 10.0))
+
+    @property
+    def kinds(self) -> list[str]:
+        """``"log"`` or ``"lin"``: how each parameter is fitted."""
+        return [kind for kind, *_rest in self._spec]
 
     def to_theta(self, values: dict[str, float]) -> NDArray:
         out = []
@@ -608,20 +611,19 @@ def _identify_arm(records: list[Record], design: Design, *, free: list[str], boo
         first_mode_period_check(record, modes[0][0])
     highest = modes[min(2, len(modes) - 1)][0] if any(
         k.endswith("[2]") for k in free) else modes[min(1, len(modes) - 1)][0]
-    channels = [_prepare(r, cutoff_hz=max(2.5 * highest, 30.0),
-                         integrate_hz=0.2 * modes[0][0]) for r in records]
+    cutoff_hz, integrate_hz = max(2.5 * highest, 30.0), 0.2 * modes[0][0]
+    channels = [_prepare(r, cutoff_hz=cutoff_hz, integrate_hz=integrate_hz) for r in records]
     params = _Parameters(design, free)
     problem = _Problem(design, channels, params)
-    start = _grid_start(problem, params, max(2.5 * highest, 30.0))
+    start = _grid_start(problem, params, cutoff_hz)
     result = _fit(problem, start)
     _reweight(problem, params.to_values(result.x))
     result = _fit(problem, params.to_values(result.x))
     statistical, tau = _covariance(problem, result)
-    spread = _model_form_spread(problem, result, records, max(2.5 * highest, 30.0),
-                                0.2 * modes[0][0])
+    spread = _model_form_spread(problem, result, records, cutoff_hz, integrate_hz)
     values = params.to_values(result.x)
     systematic = [SYSTEMATIC.get(k, 0.0) * (1.0 if kind == "log" else abs(values[k]))
-                  for k, (kind, *_rest) in zip(params.keys, params._spec, strict=True)]
+                  for k, kind in zip(params.keys, params.kinds, strict=True)]
     covariance = statistical + np.diag(spread**2 + np.square(systematic))
     widths = _relative_widths(params, result.x, covariance)
     # correlations from what the records tell (the added model-form terms are independent)
@@ -796,7 +798,7 @@ def _result(problem: _Problem, result: optimize.OptimizeResult, covariance: NDAr
     sd_boot = _bootstrap(problem, result, bootstrap, seed, block)
     intervals, errors = {}, {}
     for i, key in enumerate(params.keys):
-        kind = params._spec[i][0]
+        kind = params.kinds[i]
         width = max(sd_theta[i], 0.0 if not np.isfinite(sd_boot[i]) else sd_boot[i])
         if kind == "log":
             intervals[key] = (float(math.exp(theta[i] - 1.96 * width)),

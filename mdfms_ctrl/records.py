@@ -22,7 +22,6 @@ the problem; the identification also refuses a record shorter than one first-mod
 from __future__ import annotations
 
 import csv
-import math
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -229,5 +228,3 @@ def first_mode_period_check(record: Record, first_mode_hz: float) -> None:
     if record.duration < period:
         raise ParameterError(f"{record.source}: {record.duration:.3g} s long, shorter than one "
                              f"first-mode period ({period:.3g} s at 0.6 x {first_mode_hz:.3g} Hz)")
-    if not math.isfinite(record.duration):
-        raise ParameterError(f"{record.source}: its duration is not finite")
