@@ -306,6 +306,7 @@ class CondensedMPC:
         p_full[big_n:, big_n:] = 2e-6 * np.eye(n_slack)  # keeps the KKT system regular
         self._p = sp.csc_matrix(np.triu(p_full))
         self._a = sp.csc_matrix(a_rows)
+        self._a_dense = a_rows  # for the plausibility check: a dense product beats scipy's here
         self._q = np.zeros(self.n_vars)
         self._q[big_n:] = settings.soft_penalty * self.cost_factor
         self._l = np.empty(self.n_rows)
@@ -411,7 +412,7 @@ class CondensedMPC:
         slacks = solution[self.n:]
         if np.any(slacks < -1e-3) or np.any(slacks > MAX_PLAUSIBLE_SLACK):
             return False
-        rows = self._a @ solution
+        rows = self._a_dense @ solution
         st = self.settings
         scale = np.maximum(np.abs(rows), np.where(np.isfinite(lower), np.abs(lower), 0.0))
         scale = np.maximum(scale, np.where(np.isfinite(upper), np.abs(upper), 0.0))
