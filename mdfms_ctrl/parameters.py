@@ -386,6 +386,10 @@ def _check_arm(arm: ArmParameters) -> None:
             f"{section} = {arm.width:g} m and {arm.thickness:g} m give a cross-section (area "
             f"{arm.area:.3g} m^2, second moment {arm.second_moment:.3g} m^4) that underflows to "
             "zero: give them in metres, e.g. width = 0.08 and thickness = 0.002")
+    if arm.length**3 == 0:
+        raise ParameterError(
+            f"arm.length = {arm.length:g} m underflows in the arm's stiffness (L^3 = 0): give it "
+            "in metres, e.g. 0.8")
     f1 = first_mode_estimate_hz(arm)
     if not f1 >= MIN_FIRST_MODE_HZ:
         raise ParameterError(

@@ -125,6 +125,7 @@ CLI_CASES: list[tuple[list[str], list[str]]] = [
     (_move("--plant-set", "arm.thickness=1e-300"), ["arm.thickness"]),
     (_move("--load-torque", "1e6"), ["load_torque", "breakdown torque"]),
     (_move("--load-torque", "-30"), ["load_torque", "breakdown torque"]),
+    (["modes", "--set", "arm.length=1.19e-235"], ["arm.length", "underflows"]),  # hypothesis
     (["modes", "--set", "arm.tip_mass=nan"], ["arm.tip_mass", "not finite"]),
     (["modes", "--set", "arm.tip_mass=200"], ["arm.tip_mass", "grams"]),
     (["modes", "--set", "arm"], ["--set", "section.key=value"]),
