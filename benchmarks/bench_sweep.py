@@ -1,4 +1,9 @@
-"""Benchmark of a sweep (issue 6): 100 plants with the EI shaper on 2 local workers (target: 60 s).
+"""Benchmark of a sweep: shaped (EI) moves on the 6-mode nonlinear Kloss plant on 2 local workers.
+
+Targets: 100 plants within 60 s on 2 workers (issue 6), and at least 60 moves per second per core
+(issue 13; the compiled simulator of mdfms_ctrl.simulate). The per-core rate is the 2-worker total
+divided by the workers, start-up of the process pool included; it also prints one worker's rate
+with the pool already running (a long sweep's steady state).
 
 Run: python benchmarks/bench_sweep.py
 """
@@ -10,20 +15,35 @@ import sys
 import time
 
 import mdfms_ctrl as mc
-from mdfms_ctrl.sweep import grid_points, parse_axis, run_sweep
+from mdfms_ctrl.controllers import MoveSpec
+from mdfms_ctrl.parameters import design_to_mapping
+from mdfms_ctrl.sweep import evaluate_point, grid_points, parse_axis, run_sweep
 
 
 def main() -> int:
     design = mc.load_design()
+    workers = 2
     points = grid_points([parse_axis("arm.youngs_modulus=97e9:333e9:100")])  # -30 % .. +30 %
     start = time.perf_counter()
-    result = run_sweep(design, points, controller="ei", metric="residual_vibration", workers=2)
+    result = run_sweep(design, points, controller="ei", metric="residual_vibration",
+                       workers=workers)
     elapsed = time.perf_counter() - start
     failed = sum(1 for row in result.rows if "error" in row)
+    per_core = len(result.rows) / elapsed / workers
+    one = grid_points([parse_axis("arm.youngs_modulus=100e9:330e9:200")])
+    task = (design_to_mapping(design), one[0], "ei", "residual_vibration",
+            {"dt": MoveSpec().dt}, False)
+    evaluate_point(task)  # the nominal shaper, designed once per worker
+    start = time.perf_counter()
+    for point in one:
+        evaluate_point((*task[:1], point, *task[2:]))
+    steady = len(one) / (time.perf_counter() - start)
+    ok = elapsed <= 60.0 and per_core >= 60.0 and failed == 0
     print(json.dumps({"name": "sweep_100_plants_ei_2_workers", "elapsed_s": elapsed,
                       "target_s": 60.0, "points": len(result.rows), "failed": failed,
-                      "meets_target": elapsed <= 60.0}, indent=2))
-    return 0 if elapsed <= 60.0 and failed == 0 else 1
+                      "moves_per_s_per_core": per_core, "target_moves_per_s_per_core": 60.0,
+                      "one_worker_steady_moves_per_s": steady, "meets_target": ok}, indent=2))
+    return 0 if ok else 1
 
 
 if __name__ == "__main__":

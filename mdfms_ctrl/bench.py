@@ -41,8 +41,8 @@ def run_benchmarks(design: Design | None = None, *, quick: bool = False) -> list
       (target 50 ms);
     - ``simulate_1s_1khz_6_modes``: one second of the nonlinear plant (Kloss law, two-way
       coupling) on a 1 kHz grid with 6 modes, from standstill on a 10 Hz supply (target 0.2 s);
-    - ``closed_loop_zv_5s_6_modes``: 5 s of a ZV-shaped move in closed loop (target: 100 times
-      faster than real time).
+    - ``closed_loop_zv_5s_6_modes``: 5 s of a ZV-shaped move in closed loop (target: 500 times
+      faster than real time, issue 13; 100 times before the compiled inner loop).
     """
     design = seed_design() if design is None else design
     repeat = 3 if quick else 20
@@ -146,9 +146,9 @@ def mpc_benchmark(design: Design | None = None, *, steps: int = 200) -> dict[str
 
 
 def _closed_loop_benchmark(design: Design, *, repeat: int) -> dict[str, Any]:
-    """A ZV-shaped 0.2 m move on the 6-mode nonlinear plant, simulated for 5 s (issue 4).
+    """A ZV-shaped 0.2 m move on the 6-mode nonlinear plant, simulated for 5 s (issues 4, 13).
 
-    Target: 100 times faster than real time, i.e. 50 ms for the 5 s run.
+    Target: 500 times faster than real time, i.e. 10 ms for the 5 s run.
     """
     from .controllers import MoveSpec, make_controller, simulate_move
 
@@ -158,7 +158,7 @@ def _closed_loop_benchmark(design: Design, *, repeat: int) -> dict[str, Any]:
     def run() -> None:
         simulate_move(setup, design, spec, duration=5.0)
 
-    row = {"name": "closed_loop_zv_5s_6_modes", "target_s": 5.0 / 100,
+    row = {"name": "closed_loop_zv_5s_6_modes", "target_s": 5.0 / 500,
            **time_call(run, repeat=repeat)}
     row["real_time_factor"] = 5.0 / row["median_s"]
     return row

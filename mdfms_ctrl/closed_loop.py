@@ -8,8 +8,8 @@ The loop, every controller sample ``k`` (time ``t_k = k dt``):
 2. ``controller.step(t_k, measurement)`` returns the supply-frequency command in Hz;
 3. the command is held for ``dt`` (sample-and-hold) and clipped to the drive's range; the drive
    slews the applied frequency towards it at no more than ``max_frequency_rate``;
-4. the plant (:class:`~mdfms_ctrl.simulate.FixedStepIntegrator`) advances in internal steps of at
-   most ``max_step``, with the load-torque disturbance.
+4. the plant (:meth:`~mdfms_ctrl.simulate.FixedStepIntegrator.advance`, the compiled loop)
+   advances in internal steps of at most ``max_step``, with the load-torque disturbance.
 
 A command that is not finite is refused with :class:`~mdfms_ctrl.errors.SolverError`: controllers
 fall back to a safe command themselves and never return NaN.
@@ -294,11 +294,13 @@ def run_closed_loop(
                 raise ParameterError(f"load_torque(t) returned {value!r} at t = {t:g} s: a "
                                      "finite torque in N m is needed")
             return check_load(plant, float(value), t)
+        constant_loads = None
     else:
         constant = check_load(plant, check_number("load_torque", load_torque, "N m"))
 
         def load_fn(t: float) -> float:
             return constant
+        constant_loads = np.full(substeps, constant)
     n_int = samples * substeps + 1
     states = np.empty((plant.n_states, n_int))
     applied = np.empty(n_int)
@@ -313,6 +315,7 @@ def run_closed_loop(
     controller.reset()
     command = 0.0
     pending = [0.0] * delay  # commands computed but not yet at the drive
+    held = np.empty(substeps)  # the command held over one sample's internal steps
     segments = [(0, plant)]  # (first internal index, plant model) for the outputs
 
     def read(x: NDArray, f_applied: float, load_now: float) -> tuple[float, float, float | None]:
@@ -350,20 +353,15 @@ def run_closed_loop(
         if abs(command) > max_f:
             freq_hits += 1
             command = math.copysign(max_f, command)
-        limited = False
-        for _ in range(substeps):
-            delta = command - f_applied
-            if abs(delta) > max_df:
-                delta = math.copysign(max_df, delta)
-                limited = True
-            f_applied += delta
-            load_now = float(load_fn(j * h))
-            x = integrator.step(x, f_applied, load_now)
-            j += 1
-            states[:, j] = x
-            applied[j] = f_applied
-            command_series[j] = command
-            loads[j] = load_now
+        step_loads = (constant_loads if constant_loads is not None
+                      else np.array([load_fn((j + i) * h) for i in range(substeps)]))
+        held.fill(command)
+        x, f_applied, limited = integrator.advance(x, held, f_applied, step_loads, states,
+                                                   applied, j, max_rate_step=max_df)
+        command_series[j + 1:j + 1 + substeps] = command
+        loads[j + 1:j + 1 + substeps] = step_loads
+        load_now = float(step_loads[-1])
+        j += substeps
         rate_hits += limited
     applied[0], command_series[0], loads[0] = 0.0, command_series[1], float(load_fn(0.0))
     if not np.all(np.isfinite(states)):

@@ -14,6 +14,13 @@ with ``E = exp(hA)``, ``phi1(z) = (e^z - 1)/z``, ``phi2(z) = (e^z - 1 - z)/z^2``
 exponential of an augmented matrix. For the ``vf`` and ``seed`` laws at a held supply frequency the
 remainder is constant in the speed, and the step is exact for the motor; the arm's modes are always
 integrated exactly. Inputs are held over each step (zero-order hold).
+
+The step runs in two implementations of the same arithmetic: :meth:`FixedStepIntegrator.step`,
+plain Python and the readable reference, and :meth:`FixedStepIntegrator.advance`, the same step
+compiled with numba for runs of many steps (the simulator's and the closed loop's inner loop,
+about 20 times faster: docs/model.md, section 6). The propagators are matrix exponentials
+computed in Python (SciPy) and handed to the compiled loop in a table, one entry per quantised
+torque gradient, filled when the loop first asks for a level.
 """
 
 from __future__ import annotations
@@ -22,6 +29,7 @@ import math
 from collections.abc import Callable
 
 import control as ct
+import numba
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy import linalg
@@ -31,6 +39,99 @@ from .errors import ParameterError, SolverError
 from .plant import FRICTION_SMOOTHING_SPEED, INPUTS, NONLINEAR_OUTPUTS, CoupledModel
 
 __all__ = ["FixedStepIntegrator", "simulate"]
+
+
+_LAW_CODES = {"vf": 0, "kloss": 1}
+"""The torque laws the compiled loop knows (``seed``'s gradient changes with every supply frequency,
+so each of its steps needs a propagator of its own: it runs in Python)."""
+
+_LEVEL_OFFSET = 4
+"""Table index of the Kloss gradient level 0: levels run from -4 (the slope's minimum is -2.5
+quanta, at slip 3^(1/2) critical) to 20 (the small-slip gradient)."""
+
+_LEVELS = 25
+
+
+@numba.njit(cache=True)
+def _torque(law: int, sync: float, omega: float, k_vf: float, slip_speed_critical: float,
+            two_breakdown: float) -> float:
+    """The electromagnetic torque, N m (``vf``: Eq. 38's slope; ``kloss``: docs/model.md, 3)."""
+    if law == 0:
+        return k_vf * (sync - omega)
+    x = (sync - omega) / slip_speed_critical
+    return two_breakdown * x / (1.0 + x * x)
+
+
+@numba.njit(cache=True)
+def _advance(x, commands, max_df, f_applied, loads, states, applied, start, law, consts,
+             table_e, table_phi1, table_phi2, have):  # pragma: no cover - compiled
+    """Up to ``len(loads)`` steps from ``x`` (see :meth:`FixedStepIntegrator.advance`).
+
+    Returns ``(steps done, applied frequency, rate-limited, missing level)``; ``missing level`` is
+    the table index of a propagator not yet in the table (the caller computes it and calls again),
+    -1 when every step was done, -2 when the state stopped being finite.
+    """
+    two_pi_over_p, k_vf, slip_crit, two_breakdown = consts[0], consts[1], consts[2], consts[3]
+    quantum, ratio, friction, smoothing = consts[4], consts[5], consts[6], consts[7]
+    n = x.shape[0]
+    a = np.empty(n)
+    limited = False
+    for i in range(loads.shape[0]):
+        delta = commands[i] - f_applied
+        f_next = f_applied
+        step_limited = False
+        if abs(delta) > max_df:
+            f_next = f_applied + (max_df if delta > 0 else -max_df)
+            step_limited = True
+        else:
+            f_next = commands[i]
+        sync = two_pi_over_p * f_next
+        omega = x[1]
+        if law == 0:
+            level = 0
+            gradient = k_vf
+        else:
+            xs = (sync - omega) / slip_crit
+            x2 = xs * xs
+            slope = k_vf * (1.0 - x2) / ((1.0 + x2) * (1.0 + x2))
+            ratio_q = slope / quantum
+            if not (-_LEVEL_OFFSET <= ratio_q <= _LEVELS - 1 - _LEVEL_OFFSET):
+                return i, f_applied, limited, -2  # not finite (or outside the law's range)
+            q = round(ratio_q)
+            level = q + _LEVEL_OFFSET
+            gradient = q * quantum
+        if not have[level]:
+            return i, f_applied, limited, level
+        f_applied = f_next
+        limited = limited or step_limited
+        load = loads[i]
+        torque = _torque(law, sync, omega, k_vf, slip_crit, two_breakdown)
+        n0 = (torque - friction * math.tanh(ratio * omega / smoothing) - load + gradient * omega)
+        e = table_e[level]
+        phi1 = table_phi1[level]
+        phi2 = table_phi2[level]
+        for r in range(n):
+            acc = 0.0
+            for c in range(n):
+                acc += e[r, c] * x[c]
+            a[r] = acc + phi1[r] * n0
+        omega_a = a[1]
+        torque_a = _torque(law, sync, omega_a, k_vf, slip_crit, two_breakdown)
+        n1 = (torque_a - friction * math.tanh(ratio * omega_a / smoothing) - load
+              + gradient * omega_a)
+        for r in range(n):
+            x[r] = a[r] + phi2[r] * (n1 - n0)
+            states[r, start + 1 + i] = x[r]
+        applied[start + 1 + i] = f_applied
+    return loads.shape[0], f_applied, limited, -1
+
+
+def _float_vector(values: ArrayLike) -> NDArray:
+    """``values`` as a contiguous float64 vector, without a copy when it already is one."""
+    if (isinstance(values, np.ndarray) and values.dtype == np.float64 and values.ndim == 1
+            and values.flags.c_contiguous):
+        return values
+    return np.ascontiguousarray(values, dtype=float).reshape(-1)
 
 
 class FixedStepIntegrator:
@@ -61,6 +162,19 @@ class FixedStepIntegrator:
         self._slip_speed_critical = c.critical_slip_speed
         self._two_breakdown = 2 * c.breakdown_torque
         self._quantum = c.vf_gradient / 20
+        n = model.n_states
+        self._table_e = np.zeros((_LEVELS, n, n))
+        self._table_phi1 = np.zeros((_LEVELS, n))
+        self._table_phi2 = np.zeros((_LEVELS, n))
+        self._have = np.zeros(_LEVELS, dtype=np.bool_)
+        self._consts = np.array([self._two_pi_over_p, self._k_vf, self._slip_speed_critical,
+                                 self._two_breakdown, self._quantum, self._ratio, self._friction,
+                                 FRICTION_SMOOTHING_SPEED])
+
+    @property
+    def compiled(self) -> bool:
+        """Whether :meth:`advance` runs the compiled loop (the ``vf`` and ``kloss`` laws)."""
+        return self._law in _LAW_CODES
 
     def _torque_and_gradient(self, supply_freq: float, omega: float) -> tuple[float, float]:
         """Electromagnetic torque (N m) and the speed gradient taken into the linear part.
@@ -79,7 +193,7 @@ class FixedStepIntegrator:
         x = (sync - omega) / self._slip_speed_critical
         x2 = x * x
         torque = self._two_breakdown * x / (1.0 + x2)
-        slope = self._k_vf * (1.0 - x2) / (1.0 + x2) ** 2
+        slope = self._k_vf * (1.0 - x2) / ((1.0 + x2) * (1.0 + x2))
         return torque, round(slope / self._quantum) * self._quantum
 
     def _propagators(self, gradient: float) -> tuple[NDArray, NDArray, NDArray]:
@@ -116,6 +230,78 @@ class FixedStepIntegrator:
         n1 = (torque_a - friction * math.tanh(ratio * omega_a / smoothing) - load_torque
               + gradient * omega_a)
         return a + phi2_b * (n1 - n0)
+
+    def advance(self, x: NDArray, commands: ArrayLike, f_applied: float, loads: ArrayLike,
+                states: NDArray, applied: NDArray, start: int, *,
+                max_rate_step: float = math.inf) -> tuple[NDArray, float, bool]:
+        """``len(loads)`` steps, the drive slewing the applied frequency to the commands.
+
+        Step ``i`` first moves the applied frequency towards ``commands[i]`` by at most
+        ``max_rate_step`` Hz, then advances the plant by :meth:`step` with that frequency and
+        the step's load torque ``loads[i]`` (N m). Compiled for the ``vf`` and ``kloss`` laws.
+
+        Parameters
+        ----------
+        x
+            State at index ``start``.
+        commands
+            Supply-frequency command of each step, Hz (a number: held over every step).
+        f_applied
+            The frequency applied before the first step, Hz.
+        loads
+            Load torque of each step, N m.
+        states, applied
+            Series written in place: the state and the applied frequency after step ``i`` at
+            column/index ``start + 1 + i``.
+        start
+            Index of ``x`` in the series.
+        max_rate_step
+            The drive's largest frequency change per step, Hz (``inf``: none).
+
+        Returns
+        -------
+        tuple
+            The last state (a new array), the applied frequency after the last step, and whether
+            the rate limit acted in any step.
+        """
+        loads = _float_vector(loads)
+        commands = (np.full(len(loads), float(commands)) if np.ndim(commands) == 0
+                    else _float_vector(commands))
+        if commands.shape != loads.shape:
+            raise ParameterError(f"commands ({commands.shape}) and loads ({loads.shape}) must "
+                                 "have one value per step")
+        if not self.compiled:
+            limited = False
+            for i, load in enumerate(loads):
+                delta = commands[i] - f_applied
+                if abs(delta) > max_rate_step:
+                    f_applied, limited = f_applied + math.copysign(max_rate_step, delta), True
+                else:
+                    f_applied = float(commands[i])
+                x = self.step(x, f_applied, float(load))
+                states[:, start + 1 + i] = x
+                applied[start + 1 + i] = f_applied
+            return x, f_applied, limited
+        x = np.array(x, dtype=float)
+        law = _LAW_CODES[self._law]
+        done, any_limited = 0, False
+        while True:
+            steps, f_applied, limited, missing = _advance(
+                x, commands[done:], float(max_rate_step), float(f_applied), loads[done:], states,
+                applied, start + done, law, self._consts, self._table_e, self._table_phi1,
+                self._table_phi2, self._have)
+            done += steps
+            any_limited = any_limited or limited
+            if missing == -1:
+                return x, f_applied, any_limited
+            if missing == -2:
+                raise SolverError(f"the simulated state became non-finite at step {start + done}")
+            gradient = (self._k_vf if law == 0
+                        else (missing - _LEVEL_OFFSET) * self._quantum)
+            e, phi1_b, phi2_b = self._propagators(gradient)
+            self._table_e[missing], self._table_phi1[missing] = e, phi1_b
+            self._table_phi2[missing] = phi2_b
+            self._have[missing] = True
 
 
 def simulate(
@@ -178,10 +364,15 @@ def simulate(
     integrator = FixedStepIntegrator(model, dt / substeps)
     states = np.empty((model.n_states, len(t)))
     states[:, 0] = x
-    for k in range(len(t) - 1):
-        for _ in range(substeps):
-            x = integrator.step(x, f[k], load[k])
-        states[:, k + 1] = x
+    block = max(1, 100_000 // substeps)  # grid intervals per compiled call: bounded memory
+    for first in range(0, len(t) - 1, block):
+        last = min(first + block, len(t) - 1)
+        steps = (last - first) * substeps
+        inner = np.empty((model.n_states, steps + 1))
+        x, _, _ = integrator.advance(x, np.repeat(f[first:last], substeps), f[first],
+                                     np.repeat(load[first:last], substeps), inner,
+                                     np.empty(steps + 1), 0)
+        states[:, first + 1:last + 1] = inner[:, substeps::substeps]
     if not np.all(np.isfinite(states)):
         raise SolverError("the simulated state became non-finite")
     outputs = plant_outputs(model, states, f, load)

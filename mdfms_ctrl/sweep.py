@@ -17,6 +17,7 @@ the sweep with its traceback (:data:`POINT_FAILURES`).
 from __future__ import annotations
 
 import csv
+import functools
 import itertools
 import json
 import math
@@ -29,7 +30,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from threadpoolctl import threadpool_limits
+from threadpoolctl import ThreadpoolController
 
 from .controllers import (
     CONTROLLERS,
@@ -241,8 +242,15 @@ def evaluate_point(task: tuple[dict, dict, str, str, dict, bool]) -> dict[str, A
     nominal_map, point, controller, metric, spec_fields, redesign = task
     # one BLAS thread, whatever the worker's environment: Dask workers run single-threaded BLAS,
     # local processes would not, and threaded reductions round differently
-    with threadpool_limits(limits=1):
+    with _thread_pools().limit(limits=1):
         return _evaluate(nominal_map, point, controller, metric, spec_fields, redesign)
+
+
+@functools.cache
+def _thread_pools() -> ThreadpoolController:
+    """The process's BLAS/OpenMP thread pools, found once (finding them reads every loaded
+    library's header: about 1 ms, a sixth of a shaped move's point)."""
+    return ThreadpoolController()
 
 
 _NOMINAL_SETUPS = threading.local()

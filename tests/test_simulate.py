@@ -163,3 +163,54 @@ def test_bad_inputs_are_refused(seed):
     with pytest.raises(ParameterError, match="seed torque law"):
         simulate(seed_law, [0.0, 0.1], 0.0)
     assert issubclass(SolverError, RuntimeError)
+
+
+@pytest.mark.parametrize("law", ["vf", "kloss"])
+def test_compiled_loop_equals_the_python_step(seed, law):
+    """The compiled inner loop (``advance``) against the readable Python step it replaces: a
+    40 Hz step from standstill (the Kloss law's large-slip gradient levels), then a reversal with
+    the drive's rate limit acting, and a load that changes every step."""
+    from mdfms_ctrl.simulate import FixedStepIntegrator
+
+    model = build_model(seed, modes=6, coupling="two-way", torque_law=law)
+    n_steps, h, max_rate_step = 1500, 1e-3, 0.08
+    loads = 0.05 * np.sin(np.arange(n_steps) * 0.01)
+    commands = np.where(np.arange(n_steps) < 600, 40.0, -25.0)  # a start, then a reversal
+    compiled = FixedStepIntegrator(model, h)
+    states, applied = np.zeros((model.n_states, n_steps + 1)), np.zeros(n_steps + 1)
+    x, f_applied, any_limited = np.zeros(model.n_states), 0.0, False
+    rate_steps = np.where(np.arange(n_steps) < 600, np.inf, max_rate_step)
+    for start in (0, 600):  # two held commands, one call each
+        stop = 600 if start == 0 else n_steps
+        x, f_applied, limited = compiled.advance(x, commands[start], f_applied,
+                                                 loads[start:stop], states, applied, start,
+                                                 max_rate_step=rate_steps[start])
+        any_limited = any_limited or limited
+    reference = FixedStepIntegrator(model, h)
+    x_ref, f_ref = np.zeros(model.n_states), 0.0
+    expected = np.zeros_like(states)
+    for i in range(n_steps):
+        delta = commands[i] - f_ref
+        f_ref = f_ref + np.sign(delta) * rate_steps[i] if abs(delta) > rate_steps[i] else commands[i]
+        x_ref = reference.step(x_ref, f_ref, loads[i])
+        expected[:, i + 1] = x_ref
+        assert applied[i + 1] == pytest.approx(f_ref, rel=1e-14, abs=1e-12)
+    assert any_limited
+    # the two sum the matrix-vector products in different orders: rounding, ~1e-12 of each state's
+    # range after 1500 steps; the speed-up was asked to keep results to 1e-9 relative
+    scale = np.abs(expected).max(axis=1, keepdims=True)
+    np.testing.assert_allclose(states / scale, expected / scale, rtol=0, atol=1e-10)
+    np.testing.assert_array_equal(x, states[:, -1])
+    if law == "kloss":  # motoring, the breakdown region and braking: several gradient levels
+        assert compiled._have.sum() >= 3
+
+
+def test_compiled_loop_refuses_a_state_that_is_not_finite(seed):
+    from mdfms_ctrl.simulate import FixedStepIntegrator
+
+    model = build_model(seed, modes=2, torque_law="kloss")
+    x = np.zeros(model.n_states)
+    x[1] = np.nan
+    with pytest.raises(SolverError, match="non-finite"):
+        FixedStepIntegrator(model, 1e-3).advance(x, 10.0, 0.0, np.zeros(5),
+                                                 np.zeros((model.n_states, 6)), np.zeros(6), 0)
