@@ -15,9 +15,9 @@ DESIGN = mc.load_design()
 
 def main(out: Path) -> None:
     out.mkdir(parents=True, exist_ok=True)
-    figures = mc.plotting.save_bode_figures(DESIGN, out)
+    saved = mc.plotting.save_bode_figures(DESIGN, out)
     model = mc.build_model(DESIGN)
-    summary = {"paths": bode_summary(model), "modal_table": modal_table(model), "figures": figures}
+    summary = {"paths": bode_summary(model), "modal_table": modal_table(model), **saved}
     (out / "bode_summary.json").write_text(json.dumps(summary, indent=2))
     (out / "bode_parameters.json").write_text(json.dumps(mc.design_to_mapping(DESIGN), indent=2))
     for path, result in summary["paths"].items():

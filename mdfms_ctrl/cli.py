@@ -482,7 +482,9 @@ def _cmd_bode(args: argparse.Namespace, design: Design) -> None:
     if args.out:
         from .plotting import save_bode_figures
 
-        payload["figures"] = save_bode_figures(design, args.out)
+        saved = save_bode_figures(design, args.out)
+        payload["figures"] = saved["figures"]
+        payload["coupling_difference_db"] = saved["coupling_difference_db"]
         (Path(args.out) / "bode.json").write_text(json.dumps(_finite(payload), indent=2))
     if args.json:
         _emit(payload)

@@ -307,15 +307,21 @@ def _make_mpc(design: Design, spec: MoveSpec, weights: LQGWeights | None,
     """The MPC: one per model of the spec's bank, each tracking its own Kloss-compensated
     minimum-time plan; with more than one, the adaptive MPC's supervisor picks among them.
 
-    The members are built outward from the nominal one, each plan's search starting from its
-    neighbour's duration (the same plans; 77 solves for the default bank instead of 107)."""
+    The members are built outward from the nominal one, each plan's search starting from the
+    duration extrapolated linearly from its two inner neighbours (from the nominal one's for the
+    first on each side): the same plans, in 37 planning solves for the default bank (107 from no
+    guess, 77 from the neighbour's duration)."""
     members = {0.0: _single_mpc(design, spec, weights)}
     if progress:
         progress(1, len(spec.model_bank))
     for side in (sorted(e for e in spec.model_bank if e < 0)[::-1],
                  sorted(e for e in spec.model_bank if e > 0)):
-        guess = members[0.0][2].duration
+        inner = [0.0]
         for error in side:
+            guess = members[inner[-1]][2].duration
+            if len(inner) > 1:  # the durations change smoothly with the error: extrapolate
+                (e0, e1), (d0, d1) = inner[-2:], (members[e][2].duration for e in inner[-2:])
+                guess = d1 + (d1 - d0) * (error - e1) / (e1 - e0)
             try:
                 members[error] = _single_mpc(scale_first_mode(design, error), spec, weights,
                                              guess=guess, margins=False)
@@ -323,7 +329,7 @@ def _make_mpc(design: Design, spec: MoveSpec, weights: LQGWeights | None,
                 raise SolverError(f"the MPC bank's model {100 * error:+.1f} % (first-mode "
                                   f"frequency): {exc}; choose the bank with model_bank "
                                   "(--model-bank)") from None
-            guess = members[error][2].duration
+            inner.append(error)
             if progress:
                 progress(len(members), len(spec.model_bank))
     nominal, lqg, planned, _ = members[0.0]

@@ -36,13 +36,20 @@ from .paper import write_paper
 from .parameters import Design, describe_keys, design_from_mapping, design_to_mapping
 from .planner import rigid_minimum_time
 from .plant import build_model
-from .plotting import identification_figures, plot_overlay, plot_sensitivity, save_bode_figures
+from .plotting import (
+    FIGURE_DPI,
+    identification_figures,
+    plot_families,
+    plot_robustness,
+    plot_sensitivity,
+    save_bode_figures,
+)
 from .shaping import SHAPER_KINDS, single_mode_shaper
-from .sweep import grid_points, parse_axis, run_sweep
+from .sweep import run_sweep
 
 __all__ = ["SECTIONS", "calibration_section", "write_identification_report", "write_report"]
 
-SECTIONS = ("Plant", "Modes", "Frequency responses", "Controllers", "Time responses",
+SECTIONS = ("Summary", "Plant", "Modes", "Frequency responses", "Controllers", "Time responses",
             "Sensitivity", "Robustness sweep", "Seed claims")
 SETTLING_TOLERANCE = 1e-4
 """The settling tolerance of the tip, m (the metrics' 0.1 mm), from which the EI shapers' V is set."""
@@ -50,9 +57,10 @@ BAND_RESOLUTION = 0.01
 """The band search's resolution (a fraction): bands are printed to it."""
 BAND_LEVEL = 0.05
 """Residual vibration, as a fraction of the unshaped move's, that bounds a controller's band."""
-BAND_LIMIT = 0.4
-"""The band is searched within +/-40 % of first-mode error (a band at the limit is at least that
-wide): past it the MPC's plants take seconds each to simulate, its solver at its iteration limit."""
+BAND_LIMIT = 0.35
+"""The band is searched within +/-35 % of first-mode error (a band at the limit is at least that
+wide; the controllers are asked to cover +/-30 %): past about -38 % the MPC's plants take up to
+15 s each to simulate, its solver at its iteration limit every sample."""
 
 
 def _controller_row(task: tuple[dict, str, float]) -> dict[str, Any]:
@@ -99,6 +107,10 @@ def write_report(design: Design, out_dir: str | Path, *, workers: int = 2,
                  calibration: IdentificationResult | None = None) -> dict[str, Any]:
     """Write ``index.html`` and ``report.json`` into ``out_dir``; returns the report's data.
 
+    The controllers run in ``workers`` processes, the MPC first (its bank and band take longest),
+    while this process draws the modal analysis, the frequency responses and the seed's study; the
+    robustness sweep's points go to the same workers.
+
     With ``calibration`` (an identification of ``design`` from a rig's records) the report is of
     the calibrated design, and its page opens with the calibration (figures in
     ``out_dir/calibration/``; ``report.json`` key ``calibration``).
@@ -110,7 +122,7 @@ def write_report(design: Design, out_dir: str | Path, *, workers: int = 2,
         design = calibration.design
         calibration_html = calibration_section(calibration, out / "calibration").replace(
             "src='", "src='calibration/")
-    steps = ["modes", "bode", "seed study", "controllers", "sweep", "page"]
+    steps = ["controllers started", "modes", "bode", "seed study", "controllers", "sweep", "page"]
     started = time.perf_counter()
 
     def tick(i: int) -> None:
@@ -118,54 +130,63 @@ def write_report(design: Design, out_dir: str | Path, *, workers: int = 2,
             progress(steps[min(i, len(steps) - 1)], i, len(steps))
 
     tick(0)
-    model = build_model(design)
-    constants = drive_constants(design)
-    report: dict[str, Any] = {"design": design_to_mapping(design),
-                              "constants": {k: float(v) for k, v in vars(constants).items()},
-                              "modal_table": modal_table(model)}
-    tick(1)
-    report["bode"] = bode_summary(model)
-    report["bode_figures"] = save_bode_figures(design, out)
-    tick(2)
-    paper = write_paper(design, out / "paper")
-    report["claims"] = paper["claims"]
-    tick(3)
     design_map = design_to_mapping(design)
     unshaped = _controller_row((design_map, "unshaped", 1.0))
     residual = unshaped["row"]["residual_vibration_m"] or 1e-3
-    # the longest job (the MPC's bank, about 10 s to build) first, so the others fill the other worker
+    # the longest job (the MPC's bank and band) first, so the others fill the other worker
     names = sorted((n for n in CONTROLLERS if n != "unshaped"), key=lambda n: n != "mpc")
     with ProcessPoolExecutor(max_workers=workers) as pool:
-        done = dict(zip(names, pool.map(_controller_row, [(design_map, n, residual)
-                                                           for n in names]), strict=True))
+        futures = {n: pool.submit(_controller_row, (design_map, n, residual)) for n in names}
+        tick(1)
+        model = build_model(design)
+        constants = drive_constants(design)
+        report: dict[str, Any] = {"design": design_map,
+                                  "constants": {k: float(v) for k, v in vars(constants).items()},
+                                  "modal_table": modal_table(model)}
+        tick(2)
+        report["bode"] = bode_summary(model)
+        bode = save_bode_figures(design, out)
+        report["bode_figures"] = bode["figures"]
+        report["coupling_difference_db"] = bode["coupling_difference_db"]
+        tick(3)
+        paper = write_paper(design, out / "paper")
+        report["claims"] = paper["claims"]
+        mode1 = (float(model.arm_frequencies[0] / (2 * math.pi)), design.model.damping_ratio)
+        plot_sensitivity({k: single_mode_shaper(k, *mode1) for k in SHAPER_KINDS},
+                         *mode1).savefig(out / "sensitivity.png", dpi=FIGURE_DPI)
+        tick(4)
+        errors = np.linspace(-0.3, 0.3, 25)  # first-mode error; Young's modulus by its square
+        points = [{"arm.youngs_modulus": design.arm.youngs_modulus * (1 + e) ** 2}
+                  for e in errors]
+        sweep = run_sweep(design, points, controller="ei", metric="residual_vibration",
+                          executor=pool, spec=MoveSpec(dt=default_sample_time("ei"),
+                                                       tip_tolerance=SETTLING_TOLERANCE))
+        done = {n: f.result() for n, f in futures.items()}
     rows = [unshaped, *(done[n] for n in CONTROLLERS if n != "unshaped")]
     report["controllers"] = [r["row"] for r in rows]
     report["planner"] = _planner_summary(report["controllers"])
     _time_responses(rows, out / "responses.png")
-    mode1 = (float(model.arm_frequencies[0] / (2 * math.pi)), design.model.damping_ratio)
-    plot_sensitivity({k: single_mode_shaper(k, *mode1) for k in SHAPER_KINDS}, *mode1).savefig(
-        out / "sensitivity.png", dpi=100)
-    tick(4)
-    points = grid_points([parse_axis(
-        f"arm.youngs_modulus={design.arm.youngs_modulus * 0.49}:"
-        f"{design.arm.youngs_modulus * 1.69}:25")])
-    sweep = run_sweep(design, points, controller="ei", metric="residual_vibration",
-                      workers=workers)
-    sweep.figure().savefig(out / "sweep.png", dpi=100)
-    report["sweep"] = {"controller": "ei", "metric": "residual_vibration_m",
-                       "key": "arm.youngs_modulus", "rows": sweep.rows}
     tick(5)
+    plot_robustness(errors, sweep.values(), controller="ei", levels={
+        f"{100 * BAND_LEVEL:.0f} % of the unshaped move's residual (the bands' level)":
+            BAND_LEVEL * residual,
+        f"settling tolerance {1e3 * SETTLING_TOLERANCE:g} mm": SETTLING_TOLERANCE,
+    }).savefig(out / "sweep.png", dpi=FIGURE_DPI)
+    report["sweep"] = {"controller": "ei", "metric": "residual_vibration_m",
+                       "key": "arm.youngs_modulus", "rows": sweep.rows,
+                       "first_mode_error": errors.tolist()}
+    tick(6)
     if calibration is not None:
         report["calibration"] = calibration.as_json()
     report["elapsed_s"] = time.perf_counter() - started
     (out / "report.json").write_text(json.dumps(report, indent=2, default=_json_default))
     page = _page(report)
     if calibration_html:
-        marker = "<h2 id='plant'>"
+        marker = "<h2 id='summary'>"
         page = (page.replace(marker, calibration_html + "\n" + marker, 1) if marker in page
                 else page.replace("</body>", calibration_html + "</body>", 1))
     (out / "index.html").write_text(page, encoding="utf-8")
-    tick(6)
+    tick(7)
     return report
 
 
@@ -198,7 +219,9 @@ def _time_responses(rows: list[dict[str, Any]], path: Path) -> None:
         results.append(ClosedLoopResult(name=r["row"]["controller"], dt=0.0, target=0.2,
                                         series=series, sampled=series, metrics=dummy,
                                         frequency_limit_hits=0, rate_limit_hits=0))
-    plot_overlay(results, title="Every controller on the reference move").savefig(path, dpi=100)
+    settling = {r["row"]["controller"]: r["row"]["settling_time_s"] for r in rows}
+    plot_families(results, tip_tolerance=SETTLING_TOLERANCE, settling=settling).savefig(
+        path, dpi=FIGURE_DPI)
 
 
 _UNITS = {
@@ -235,92 +258,248 @@ def _with_unit(value: Any, unit: str) -> str:
 
 def _table(header: list[str], rows: list[list[str]]) -> str:
     head = "".join(f"<th>{html.escape(h)}</th>" for h in header)
-    body = "".join("<tr>" + "".join(f"<td>{c}</td>" for c in row) + "</tr>" for row in rows)
+    body = "".join("<tr>" + "".join(f"<td class='num'>{c[4:]}</td>" if c.startswith("\x00num")
+                                    else f"<td>{c}</td>" for c in row) + "</tr>" for row in rows)
     return f"<table><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table>"
+
+
+_STYLE = ("body{font-family:sans-serif;max-width:1150px;margin:auto;padding:0 12px;"
+          "line-height:1.4}table{border-collapse:collapse;margin:8px 0}td,th{border:1px solid "
+          "#bbb;padding:3px 7px;font-size:13px;text-align:left}th{background:#f2f2f2}"
+          "td.num{text-align:right;font-variant-numeric:tabular-nums}img{max-width:100%}"
+          "figure{margin:14px 0}figcaption{font-size:13px;color:#333;margin-top:4px}"
+          "nav ol{columns:2}.warning{background:#fff3cd;padding:6px}"
+          ".ok{color:#1a7f37}.slow{color:#9a6700}.bad{color:#cf222e}")
+
+
+class _Figures:
+    """Numbered figures with captions."""
+
+    def __init__(self) -> None:
+        self.count = 0
+
+    def __call__(self, src: str, caption: str) -> str:
+        self.count += 1
+        return (f"<figure id='figure-{self.count}'><img src='{src}' alt='Figure {self.count}'>"
+                f"<figcaption><strong>Figure {self.count}.</strong> {caption}</figcaption>"
+                "</figure>")
+
+
+def _band(r: dict[str, Any]) -> str:
+    if r["band_5pct_low"] is None:
+        return "-"
+    if r["band_5pct_low"] == r["band_5pct_high"] == 0:
+        return "narrower than the 1 % step"
+    return f"{_edge(r['band_5pct_low'])} .. {_edge(r['band_5pct_high'])}"
+
+
+def _verdict(settling: float | None, rigid: float, vibration_free: float) -> tuple[str, str]:
+    """A controller's settling time against the rigid-body and vibration-free limits."""
+    if settling is None:
+        return "bad", "does not settle within the run"
+    over = settling / vibration_free - 1
+    if over <= 0.02:
+        return "ok", (f"at the vibration-free limit ({100 * over:+.1f} %; rigid-body limit "
+                      f"{100 * (settling / rigid - 1):+.0f} %)")
+    cls = "slow" if over <= 0.25 else "bad"
+    return cls, f"{100 * over:.0f} % over the vibration-free limit"
+
+
+def _plant_line(report: dict[str, Any]) -> str:
+    d = report["design"]
+    arm, motor = d["arm"], d["motor"]
+    modes = [r["coupled_plant_hz"] for r in report["modal_table"][:3]]
+    return (f"A {eng(arm['length'], 'm')} x {eng(arm['width'], 'm')} x "
+            f"{eng(arm['thickness'], 'm')} arm (E {eng(arm['youngs_modulus'], 'Pa', digits=3)}, "
+            f"end effector {eng(arm['tip_mass'], 'kg')}) clamped on a "
+            f"{eng(d['slider']['mass'], 'kg')} slider, driven through a ball screw by a "
+            f"{eng(motor['rated_power'], 'W')}, {motor['pole_pairs']}-pole-pair induction motor on "
+            f"a V/f drive; first modes of the coupled plant "
+            + ", ".join(f"{f:.3g}" for f in modes)
+            + f" Hz, damping {100 * d['model']['damping_ratio']:g} %; {d['model']['modes']} "
+            "modes, the 6-mode nonlinear Kloss plant for every controller run.")
+
+
+_CLAIM_UNITS = {"_mm": " mm", "_hz": " Hz", "_s": " s", "_pct": " %"}
+
+
+def _claim_numbers(numbers: dict[str, Any]) -> str:
+    """The numbers behind a seed claim's verdict, per configuration, with their units."""
+    def one(values: dict[str, Any]) -> str:
+        out = []
+        for key, value in values.items():
+            suffix = next((k for k in _CLAIM_UNITS if key.endswith(k)), "")
+            label = key[: len(key) - len(suffix)].replace("_", " ")
+            unit = _CLAIM_UNITS.get(suffix, "")
+            if isinstance(value, int | float) and not isinstance(value, bool):
+                text = f"{value:.4g}{unit}"
+            elif isinstance(value, list):
+                text = ", ".join(f"{v:.4g}" if isinstance(v, int | float) else str(v)
+                                 for v in value) + unit
+            else:
+                text = html.escape(str(value))
+            out.append(f"{html.escape(label)} {text}")
+        return "; ".join(out)
+
+    return "<br>".join(f"<em>{html.escape(c)}</em>: {one(v)}" for c, v in numbers.items()
+                       if isinstance(v, dict))
 
 
 def _page(report: dict[str, Any]) -> str:
     design = report["design"]
+    figure = _Figures()
     parts = ["<!DOCTYPE html><html><head><meta charset='utf-8'><title>mdfms-ctrl report</title>",
-             "<style>body{font-family:sans-serif;max-width:1100px;margin:auto}"
-             "table{border-collapse:collapse;margin:8px 0}td,th{border:1px solid #bbb;"
-             "padding:3px 7px;font-size:13px}img{max-width:100%}</style></head><body>",
+             f"<style>{_STYLE}</style></head><body>",
              "<h1>mdfms-ctrl design report</h1>",
              f"<p>Generated in {report['elapsed_s']:.1f} s.</p>"]
+    # summary
+    p = report["planner"]
+    rigid, free = p["rigid_minimum_time_s"], p["plan_duration_s"]
+    parts.append("<h2 id='summary'>Summary</h2>")
+    parts.append(f"<p>{html.escape(_plant_line(report))}</p>")
+    parts.append(f"<p>The reference move: 0.2 m at up to 0.15 m/s and 2 m/s<sup>2</sup>. Its "
+                 f"rigid-body minimum time is {rigid:.3f} s; the shortest vibration-free move "
+                 f"under the same limits (the planner's minimum-time plan on the design model) "
+                 f"takes {free:.3f} s. Settled means slider and tip within 0.1 mm.</p>")
+    rows = []
+    for r in report["controllers"]:
+        cls, verdict = _verdict(r["settling_time_s"], rigid, free)
+        rows.append([r["controller"], _num(eng(r["settling_time_s"], "s", digits=4)
+                                           if r["settling_time_s"] is not None else "never"),
+                     _num(eng(r["residual_vibration_m"], "m")),
+                     _num(eng(r["peak_tip_deflection_m"], "m")), _band(r),
+                     f"<span class='{cls}'>{html.escape(verdict)}</span>"])
+    parts.append(_table(["controller", "settling time", "residual vibration", "peak tip",
+                         "5 % band (first-mode error)", "verdict"], rows))
+    parts.append("<nav><strong>Contents</strong><ol>" + "".join(
+        f"<li><a href='#{_anchor(name)}'>{name}</a></li>" for name in SECTIONS[1:]) + "</ol></nav>")
+    # plant
     parts.append("<h2 id='plant'>Plant</h2>")
     units = dict((k, spec.unit) for k, spec in describe_keys())
     rows = [[f"{s}.{k}", html.escape(_with_unit(v, units.get(f"{s}.{k}", "-")))]
             for s, keys in design.items() for k, v in keys.items()]
     parts.append(_table(["key", "value"], rows))
-    parts.append(_table(["derived constant", "value", "unit"],
-                        [[k, _fmt(v), _UNITS.get(k, "-")] for k, v in report["constants"].items()]))
+    parts.append(_table(["derived constant", "value"],
+                        [[k, _num(html.escape(_with_unit(v, _UNITS[k])) if k in _UNITS
+                                  else _fmt(v))] for k, v in report["constants"].items()]))
     parts.append("<h2 id='modes'>Modes</h2>")
+    parts.append("<p>The clamped arm's exact modes (transcendental frequency equation, with the "
+                 "tip mass), the assumed-modes (Rayleigh-Ritz) model's, and the coupled plant's "
+                 "(arm, slider, screw and motor, two-way coupling).</p>")
     parts.append(_table(["mode", "exact arm [Hz]", "Rayleigh-Ritz [Hz]", "coupled plant [Hz]",
-                         "damping"],
-                        [[str(r["mode"]), _fmt(r["exact_arm_hz"], digits=8),
-                          _fmt(r["rayleigh_ritz_arm_hz"], digits=8),
-                          _fmt(r["coupled_plant_hz"], digits=8), _fmt(r["coupled_damping"])]
+                         "damping [%]"],
+                        [[str(r["mode"]), _num(_fmt(r["exact_arm_hz"], digits=6)),
+                          _num(_fmt(r["rayleigh_ritz_arm_hz"], digits=6)),
+                          _num(_fmt(r["coupled_plant_hz"], digits=6)),
+                          _num(_fmt(r["coupled_damping"], 100, digits=3))]
                          for r in report["modal_table"]]))
+    # frequency responses
     parts.append("<h2 id='frequency-responses'>Frequency responses</h2>")
-    for name in report["bode_figures"]:
-        parts.append(f"<figure><img src='{name}' alt='{name}'><figcaption>{name}</figcaption>"
-                     "</figure>")
+    diff = report.get("coupling_difference_db", {})
+    said = "; ".join(f"{k.replace('->', ' to ')} {v:.1f} dB" for k, v in diff.items())
+    parts.append(figure("bode_paths.png",
+                        "Magnitude (left) and phase (right) of every path that matters for "
+                        "control, linearised at standstill: one-way coupling (solid, the seed's) "
+                        "against two-way (dashed); dotted lines at the coupled plant's modes. "
+                        "Look at the resonances: the largest difference between the couplings "
+                        f"is {said or 'not computed'}."))
+    parts.append(figure("bode_modes.png",
+                        "Supply frequency to tip deflection with 1 to N assumed modes: each "
+                        "added mode adds a resonance and leaves those below it in place, which "
+                        "is what truncating the model at the controllers' 1-2 modes costs."))
+    parts.append(figure("pole_zero.png",
+                        "Poles (x) and zeros (o) of supply frequency to tip deflection, as "
+                        "natural frequency against damping ratio, log scales: the arm's modes "
+                        "and the anti-resonances between them at about 1 % damping, the drive's "
+                        "real pole (damping 1) above; what sits at the origin is in the title."))
+    # controllers
     parts.append("<h2 id='controllers'>Controllers</h2>")
-    parts.append("<p>0.2 m, 0.15 m/s, 2 m/s<sup>2</sup>. Every controller is designed on the "
-                 "design's linear V/f model and runs on the 6-mode nonlinear plant (two-way "
-                 "coupling, Kloss law), whatever <code>model.torque_law</code> above says. Band: "
-                 "first-mode frequency error over which the residual vibration stays below 5 % "
-                 "of the unshaped move's, searched in 1 % steps within +/-40 % (an edge at the "
-                 "limit is shown as &gt; 40 %). The EI shapers' V comes from the 0.1 mm settling "
-                 "tolerance.</p>")
+    parts.append("<p>Every controller is designed on the design's linear V/f model and runs on "
+                 "the 6-mode nonlinear plant (two-way coupling, Kloss law), whatever "
+                 "<code>model.torque_law</code> above says. Band: first-mode frequency error over "
+                 "which the residual vibration stays below 5 % of the unshaped move's, searched "
+                 f"in 1 % steps within +/-{100 * BAND_LIMIT:.0f} % (an edge at the limit is shown "
+                 f"as &gt; {100 * BAND_LIMIT:.0f} %). The EI shapers' V comes from the 0.1 mm "
+                 "settling tolerance.</p>")
     rows = []
     for r in report["controllers"]:
-        band = "-" if r["band_5pct_low"] is None else (
-            "narrower than the 1 % step" if r["band_5pct_low"] == r["band_5pct_high"] == 0 else
-            f"{_edge(r['band_5pct_low'])} .. {_edge(r['band_5pct_high'])}")
         parts_solve = []
         if "solve_time_median_s" in r:
-            parts_solve.append(f"median {1e6 * r['solve_time_median_s']:.0f} us, p99 "
-                               f"{1e6 * r['solve_time_p99_s']:.0f} us of "
-                               f"{1e3 * r['sample_time_s']:.0f} ms")
+            parts_solve.append(f"median {eng(r['solve_time_median_s'], 's')}, p99 "
+                               f"{eng(r['solve_time_p99_s'], 's')} of "
+                               f"{eng(r['sample_time_s'], 's')}")
         if "fallbacks" in r or "rejected_samples" in r:
             parts_solve.append(f"{r.get('fallbacks', 0)} fallbacks, "
                                f"{r.get('rejected_samples', 0)} rejected samples")
-        solve = "; ".join(parts_solve) or "-"
-        rows.append([r["controller"], _fmt(r["planned_duration_s"]), _fmt(r["move_time_s"]),
-                     _fmt(r["settling_time_s"]),
-                     _fmt(r["residual_vibration_m"], 1e3), _fmt(r["peak_tip_deflection_m"], 1e3),
-                     _fmt(r["peak_torque_n_m"]), band, solve])
-    parts.append(_table(["controller", "planned [s]", "move time [s]", "settling [s]",
-                         "residual [mm]", "peak tip [mm]", "peak torque [N m]", "5 % band",
+        rows.append([r["controller"], _num(eng(r["sample_time_s"], "s")),
+                     _num(eng(r["planned_duration_s"], "s", digits=4)),
+                     _num(eng(r["move_time_s"], "s", digits=4) if r["move_time_s"] is not None
+                          else "never"),
+                     _num(eng(r["settling_time_s"], "s", digits=4)
+                          if r["settling_time_s"] is not None else "never"),
+                     _num(eng(r["residual_vibration_m"], "m")),
+                     _num(eng(r["peak_tip_deflection_m"], "m")),
+                     _num(eng(r["peak_torque_n_m"], "N m")), _band(r),
+                     "; ".join(parts_solve) or "-"])
+    parts.append(_table(["controller", "sample", "planned", "move time", "settling",
+                         "residual", "peak tip", "peak torque", "5 % band",
                          "solver (step time, faults)"], rows))
     warnings = [w for r in report["controllers"] for w in r.get("warnings", [])]
     if warnings:
         parts.append("<p class='warning'><strong>Warning:</strong> "
                      + "; ".join(html.escape(w) for w in warnings) + ".</p>")
-    p = report["planner"]
     parts.append(f"<p>Planner: the minimum-time plan lasts {p['plan_duration_s']:.3f} s against the "
                  f"rigid-body minimum time {p['rigid_minimum_time_s']:.3f} s (gap "
                  f"{p['gap_to_rigid_s']:.3f} s); the ZV- and ZVD-shaped moves last "
                  f"{p['zv_duration_s']:.3f} s and {p['zvd_duration_s']:.3f} s. <code>mpc</code> is "
-                 "the adaptive bank (docs/controllers.md, section 8); its solve time is the "
-                 "median step.</p>")
-    parts.append("<h2 id='time-responses'>Time responses</h2><img src='responses.png' "
-                 "alt='responses'>")
-    parts.append("<h2 id='sensitivity'>Sensitivity</h2><img src='sensitivity.png' "
-                 "alt='sensitivity'>")
-    parts.append("<h2 id='robustness-sweep'>Robustness sweep</h2><p>EI shaper, residual "
-                 "vibration over Young's modulus (first-mode frequency -30 % .. +30 %).</p>"
-                 "<img src='sweep.png' alt='sweep'>")
+                 "the adaptive bank (docs/controllers.md, section 8); its step time is the "
+                 "estimator and the QP together, per sample.</p>")
+    parts.append("<h2 id='time-responses'>Time responses</h2>")
+    parts.append(figure("responses.png",
+                        "Every controller on the reference move, by family, on a common time "
+                        "axis: slider position, tip deflection, and the tip deflection's "
+                        "magnitude on a log scale with the 0.1 mm band shaded; a dot on the "
+                        "band's edge marks where each run settles (slider and tip within "
+                        "0.1 mm for good). Look at how much of each move is left ringing after "
+                        "the slider arrives."))
+    parts.append("<h2 id='sensitivity'>Sensitivity</h2>")
+    parts.append(figure("sensitivity.png",
+                        "The input shapers' residual vibration against the ratio of the actual "
+                        "to the design first-mode frequency (linear, first mode only): the width "
+                        "under the 5 % line is each shaper's robustness, paid for in duration."))
+    parts.append("<h2 id='robustness-sweep'>Robustness sweep</h2>")
+    parts.append(figure("sweep.png",
+                        "The EI shaper (designed on the nominal arm, V from the 0.1 mm settling "
+                        "tolerance, as in the controllers' table) on 25 arms whose first-mode "
+                        "frequency is off by -30 % .. +30 % (Young's modulus scaled by the "
+                        "square), on the nonlinear plant: residual tip vibration in mm on a log "
+                        "scale, the nominal arm starred, with the bands' 5 % level and the "
+                        "0.1 mm settling tolerance. Where the curve is under a line, the shaper "
+                        "meets it."))
     parts.append("<h2 id='seed-claims'>Seed claims</h2>")
-    parts.append(_table(["claim", "figure", "verdict", "seed", "corrected", "assumption"],
-                        [[html.escape(c["claim"]), c["figure"], c["verdict"],
-                          c["per_configuration"]["seed"], c["per_configuration"]["corrected"],
-                          html.escape(c["assumption"])] for c in report["claims"]]))
-    parts.append("<p>Figures of the seed study: " + ", ".join(
-        f"<a href='paper/fig{k}.png'>fig{k}</a>" for k in range(2, 10)) + "</p>")
+    parts.append("<p>Each of the seed's claims checked on the seed's own equations "
+                 "(<em>seed</em>) and on the corrected model (<em>corrected</em>, "
+                 "docs/paper.md); the numbers are the ones the verdict rests on.</p>")
+    rows = []
+    for c in report["claims"]:
+        per = c["per_configuration"]
+        verdict = (html.escape(per["seed"]) if per["seed"] == per["corrected"] else
+                   f"seed: {html.escape(per['seed'])}; corrected: {html.escape(per['corrected'])}")
+        link = f"<a href='paper/{c['figure'][:4]}.png'>{html.escape(c['figure'])}</a>"
+        rows.append([html.escape(c["claim"]), link, verdict,
+                     _claim_numbers(c.get("numbers", {})), html.escape(c["assumption"])])
+    parts.append(_table(["claim", "figure", "verdict", "numbers", "assumption"], rows))
     parts.append("</body></html>")
     return "\n".join(parts)
+
+
+def _num(text: str) -> str:
+    """A table cell aligned as a number."""
+    return f"\x00num{text}"
+
+
+def _anchor(name: str) -> str:
+    return name.lower().replace(" ", "-")
 
 
 def calibration_section(result: IdentificationResult, out_dir: str | Path) -> str:

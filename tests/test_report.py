@@ -17,26 +17,44 @@ class _Page(HTMLParser):
     def __init__(self) -> None:
         super().__init__()
         self.headings: list[str] = []
+        self.ids: list[str] = []
         self.images: list[str] = []
         self.links: list[str] = []
-        self._in_h2 = False
+        self.captions: list[str] = []
+        self.tables: list[list[list[str]]] = []
+        self._in: set[str] = set()
+        self._text = ""
 
     def handle_starttag(self, tag, attrs):
         attrs = dict(attrs)
-        if tag == "h2":
-            self._in_h2 = True
+        if "id" in attrs:
+            self.ids.append(attrs["id"])
+        if tag in ("h2", "figcaption", "td", "th"):
+            self._in.add(tag)
+            self._text = ""
+        if tag == "table":
+            self.tables.append([])
+        if tag == "tr":
+            self.tables[-1].append([])
         if tag == "img":
             self.images.append(attrs["src"])
         if tag == "a":
             self.links.append(attrs["href"])
 
     def handle_endtag(self, tag):
-        if tag == "h2":
-            self._in_h2 = False
+        if tag in self._in:
+            self._in.discard(tag)
+            text = " ".join(self._text.split())
+            if tag == "h2":
+                self.headings.append(text)
+            elif tag == "figcaption":
+                self.captions.append(text)
+            else:
+                self.tables[-1][-1].append(text)
 
     def handle_data(self, data):
-        if self._in_h2:
-            self.headings.append(data.strip())
+        if self._in:
+            self._text += data
 
 
 @pytest.fixture(scope="module")
@@ -50,11 +68,60 @@ def test_page_has_every_section_and_figure(report_dir):
     page = _Page()
     page.feed((report_dir / "index.html").read_text(encoding="utf-8"))
     assert page.headings == list(SECTIONS)
-    assert len(page.images) >= 10
-    for src in page.images + page.links:
+    assert len(page.images) >= 6
+    for src in page.images + [link for link in page.links if not link.startswith("#")]:
         assert not re.match(r"https?://", src)  # opens offline
         image = mpimg.imread(report_dir / src)
         assert image.std() > 0.01, src
+    # numbered figures, each with a caption that says what to look at
+    assert len(page.captions) == len(page.images)
+    for i, caption in enumerate(page.captions, start=1):
+        assert caption.startswith(f"Figure {i}. ") and len(caption) > 80, caption
+    # the table of contents points at the sections
+    anchors = [link[1:] for link in page.links if link.startswith("#")]
+    assert len(anchors) == len(SECTIONS) - 1 and set(anchors) <= set(page.ids)
+
+
+def test_summary_comes_first_with_a_verdict_per_controller(report_dir):
+    page = _Page()
+    page.feed((report_dir / "index.html").read_text(encoding="utf-8"))
+    report = json.loads((report_dir / "report.json").read_text())
+    summary = page.tables[0]
+    assert summary[0][:2] == ["controller", "settling time"]
+    assert [row[0] for row in summary[1:]] == [r["controller"] for r in report["controllers"]]
+    verdicts = {row[0]: row[-1] for row in summary[1:]}
+    assert verdicts["unshaped"] == "does not settle within the run"
+    assert verdicts["mpc"].startswith("at the vibration-free limit")
+    assert "over the vibration-free limit" in verdicts["zvd"]
+    for row in summary[1:]:  # engineering notation with units, never raw floats
+        assert re.fullmatch(r"(\d+(\.\d+)? (s|ms)|never)", row[1]), row
+        assert re.fullmatch(r"\d+(\.\d+)? (m|mm|um|nm)", row[2]), row
+        # bands at the 1 % resolution they were searched at, or capped at the search's limit
+        for edge in re.findall(r"[-+]\d+(?:\.\d+)? %", row[4]):
+            assert re.fullmatch(r"[-+]\d+ %", edge), row[4]
+    plant = dict(row for row in page.tables[1][1:])
+    assert plant["arm.youngs_modulus"] == "197 GPa" and plant["arm.thickness"] == "2 mm"
+
+
+def test_seed_claims_show_their_numbers_and_one_verdict(report_dir):
+    page = _Page()
+    page.feed((report_dir / "index.html").read_text(encoding="utf-8"))
+    claims = next(t for t in page.tables if t[0][:3] == ["claim", "figure", "verdict"])
+    assert len(claims) == 1 + 9
+    for row in claims[1:]:
+        assert re.search(r"\d", row[3]), row  # the numbers behind the verdict
+        assert row[2].count("does not hold") + row[2].count("holds") >= 1
+
+
+def test_robustness_sweep_is_over_first_mode_error_and_matches_the_table(report_dir):
+    report = json.loads((report_dir / "report.json").read_text())
+    sweep = report["sweep"]
+    errors = sweep["first_mode_error"]
+    assert errors[0] == pytest.approx(-0.3) and errors[-1] == pytest.approx(0.3)
+    nominal = sweep["rows"][errors.index(min(errors, key=abs))]
+    ei = next(r for r in report["controllers"] if r["controller"] == "ei")
+    # the swept shaper is the table's (V from the 0.1 mm tolerance), on the same nominal plant
+    assert nominal["value"] == pytest.approx(ei["residual_vibration_m"], rel=1e-9)
 
 
 def test_report_json_holds_the_comparison(report_dir):
