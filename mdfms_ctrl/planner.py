@@ -19,8 +19,14 @@ vibration, ``sum_i |W_i(L) Phi_i| sqrt(eta_i^2 + (eta_i' / omega_i)^2)``, stays 
 
 from __future__ import annotations
 
+import contextlib
+import hashlib
+import json
 import math
+import os
+import tempfile
 from dataclasses import dataclass
+from pathlib import Path
 
 import clarabel
 import numpy as np
@@ -28,10 +34,14 @@ import scipy.sparse as sp
 from numpy.typing import NDArray
 
 from .errors import ParameterError, SolverError
+from .parameters import design_to_mapping
 from .plant import CoupledModel, linear_model
 
-__all__ = ["MovePlan", "kloss_command", "minimum_time_plan", "plan_fixed_duration",
-           "rigid_minimum_time"]
+__all__ = ["MovePlan", "kloss_command", "minimum_time_plan", "plan_cache_dir",
+           "plan_fixed_duration", "rigid_minimum_time"]
+
+PLAN_CACHE_VERSION = 1
+"""Part of every plan's cache key: raise it when the planning QP or the search changes."""
 
 
 @dataclass(frozen=True)
@@ -238,6 +248,7 @@ def minimum_time_plan(model: CoupledModel, *, distance: float, dt: float, v_max:
                       j_max: float | None = None) -> MovePlan:
     """The shortest plan (to one sample) whose predicted residual stays below ``tolerance`` (m).
 
+    Plans are kept on disk between runs (:func:`plan_cache_dir`): the same problem is solved once.
     Bisection on the number of samples between the rigid-body minimum time and ``longest``
     (default: the rigid minimum plus one period of the first mode). A ``guess`` of the duration
     (s; say, a similar arm's) starts the search there instead, widening in steps of 1, 2, 4...
@@ -250,6 +261,81 @@ def minimum_time_plan(model: CoupledModel, *, distance: float, dt: float, v_max:
     """
     if not (tolerance > 0 and math.isfinite(tolerance)):
         raise ParameterError(f"tolerance = {tolerance} m must be finite and > 0 m")
+    key = _plan_key(model, distance=distance, dt=dt, v_max=v_max, a_max=a_max,
+                    tolerance=tolerance, tip_bound=tip_bound, longest=longest, j_max=j_max)
+    cached = _cached_plan(key)
+    if cached is not None:
+        return cached
+    plan = _search_minimum_time(model, distance=distance, dt=dt, v_max=v_max, a_max=a_max,
+                                tolerance=tolerance, tip_bound=tip_bound, longest=longest,
+                                guess=guess, j_max=j_max)
+    _store_plan(key, plan)
+    return plan
+
+
+def plan_cache_dir() -> Path | None:
+    """Where minimum-time plans are kept between runs, or None when caching is off.
+
+    ``$MDFMS_CACHE_DIR/plans`` if set, else ``$XDG_CACHE_HOME/mdfms-ctrl/plans`` (default
+    ``~/.cache``); ``MDFMS_NO_CACHE=1`` turns it off. A plan is stored under the SHA-256 of its
+    whole problem (the design, the model's modes, coupling and law, the move, the limits, the
+    tolerances, the toolbox's version and :data:`PLAN_CACHE_VERSION`), so a changed input never
+    finds an old plan; a file that cannot be read is planned again and replaced.
+    """
+    if os.environ.get("MDFMS_NO_CACHE", "") not in ("", "0"):
+        return None
+    base = os.environ.get("MDFMS_CACHE_DIR")
+    if not base:
+        base = os.path.join(os.environ.get("XDG_CACHE_HOME") or os.path.expanduser("~/.cache"),
+                            "mdfms-ctrl")
+    return Path(base) / "plans"
+
+
+def _plan_key(model: CoupledModel, **problem: float | None) -> str:
+    from . import __version__
+
+    text = json.dumps({"version": __version__, "cache": PLAN_CACHE_VERSION,
+                       "design": design_to_mapping(model.design), "modes": model.modes,
+                       "coupling": model.coupling, "torque_law": model.torque_law, **problem},
+                      sort_keys=True, default=repr)
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
+def _cached_plan(key: str) -> MovePlan | None:
+    folder = plan_cache_dir()
+    if folder is None:
+        return None
+    try:
+        with np.load(folder / f"{key}.npz", allow_pickle=False) as data:
+            command, dt = np.asarray(data["command"], dtype=float), float(data["dt"])
+            residual, feasible = float(data["residual"]), bool(data["feasible"])
+    except (OSError, KeyError, ValueError, EOFError):
+        return None  # not there, or unreadable: plan again
+    if command.ndim != 1 or not np.all(np.isfinite(command)) or not dt > 0:
+        return None
+    return MovePlan(command=command, dt=dt, duration=len(command) * dt, residual=residual,
+                    feasible=feasible)
+
+
+def _store_plan(key: str, plan: MovePlan) -> None:
+    """Keep ``plan`` under ``key`` (written to a scratch file and renamed, so concurrent workers
+    never read half a file); a cache that cannot be written is skipped."""
+    folder = plan_cache_dir()
+    if folder is None:
+        return
+    with contextlib.suppress(OSError):
+        folder.mkdir(parents=True, exist_ok=True)
+        with tempfile.NamedTemporaryFile(dir=folder, suffix=".npz", delete=False) as handle:
+            np.savez(handle, command=plan.command, dt=plan.dt, residual=plan.residual,
+                     feasible=plan.feasible)
+        os.replace(handle.name, folder / f"{key}.npz")
+
+
+def _search_minimum_time(model: CoupledModel, *, distance: float, dt: float, v_max: float,
+                         a_max: float, tolerance: float, tip_bound: float | None,
+                         longest: float | None, guess: float | None,
+                         j_max: float | None) -> MovePlan:
+    """The bisection of :func:`minimum_time_plan` (no cache)."""
     rigid = rigid_minimum_time(distance, v_max, a_max)
     period = 2 * math.pi / float(model.arm_frequencies[0])
     longest = rigid + period if longest is None else longest

@@ -3,8 +3,10 @@ the session fails if the tests left a file in the repository (outputs go to temp
 
 from __future__ import annotations
 
+import os
 import shutil
 import subprocess
+import tempfile
 from pathlib import Path
 
 import matplotlib
@@ -13,6 +15,12 @@ import pytest
 from mdfms_ctrl import Design, seed_design
 
 matplotlib.use("Agg")
+
+# minimum-time plans are cached on disk between runs (mdfms_ctrl.planner.plan_cache_dir): the tests
+# plan in a cache of their own, fresh each session (subprocesses and workers inherit it)
+_PLAN_CACHE = tempfile.mkdtemp(prefix="mdfms-test-cache-")
+os.environ["MDFMS_CACHE_DIR"] = _PLAN_CACHE
+os.environ.pop("MDFMS_NO_CACHE", None)
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -44,6 +52,7 @@ def pytest_sessionstart(session: pytest.Session) -> None:
 
 
 def pytest_sessionfinish(session: pytest.Session, exitstatus: int) -> None:
+    shutil.rmtree(_PLAN_CACHE, ignore_errors=True)
     before = session.config.stash.get(_STATUS, None)
     after = _tree_status()
     if before is None or after is None:
