@@ -17,7 +17,7 @@ from .parameters import Design, seed_design
 from .plant import build_model, linear_model
 from .simulate import simulate
 
-__all__ = ["mpc_benchmark", "run_benchmarks", "time_call"]
+__all__ = ["design_benchmark", "mpc_benchmark", "run_benchmarks", "time_call"]
 
 
 def time_call(fn: Callable[[], object], *, repeat: int, warmup: int = 1) -> dict[str, float]:
@@ -42,7 +42,9 @@ def run_benchmarks(design: Design | None = None, *, quick: bool = False) -> list
     - ``simulate_1s_1khz_6_modes``: one second of the nonlinear plant (Kloss law, two-way
       coupling) on a 1 kHz grid with 6 modes, from standstill on a 10 Hz supply (target 0.2 s);
     - ``closed_loop_zv_5s_6_modes``: 5 s of a ZV-shaped move in closed loop (target: 500 times
-      faster than real time, issue 13; 100 times before the compiled inner loop).
+      faster than real time, issue 13; 100 times before the compiled inner loop);
+    - ``design_mpc_bank``: :func:`design_benchmark`;
+    - ``mpc_step_median``: :func:`mpc_benchmark`.
     """
     design = seed_design() if design is None else design
     repeat = 3 if quick else 20
@@ -62,6 +64,7 @@ def run_benchmarks(design: Design | None = None, *, quick: bool = False) -> list
     results.append({"name": "simulate_1s_1khz_6_modes", "target_s": 0.2,
                     **time_call(run, repeat=max(3, repeat // 4))})
     results.append(_closed_loop_benchmark(design, repeat=max(3, repeat // 4)))
+    results.append(design_benchmark(design, quick=quick))
     mpc = mpc_benchmark(design, steps=100 if quick else 300)
     results.append({"name": "mpc_step_median", "target_s": mpc["target_median_s"],
                     "median_s": mpc["mpc_median_s"], "p99_s": mpc["mpc_p99_s"],
@@ -70,6 +73,35 @@ def run_benchmarks(design: Design | None = None, *, quick: bool = False) -> list
         row["meets_target"] = row["median_s"] <= row["target_s"]
     results[-1]["meets_ratio_targets"] = results[-1]["details"]["meets_target"]
     return results
+
+
+def design_benchmark(design: Design | None = None, *, quick: bool = False) -> dict[str, Any]:
+    """Building the MPC (the adaptive bank of 14 models; 3 with ``quick``) at 5 ms, from an empty
+    plan cache (``cold_s``: every minimum-time plan solved) and again with the plans on disk
+    (``warm_s``, the ``median_s``; target 2 s, issue 12). The cache is a temporary folder."""
+    import os
+    import tempfile
+
+    from .controllers import MODEL_BANK, MoveSpec, make_controller
+
+    design = seed_design() if design is None else design
+    spec = MoveSpec(dt=0.005, model_bank=(-0.1, 0.0, 0.1) if quick else MODEL_BANK)
+    before = os.environ.get("MDFMS_CACHE_DIR")
+    times = []
+    with tempfile.TemporaryDirectory() as cache:
+        os.environ["MDFMS_CACHE_DIR"] = cache
+        try:
+            for _ in range(2):
+                start = time.perf_counter()
+                make_controller("mpc", design, spec)
+                times.append(time.perf_counter() - start)
+        finally:
+            if before is None:
+                os.environ.pop("MDFMS_CACHE_DIR", None)
+            else:
+                os.environ["MDFMS_CACHE_DIR"] = before
+    return {"name": "design_mpc_bank", "target_s": 2.0, "median_s": times[1], "cold_s": times[0],
+            "warm_s": times[1], "members": len(spec.model_bank), "repeat": 1}
 
 
 def mpc_benchmark(design: Design | None = None, *, steps: int = 200) -> dict[str, Any]:

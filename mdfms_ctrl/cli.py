@@ -62,8 +62,8 @@ DESCRIPTIONS = {
     "plant": "The drive train's derived constants and the linear plant's A, B, C, D with the names "
              "of its signals.",
     "move": "Simulate a rest-to-rest move under a controller on the 6-mode nonlinear plant (two-way "
-            "coupling, Kloss law): metrics, the settling band over first-mode error, and the "
-            "controller's statistics. Controllers run at their own default sample time.",
+            "coupling, Kloss law): metrics, the controller's statistics and, with --band, the "
+            "settling band over first-mode error. Controllers run at their own default sample time.",
     "report": "The main job: modes, Bode plots, the seed's study and claims, every controller with "
               "its robustness band, and a robustness sweep, as an offline HTML page.",
     "paper": "Reproduce the seed paper's Figs. 2-9 (PNG and CSV) and check its claims.",
@@ -136,8 +136,10 @@ def _parser() -> argparse.ArgumentParser:
                            "(fractions, must hold 0; '0' is the single-model MPC; default: "
                            "docs/controllers.md section 8; write --model-bank=-0.1,0,0.1)")
     move.add_argument("--seed", type=int, default=0, help="sensor-noise seed, >= 0 (default 0)")
-    move.add_argument("--no-band", action="store_true",
-                      help="skip the settling band (first-mode frequency error) search")
+    move.add_argument("--band", action="store_true",
+                      help="also search the settling band over first-mode frequency error "
+                           "(10-25 more runs)")
+    move.add_argument("--no-band", action="store_true", help=argparse.SUPPRESS)  # the default now
     move.add_argument("--csv", metavar="FILE", help="write the sampled series as CSV")
     move.add_argument("--plot", metavar="FILE", help="write a PNG of the run")
     move.add_argument("--payload-change", metavar="T:MASS", default=None,
@@ -575,6 +577,11 @@ def _cmd_bench(args: argparse.Namespace, design: Design) -> None:
         return
     for row in rows:
         verdict = "meets" if row["meets_target"] else "MISSES"
+        if "cold_s" in row:
+            print(f"{row['name']:<28} warm   {row['warm_s'] * 1e3:9.3f} ms  cold "
+                  f"{row['cold_s'] * 1e3:9.3f} ms  target {row['target_s'] * 1e3:7.3f} ms  "
+                  f"{verdict} ({row['members']} models; warm: plans from the disk cache)")
+            continue
         spread = "p99" if "p99_s" in row else "p90"
         print(f"{row['name']:<28} median {row['median_s'] * 1e3:9.3f} ms  {spread} "
               f"{row[spread + '_s'] * 1e3:9.3f} ms  target {row['target_s'] * 1e3:7.3f} ms  "
@@ -694,7 +701,7 @@ def _cmd_move(args: argparse.Namespace, design: Design) -> None:
                            "predicted_residual_m": setup.plan.residual,
                            "rigid_minimum_time_s": rigid,
                            "gap_to_rigid_s": setup.plan.duration - rigid}
-    if not args.no_band:
+    if args.band:
         band = settling_band(setup, design, spec, progress=progress_bar(
             "settling band", enabled=not args.json))
         payload["settling_band"] = None if band is None else {

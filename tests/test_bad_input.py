@@ -78,7 +78,7 @@ def files(tmp_path_factory):
 
 
 def _move(*extra: str) -> list[str]:
-    return ["move", "--controller", "zv", "--no-band", *extra]
+    return ["move", "--controller", "zv", *extra]
 
 
 def _sweep(*extra: str, out: str = "{tmp}/sweep") -> list[str]:

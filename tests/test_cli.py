@@ -66,7 +66,9 @@ def test_bench_json(capsys):
     out = _json(capsys, "bench", "--quick", "--json")
     names = {row["name"] for row in out["benchmarks"]}
     assert names == {"build_model_10_modes", "simulate_1s_1khz_6_modes",
-                     "closed_loop_zv_5s_6_modes", "mpc_step_median"}
+                     "closed_loop_zv_5s_6_modes", "design_mpc_bank", "mpc_step_median"}
+    design = next(row for row in out["benchmarks"] if row["name"] == "design_mpc_bank")
+    assert design["cold_s"] > 0 and design["warm_s"] > 0 and design["members"] == 3
     mpc = next(row for row in out["benchmarks"] if row["name"] == "mpc_step_median")["details"]
     for key in ("mpc_median_s", "mpc_p99_s", "textbook_sparse_median_s", "cvxpy_median_s",
                 "ratio_to_textbook_sparse", "ratio_to_cvxpy", "closed_loop_real_time_factor"):
@@ -81,7 +83,7 @@ def test_bench_json(capsys):
 
 def test_move_json_metrics_series_and_band(capsys, tmp_path):
     csv, png = tmp_path / "run.csv", tmp_path / "run.png"
-    out = _json(capsys, "move", "--controller", "zv", "--json", "--csv", str(csv),
+    out = _json(capsys, "move", "--controller", "zv", "--json", "--band", "--csv", str(csv),
                 "--plot", str(png))
     assert out["controller"] == "zv"
     m = out["metrics"]
@@ -107,15 +109,16 @@ def test_move_json_metrics_series_and_band(capsys, tmp_path):
 
 
 def test_move_plant_set_changes_only_the_plant(capsys):
-    nominal = _json(capsys, "move", "--controller", "zv", "--json", "--no-band")
-    off = _json(capsys, "move", "--controller", "zv", "--json", "--no-band", "--plant-set",
+    nominal = _json(capsys, "move", "--controller", "zv", "--json")
+    assert "settling_band" not in nominal  # the band is a search of its own: --band
+    off = _json(capsys, "move", "--controller", "zv", "--json", "--plant-set",
                 "arm.youngs_modulus=150e9")
     assert off["shaper"] == nominal["shaper"]  # the controller kept the design model
     assert off["metrics"]["residual_vibration_m"] > 10 * nominal["metrics"]["residual_vibration_m"]
 
 
 def test_move_lqg_reports_poles_and_margins(capsys):
-    out = _json(capsys, "move", "--controller", "lqg", "--json", "--no-band")
+    out = _json(capsys, "move", "--controller", "lqg", "--json")
     assert out["sample_time_s"] == 0.005
     assert out["lqg"]["phase_margin_deg"] > 30
     assert all(np.hypot(*p) < 1 for p in out["lqg"]["regulator_poles"])
@@ -124,7 +127,7 @@ def test_move_lqg_reports_poles_and_margins(capsys):
 def test_move_mpc_with_a_small_bank_reports_what_it_identified(capsys):
     # plant arm 10 % low in frequency (E times 0.81): the supervisor passes to the -10 % member
     out = _json(capsys, "move", "--controller", "mpc", "--model-bank=-0.1,0,0.1", "--json",
-                "--no-band", "--plant-set", f"arm.youngs_modulus={197e9 * 0.81}")
+                "--plant-set", f"arm.youngs_modulus={197e9 * 0.81}")
     stats = out["controller_stats"]
     assert stats["model_bank"] == [-0.1, 0.0, 0.1]
     assert stats["identified_frequency_error"] == -0.1
@@ -177,10 +180,10 @@ def test_engineering_notation():
 
 
 def test_move_text_is_rounded_with_units_and_json_keeps_precision(capsys):
-    assert main(["move", "--controller", "zv", "--no-band"]) == 0
+    assert main(["move", "--controller", "zv"]) == 0
     text = capsys.readouterr().out
     assert "residual_vibration_m         8.46 um" in text
-    out = _json(capsys, "move", "--controller", "zv", "--no-band", "--json")
+    out = _json(capsys, "move", "--controller", "zv", "--json")
     assert out["metrics"]["residual_vibration_m"] == pytest.approx(8.4639535842e-06, rel=1e-9)
 
 

@@ -242,7 +242,7 @@ def test_excite_and_identify_commands_make_a_design_every_command_loads(tmp_path
     assert "calibrated by mdfms-ctrl identify" in cal.read_text()
     design = mc.load_design(cal)
     assert design.arm.tip_mass == pytest.approx(out["estimates"]["arm.tip_mass"])
-    assert main(["move", "--design", str(cal), "--controller", "zv", "--no-band"]) == 0
+    assert main(["move", "--design", str(cal), "--controller", "zv"]) == 0
     assert main(["modes", "--design", str(cal), "--json"]) == 0
     capsys.readouterr()
     import matplotlib.image as mpimg

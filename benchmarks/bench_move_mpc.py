@@ -1,0 +1,36 @@
+"""Benchmark of `mdfms-ctrl move --controller mpc` from the shell (issue 12: at most 5 s wall on 2
+cores, the adaptive bank included): once with an empty plan cache (every minimum-time plan solved)
+and three times with the plans on disk, the cache a temporary folder.
+
+Run: python benchmarks/bench_move_mpc.py
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+
+
+def main() -> int:
+    command = [shutil.which("mdfms-ctrl") or "mdfms-ctrl", "move", "--controller", "mpc"]
+    times = []
+    with tempfile.TemporaryDirectory() as cache:
+        env = {**os.environ, "MDFMS_CACHE_DIR": cache}
+        for _ in range(4):
+            start = time.perf_counter()
+            subprocess.run(command, env=env, check=True, capture_output=True)
+            times.append(time.perf_counter() - start)
+    warm = sorted(times[1:])[1]
+    print(json.dumps({"name": "move_mpc_from_the_shell", "cold_s": times[0], "warm_median_s": warm,
+                      "target_s": 5.0, "meets_target_warm": warm <= 5.0,
+                      "meets_target_cold": times[0] <= 5.0}, indent=2))
+    return 0 if warm <= 5.0 else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
