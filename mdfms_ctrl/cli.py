@@ -28,7 +28,7 @@ from .controllers import CONTROLLERS
 from .errors import MdfmsError, ParameterError
 from .parameters import Design, apply_overrides, design_to_mapping, load_design
 from .plant import build_model, coupled_modes, linear_model, operating_point
-from .sweep import MAX_SWEEP_POINTS, METRIC_UNITS, METRICS
+from .sweep import MAX_SWEEP_POINTS, METRIC_UNITS, METRICS, single_threaded_blas
 
 __all__ = ["main"]
 
@@ -907,7 +907,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         return exc.code if isinstance(exc.code, int) else 2
     try:
         design = load_design(args.design, args.overrides)
-        status = _COMMANDS[args.command](args, design)
+        # the toolbox's matrices are small: BLAS threads only cost (measured on `move --controller
+        # mpc`: 17.6 s of CPU for 10.1 s wall with two threads, 8.9 s for 9.1 s with one)
+        with single_threaded_blas():
+            status = _COMMANDS[args.command](args, design)
         sys.stdout.flush()
     except MdfmsError as exc:
         print(f"mdfms-ctrl: error: {exc}", file=sys.stderr)

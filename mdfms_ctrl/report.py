@@ -25,8 +25,8 @@ from .console import eng
 from .controllers import (
     CONTROLLERS,
     MoveSpec,
+    band_edge,
     default_sample_time,
-    error_band,
     make_controller,
     simulate_move,
 )
@@ -45,7 +45,7 @@ from .plotting import (
     save_bode_figures,
 )
 from .shaping import SHAPER_KINDS, single_mode_shaper
-from .sweep import run_sweep
+from .sweep import run_sweep, single_threaded_blas
 
 __all__ = ["SECTIONS", "calibration_section", "write_identification_report", "write_report"]
 
@@ -63,23 +63,40 @@ wide; the controllers are asked to cover +/-30 %): past about -38 % the MPC's pl
 15 s each to simulate, its solver at its iteration limit every sample."""
 
 
-def _controller_row(task: tuple[dict, str, float]) -> dict[str, Any]:
-    """One controller on the nominal plant and its 5 % band (a picklable unit of work)."""
-    design_map, name, unshaped_residual = task
+def _controller_row(task: tuple[dict, str, float, str]) -> dict[str, Any]:
+    """One controller on the nominal plant and its 5 % band (a picklable unit of work).
+
+    ``part``: ``"all"`` (the row and both band edges), ``"low"`` (the row and the low edge),
+    ``"high"`` (only the high edge: ``{"band_5pct_high": edge}``), or ``"design"`` (only build
+    the controller, which leaves the MPC's minimum-time plans in the plan cache for the others).
+    """
+    with single_threaded_blas():  # the workers share the cores: no BLAS threads of their own
+        return _controller_row_work(*task)
+
+
+def _controller_row_work(design_map: dict, name: str, unshaped_residual: float,
+                         part: str) -> dict[str, Any]:
     design = design_from_mapping(design_map)
     # the EI family's V from the settling tolerance, as docs/controllers.md designs them (with V at
     # the band's own 5 % they never settled)
     spec = MoveSpec(dt=default_sample_time(name), tip_tolerance=SETTLING_TOLERANCE)
     setup = make_controller(name, design, spec)
-    result = simulate_move(setup, design, spec)
+    if part == "design":
+        return {}
     level = BAND_LEVEL * unshaped_residual
 
     def accept(r: Any) -> bool:
         return r.metrics.residual_vibration is not None and r.metrics.residual_vibration <= level
 
-    band = None if name == "unshaped" else error_band(setup, design, spec, accept,
-                                                      limit=BAND_LIMIT,
-                                                      resolution=BAND_RESOLUTION)
+    search = {"limit": BAND_LIMIT, "resolution": BAND_RESOLUTION}
+    if part == "high":
+        return {"band_5pct_high": band_edge(setup, design, spec, accept, 1.0, **search)}
+    result = simulate_move(setup, design, spec)
+    band: tuple[float, float] | None = None
+    if name != "unshaped" and accept(result):
+        low = band_edge(setup, design, spec, accept, -1.0, **search)
+        high = band_edge(setup, design, spec, accept, 1.0, **search) if part == "all" else math.nan
+        band = (low, high)
     m = result.metrics
     stats = result.controller_stats
     row: dict[str, Any] = {
@@ -131,12 +148,16 @@ def write_report(design: Design, out_dir: str | Path, *, workers: int = 2,
 
     tick(0)
     design_map = design_to_mapping(design)
-    unshaped = _controller_row((design_map, "unshaped", 1.0))
+    unshaped = _controller_row((design_map, "unshaped", 1.0, "all"))
     residual = unshaped["row"]["residual_vibration_m"] or 1e-3
-    # the longest job (the MPC's bank and band) first, so the others fill the other worker
-    names = sorted((n for n in CONTROLLERS if n != "unshaped"), key=lambda n: n != "mpc")
+    names = [n for n in CONTROLLERS if n not in ("unshaped", "mpc")]
     with ProcessPoolExecutor(max_workers=workers) as pool:
-        futures = {n: pool.submit(_controller_row, (design_map, n, residual)) for n in names}
+        # the longest chain first: the MPC's bank (its plans go to the plan cache), then its two
+        # band edges as two jobs that build the bank again from the cache; the other controllers
+        # fill the other worker meanwhile
+        mpc_design = pool.submit(_controller_row, (design_map, "mpc", residual, "design"))
+        futures = {n: pool.submit(_controller_row, (design_map, n, residual, "all"))
+                   for n in names}
         tick(1)
         model = build_model(design)
         constants = drive_constants(design)
@@ -158,10 +179,16 @@ def write_report(design: Design, out_dir: str | Path, *, workers: int = 2,
         errors = np.linspace(-0.3, 0.3, 25)  # first-mode error; Young's modulus by its square
         points = [{"arm.youngs_modulus": design.arm.youngs_modulus * (1 + e) ** 2}
                   for e in errors]
+        mpc_design.result()
+        mpc_low = pool.submit(_controller_row, (design_map, "mpc", residual, "low"))
+        mpc_high = pool.submit(_controller_row, (design_map, "mpc", residual, "high"))
         sweep = run_sweep(design, points, controller="ei", metric="residual_vibration",
                           executor=pool, spec=MoveSpec(dt=default_sample_time("ei"),
                                                        tip_tolerance=SETTLING_TOLERANCE))
         done = {n: f.result() for n, f in futures.items()}
+        done["mpc"] = mpc_low.result()
+        if done["mpc"]["row"]["band_5pct_low"] is not None:
+            done["mpc"]["row"]["band_5pct_high"] = mpc_high.result()["band_5pct_high"]
     rows = [unshaped, *(done[n] for n in CONTROLLERS if n != "unshaped")]
     report["controllers"] = [r["row"] for r in rows]
     report["planner"] = _planner_summary(report["controllers"])

@@ -55,6 +55,7 @@ __all__ = [
     "parse_scheduler",
     "run_sweep",
     "sample_points",
+    "single_threaded_blas",
     "text_progress",
 ]
 
@@ -242,7 +243,7 @@ def evaluate_point(task: tuple[dict, dict, str, str, dict, bool]) -> dict[str, A
     nominal_map, point, controller, metric, spec_fields, redesign = task
     # one BLAS thread, whatever the worker's environment: Dask workers run single-threaded BLAS,
     # local processes would not, and threaded reductions round differently
-    with _thread_pools().limit(limits=1):
+    with single_threaded_blas():
         return _evaluate(nominal_map, point, controller, metric, spec_fields, redesign)
 
 
@@ -251,6 +252,12 @@ def _thread_pools() -> ThreadpoolController:
     """The process's BLAS/OpenMP thread pools, found once (finding them reads every loaded
     library's header: about 1 ms, a sixth of a shaped move's point)."""
     return ThreadpoolController()
+
+
+def single_threaded_blas() -> Any:
+    """A context in which BLAS and OpenMP run on one thread (worker processes that share the
+    machine's cores: threads of their own would only contend)."""
+    return _thread_pools().limit(limits=1)
 
 
 _NOMINAL_SETUPS = threading.local()
