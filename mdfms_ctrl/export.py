@@ -14,8 +14,14 @@ docs/deploy.md says how each export maps onto a drive, a PLC or a microcontrolle
   line: the filter (a non-finite sample is not used, ``mdfms_status`` counts them), the regulator,
   the drive's range and rate, the integrator held while clipped.
 
-``lqr`` needs the plant's full state and the ``mpc`` its QP solver: both are refused with a
-one-line reason (the MPC's C export, OSQP's generated solver, is not built yet).
+- ``mpc``: every member of the adaptive bank (one for ``--model-bank 0``) as data tables in JSON:
+  its filter, its plan and the plan's reference tables, its condensed QP (``P`` and ``A`` in CSC
+  form, and the matrices that make ``q``, ``l``, ``u`` from the state at each sample), OSQP's
+  settings, its limits; and the supervisor's settings and each member's strain predictor. Enough to
+  rebuild the loop on a target with any QP solver (tests/test_export.py does, and solves it).
+
+``lqr`` needs the plant's full state: refused with a one-line reason, as is the MPC's C export
+(OSQP's generated solver is not built yet).
 """
 
 from __future__ import annotations
@@ -28,13 +34,15 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from .adaptive import AdaptiveMPC
 from .controllers import ControllerSetup, MoveSpec, simulate_move
 from .errors import ParameterError
 from .lqg import LQGController
 from .moves import FeedforwardController
+from .mpc import SOFT_KINDS, MPCController
 from .parameters import Design, design_to_toml
 
-__all__ = ["EXPORT_FORMATS", "export_controller", "refusal"]
+__all__ = ["EXPORT_FORMATS", "export_controller", "mpc_tables", "refusal"]
 
 EXPORT_FORMATS = ("csv", "json", "c")
 
@@ -82,7 +90,75 @@ def export_controller(setup: ControllerSetup, design: Design, spec: MoveSpec, *,
             path.write_text(json.dumps({**header, **_listed(data)}, indent=2))
             return [path]
         return _write_c(data, header, out, float32=float32)
+    if isinstance(controller, AdaptiveMPC | MPCController):
+        path = out / "mpc.json"
+        path.write_text(json.dumps({**header, **mpc_tables(controller)}, indent=2))
+        return [path]
     raise ParameterError(f"--controller {setup.name} cannot be exported")
+
+
+def mpc_tables(controller: AdaptiveMPC | MPCController) -> dict[str, Any]:
+    """The MPC (a single one, or the adaptive bank) as JSON-ready data tables.
+
+    Per member (``members[]``): ``first_mode_error``; the filter ``estimator`` (``a``, ``b``,
+    ``c`` for slider position and root strain, the Kalman gain ``m``); the plan ``reference``
+    (``feedforward`` Hz per sample, ``measured`` (2 x L: slider position m, root strain) and
+    ``soft`` (3 x L: tip m, slider position m, slip rad/s), held at their last value past the end);
+    the ``qp``: ``P`` (upper triangle) and ``A`` in CSC form (``data``, ``indices``, ``indptr``,
+    ``shape``), the constant ``q``, and for each sample ``k`` from the estimate ``x`` (with the
+    integrator appended) ``q[:N] = 2 linear_x x``, ``q[0] -= 2 rate_q du_prev``; rows
+    ``box`` (``|u_ff + du| <= max_frequency``), ``rate`` (``|u_j - u_j-1| <= max_rate dt``),
+    ``soft upper/lower`` (``soft_lower <= soft[kind, k + step] + soft_gx x + ... <= soft_upper``,
+    with slacks), slacks ``>= 0``: docs/deploy.md, section 4. The adaptive bank adds its
+    ``supervisor`` (window, threshold, strain scale) and each member's ``predictor`` (``a``,
+    ``b``, ``c``: the reference model's root strain).
+    """
+    bank = controller if isinstance(controller, AdaptiveMPC) else None
+    members = bank.members if bank else [controller]
+    errors = bank.frequency_errors if bank else [0.0]
+    out: dict[str, Any] = {"soft_kinds": list(SOFT_KINDS), "members": []}
+    for i, (member, error) in enumerate(zip(members, errors, strict=True)):
+        qp, ref = member.qp, member.reference
+        box, rate, upper, lower = qp._slices
+        table = {
+            "first_mode_error": error,
+            "dt": member.dt,
+            "estimator": _listed({"a": member._a, "b": member._b, "c": member._c,
+                                  "m": member._m}),
+            "reference": {"feedforward": ref.feedforward.tolist(),
+                          "measured": ref.measured.tolist(), "soft": ref.soft_table.tolist()},
+            "limits": {"max_frequency_hz": member.limits.max_frequency,
+                       "max_rate_hz_s": member.limits.max_rate},
+            "qp": {"horizon": qp.n, "n_vars": qp.n_vars, "n_rows": qp.n_rows,
+                   "P": _csc(qp._p), "A": _csc(qp._a), "q_constant": qp._q[qp.n:].tolist(),
+                   "linear_x": qp._linear_x.tolist(),
+                   "rate_q": qp.settings.rate_weight * qp.cost_factor,
+                   "rows": {"box": [box.start, box.stop], "rate": [rate.start, rate.stop],
+                            "soft_upper": [upper.start, upper.stop],
+                            "soft_lower": [lower.start, lower.stop],
+                            "slacks": [lower.stop, qp.n_rows]},
+                   "soft_gx": qp._soft_gx.tolist(), "soft_kind": qp._soft_kind.tolist(),
+                   "soft_step": qp._soft_step.tolist(), "soft_lower": qp._soft_lower.tolist(),
+                   "soft_upper": qp._soft_upper.tolist(),
+                   "osqp": {k: getattr(qp.settings, k) for k in (
+                       "eps_abs", "eps_rel", "max_iter", "rho_admm", "polish",
+                       "check_termination", "scaling", "adaptive_rho_interval")}},
+        }
+        if bank:
+            table["predictor"] = _listed({"a": bank._a[i], "b": bank._b[i], "c": bank._c[i]})
+        out["members"].append(table)
+    if bank:
+        st = bank.settings
+        out["supervisor"] = {"window_s": st.window, "threshold": st.threshold,
+                             "strain_scale": st.strain_scale,
+                             "starts_with_member": bank._nominal}
+    return out
+
+
+def _csc(matrix: Any) -> dict[str, Any]:
+    matrix = matrix.tocsc()
+    return {"shape": list(matrix.shape), "data": matrix.data.tolist(),
+            "indices": matrix.indices.tolist(), "indptr": matrix.indptr.tolist()}
 
 
 def refusal(name: str, fmt: str) -> str | None:
@@ -92,12 +168,13 @@ def refusal(name: str, fmt: str) -> str | None:
     if name == "lqr":
         return ("--controller lqr feeds back the plant's full state, which a rig does not "
                 "measure: export lqg, its output-feedback form")
-    if name == "mpc":
+    if name == "mpc" and fmt == "c":
         return ("--controller mpc: the MPC's C export (OSQP's generated solver) is not built "
-                "yet; export mpc-plan (its plan as a table) or lqg")
-    if name == "lqg" and fmt == "csv":
-        return "--controller lqg is a feedback controller: export it as json or c"
-    if name != "lqg" and fmt == "c":
+                "yet; export it as json (its data tables), or mpc-plan or lqg as c")
+    if name in ("lqg", "mpc") and fmt == "csv":
+        return f"--controller {name} is a feedback controller: export it as json" + (
+            " or c" if name == "lqg" else "")
+    if name not in ("lqg", "mpc") and fmt == "c":
         return (f"--controller {name} is a command table: export it as csv or json (a drive or "
                 "PLC replays it)")
     return None

@@ -164,6 +164,7 @@ def test_float32_export_and_cmake_build(seed, tmp_path):
     (["--controller", "lqr", "--format", "json"], "full state"),
     (["--controller", "zv", "--format", "c"], "command table"),
     (["--controller", "lqg", "--format", "csv"], "feedback controller"),
+    (["--controller", "mpc", "--format", "csv"], "feedback controller"),
 ])
 def test_bad_combinations_are_refused_with_one_line(argv, fragment, tmp_path, capsys):
     assert main(["export", *argv, "--out", str(tmp_path / "x")]) == 2
@@ -179,3 +180,79 @@ def test_export_command_writes_the_files(tmp_path, capsys):
     data = json.loads((tmp_path / "lqg.json").read_text())
     assert out["files"] == [str(tmp_path / "lqg.json")]
     assert len(data["kx"]) == len(data["a"]) and data["sample_time_s"] == 0.005
+
+
+def _qp_vectors_from_tables(member, x0, du_prev, u_prev, k):
+    """``q``, ``l``, ``u`` rebuilt from the exported tables alone (docs/deploy.md, section 4)."""
+    qp, ref, lim = member["qp"], member["reference"], member["limits"]
+    n, rows = qp["horizon"], qp["rows"]
+    ff = np.array(ref["feedforward"])
+    last = len(ff) - 1
+    q = np.concatenate([2 * np.array(qp["linear_x"]) @ x0, qp["q_constant"]])
+    q[0] -= 2 * qp["rate_q"] * du_prev
+    u_ff = ff[np.minimum(k + np.arange(n), last)]
+    lower, upper = np.empty(qp["n_rows"]), np.empty(qp["n_rows"])
+    box, rate = slice(*rows["box"]), slice(*rows["rate"])
+    lower[box], upper[box] = -lim["max_frequency_hz"] - u_ff, lim["max_frequency_hz"] - u_ff
+    offset = u_ff - np.concatenate([[u_prev], u_ff[:-1]])
+    step = lim["max_rate_hz_s"] * member["dt"]
+    lower[rate], upper[rate] = -step - offset, step - offset
+    soft = np.array(ref["soft"])[qp["soft_kind"], np.minimum(k + np.array(qp["soft_step"]), last)]
+    moved = soft + np.array(qp["soft_gx"]) @ x0
+    high, low = slice(*rows["soft_upper"]), slice(*rows["soft_lower"])
+    upper[high], lower[high] = np.array(qp["soft_upper"]) - moved, -np.inf
+    lower[low], upper[low] = np.array(qp["soft_lower"]) - moved, np.inf
+    lower[slice(*rows["slacks"])], upper[slice(*rows["slacks"])] = 0.0, np.inf
+    return q, lower, upper
+
+
+def test_mpc_tables_rebuild_every_members_qp_and_its_solution(seed, tmp_path):
+    """The MPC's JSON export has what a target needs: from the tables alone, each member's QP
+    vectors at recorded samples of a closed-loop run equal the Python controller's, and OSQP set
+    up from the exported matrices finds the Python controller's solution."""
+    import osqp
+    import scipy.sparse as sp
+
+    spec = mc.MoveSpec(dt=0.005, model_bank=(-0.1, 0.0, 0.1))
+    setup = mc.make_controller("mpc", seed, spec)
+    export_controller(setup, seed, spec, fmt="json", out_dir=tmp_path)
+    data = json.loads((tmp_path / "mpc.json").read_text())
+    assert [m["first_mode_error"] for m in data["members"]] == [-0.1, 0.0, 0.1]
+    assert data["supervisor"]["window_s"] == 0.1
+    recorded = []
+    for index, member in enumerate(setup.controller.members):
+        original = member.qp.qp_vectors
+
+        def recording(x0, du_prev, u_prev, ref, k, original=original, index=index):
+            out = original(x0, du_prev, u_prev, ref, k)
+            recorded.append((index, x0.copy(), du_prev, u_prev, k, *(v.copy() for v in out)))
+            return out
+
+        member.qp.qp_vectors = recording
+    for error in (-0.07, 0.08):  # arms between the members: each side's member takes over
+        mc.simulate_move(setup, mc.scale_first_mode(seed, error), spec, duration=1.0)
+    assert {r[0] for r in recorded} == {0, 1, 2}
+    for index, x0, du_prev, u_prev, k, q, lower, upper in recorded[::25]:
+        table = data["members"][index]
+        got = _qp_vectors_from_tables(table, x0, du_prev, u_prev, k)
+        for mine, theirs in zip(got, (q, lower, upper), strict=True):
+            np.testing.assert_allclose(mine, theirs, rtol=1e-12, atol=1e-12)
+    index, x0, du_prev, u_prev, k, q, lower, upper = recorded[len(recorded) // 2]
+    table = data["members"][index]
+    csc = {name: sp.csc_matrix((np.array(m["data"]), np.array(m["indices"]),
+                                np.array(m["indptr"])), shape=tuple(m["shape"]))
+           for name, m in (("P", table["qp"]["P"]), ("A", table["qp"]["A"]))}
+    settings = {k: v for k, v in table["qp"]["osqp"].items() if k != "polish"}
+    solver = osqp.OSQP()
+    solver.setup(csc["P"], q, csc["A"], lower, upper, verbose=False,
+                 polishing=table["qp"]["osqp"]["polish"], warm_starting=False,
+                 **{k: v for k, v in settings.items() if k != "rho_admm"},
+                 rho=settings["rho_admm"])
+    solver.update_settings(eps_abs=1e-9, eps_rel=1e-9, max_iter=200000)
+    ours = solver.solve(raise_error=False).x
+    member = setup.controller.members[index]
+    member.qp.set_max_iter(200000)
+    member.qp._solver.update_settings(eps_abs=1e-9, eps_rel=1e-9)
+    _, theirs, _ = member.qp.solve(q, lower, upper, None)
+    assert theirs is not None
+    np.testing.assert_allclose(ours[:5], theirs[:5], atol=1e-6)  # the first corrections, Hz
