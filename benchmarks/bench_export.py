@@ -1,16 +1,19 @@
-"""Benchmark of the exported C controller (issue 14): the LQG's step time in C beside the Python
-step, and the static memory of the export (target: the LQG under 2 us on this machine; the best of
-200 replays is reported).
+"""Benchmark of the exported C controllers (issue 14): the LQG's and the MPC's step time in C
+beside the Python step, and the static memory of each export (targets on this machine: the LQG
+under 2 us, the MPC under 50 us median).
 
-The export is compiled with the system compiler (``cc -std=c99 -Wall -Wextra -Werror -O2``) with a
-small C harness that replays a recorded run's measurements through ``mdfms_step`` and times it
-with ``clock_gettime``; the static memory is the object's text, data and bss (``size``).
+Each export is compiled with the system compiler (``cc -std=c99 -Wall -Wextra -Werror -O2``, every
+C file of the export) with a small C harness that replays a recorded off-nominal run's
+measurements through ``mdfms_step`` and times every step with ``clock_gettime``, 20 times: the
+per-step median and 99th percentile over all replays are reported. The static memory is the sum of
+the objects' text, data and bss (``size``).
 
 Run: python benchmarks/bench_export.py
 """
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import shutil
 import subprocess
@@ -33,29 +36,31 @@ HARNESS = r"""
 int main(void)
 {
     struct timespec a, b;
-    double best = 1e9, sink = 0;
+    double sink = 0;
     int round, i;
-    for (round = 0; round < 200; ++round) {
+    for (round = 0; round < 20; ++round) {
         mdfms_init();
-        clock_gettime(CLOCK_MONOTONIC, &a);
-        for (i = 0; i < NSAMPLES; ++i) sink += mdfms_step(0.0, POS[i], STRAIN[i]);
-        clock_gettime(CLOCK_MONOTONIC, &b);
-        double per = ((b.tv_sec - a.tv_sec) * 1e9 + (b.tv_nsec - a.tv_nsec)) / NSAMPLES;
-        if (per < best) best = per;
+        for (i = 0; i < NSAMPLES; ++i) {
+            clock_gettime(CLOCK_MONOTONIC, &a);
+            sink += mdfms_step(0.0, POS[i], STRAIN[i]);
+            clock_gettime(CLOCK_MONOTONIC, &b);
+            printf("%.1f\n", (b.tv_sec - a.tv_sec) * 1e9 + (b.tv_nsec - a.tv_nsec));
+        }
     }
-    printf("%.3f %g\n", best, sink);
+    fprintf(stderr, "%g\n", sink);
     return 0;
 }
 """
 
+TARGETS = {"lqg": 2e-6, "mpc": 50e-6}
 
-def main() -> int:
-    if shutil.which("cc") is None:
-        print(json.dumps({"name": "lqg_c_step", "skipped": "no C compiler"}))
-        return 0
+
+def bench(name: str) -> dict:
+    """Export ``name``, replay a recorded run through it in C and in Python, time both."""
     design = mc.load_design()
-    spec = mc.MoveSpec(dt=mc.default_sample_time("lqg"))
-    setup = mc.make_controller("lqg", design, spec)
+    spec = mc.MoveSpec(dt=mc.default_sample_time(name),
+                       **({"model_bank": (0.0,)} if name == "mpc" else {}))
+    setup = mc.make_controller(name, design, spec)
     seen = []
 
     class Recorder:
@@ -68,10 +73,8 @@ def main() -> int:
             seen.append((m.slider_pos, m.root_strain))
             return setup.controller.step(t, m)
 
-    import dataclasses
-
     mc.simulate_move(dataclasses.replace(setup, controller=Recorder()),
-                     mc.scale_first_mode(design, -0.17), spec)
+                     mc.scale_first_mode(design, -0.12), spec)
     folder = Path(tempfile.mkdtemp())
     export_controller(setup, design, spec, fmt="c", out_dir=folder)
     pos, strain = np.array(seen).T
@@ -79,33 +82,47 @@ def main() -> int:
         f"#define NSAMPLES {len(pos)}\nstatic const double POS[] = {{"
         + ",".join(f"{v:.17g}" for v in pos) + "};\nstatic const double STRAIN[] = {"
         + ",".join(f"{v:.17g}" for v in strain) + "};\n")
+    sources = sorted(p.name for p in folder.glob("*.c"))
     (folder / "harness.c").write_text(HARNESS)
     flags = ["-std=c99", "-Wall", "-Wextra", "-Werror", "-O2"]
-    subprocess.run(["cc", *flags, "-c", "mdfms_controller.c"], cwd=folder, check=True)
-    subprocess.run(["cc", "-std=c99", "-O2", "-o", "harness", "harness.c", "mdfms_controller.o",
-                    "-lm"], cwd=folder, check=True)
-    c_step_ns = float(subprocess.run(["./harness"], cwd=folder, check=True, capture_output=True,
-                                     text=True).stdout.split()[0])
+    subprocess.run(["cc", *flags, "-c", *sources], cwd=folder, check=True)
+    objects = [Path(s).with_suffix(".o").name for s in sources]
+    subprocess.run(["cc", "-std=c99", "-O2", "-o", "harness", "harness.c", *objects, "-lm"],
+                   cwd=folder, check=True)
+    out = subprocess.run(["./harness"], cwd=folder, check=True, capture_output=True, text=True)
+    steps = np.array([float(v) for v in out.stdout.split()]) * 1e-9
     memory = None
     if shutil.which("size"):
-        fields = subprocess.run(["size", "mdfms_controller.o"], cwd=folder, check=True,
-                                capture_output=True, text=True).stdout.splitlines()[1].split()
-        memory = {"text": int(fields[0]), "data": int(fields[1]), "bss": int(fields[2])}
+        rows = subprocess.run(["size", *objects], cwd=folder, check=True, capture_output=True,
+                              text=True).stdout.splitlines()[1:]
+        totals = np.sum([[int(v) for v in row.split()[:3]] for row in rows], axis=0)
+        memory = {"text": int(totals[0]), "data": int(totals[1]), "bss": int(totals[2]),
+                  "objects": len(objects)}
     controller = setup.controller
     controller.reset()
     measurements = [mc.Measurement(slider_pos=p, root_strain=s) for p, s in seen]
-    started = time.perf_counter()
+    python_steps = []
     for k, m in enumerate(measurements):
+        started = time.perf_counter()
         controller.step(k * spec.dt, m)
-    python_step = (time.perf_counter() - started) / len(measurements)
-    result = {"name": "lqg_c_step", "c_step_best_s": c_step_ns * 1e-9,
-              "c_step_note": "best of 200 replays of the recorded run (per step)",
-              "python_step_s": python_step, "target_s": 2e-6,
-              "meets_target": c_step_ns * 1e-9 <= 2e-6, "static_memory_bytes": memory,
-              "samples": len(measurements)}
-    print(json.dumps(result, indent=2))
+        python_steps.append(time.perf_counter() - started)
     shutil.rmtree(folder)
-    return 0 if result["meets_target"] else 1
+    median = float(np.median(steps))
+    return {"name": f"{name}_c_step", "c_step_median_s": median,
+            "c_step_p99_s": float(np.percentile(steps, 99)),
+            "python_step_median_s": float(np.median(python_steps)),
+            "target_median_s": TARGETS[name], "meets_target": median <= TARGETS[name],
+            "static_memory_bytes": memory, "samples": len(measurements),
+            "note": "per-step times over 20 replays of a recorded run on an arm 12 % soft"}
+
+
+def main() -> int:
+    if shutil.which("cc") is None:
+        print(json.dumps({"name": "c_step", "skipped": "no C compiler"}))
+        return 0
+    results = [bench(name) for name in ("lqg", "mpc")]
+    print(json.dumps(results, indent=2))
+    return 0 if all(r["meets_target"] for r in results) else 1
 
 
 if __name__ == "__main__":

@@ -25,7 +25,8 @@ The package's modules, in the order of its architecture (each depends only on th
 ``controllers``   named controllers on a design, simulated moves, settling bands
 ``excitation``    excitation tests a rig can safely run, for identification
 ``identification`` grey-box identification of the arm from records: a calibrated design
-``export``        command tables and the LQG as C, for a drive, a PLC or a microcontroller
+``codegen``       the MPC as C: OSQP's generated embedded solver and the loop around it
+``export``        command tables, the LQG and the MPC as C, for a drive, a PLC or a microcontroller
 ``console``       terminal output: engineering notation, progress bars
 ``plotting``      figures of results and shapers
 ``sweep``         robustness sweeps on local processes or a Dask cluster

@@ -20,8 +20,10 @@ docs/deploy.md says how each export maps onto a drive, a PLC or a microcontrolle
   settings, its limits; and the supervisor's settings and each member's strain predictor. Enough to
   rebuild the loop on a target with any QP solver (tests/test_export.py does, and solves it).
 
-``lqr`` needs the plant's full state: refused with a one-line reason, as is the MPC's C export
-(OSQP's generated solver is not built yet).
+  As C (:mod:`mdfms_ctrl.codegen`): the loop of the member the bank starts with, around OSQP's
+  generated embedded solver, beside ``mpc.json``.
+
+``lqr`` needs the plant's full state: refused with a one-line reason.
 """
 
 from __future__ import annotations
@@ -35,6 +37,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .adaptive import AdaptiveMPC
+from .codegen import write_mpc_c
 from .controllers import ControllerSetup, MoveSpec, simulate_move
 from .errors import ParameterError
 from .lqg import LQGController
@@ -93,7 +96,14 @@ def export_controller(setup: ControllerSetup, design: Design, spec: MoveSpec, *,
     if isinstance(controller, AdaptiveMPC | MPCController):
         path = out / "mpc.json"
         path.write_text(json.dumps({**header, **mpc_tables(controller)}, indent=2))
-        return [path]
+        if fmt == "json":
+            return [path]
+        # C: the loop of the member the bank starts with (the nominal model); the bank's other
+        # members are in mpc.json (the supervisor is not in C yet)
+        member = (controller.members[controller._nominal] if isinstance(controller, AdaptiveMPC)
+                  else controller)
+        return [*write_mpc_c(member, header, out, header_text=HEADER_TEXT,
+                             cmake_text=CMAKE_TEXT, float32=float32), path]
     raise ParameterError(f"--controller {setup.name} cannot be exported")
 
 
@@ -168,9 +178,6 @@ def refusal(name: str, fmt: str) -> str | None:
     if name == "lqr":
         return ("--controller lqr feeds back the plant's full state, which a rig does not "
                 "measure: export lqg, its output-feedback form")
-    if name == "mpc" and fmt == "c":
-        return ("--controller mpc: the MPC's C export (OSQP's generated solver) is not built "
-                "yet; export it as json (its data tables), or mpc-plan or lqg as c")
     if name in ("lqg", "mpc") and fmt == "csv":
         return f"--controller {name} is a feedback controller: export it as json" + (
             " or c" if name == "lqg" else "")

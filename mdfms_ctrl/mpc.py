@@ -103,6 +103,9 @@ class MPCSettings:
     cost_scale
         Divide the cost by the largest diagonal entry of its Hessian (the solution is the same;
         OSQP converges in fewer iterations).
+    adaptive_rho
+        OSQP's step-size adaptation every few iterations (on by default; deterministic: by
+        iteration count, not by time). The C export's generated solver adapts it the same way.
     """
 
     horizon: int = 50
@@ -118,6 +121,7 @@ class MPCSettings:
     scaling: int = 10
     adaptive_rho_interval: int = 0
     cost_scale: bool = True
+    adaptive_rho: bool = True
 
     def __post_init__(self) -> None:
         check_integer("MPC setting horizon", self.horizon, low=2, high=1000, unit="samples")
@@ -130,7 +134,7 @@ class MPCSettings:
         for name in ("rate_weight", "soft_penalty", "eps_abs", "eps_rel"):
             check_number(f"MPC setting {name}", getattr(self, name), low=0)
         check_number("MPC setting rho_admm", self.rho_admm, low=0, low_open=True)
-        for name in ("polish", "cost_scale"):
+        for name in ("polish", "cost_scale", "adaptive_rho"):
             if not isinstance(getattr(self, name), bool):
                 raise ParameterError(f"MPC setting {name} = {getattr(self, name)!r} must be "
                                      "True or False")
@@ -317,6 +321,9 @@ class CondensedMPC:
         self._slices = (slice(0, i0), slice(i0, i1), slice(i1, i2), slice(i2, i3))
         self._l[i1:i2] = -np.inf
         self._u[i2:i3] = np.inf
+        # the q OSQP is set up with, always the same: its cost scaling depends on it, and a solver
+        # set up with the last sample's q after a run would not repeat the first run
+        self.q_setup = self._q.copy()
         self._setup_solver()
         self._last_good: tuple[NDArray | None, NDArray | None] = (None, None)
         self._steps_inputs = np.arange(big_n)
@@ -329,12 +336,12 @@ class CondensedMPC:
         """(Re)create the OSQP solver: a fresh one has no warm-start or adaptive-rho history."""
         settings = self.settings
         self._solver = osqp.OSQP()
-        self._solver.setup(self._p, self._q, self._a, -np.ones(self.n_rows),
+        self._solver.setup(self._p, self.q_setup, self._a, -np.ones(self.n_rows),
                            np.ones(self.n_rows), verbose=False, eps_abs=settings.eps_abs,
                            eps_rel=settings.eps_rel, max_iter=settings.max_iter,
                            rho=settings.rho_admm, polishing=settings.polish,
                            check_termination=settings.check_termination, warm_starting=True,
-                           scaling=settings.scaling,
+                           scaling=settings.scaling, adaptive_rho=settings.adaptive_rho,
                            adaptive_rho_interval=settings.adaptive_rho_interval)
 
     def soft_reference(self, ref: MPCReference, k: int) -> NDArray:

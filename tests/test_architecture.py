@@ -14,7 +14,7 @@ ORDER = [
     "errors", "checks", "parameters", "beam", "drive", "plant", "simulate", "closed_form", "analysis",
     "metrics", "closed_loop", "records", "moves", "shaping", "lqg", "mpc", "mpc_reference", "planner",
     "adaptive", "paper", "controllers", "excitation", "identification",
-    "export", "console", "plotting", "sweep", "report", "bench", "cli",
+    "codegen", "export", "console", "plotting", "sweep", "report", "bench", "cli",
 ]
 
 

@@ -160,7 +160,6 @@ def test_float32_export_and_cmake_build(seed, tmp_path):
 
 
 @pytest.mark.parametrize(("argv", "fragment"), [
-    (["--controller", "mpc", "--format", "c"], "not built yet"),
     (["--controller", "lqr", "--format", "json"], "full state"),
     (["--controller", "zv", "--format", "c"], "command table"),
     (["--controller", "lqg", "--format", "csv"], "feedback controller"),
@@ -256,3 +255,68 @@ def test_mpc_tables_rebuild_every_members_qp_and_its_solution(seed, tmp_path):
     _, theirs, _ = member.qp.solve(q, lower, upper, None)
     assert theirs is not None
     np.testing.assert_allclose(ours[:5], theirs[:5], atol=1e-6)  # the first corrections, Hz
+
+
+@pytest.fixture(scope="module")
+def mpc_export(seed, tmp_path_factory):
+    """The single-model MPC and its C export."""
+    spec = mc.MoveSpec(dt=mc.default_sample_time("mpc"), model_bank=(0.0,))
+    setup = mc.make_controller("mpc", seed, spec)
+    folder = tmp_path_factory.mktemp("mpc_c")
+    files = export_controller(setup, seed, spec, fmt="c", out_dir=folder)
+    return setup, spec, folder, files
+
+
+def _build_all(folder) -> ctypes.CDLL:
+    """Every C file of the folder, with the issue's flags and nothing but -lm."""
+    library = folder / "libmdfms_controller.so"
+    sources = sorted(str(p) for p in folder.glob("*.c"))
+    subprocess.run(["cc", *FLAGS, "-shared", "-fPIC", "-o", str(library), *sources, "-lm"],
+                   check=True, capture_output=True)
+    return ctypes.CDLL(str(library))
+
+
+@needs_cc
+def test_mpc_in_c_equals_python_step_for_step(seed, mpc_export):
+    """OSQP's generated solver in the exported loop against the Python MPC on a recorded
+    off-nominal run: the same commands to 1e-6 Hz (OSQP's tolerances rule), a NaN sample
+    predicted through and counted."""
+    setup, spec, folder, files = mpc_export
+    assert {"mdfms_controller.h", "mdfms_controller.c", "mdfms_workspace.c", "osqp.h",
+            "CMakeLists.txt", "mpc.json"} <= {f.name for f in files}
+    recorder = Recorder(setup.controller)
+    plant = mc.scale_first_mode(seed, -0.12)  # off nominal: the constraints and feedback act
+    python = mc.simulate_move(dataclass_replace(setup, recorder), plant, spec)
+    assert python.controller_stats["fallbacks"] == 0
+    library = _build_all(folder)
+    controller = CController(library, spec.dt)
+    controller.reset()
+    commands = [library.mdfms_step(t, pos, strain) for t, pos, strain in recorder.seen]
+    np.testing.assert_allclose(commands, recorder.commands, rtol=0, atol=1e-6)
+    assert library.mdfms_status() == 0
+    # a NaN strain sample: both predict through it, and count it with any fallback it causes
+    from mdfms_ctrl.closed_loop import Measurement
+
+    controller.reset()
+    python_mpc = setup.controller
+    python_mpc.reset()
+    for t, pos, strain in recorder.seen[:80]:
+        strain = math.nan if t == recorder.seen[40][0] else strain
+        mine = library.mdfms_step(t, pos, strain)
+        theirs = python_mpc.step(t, Measurement(slider_pos=pos, root_strain=strain))
+        assert mine == pytest.approx(theirs, abs=1e-6)
+    stats = python_mpc.stats()
+    assert stats["rejected_samples"] == 1
+    assert library.mdfms_status() == stats["rejected_samples"] + stats["fallbacks"]
+
+
+@needs_cc
+def test_mpc_in_c_settles_the_move_in_closed_loop_as_python_does(seed, mpc_export):
+    setup, spec, folder, _ = mpc_export
+    library = _build_all(folder)
+    for plant in (seed, mc.scale_first_mode(seed, 0.09)):
+        python = mc.simulate_move(setup, plant, spec)
+        native = mc.simulate_move(dataclass_replace(setup, CController(library, spec.dt)),
+                                  plant, spec)
+        assert native.metrics.settling_time is not None
+        assert abs(native.metrics.settling_time - python.metrics.settling_time) <= 1e-3
