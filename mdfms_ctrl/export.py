@@ -23,7 +23,8 @@ docs/deploy.md says how each export maps onto a drive, a PLC or a microcontrolle
   As C (:mod:`mdfms_ctrl.codegen`): the loop of the member the bank starts with, around OSQP's
   generated embedded solver, beside ``mpc.json``.
 
-``lqr`` needs the plant's full state: refused with a one-line reason.
+- ``lqr`` feeds back the plant's full state, which the export API's encoder and gauge do not give:
+  JSON only (its gains, projections and tables, for a simulator or an observer of one's own).
 """
 
 from __future__ import annotations
@@ -38,7 +39,7 @@ from numpy.typing import NDArray
 
 from .adaptive import AdaptiveMPC
 from .codegen import write_mpc_c
-from .controllers import ControllerSetup, MoveSpec, simulate_move
+from .controllers import ControllerSetup, FullStateLQR, MoveSpec, simulate_move
 from .errors import ParameterError
 from .lqg import LQGController
 from .moves import FeedforwardController
@@ -86,6 +87,10 @@ def export_controller(setup: ControllerSetup, design: Design, spec: MoveSpec, *,
     header = _header(setup, design, spec)
     if isinstance(controller, FeedforwardController):
         return [_write_table(setup, controller, header, out, fmt)]
+    if isinstance(controller, FullStateLQR):
+        path = out / "lqr.json"
+        path.write_text(json.dumps({**header, **_lqr_data(controller, design)}, indent=2))
+        return [path]
     if isinstance(controller, LQGController):
         data = _lqg_data(controller)
         if fmt == "json":
@@ -175,13 +180,14 @@ def refusal(name: str, fmt: str) -> str | None:
     """Why controller ``name`` cannot be exported as ``fmt`` (one line), or ``None``."""
     if fmt not in EXPORT_FORMATS:
         return f"--format {fmt!r} is not one of " + ", ".join(EXPORT_FORMATS)
-    if name == "lqr":
-        return ("--controller lqr feeds back the plant's full state, which a rig does not "
-                "measure: export lqg, its output-feedback form")
-    if name in ("lqg", "mpc") and fmt == "csv":
+    if name == "lqr" and fmt != "json":
+        return ("--controller lqr feeds back the plant's full state, which the export API's "
+                "encoder and gauge do not give: export it as json (its gains and tables), or "
+                "lqg, its output-feedback form, as c")
+    if name in ("lqg", "mpc") and fmt == "csv":  # lqr: json only, above
         return f"--controller {name} is a feedback controller: export it as json" + (
             " or c" if name == "lqg" else "")
-    if name not in ("lqg", "mpc") and fmt == "c":
+    if name not in ("lqg", "mpc", "lqr") and fmt == "c":
         return (f"--controller {name} is a command table: export it as csv or json (a drive or "
                 "PLC replays it)")
     return None
@@ -216,6 +222,31 @@ def _lqg_data(controller: LQGController) -> dict[str, NDArray | float]:
             "position_row": controller._pos, "feedforward": controller.feedforward,
             "reference": controller.reference, "max_frequency": controller.max_frequency,
             "max_rate": controller.max_rate, "states": float(n)}
+
+
+def _lqr_data(controller: FullStateLQR, design: Design) -> dict[str, Any]:
+    """The full-state LQR as data: ``u = clip(u_ff[k] - kx x_dev - kz z)``, with ``x_dev =
+    plant_projection x_plant - reference_projection reference_states[:, k]`` (the plant's state
+    ``[y, w, eta_1..n, eta_1'..n']`` in the nominal design's modes, n = ``plant_modes``), ``z``
+    the integral of ``position_row x_dev`` (held while the command is clipped), the drive's range,
+    then its rate from the last command."""
+    from .plant import build_model, state_projection
+
+    target = controller.design.model
+    plant_modes = 6
+    plant = build_model(design, modes=plant_modes, coupling=target.coupling,
+                        torque_law=target.torque_law)
+    reference = build_model(design, modes=(controller.reference_states.shape[0] - 2) // 2,
+                            coupling=target.coupling, torque_law=target.torque_law)
+    return _listed({"dt": controller.dt, "kx": controller._kx, "kz": controller._kz,
+                    "position_row": controller._pos, "feedforward": controller.feedforward,
+                    "reference_states": controller.reference_states,
+                    "plant_modes": plant_modes,
+                    "plant_projection": state_projection(plant, target),
+                    "reference_projection": state_projection(reference, target),
+                    "max_frequency": controller.max_frequency, "max_rate": controller.max_rate,
+                    "state_input": "the plant's full state: a simulator's or an observer's; a "
+                                   "rig measures the encoder and the gauge (export lqg)"})
 
 
 def _listed(data: dict[str, Any]) -> dict[str, Any]:

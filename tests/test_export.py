@@ -160,7 +160,8 @@ def test_float32_export_and_cmake_build(seed, tmp_path):
 
 
 @pytest.mark.parametrize(("argv", "fragment"), [
-    (["--controller", "lqr", "--format", "json"], "full state"),
+    (["--controller", "lqr", "--format", "c"], "full state"),
+    (["--controller", "lqr", "--format", "csv"], "full state"),
     (["--controller", "zv", "--format", "c"], "command table"),
     (["--controller", "lqg", "--format", "csv"], "feedback controller"),
     (["--controller", "mpc", "--format", "csv"], "feedback controller"),
@@ -320,3 +321,44 @@ def test_mpc_in_c_settles_the_move_in_closed_loop_as_python_does(seed, mpc_expor
                                   plant, spec)
         assert native.metrics.settling_time is not None
         assert abs(native.metrics.settling_time - python.metrics.settling_time) <= 1e-3
+
+
+def test_lqr_tables_give_its_commands_from_the_plant_state(seed, tmp_path):
+    """The full-state LQR as JSON: from its tables alone and the recorded plant states, the
+    commands of an off-nominal run to 1e-9 Hz."""
+    spec = mc.MoveSpec(dt=mc.default_sample_time("lqr"))
+    setup = mc.make_controller("lqr", seed, spec)
+    path, = export_controller(setup, seed, spec, fmt="json", out_dir=tmp_path)
+    data = json.loads(path.read_text())
+    states, commands = [], []
+
+    class Recorder:
+        dt = spec.dt
+
+        def reset(self):
+            setup.controller.reset()
+
+        def step(self, t, measurement):
+            states.append(measurement.plant_state.copy())
+            commands.append(setup.controller.step(t, measurement))
+            return commands[-1]
+
+        def stats(self):
+            return {}
+
+    mc.simulate_move(dataclass_replace(setup, Recorder()), mc.scale_first_mode(seed, 0.11), spec)
+    kx, kz, pos = np.array(data["kx"]), data["kz"], np.array(data["position_row"])
+    ff, ref = np.array(data["feedforward"]), np.array(data["reference_states"])
+    plant, reference = np.array(data["plant_projection"]), np.array(data["reference_projection"])
+    step = data["max_rate"] * data["dt"]
+    z = u_prev = 0.0
+    for k, (state, expected) in enumerate(zip(states, commands, strict=True)):
+        x_dev = plant @ state - reference @ ref[:, min(k, ref.shape[1] - 1)]
+        u_ff = ff[k] if k < len(ff) else 0.0
+        requested = u_ff - kx @ x_dev - kz * z
+        u = min(max(requested, u_prev - step, -data["max_frequency"]), u_prev + step,
+                data["max_frequency"])
+        if u == requested:
+            z += data["dt"] * (pos @ x_dev)
+        u_prev = u
+        assert u == pytest.approx(expected, abs=1e-9)
