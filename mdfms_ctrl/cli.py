@@ -136,9 +136,12 @@ def _parser() -> argparse.ArgumentParser:
                            "(fractions, must hold 0; '0' is the single-model MPC; default: "
                            "docs/controllers.md section 8; write --model-bank=-0.1,0,0.1)")
     move.add_argument("--seed", type=int, default=0, help="sensor-noise seed, >= 0 (default 0)")
-    move.add_argument("--band", action="store_true",
+    move.add_argument("--settling-band", action="store_true",
                       help="also search the settling band over first-mode frequency error "
                            "(10-25 more runs)")
+    move.add_argument("--band", type=float, default=0.3, metavar="FRACTION",
+                      help="robust-plan: first-mode frequency error its plan must cover, "
+                           "+/- (0.3: +/-30 %%)")
     move.add_argument("--no-band", action="store_true", help=argparse.SUPPRESS)  # the default now
     move.add_argument("--csv", metavar="FILE", help="write the sampled series as CSV")
     move.add_argument("--plot", metavar="FILE", help="write a PNG of the run")
@@ -238,6 +241,8 @@ def _parser() -> argparse.ArgumentParser:
     export.add_argument("--amax", type=float, default=2.0, help="acceleration limit, m/s^2")
     export.add_argument("--ts", type=float, default=None,
                         help="sample time, s (default: the controller's own)")
+    export.add_argument("--band", type=float, default=0.3, metavar="FRACTION",
+                        help="robust-plan: first-mode frequency error its plan must cover, +/-")
     bench = sub.add_parser("bench", parents=[common], description=DESCRIPTIONS["bench"],
                            help="time the model's benchmarks")
     bench.add_argument("--quick", action="store_true", help="fewer repetitions")
@@ -658,7 +663,8 @@ def _cmd_move(args: argparse.Namespace, design: Design) -> None:
     bank = {} if args.model_bank is None else {"model_bank": _model_bank(args.model_bank)}
     spec = MoveSpec(distance=args.distance, v_max=args.vmax, a_max=args.amax,
                     profile=args.profile, j_max=args.jmax, dt=args.ts,
-                    tip_tolerance=args.tip_tol, tip_bound=args.tip_bound, **bank)
+                    tip_tolerance=args.tip_tol, tip_bound=args.tip_bound,
+                    robust_band=args.band, **bank)
     spec.check_stroke(design)
     spec.check_stroke(plant_design)
     check_load_torque(plant_design, spec, args.load_torque)
@@ -701,7 +707,7 @@ def _cmd_move(args: argparse.Namespace, design: Design) -> None:
                            "predicted_residual_m": setup.plan.residual,
                            "rigid_minimum_time_s": rigid,
                            "gap_to_rigid_s": setup.plan.duration - rigid}
-    if args.band:
+    if args.settling_band:
         band = settling_band(setup, design, spec, progress=progress_bar(
             "settling band", enabled=not args.json))
         payload["settling_band"] = None if band is None else {
@@ -822,7 +828,8 @@ def _cmd_export(args: argparse.Namespace, design: Design) -> None:
         raise ParameterError(reason)
     out = _output_folder("--out", args.out)
     ts = default_sample_time(args.controller) if args.ts is None else args.ts
-    spec = MoveSpec(distance=args.distance, v_max=args.vmax, a_max=args.amax, dt=ts)
+    spec = MoveSpec(distance=args.distance, v_max=args.vmax, a_max=args.amax, dt=ts,
+                    robust_band=args.band)
     spec.check_stroke(design)
     setup = make_controller(args.controller, design, spec)
     files = export_controller(setup, design, spec, fmt=args.format, out_dir=out,

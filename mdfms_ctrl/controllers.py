@@ -38,7 +38,7 @@ from .lqg import LQGController, LQGDesign, LQGWeights, ModalProjector, design_lq
 from .moves import FeedforwardController, Move, frequency_command, s_curve_move, trapezoidal_move
 from .mpc import MPCController, MPCLimits, MPCSettings, build_reference
 from .parameters import Design
-from .planner import MovePlan, kloss_command, minimum_time_plan
+from .planner import MovePlan, kloss_command, minimum_time_plan, rigid_minimum_time
 from .plant import CoupledModel, build_model, coupled_modes, linear_model
 from .shaping import SHAPER_KINDS, Shaper, design_shaper, shape_move, tolerance_for_settling
 
@@ -58,7 +58,22 @@ __all__ = [
     "simulate_move",
 ]
 
-CONTROLLERS = ("unshaped", *SHAPER_KINDS, "lqr", "lqg", "mpc", "mpc-plan")
+CONTROLLERS = ("unshaped", *SHAPER_KINDS, "lqr", "lqg", "mpc", "mpc-plan", "robust-plan")
+
+ROBUST_MODES = 3
+"""Modes of ``robust-plan``'s arm models: with 2 the plan left up to 0.06 mm more on the 6-mode
+plant's stiff arms than it predicted (settling 2.18 s), with 3 none (docs/controllers.md, 11)."""
+ROBUST_SPACING = 0.00625
+"""First-mode error between ``robust-plan``'s sampled arms: at 2.5 % the residual between samples
+of the soft arms reached 0.11 mm, at 1.25 % 0.104 mm (settling 2.19 s between samples); at
+0.625 % every arm checked between samples settles by the plan's end (docs/controllers.md, 11)."""
+ROBUST_EDGE = 0.01
+"""``robust-plan`` samples arms this far (first-mode error) beyond its band on each side: sampled
+only to the edge, the plan left the arm at the edge itself (-30 %) 0.1 mm on the plant (settling
+2.173 s); with 0.01 every arm settles by the plan's end (2.07 s), with 0.02 too (2.105 s)."""
+ROBUST_TOLERANCE = 0.8e-4
+"""The residual ``robust-plan`` leaves on every sampled arm, m: 0.8 of the 0.1 mm settling
+tolerance, the rest for the plant's Kloss drive, friction and the modes beyond the model's."""
 
 MIN_SAMPLE_TIME = 5e-4
 """The shortest controller sample time, s: 0.5 ms (the MPC's 0.5 s horizon is then its largest,
@@ -78,7 +93,7 @@ def default_sample_time(name: str) -> float:
     frequencies are 20 % off, and the LQG loses stability there; at 5 ms it stays stable over
     +/-36 % (tests/test_lqg.py; docs/controllers.md).
     """
-    return 0.005 if name in ("lqr", "lqg", "mpc", "mpc-plan") else 0.01
+    return 0.005 if name in ("lqr", "lqg", "mpc", "mpc-plan", "robust-plan") else 0.01
 
 
 @dataclass(frozen=True)
@@ -110,6 +125,9 @@ class MoveSpec:
     model_bank
         First-mode frequency errors of the adaptive MPC's models (docs/controllers.md, section 8);
         it must hold 0 (the nominal model); ``(0.0,)`` is the single-model MPC.
+    robust_band
+        ``robust-plan``: the first-mode frequency error (a fraction, 0.3 for +/-30 %) over which
+        its residual vibration must stay within the tolerance (docs/controllers.md, section 11).
     """
 
     distance: float = 0.2
@@ -126,6 +144,7 @@ class MoveSpec:
     settle_time: float = 3.5
     tip_bound: float = 10e-3
     model_bank: tuple[float, ...] = MODEL_BANK
+    robust_band: float = 0.3
 
     def __post_init__(self) -> None:
         def number(name: str, unit: str, **bounds: Any) -> None:
@@ -145,6 +164,7 @@ class MoveSpec:
                                                          high=30))
         number("tip_bound", "m", low=0, low_open=True)
         number("settle_time", "s", low=0, high=600)
+        number("robust_band", "(fraction)", low=0, high=0.6)
         if self.tip_tolerance is not None:
             number("tip_tolerance", "m", low=0, low_open=True)
         try:
@@ -245,6 +265,8 @@ def make_controller(name: str, design: Design, spec: MoveSpec, *,
                                ei_tolerance=tolerance if name.startswith("ei") else None)
     if name == "mpc":
         return _make_mpc(design, spec, lqg_weights, progress)
+    if name == "robust-plan":
+        return _robust_plan(design, spec)
     if name == "mpc-plan":
         planned = plan_for_move(model, spec)
         command = kloss_command(planned, model)  # the plant's drive is on the Kloss curve
@@ -290,6 +312,29 @@ def plan_for_move(model: CoupledModel, spec: MoveSpec, guess: float | None = Non
     return minimum_time_plan(model, distance=spec.distance, dt=spec.dt, v_max=spec.v_max,
                              a_max=spec.a_max, tip_bound=PLAN_MARGIN * spec.tip_bound,
                              guess=guess, j_max=spec.j_max if spec.profile == "s-curve" else None)
+
+
+def _robust_plan(design: Design, spec: MoveSpec) -> ControllerSetup:
+    """The robust open-loop plan: the shortest move whose predicted residual tip vibration stays
+    within :data:`ROBUST_TOLERANCE` on every arm of first-mode error ``-robust_band ..
+    +robust_band`` (sampled every :data:`ROBUST_SPACING`), played as a Kloss-compensated table."""
+    model = build_model(design, modes=ROBUST_MODES, coupling="two-way", torque_law="vf")
+    reach = spec.robust_band + ROBUST_EDGE
+    count = max(3, round(2 * reach / ROBUST_SPACING) + 1)
+    errors = np.linspace(-reach, reach, count)
+    band = [build_model(scale_first_mode(design, float(e)), modes=ROBUST_MODES,
+                        coupling="two-way", torque_law="vf") for e in errors]
+    # the search starts 1.6 first-mode periods over the rigid minimum, where the seed design's
+    # robust plans end (2.045-2.105 s); the bracket widens from there for any other design
+    period = 2 * math.pi / float(model.arm_frequencies[0])
+    guess = rigid_minimum_time(spec.distance, spec.v_max, spec.a_max) + 1.6 * period
+    planned = minimum_time_plan(model, distance=spec.distance, dt=spec.dt, v_max=spec.v_max,
+                                a_max=spec.a_max, tolerance=ROBUST_TOLERANCE,
+                                tip_bound=spec.tip_bound, band=band, guess=guess,
+                                j_max=spec.j_max if spec.profile == "s-curve" else None)
+    command = kloss_command(planned, model)
+    return ControllerSetup(name="robust-plan", controller=FeedforwardController(command, spec.dt),
+                           move=_planned_move(spec, planned.duration), plan=planned)
 
 
 def _deviation_design(design: Design, spec: MoveSpec, weights: LQGWeights | None, *,

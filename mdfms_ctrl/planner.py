@@ -25,8 +25,10 @@ import json
 import math
 import os
 import tempfile
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import clarabel
 import numpy as np
@@ -80,9 +82,19 @@ def rigid_minimum_time(distance: float, v_max: float, a_max: float) -> float:
 def plan_fixed_duration(model: CoupledModel, *, distance: float, samples: int, dt: float,
                         v_max: float, a_max: float, slip_limit: float | None = None,
                         tip_bound: float | None = None, smoothing: float = 1e-6,
-                        j_max: float | None = None) -> MovePlan:
+                        j_max: float | None = None,
+                        band: Sequence[CoupledModel] = (),
+                        band_tolerance: float | None = None) -> MovePlan:
     """Solve the planning QP (module docstring) for a move of ``samples`` samples of ``dt``;
-    ``j_max`` (m/s^3) also bounds the jerk, from successive accelerations."""
+    ``j_max`` (m/s^3) also bounds the jerk, from successive accelerations.
+
+    ``band``: other arms' models (the same drive; say, first-mode errors across a band), each of
+    whose predicted residual tip vibration at the end must stay within ``band_tolerance`` (m): the
+    robust plan (docs/controllers.md, section 11). Each arm's end state is a linear function of the
+    commands; its residual ``sum_i |W_i(L) Phi_i| sqrt(eta_i^2 + (eta_i'/omega_i)^2)`` is bounded
+    from above through each mode's amplitude bounded by a regular octagon (``|cos(t) eta_i +
+    sin(t) eta_i'/omega_i| <= s_i`` at four angles, and ``sum_i |W_i Phi_i| s_i <= cos(pi/8)
+    band_tolerance``): conservative, so every sampled arm is within the tolerance."""
     if samples < 2:
         raise ParameterError(f"a plan needs at least 2 samples, not {samples}")
     design = model.design
@@ -170,6 +182,18 @@ def plan_fixed_duration(model: CoupledModel, *, distance: float, samples: int, d
         rows.append(state_rows(tip, range(1, n + 1)))
         lower.append(np.full(n, -tip_bound))
         upper.append(np.full(n, tip_bound))
+    n_band = 0
+    if band:
+        if band_tolerance is None or not band_tolerance > 0:
+            raise ParameterError("a band of arms needs band_tolerance > 0 m")
+        band_rows, band_lower, band_upper, n_band = _band_rows(band, n, dt, n_x,
+                                                               band_tolerance)
+        rows = [sp.hstack([r, sp.csc_matrix((r.shape[0], n_band))]) for r in rows]
+        rows += band_rows
+        lower += band_lower
+        upper += band_upper
+        p = sp.block_diag([p, sp.csc_matrix((n_band, n_band))], format="csc")
+        q = np.concatenate([q, np.zeros(n_band)])
     a_all = sp.vstack(rows, format="csc")
     z, feasible = _solve_interior_point(p, q, a_all, np.concatenate(lower), np.concatenate(upper))
     if z is None:
@@ -179,6 +203,52 @@ def plan_fixed_duration(model: CoupledModel, *, distance: float, samples: int, d
     x_end = z[n * nx:(n + 1) * nx]
     return MovePlan(command=u, dt=dt, duration=n * dt, residual=_residual(model, x_end),
                     feasible=feasible)
+
+
+def _band_rows(band: Sequence[CoupledModel], n: int, dt: float, n_x: int, tolerance: float
+               ) -> tuple[list[sp.csc_matrix], list[NDArray], list[NDArray], int]:
+    """The rows of :func:`plan_fixed_duration`'s band constraints, with ``n_band`` new columns
+    (the octagons' radii ``s``) after the ``n_x`` states and ``n`` inputs."""
+    angles = np.pi * np.arange(4) / 4
+    radii: list[tuple[int, float]] = []  # (column, tip gain) per arm and mode
+    projections = []
+    for model in band:
+        sys = linear_model(model, supply_freq=0.0, dt=dt)
+        a, b = sys.A, sys.B[:, 0]
+        m = model.modes
+        end = np.empty((a.shape[0], n))  # end state per unit command at each sample
+        column = b.copy()
+        for j in range(n - 1, -1, -1):
+            end[:, j] = column
+            column = a @ column
+        for i in range(m):
+            amplitude = np.vstack([end[2 + i], end[2 + m + i] / model.arm_frequencies[i]])
+            radius = len(radii)
+            radii.append((radius, abs(float(model.tip_gain[i]))))
+            for angle in angles:
+                projections.append((np.cos(angle) * amplitude[0] + np.sin(angle) * amplitude[1],
+                                    radius))
+    n_band = len(radii)
+    # in units of the tolerance (the radii too): rows of order one, which the interior-point
+    # solver needs (in metres it stopped with a numerical error)
+    dense = np.array([row for row, _ in projections]) / tolerance
+    pick = sp.csc_matrix((np.ones(len(projections)),
+                          (np.arange(len(projections)), [r for _, r in projections])),
+                         shape=(len(projections), n_band))
+    zeros = sp.csc_matrix((len(projections), n_x))
+    upper_rows = sp.hstack([zeros, sp.csc_matrix(dense), -pick])  # p - s <= 0
+    lower_rows = sp.hstack([zeros, sp.csc_matrix(dense), pick])  # p + s >= 0
+    per_arm = len(radii) // len(band)
+    sums = sp.lil_matrix((len(band), n_x + n + n_band))
+    for arm in range(len(band)):
+        for radius, gain in radii[arm * per_arm:(arm + 1) * per_arm]:
+            sums[arm, n_x + n + radius] = gain
+    bound = math.cos(math.pi / 8)
+    return ([upper_rows.tocsc(), lower_rows.tocsc(), sums.tocsc()],
+            [np.full(len(projections), -np.inf), np.zeros(len(projections)),
+             np.full(len(band), -np.inf)],
+            [np.zeros(len(projections)), np.full(len(projections), np.inf),
+             np.full(len(band), bound)], n_band)
 
 
 def _solve_interior_point(p: sp.csc_matrix, q: NDArray, a: sp.csc_matrix, lower: NDArray,
@@ -245,8 +315,13 @@ def _residual(model: CoupledModel, x_end: NDArray) -> float:
 def minimum_time_plan(model: CoupledModel, *, distance: float, dt: float, v_max: float,
                       a_max: float, tolerance: float = 2e-5, tip_bound: float | None = None,
                       longest: float | None = None, guess: float | None = None,
-                      j_max: float | None = None) -> MovePlan:
+                      j_max: float | None = None,
+                      band: Sequence[CoupledModel] = ()) -> MovePlan:
     """The shortest plan (to one sample) whose predicted residual stays below ``tolerance`` (m).
+
+    With ``band`` (other arms' models), the shortest plan that leaves every one of them, too,
+    within ``tolerance`` (:func:`plan_fixed_duration`): the robust plan; the default ``longest``
+    is then the rigid minimum plus two periods of the first mode.
 
     Plans are kept on disk between runs (:func:`plan_cache_dir`): the same problem is solved once.
     Bisection on the number of samples between the rigid-body minimum time and ``longest``
@@ -262,13 +337,15 @@ def minimum_time_plan(model: CoupledModel, *, distance: float, dt: float, v_max:
     if not (tolerance > 0 and math.isfinite(tolerance)):
         raise ParameterError(f"tolerance = {tolerance} m must be finite and > 0 m")
     key = _plan_key(model, distance=distance, dt=dt, v_max=v_max, a_max=a_max,
-                    tolerance=tolerance, tip_bound=tip_bound, longest=longest, j_max=j_max)
+                    tolerance=tolerance, tip_bound=tip_bound, longest=longest, j_max=j_max,
+                    band=[[design_to_mapping(m.design), m.modes, m.coupling, m.torque_law]
+                          for m in band] or None)
     cached = _cached_plan(key)
     if cached is not None:
         return cached
     plan = _search_minimum_time(model, distance=distance, dt=dt, v_max=v_max, a_max=a_max,
                                 tolerance=tolerance, tip_bound=tip_bound, longest=longest,
-                                guess=guess, j_max=j_max)
+                                guess=guess, j_max=j_max, band=band)
     _store_plan(key, plan)
     return plan
 
@@ -291,7 +368,7 @@ def plan_cache_dir() -> Path | None:
     return Path(base) / "plans"
 
 
-def _plan_key(model: CoupledModel, **problem: float | None) -> str:
+def _plan_key(model: CoupledModel, **problem: Any) -> str:
     from . import __version__
 
     text = json.dumps({"version": __version__, "cache": PLAN_CACHE_VERSION,
@@ -334,18 +411,19 @@ def _store_plan(key: str, plan: MovePlan) -> None:
 def _search_minimum_time(model: CoupledModel, *, distance: float, dt: float, v_max: float,
                          a_max: float, tolerance: float, tip_bound: float | None,
                          longest: float | None, guess: float | None,
-                         j_max: float | None) -> MovePlan:
+                         j_max: float | None, band: Sequence[CoupledModel] = ()) -> MovePlan:
     """The bisection of :func:`minimum_time_plan` (no cache)."""
     rigid = rigid_minimum_time(distance, v_max, a_max)
     period = 2 * math.pi / float(model.arm_frequencies[0])
-    longest = rigid + period if longest is None else longest
+    longest = rigid + (2 if band else 1) * period if longest is None else longest
     cache: dict[int, MovePlan] = {}
 
     def solve(samples: int) -> MovePlan:
         if samples not in cache:
             cache[samples] = plan_fixed_duration(model, distance=distance, samples=samples, dt=dt,
                                                  v_max=v_max, a_max=a_max, tip_bound=tip_bound,
-                                                 j_max=j_max)
+                                                 j_max=j_max, band=band,
+                                                 band_tolerance=tolerance if band else None)
         return cache[samples]
 
     def good(samples: int) -> bool:

@@ -53,6 +53,10 @@ SECTIONS = ("Summary", "Plant", "Modes", "Frequency responses", "Controllers", "
             "Sensitivity", "Robustness sweep", "Seed claims")
 SETTLING_TOLERANCE = 1e-4
 """The settling tolerance of the tip, m (the metrics' 0.1 mm), from which the EI shapers' V is set."""
+REPORTED = tuple(n for n in CONTROLLERS if n != "robust-plan")
+"""The controllers on the page: all but ``robust-plan``, whose design (a plan for 97 arms, about a
+minute the first time) would triple the report's time; ``mdfms-ctrl move --controller
+robust-plan`` runs it, and docs/controllers.md, section 11, has its numbers."""
 BAND_RESOLUTION = 0.01
 """The band search's resolution (a fraction): bands are printed to it."""
 BAND_LEVEL = 0.05
@@ -150,7 +154,7 @@ def write_report(design: Design, out_dir: str | Path, *, workers: int = 2,
     design_map = design_to_mapping(design)
     unshaped = _controller_row((design_map, "unshaped", 1.0, "all"))
     residual = unshaped["row"]["residual_vibration_m"] or 1e-3
-    names = [n for n in CONTROLLERS if n not in ("unshaped", "mpc")]
+    names = [n for n in REPORTED if n not in ("unshaped", "mpc")]
     with ProcessPoolExecutor(max_workers=workers) as pool:
         # the longest chain first: the MPC's bank (its plans go to the plan cache), then its two
         # band edges as two jobs that build the bank again from the cache; the other controllers
@@ -189,7 +193,7 @@ def write_report(design: Design, out_dir: str | Path, *, workers: int = 2,
         done["mpc"] = mpc_low.result()
         if done["mpc"]["row"]["band_5pct_low"] is not None:
             done["mpc"]["row"]["band_5pct_high"] = mpc_high.result()["band_5pct_high"]
-    rows = [unshaped, *(done[n] for n in CONTROLLERS if n != "unshaped")]
+    rows = [unshaped, *(done[n] for n in REPORTED if n != "unshaped")]
     report["controllers"] = [r["row"] for r in rows]
     report["planner"] = _planner_summary(report["controllers"])
     _time_responses(rows, out / "responses.png")

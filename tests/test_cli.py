@@ -83,7 +83,7 @@ def test_bench_json(capsys):
 
 def test_move_json_metrics_series_and_band(capsys, tmp_path):
     csv, png = tmp_path / "run.csv", tmp_path / "run.png"
-    out = _json(capsys, "move", "--controller", "zv", "--json", "--band", "--csv", str(csv),
+    out = _json(capsys, "move", "--controller", "zv", "--json", "--settling-band", "--csv", str(csv),
                 "--plot", str(png))
     assert out["controller"] == "zv"
     m = out["metrics"]
@@ -110,7 +110,7 @@ def test_move_json_metrics_series_and_band(capsys, tmp_path):
 
 def test_move_plant_set_changes_only_the_plant(capsys):
     nominal = _json(capsys, "move", "--controller", "zv", "--json")
-    assert "settling_band" not in nominal  # the band is a search of its own: --band
+    assert "settling_band" not in nominal  # the band is a search of its own: --settling-band
     off = _json(capsys, "move", "--controller", "zv", "--json", "--plant-set",
                 "arm.youngs_modulus=150e9")
     assert off["shaper"] == nominal["shaper"]  # the controller kept the design model

@@ -314,3 +314,23 @@ def test_every_bank_member_is_linearly_stable_around_its_own_arm(seed, setup):
             radius = closed_loop_spectral_radius(member.design,
                                                  scale_first_mode(seed, float(error)))
             assert radius < 1, (own, error, radius)
+
+
+def test_robust_plan_settles_arms_between_its_samples_open_loop(seed):
+    """robust-plan on arms that are none of its sampled arms (0.625 % apart over +/-32 %), at the
+    band's edges and in between, on the 6-mode nonlinear Kloss plant: every move settles by the
+    plan's end, open loop, and the plan is shorter than the adaptive bank's worst case."""
+    from mdfms_ctrl.controllers import ROBUST_EDGE, ROBUST_SPACING
+
+    spec = MoveSpec(dt=0.005)
+    setup = make_controller("robust-plan", seed, spec)
+    duration = setup.planned_duration
+    assert rigid_minimum_time(0.2, 0.15, 2.0) + 0.4 < duration <= 2.15
+    reach = spec.robust_band + ROBUST_EDGE
+    samples = np.linspace(-reach, reach, round(2 * reach / ROBUST_SPACING) + 1)
+    for error in (-0.3, -0.2969, -0.1734, -0.0016, 0.1109, 0.2531, 0.3):
+        assert np.min(np.abs(samples - error)) > 1e-3  # not a design point
+        result = simulate_move(setup, scale_first_mode(seed, error), spec,
+                               duration=duration + 3.0)
+        assert result.metrics.settling_time is not None, error
+        assert result.metrics.settling_time <= duration + 1e-3, error

@@ -26,15 +26,16 @@ TOLERANCES = {
     "settling_time_s_minus_30pct": {"abs": 0.002},
     "settling_time_s_plus_30pct": {"abs": 0.002},
 }
-FEEDBACK = ("lqr", "lqg", "mpc")
-"""Controllers whose settling is also held on the plants with the first mode 30 % off."""
+FEEDBACK = ("lqr", "lqg", "mpc", "robust-plan")
+"""Controllers whose settling is also held on the plants with the first mode 30 % off (the
+feedback controllers, and the open-loop plan made for that band)."""
 
 
-def current() -> dict:
-    """Golden metrics of every controller on the seed plant (0.2 m, 0.15 m/s, 2 m/s^2)."""
+def current(names: tuple[str, ...] = mc.CONTROLLERS) -> dict:
+    """Golden metrics of the controllers on the seed plant (0.2 m, 0.15 m/s, 2 m/s^2)."""
     design = mc.seed_design()
     out = {}
-    for name in mc.CONTROLLERS:
+    for name in names:
         spec = mc.MoveSpec(dt=default_sample_time(name))
         setup = mc.make_controller(name, design, spec)
         metrics = mc.simulate_move(setup, design, spec).metrics.as_json()
