@@ -317,9 +317,10 @@ def test_every_bank_member_is_linearly_stable_around_its_own_arm(seed, setup):
 
 
 def test_robust_plan_settles_arms_between_its_samples_open_loop(seed):
-    """robust-plan on arms that are none of its sampled arms (0.625 % apart over +/-32 %), at the
-    band's edges and in between, on the 6-mode nonlinear Kloss plant: every move settles by the
-    plan's end, open loop, and the plan is shorter than the adaptive bank's worst case."""
+    """robust-plan on arms that are none of its sampled arms (0.626 % apart over +/-31 %): at the
+    band's edges and midway between samples, on the 6-mode nonlinear Kloss plant, every move
+    settles by the plan's end, open loop; the plan is shorter than the adaptive bank's worst case
+    (2.41 s)."""
     from mdfms_ctrl.controllers import ROBUST_EDGE, ROBUST_SPACING
 
     spec = MoveSpec(dt=0.005)
@@ -328,8 +329,10 @@ def test_robust_plan_settles_arms_between_its_samples_open_loop(seed):
     assert rigid_minimum_time(0.2, 0.15, 2.0) + 0.4 < duration <= 2.15
     reach = spec.robust_band + ROBUST_EDGE
     samples = np.linspace(-reach, reach, round(2 * reach / ROBUST_SPACING) + 1)
-    for error in (-0.3, -0.2969, -0.1734, -0.0016, 0.1109, 0.2531, 0.3):
-        assert np.min(np.abs(samples - error)) > 1e-3  # not a design point
+    middles = 0.5 * (samples[1:] + samples[:-1])  # the arms farthest from the design's
+    between = [middles[np.argmin(np.abs(middles - e))] for e in (-0.27, -0.17, 0.0, 0.11, 0.25)]
+    for error in (-0.3, *between, 0.3):
+        assert np.min(np.abs(samples - error)) > 2e-3  # not a design point
         result = simulate_move(setup, scale_first_mode(seed, error), spec,
                                duration=duration + 3.0)
         assert result.metrics.settling_time is not None, error
