@@ -145,6 +145,9 @@ def _parser() -> argparse.ArgumentParser:
     move.add_argument("--no-band", action="store_true", help=argparse.SUPPRESS)  # the default now
     move.add_argument("--csv", metavar="FILE", help="write the sampled series as CSV")
     move.add_argument("--plot", metavar="FILE", help="write a PNG of the run")
+    move.add_argument("--payload-bank", metavar="M1,M2,...", default=None,
+                      help="mpc: end-effector masses (kg) the adaptive bank adds models for, "
+                           "the parts it may pick (not told which); default: none")
     move.add_argument("--payload-change", metavar="T:MASS", default=None,
                       help="the end effector's mass becomes MASS kg at T s (a part picked or "
                            "dropped), unknown to the controller")
@@ -616,6 +619,18 @@ def _payload_change(text: str) -> tuple[float, float]:
     return change
 
 
+def _payload_bank(text: str) -> tuple[float, ...]:
+    """``--payload-bank`` as a tuple of masses in kg."""
+    try:
+        masses = tuple(float(part) for part in text.split(","))
+    except ValueError:
+        raise ParameterError(f"--payload-bank = {text!r} is not a comma-separated list of "
+                             "masses in kg (e.g. 0.1,0.15)") from None
+    for value in masses:
+        check_number("--payload-bank entry", value, "kg", low=0, high=100)
+    return masses
+
+
 def _model_bank(text: str) -> tuple[float, ...]:
     """``--model-bank`` as a tuple of floats (MoveSpec checks the values)."""
     try:
@@ -661,6 +676,8 @@ def _cmd_move(args: argparse.Namespace, design: Design) -> None:
     record_path = _output_file("--record", args.record)
     plant_design = apply_overrides(design, args.plant_overrides)
     bank = {} if args.model_bank is None else {"model_bank": _model_bank(args.model_bank)}
+    if args.payload_bank is not None:
+        bank["payload_bank"] = _payload_bank(args.payload_bank)
     spec = MoveSpec(distance=args.distance, v_max=args.vmax, a_max=args.amax,
                     profile=args.profile, j_max=args.jmax, dt=args.ts,
                     tip_tolerance=args.tip_tol, tip_bound=args.tip_bound,

@@ -128,6 +128,10 @@ class MoveSpec:
     robust_band
         ``robust-plan``: the first-mode frequency error (a fraction, 0.3 for +/-30 %) over which
         its residual vibration must stay within the tolerance (docs/controllers.md, section 11).
+    payload_bank
+        End-effector masses (kg) the adaptive MPC adds models for, each with its own plan: the
+        parts a pick-and-place cell may pick (the controller is not told which, or when;
+        docs/controllers.md, section 12). Empty by default.
     """
 
     distance: float = 0.2
@@ -145,6 +149,7 @@ class MoveSpec:
     tip_bound: float = 10e-3
     model_bank: tuple[float, ...] = MODEL_BANK
     robust_band: float = 0.3
+    payload_bank: tuple[float, ...] = ()
 
     def __post_init__(self) -> None:
         def number(name: str, unit: str, **bounds: Any) -> None:
@@ -165,6 +170,13 @@ class MoveSpec:
         number("tip_bound", "m", low=0, low_open=True)
         number("settle_time", "s", low=0, high=600)
         number("robust_band", "(fraction)", low=0, high=0.6)
+        try:
+            masses = tuple(check_number("payload_bank entry", m, "kg", low=0, high=100)
+                           for m in self.payload_bank)
+        except TypeError:
+            raise ParameterError(f"payload_bank = {self.payload_bank!r} is not a sequence of "
+                                 "masses in kg") from None
+        object.__setattr__(self, "payload_bank", masses)
         if self.tip_tolerance is not None:
             number("tip_tolerance", "m", low=0, low_open=True)
         try:
@@ -378,10 +390,21 @@ def _make_mpc(design: Design, spec: MoveSpec, weights: LQGWeights | None,
             inner.append(error)
             if progress:
                 progress(len(members), len(spec.model_bank))
+    order = list(spec.model_bank)
+    nominal_frequency = float(design_model(design, spec).arm_frequencies[0])
+    for mass in spec.payload_bank:  # end effectors of other masses (a part picked or dropped)
+        variant = design.replace(**{"arm.tip_mass": mass})
+        error = float(design_model(variant, spec).arm_frequencies[0]) / nominal_frequency - 1
+        while error in members:  # a label per member: the first-mode error, made unique
+            error += 1e-9
+        members[error] = _single_mpc(variant, spec, weights, guess=members[0.0][2].duration,
+                                     margins=False)
+        order.append(error)
+        if progress:
+            progress(len(members), len(spec.model_bank) + len(spec.payload_bank))
     nominal, lqg, planned, _ = members[0.0]
     controller: Controller = nominal
     if len(members) > 1:
-        order = list(spec.model_bank)
         controller = AdaptiveMPC([members[e][0] for e in order], order,
                                  [members[e][3] for e in order])
     return ControllerSetup(name="mpc", controller=controller,

@@ -337,3 +337,19 @@ def test_robust_plan_settles_arms_between_its_samples_open_loop(seed):
                                duration=duration + 3.0)
         assert result.metrics.settling_time is not None, error
         assert result.metrics.settling_time <= duration + 1e-3, error
+
+
+def test_payload_bank_settles_a_picked_part_it_was_not_told_of(seed):
+    """Pick-and-place: the end effector picks a part at the start of the move (0.05 -> 0.15 kg,
+    the first mode 13 % lower and its shape changed), the controller not told. The E-scaled bank
+    alone takes 2.44 s; with the candidate masses in the bank (``payload_bank``) the supervisor
+    finds the 0.15 kg model and the move settles within the issue's 1.9 s; the nominal move and
+    the first-mode-error behaviour are unchanged."""
+    spec = MoveSpec(dt=0.005, payload_bank=(0.1, 0.15))
+    setup = make_controller("mpc", seed, spec)
+    picked = simulate_move(setup, seed, spec, payload_change=(0.0, 0.15))
+    assert picked.metrics.settling_time is not None and picked.metrics.settling_time <= 1.9
+    assert picked.controller_stats["identified_frequency_error"] < -0.1
+    nominal = simulate_move(setup, seed, spec)
+    assert nominal.metrics.settling_time <= 1.56
+    assert nominal.controller_stats["identified_frequency_error"] == 0.0
