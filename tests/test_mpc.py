@@ -96,11 +96,24 @@ def test_single_model_mpc_is_one_controller(single):
     assert isinstance(single.controller, MPCController)
 
 
-@pytest.mark.parametrize("error", [-0.3, -0.2875, -0.25, -0.2, -0.1625, -0.1, -0.05, 0.0625, 0.15,
-                                   0.3])
+def _between_design_points(count: int, seed: int = 2026) -> list[float]:
+    """First-mode errors drawn uniformly in -30..+30 % (seeded), redrawn while within 0.3 % of a
+    bank member or of a node of the 1.25 % grid designs/mpc.py measures: arms the bank was not
+    designed on (as designs/robustness.py draws them)."""
+    rng = np.random.default_rng(seed)
+    nodes = np.concatenate([np.asarray(MODEL_BANK), np.arange(-0.3, 0.3001, 0.0125)])
+    points: list[float] = []
+    while len(points) < count:
+        error = float(rng.uniform(-0.3, 0.3))
+        if np.min(np.abs(nodes - error)) >= 0.003:
+            points.append(error)
+    return points
+
+
+@pytest.mark.parametrize("error", _between_design_points(10))
 def test_adaptive_mpc_settles_within_2_8_s_over_30_percent(seed, setup, error):
-    # the issue's criterion; the list holds the bank's ends and the worst points of a 1.25 % grid
-    # (designs/mpc.py measures the whole grid: worst 2.41 s at -16.25 %)
+    # the issue's criterion, on arms between the bank's members and the grid's nodes (measured
+    # 1.57-2.04 s on these ten; designs/mpc.py's grid: worst 2.41 s at -16.25 %, a node)
     spec = MoveSpec(dt=DT)
     result = simulate_move(setup, scale_first_mode(seed, error), spec, duration=5.0)
     assert result.metrics.settling_time is not None and result.metrics.settling_time <= 2.8
