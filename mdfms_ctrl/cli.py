@@ -145,6 +145,8 @@ def _parser() -> argparse.ArgumentParser:
     move.add_argument("--no-band", action="store_true", help=argparse.SUPPRESS)  # the default now
     move.add_argument("--csv", metavar="FILE", help="write the sampled series as CSV")
     move.add_argument("--plot", metavar="FILE", help="write a PNG of the run")
+    move.add_argument("--horizon", type=float, default=0.5, metavar="S",
+                      help="mpc: prediction horizon, s")
     move.add_argument("--payload-bank", metavar="M1,M2,...", default=None,
                       help="mpc: end-effector masses (kg) the adaptive bank adds models for, "
                            "the parts it may pick (not told which); default: none")
@@ -244,6 +246,8 @@ def _parser() -> argparse.ArgumentParser:
     export.add_argument("--amax", type=float, default=2.0, help="acceleration limit, m/s^2")
     export.add_argument("--ts", type=float, default=None,
                         help="sample time, s (default: the controller's own)")
+    export.add_argument("--horizon", type=float, default=0.5, metavar="S",
+                        help="mpc: prediction horizon, s (0.15: the C step under 50 us here)")
     export.add_argument("--band", type=float, default=0.3, metavar="FRACTION",
                         help="robust-plan: first-mode frequency error its plan must cover, +/-")
     bench = sub.add_parser("bench", parents=[common], description=DESCRIPTIONS["bench"],
@@ -681,7 +685,7 @@ def _cmd_move(args: argparse.Namespace, design: Design) -> None:
     spec = MoveSpec(distance=args.distance, v_max=args.vmax, a_max=args.amax,
                     profile=args.profile, j_max=args.jmax, dt=args.ts,
                     tip_tolerance=args.tip_tol, tip_bound=args.tip_bound,
-                    robust_band=args.band, **bank)
+                    robust_band=args.band, mpc_horizon=args.horizon, **bank)
     spec.check_stroke(design)
     spec.check_stroke(plant_design)
     check_load_torque(plant_design, spec, args.load_torque)
@@ -846,7 +850,7 @@ def _cmd_export(args: argparse.Namespace, design: Design) -> None:
     out = _output_folder("--out", args.out)
     ts = default_sample_time(args.controller) if args.ts is None else args.ts
     spec = MoveSpec(distance=args.distance, v_max=args.vmax, a_max=args.amax, dt=ts,
-                    robust_band=args.band)
+                    robust_band=args.band, mpc_horizon=args.horizon)
     spec.check_stroke(design)
     setup = make_controller(args.controller, design, spec)
     files = export_controller(setup, design, spec, fmt=args.format, out_dir=out,

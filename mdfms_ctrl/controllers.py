@@ -128,6 +128,9 @@ class MoveSpec:
     robust_band
         ``robust-plan``: the first-mode frequency error (a fraction, 0.3 for +/-30 %) over which
         its residual vibration must stay within the tolerance (docs/controllers.md, section 11).
+    mpc_horizon
+        The MPC's prediction horizon, s (0.5 s by default; 0.15 s settles the measured moves the
+        same and halves the step: docs/deploy.md).
     payload_bank
         End-effector masses (kg) the adaptive MPC adds models for, each with its own plan: the
         parts a pick-and-place cell may pick (the controller is not told which, or when;
@@ -150,6 +153,7 @@ class MoveSpec:
     model_bank: tuple[float, ...] = MODEL_BANK
     robust_band: float = 0.3
     payload_bank: tuple[float, ...] = ()
+    mpc_horizon: float = 0.5
 
     def __post_init__(self) -> None:
         def number(name: str, unit: str, **bounds: Any) -> None:
@@ -170,6 +174,7 @@ class MoveSpec:
         number("tip_bound", "m", low=0, low_open=True)
         number("settle_time", "s", low=0, high=600)
         number("robust_band", "(fraction)", low=0, high=0.6)
+        number("mpc_horizon", "s", low=2 * self.dt, high=5.0)
         try:
             masses = tuple(check_number("payload_bank entry", m, "kg", low=0, high=100)
                            for m in self.payload_bank)
@@ -418,7 +423,7 @@ def _single_mpc(design: Design, spec: MoveSpec, weights: LQGWeights | None, *,
     model = design_model(design, spec)
     lqg, reference_model = _deviation_design(design, spec, weights, margins=margins)
     planned = plan_for_move(model, spec, guess)
-    settings = MPCSettings(horizon=round(0.5 / spec.dt))
+    settings = MPCSettings(horizon=round(spec.mpc_horizon / spec.dt))
     padding = round((spec.settle_time + 1.0) / spec.dt) + settings.horizon
     reference = build_reference(lqg, reference_model, kloss_command(planned, model),
                                 ratio=model.ratio, pole_pairs=model.drive.pole_pairs, dt=spec.dt,

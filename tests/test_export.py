@@ -362,3 +362,21 @@ def test_lqr_tables_give_its_commands_from_the_plant_state(seed, tmp_path):
             z += data["dt"] * (pos @ x_dev)
         u_prev = u
         assert u == pytest.approx(expected, abs=1e-9)
+
+
+@needs_cc
+def test_short_horizon_mpc_in_c_equals_python(seed, tmp_path):
+    """The MPC with a 0.15 s horizon (the C step under 50 us on this machine, docs/deploy.md):
+    its C export repeats the Python controller's commands on a recorded off-nominal run."""
+    spec = mc.MoveSpec(dt=mc.default_sample_time("mpc"), model_bank=(0.0,), mpc_horizon=0.15)
+    setup = mc.make_controller("mpc", seed, spec)
+    assert setup.controller.qp.n == 30
+    export_controller(setup, seed, spec, fmt="c", out_dir=tmp_path)
+    recorder = Recorder(setup.controller)
+    python = mc.simulate_move(dataclass_replace(setup, recorder), mc.scale_first_mode(seed, 0.14),
+                              spec)
+    assert python.metrics.settling_time is not None
+    library = _build_all(tmp_path)
+    CController(library, spec.dt).reset()
+    commands = [library.mdfms_step(t, pos, strain) for t, pos, strain in recorder.seen]
+    np.testing.assert_allclose(commands, recorder.commands, rtol=0, atol=1e-6)
