@@ -623,29 +623,30 @@ def _payload_change(text: str) -> tuple[float, float]:
     return change
 
 
+def _number_list(option: str, text: str, what: str, unit: str, **bounds: Any
+                 ) -> tuple[float, ...]:
+    """A comma-separated option (``--model-bank``, ``--payload-bank``) as floats, each checked."""
+    try:
+        values = tuple(float(part) for part in text.split(","))
+    except ValueError:
+        raise ParameterError(f"{option} = {text!r} is not a comma-separated list of {what}"
+                             ) from None
+    for value in values:
+        check_number(f"{option} entry", value, unit, **bounds)
+    return values
+
+
 def _payload_bank(text: str) -> tuple[float, ...]:
     """``--payload-bank`` as a tuple of masses in kg."""
-    try:
-        masses = tuple(float(part) for part in text.split(","))
-    except ValueError:
-        raise ParameterError(f"--payload-bank = {text!r} is not a comma-separated list of "
-                             "masses in kg (e.g. 0.1,0.15)") from None
-    for value in masses:
-        check_number("--payload-bank entry", value, "kg", low=0, high=100)
-    return masses
+    return _number_list("--payload-bank", text, "masses in kg (e.g. 0.1,0.15)", "kg", low=0,
+                        high=100)
 
 
 def _model_bank(text: str) -> tuple[float, ...]:
-    """``--model-bank`` as a tuple of floats (MoveSpec checks the values)."""
-    try:
-        bank = tuple(float(part) for part in text.split(","))
-    except ValueError:
-        raise ParameterError(f"--model-bank = {text!r} is not a comma-separated list of "
-                             "first-mode frequency errors (fractions, e.g. -0.1,0,0.1)") from None
-    for value in bank:
-        check_number("--model-bank entry", value, "(fraction)", low=-0.9, high=3, low_open=True,
-                     high_open=True)
-    return bank
+    """``--model-bank`` as a tuple of first-mode frequency errors (MoveSpec checks the set)."""
+    return _number_list("--model-bank", text,
+                        "first-mode frequency errors (fractions, e.g. -0.1,0,0.1)",
+                        "(fraction)", low=-0.9, high=3, low_open=True, high_open=True)
 
 
 def _cmd_move(args: argparse.Namespace, design: Design) -> None:

@@ -56,10 +56,8 @@ def _array(name: str, values: Any, ctype: str) -> str:
     """A ``static const`` array, flattened (index it by hand: one level of braces)."""
     array = np.asarray(values)
     flat = array.ravel()
-    if ctype in ("int", "long"):
-        body = _c_values(flat.astype(np.int64), "{:d}")
-    else:
-        body = _c_values(flat.astype(float))
+    body = (_c_values(flat.astype(np.int64), "{:d}") if ctype == "int"
+            else _c_values(flat.astype(float)))
     return f"static const {ctype} {name}[{max(1, len(flat))}] = {{\n    {body or '0'}\n}};\n"
 
 

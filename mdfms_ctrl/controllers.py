@@ -498,16 +498,15 @@ def simulate_move(setup: ControllerSetup, plant_design: Design, spec: MoveSpec, 
 def error_band(setup: ControllerSetup, design: Design, spec: MoveSpec,
                accept: Callable[[ClosedLoopResult], bool], *, limit: float = 0.5,
                resolution: float = 0.005, step: float = 0.05,
-               progress: Callable[[int, int], None] | None = None,
-               nominal: ClosedLoopResult | None = None) -> tuple[float, float] | None:
+               progress: Callable[[int, int], None] | None = None
+               ) -> tuple[float, float] | None:
     """The band of first-mode frequency error around 0 over which ``accept(result)`` holds.
 
     On each side of 0 the plants ``step, 2 step, ...`` (to ``limit``) are tried until one is
     rejected; the edge is then found by bisection between the last accepted plant and that one, to
     ``resolution``. So every plant of the ``step`` grid inside the band is accepted, and a band at
     ``+/-limit`` is at least that wide; an accepted set with holes between grid points can still
-    hide them. ``None`` if the nominal plant is not accepted. ``nominal``: the nominal run, if the
-    caller has it already (it is not run again).
+    hide them. ``None`` if the nominal plant is not accepted.
     """
     limit, resolution, step = _band_search_steps(limit, resolution, step)
     total = 1 + 2 * (math.ceil(limit / step) + math.ceil(math.log2(step / resolution)) + 1)
@@ -519,7 +518,7 @@ def error_band(setup: ControllerSetup, design: Design, spec: MoveSpec,
             progress(min(runs[0], total - 1), total)
         return accept(simulate_move(setup, scale_first_mode(design, error), spec))
 
-    if not (accept(nominal) if nominal is not None else ok(0.0)):
+    if not ok(0.0):
         return None
     edges = [_search_edge(ok, direction, limit, resolution, step) for direction in (-1.0, 1.0)]
     if progress:

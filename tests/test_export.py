@@ -100,6 +100,16 @@ def _build(folder, *extra: str) -> ctypes.CDLL:
     return ctypes.CDLL(str(library))
 
 
+def _settles_as_python_does(setup, spec, library, plants) -> None:
+    """The C controller in closed loop with the Python plant settles within 1 ms of Python."""
+    for plant in plants:
+        python = mc.simulate_move(setup, plant, spec)
+        native = mc.simulate_move(dataclass_replace(setup, CController(library, spec.dt)),
+                                  plant, spec)
+        assert native.metrics.settling_time is not None
+        assert abs(native.metrics.settling_time - python.metrics.settling_time) <= 1e-3
+
+
 @pytest.fixture(scope="module")
 def lqg_export(seed, tmp_path_factory):
     spec = mc.MoveSpec(dt=mc.default_sample_time("lqg"))
@@ -133,12 +143,7 @@ def test_lqg_in_c_equals_python_step_for_step(seed, lqg_export):
 def test_lqg_in_c_settles_the_move_in_closed_loop_as_python_does(seed, lqg_export):
     setup, spec, folder = lqg_export
     library = _build(folder)
-    for plant in (seed, mc.scale_first_mode(seed, 0.23)):
-        python = mc.simulate_move(setup, plant, spec)
-        native = mc.simulate_move(dataclass_replace(setup, CController(library, spec.dt)),
-                                  plant, spec)
-        assert native.metrics.settling_time is not None
-        assert abs(native.metrics.settling_time - python.metrics.settling_time) <= 1e-3
+    _settles_as_python_does(setup, spec, library, (seed, mc.scale_first_mode(seed, 0.23)))
 
 
 @needs_cc
@@ -315,12 +320,7 @@ def test_mpc_in_c_equals_python_step_for_step(seed, mpc_export):
 def test_mpc_in_c_settles_the_move_in_closed_loop_as_python_does(seed, mpc_export):
     setup, spec, folder, _ = mpc_export
     library = _build_all(folder)
-    for plant in (seed, mc.scale_first_mode(seed, 0.09)):
-        python = mc.simulate_move(setup, plant, spec)
-        native = mc.simulate_move(dataclass_replace(setup, CController(library, spec.dt)),
-                                  plant, spec)
-        assert native.metrics.settling_time is not None
-        assert abs(native.metrics.settling_time - python.metrics.settling_time) <= 1e-3
+    _settles_as_python_does(setup, spec, library, (seed, mc.scale_first_mode(seed, 0.09)))
 
 
 def test_lqr_tables_give_its_commands_from_the_plant_state(seed, tmp_path):
