@@ -21,6 +21,7 @@ The package's modules, in the order of its architecture (each depends only on th
 ``mpc_reference`` the same QP in the textbook sparse OSQP layout and in cvxpy (tests, benchmarks)
 ``planner``       one long-horizon QP for a whole move; minimum-time search
 ``adaptive``      the adaptive MPC: a bank of plans and MPCs, a supervisor that identifies the arm
+``replanning``    the MPC that estimates the arm from the strain during the move and re-plans
 ``paper``         the seed's study reproduced and its claims checked
 ``controllers``   named controllers on a design, simulated moves, settling bands
 ``excitation``    excitation tests a rig can safely run, for identification

@@ -119,7 +119,7 @@ def _parser() -> argparse.ArgumentParser:
     move.add_argument("--jmax", type=float, default=40.0, help="jerk limit of s-curve, m/s^3")
     move.add_argument("--ts", type=float, default=None,
                       help="controller sample time, s (default 0.01 for the open-loop commands; "
-                           "0.005 for lqr, lqg, mpc and mpc-plan)")
+                           "0.005 for lqr, lqg, mpc, mpc-plan, robust-plan and mpc-replan)")
     move.add_argument("--duration", type=float, default=None,
                       help="simulated time, s (default: planned move + 3.5 s)")
     move.add_argument("--plant-set", metavar="SECTION.KEY=VALUE", action="append", default=[],

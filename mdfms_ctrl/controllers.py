@@ -7,8 +7,10 @@ plant. The CLI's ``move`` command, the design scripts and the sweeps all go thro
 - :class:`MoveSpec` (distance, limits, profile, sample time, model sizes) and :func:`plan_move`;
 - :func:`make_controller` for ``unshaped``, ``zv``, ``zvd``, ``zvdd``, ``ei``, ``ei2``, ``ei3``,
   ``lqr`` (full state), ``lqg``, ``mpc`` (OSQP, tracking a minimum-time plan; by default the
-  adaptive bank of :mod:`mdfms_ctrl.adaptive`, one model per entry of ``MoveSpec.model_bank``) and
-  ``mpc-plan`` (the nominal minimum-time plan played open loop);
+  adaptive bank of :mod:`mdfms_ctrl.adaptive`, one model per entry of ``MoveSpec.model_bank``),
+  ``mpc-plan`` (the nominal minimum-time plan played open loop), ``robust-plan`` (one open-loop
+  plan for a band of arms) and ``mpc-replan`` (one MPC that estimates the arm from the strain during
+  the move and re-plans the rest: :mod:`mdfms_ctrl.replanning`);
 - :func:`simulate_move` runs one on the nonlinear plant (Kloss law, two-way, ``plant_modes`` modes);
 - :func:`settling_band` finds the band of first-mode frequency error over which it still settles.
 """
@@ -36,10 +38,11 @@ from .closed_loop import (
 from .errors import ParameterError, SolverError
 from .lqg import LQGController, LQGDesign, LQGWeights, ModalProjector, design_lqg
 from .moves import FeedforwardController, Move, frequency_command, s_curve_move, trapezoidal_move
-from .mpc import MPCController, MPCLimits, MPCSettings, build_reference
+from .mpc import MPCController, MPCLimits, MPCReference, MPCSettings, build_reference
 from .parameters import Design
 from .planner import MovePlan, kloss_command, minimum_time_plan, rigid_minimum_time
 from .plant import CoupledModel, build_model, coupled_modes, linear_model
+from .replanning import ReplanningMPC, ReplanSettings
 from .shaping import SHAPER_KINDS, Shaper, design_shaper, shape_move, tolerance_for_settling
 
 __all__ = [
@@ -58,7 +61,8 @@ __all__ = [
     "simulate_move",
 ]
 
-CONTROLLERS = ("unshaped", *SHAPER_KINDS, "lqr", "lqg", "mpc", "mpc-plan", "robust-plan")
+CONTROLLERS = ("unshaped", *SHAPER_KINDS, "lqr", "lqg", "mpc", "mpc-plan", "robust-plan",
+               "mpc-replan")
 
 ROBUST_MODES = 3
 """Modes of ``robust-plan``'s arm models: with 2 the plan left up to 0.06 mm more on the 6-mode
@@ -93,7 +97,7 @@ def default_sample_time(name: str) -> float:
     frequencies are 20 % off, and the LQG loses stability there; at 5 ms it stays stable over
     +/-36 % (tests/test_lqg.py; docs/controllers.md).
     """
-    return 0.005 if name in ("lqr", "lqg", "mpc", "mpc-plan", "robust-plan") else 0.01
+    return 0.005 if name in ("lqr", "lqg", "mpc", "mpc-plan", "robust-plan", "mpc-replan") else 0.01
 
 
 @dataclass(frozen=True)
@@ -284,6 +288,8 @@ def make_controller(name: str, design: Design, spec: MoveSpec, *,
         return _make_mpc(design, spec, lqg_weights, progress)
     if name == "robust-plan":
         return _robust_plan(design, spec)
+    if name == "mpc-replan":
+        return _replanning_mpc(design, spec, lqg_weights)
     if name == "mpc-plan":
         planned = plan_for_move(model, spec)
         command = kloss_command(planned, model)  # the plant's drive is on the Kloss curve
@@ -352,6 +358,62 @@ def _robust_plan(design: Design, spec: MoveSpec) -> ControllerSetup:
     command = kloss_command(planned, model)
     return ControllerSetup(name="robust-plan", controller=FeedforwardController(command, spec.dt),
                            move=_planned_move(spec, planned.duration), plan=planned)
+
+
+def _replanning_mpc(design: Design, spec: MoveSpec, weights: LQGWeights | None,
+                    settings: ReplanSettings | None = None) -> ControllerSetup:
+    """The MPC on the nominal arm that estimates the arm and re-plans the rest of the move
+    (:mod:`mdfms_ctrl.replanning`). Its design also plans the first re-plan of the arms at
+    ``-robust_band`` and ``-robust_band / 2`` (the nominal plan's first samples kept, the
+    planner's bound on the tip), whose durations the first re-plan interpolates between."""
+    settings = settings or ReplanSettings()
+    mpc, lqg, planned, _ = _single_mpc(design, spec, weights)
+    move = {"distance": spec.distance, "v_max": spec.v_max, "a_max": spec.a_max,
+            "tip_bound": PLAN_MARGIN * spec.tip_bound,
+            "j_max": spec.j_max if spec.profile == "s-curve" else None}
+    padding = round((spec.settle_time + 1.0) / spec.dt) + round(spec.mpc_horizon / spec.dt)
+    nominal = design_model(design, spec)
+    limits = mpc_limits(design, spec, nominal)
+
+    def arm_at(error: float, zeta: float | None) -> Design:
+        arm = scale_first_mode(design, error)
+        if zeta is None:
+            return arm
+        listed = len(arm.model.mode_damping or ())  # every mode gets the estimated damping
+        return arm.replace(**{"model.damping_ratio": zeta,
+                              **({"model.mode_damping": [zeta] * listed} if listed else {})})
+
+    def mpc_for(error: float, zeta: float, reference: MPCReference) -> MPCController:
+        arm = arm_at(error, zeta)
+        filter_design, _ = _deviation_design(arm, spec, weights, margins=False)
+        return MPCController(filter_design, reference, limits, mpc.qp.settings,
+                             pole_pairs=nominal.drive.pole_pairs, ratio=nominal.ratio,
+                             prime=False)
+
+    controller = ReplanningMPC(mpc, planned, arm_at, move=move,
+                               design_modes=spec.design_modes,
+                               reference_modes=spec.reference_modes, padding=padding,
+                               mpc_for=mpc_for if settings.retune else None,
+                               settings=settings)
+    durations = [(0.0, planned.duration)]
+    guess = planned.duration
+    for error in (-spec.robust_band / 2, -spec.robust_band):
+        if error == 0:
+            continue
+        try:
+            curve = minimum_time_plan(design_model(scale_first_mode(design, error), spec),
+                                      distance=spec.distance, dt=spec.dt, v_max=spec.v_max,
+                                      a_max=spec.a_max, tip_bound=move["tip_bound"],
+                                      j_max=move["j_max"], guess=guess,
+                                      prefix=planned.command[:controller.first_prefix],
+                                      tip_grace=controller.grace)
+        except SolverError:  # no re-plan for that arm: the curve ends at the last one
+            break
+        durations.append((error, curve.duration))
+        guess = curve.duration
+    controller.set_durations(durations)
+    return ControllerSetup(name="mpc-replan", controller=controller,
+                           move=_planned_move(spec, planned.duration), lqg=lqg, plan=planned)
 
 
 def _deviation_design(design: Design, spec: MoveSpec, weights: LQGWeights | None, *,

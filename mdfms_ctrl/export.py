@@ -180,6 +180,9 @@ def refusal(name: str, fmt: str) -> str | None:
     """Why controller ``name`` cannot be exported as ``fmt`` (one line), or ``None``."""
     if fmt not in EXPORT_FORMATS:
         return f"--format {fmt!r} is not one of " + ", ".join(EXPORT_FORMATS)
+    if name == "mpc-replan":
+        return ("--controller mpc-replan plans on line (an estimator and the planner's QP in the "
+                "loop), which no table or C export holds yet: export mpc (its bank) instead")
     if name == "lqr" and fmt != "json":
         return ("--controller lqr feeds back the plant's full state, which the export API's "
                 "encoder and gauge do not give: export it as json (its gains and tables), or "

@@ -432,6 +432,10 @@ class CondensedMPC:
         self._solver.warm_start(x=np.zeros(self.n_vars) if x is None else x,
                                 y=np.zeros(self.n_rows) if y is None else y)
 
+    def warm(self, x: NDArray, y: NDArray | None) -> None:
+        """Warm-start the next solve at primal ``x`` and dual ``y`` (zeros where ``None``)."""
+        self._solver.warm_start(x=x, y=np.zeros(self.n_rows) if y is None else y)
+
     def set_max_iter(self, max_iter: int) -> None:
         """Change OSQP's iteration limit (the matrices stay)."""
         self._solver.update_settings(max_iter=max_iter)
@@ -486,11 +490,14 @@ class MPCController:
         Drive constants.
     full_state
         Use the plant's true state (``Measurement.plant_state``) instead of the filter.
+    prime
+        Solve the first sample's QP at construction (to warm-start it); not for an MPC that
+        takes over a move under way (:meth:`take_over`).
     """
 
     def __init__(self, design: LQGDesign, reference: MPCReference, limits: MPCLimits,
                  settings: MPCSettings, *, pole_pairs: int, ratio: float,
-                 full_state: bool = False) -> None:
+                 full_state: bool = False, prime: bool = True) -> None:
         self.design = design
         self.dt = design.dt
         self.reference = reference
@@ -504,12 +511,16 @@ class MPCController:
                              for k in ("slider_pos", "root_strain")])
         self._m = design.kalman_gain
         self._n = n
-        self._primed = self._prime()
+        self._primed = self._prime() if prime else None
+        if not prime:
+            self._primed_duals = None
         self.reset()
 
-    def _prime(self) -> NDArray | None:
-        """Solve the first QP (at rest, on the plan) once, to warm-start the first sample."""
-        q, lower, upper = self.qp.qp_vectors(np.zeros(self._n + 1), 0.0, 0.0, self.reference, 0)
+    def _prime(self, k: int = 0) -> NDArray | None:
+        """Solve sample ``k``'s QP (on the plan, no deviation) once, to warm-start that sample:
+        the first at construction, or the one where this MPC takes over (:meth:`prime_at`)."""
+        u = self.feedforward(k - 1) if k > 0 else 0.0
+        q, lower, upper = self.qp.qp_vectors(np.zeros(self._n + 1), 0.0, u, self.reference, k)
         big = CondensedMPC.PRIME_ITERATIONS
         self.qp.set_max_iter(big)
         _, solution, _ = self.qp.solve(q, lower, upper, None)
@@ -534,6 +545,9 @@ class MPCController:
         self.solve_times: list[float] = []
         self.iterations: list[int] = []
         self.max_slack = np.zeros(len(SOFT_KINDS))
+        self._fresh_warm = False
+        self._measured: list[NDArray] = []  # what the filter saw and the commands sent, for
+        self._sent: list[float] = []  # retarget()
         # the solver's own warm-start state goes back to the primed solution: equal runs
         self.qp.restart(self._primed, self._primed_duals)
 
@@ -550,6 +564,8 @@ class MPCController:
             return (self._projector(measurement.plant_state)
                     - self._projector(self.reference.states[:, k]))
         deviation = np.array([measurement.slider_pos, measurement.root_strain], dtype=float)
+        if len(self._measured) == self._k:
+            self._measured.append(deviation.copy())
         if not np.all(np.isfinite(deviation)):  # a sensor fault: predict through the sample
             self.rejected_samples += 1
             return self._x
@@ -564,8 +580,9 @@ class MPCController:
         warm = None
         if self._solution is not None:
             warm = self._solution.copy()
-            if k > 0:  # shift the previous plan by one sample (the primed one is for k = 0)
-                warm[: self.qp.n - 1] = self._solution[1: self.qp.n]
+            if k > 0 and not self._fresh_warm:  # shift the previous plan by one sample (a
+                warm[: self.qp.n - 1] = self._solution[1: self.qp.n]  # primed one is for k)
+            self._fresh_warm = False
         outcome, solution, iterations = self.qp.solve(q, lower, upper, warm)
         self.iterations.append(iterations)
         self.outcomes[outcome] = self.outcomes.get(outcome, 0) + 1
@@ -591,7 +608,57 @@ class MPCController:
         self._z += self.dt * float(x_post[0])
         self._x = self._a @ x_post + self._b * du
         self._du_prev, self._u_prev = du, u
+        self._sent.append(u)
         self._k += 1
+
+    def prime_at(self, k: int) -> None:
+        """Warm-start sample ``k``'s QP (on the plan): for an MPC built with ``prime=False``
+        that will :meth:`take_over` a move at sample ``k``."""
+        self._primed = self._prime(k)
+        if self._primed is not None:
+            self.qp.warm(self._primed, self._primed_duals)
+
+    def take_over(self, previous: MPCController) -> None:
+        """Continue the move ``previous`` was running, on this MPC's model and reference: its
+        record of measurements and commands, its counters and its last QP solution (a warm
+        start, when the QPs are of the same size), then :meth:`retarget` to this reference."""
+        self._measured = list(previous._measured)
+        self._sent = list(previous._sent)
+        self._k = previous._k
+        self._u_prev = previous._u_prev
+        self.fallbacks, self.inaccurate = previous.fallbacks, previous.inaccurate
+        self.rejected_samples = previous.rejected_samples
+        self.outcomes = dict(previous.outcomes)
+        self.solve_times, self.iterations = list(previous.solve_times), list(previous.iterations)
+        self.max_slack = previous.max_slack.copy()
+        if self._primed is not None:  # primed for this sample (prime_at): its solution starts it
+            self._solution = self._primed.copy()
+            self.qp.warm(self._primed, self._primed_duals)
+        else:
+            same = (previous._solution is not None and previous.qp.n_vars == self.qp.n_vars
+                    and previous.qp.n_rows == self.qp.n_rows)
+            self._solution = previous._solution.copy() if same else None
+        self._fresh_warm = self._primed is not None
+        self.retarget(self.reference)
+
+    def retarget(self, reference: MPCReference) -> None:
+        """Track another plan from the next sample on (a re-plan of the rest of the move,
+        :mod:`mdfms_ctrl.replanning`): the filter is run again over every sample so far against
+        the new reference, so its deviation is the plant's from the new plan's prediction."""
+        if self.full_state or len(self._measured) != self._k or len(self._sent) != self._k:
+            raise ParameterError("retarget needs the filtered MPC between two samples")
+        x, z, du = np.zeros(self._n), 0.0, 0.0
+        last = reference.measured.shape[1] - 1
+        for k, (measured, u) in enumerate(zip(self._measured, self._sent, strict=True)):
+            x_post = x
+            if np.all(np.isfinite(measured)):
+                x_post = x + self._m @ (measured - reference.measured[:, min(k, last)]
+                                        - self._c @ x)
+            du = u - float(reference.feedforward[min(k, len(reference.feedforward) - 1)])
+            z += self.dt * float(x_post[0])
+            x = self._a @ x_post + self._b * du
+        self.reference = reference
+        self._x, self._z, self._du_prev = x, z, du
 
     def step(self, t: float, measurement: Measurement) -> float:
         """One sample: estimate, solve the QP (or fall back), return the command in Hz."""

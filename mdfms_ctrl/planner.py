@@ -84,7 +84,8 @@ def plan_fixed_duration(model: CoupledModel, *, distance: float, samples: int, d
                         tip_bound: float | None = None, smoothing: float = 1e-6,
                         j_max: float | None = None,
                         band: Sequence[CoupledModel] = (),
-                        band_tolerance: float | None = None) -> MovePlan:
+                        band_tolerance: float | None = None,
+                        prefix: NDArray | None = None, tip_grace: int = 0) -> MovePlan:
     """Solve the planning QP (module docstring) for a move of ``samples`` samples of ``dt``;
     ``j_max`` (m/s^3) also bounds the jerk, from successive accelerations.
 
@@ -94,9 +95,18 @@ def plan_fixed_duration(model: CoupledModel, *, distance: float, samples: int, d
     commands; its residual ``sum_i |W_i(L) Phi_i| sqrt(eta_i^2 + (eta_i'/omega_i)^2)`` is bounded
     from above through each mode's amplitude bounded by a regular octagon (``|cos(t) eta_i +
     sin(t) eta_i'/omega_i| <= s_i`` at four angles, and ``sum_i |W_i Phi_i| s_i <= cos(pi/8)
-    band_tolerance``): conservative, so every sampled arm is within the tolerance."""
+    band_tolerance``): conservative, so every sampled arm is within the tolerance.
+
+    ``prefix``: commands already sent (Hz, on the model), which the plan's first samples must
+    equal: a re-plan of the rest of a move under way (:mod:`mdfms_ctrl.replanning`); the tip bound
+    then holds only from ``tip_grace`` samples after it (an arm the prefix was not made for may
+    already swing past it)."""
     if samples < 2:
         raise ParameterError(f"a plan needs at least 2 samples, not {samples}")
+    fixed = np.zeros(0) if prefix is None else np.asarray(prefix, dtype=float)
+    if len(fixed) >= samples or not np.all(np.isfinite(fixed)):
+        raise ParameterError(f"a prefix of {len(fixed)} commands for a plan of {samples} samples "
+                             "must be finite and shorter than the plan")
     design = model.design
     sys = linear_model(model, supply_freq=0.0, dt=dt)
     a, b = sys.A, sys.B[:, 0]
@@ -123,6 +133,13 @@ def plan_fixed_duration(model: CoupledModel, *, distance: float, samples: int, d
     lower = [np.zeros(n_x)]
     upper = [np.zeros(n_x)]
 
+    def past(side: int, bounds: NDArray) -> NDArray:
+        """The bounds with the rows the prefix alone decides (the first ``len(prefix)``: the
+        past, whatever it was) lifted: the model the plan is made on is not the one that sent
+        it, and its motion under the prefix may already touch a limit."""
+        bounds[:len(fixed)] = side * np.inf
+        return bounds
+
     def state_rows(coeff: NDArray, steps: range) -> sp.csc_matrix:
         """Rows ``coeff @ x_j`` for ``j`` in ``steps`` (zero on the inputs)."""
         pick = sp.csc_matrix((np.ones(len(steps)), (np.arange(len(steps)), np.asarray(steps))),
@@ -143,8 +160,11 @@ def plan_fixed_duration(model: CoupledModel, *, distance: float, samples: int, d
     upper.append([0.0])
     # input range and rate (u_-1 = 0 and u_n = 0 implied by the last row)
     rows.append(sp.hstack([sp.csc_matrix((n, n_x)), sp.eye(n)]))
-    lower.append(np.full(n, -design.drive.max_frequency))
-    upper.append(np.full(n, design.drive.max_frequency))
+    command_low = np.full(n, -design.drive.max_frequency)
+    command_high = np.full(n, design.drive.max_frequency)
+    command_low[:len(fixed)] = command_high[:len(fixed)] = fixed  # equalities for the solver
+    lower.append(command_low)
+    upper.append(command_high)
     step = design.drive.max_frequency_rate * dt
     rate = sp.vstack([diff, sp.csc_matrix(([1.0], ([0], [n - 1])), shape=(1, n))])
     rows.append(sp.hstack([sp.csc_matrix((n + 1, n_x)), rate]))
@@ -152,17 +172,17 @@ def plan_fixed_duration(model: CoupledModel, *, distance: float, samples: int, d
     upper.append(np.full(n + 1, step))
     # speed, stroke
     rows.append(state_rows(r * e_w, range(1, n + 1)))
-    lower.append(np.full(n, -v_max))
-    upper.append(np.full(n, v_max))
+    lower.append(past(-1, np.full(n, -v_max)))
+    upper.append(past(1, np.full(n, v_max)))
     rows.append(state_rows(e_y, range(1, n + 1)))
-    lower.append(np.full(n, min(0.0, distance)))
-    upper.append(np.full(n, design.screw.length))
+    lower.append(past(-1, np.full(n, min(0.0, distance))))
+    upper.append(past(1, np.full(n, design.screw.length)))
     # acceleration from successive speeds
     speed_diff = sp.eye(n, n + 1, k=1) - sp.eye(n, n + 1)
     rows.append(sp.hstack([sp.kron(speed_diff, sp.csr_matrix(e_w * (r / dt))),
                            sp.csc_matrix((n, n))], format="csc"))
-    lower.append(np.full(n, -a_max))
-    upper.append(np.full(n, a_max))
+    lower.append(past(-1, np.full(n, -a_max)))
+    upper.append(past(1, np.full(n, a_max)))
     if j_max is not None:
         # jerk from successive accelerations, at rest before and after: (a_j - a_{j-1}) / dt for
         # j = 0..n with a_{-1} = a_n = 0
@@ -170,18 +190,19 @@ def plan_fixed_duration(model: CoupledModel, *, distance: float, samples: int, d
         jerk = (sp.vstack([speed_diff, empty]) - sp.vstack([empty, speed_diff])) / dt
         rows.append(sp.hstack([sp.kron(jerk, sp.csr_matrix(e_w * (r / dt))),
                                sp.csc_matrix((n + 1, n))], format="csc"))
-        lower.append(np.full(n + 1, -j_max))
-        upper.append(np.full(n + 1, j_max))
+        lower.append(past(-1, np.full(n + 1, -j_max)))
+        upper.append(past(1, np.full(n + 1, j_max)))
     # slip speed 2 pi u_j / p - omega_j
     rows.append(sp.hstack([sp.kron(sp.eye(n, n + 1), sp.csr_matrix(-e_w)),
                            sp.eye(n) * (2 * math.pi / c.pole_pairs)], format="csc"))
-    lower.append(np.full(n, -slip_limit))
-    upper.append(np.full(n, slip_limit))
+    lower.append(past(-1, np.full(n, -slip_limit)))
+    upper.append(past(1, np.full(n, slip_limit)))
     if tip_bound is not None:
         tip = sys.C[sys.output_labels.index("tip_deflection")]
         rows.append(state_rows(tip, range(1, n + 1)))
-        lower.append(np.full(n, -tip_bound))
-        upper.append(np.full(n, tip_bound))
+        free = min(n, len(fixed) + tip_grace) if len(fixed) else 0
+        lower.append(np.concatenate([np.full(free, -np.inf), np.full(n - free, -tip_bound)]))
+        upper.append(np.concatenate([np.full(free, np.inf), np.full(n - free, tip_bound)]))
     n_band = 0
     if band:
         if band_tolerance is None or not band_tolerance > 0:
@@ -316,8 +337,12 @@ def minimum_time_plan(model: CoupledModel, *, distance: float, dt: float, v_max:
                       a_max: float, tolerance: float = 2e-5, tip_bound: float | None = None,
                       longest: float | None = None, guess: float | None = None,
                       j_max: float | None = None,
-                      band: Sequence[CoupledModel] = ()) -> MovePlan:
+                      band: Sequence[CoupledModel] = (), prefix: NDArray | None = None,
+                      tip_grace: int = 0) -> MovePlan:
     """The shortest plan (to one sample) whose predicted residual stays below ``tolerance`` (m).
+
+    ``prefix`` and ``tip_grace`` are :func:`plan_fixed_duration`'s (the shortest re-plan of a
+    move under way).
 
     With ``band`` (other arms' models), the shortest plan that leaves every one of them, too,
     within ``tolerance`` (:func:`plan_fixed_duration`): the robust plan; the default ``longest``
@@ -336,16 +361,19 @@ def minimum_time_plan(model: CoupledModel, *, distance: float, dt: float, v_max:
     """
     if not (tolerance > 0 and math.isfinite(tolerance)):
         raise ParameterError(f"tolerance = {tolerance} m must be finite and > 0 m")
+    replan = {} if prefix is None else {"prefix": [float(v) for v in prefix],
+                                        "tip_grace": tip_grace}  # old keys kept as they were
     key = _plan_key(model, distance=distance, dt=dt, v_max=v_max, a_max=a_max,
                     tolerance=tolerance, tip_bound=tip_bound, longest=longest, j_max=j_max,
                     band=[[design_to_mapping(m.design), m.modes, m.coupling, m.torque_law]
-                          for m in band] or None)
+                          for m in band] or None, **replan)
     cached = _cached_plan(key)
     if cached is not None:
         return cached
     plan = _search_minimum_time(model, distance=distance, dt=dt, v_max=v_max, a_max=a_max,
                                 tolerance=tolerance, tip_bound=tip_bound, longest=longest,
-                                guess=guess, j_max=j_max, band=band)
+                                guess=guess, j_max=j_max, band=band, prefix=prefix,
+                                tip_grace=tip_grace)
     _store_plan(key, plan)
     return plan
 
@@ -411,7 +439,8 @@ def _store_plan(key: str, plan: MovePlan) -> None:
 def _search_minimum_time(model: CoupledModel, *, distance: float, dt: float, v_max: float,
                          a_max: float, tolerance: float, tip_bound: float | None,
                          longest: float | None, guess: float | None,
-                         j_max: float | None, band: Sequence[CoupledModel] = ()) -> MovePlan:
+                         j_max: float | None, band: Sequence[CoupledModel] = (),
+                         prefix: NDArray | None = None, tip_grace: int = 0) -> MovePlan:
     """The bisection of :func:`minimum_time_plan` (no cache)."""
     rigid = rigid_minimum_time(distance, v_max, a_max)
     period = 2 * math.pi / float(model.arm_frequencies[0])
@@ -423,14 +452,15 @@ def _search_minimum_time(model: CoupledModel, *, distance: float, dt: float, v_m
             cache[samples] = plan_fixed_duration(model, distance=distance, samples=samples, dt=dt,
                                                  v_max=v_max, a_max=a_max, tip_bound=tip_bound,
                                                  j_max=j_max, band=band,
-                                                 band_tolerance=tolerance if band else None)
+                                                 band_tolerance=tolerance if band else None,
+                                                 prefix=prefix, tip_grace=tip_grace)
         return cache[samples]
 
     def good(samples: int) -> bool:
         plan = solve(samples)
         return plan.feasible and plan.residual <= tolerance
 
-    lo = max(2, math.floor(rigid / dt))  # never good (or the rigid minimum itself)
+    lo = max(2, math.floor(rigid / dt), 0 if prefix is None else len(prefix) + 1)
     hi = math.ceil(longest / dt)
     if guess is not None and lo < round(guess / dt) < hi:
         lo, hi = _bracket(good, round(guess / dt), lo, hi)

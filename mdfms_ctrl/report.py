@@ -53,7 +53,7 @@ SECTIONS = ("Summary", "Plant", "Modes", "Frequency responses", "Controllers", "
             "Sensitivity", "Robustness sweep", "Seed claims")
 SETTLING_TOLERANCE = 1e-4
 """The settling tolerance of the tip, m (the metrics' 0.1 mm), from which the EI shapers' V is set."""
-REPORTED = tuple(n for n in CONTROLLERS if n != "robust-plan")
+REPORTED = tuple(n for n in CONTROLLERS if n not in ("robust-plan", "mpc-replan"))
 """The controllers on the page: all but ``robust-plan``, whose design (a plan for 97 arms, about a
 minute the first time) would triple the report's time; ``mdfms-ctrl move --controller
 robust-plan`` runs it, and docs/controllers.md, section 11, has its numbers."""

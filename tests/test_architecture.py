@@ -13,7 +13,7 @@ ROOT = Path(__file__).resolve().parents[1]
 ORDER = [
     "errors", "checks", "parameters", "beam", "drive", "plant", "simulate", "closed_form", "analysis",
     "metrics", "closed_loop", "records", "moves", "shaping", "lqg", "mpc", "mpc_reference", "planner",
-    "adaptive", "paper", "controllers", "excitation", "identification",
+    "adaptive", "replanning", "paper", "controllers", "excitation", "identification",
     "codegen", "export", "console", "plotting", "sweep", "report", "bench", "cli",
 ]
 

@@ -1,0 +1,451 @@
+"""On-line identification and re-planning: the MPC that finds the arm during the move.
+
+A plan made for the wrong arm leaves it ringing, and the MPC's feedback then spends half a second
+damping what the plan excited (docs/controllers.md, sections 8 and 13). :class:`ReplanningMPC`
+keeps one MPC (:class:`~mdfms_ctrl.mpc.MPCController`, designed on the nominal arm) and changes
+what it tracks:
+
+1. **Estimate.** Every ``every`` seconds from ``first`` on, the first-mode frequency error ``e``
+   is fitted to the strain gauge's record so far (an output-error fit over the growing window,
+   the identification module's criterion on one parameter)::
+
+       e_hat = argmin_e sum_j (strain_j - strain_j(e))^2
+
+   where ``strain_j(e)`` is the root strain of the linear reference model of the arm with error
+   ``e`` (``reference_modes`` modes, V/f law, two-way) under the commands the loop actually sent,
+   in the model's terms (``v_j = plan model command + (u_j - u_ff,j)``). ``e`` is searched on a grid
+   of ``grid`` over ``+/- band`` and refined by bounded Brent (SciPy ``minimize_scalar``).
+2. **Re-plan.** When ``e_hat`` differs from the estimate the current plan was made for by more
+   than ``change``, the rest of the move is planned again on the arm ``e_hat``
+   (:func:`~mdfms_ctrl.planner.plan_fixed_duration` with the commands already committed as a
+   ``prefix``): the shortest plan, searched from the current one's length, whose predicted residual
+   is within the planner's tolerance and whose tip stays within the MPC's bound.
+3. **Latency.** A re-plan started at sample ``k`` may take ``latency`` seconds: its prefix holds
+   the current plan up to sample ``k + L`` (``L = latency / dt``), and it takes effect there. Its
+   wall time (estimate and plan) is measured; one that took longer than ``latency`` is dropped
+   and counted (``late_replans``), because the samples it was to replace were already sent: the
+   simulation is honest about the computer it runs on.
+4. **Retarget.** The MPC then tracks the new plan: its Kalman filter is run again from the start
+   against the new reference (the deviation of the plant from the new model's prediction) and
+   its QP continues from there (:meth:`~mdfms_ctrl.mpc.MPCController.retarget`).
+
+After ``last`` seconds no new re-plan starts (the move's end is then too close for a plan to
+change much, and the feedback finishes the move).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy import optimize
+
+from .closed_loop import Measurement
+from .errors import ParameterError
+from .mpc import MPCController, MPCReference, build_reference
+from .parameters import Design
+from .planner import MovePlan, kloss_command, plan_fixed_duration
+from .plant import build_model, linear_model
+
+__all__ = ["ReplanSettings", "ReplanningMPC"]
+
+
+@dataclass(frozen=True)
+class ReplanSettings:
+    """When the arm is estimated and the move re-planned (module docstring).
+
+    Attributes
+    ----------
+    first, every, last
+        The first estimate, the time between estimates and the last time a re-plan may start, s.
+    latency
+        Time a re-plan may take, s: it takes effect this long after the data it was made from.
+    change, refine, confidence, worth
+        Leave the nominal plan when the estimated first-mode error is more than ``change``
+        (fraction; the estimator's bias on the nominal arm at 0.1 s is 0.3 %) and ``confidence``
+        standard deviations from 0, and the plan would leave more than ``worth`` (m) on the
+        estimated arm; re-plan again when the estimate moved by more than ``refine`` and as many
+        standard deviations, and the same holds.
+    band
+        The estimate is searched within ``+/- band`` (fraction of the nominal first mode).
+    grid
+        Spacing of the estimate's first search, before Brent's refinement (fraction).
+    tolerance
+        Predicted residual a re-plan must leave on its model, m.
+    tip_grace
+        After the prefix the re-plan's tip bound holds only from this much later, s.
+    drop_late
+        Drop a re-plan that took longer than ``latency`` (the default: the samples it was to
+        replace are gone); ``False`` pretends the computer was fast enough (for studies that must
+        not depend on the machine's load; the late ones are still counted).
+    retune
+        Put the MPC's filter and QP on the estimated arm too, at each re-plan (the controller
+        then needs ``mpc_for``).
+    max_solves, stretch
+        Planning solves per re-plan (each about 0.1 s on this machine's core), and how much
+        longer each one is than the last, s.
+    pad
+        Added to the first re-plan's duration interpolated from the design's curve, s.
+    """
+
+    first: float = 0.05
+    every: float = 0.05
+    last: float = 0.8
+    latency: float = 0.15
+    change: float = 0.004
+    refine: float = 0.001
+    confidence: float = 4.0
+    worth: float = 4e-5
+    band: float = 0.4
+    grid: float = 0.025
+    tolerance: float = 2e-5
+    max_solves: int = 4
+    stretch: float = 0.04
+    pad: float = 0.015
+    tip_grace: float = 0.1
+    drop_late: bool = True
+    retune: bool = True
+
+    def __post_init__(self) -> None:
+        for name in ("first", "every", "last", "latency", "change", "refine", "confidence", "worth",
+                     "band",
+                     "grid",
+                     "tolerance", "stretch", "pad"):
+            value = getattr(self, name)
+            if not (value > 0 and math.isfinite(value)):
+                raise ParameterError(f"re-plan setting {name} = {value} must be finite and > 0")
+        if not 0 < self.band < 0.9:
+            raise ParameterError(f"re-plan band = {self.band} must be in (0, 0.9)")
+        if self.max_solves < 1:
+            raise ParameterError(f"max_solves = {self.max_solves} must be >= 1")
+
+
+@dataclass(frozen=True)
+class _Pending:
+    at: int
+    plan: MovePlan
+    error: float
+    reference: MPCReference
+    mpc: MPCController | None
+
+
+class ReplanningMPC:
+    """One MPC whose plan is made again, during the move, for the arm the strain says it is.
+
+    Parameters
+    ----------
+    mpc
+        The MPC, with its nominal plan (its reference) and filter.
+    plan
+        The plan it tracks (model commands on the design model).
+    arm_at
+        The design of the arm with first-mode frequency error ``e`` and damping ratio ``zeta``
+        (``None``: the design's).
+    move
+        ``distance``, ``v_max``, ``a_max``, ``tip_bound`` and optionally ``j_max`` of the move.
+    design_modes, reference_modes
+        Modes of the planning model and of the reference model (the MPC's prediction).
+    padding
+        Samples of rest appended to every reference (as the MPC's own).
+    durations
+        ``(first-mode error, duration in s)`` of the shortest first re-plans of a few arms (made
+        at design time, :meth:`first_prefix`): the first re-plan's duration is interpolated
+        from them, so it takes one solve instead of a search.
+    mpc_for
+        Builds the MPC (filter and QP) of the arm ``(e, zeta)`` for a reference: with it, each re-plan
+        also puts the filter and the QP on the estimated arm (:meth:`MPCController.take_over`);
+        without it the nominal MPC tracks every plan.
+    settings
+        When to estimate and re-plan.
+    """
+
+    def __init__(self, mpc: MPCController, plan: MovePlan,
+                 arm_at: Callable[[float, float | None], Design], *,
+                 move: dict[str, float | None], design_modes: int, reference_modes: int,
+                 padding: int, durations: Sequence[tuple[float, float]] = (),
+                 mpc_for: Callable[[float, float, MPCReference], MPCController] | None = None,
+                 settings: ReplanSettings | None = None) -> None:
+        self.mpc = self._nominal_mpc = mpc
+        self._mpc_for = mpc_for
+        self.dt = mpc.dt
+        if abs(plan.dt - self.dt) > 1e-12:
+            raise ParameterError(f"the plan's sample time {plan.dt} s is not the MPC's {self.dt} s")
+        self.settings = settings or ReplanSettings()
+        self._nominal_plan = plan
+        self._nominal_reference = mpc.reference
+        self._arm_at = arm_at
+        self._move = dict(move)
+        self._design_modes, self._reference_modes = design_modes, reference_modes
+        self._padding = padding
+        self._impulses: dict[tuple[float, float], NDArray] = {}
+        self._zeta = float(arm_at(0.0, None).model.damping(1)[0])
+        s = self.settings
+        self._first = round(s.first / self.dt)
+        self._every = max(1, round(s.every / self.dt))
+        self._last = round(s.last / self.dt)
+        self._latency = max(1, round(s.latency / self.dt))
+        self._stretch = max(1, round(s.stretch / self.dt))
+        self.grace = round(s.tip_grace / self.dt)
+        self._durations = sorted((float(e), float(d)) for e, d in durations)
+        for error in self._grid():  # the first estimate's grid, made at design time (~50 ms)
+            self._impulse(float(error), self._zeta)
+        self.reset()
+
+    def set_durations(self, durations: Sequence[tuple[float, float]]) -> None:
+        """The ``durations`` curve of the constructor (made after it, from :meth:`first_prefix`
+        and :attr:`grace`)."""
+        self._durations = sorted((float(e), float(d)) for e, d in durations)
+
+    @property
+    def first_prefix(self) -> int:
+        """Samples of the nominal plan the first re-plan keeps (its estimate's time plus the
+        latency)."""
+        return self._first + self._latency
+
+    def reset(self) -> None:
+        """The nominal plan back, the record emptied, the statistics at zero."""
+        self.mpc = self._nominal_mpc
+        self.mpc.reference = self._nominal_reference
+        self.mpc.reset()
+        self.plan = self._nominal_plan
+        self.planned_error = 0.0
+        self.estimates: list[tuple[float, float, float, float]] = []
+        self._samples: int | None = None  # the last re-plan's length that met the tolerance
+        self.replans: list[dict[str, float]] = []
+        self.late_replans = 0
+        self.replans_applied = 0
+        self.failed_replans = 0
+        self.solve_times: list[float] = []
+        self._strain: list[float] = []
+        self._inputs: list[float] = []
+        self._pending: _Pending | None = None
+        self._k = 0
+
+    def step(self, t: float, measurement: Measurement) -> float:
+        """One sample: a re-plan that is due takes effect, the MPC's step, then maybe a new
+        estimate and re-plan (whose wall time counts against the latency, not this step)."""
+        started = time.perf_counter()
+        k = self._k
+        if self._pending is not None and self._pending.at == k:
+            self._apply(self._pending)
+            self._pending = None
+        u = self.mpc.step(t, measurement)
+        ref = self.mpc.reference
+        sent = u - float(ref.feedforward[min(k, len(ref.feedforward) - 1)])
+        self._inputs.append(self._model_command(k) + sent)
+        self._strain.append(float(measurement.root_strain))
+        self._k += 1
+        self.solve_times.append(time.perf_counter() - started)
+        if (self._pending is None and k + 1 >= self._first and k + 1 <= self._last
+                and (k + 1 - self._first) % self._every == 0):
+            self._estimate_and_replan(k + 1)
+        return u
+
+    def _model_command(self, k: int) -> float:
+        command = self.plan.command
+        return float(command[k]) if k < len(command) else 0.0
+
+    # -- estimate -------------------------------------------------------------------------------
+
+    def _grid(self) -> NDArray:
+        return np.arange(-self.settings.band, self.settings.band + 1e-12, self.settings.grid)
+
+    def _impulse(self, error: float, zeta: float) -> NDArray:
+        """The root strain's response to a unit model command, sample by sample, of the arm
+        ``(error, zeta)`` (the reference model, ZOH-discrete, exact for the held commands)."""
+        key = (round(error, 7), round(zeta, 7))
+        if key not in self._impulses:
+            model = build_model(self._arm_at(*key), modes=self._reference_modes,
+                                coupling="two-way", torque_law="vf")
+            sys = linear_model(model, supply_freq=0.0, dt=self.dt)[:, "supply_freq"]
+            a, c = sys.A, sys.C[sys.output_labels.index("root_strain")]
+            # strain_j = sum_i h_(j-i) v_i with h_0 = 0, h_j = c A^(j-1) b: from A's eigenvalues
+            values, vectors = np.linalg.eig(a)
+            weights = (c @ vectors) * np.linalg.solve(vectors, sys.B[:, 0])
+            powers = values[None, :] ** np.arange(self._last + 1)[:, None]
+            response = np.concatenate([[0.0], np.real(powers @ weights)])
+            self._impulses[key] = response
+        return self._impulses[key]
+
+    def strain_prediction(self, error: float, zeta: float) -> NDArray:
+        """The root strain of the arm with first-mode error ``error`` and damping ``zeta`` under
+        the commands sent so far, in the model's terms (``v_j``, module docstring), one value per
+        sample: the convolution of ``v`` with :meth:`_impulse`."""
+        n = len(self._strain)
+        return np.convolve(self._inputs, self._impulse(error, zeta)[:n])[:n]
+
+    def _residuals(self, theta: NDArray) -> NDArray:
+        strain = np.asarray(self._strain)
+        ok = np.isfinite(strain)
+        # in microstrain: residuals of order one, which least_squares' tolerances expect
+        return 1e6 * (strain - self.strain_prediction(float(theta[0]), float(theta[1])))[ok]
+
+    def _jacobian(self, theta: NDArray) -> NDArray:
+        """Forward differences of :meth:`_residuals`, 1e-4 in each parameter (absolute: the
+        first-mode error is often near 0)."""
+        base = self._residuals(theta)
+        columns = []
+        for i in range(2):
+            shifted = np.array(theta, dtype=float)
+            shifted[i] += 1e-4
+            columns.append((self._residuals(shifted) - base) / 1e-4)
+        return np.column_stack(columns)
+
+    def output_error(self, error: float, zeta: float | None = None) -> float:
+        """The sum of squared strain errors of the arm ``error`` (damping ``zeta``, default the
+        design's) over the record so far."""
+        r = self._residuals(np.array([error, self._zeta if zeta is None else zeta]))
+        return 1e-12 * float(r @ r)
+
+    def estimate(self) -> tuple[float, float, float]:
+        """The first-mode error and damping ratio that fit the strain record best, and the
+        error's standard deviation (module docstring, 1).
+
+        A grid over the first-mode error (``grid`` apart within ``+/- band``, the design's
+        damping) starts a bounded Gauss-Newton fit of both (SciPy ``least_squares``); the
+        standard deviation is Gauss-Newton's, ``s^2 (J'J)^-1`` with ``s^2`` the residual's
+        variance: a lower bound when the model is not the plant."""
+        s = self.settings
+        grid = self._grid()
+        best = float(grid[int(np.argmin([self.output_error(float(e)) for e in grid]))])
+        low, high = max(-s.band, best - s.grid), min(s.band, best + s.grid)
+        fit = optimize.least_squares(self._residuals, np.array([best, self._zeta]),
+                                     jac=self._jacobian, bounds=([low, 1e-4], [high, 0.2]),
+                                     x_scale=[0.01, 0.01], xtol=1e-5)
+        error, zeta = (float(v) for v in fit.x)
+        dof = max(1, fit.fun.size - 2)
+        variance = float(fit.fun @ fit.fun) / dof  # microstrain^2, as the Jacobian's
+        try:
+            sigma = math.sqrt(variance * float(np.linalg.inv(fit.jac.T @ fit.jac)[0, 0]))
+        except (np.linalg.LinAlgError, ValueError):
+            sigma = math.inf
+        if not (math.isfinite(error) and math.isfinite(zeta)):
+            return best, self._zeta, math.inf
+        return error, zeta, sigma if math.isfinite(sigma) else math.inf
+
+    # -- re-plan --------------------------------------------------------------------------------
+
+    def _estimate_and_replan(self, now: int) -> None:
+        started = time.perf_counter()
+        error, zeta, sigma = self.estimate()
+        self.estimates.append((now * self.dt, error, zeta, sigma))
+        floor = self.settings.refine if self.replans_applied else self.settings.change
+        if abs(error - self.planned_error) <= max(floor, self.settings.confidence * sigma):
+            return
+        if self.plan_residual(error, zeta) <= self.settings.worth:
+            return  # the current plan suits the estimated arm: nothing to gain
+        at = now + self._latency
+        if at >= len(self.plan.command) - 1:
+            return
+        plan = self._replan(error, zeta, at)
+        if plan is None:
+            self.failed_replans += 1
+            return
+        reference = self._reference(error, zeta, plan, at)
+        successor = None
+        if self._mpc_for is not None:
+            successor = self._mpc_for(error, zeta, reference)
+            successor.prime_at(at)
+        wall = time.perf_counter() - started
+        record = {"t_s": now * self.dt, "frequency_error": error, "duration_s": plan.duration,
+                  "wall_time_s": wall, "applied_at_s": at * self.dt}
+        if wall > self._latency * self.dt and self.settings.drop_late:
+            self.late_replans += 1
+            record["late"] = 1.0
+            self.replans.append(record)
+            return
+        self.replans.append(record)
+        self._pending = _Pending(at=at, plan=plan, error=error, reference=reference,
+                                 mpc=successor)
+
+    def plan_residual(self, error: float, zeta: float) -> float:
+        """The residual vibration (m) the current plan leaves on the arm ``(error, zeta)``'s
+        planning model (its modal amplitudes at the plan's end, as the planner measures them)."""
+        model = build_model(self._arm_at(error, zeta), modes=self._design_modes,
+                            coupling="two-way", torque_law="vf")
+        sys = linear_model(model, supply_freq=0.0, dt=self.dt)
+        a, b = sys.A, sys.B[:, 0]
+        x = np.zeros(a.shape[0])
+        for u in self.plan.command:
+            x = a @ x + b * u
+        m = model.modes
+        amplitude = np.hypot(x[2:2 + m], x[2 + m:2 + 2 * m] / model.arm_frequencies)
+        return float(np.sum(np.abs(model.tip_gain) * amplitude))
+
+    def _replan(self, error: float, zeta: float, at: int) -> MovePlan | None:
+        """The plan on the arm ``error`` whose first ``at`` commands are the current plan's.
+
+        The first re-plan starts from the duration the design's curve gives for ``error`` (never
+        shorter than the current plan: a stiffer arm keeps the nominal length, within 2 % of its
+        limit already), later ones from the current plan's length; a plan that leaves more than
+        the tolerance is tried again ``stretch`` longer, for at most ``max_solves`` solves."""
+        model = build_model(self._arm_at(error, zeta), modes=self._design_modes,
+                            coupling="two-way", torque_law="vf")
+        prefix = self.plan.command[:at]
+        m = self._move
+        samples = len(self.plan.command)
+        if self._samples is not None:
+            samples = max(samples, self._samples)
+        elif self._durations:
+            errors, durations = zip(*self._durations, strict=True)
+            guess = float(np.interp(error, errors, durations))
+            if abs(error) > 0:
+                guess += self.settings.pad
+            samples = max(samples, math.ceil(guess / self.dt - 1e-9))
+        for _ in range(self.settings.max_solves):
+            plan = plan_fixed_duration(model, distance=float(m["distance"]), samples=samples,
+                                       dt=self.dt, v_max=float(m["v_max"]),
+                                       a_max=float(m["a_max"]), tip_bound=m["tip_bound"],
+                                       j_max=m.get("j_max"), prefix=prefix,
+                                       tip_grace=self.grace)
+            if plan.feasible and plan.residual <= self.settings.tolerance:
+                self._samples = samples
+                return plan
+            samples += self._stretch
+        return None
+
+    def _reference(self, error: float, zeta: float, plan: MovePlan, at: int) -> MPCReference:
+        model = build_model(self._arm_at(error, zeta), modes=self._reference_modes,
+                            coupling="two-way", torque_law="vf")
+        reference_model = linear_model(model, supply_freq=0.0, dt=self.dt)[:, "supply_freq"]
+        planning = build_model(self._arm_at(error, zeta), modes=self._design_modes,
+                               coupling="two-way", torque_law="vf")
+        feedforward = kloss_command(plan, planning)
+        # the samples already committed are sent as they were
+        old = self.mpc.reference.feedforward
+        feedforward[:at] = old[:at]
+        lqg = self.mpc.design
+        return build_reference(lqg, reference_model, feedforward, ratio=model.ratio,
+                               pole_pairs=model.drive.pole_pairs, dt=self.dt,
+                               padding=self._padding, model_command=plan.command)
+
+    def _apply(self, pending: _Pending) -> None:
+        self.replans_applied += 1
+        if pending.mpc is None:
+            self.mpc.retarget(pending.reference)
+        else:
+            pending.mpc.take_over(self.mpc)
+            self.mpc = pending.mpc
+        self.plan = pending.plan
+        self.planned_error = pending.error
+
+    def stats(self) -> dict[str, Any]:
+        """The MPC's statistics, the estimates, the re-plans (with their wall times)."""
+        out = self.mpc.stats()
+        times = np.array(self.solve_times) if self.solve_times else np.zeros(1)
+        out["step_time_median_s"] = float(np.median(times))
+        out["step_time_p99_s"] = float(np.percentile(times, 99))
+        out["estimates"] = [{"t_s": t, "frequency_error": e, "damping_ratio": z, "sigma": sd}
+                            for t, e, z, sd in self.estimates]
+        out["replans"] = self.replans
+        out["late_replans"] = self.late_replans
+        out["failed_replans"] = self.failed_replans
+        out["identified_frequency_error"] = self.planned_error
+        out["planned_duration_s"] = self.plan.duration
+        return out
+

@@ -1,0 +1,174 @@
+"""The re-planning MPC (mdfms_ctrl.replanning): the planner's prefix, the filter's retarget, the
+on-line estimate of the arm, and closed-loop moves on arms that are none of its design points.
+
+The arms are drawn away from every point the controller is built on: the estimator's first grid
+(2.5 % apart), the first re-plan's duration curve (-15 %, -30 %, 0) and the 1.25 % grid of the
+other MPC tests; the plant is the 6-mode nonlinear Kloss model, not the V/f models it plans on.
+"""
+
+from __future__ import annotations
+
+import math
+
+import control as ct
+import numpy as np
+import pytest
+
+import mdfms_ctrl as mc
+from mdfms_ctrl.closed_loop import Measurement
+from mdfms_ctrl.controllers import (
+    PLAN_MARGIN,
+    _replanning_mpc,
+    _single_mpc,
+    design_model,
+    plan_for_move,
+)
+from mdfms_ctrl.errors import ParameterError
+from mdfms_ctrl.mpc import build_reference
+from mdfms_ctrl.planner import plan_fixed_duration
+from mdfms_ctrl.plant import linear_model
+from mdfms_ctrl.replanning import ReplanSettings
+
+DESIGN = mc.seed_design()
+SPEC = mc.MoveSpec(dt=0.005)
+STUDY = ReplanSettings(drop_late=False)  # results that do not depend on the machine's load
+
+
+@pytest.fixture(scope="module")
+def nominal_plan():
+    return plan_for_move(design_model(DESIGN, SPEC), SPEC)
+
+
+@pytest.fixture(scope="module")
+def replanning():
+    return _replanning_mpc(DESIGN, SPEC, None, STUDY)
+
+
+def _simulate_plan(model, command):
+    """The plan's end state on the model, by python-control (not the planner's own rows)."""
+    sys = linear_model(model, supply_freq=0.0, dt=SPEC.dt)[:, "supply_freq"]
+    u = np.concatenate([command, [0.0]])
+    response = ct.forced_response(sys, T=SPEC.dt * np.arange(len(u)), U=u, return_x=True)
+    return response.states[:, -1]
+
+
+def test_a_replan_keeps_its_prefix_and_still_arrives_vibration_free(nominal_plan):
+    arm = design_model(mc.scale_first_mode(DESIGN, -0.1337), SPEC)
+    prefix = nominal_plan.command[:40]
+    plan = plan_fixed_duration(arm, distance=SPEC.distance, samples=330, dt=SPEC.dt,
+                               v_max=SPEC.v_max, a_max=SPEC.a_max,
+                               tip_bound=PLAN_MARGIN * SPEC.tip_bound, prefix=prefix, tip_grace=20)
+    assert plan.feasible
+    np.testing.assert_allclose(plan.command[:40], prefix, atol=1e-7)
+    x_end = _simulate_plan(arm, plan.command)
+    assert x_end[0] == pytest.approx(SPEC.distance, abs=1e-6)
+    m = arm.modes
+    amplitude = np.hypot(x_end[2:2 + m], x_end[2 + m:2 + 2 * m] / arm.arm_frequencies)
+    assert float(np.sum(np.abs(arm.tip_gain) * amplitude)) < 2e-5
+    # the nominal plan itself, on that arm, leaves far more
+    x_nominal = _simulate_plan(arm, nominal_plan.command)
+    amplitude = np.hypot(x_nominal[2:2 + m], x_nominal[2 + m:2 + 2 * m] / arm.arm_frequencies)
+    assert float(np.sum(np.abs(arm.tip_gain) * amplitude)) > 1e-4
+
+
+def test_a_prefix_as_long_as_the_plan_is_refused(nominal_plan):
+    with pytest.raises(ParameterError, match="prefix"):
+        plan_fixed_duration(design_model(DESIGN, SPEC), distance=0.2, samples=40, dt=SPEC.dt,
+                            v_max=0.15, a_max=2.0, prefix=nominal_plan.command[:40])
+
+
+def test_retarget_gives_the_filter_that_tracked_the_new_plan_from_the_start(nominal_plan):
+    """Filter A follows the nominal plan for 30 samples and is retargeted; filter B follows the
+    other plan from the start on the same measurements and commands: the same deviation."""
+    first, _, _, _ = _single_mpc(DESIGN, SPEC, None)
+    second, _, _, reference_model = _single_mpc(DESIGN, SPEC, None)
+    model = design_model(DESIGN, SPEC)
+    other = np.array(nominal_plan.command)
+    other[30:] *= 0.97
+    reference = build_reference(second.design, reference_model, other, ratio=model.ratio,
+                                pole_pairs=model.drive.pole_pairs, dt=SPEC.dt, padding=200)
+    second.reference = reference
+    second.reset()
+    rng = np.random.default_rng(7)
+    for k in range(30):
+        measurement = Measurement(slider_pos=1e-4 * k * k + 1e-6 * rng.normal(),
+                                  root_strain=1e-5 * math.sin(0.3 * k) if k != 12 else math.nan)
+        sent = float(nominal_plan.command[k]) + 0.05 * rng.normal()
+        for mpc in (first, second):
+            x_post = mpc.estimate(measurement)
+            mpc.advance(x_post, sent)
+    first.retarget(reference)
+    np.testing.assert_allclose(first._x, second._x, rtol=1e-10, atol=1e-14)
+    assert first._z == pytest.approx(second._z, rel=1e-10, abs=1e-15)
+
+
+@pytest.mark.parametrize(("error", "damping"), [(-0.1337, 0.021), (0.1712, 0.006)])
+def test_the_estimate_finds_the_arm_of_the_plant(error, damping):
+    """The strain of a move on the 6-mode Kloss plant of a known arm (no re-plan: ``first`` past
+    the move) is fitted by the V/f reference model: first mode within 0.3 % and damping within
+    15 % after 0.3 s."""
+    setup = _replanning_mpc(DESIGN, SPEC, None, ReplanSettings(first=5.0, last=5.0))
+    plant = mc.scale_first_mode(DESIGN, error).replace(**{"model.damping_ratio": damping})
+    mc.simulate_move(setup, plant, SPEC)
+    controller = setup.controller
+    samples = round(0.3 / SPEC.dt)
+    controller._strain = controller._strain[:samples]
+    controller._inputs = controller._inputs[:samples]
+    found, zeta, sigma = controller.estimate()
+    assert found == pytest.approx(error, abs=0.003)
+    assert zeta == pytest.approx(damping, rel=0.15)
+    assert 0 < sigma < 0.003
+
+
+def test_the_nominal_arm_keeps_the_nominal_plan(replanning):
+    result = mc.simulate_move(replanning, DESIGN, SPEC)
+    stats = result.controller_stats
+    assert result.metrics.settling_time <= 1.56
+    assert stats["replans"] == [] and stats["estimates"]
+
+
+ARMS = [  # first-mode error, damping ratio, friction factor, settling time allowed (s)
+    (-0.2137, 0.01, 1.0, 1.85),
+    (-0.0863, 0.01, 1.0, 1.75),
+    (0.1712, 0.01, 1.0, 1.75),
+    (-0.1121, 0.024, 1.6, 1.75),
+]
+
+
+@pytest.mark.parametrize(("error", "damping", "friction", "allowed"), ARMS)
+def test_off_nominal_arms_settle_near_their_own_limit(replanning, error, damping, friction,
+                                                      allowed):
+    """Each arm settles near its own minimum time (its re-plan: 1.57-1.69 s; the bank took up to
+    2.4 s, robust-plan 2.07 s), on a plan made for it during the move. Below -20 % the plan's
+    residual on the plant is marginal (70 um of the 100 um band; docs/controllers.md, 13): up to
+    1.80 s measured, hence 1.85 s there."""
+    plant = mc.scale_first_mode(DESIGN, error).replace(**{
+        "model.damping_ratio": damping, "slider.friction": DESIGN.slider.friction * friction})
+    result = mc.simulate_move(replanning, plant, SPEC)
+    stats = result.controller_stats
+    assert result.metrics.settling_time is not None
+    assert result.metrics.settling_time <= allowed, stats["replans"]
+    assert stats["identified_frequency_error"] == pytest.approx(error, abs=0.01)
+    # the soft arms' QPs right after a take-over, with the tip near the MPC's soft bound, can
+    # reach OSQP's iteration limit once (the step then falls back to the shifted plan)
+    assert stats["fallbacks"] <= 1
+
+
+def test_a_replan_that_comes_too_late_is_dropped_and_counted():
+    """With a latency of one sample no re-plan can be ready: each is dropped, and the loop is the
+    nominal MPC's, sample for sample."""
+    slow = _replanning_mpc(DESIGN, SPEC, None, ReplanSettings(latency=SPEC.dt))
+    plant = mc.scale_first_mode(DESIGN, -0.1121)
+    result = mc.simulate_move(slow, plant, SPEC)
+    stats = result.controller_stats
+    assert stats["late_replans"] >= 1 and slow.controller.replans_applied == 0
+    plain = mc.make_controller("mpc", DESIGN, mc.MoveSpec(dt=SPEC.dt, model_bank=(0.0,)))
+    alone = mc.simulate_move(plain, plant, SPEC)
+    np.testing.assert_allclose(result.sampled["supply_freq"], alone.sampled["supply_freq"],
+                               rtol=0, atol=1e-9)
+
+
+@pytest.mark.parametrize("field", ["latency", "band", "every", "tolerance"])
+def test_bad_settings_are_refused(field):
+    with pytest.raises(ParameterError, match=field):
+        ReplanSettings(**{field: -1.0})
