@@ -14,13 +14,15 @@ Writes ``robustness.csv`` (one row per point and controller), ``robustness.json`
 (median, 95th percentile and worst settling time per controller, with and without the delay, and the
 points that never settled) and ``robustness.png``.
 
-Run: python designs/robustness.py OUT_DIR [--points 200]
+Run: python designs/robustness.py OUT_DIR [--points 200] [--controllers zv,lqg,mpc,mpc-replan]
+[--workers 2] [--first-mode-only]
 """
 
 import argparse
 import csv
 import json
 import math
+from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import matplotlib
@@ -33,16 +35,18 @@ import mdfms_ctrl as mc
 from mdfms_ctrl.console import progress_bar
 from mdfms_ctrl.controllers import MODEL_BANK, design_model
 from mdfms_ctrl.planner import minimum_time_plan
+from mdfms_ctrl.sweep import single_threaded_blas
 
 DESIGN = mc.load_design()
 SEED = 2026
-CONTROLLERS = ("zv", "lqg", "mpc")
+CONTROLLERS = ("zv", "lqg", "mpc", "mpc-replan")
 AWAY = 0.003  # first-mode errors this close to a bank member or a 1.25 % grid node are redrawn
 RUN = 7.0  # simulated seconds per move
 
 
-def draw(rng: np.random.Generator, count: int) -> list[dict]:
-    """The study's points (module docstring)."""
+def draw(rng: np.random.Generator, count: int, first_mode_only: bool = False) -> list[dict]:
+    """The study's points (module docstring); ``first_mode_only``: the same first-mode errors,
+    everything else nominal and no delay."""
     nodes = np.concatenate([np.asarray(MODEL_BANK), np.arange(-0.3, 0.3001, 0.0125)])
     points = []
     for i in range(count):
@@ -55,6 +59,9 @@ def draw(rng: np.random.Generator, count: int) -> list[dict]:
                        "friction_factor": float(math.exp(rng.uniform(math.log(0.5), math.log(2)))),
                        "slip_gradient_factor": float(rng.uniform(0.8, 1.2)),
                        "delay": i % 2})
+        if first_mode_only:
+            points[-1].update(tip_mass_kg=DESIGN.arm.tip_mass, damping=DESIGN.model.damping_ratio,
+                              friction_factor=1.0, slip_gradient_factor=1.0, delay=0)
     return points
 
 
@@ -80,42 +87,68 @@ def plant_of(point: dict) -> mc.Design:
         "motor.rated_speed_rpm": sync * (1 - rated_slip / point["slip_gradient_factor"])})
 
 
-def main(out: Path, count: int) -> None:
-    out.mkdir(parents=True, exist_ok=True)
-    points = draw(np.random.default_rng(SEED), count)
-    setups = {name: mc.make_controller(name, DESIGN, mc.MoveSpec(dt=mc.default_sample_time(name)))
-              for name in CONTROLLERS}
+_SETUPS: dict = {}
+
+
+def run_point(job: tuple[dict, tuple[str, ...]]) -> list[dict]:
+    """One point's rows: its LP limit and each controller's settling time (controllers are
+    designed once per process)."""
+    point, names = job
+    with single_threaded_blas():  # one core per process
+        return _run_point(point, names)
+
+
+def _run_point(point: dict, names: tuple[str, ...]) -> list[dict]:
+    for name in names:
+        if name not in _SETUPS:
+            _SETUPS[name] = mc.make_controller(name, DESIGN,
+                                               mc.MoveSpec(dt=mc.default_sample_time(name)))
+    plant = plant_of(point)
+    limit = lp_limit(plant)
     rows = []
+    for name in names:
+        run_spec = mc.MoveSpec(dt=mc.default_sample_time(name))
+        result = mc.simulate_move(_SETUPS[name], plant, run_spec, duration=RUN,
+                                  delay_samples=point["delay"])
+        stats = result.controller_stats
+        rows.append({**point, "controller": name, "lp_limit_s": limit,
+                     "settling_time_s": result.metrics.settling_time,
+                     "fallbacks": stats.get("fallbacks", 0),
+                     "late_replans": stats.get("late_replans", 0)})
+    return rows
+
+
+def main(out: Path, count: int, names: tuple[str, ...], workers: int,
+         first_mode_only: bool) -> None:
+    out.mkdir(parents=True, exist_ok=True)
+    points = draw(np.random.default_rng(SEED), count, first_mode_only)
+    rows: list[dict] = []
     bar = progress_bar("points")
-    for i, point in enumerate(points):
-        plant = plant_of(point)
-        limit = lp_limit(plant)
-        for name, setup in setups.items():
-            run_spec = mc.MoveSpec(dt=mc.default_sample_time(name))
-            result = mc.simulate_move(setup, plant, run_spec, duration=RUN,
-                                      delay_samples=point["delay"])
-            rows.append({**point, "controller": name, "lp_limit_s": limit,
-                         "settling_time_s": result.metrics.settling_time,
-                         "fallbacks": result.controller_stats.get("fallbacks", 0)})
-        if bar:
-            bar(i + 1, len(points))
+    with ProcessPoolExecutor(workers) as pool:
+        for i, point_rows in enumerate(pool.map(run_point, [(p, names) for p in points])):
+            rows.extend(point_rows)
+            if bar:
+                bar(i + 1, len(points))
     with open(out / "robustness.csv", "w", newline="") as handle:
         writer = csv.DictWriter(handle, fieldnames=list(rows[0]))
         writer.writeheader()
         writer.writerows(rows)
-    summary = _summary(rows)
+    summary = _summary(rows, names)
     (out / "robustness.json").write_text(json.dumps({"seed": SEED, "points": len(points),
+                                                    "first_mode_only": first_mode_only,
                                                     "summary": summary, "rows": rows}, indent=2))
     (out / "robustness.md").write_text(_table(summary, len(points)))
-    _plot(rows, out / "robustness.png")
+    _plot(rows, names, out / "robustness.png")
     print(_table(summary, len(points)))
 
 
-def _summary(rows: list[dict]) -> list[dict]:
+def _summary(rows: list[dict], names: tuple[str, ...]) -> list[dict]:
     out = []
-    for name in CONTROLLERS:
+    for name in names:
         for delay in (0, 1):
             picked = [r for r in rows if r["controller"] == name and r["delay"] == delay]
+            if not picked:
+                continue
             settled = np.array([r["settling_time_s"] for r in picked
                                 if r["settling_time_s"] is not None])
             gaps = np.array([r["settling_time_s"] - r["lp_limit_s"] for r in picked
@@ -143,14 +176,14 @@ def _table(summary: list[dict], count: int) -> str:
     return "\n".join(lines) + "\n"
 
 
-def _plot(rows: list[dict], path: Path) -> None:
+def _plot(rows: list[dict], names: tuple[str, ...], path: Path) -> None:
     fig, axes = plt.subplots(1, 2, figsize=(12, 4.5), sharey=True, layout="constrained")
     for ax, delay in zip(axes, (0, 1), strict=True):
         limits = sorted({(r["first_mode_error"], r["lp_limit_s"]) for r in rows
                          if r["delay"] == delay and r["lp_limit_s"] is not None})
         ax.plot([100 * e for e, _ in limits], [v for _, v in limits], "k.", ms=4,
                 label="LP limit (the arm's own minimum time)")
-        for name, marker in zip(CONTROLLERS, "os^", strict=True):
+        for name, marker in zip(names, "os^dvx", strict=False):
             picked = [r for r in rows if r["controller"] == name and r["delay"] == delay]
             ax.plot([100 * r["first_mode_error"] for r in picked],
                     [r["settling_time_s"] if r["settling_time_s"] is not None else np.nan
@@ -168,5 +201,12 @@ if __name__ == "__main__":
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("out", type=Path)
     parser.add_argument("--points", type=int, default=200)
+    parser.add_argument("--controllers", default=",".join(CONTROLLERS),
+                        help="comma-separated controller names")
+    parser.add_argument("--workers", type=int, default=1, help="processes (one core each)")
+    parser.add_argument("--first-mode-only", action="store_true",
+                        help="vary only the first mode (tip mass, damping, friction, drive "
+                        "nominal, no delay)")
     args = parser.parse_args()
-    main(args.out, args.points)
+    main(args.out, args.points, tuple(args.controllers.split(",")), args.workers,
+         args.first_mode_only)

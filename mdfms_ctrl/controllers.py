@@ -42,7 +42,7 @@ from .mpc import MPCController, MPCLimits, MPCReference, MPCSettings, build_refe
 from .parameters import Design
 from .planner import MovePlan, kloss_command, minimum_time_plan, rigid_minimum_time
 from .plant import CoupledModel, build_model, coupled_modes, linear_model
-from .replanning import ReplanningMPC, ReplanSettings
+from .replanning import Arm, ReplanningMPC, ReplanSettings
 from .shaping import SHAPER_KINDS, Shaper, design_shaper, shape_move, tolerance_for_settling
 
 __all__ = [
@@ -375,17 +375,20 @@ def _replanning_mpc(design: Design, spec: MoveSpec, weights: LQGWeights | None,
     nominal = design_model(design, spec)
     limits = mpc_limits(design, spec, nominal)
 
-    def arm_at(error: float, zeta: float | None) -> Design:
-        arm = scale_first_mode(design, error)
-        if zeta is None:
-            return arm
-        listed = len(arm.model.mode_damping or ())  # every mode gets the estimated damping
-        return arm.replace(**{"model.damping_ratio": zeta,
-                              **({"model.mode_damping": [zeta] * listed} if listed else {})})
+    def arm_at(arm: Arm) -> Design:
+        design_of = scale_first_mode(design, arm.error)
+        changes: dict[str, Any] = {}
+        if math.isfinite(arm.zeta):  # every mode gets the estimated damping
+            changes["model.damping_ratio"] = arm.zeta
+            listed = len(design_of.model.mode_damping or ())
+            if listed:
+                changes["model.mode_damping"] = [arm.zeta] * listed
+        if math.isfinite(arm.mass):
+            changes["arm.tip_mass"] = arm.mass
+        return design_of.replace(**changes) if changes else design_of
 
-    def mpc_for(error: float, zeta: float, reference: MPCReference) -> MPCController:
-        arm = arm_at(error, zeta)
-        filter_design, _ = _deviation_design(arm, spec, weights, margins=False)
+    def mpc_for(arm: Arm, reference: MPCReference) -> MPCController:
+        filter_design, _ = _deviation_design(arm_at(arm), spec, weights, margins=False)
         return MPCController(filter_design, reference, limits, mpc.qp.settings,
                              pole_pairs=nominal.drive.pole_pairs, ratio=nominal.ratio,
                              prime=False)

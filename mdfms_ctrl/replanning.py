@@ -39,7 +39,7 @@ import math
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
@@ -50,9 +50,9 @@ from .errors import ParameterError
 from .mpc import MPCController, MPCReference, build_reference
 from .parameters import Design
 from .planner import MovePlan, kloss_command, plan_fixed_duration
-from .plant import build_model, linear_model
+from .plant import CoupledModel, build_model, linear_model
 
-__all__ = ["ReplanSettings", "ReplanningMPC"]
+__all__ = ["Arm", "ReplanSettings", "ReplanningMPC"]
 
 
 @dataclass(frozen=True)
@@ -125,11 +125,32 @@ class ReplanSettings:
             raise ParameterError(f"max_solves = {self.max_solves} must be >= 1")
 
 
+class Arm(NamedTuple):
+    """An arm as the estimator sees it: the first-mode frequency error of the nominal arm's
+    stiffness (Young's modulus scaled by ``(1 + error)^2``), the damping ratio of every mode and
+    the end-effector mass, kg."""
+
+    error: float
+    zeta: float
+    mass: float
+
+
+PRIOR_STRAIN = 1.0
+"""Microstrain of output error one prior standard deviation is worth (:meth:`ReplanningMPC.
+estimate`)."""
+PRIOR_SIGMA = Arm(math.inf, 0.01, 0.04)
+"""The priors' standard deviations: none on the stiffness, 0.01 on the damping ratio, 0.04 kg
+on the end effector."""
+
+_STEPS = (1e-4, 1e-4, 1e-4)
+"""The estimator's finite-difference steps in each of :class:`Arm`'s fields."""
+
+
 @dataclass(frozen=True)
 class _Pending:
     at: int
     plan: MovePlan
-    error: float
+    arm: Arm
     reference: MPCReference
     mpc: MPCController | None
 
@@ -144,8 +165,8 @@ class ReplanningMPC:
     plan
         The plan it tracks (model commands on the design model).
     arm_at
-        The design of the arm with first-mode frequency error ``e`` and damping ratio ``zeta``
-        (``None``: the design's).
+        The design of an :class:`Arm` (the nominal design with its stiffness, damping and
+        end-effector mass changed; a NaN field keeps the design's).
     move
         ``distance``, ``v_max``, ``a_max``, ``tip_bound`` and optionally ``j_max`` of the move.
     design_modes, reference_modes
@@ -157,7 +178,7 @@ class ReplanningMPC:
         at design time, :meth:`first_prefix`): the first re-plan's duration is interpolated
         from them, so it takes one solve instead of a search.
     mpc_for
-        Builds the MPC (filter and QP) of the arm ``(e, zeta)`` for a reference: with it, each re-plan
+        Builds the MPC (filter and QP) of an :class:`Arm` for a reference: with it, each re-plan
         also puts the filter and the QP on the estimated arm (:meth:`MPCController.take_over`);
         without it the nominal MPC tracks every plan.
     settings
@@ -165,10 +186,10 @@ class ReplanningMPC:
     """
 
     def __init__(self, mpc: MPCController, plan: MovePlan,
-                 arm_at: Callable[[float, float | None], Design], *,
+                 arm_at: Callable[[Arm], Design], *,
                  move: dict[str, float | None], design_modes: int, reference_modes: int,
                  padding: int, durations: Sequence[tuple[float, float]] = (),
-                 mpc_for: Callable[[float, float, MPCReference], MPCController] | None = None,
+                 mpc_for: Callable[[Arm, MPCReference], MPCController] | None = None,
                  settings: ReplanSettings | None = None) -> None:
         self.mpc = self._nominal_mpc = mpc
         self._mpc_for = mpc_for
@@ -183,7 +204,12 @@ class ReplanningMPC:
         self._design_modes, self._reference_modes = design_modes, reference_modes
         self._padding = padding
         self._impulses: dict[tuple[float, float], NDArray] = {}
-        self._zeta = float(arm_at(0.0, None).model.damping(1)[0])
+        nominal = arm_at(Arm(0.0, math.nan, math.nan))
+        self._zeta = float(nominal.model.damping(1)[0])
+        self._mass = float(nominal.arm.tip_mass)
+        self._mass_limit = 10 * self._mass + 1.0
+        self._nominal_frequency = float(build_model(nominal, modes=1, coupling="two-way",
+                                                    torque_law="vf").arm_frequencies[0])
         s = self.settings
         self._first = round(s.first / self.dt)
         self._every = max(1, round(s.every / self.dt))
@@ -193,7 +219,7 @@ class ReplanningMPC:
         self.grace = round(s.tip_grace / self.dt)
         self._durations = sorted((float(e), float(d)) for e, d in durations)
         for error in self._grid():  # the first estimate's grid, made at design time (~50 ms)
-            self._impulse(float(error), self._zeta)
+            self._impulse(Arm(float(error), self._zeta, self._mass))
         self.reset()
 
     def set_durations(self, durations: Sequence[tuple[float, float]]) -> None:
@@ -213,8 +239,8 @@ class ReplanningMPC:
         self.mpc.reference = self._nominal_reference
         self.mpc.reset()
         self.plan = self._nominal_plan
-        self.planned_error = 0.0
-        self.estimates: list[tuple[float, float, float, float]] = []
+        self.planned = Arm(0.0, self._zeta, self._mass)
+        self.estimates: list[tuple[float, Arm, Arm]] = []
         self._samples: int | None = None  # the last re-plan's length that met the tolerance
         self.replans: list[dict[str, float]] = []
         self.late_replans = 0
@@ -255,12 +281,12 @@ class ReplanningMPC:
     def _grid(self) -> NDArray:
         return np.arange(-self.settings.band, self.settings.band + 1e-12, self.settings.grid)
 
-    def _impulse(self, error: float, zeta: float) -> NDArray:
-        """The root strain's response to a unit model command, sample by sample, of the arm
-        ``(error, zeta)`` (the reference model, ZOH-discrete, exact for the held commands)."""
-        key = (round(error, 7), round(zeta, 7))
+    def _impulse(self, arm: Arm) -> NDArray:
+        """The root strain's response to a unit model command, sample by sample, of ``arm`` (the
+        reference model, ZOH-discrete, exact for the held commands)."""
+        key = Arm(*(round(float(v), 7) for v in arm))
         if key not in self._impulses:
-            model = build_model(self._arm_at(*key), modes=self._reference_modes,
+            model = build_model(self._arm_at(key), modes=self._reference_modes,
                                 coupling="two-way", torque_law="vf")
             sys = linear_model(model, supply_freq=0.0, dt=self.dt)[:, "supply_freq"]
             a, c = sys.A, sys.C[sys.output_labels.index("root_strain")]
@@ -268,106 +294,128 @@ class ReplanningMPC:
             values, vectors = np.linalg.eig(a)
             weights = (c @ vectors) * np.linalg.solve(vectors, sys.B[:, 0])
             powers = values[None, :] ** np.arange(self._last + 1)[:, None]
-            response = np.concatenate([[0.0], np.real(powers @ weights)])
-            self._impulses[key] = response
+            self._impulses[key] = np.concatenate([[0.0], np.real(powers @ weights)])
         return self._impulses[key]
 
-    def strain_prediction(self, error: float, zeta: float) -> NDArray:
-        """The root strain of the arm with first-mode error ``error`` and damping ``zeta`` under
-        the commands sent so far, in the model's terms (``v_j``, module docstring), one value per
-        sample: the convolution of ``v`` with :meth:`_impulse`."""
+    def strain_prediction(self, arm: Arm) -> NDArray:
+        """The root strain of ``arm`` under the commands sent so far, in the model's terms
+        (``v_j``, module docstring), one value per sample: the convolution of ``v`` with
+        :meth:`_impulse`."""
         n = len(self._strain)
-        return np.convolve(self._inputs, self._impulse(error, zeta)[:n])[:n]
+        return np.convolve(self._inputs, self._impulse(arm)[:n])[:n]
 
     def _residuals(self, theta: NDArray) -> NDArray:
         strain = np.asarray(self._strain)
         ok = np.isfinite(strain)
         # in microstrain: residuals of order one, which least_squares' tolerances expect
-        return 1e6 * (strain - self.strain_prediction(float(theta[0]), float(theta[1])))[ok]
+        data = 1e6 * (strain - self.strain_prediction(Arm(*theta)))[ok]
+        # the priors on the damping and the mass, each worth one sample PRIOR_STRAIN off per
+        # standard deviation: they hold the first estimates (a few samples, three parameters)
+        # near the design, and the record outweighs them within a tenth of a second
+        prior = PRIOR_STRAIN * np.array([(theta[1] - self._zeta) / PRIOR_SIGMA.zeta,
+                                         (theta[2] - self._mass) / PRIOR_SIGMA.mass])
+        return np.concatenate([data, prior])
 
     def _jacobian(self, theta: NDArray) -> NDArray:
-        """Forward differences of :meth:`_residuals`, 1e-4 in each parameter (absolute: the
-        first-mode error is often near 0)."""
+        """Forward differences of :meth:`_residuals` (absolute steps: the first-mode error is
+        often near 0)."""
         base = self._residuals(theta)
         columns = []
-        for i in range(2):
+        for i, h in enumerate(_STEPS):
             shifted = np.array(theta, dtype=float)
-            shifted[i] += 1e-4
-            columns.append((self._residuals(shifted) - base) / 1e-4)
+            shifted[i] += h
+            columns.append((self._residuals(shifted) - base) / h)
         return np.column_stack(columns)
 
-    def output_error(self, error: float, zeta: float | None = None) -> float:
-        """The sum of squared strain errors of the arm ``error`` (damping ``zeta``, default the
-        design's) over the record so far."""
-        r = self._residuals(np.array([error, self._zeta if zeta is None else zeta]))
+    def output_error(self, arm: Arm) -> float:
+        """The sum of squared strain errors of ``arm`` over the record so far."""
+        r = self._residuals(np.asarray(arm, dtype=float))[:-2]  # without the priors
         return 1e-12 * float(r @ r)
 
-    def estimate(self) -> tuple[float, float, float]:
-        """The first-mode error and damping ratio that fit the strain record best, and the
-        error's standard deviation (module docstring, 1).
+    def estimate(self) -> tuple[Arm, Arm]:
+        """The arm (first-mode error, damping ratio, end-effector mass) that fits the strain
+        record best, and the standard deviation of each (module docstring, 1).
 
         A grid over the first-mode error (``grid`` apart within ``+/- band``, the design's
-        damping) starts a bounded Gauss-Newton fit of both (SciPy ``least_squares``); the
-        standard deviation is Gauss-Newton's, ``s^2 (J'J)^-1`` with ``s^2`` the residual's
-        variance: a lower bound when the model is not the plant."""
+        damping and mass) starts a bounded Gauss-Newton fit of all three (SciPy
+        ``least_squares``); the standard deviations are Gauss-Newton's, ``s^2 (J'J)^-1`` with
+        ``s^2`` the residual's variance: lower bounds when the model is not the plant. The mass
+        shows in the strain's level (the root moment under an acceleration does not depend on the
+        stiffness), the first mode's frequency in its timing."""
         s = self.settings
         grid = self._grid()
-        best = float(grid[int(np.argmin([self.output_error(float(e)) for e in grid]))])
-        low, high = max(-s.band, best - s.grid), min(s.band, best + s.grid)
-        fit = optimize.least_squares(self._residuals, np.array([best, self._zeta]),
-                                     jac=self._jacobian, bounds=([low, 1e-4], [high, 0.2]),
-                                     x_scale=[0.01, 0.01], xtol=1e-5)
-        error, zeta = (float(v) for v in fit.x)
-        dof = max(1, fit.fun.size - 2)
-        variance = float(fit.fun @ fit.fun) / dof  # microstrain^2, as the Jacobian's
+        costs = [self.output_error(Arm(float(e), self._zeta, self._mass)) for e in grid]
+        best = float(grid[int(np.argmin(costs))])
+        low, high = -s.band, s.band
+        fit = optimize.least_squares(
+            self._residuals, np.array([best, self._zeta, self._mass]), jac=self._jacobian,
+            bounds=([low, 1e-4, 0.0], [high, 0.2, self._mass_limit]),
+            x_scale=[0.01, 0.01, 0.01 + 0.1 * self._mass], xtol=1e-5)
+        found = Arm(*(float(v) for v in fit.x))
+        dof = max(1, fit.fun.size - 2 - 3)
+        data = fit.fun[:-2]
+        variance = float(data @ data) / dof  # microstrain^2, as the Jacobian's
         try:
-            sigma = math.sqrt(variance * float(np.linalg.inv(fit.jac.T @ fit.jac)[0, 0]))
+            sigma = Arm(*np.sqrt(variance * np.diag(np.linalg.inv(fit.jac.T @ fit.jac))))
         except (np.linalg.LinAlgError, ValueError):
-            sigma = math.inf
-        if not (math.isfinite(error) and math.isfinite(zeta)):
-            return best, self._zeta, math.inf
-        return error, zeta, sigma if math.isfinite(sigma) else math.inf
+            sigma = Arm(math.inf, math.inf, math.inf)
+        if not all(math.isfinite(v) for v in found):
+            return Arm(best, self._zeta, self._mass), Arm(math.inf, math.inf, math.inf)
+        return found, Arm(*(v if math.isfinite(v) else math.inf for v in sigma))
+
+    def frequency_error(self, arm: Arm) -> float:
+        """The first-mode frequency of ``arm`` relative to the nominal one, less 1."""
+        model = build_model(self._arm_at(arm), modes=1, coupling="two-way", torque_law="vf")
+        return float(model.arm_frequencies[0]) / self._nominal_frequency - 1
 
     # -- re-plan --------------------------------------------------------------------------------
 
     def _estimate_and_replan(self, now: int) -> None:
         started = time.perf_counter()
-        error, zeta, sigma = self.estimate()
-        self.estimates.append((now * self.dt, error, zeta, sigma))
-        floor = self.settings.refine if self.replans_applied else self.settings.change
-        if abs(error - self.planned_error) <= max(floor, self.settings.confidence * sigma):
+        arm, sigma = self.estimate()
+        self.estimates.append((now * self.dt, arm, sigma))
+        s = self.settings
+        floor = s.refine if self.replans_applied else s.change
+        moved = (abs(arm.error - self.planned.error) > max(floor, s.confidence * sigma.error)
+                 or abs(arm.mass - self.planned.mass) > max(floor * max(self._mass, 0.01),
+                                                            s.confidence * sigma.mass))
+        if not moved:
             return
-        if self.plan_residual(error, zeta) <= self.settings.worth:
+        if self.plan_residual(arm) <= s.worth:
             return  # the current plan suits the estimated arm: nothing to gain
         at = now + self._latency
         if at >= len(self.plan.command) - 1:
             return
-        plan = self._replan(error, zeta, at)
+        plan = self._replan(arm, at)
         if plan is None:
             self.failed_replans += 1
             return
-        reference = self._reference(error, zeta, plan, at)
+        reference = self._reference(arm, plan, at)
         successor = None
         if self._mpc_for is not None:
-            successor = self._mpc_for(error, zeta, reference)
+            successor = self._mpc_for(arm, reference)
             successor.prime_at(at)
         wall = time.perf_counter() - started
-        record = {"t_s": now * self.dt, "frequency_error": error, "duration_s": plan.duration,
-                  "wall_time_s": wall, "applied_at_s": at * self.dt}
-        if wall > self._latency * self.dt and self.settings.drop_late:
+        record = {"t_s": now * self.dt, "frequency_error": self.frequency_error(arm),
+                  "youngs_modulus_error": arm.error, "damping_ratio": arm.zeta,
+                  "tip_mass_kg": arm.mass, "duration_s": plan.duration, "wall_time_s": wall,
+                  "applied_at_s": at * self.dt}
+        if wall > self._latency * self.dt and s.drop_late:
             self.late_replans += 1
             record["late"] = 1.0
             self.replans.append(record)
             return
         self.replans.append(record)
-        self._pending = _Pending(at=at, plan=plan, error=error, reference=reference,
-                                 mpc=successor)
+        self._pending = _Pending(at=at, plan=plan, arm=arm, reference=reference, mpc=successor)
 
-    def plan_residual(self, error: float, zeta: float) -> float:
-        """The residual vibration (m) the current plan leaves on the arm ``(error, zeta)``'s
-        planning model (its modal amplitudes at the plan's end, as the planner measures them)."""
-        model = build_model(self._arm_at(error, zeta), modes=self._design_modes,
-                            coupling="two-way", torque_law="vf")
+    def _planning_model(self, arm: Arm) -> CoupledModel:
+        return build_model(self._arm_at(arm), modes=self._design_modes, coupling="two-way",
+                           torque_law="vf")
+
+    def plan_residual(self, arm: Arm) -> float:
+        """The residual vibration (m) the current plan leaves on ``arm``'s planning model (its
+        modal amplitudes at the plan's end, as the planner measures them)."""
+        model = self._planning_model(arm)
         sys = linear_model(model, supply_freq=0.0, dt=self.dt)
         a, b = sys.A, sys.B[:, 0]
         x = np.zeros(a.shape[0])
@@ -377,15 +425,15 @@ class ReplanningMPC:
         amplitude = np.hypot(x[2:2 + m], x[2 + m:2 + 2 * m] / model.arm_frequencies)
         return float(np.sum(np.abs(model.tip_gain) * amplitude))
 
-    def _replan(self, error: float, zeta: float, at: int) -> MovePlan | None:
-        """The plan on the arm ``error`` whose first ``at`` commands are the current plan's.
+    def _replan(self, arm: Arm, at: int) -> MovePlan | None:
+        """The plan on ``arm`` whose first ``at`` commands are the current plan's.
 
-        The first re-plan starts from the duration the design's curve gives for ``error`` (never
-        shorter than the current plan: a stiffer arm keeps the nominal length, within 2 % of its
-        limit already), later ones from the current plan's length; a plan that leaves more than
-        the tolerance is tried again ``stretch`` longer, for at most ``max_solves`` solves."""
-        model = build_model(self._arm_at(error, zeta), modes=self._design_modes,
-                            coupling="two-way", torque_law="vf")
+        The first re-plan starts from the duration the design's curve gives for the arm's
+        first-mode frequency error (never shorter than the current plan: a stiffer arm keeps the
+        nominal length, within 2 % of its limit already), later ones from the current plan's
+        length; a plan that leaves more than the tolerance is tried again ``stretch`` longer, for
+        at most ``max_solves`` solves."""
+        model = self._planning_model(arm)
         prefix = self.plan.command[:at]
         m = self._move
         samples = len(self.plan.command)
@@ -393,9 +441,8 @@ class ReplanningMPC:
             samples = max(samples, self._samples)
         elif self._durations:
             errors, durations = zip(*self._durations, strict=True)
-            guess = float(np.interp(error, errors, durations))
-            if abs(error) > 0:
-                guess += self.settings.pad
+            error = float(model.arm_frequencies[0]) / self._nominal_frequency - 1
+            guess = float(np.interp(error, errors, durations)) + self.settings.pad
             samples = max(samples, math.ceil(guess / self.dt - 1e-9))
         for _ in range(self.settings.max_solves):
             plan = plan_fixed_duration(model, distance=float(m["distance"]), samples=samples,
@@ -409,18 +456,15 @@ class ReplanningMPC:
             samples += self._stretch
         return None
 
-    def _reference(self, error: float, zeta: float, plan: MovePlan, at: int) -> MPCReference:
-        model = build_model(self._arm_at(error, zeta), modes=self._reference_modes,
+    def _reference(self, arm: Arm, plan: MovePlan, at: int) -> MPCReference:
+        model = build_model(self._arm_at(arm), modes=self._reference_modes,
                             coupling="two-way", torque_law="vf")
         reference_model = linear_model(model, supply_freq=0.0, dt=self.dt)[:, "supply_freq"]
-        planning = build_model(self._arm_at(error, zeta), modes=self._design_modes,
-                               coupling="two-way", torque_law="vf")
-        feedforward = kloss_command(plan, planning)
+        feedforward = kloss_command(plan, self._planning_model(arm))
         # the samples already committed are sent as they were
         old = self.mpc.reference.feedforward
         feedforward[:at] = old[:at]
-        lqg = self.mpc.design
-        return build_reference(lqg, reference_model, feedforward, ratio=model.ratio,
+        return build_reference(self.mpc.design, reference_model, feedforward, ratio=model.ratio,
                                pole_pairs=model.drive.pole_pairs, dt=self.dt,
                                padding=self._padding, model_command=plan.command)
 
@@ -432,7 +476,7 @@ class ReplanningMPC:
             pending.mpc.take_over(self.mpc)
             self.mpc = pending.mpc
         self.plan = pending.plan
-        self.planned_error = pending.error
+        self.planned = pending.arm
 
     def stats(self) -> dict[str, Any]:
         """The MPC's statistics, the estimates, the re-plans (with their wall times)."""
@@ -440,12 +484,15 @@ class ReplanningMPC:
         times = np.array(self.solve_times) if self.solve_times else np.zeros(1)
         out["step_time_median_s"] = float(np.median(times))
         out["step_time_p99_s"] = float(np.percentile(times, 99))
-        out["estimates"] = [{"t_s": t, "frequency_error": e, "damping_ratio": z, "sigma": sd}
-                            for t, e, z, sd in self.estimates]
+        out["estimates"] = [{"t_s": t, "youngs_modulus_error": arm.error,
+                             "damping_ratio": arm.zeta, "tip_mass_kg": arm.mass,
+                             "sigma": sd.error, "sigma_tip_mass_kg": sd.mass}
+                            for t, arm, sd in self.estimates]
         out["replans"] = self.replans
         out["late_replans"] = self.late_replans
         out["failed_replans"] = self.failed_replans
-        out["identified_frequency_error"] = self.planned_error
+        out["identified_frequency_error"] = self.frequency_error(self.planned)
+        out["identified_arm"] = self.planned._asdict()
         out["planned_duration_s"] = self.plan.duration
         return out
 

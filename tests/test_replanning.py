@@ -114,10 +114,11 @@ def test_the_estimate_finds_the_arm_of_the_plant(error, damping):
     samples = round(0.3 / SPEC.dt)
     controller._strain = controller._strain[:samples]
     controller._inputs = controller._inputs[:samples]
-    found, zeta, sigma = controller.estimate()
-    assert found == pytest.approx(error, abs=0.003)
-    assert zeta == pytest.approx(damping, rel=0.15)
-    assert 0 < sigma < 0.003
+    found, sigma = controller.estimate()
+    assert found.error == pytest.approx(error, abs=0.003)
+    assert found.zeta == pytest.approx(damping, rel=0.15)
+    assert found.mass == pytest.approx(DESIGN.arm.tip_mass, rel=0.05)
+    assert 0 < sigma.error < 0.003
 
 
 def test_the_nominal_arm_keeps_the_nominal_plan(replanning):
@@ -172,3 +173,15 @@ def test_a_replan_that_comes_too_late_is_dropped_and_counted():
 def test_bad_settings_are_refused(field):
     with pytest.raises(ParameterError, match=field):
         ReplanSettings(**{field: -1.0})
+
+
+@pytest.mark.parametrize("mass", [0.15, 0.12])
+def test_a_part_picked_at_the_start_is_found_and_planned_for(replanning, mass):
+    """The end effector picks a part at the start of the move (0.05 kg -> ``mass``) and the
+    controller is not told: the estimate finds the mass from the strain's level and the move is
+    re-planned for it (0.15 kg: 1.66 s measured; the bank took 2.44 s, 1.63 s with a member at
+    exactly 0.15 kg; 0.12 kg is no member of anything)."""
+    result = mc.simulate_move(replanning, DESIGN, SPEC, payload_change=(0.0, mass))
+    stats = result.controller_stats
+    assert result.metrics.settling_time is not None and result.metrics.settling_time <= 1.75
+    assert stats["identified_arm"]["mass"] == pytest.approx(mass, abs=0.01)
