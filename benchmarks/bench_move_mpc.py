@@ -2,7 +2,7 @@
 cores, the adaptive bank included): once with an empty plan cache (every minimum-time plan solved)
 and three times with the plans on disk, the cache a temporary folder.
 
-Run: python benchmarks/bench_move_mpc.py
+Run: python benchmarks/bench_move_mpc.py [mpc-replan]
 """
 
 from __future__ import annotations
@@ -17,7 +17,8 @@ import time
 
 
 def main() -> int:
-    command = [shutil.which("mdfms-ctrl") or "mdfms-ctrl", "move", "--controller", "mpc"]
+    controller = sys.argv[1] if len(sys.argv) > 1 else "mpc"
+    command = [shutil.which("mdfms-ctrl") or "mdfms-ctrl", "move", "--controller", controller]
     times = []
     with tempfile.TemporaryDirectory() as cache:
         env = {**os.environ, "MDFMS_CACHE_DIR": cache}
@@ -26,7 +27,8 @@ def main() -> int:
             subprocess.run(command, env=env, check=True, capture_output=True)
             times.append(time.perf_counter() - start)
     warm = sorted(times[1:])[1]
-    print(json.dumps({"name": "move_mpc_from_the_shell", "cold_s": times[0], "warm_median_s": warm,
+    print(json.dumps({"name": f"move_{controller.replace('-', '_')}_from_the_shell",
+                      "cold_s": times[0], "warm_median_s": warm,
                       "target_s": 5.0, "meets_target_warm": warm <= 5.0,
                       "meets_target_cold": times[0] <= 5.0}, indent=2))
     return 0 if warm <= 5.0 else 1

@@ -43,7 +43,7 @@ def run_benchmarks(design: Design | None = None, *, quick: bool = False) -> list
       coupling) on a 1 kHz grid with 6 modes, from standstill on a 10 Hz supply (target 0.2 s);
     - ``closed_loop_zv_5s_6_modes``: 5 s of a ZV-shaped move in closed loop (target: 500 times
       faster than real time, issue 13; 100 times before the compiled inner loop);
-    - ``design_mpc_bank``: :func:`design_benchmark`;
+    - ``design_mpc_bank``, ``design_mpc_replan``: :func:`design_benchmark`;
     - ``mpc_step_median``: :func:`mpc_benchmark`.
     """
     design = seed_design() if design is None else design
@@ -65,6 +65,7 @@ def run_benchmarks(design: Design | None = None, *, quick: bool = False) -> list
                     **time_call(run, repeat=max(3, repeat // 4))})
     results.append(_closed_loop_benchmark(design, repeat=max(3, repeat // 4)))
     results.append(design_benchmark(design, quick=quick))
+    results.append(design_benchmark(design, quick=quick, controller="mpc-replan"))
     mpc = mpc_benchmark(design, steps=100 if quick else 300)
     results.append({"name": "mpc_step_median", "target_s": mpc["target_median_s"],
                     "median_s": mpc["mpc_median_s"], "p99_s": mpc["mpc_p99_s"],
@@ -75,10 +76,12 @@ def run_benchmarks(design: Design | None = None, *, quick: bool = False) -> list
     return results
 
 
-def design_benchmark(design: Design | None = None, *, quick: bool = False) -> dict[str, Any]:
-    """Building the MPC (the adaptive bank of 14 models; 3 with ``quick``) at 5 ms, from an empty
-    plan cache (``cold_s``: every minimum-time plan solved) and again with the plans on disk
-    (``warm_s``, the ``median_s``; target 2 s, issue 12). The cache is a temporary folder."""
+def design_benchmark(design: Design | None = None, *, quick: bool = False,
+                     controller: str = "mpc") -> dict[str, Any]:
+    """Building the MPC (the adaptive bank of 14 models; 3 with ``quick``) or ``mpc-replan`` (its
+    nominal plan and the two plans of its duration curve) at 5 ms, from an empty plan cache
+    (``cold_s``: every minimum-time plan solved) and again with the plans on disk (``warm_s``, the
+    ``median_s``; target 2 s, issue 12). The cache is a temporary folder."""
     import os
     import tempfile
 
@@ -93,15 +96,17 @@ def design_benchmark(design: Design | None = None, *, quick: bool = False) -> di
         try:
             for _ in range(2):
                 start = time.perf_counter()
-                make_controller("mpc", design, spec)
+                make_controller(controller, design, spec)
                 times.append(time.perf_counter() - start)
         finally:
             if before is None:
                 os.environ.pop("MDFMS_CACHE_DIR", None)
             else:
                 os.environ["MDFMS_CACHE_DIR"] = before
-    return {"name": "design_mpc_bank", "target_s": 2.0, "median_s": times[1], "cold_s": times[0],
-            "warm_s": times[1], "members": len(spec.model_bank), "repeat": 1}
+    name = "design_mpc_bank" if controller == "mpc" else f"design_{controller.replace('-', '_')}"
+    return {"name": name, "target_s": 2.0, "median_s": times[1], "cold_s": times[0],
+            "warm_s": times[1], "members": len(spec.model_bank) if controller == "mpc" else 1,
+            "repeat": 1}
 
 
 def mpc_benchmark(design: Design | None = None, *, steps: int = 200) -> dict[str, Any]:

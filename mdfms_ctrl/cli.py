@@ -767,10 +767,21 @@ def _cmd_move(args: argparse.Namespace, design: Design) -> None:
         print(f"  solver fallbacks             {stats.get('fallbacks', 0)}"
               + (f" (outcomes: {outcomes})" if outcomes else ""))
         print(f"  rejected sensor samples      {stats.get('rejected_samples', 0)}")
-    if "identified_frequency_error" in stats:
+    if "model_bank" in stats:
         print(f"  identified model             first-mode error "
               f"{100 * stats['identified_frequency_error']:+.1f} % of a bank of "
               f"{len(stats['model_bank'])} (hand-overs: {len(stats['switches'])})")
+    if "identified_arm" in stats:
+        arm = stats["identified_arm"]
+        applied = sum(1 for r in stats["replans"] if not r.get("late"))
+        walls = [r["wall_time_s"] for r in stats["replans"]]
+        print(f"  identified arm               first-mode error "
+              f"{100 * stats['identified_frequency_error']:+.1f} %, damping "
+              f"{100 * arm['zeta']:.2f} %, end effector {arm['mass']:.3f} kg")
+        print(f"  re-plans                     {applied} applied, {stats['late_replans']} too late "
+              f"(dropped), {stats['failed_replans']} without a plan"
+              + (f"; wall time {eng(min(walls), 's')} - {eng(max(walls), 's')}"
+                 if walls else ""))
 
 
 def _write_csv(path: str, series: dict[str, np.ndarray]) -> None:

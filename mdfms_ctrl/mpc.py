@@ -516,14 +516,17 @@ class MPCController:
             self._primed_duals = None
         self.reset()
 
-    def _prime(self, k: int = 0) -> NDArray | None:
+    def _prime(self, k: int = 0, warm: NDArray | None = None) -> NDArray | None:
         """Solve sample ``k``'s QP (on the plan, no deviation) once, to warm-start that sample:
-        the first at construction, or the one where this MPC takes over (:meth:`prime_at`)."""
+        the first at construction, or the one where this MPC takes over (:meth:`prime_at`, from
+        ``warm``, a solution of a QP of the same shape)."""
         u = self.feedforward(k - 1) if k > 0 else 0.0
         q, lower, upper = self.qp.qp_vectors(np.zeros(self._n + 1), 0.0, u, self.reference, k)
-        big = CondensedMPC.PRIME_ITERATIONS
+        usable = warm is not None and len(warm) == self.qp.n_vars
+        # cold, the first solve may need many iterations; from another MPC's solution, the loop's
+        big = self.qp.settings.max_iter if usable else CondensedMPC.PRIME_ITERATIONS
         self.qp.set_max_iter(big)
-        _, solution, _ = self.qp.solve(q, lower, upper, None)
+        _, solution, _ = self.qp.solve(q, lower, upper, warm if usable else None)
         self.qp.set_max_iter(self.qp.settings.max_iter)
         ok = solution is not None and self.qp.last_duals is not None
         self._primed_duals = np.array(self.qp.last_duals, dtype=float) if ok else None
@@ -611,10 +614,11 @@ class MPCController:
         self._sent.append(u)
         self._k += 1
 
-    def prime_at(self, k: int) -> None:
+    def prime_at(self, k: int, warm: NDArray | None = None) -> None:
         """Warm-start sample ``k``'s QP (on the plan): for an MPC built with ``prime=False``
-        that will :meth:`take_over` a move at sample ``k``."""
-        self._primed = self._prime(k)
+        that will :meth:`take_over` a move at sample ``k`` (``warm``: the running MPC's last
+        solution, from which the solve starts)."""
+        self._primed = self._prime(k, warm)
         if self._primed is not None:
             self.qp.warm(self._primed, self._primed_duals)
 

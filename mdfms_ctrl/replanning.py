@@ -5,29 +5,37 @@ damping what the plan excited (docs/controllers.md, sections 8 and 13). :class:`
 keeps one MPC (:class:`~mdfms_ctrl.mpc.MPCController`, designed on the nominal arm) and changes
 what it tracks:
 
-1. **Estimate.** Every ``every`` seconds from ``first`` on, the first-mode frequency error ``e``
-   is fitted to the strain gauge's record so far (an output-error fit over the growing window,
-   the identification module's criterion on one parameter)::
+1. **Estimate.** Every ``every`` seconds from ``first`` on, the arm -- its stiffness as a
+   first-mode frequency error ``e`` (Young's modulus scaled by ``(1 + e)^2``), the damping ratio
+   ``zeta`` of its modes and the end-effector mass ``m`` (an :class:`Arm`) -- is fitted to the
+   strain gauge's record so far (an output-error fit over the growing window, the identification
+   module's criterion; docs/controllers.md, section 13)::
 
-       e_hat = argmin_e sum_j (strain_j - strain_j(e))^2
+       arm_hat = argmin sum_j (strain_j - strain_j(arm))^2 + priors on zeta and m
 
-   where ``strain_j(e)`` is the root strain of the linear reference model of the arm with error
-   ``e`` (``reference_modes`` modes, V/f law, two-way) under the commands the loop actually sent,
-   in the model's terms (``v_j = plan model command + (u_j - u_ff,j)``). ``e`` is searched on a grid
-   of ``grid`` over ``+/- band`` and refined by bounded Brent (SciPy ``minimize_scalar``).
-2. **Re-plan.** When ``e_hat`` differs from the estimate the current plan was made for by more
-   than ``change``, the rest of the move is planned again on the arm ``e_hat``
-   (:func:`~mdfms_ctrl.planner.plan_fixed_duration` with the commands already committed as a
-   ``prefix``): the shortest plan, searched from the current one's length, whose predicted residual
-   is within the planner's tolerance and whose tip stays within the MPC's bound.
+   where ``strain_j(arm)`` is the root strain of the linear reference model of that arm
+   (``reference_modes`` modes, V/f law, two-way) under the commands the loop actually sent, in
+   the model's terms (``v_j = plan model command + (u_j - u_ff,j)``): the convolution of ``v``
+   with the model's impulse response. A grid over ``e`` (``grid`` apart within ``+/- band``)
+   starts a bounded Gauss-Newton fit (SciPy ``least_squares``) of all three.
+2. **Re-plan.** When the estimate has moved from the arm the current plan was made for (by more
+   than ``change``, ``refine`` once re-planned, and ``confidence`` standard deviations) and the
+   current plan would leave more than ``worth`` on it, the rest of the move is planned again on
+   the estimated arm (:func:`~mdfms_ctrl.planner.plan_fixed_duration` with the commands already
+   committed as a ``prefix``), the first time at the duration interpolated from the design's
+   curve of first re-plans, later at the current plan's length; longer by ``stretch`` if that
+   leaves more than the planner's tolerance.
 3. **Latency.** A re-plan started at sample ``k`` may take ``latency`` seconds: its prefix holds
    the current plan up to sample ``k + L`` (``L = latency / dt``), and it takes effect there. Its
    wall time (estimate and plan) is measured; one that took longer than ``latency`` is dropped
    and counted (``late_replans``), because the samples it was to replace were already sent: the
-   simulation is honest about the computer it runs on.
-4. **Retarget.** The MPC then tracks the new plan: its Kalman filter is run again from the start
-   against the new reference (the deviation of the plant from the new model's prediction) and
-   its QP continues from there (:meth:`~mdfms_ctrl.mpc.MPCController.retarget`).
+   simulation is honest about the computer it runs on. After a late one the next is given twice
+   the time (up to ``max_latency``): a slower computer re-plans later, not never.
+4. **Retarget.** The MPC then tracks the new plan (with ``retune``, on a filter and QP designed on
+   the estimated arm, ``mpc_for``; by default the nominal ones): its Kalman filter is run again from
+   the start against the new reference (the deviation of the plant from the new model's
+   prediction), and its QP starts from a solution primed for that sample during the re-plan
+   (:meth:`~mdfms_ctrl.mpc.MPCController.take_over`, :meth:`~mdfms_ctrl.mpc.MPCController.retarget`).
 
 After ``last`` seconds no new re-plan starts (the move's end is then too close for a plan to
 change much, and the feedback finishes the move).
@@ -63,8 +71,9 @@ class ReplanSettings:
     ----------
     first, every, last
         The first estimate, the time between estimates and the last time a re-plan may start, s.
-    latency
-        Time a re-plan may take, s: it takes effect this long after the data it was made from.
+    latency, max_latency
+        Time a re-plan may take, s: it takes effect this long after the data it was made from;
+        after one that was too late, the next may take twice as long, up to ``max_latency``.
     change, refine, confidence, worth
         Leave the nominal plan when the estimated first-mode error is more than ``change``
         (fraction; the estimator's bias on the nominal arm at 0.1 s is 0.3 %) and ``confidence``
@@ -85,7 +94,8 @@ class ReplanSettings:
         not depend on the machine's load; the late ones are still counted).
     retune
         Put the MPC's filter and QP on the estimated arm too, at each re-plan (the controller
-        then needs ``mpc_for``).
+        then needs ``mpc_for``). Off by default: it adds about 40 ms to each re-plan, which then
+        misses the 0.15 s latency on this machine, and settled no better when it did not.
     max_solves, stretch
         Planning solves per re-plan (each about 0.1 s on this machine's core), and how much
         longer each one is than the last, s.
@@ -97,6 +107,7 @@ class ReplanSettings:
     every: float = 0.05
     last: float = 0.8
     latency: float = 0.15
+    max_latency: float = 0.6
     change: float = 0.004
     refine: float = 0.001
     confidence: float = 4.0
@@ -109,13 +120,11 @@ class ReplanSettings:
     pad: float = 0.015
     tip_grace: float = 0.1
     drop_late: bool = True
-    retune: bool = True
+    retune: bool = False
 
     def __post_init__(self) -> None:
-        for name in ("first", "every", "last", "latency", "change", "refine", "confidence", "worth",
-                     "band",
-                     "grid",
-                     "tolerance", "stretch", "pad"):
+        for name in ("first", "every", "last", "latency", "max_latency", "change", "refine",
+                     "confidence", "worth", "band", "grid", "tolerance", "stretch", "pad"):
             value = getattr(self, name)
             if not (value > 0 and math.isfinite(value)):
                 raise ParameterError(f"re-plan setting {name} = {value} must be finite and > 0")
@@ -244,6 +253,7 @@ class ReplanningMPC:
         self._samples: int | None = None  # the last re-plan's length that met the tolerance
         self.replans: list[dict[str, float]] = []
         self.late_replans = 0
+        self._budget = self._latency
         self.replans_applied = 0
         self.failed_replans = 0
         self.solve_times: list[float] = []
@@ -383,7 +393,7 @@ class ReplanningMPC:
             return
         if self.plan_residual(arm) <= s.worth:
             return  # the current plan suits the estimated arm: nothing to gain
-        at = now + self._latency
+        at = now + self._budget
         if at >= len(self.plan.command) - 1:
             return
         plan = self._replan(arm, at)
@@ -394,14 +404,16 @@ class ReplanningMPC:
         successor = None
         if self._mpc_for is not None:
             successor = self._mpc_for(arm, reference)
-            successor.prime_at(at)
+            successor.prime_at(at, self.mpc._solution)
         wall = time.perf_counter() - started
         record = {"t_s": now * self.dt, "frequency_error": self.frequency_error(arm),
                   "youngs_modulus_error": arm.error, "damping_ratio": arm.zeta,
                   "tip_mass_kg": arm.mass, "duration_s": plan.duration, "wall_time_s": wall,
                   "applied_at_s": at * self.dt}
-        if wall > self._latency * self.dt and s.drop_late:
+        if wall > self._budget * self.dt and s.drop_late:
             self.late_replans += 1
+            # a slower computer than the budget assumed: the next re-plan is given twice as long
+            self._budget = min(2 * self._budget, max(self._latency, round(s.max_latency / self.dt)))
             record["late"] = 1.0
             self.replans.append(record)
             return
