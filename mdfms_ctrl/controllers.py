@@ -360,13 +360,24 @@ def _robust_plan(design: Design, spec: MoveSpec) -> ControllerSetup:
                            move=_planned_move(spec, planned.duration), plan=planned)
 
 
+REPLAN_WEIGHTS = LQGWeights(strain_noise=1e-5, modal_noise=0.4)
+"""``mpc-replan``'s filter trusts the strain gauge less than the other feedback designs do (strain
+noise 1e-5 for 5e-6, modal noise 0.4 for 0.5): with the defaults the arm's third mode (34-42 Hz), in
+the strain but not in the 1-mode filter, was fed back and went unstable on arms damped below 0.75 %
+(spectral radius 1.0003-1.002 at 0.54 %), and kept a 34 Hz ripple of 1.5 mm/s in the slider of the
+soft arms; with these the loop is stable at 0.5 % damping over -30..+30 % (largest radius 0.9998)
+and the soft arms settle 0.1-0.3 s sooner (docs/controllers.md, 13)."""
+
+
 def _replanning_mpc(design: Design, spec: MoveSpec, weights: LQGWeights | None,
                     settings: ReplanSettings | None = None) -> ControllerSetup:
     """The MPC on the nominal arm that estimates the arm and re-plans the rest of the move
-    (:mod:`mdfms_ctrl.replanning`). Its design also plans the first re-plan of the arms at
-    ``-robust_band`` and ``-robust_band / 2`` (the nominal plan's first samples kept, the
-    planner's bound on the tip), whose durations the first re-plan interpolates between."""
+    (:mod:`mdfms_ctrl.replanning`), on :data:`REPLAN_WEIGHTS` unless ``weights`` are given. Its
+    design also plans the first re-plan of the arms at ``-robust_band`` and ``-robust_band / 2``
+    (the nominal plan's first samples kept, the planner's bound on the tip), whose durations the
+    first re-plan interpolates between."""
     settings = settings or ReplanSettings()
+    weights = weights or REPLAN_WEIGHTS
     mpc, lqg, planned, _ = _single_mpc(design, spec, weights)
     move = {"distance": spec.distance, "v_max": spec.v_max, "a_max": spec.a_max,
             "tip_bound": PLAN_MARGIN * spec.tip_bound,

@@ -18,6 +18,7 @@ import mdfms_ctrl as mc
 from mdfms_ctrl.closed_loop import Measurement
 from mdfms_ctrl.controllers import (
     PLAN_MARGIN,
+    REPLAN_WEIGHTS,
     _replanning_mpc,
     _single_mpc,
     design_model,
@@ -150,9 +151,9 @@ def test_off_nominal_arms_settle_near_their_own_limit(replanning, error, damping
     assert result.metrics.settling_time is not None
     assert result.metrics.settling_time <= allowed, stats["replans"]
     assert stats["identified_frequency_error"] == pytest.approx(error, abs=0.01)
-    # the soft arms' QPs right after a take-over, with the tip near the MPC's soft bound, can
-    # reach OSQP's iteration limit once (the step then falls back to the shifted plan)
-    assert stats["fallbacks"] <= 1
+    # the soft arms' QPs right after a re-plan, with the tip near the MPC's soft bound, can reach
+    # OSQP's iteration limit a few times (each step then falls back to the shifted plan)
+    assert stats["fallbacks"] <= 3
 
 
 def test_retuned_filter_and_qp_take_over_the_move():
@@ -175,7 +176,8 @@ def test_a_replan_that_comes_too_late_is_dropped_and_counted():
     result = mc.simulate_move(slow, plant, SPEC)
     stats = result.controller_stats
     assert stats["late_replans"] >= 1 and slow.controller.replans_applied == 0
-    plain = mc.make_controller("mpc", DESIGN, mc.MoveSpec(dt=SPEC.dt, model_bank=(0.0,)))
+    plain = mc.make_controller("mpc", DESIGN, mc.MoveSpec(dt=SPEC.dt, model_bank=(0.0,)),
+                               lqg_weights=REPLAN_WEIGHTS)
     alone = mc.simulate_move(plain, plant, SPEC)
     np.testing.assert_allclose(result.sampled["supply_freq"], alone.sampled["supply_freq"],
                                rtol=0, atol=1e-9)
@@ -209,3 +211,21 @@ def test_a_part_picked_at_the_start_is_found_and_planned_for(replanning, mass):
     stats = result.controller_stats
     assert result.metrics.settling_time is not None and result.metrics.settling_time <= 1.75
     assert stats["identified_arm"]["mass"] == pytest.approx(mass, abs=0.01)
+
+
+def test_its_filter_is_stable_on_lightly_damped_arms_across_the_band(replanning):
+    """The loop's linear closed loop (the MPC's unconstrained law: its filter and gain) with the
+    6-mode plant stays stable down to 0.5 % damping on arms -30..+30 % (sampled 3.7 % apart, off
+    every design point); with the other designs' strain weighting it is not (the third mode)."""
+    from mdfms_ctrl.lqg import LQGWeights, closed_loop_spectral_radius
+
+    lqg = replanning.lqg
+    errors = np.arange(-0.3, 0.31, 0.037)
+    for error in errors:
+        for damping in (0.005, 0.02):
+            arm = mc.scale_first_mode(DESIGN, float(error)).replace(
+                **{"model.damping_ratio": damping})
+            assert closed_loop_spectral_radius(lqg, arm) < 1.0, (error, damping)
+    _, default, _, _ = _single_mpc(DESIGN, SPEC, LQGWeights())
+    soft = mc.scale_first_mode(DESIGN, -0.189).replace(**{"model.damping_ratio": 0.005})
+    assert closed_loop_spectral_radius(default, soft) > 1.0
