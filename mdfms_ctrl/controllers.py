@@ -366,7 +366,7 @@ noise 1e-5 for 5e-6, modal noise 0.4 for 0.5): with the defaults the arm's third
 the strain but not in the 1-mode filter, was fed back and went unstable on arms damped below 0.75 %
 (spectral radius 1.0003-1.002 at 0.54 %), and kept a 34 Hz ripple of 1.5 mm/s in the slider of the
 soft arms; with these the loop is stable at 0.5 % damping over -30..+30 % (largest radius 0.9998)
-and the soft arms settle 0.1-0.3 s sooner (docs/controllers.md, 13)."""
+and most soft arms settle 0.1-0.3 s sooner (docs/controllers.md, 13)."""
 
 
 def _replanning_mpc(design: Design, spec: MoveSpec, weights: LQGWeights | None,
