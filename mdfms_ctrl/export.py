@@ -89,7 +89,8 @@ def export_controller(setup: ControllerSetup, design: Design, spec: MoveSpec, *,
         return [_write_table(setup, controller, header, out, fmt)]
     if isinstance(controller, FullStateLQR):
         path = out / "lqr.json"
-        path.write_text(json.dumps({**header, **_lqr_data(controller, design)}, indent=2))
+        path.write_text(json.dumps({**header, **_lqr_data(controller, design, spec.plant_modes)},
+                                   indent=2))
         return [path]
     if isinstance(controller, LQGController):
         data = _lqg_data(controller)
@@ -227,7 +228,7 @@ def _lqg_data(controller: LQGController) -> dict[str, NDArray | float]:
             "max_rate": controller.max_rate, "states": float(n)}
 
 
-def _lqr_data(controller: FullStateLQR, design: Design) -> dict[str, Any]:
+def _lqr_data(controller: FullStateLQR, design: Design, plant_modes: int) -> dict[str, Any]:
     """The full-state LQR as data: ``u = clip(u_ff[k] - kx x_dev - kz z)``, with ``x_dev =
     plant_projection x_plant - reference_projection reference_states[:, k]`` (the plant's state
     ``[y, w, eta_1..n, eta_1'..n']`` in the nominal design's modes, n = ``plant_modes``), ``z``
@@ -236,7 +237,6 @@ def _lqr_data(controller: FullStateLQR, design: Design) -> dict[str, Any]:
     from .plant import build_model, state_projection
 
     target = controller.design.model
-    plant_modes = 6
     plant = build_model(design, modes=plant_modes, coupling=target.coupling,
                         torque_law=target.torque_law)
     reference = build_model(design, modes=(controller.reference_states.shape[0] - 2) // 2,

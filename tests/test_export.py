@@ -323,13 +323,16 @@ def test_mpc_in_c_settles_the_move_in_closed_loop_as_python_does(seed, mpc_expor
     _settles_as_python_does(setup, spec, library, (seed, mc.scale_first_mode(seed, 0.09)))
 
 
-def test_lqr_tables_give_its_commands_from_the_plant_state(seed, tmp_path):
+@pytest.mark.parametrize("plant_modes", [6, 4])
+def test_lqr_tables_give_its_commands_from_the_plant_state(seed, tmp_path, plant_modes):
     """The full-state LQR as JSON: from its tables alone and the recorded plant states, the
-    commands of an off-nominal run to 1e-9 Hz."""
-    spec = mc.MoveSpec(dt=mc.default_sample_time("lqr"))
+    commands of an off-nominal run to 1e-9 Hz, on the spec's plant (its ``plant_modes``)."""
+    spec = mc.MoveSpec(dt=mc.default_sample_time("lqr"), plant_modes=plant_modes)
     setup = mc.make_controller("lqr", seed, spec)
     path, = export_controller(setup, seed, spec, fmt="json", out_dir=tmp_path)
     data = json.loads(path.read_text())
+    assert data["plant_modes"] == plant_modes
+    assert np.array(data["plant_projection"]).shape[1] == 2 + 2 * plant_modes
     states, commands = [], []
 
     class Recorder:
