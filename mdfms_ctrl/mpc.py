@@ -566,14 +566,29 @@ class MPCController:
                 self._projector = ModalProjector(self.design.model)
             return (self._projector(measurement.plant_state)
                     - self._projector(self.reference.states[:, k]))
-        deviation = np.array([measurement.slider_pos, measurement.root_strain], dtype=float)
+        measured = np.array([measurement.slider_pos, measurement.root_strain], dtype=float)
         if len(self._measured) == self._k:
-            self._measured.append(deviation.copy())
-        if not np.all(np.isfinite(deviation)):  # a sensor fault: predict through the sample
+            self._measured.append(measured)
+        if not np.all(np.isfinite(measured)):  # a sensor fault: predict through the sample
             self.rejected_samples += 1
             return self._x
-        deviation -= self.reference.measured[:, k]
-        return self._x + self._m @ (deviation - self._c @ self._x)
+        return self._corrected(self._x, measured, self.reference, k)
+
+    def _corrected(self, x: NDArray, measured: NDArray, reference: MPCReference, k: int
+                   ) -> NDArray:
+        """The filter's measurement update of ``x`` at sample ``k`` against ``reference``
+        (``x`` itself for a sample that is not finite)."""
+        if not np.all(np.isfinite(measured)):
+            return x
+        expected = reference.measured[:, min(k, reference.measured.shape[1] - 1)]
+        return x + self._m @ (measured - expected - self._c @ x)
+
+    def _predicted(self, x_post: NDArray, z: float, u: float, reference: MPCReference, k: int
+                   ) -> tuple[NDArray, float, float]:
+        """The filter's time update after the command ``u`` at sample ``k``: the next deviation,
+        the integral and the correction ``du`` relative to ``reference``'s feedforward."""
+        du = u - float(reference.feedforward[min(k, len(reference.feedforward) - 1)])
+        return self._a @ x_post + self._b * du, z + self.dt * float(x_post[0]), du
 
     def command(self, x_post: NDArray) -> float:
         """Solve this sample's QP from ``x_post`` (or fall back); the command in Hz, within limits."""
@@ -607,9 +622,7 @@ class MPCController:
 
     def advance(self, x_post: NDArray, u: float) -> None:
         """Predict the next sample's deviation after the command ``u`` was applied."""
-        du = u - self.feedforward(self._k)
-        self._z += self.dt * float(x_post[0])
-        self._x = self._a @ x_post + self._b * du
+        self._x, self._z, du = self._predicted(x_post, self._z, u, self.reference, self._k)
         self._du_prev, self._u_prev = du, u
         self._sent.append(u)
         self._k += 1
@@ -652,15 +665,9 @@ class MPCController:
         if self.full_state or len(self._measured) != self._k or len(self._sent) != self._k:
             raise ParameterError("retarget needs the filtered MPC between two samples")
         x, z, du = np.zeros(self._n), 0.0, 0.0
-        last = reference.measured.shape[1] - 1
         for k, (measured, u) in enumerate(zip(self._measured, self._sent, strict=True)):
-            x_post = x
-            if np.all(np.isfinite(measured)):
-                x_post = x + self._m @ (measured - reference.measured[:, min(k, last)]
-                                        - self._c @ x)
-            du = u - float(reference.feedforward[min(k, len(reference.feedforward) - 1)])
-            z += self.dt * float(x_post[0])
-            x = self._a @ x_post + self._b * du
+            x, z, du = self._predicted(self._corrected(x, measured, reference, k), z, u,
+                                       reference, k)
         self.reference = reference
         self._x, self._z, self._du_prev = x, z, du
 

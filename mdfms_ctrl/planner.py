@@ -40,7 +40,7 @@ from .parameters import design_to_mapping
 from .plant import CoupledModel, linear_model
 
 __all__ = ["MovePlan", "kloss_command", "minimum_time_plan", "plan_cache_dir",
-           "plan_fixed_duration", "rigid_minimum_time"]
+           "plan_fixed_duration", "residual_amplitude", "rigid_minimum_time"]
 
 PLAN_CACHE_VERSION = 1
 """Part of every plan's cache key: raise it when the planning QP or the search changes."""
@@ -222,7 +222,7 @@ def plan_fixed_duration(model: CoupledModel, *, distance: float, samples: int, d
                         feasible=False)
     u = z[n_x:n_x + n]
     x_end = z[n * nx:(n + 1) * nx]
-    return MovePlan(command=u, dt=dt, duration=n * dt, residual=_residual(model, x_end),
+    return MovePlan(command=u, dt=dt, duration=n * dt, residual=residual_amplitude(model, x_end),
                     feasible=feasible)
 
 
@@ -326,7 +326,9 @@ def kloss_command(plan: MovePlan, model: CoupledModel) -> NDArray[np.float64]:
     return (speeds + slip_speed_for_torque(kloss, torque)) * p / (2 * np.pi)
 
 
-def _residual(model: CoupledModel, x_end: NDArray) -> float:
+def residual_amplitude(model: CoupledModel, x_end: NDArray) -> float:
+    """The residual tip vibration of the state ``x_end`` of ``model``'s linear system, m:
+    ``sum_i |W_i(L) Phi_i| sqrt(eta_i^2 + (eta_i' / omega_i)^2)`` (module docstring)."""
     m = model.modes
     eta, rate = x_end[2:2 + m], x_end[2 + m:2 + 2 * m]
     amplitude = np.sqrt(eta**2 + (rate / model.arm_frequencies) ** 2)

@@ -53,11 +53,12 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy import optimize
 
+from .checks import check_integer, check_number
 from .closed_loop import Measurement
 from .errors import ParameterError
 from .mpc import MPCController, MPCReference, build_reference
 from .parameters import Design
-from .planner import MovePlan, kloss_command, plan_fixed_duration
+from .planner import MovePlan, kloss_command, plan_fixed_duration, residual_amplitude
 from .plant import CoupledModel, build_model, linear_model
 
 __all__ = ["Arm", "ReplanSettings", "ReplanningMPC"]
@@ -123,15 +124,23 @@ class ReplanSettings:
     retune: bool = False
 
     def __post_init__(self) -> None:
-        for name in ("first", "every", "last", "latency", "max_latency", "change", "refine",
-                     "confidence", "worth", "band", "grid", "tolerance", "stretch", "pad"):
-            value = getattr(self, name)
-            if not (value > 0 and math.isfinite(value)):
-                raise ParameterError(f"re-plan setting {name} = {value} must be finite and > 0")
-        if not 0 < self.band < 0.9:
-            raise ParameterError(f"re-plan band = {self.band} must be in (0, 0.9)")
-        if self.max_solves < 1:
-            raise ParameterError(f"max_solves = {self.max_solves} must be >= 1")
+        for name in ("first", "every", "last", "latency", "max_latency", "stretch", "pad",
+                     "tip_grace"):
+            check_number(f"re-plan setting {name}", getattr(self, name), "s", low=0,
+                         low_open=name not in ("pad", "tip_grace"))
+        for name in ("change", "refine", "band", "grid"):
+            check_number(f"re-plan setting {name}", getattr(self, name), "(fraction)", low=0,
+                         high=0.9, low_open=True, high_open=True)
+        check_number("re-plan setting confidence", self.confidence, "(standard deviations)",
+                     low=0, low_open=True)
+        for name in ("worth", "tolerance"):
+            check_number(f"re-plan setting {name}", getattr(self, name), "m", low=0,
+                         low_open=True)
+        check_integer("re-plan setting max_solves", self.max_solves, low=1, high=100)
+        for name in ("drop_late", "retune"):
+            if not isinstance(getattr(self, name), bool):
+                raise ParameterError(f"re-plan setting {name} = {getattr(self, name)!r} must be "
+                                     "True or False")
 
 
 class Arm(NamedTuple):
@@ -182,10 +191,6 @@ class ReplanningMPC:
         Modes of the planning model and of the reference model (the MPC's prediction).
     padding
         Samples of rest appended to every reference (as the MPC's own).
-    durations
-        ``(first-mode error, duration in s)`` of the shortest first re-plans of a few arms (made
-        at design time, :meth:`first_prefix`): the first re-plan's duration is interpolated
-        from them, so it takes one solve instead of a search.
     mpc_for
         Builds the MPC (filter and QP) of an :class:`Arm` for a reference: with it, each re-plan
         also puts the filter and the QP on the estimated arm (:meth:`MPCController.take_over`);
@@ -197,7 +202,7 @@ class ReplanningMPC:
     def __init__(self, mpc: MPCController, plan: MovePlan,
                  arm_at: Callable[[Arm], Design], *,
                  move: dict[str, float | None], design_modes: int, reference_modes: int,
-                 padding: int, durations: Sequence[tuple[float, float]] = (),
+                 padding: int,
                  mpc_for: Callable[[Arm, MPCReference], MPCController] | None = None,
                  settings: ReplanSettings | None = None) -> None:
         self.mpc = self._nominal_mpc = mpc
@@ -212,7 +217,8 @@ class ReplanningMPC:
         self._move = dict(move)
         self._design_modes, self._reference_modes = design_modes, reference_modes
         self._padding = padding
-        self._impulses: dict[tuple[float, float], NDArray] = {}
+        self._impulses: dict[Arm, NDArray] = {}
+        self._planning: tuple[Arm, CoupledModel] | None = None
         nominal = arm_at(Arm(0.0, math.nan, math.nan))
         self._zeta = float(nominal.model.damping(1)[0])
         self._mass = float(nominal.arm.tip_mass)
@@ -226,14 +232,16 @@ class ReplanningMPC:
         self._latency = max(1, round(s.latency / self.dt))
         self._stretch = max(1, round(s.stretch / self.dt))
         self.grace = round(s.tip_grace / self.dt)
-        self._durations = sorted((float(e), float(d)) for e, d in durations)
+        self._durations: list[tuple[float, float]] = []  # set_durations
         for error in self._grid():  # the first estimate's grid, made at design time (~50 ms)
             self._impulse(Arm(float(error), self._zeta, self._mass))
         self.reset()
 
     def set_durations(self, durations: Sequence[tuple[float, float]]) -> None:
-        """The ``durations`` curve of the constructor (made after it, from :meth:`first_prefix`
-        and :attr:`grace`)."""
+        """``(first-mode error, duration in s)`` of the shortest first re-plans of a few arms (made
+        at design time from :meth:`first_prefix` and :attr:`grace`): the first re-plan's duration
+        is interpolated from them, so it takes one solve instead of a search. Without them it
+        starts from the current plan's length."""
         self._durations = sorted((float(e), float(d)) for e, d in durations)
 
     @property
@@ -421,8 +429,11 @@ class ReplanningMPC:
         self._pending = _Pending(at=at, plan=plan, arm=arm, reference=reference, mpc=successor)
 
     def _planning_model(self, arm: Arm) -> CoupledModel:
-        return build_model(self._arm_at(arm), modes=self._design_modes, coupling="two-way",
-                           torque_law="vf")
+        """``arm``'s planning model (the last one is kept: a re-plan asks for it three times)."""
+        if self._planning is None or self._planning[0] != arm:
+            self._planning = (arm, build_model(self._arm_at(arm), modes=self._design_modes,
+                                               coupling="two-way", torque_law="vf"))
+        return self._planning[1]
 
     def plan_residual(self, arm: Arm) -> float:
         """The residual vibration (m) the current plan leaves on ``arm``'s planning model (its
@@ -433,9 +444,7 @@ class ReplanningMPC:
         x = np.zeros(a.shape[0])
         for u in self.plan.command:
             x = a @ x + b * u
-        m = model.modes
-        amplitude = np.hypot(x[2:2 + m], x[2 + m:2 + 2 * m] / model.arm_frequencies)
-        return float(np.sum(np.abs(model.tip_gain) * amplitude))
+        return residual_amplitude(model, x)
 
     def _replan(self, arm: Arm, at: int) -> MovePlan | None:
         """The plan on ``arm`` whose first ``at`` commands are the current plan's.

@@ -79,28 +79,34 @@ def test_a_prefix_as_long_as_the_plan_is_refused(nominal_plan):
 
 
 def test_retarget_gives_the_filter_that_tracked_the_new_plan_from_the_start(nominal_plan):
-    """Filter A follows the nominal plan for 30 samples and is retargeted; filter B follows the
-    other plan from the start on the same measurements and commands: the same deviation."""
-    first, _, _, _ = _single_mpc(DESIGN, SPEC, None)
-    second, _, _, reference_model = _single_mpc(DESIGN, SPEC, None)
+    """The MPC follows the nominal plan for 30 samples and is retargeted to another; the Kalman
+    recursion written out here from the LQG design's matrices, run on the same measurements and
+    commands against the other plan from the start, gives the same deviation and integral."""
+    mpc, lqg, _, reference_model = _single_mpc(DESIGN, SPEC, None)
     model = design_model(DESIGN, SPEC)
-    other = np.array(nominal_plan.command)
-    other[30:] *= 0.97
-    reference = build_reference(second.design, reference_model, other, ratio=model.ratio,
+    other = 0.97 * np.array(nominal_plan.command)  # another plan from the first sample on
+    reference = build_reference(lqg, reference_model, other, ratio=model.ratio,
                                 pole_pairs=model.drive.pole_pairs, dt=SPEC.dt, padding=200)
-    second.reference = reference
-    second.reset()
+    plant = lqg.plant
+    a, b, gain = plant.A, plant.B[:, 0], lqg.kalman_gain
+    c = np.vstack([plant.C[plant.output_labels.index(k)] for k in ("slider_pos", "root_strain")])
+    x, z = np.zeros(plant.nstates), 0.0
     rng = np.random.default_rng(7)
     for k in range(30):
-        measurement = Measurement(slider_pos=1e-4 * k * k + 1e-6 * rng.normal(),
-                                  root_strain=1e-5 * math.sin(0.3 * k) if k != 12 else math.nan)
+        y = np.array([1e-4 * k * k + 1e-6 * rng.normal(),
+                      1e-5 * math.sin(0.3 * k) if k != 12 else math.nan])
         sent = float(nominal_plan.command[k]) + 0.05 * rng.normal()
-        for mpc in (first, second):
-            x_post = mpc.estimate(measurement)
-            mpc.advance(x_post, sent)
-    first.retarget(reference)
-    np.testing.assert_allclose(first._x, second._x, rtol=1e-10, atol=1e-14)
-    assert first._z == pytest.approx(second._z, rel=1e-10, abs=1e-15)
+        x_post = mpc.estimate(Measurement(slider_pos=y[0], root_strain=y[1]))
+        mpc.advance(x_post, sent)
+        if np.all(np.isfinite(y)):  # the sample with no strain is predicted through
+            x = x + gain @ (y - reference.measured[:, k] - c @ x)
+        z += SPEC.dt * x[0]
+        x = a @ x + b * (sent - reference.feedforward[k])
+    assert not np.allclose(mpc._x, x, rtol=1e-3, atol=0)  # tracking the nominal plan differs
+    mpc.retarget(reference)
+    np.testing.assert_allclose(mpc._x, x, rtol=1e-10, atol=1e-14)
+    assert mpc._z == pytest.approx(z, rel=1e-10, abs=1e-15)
+    assert mpc.reference is reference
 
 
 @pytest.mark.parametrize(("error", "damping"), [(-0.1337, 0.021), (0.1712, 0.006)])
