@@ -158,9 +158,9 @@ class AdaptiveMPC:
         posts = [member.estimate(measurement) for member in self.members]
         u = self.members[self.active].command(posts[self.active])
         for i, (member, x_post) in enumerate(zip(self.members, posts, strict=True)):
-            du = u - member.feedforward(self._k)
+            applied = member.advance(x_post, u)  # u itself, or the command in flight that
+            du = applied - member.feedforward(self._k)  # reaches the drive now
             self._x[i] = self._a[i] @ self._x[i] + self._b[i] * du
-            member.advance(x_post, u)
         return u
 
     def stats(self) -> dict[str, Any]:

@@ -139,6 +139,18 @@ class MoveSpec:
         End-effector masses (kg) the adaptive MPC adds models for, each with its own plan: the
         parts a pick-and-place cell may pick (the controller is not told which, or when;
         docs/controllers.md, section 12). Empty by default.
+    compute_delay
+        The loop's computation delay the LQR, LQG and MPCs are designed for, samples: each command
+        reaches the drive this many samples after the measurement it answers, and the
+        controller predicts across it (docs/controllers.md, section 14). It is the controller's
+        knowledge; the simulated loop's own delay is ``delay_samples`` of
+        :func:`simulate_move`. 0 by default.
+    strain_roll_off
+        Cutoff (Hz) of the low-pass the LQR, LQG and MPC filters see the root strain through
+        (:func:`~mdfms_ctrl.lqg.roll_off_filter`, its states in the filter's model); 0 for none;
+        ``None`` (the default): :data:`DELAY_ROLL_OFF` with a computation delay, none without.
+        It keeps the arm's higher modes, which the one-mode filter leaves out, from being fed
+        back across the delay (docs/controllers.md, section 14).
     """
 
     distance: float = 0.2
@@ -158,6 +170,8 @@ class MoveSpec:
     robust_band: float = 0.3
     payload_bank: tuple[float, ...] = ()
     mpc_horizon: float = 0.5
+    compute_delay: int = 0
+    strain_roll_off: float | None = None
 
     def __post_init__(self) -> None:
         def number(name: str, unit: str, **bounds: Any) -> None:
@@ -179,6 +193,10 @@ class MoveSpec:
         number("settle_time", "s", low=0, high=600)
         number("robust_band", "(fraction)", low=0, high=0.6)
         number("mpc_horizon", "s", low=2 * self.dt, high=5.0)
+        object.__setattr__(self, "compute_delay", check_integer(
+            "compute_delay", self.compute_delay, low=0, high=100, unit="samples"))
+        if self.strain_roll_off is not None:
+            number("strain_roll_off", "Hz", low=0, high=0.5 / self.dt, high_open=True)
         try:
             masses = tuple(check_number("payload_bank entry", m, "kg", low=0, high=100)
                            for m in self.payload_bank)
@@ -199,6 +217,13 @@ class MoveSpec:
                 f"model_bank = {list(bank)} must hold 0 and distinct first-mode frequency errors "
                 "in (-0.9, 3) (fractions: -0.3 is 30 % low)")
 
+    @property
+    def roll_off(self) -> float | None:
+        """The strain roll-off's cutoff the feedback designs use, Hz (``None``: none)."""
+        if self.strain_roll_off is None:
+            return DELAY_ROLL_OFF if self.compute_delay else None
+        return self.strain_roll_off or None
+
     def check_stroke(self, design: Design) -> None:
         """Refuse a move longer than the screw's stroke (the slider starts at one end)."""
         stroke = design.screw.length
@@ -206,6 +231,21 @@ class MoveSpec:
             raise ParameterError(
                 f"distance = {self.distance:g} m is beyond the screw's stroke screw.length = "
                 f"{stroke:g} m: allowed 0 < |distance| <= {stroke:g} m")
+
+
+DELAY_ROLL_OFF = 6.0
+"""The strain roll-off's cutoff (Hz) with a computation delay: the one-sample-delayed loop of the
+seed arm is linearly stable at 0.5 % damping over -30..+30 % with it (5 and 6 Hz), not at 8 Hz or
+without; 6 Hz delays the first mode's estimate least (docs/controllers.md, section 14)."""
+
+
+def delayed_start(plan: MovePlan, samples: int) -> MovePlan:
+    """``plan`` starting ``samples`` samples later (the drive at rest until then): the plan a
+    controller with that computation delay tracks, whose first command reaches the drive then."""
+    if not samples:
+        return plan
+    return replace(plan, command=np.concatenate([np.zeros(samples), plan.command]),
+                   duration=plan.duration + samples * plan.dt)
 
 
 def plan_move(spec: MoveSpec) -> Move:
@@ -254,10 +294,12 @@ def _unshaped_residual(plant: CoupledModel, spec: MoveSpec, move: Move) -> float
 
 def make_controller(name: str, design: Design, spec: MoveSpec, *,
                     lqg_weights: LQGWeights | None = None,
-                    progress: Callable[[int, int], None] | None = None) -> ControllerSetup:
+                    progress: Callable[[int, int], None] | None = None,
+                    replan_settings: ReplanSettings | None = None) -> ControllerSetup:
     """Build the named controller from the nominal ``design`` (never from the simulated plant).
 
-    ``progress(done, total)`` is called as the MPC's bank is built (one member at a time)."""
+    ``progress(done, total)`` is called as the MPC's bank is built (one member at a time);
+    ``replan_settings`` are ``mpc-replan``'s (:class:`~mdfms_ctrl.replanning.ReplanSettings`)."""
     if name not in CONTROLLERS:
         raise ParameterError(f"controller = {name!r} is not one of " + ", ".join(CONTROLLERS))
     if not isinstance(design, Design) or not isinstance(spec, MoveSpec):
@@ -289,7 +331,7 @@ def make_controller(name: str, design: Design, spec: MoveSpec, *,
     if name == "robust-plan":
         return _robust_plan(design, spec)
     if name == "mpc-replan":
-        return _replanning_mpc(design, spec, lqg_weights)
+        return _replanning_mpc(design, spec, lqg_weights, replan_settings)
     if name == "mpc-plan":
         planned = plan_for_move(model, spec)
         command = kloss_command(planned, model)  # the plant's drive is on the Kloss curve
@@ -303,6 +345,9 @@ def make_controller(name: str, design: Design, spec: MoveSpec, *,
     # the reference model (V/f, linear, no friction) is driven by the V/f command of the same
     # motion, as the MPC's is by its V/f plan: one consistent reference (docs/controllers.md, 5)
     model_command = frequency_command(model, move, spec.dt, samples, friction=False)
+    rest = np.zeros(spec.compute_delay)  # the move starts when the first command arrives
+    feedforward, model_command = (np.concatenate([rest, feedforward]),
+                                  np.concatenate([rest, model_command]))
     controller: Controller = (FullStateLQR if name == "lqr" else LQGController)(
         lqg, feedforward, reference, model_command=model_command,
         max_frequency=design.drive.max_frequency, max_rate=design.drive.max_frequency_rate)
@@ -366,18 +411,22 @@ noise 1e-5 for 5e-6, modal noise 0.4 for 0.5): with the defaults the arm's third
 the strain but not in the 1-mode filter, was fed back and went unstable on arms damped below 0.75 %
 (spectral radius 1.0003-1.002 at 0.54 %), and kept a 34 Hz ripple of 1.5 mm/s in the slider of the
 soft arms; with these the loop is stable at 0.5 % damping over -30..+30 % (largest radius 0.9998)
-and most soft arms settle 0.1-0.3 s sooner (docs/controllers.md, 13)."""
+and most soft arms settle 0.1-0.3 s sooner (docs/controllers.md, 13). With a strain roll-off
+(:attr:`MoveSpec.roll_off`) the shared weights are used instead."""
 
 
 def _replanning_mpc(design: Design, spec: MoveSpec, weights: LQGWeights | None,
                     settings: ReplanSettings | None = None) -> ControllerSetup:
     """The MPC on the nominal arm that estimates the arm and re-plans the rest of the move
-    (:mod:`mdfms_ctrl.replanning`), on :data:`REPLAN_WEIGHTS` unless ``weights`` are given. Its
+    (:mod:`mdfms_ctrl.replanning`), on :data:`REPLAN_WEIGHTS` (the shared ones with a strain
+    roll-off) unless ``weights`` are given. Its
     design also plans the first re-plan of the arms at ``-robust_band`` and ``-robust_band / 2``
     (the nominal plan's first samples kept, the planner's bound on the tip), whose durations the
     first re-plan interpolates between."""
     settings = settings or ReplanSettings()
-    weights = weights or REPLAN_WEIGHTS
+    # with the roll-off the higher modes are out of the loop already: the shared weights then
+    # settle the soft arms sooner (docs/controllers.md, section 14)
+    weights = weights or (LQGWeights() if spec.roll_off else REPLAN_WEIGHTS)
     mpc, lqg, planned, _ = _single_mpc(design, spec, weights)
     move = {"distance": spec.distance, "v_max": spec.v_max, "a_max": spec.a_max,
             "tip_bound": PLAN_MARGIN * spec.tip_bound,
@@ -435,7 +484,8 @@ def _deviation_design(design: Design, spec: MoveSpec, weights: LQGWeights | None
     """The LQG of the deviation from a plan (``lqg_modes`` modes) and the nominal reference model
     (``reference_modes`` modes) that predicts the plan: shared by the LQR, LQG and MPC."""
     filter_model = build_model(design, modes=spec.lqg_modes, coupling="two-way", torque_law="vf")
-    lqg = design_lqg(filter_model, spec.dt, weights or LQGWeights(), margins=margins)
+    lqg = design_lqg(filter_model, spec.dt, weights or LQGWeights(), margins=margins,
+                     strain_roll_off=spec.roll_off, delay=spec.compute_delay)
     reference_model = build_model(design, modes=spec.reference_modes, coupling="two-way",
                                   torque_law="vf")
     return lqg, linear_model(reference_model, supply_freq=0.0, dt=spec.dt)[:, "supply_freq"]
@@ -498,7 +548,7 @@ def _single_mpc(design: Design, spec: MoveSpec, weights: LQGWeights | None, *,
     """The MPC of one model: its minimum-time plan, its filter, its QP and its reference model."""
     model = design_model(design, spec)
     lqg, reference_model = _deviation_design(design, spec, weights, margins=margins)
-    planned = plan_for_move(model, spec, guess)
+    planned = delayed_start(plan_for_move(model, spec, guess), spec.compute_delay)
     settings = MPCSettings(horizon=round(spec.mpc_horizon / spec.dt))
     padding = round((spec.settle_time + 1.0) / spec.dt) + settings.horizon
     reference = build_reference(lqg, reference_model, kloss_command(planned, model),
@@ -530,9 +580,8 @@ class FullStateLQR(LQGController):
                 raise ParameterError("the full-state LQR needs an LQG design with its model")
             self._projector = ModalProjector(self.design.model)
         x_dev = self._projector(state) - self._projector(self.reference_states[:, k])
-        _, u_ff = self._ref(self._k)
-        correction = -float(self._kx @ x_dev) - self._kz * self._z
-        return self._finish(x_dev, u_ff, correction, float(self._pos @ x_dev))
+        x_dev = np.concatenate([x_dev, np.zeros(len(self._x) - len(x_dev))])  # roll-off states
+        return self._finish(x_dev, float(self._pos @ x_dev))
 
 
 def scale_first_mode(design: Design, error: float) -> Design:

@@ -81,6 +81,13 @@ def export_controller(setup: ControllerSetup, design: Design, spec: MoveSpec, *,
     reason = refusal(setup.name, fmt)
     if reason:
         raise ParameterError(reason)
+    if setup.lqg is not None and (setup.lqg.delay or setup.lqg.roll_off is not None):
+        raise ParameterError(
+            f"--controller {setup.name} was designed for a computation delay of "
+            f"{setup.lqg.delay} samples (compute_delay) and a strain roll-off of "
+            f"{setup.lqg.strain_roll_off} Hz (strain_roll_off): the export does not write the "
+            "prediction across the delay or the roll-off filter yet; export a design with "
+            "compute_delay = 0 and strain_roll_off = 0 (docs/controllers.md, section 14)")
     controller = setup.controller
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)

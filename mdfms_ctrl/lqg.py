@@ -25,8 +25,9 @@ from typing import Any
 import control as ct
 import numpy as np
 from numpy.typing import NDArray
+from scipy import signal
 
-from .checks import check_array, check_number
+from .checks import check_array, check_integer, check_number
 from .closed_loop import Measurement
 from .errors import ParameterError
 from .parameters import Design
@@ -122,6 +123,14 @@ class LQGDesign:
         root_strain]`` to ``supply_freq`` (feedforward and reference left out).
     model
         The coupled design model the regulator and filter were designed on.
+    measured_outputs
+        The outputs of ``plant`` the filter compares with the sensors: ``slider_pos`` and
+        ``root_strain``, or ``root_strain_filtered`` with a roll-off.
+    roll_off, strain_roll_off
+        The strain roll-off filter's matrices ``(a, b, c, d)`` (:func:`roll_off_filter`) and its
+        cutoff in Hz, or ``None``: then ``plant`` ends with the filter's states.
+    delay
+        The computation delay (samples) the controller predicts across.
     gain_margin, phase_margin_deg, crossover_hz
         Stability margins of the loop broken at the plant input (``inf`` where the loop never
         crosses the corresponding line).
@@ -143,6 +152,18 @@ class LQGDesign:
     input_weight: float = 0.0
     riccati: NDArray[np.float64] = field(default_factory=lambda: np.zeros((0, 0)))
     model: CoupledModel | None = None
+    measured_outputs: tuple[str, str] = ("slider_pos", "root_strain")
+    roll_off: tuple[NDArray[np.float64], ...] | None = None
+    strain_roll_off: float | None = None
+    delay: int = 0
+
+    def measurement_rows(self) -> NDArray[np.float64]:
+        """The rows of ``plant``'s C the filter compares with the encoder and the gauge."""
+        return _output_rows(self.plant, list(self.measured_outputs))
+
+    def roll_off_filter(self) -> RollOff | None:
+        """A fresh :class:`RollOff` for the measured strain (``None`` without a roll-off)."""
+        return None if self.roll_off is None else RollOff(self.roll_off)
 
     @property
     def dt(self) -> float:
@@ -154,27 +175,82 @@ def _output_rows(sys: ct.StateSpace, names: list[str]) -> NDArray[np.float64]:
     return np.vstack([sys.C[sys.output_labels.index(n)] for n in names])
 
 
+ROLL_OFF_ORDER = 4
+"""Order of the strain gauge's roll-off filter (Butterworth, :func:`roll_off_filter`)."""
+
+
+def roll_off_filter(cutoff: float, dt: float) -> tuple[NDArray[np.float64], ...]:
+    """The discrete Butterworth low-pass of order :data:`ROLL_OFF_ORDER` at ``cutoff`` Hz for sample
+    time ``dt``, as state-space matrices ``(a, b, c, d)`` (SciPy's design, bilinear with prewarping).
+    """
+    nyquist = 0.5 / dt
+    cutoff = check_number("strain_roll_off", cutoff, "Hz", low=0, high=nyquist, low_open=True,
+                          high_open=True)
+    # a cascade of second-order sections, each well conditioned (one polynomial of order 4 with
+    # its poles this close to 1 is not)
+    a, b, c, d = np.zeros((0, 0)), np.zeros((0, 1)), np.zeros((1, 0)), np.ones((1, 1))
+    for section in signal.butter(ROLL_OFF_ORDER, cutoff, fs=1 / dt, output="sos"):
+        a2, b2, c2, d2 = (np.atleast_2d(np.asarray(v, dtype=float))
+                          for v in signal.tf2ss(section[:3], section[3:]))
+        m = a.shape[0]
+        a = np.block([[a, np.zeros((m, a2.shape[0]))], [b2 @ c, a2]])
+        b, c, d = np.vstack([b, b2 @ d]), np.hstack([d2 @ c, c2]), d2 @ d
+    return a, b, c, d
+
+
+class RollOff:
+    """The strain roll-off filter running on one signal, sample by sample (state kept).
+
+    Parameters
+    ----------
+    matrices
+        ``(a, b, c, d)`` from :func:`roll_off_filter`.
+    """
+
+    def __init__(self, matrices: tuple[NDArray[np.float64], ...]) -> None:
+        self._a, b, c, d = matrices
+        self._b, self._c, self._d = b[:, 0], c[0], float(d[0, 0])
+        self.state = np.zeros(self._a.shape[0])
+
+    def __call__(self, value: float) -> float:
+        """The filtered value of this sample's input (the state then moves on)."""
+        out = float(self._c @ self.state) + self._d * value
+        self.state = self._a @ self.state + self._b * value
+        return out
+
+
 def design_lqg(model: CoupledModel, dt: float, weights: LQGWeights | None = None, *,
-               regulated_modes: int | None = None, margins: bool = True) -> LQGDesign:
+               regulated_modes: int | None = None, margins: bool = True,
+               strain_roll_off: float | None = None, delay: int = 0) -> LQGDesign:
     """Design the LQG for the design ``model`` (few modes, ``vf`` law) at sample time ``dt``.
 
     ``regulated_modes`` (default: all) limits the regulator to the lowest modes; the Kalman filter
     still estimates every mode of the design model, so the regulator is not misled by the others.
+
+    ``strain_roll_off`` (Hz): the filter sees the root strain through a Butterworth low-pass
+    (:func:`roll_off_filter`) whose states are part of its model, so the first mode's phase through
+    it is known while the higher modes the model leaves out are not fed back (docs/controllers.md,
+    section 14). ``delay`` (samples): the loop's computation delay the controller predicts across.
 
     Returns the gains, the poles of regulator and estimator, the controller as a StateSpace and the
     loop's stability margins at the plant input (``nan`` with ``margins=False``, which skips their
     frequency sweep: a tenth of a second).
     """
     weights = weights or LQGWeights()
+    delay = check_integer("delay", delay, low=0, high=100, unit="samples")
     full = linear_model(model, supply_freq=0.0, dt=dt)
-    plant = full[list(full.output_labels), "supply_freq"]
+    physical = full[list(full.output_labels), "supply_freq"]
+    n_modes = model.modes
+    n_plant = physical.nstates
+    roll_off = None if strain_roll_off is None else roll_off_filter(strain_roll_off, dt)
+    plant = physical if roll_off is None else _with_roll_off(physical, roll_off)
+    measured_outputs = ("slider_pos", "root_strain" if roll_off is None else "root_strain_filtered")
     a, b = plant.A, plant.B
     n = a.shape[0]
-    n_modes = model.modes
     pos_row = _output_rows(plant, ["slider_pos"])
     tip_row = _output_rows(plant, ["tip_deflection"])
     tip_rate_row = np.zeros((1, n))
-    tip_rate_row[0, 2 + n_modes:] = model.tip_gain
+    tip_rate_row[0, 2 + n_modes:n_plant] = model.tip_gain
     speed_row = _output_rows(plant, ["slider_vel"])
     # augmented state [x, z], z integrates the position error
     a_aug = np.block([[a, np.zeros((n, 1))], [dt * pos_row, np.ones((1, 1))]])
@@ -193,7 +269,8 @@ def design_lqg(model: CoupledModel, dt: float, weights: LQGWeights | None = None
     if not 1 <= regulated <= n_modes:
         raise ParameterError(f"regulated_modes = {regulated} is outside [1, {n_modes}]")
     # the regulator acts on the first `regulated` modes: a modal truncation of the augmented model,
-    # its gain padded with zeros for the others (which the filter still estimates)
+    # its gain padded with zeros for the others (which the filter still estimates) and for the
+    # roll-off's states (which the command cannot move)
     keep = [0, 1, *range(2, 2 + regulated), *range(2 + n_modes, 2 + n_modes + regulated), n]
     gain_kept, riccati_kept, _ = ct.dlqr(a_aug[np.ix_(keep, keep)], b_aug[keep],
                                          q[np.ix_(keep, keep)], r)
@@ -204,47 +281,102 @@ def design_lqg(model: CoupledModel, dt: float, weights: LQGWeights | None = None
     q_kept = np.zeros_like(q)
     q_kept[np.ix_(keep, keep)] = q[np.ix_(keep, keep)]
     regulator_poles = np.linalg.eigvals(a_aug - b_aug @ gain)
-    # Kalman filter on [slider_pos, root_strain]
-    c_meas = _output_rows(plant, ["slider_pos", "root_strain"])
-    g = np.hstack([b, np.zeros((n, n_modes))])
-    g[2 + n_modes:, 1:] = np.eye(n_modes) * dt  # modal-acceleration noise enters the rates
+    # Kalman filter on [slider_pos, root_strain (filtered with a roll-off)]
+    c_meas = _output_rows(plant, list(measured_outputs))
+    g = np.zeros((n, 1 + n_modes))
+    g[:, :1] = b
+    g[2 + n_modes:n_plant, 1:] = np.eye(n_modes) * dt  # modal-acceleration noise enters the rates
     qn = np.diag([weights.input_noise**2, *([weights.modal_noise**2] * n_modes)])
     rn = np.diag([weights.position_noise**2, weights.strain_noise**2])
     _, p_prior, _ = ct.dlqe(a, g, c_meas, qn, rn)
     p_prior = np.asarray(p_prior)
     kalman = p_prior @ c_meas.T @ np.linalg.inv(c_meas @ p_prior @ c_meas.T + rn)
     estimator_poles = np.linalg.eigvals(a - a @ kalman @ c_meas)
-    controller = _controller_system(a, b, c_meas, gain, kalman, dt, pos_row)
-    loop = -(controller * plant[["slider_pos", "root_strain"], :])
+    controller = _controller_system(a, b, c_meas, gain, kalman, dt, pos_row, delay)
+    if roll_off is not None:  # the controller's input is the raw strain
+        raw = ct.ss([], [], [], [[1.0]], dt)
+        filtered = ct.ss(*roll_off, dt)
+        controller = ct.ss(controller * ct.append(raw, filtered), inputs=["slider_pos",
+                           "root_strain"], outputs=["supply_freq"], name="lqg_controller")
+    loop = -(controller * _delayed(physical[["slider_pos", "root_strain"], :], delay))
     gm = pm = wgc = math.nan
     if margins:
-        gm, pm, _, _, wgc, _ = ct.stability_margins(loop, returnall=False, method="frd")
+        # on a grid to the Nyquist frequency (python-control's own choice of grid converts the
+        # loop to a transfer function, badly conditioned for the larger loops)
+        omega = np.logspace(-2, math.log10(math.pi / dt), MARGIN_GRID)
+        gm, pm, _, _, wgc, _ = ct.stability_margins(ct.frd(loop, omega), returnall=False)
     return LQGDesign(plant=plant, gain=gain, kalman_gain=kalman,
                      regulator_poles=np.asarray(regulator_poles),
                      estimator_poles=estimator_poles, controller=controller,
                      gain_margin=float(gm), phase_margin_deg=float(pm),
                      crossover_hz=float(wgc) / (2 * math.pi), weights=weights,
                      augmented_a=a_aug, augmented_b=b_aug, state_weight=q_kept,
-                     input_weight=float(r[0, 0]), riccati=riccati, model=model)
+                     input_weight=float(r[0, 0]), riccati=riccati, model=model,
+                     measured_outputs=measured_outputs, roll_off=roll_off, delay=delay,
+                     strain_roll_off=strain_roll_off)
 
 
-def _controller_system(a, b, c, gain, kalman, dt, pos_row) -> ct.StateSpace:
-    """The output-feedback law ``y -> u`` with state ``[x_prior, z]`` (reference set to zero)."""
+MARGIN_GRID = 2000
+"""Frequencies (log-spaced, 0.01 rad/s to Nyquist) the stability margins are read on."""
+
+
+def _with_roll_off(plant: ct.StateSpace, roll_off: tuple[NDArray[np.float64], ...]
+                   ) -> ct.StateSpace:
+    """``plant`` with the roll-off filter on its root strain appended: states ``[x, f]``, the
+    outputs padded, and the filtered strain as output ``root_strain_filtered``."""
+    af, bf, cf, df = roll_off
+    n, m = plant.nstates, af.shape[0]
+    strain = plant.C[plant.output_labels.index("root_strain")][None, :]
+    a = np.block([[plant.A, np.zeros((n, m))], [bf @ strain, af]])
+    b = np.vstack([plant.B, np.zeros((m, plant.ninputs))])
+    c = np.vstack([np.hstack([plant.C, np.zeros((plant.noutputs, m))]),
+                   np.hstack([df @ strain, cf])])
+    d = np.vstack([plant.D, np.zeros((1, plant.ninputs))])
+    return ct.ss(a, b, c, d, plant.dt, inputs=list(plant.input_labels),
+                 outputs=[*plant.output_labels, "root_strain_filtered"],
+                 states=[*plant.state_labels, *(f"roll_off_{i}" for i in range(m))])
+
+
+def _delayed(sys: ct.StateSpace, samples: int) -> ct.StateSpace:
+    """``sys`` with its input ``samples`` samples late."""
+    for _ in range(samples):
+        sys = sys * ct.ss([[0.0]], [[1.0]], [[1.0]], [[0.0]], sys.dt)
+    return sys
+
+
+def _controller_system(a, b, c, gain, kalman, dt, pos_row, delay: int = 0) -> ct.StateSpace:
+    """The output-feedback law ``y -> u`` with state ``[x_prior, z, u_1 .. u_delay]`` (reference
+    set to zero; ``u_i`` the commands in flight, oldest first).
+
+    Each quantity is a linear map of the state ``s`` and the input ``y``, built step by step::
+
+        x_post = (I - M C) x_prior + M y
+        x_0, z_0 = x_post, z;  x_i = A x_(i-1) + B u_i,  z_i = z_(i-1) + dt pos x_(i-1)
+        u = -Kx x_delay - Kz z_delay
+        x_prior+ = A x_post + B u_1 (u itself without a delay),  z+ = z + dt pos x_post
+    """
     n = a.shape[0]
     kx, kz = gain[:, :n], gain[:, n:]
-    eye = np.eye(n)
-    # x_post = (I - M C) x_prior + M y ; u = -Kx x_post - Kz z
-    # x_prior+ = A x_post + B u ; z+ = z + dt * pos_row x_post (the filtered position)
-    post_x, post_y = eye - kalman @ c, kalman
-    c_u = np.hstack([-kx @ post_x, -kz])
-    d_u = -kx @ post_y
-    a_x = a @ post_x + b @ c_u[:, :n]
-    a_xz = b @ c_u[:, n:]
-    a_z = dt * pos_row @ post_x
-    a_c = np.block([[a_x, a_xz], [a_z, np.ones((1, 1))]])
-    b_c = np.vstack([a @ post_y + b @ d_u, dt * pos_row @ post_y])
-    return ct.ss(a_c, b_c, c_u, d_u, dt, inputs=["slider_pos", "root_strain"],
-                 outputs=["supply_freq"], name="lqg_controller")
+    ns = n + 1 + delay
+    select = np.eye(ns)
+    xp_s, z_s = select[:n], select[n:n + 1]
+    flight = [select[n + 1 + i:n + 2 + i] for i in range(delay)]
+    post_s, post_y = (np.eye(n) - kalman @ c) @ xp_s, kalman
+    x_s, x_y, z_s_i, z_y_i = post_s, post_y, z_s, np.zeros((1, 2))
+    for u_i in flight:
+        z_s_i, z_y_i = z_s_i + dt * pos_row @ x_s, z_y_i + dt * pos_row @ x_y
+        x_s, x_y = a @ x_s + b @ u_i, a @ x_y
+    c_u = -kx @ x_s - kz @ z_s_i
+    d_u = -kx @ x_y - kz @ z_y_i
+    applied_s, applied_y = (flight[0], np.zeros((1, 2))) if delay else (c_u, d_u)
+    rows_s = [a @ post_s + b @ applied_s, z_s + dt * pos_row @ post_s, *flight[1:], c_u]
+    rows_y = [a @ post_y + b @ applied_y, dt * pos_row @ post_y,
+              *([np.zeros((1, 2))] * (delay - 1)), d_u][:len(rows_s)]
+    if not delay:
+        rows_s, rows_y = rows_s[:2], rows_y[:2]
+    return ct.ss(np.vstack(rows_s), np.vstack(rows_y), c_u, d_u, dt,
+                 inputs=["slider_pos", "root_strain"], outputs=["supply_freq"],
+                 name="lqg_controller")
 
 
 class ModalProjector:
@@ -319,6 +451,12 @@ class LQGController:
         feedforward itself, when the drive and the reference model share one torque law).
     max_frequency, max_rate
         The drive's limits, Hz and Hz/s (default: none).
+
+    The design's computation delay ``d`` (``design.delay``: the command computed from sample
+    ``k``'s measurement reaches the drive at ``k + d``) is predicted across: the regulator acts on
+    the estimate carried through the commands in flight, with the feedforward of the sample its
+    command reaches. With a strain roll-off the strain's deviation from the reference passes the
+    roll-off filter before the filter sees it (docs/controllers.md, section 14).
     """
 
     def __init__(self, design: LQGDesign, feedforward: NDArray[np.float64],
@@ -327,6 +465,7 @@ class LQGController:
                  max_frequency: float = math.inf, max_rate: float = math.inf) -> None:
         self.design = design
         self.dt = design.dt
+        self.delay = design.delay
         self.feedforward = check_array("feedforward", feedforward, "Hz")
         driven = self.feedforward if model_command is None else check_array(
             "model_command", model_command, "Hz")
@@ -346,8 +485,8 @@ class LQGController:
         self.reference_states, self.reference = run_reference(reference, driven)
         n = design.plant.nstates
         self._a, self._b = design.plant.A, design.plant.B[:, 0]
-        self._c = np.vstack([design.plant.C[design.plant.output_labels.index(k)]
-                             for k in ("slider_pos", "root_strain")])
+        self._c = design.measurement_rows()
+        self._raw_strain = design.plant.C[design.plant.output_labels.index("root_strain")]
         self._pos = self._c[0]
         self._kx, self._kz = design.gain[0, :n], float(design.gain[0, n])
         self._m = design.kalman_gain
@@ -358,7 +497,9 @@ class LQGController:
         self._x = np.zeros(self._a.shape[0])
         self._z = 0.0
         self._k = 0
-        self._u_prev = 0.0
+        self._u_prev = 0.0  # the last command computed (the drive's, without a delay)
+        self._in_flight = [0.0] * self.delay  # computed, not yet at the drive
+        self._roll_off = self.design.roll_off_filter()
         self._max_correction = 0.0
         self.rejected_samples = 0
         self.clipped_commands = 0
@@ -372,10 +513,14 @@ class LQGController:
                   ) -> NDArray[np.float64]:
         """The deviation estimate after this sample (the prediction alone if it is not finite)."""
         measured = np.array([measurement.slider_pos, measurement.root_strain], dtype=float)
-        if not np.all(np.isfinite(measured)):
+        deviation = measured - y_ref
+        ok = bool(np.all(np.isfinite(measured)))
+        if self._roll_off is not None:  # fed the prediction through a faulty sample
+            deviation[1] = self._roll_off(deviation[1] if ok else float(self._raw_strain @ self._x))
+        if not ok:
             self.rejected_samples += 1
             return self._x
-        return self._x + self._m @ (measured - y_ref - self._c @ self._x)
+        return self._x + self._m @ (deviation - self._c @ self._x)
 
     def _applied(self, u: float) -> float:
         """``u`` clipped as the drive will apply it (range, then rate from the last command)."""
@@ -383,27 +528,43 @@ class LQGController:
         return min(max(u, self._u_prev - step, -self.max_frequency),
                    self._u_prev + step, self.max_frequency)
 
-    def _finish(self, x_post: NDArray[np.float64], u_ff: float, correction: float,
-                position_error: float) -> float:
-        """Apply the limits, hold the integral while clipped, predict with the applied command."""
-        requested = u_ff + correction
+    def _finish(self, x_post: NDArray[np.float64], position_error: float) -> float:
+        """Feed back the deviation ``x_post`` (predicted across the delay), apply the limits, hold
+        the integral while clipped, predict with the command the drive applies now."""
+        x, z, k = self._ahead(x_post)
+        correction = -float(self._kx @ x) - self._kz * z
+        requested = self._ref(k)[1] + correction
         u = self._applied(requested)
         if u != requested:
             self.clipped_commands += 1
         else:
             self._z += self.dt * position_error
-        self._x = self._a @ x_post + self._b * (u - u_ff)
         self._u_prev = u
+        if self.delay:
+            self._in_flight.append(u)
+            u_now = self._in_flight.pop(0)
+        else:
+            u_now = u
+        self._x = self._a @ x_post + self._b * (u_now - self._ref(self._k)[1])
         self._k += 1
         self._max_correction = max(self._max_correction, abs(correction))
         return u
 
     def step(self, t: float, measurement: Measurement) -> float:
         """One sample: filter the deviation, feed it back, predict with the applied command."""
-        y_ref, u_ff = self._ref(self._k)
+        y_ref, _ = self._ref(self._k)
         x_post = self._filtered(measurement, y_ref)
-        correction = -float(self._kx @ x_post) - self._kz * self._z
-        return self._finish(x_post, u_ff, correction, float(self._pos @ x_post))
+        return self._finish(x_post, float(self._pos @ x_post))
+
+    def _ahead(self, x: NDArray[np.float64]) -> tuple[NDArray[np.float64], float, int]:
+        """The deviation ``x`` and the integral predicted across the commands in flight, and the
+        sample the next command reaches."""
+        z, k = self._z, self._k
+        for u in self._in_flight:
+            z += self.dt * float(self._pos @ x)
+            x = self._a @ x + self._b * (u - self._ref(k)[1])
+            k += 1
+        return x, z, k
 
     def stats(self) -> dict[str, Any]:
         """Largest feedback correction (Hz), rejected sensor samples and clipped commands."""
@@ -413,10 +574,10 @@ class LQGController:
 
 
 def closed_loop_spectral_radius(design: LQGDesign, plant: Design, *, modes: int = 6,
-                                delay_samples: int = 0) -> float:
+                                delay_samples: int | None = None) -> float:
     """The largest pole magnitude of the LQG's linear closed loop with ``plant`` (its linear model,
     ``modes`` modes, two-way, ``vf``, ZOH at the LQG's sample time), the command reaching the drive
-    ``delay_samples`` late: below 1 is stable.
+    ``delay_samples`` late (default: the delay the design predicts across): below 1 is stable.
 
     Without active constraints the MPC's law is the LQR's (tests/test_mpc.py), so this is also the
     linear stability check of an MPC member with this LQG's filter and gain.
@@ -424,6 +585,6 @@ def closed_loop_spectral_radius(design: LQGDesign, plant: Design, *, modes: int 
     model = build_model(plant, modes=modes, coupling="two-way", torque_law="vf")
     sys = linear_model(model, supply_freq=0.0, dt=design.dt)[["slider_pos", "root_strain"],
                                                             "supply_freq"]
-    for _ in range(delay_samples):
-        sys = sys * ct.ss([[0.0]], [[1.0]], [[1.0]], [[0.0]], design.dt)
-    return float(np.max(np.abs(ct.feedback(sys, design.controller, sign=+1).poles())))
+    delay = design.delay if delay_samples is None else delay_samples
+    return float(np.max(np.abs(ct.feedback(_delayed(sys, delay), design.controller,
+                                           sign=+1).poles())))

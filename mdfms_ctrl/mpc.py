@@ -49,7 +49,7 @@ from numpy.typing import NDArray
 from .checks import check_integer, check_number
 from .closed_loop import Measurement
 from .errors import ParameterError
-from .lqg import LQGDesign, ModalProjector, run_reference
+from .lqg import LQGDesign, ModalProjector, RollOff, run_reference
 
 __all__ = [
     "FAULTS",
@@ -493,6 +493,13 @@ class MPCController:
     prime
         Solve the first sample's QP at construction (to warm-start it); not for an MPC that
         takes over a move under way (:meth:`take_over`).
+
+    The design's computation delay ``d`` (``design.delay``: the command computed from sample
+    ``k``'s measurement reaches the drive at sample ``k + d``; the commands in flight meanwhile are
+    known) is predicted across: the QP plans from sample ``k + d`` on, from the filter's estimate
+    carried through them. With a strain roll-off (``design.roll_off``) the strain's deviation from
+    the plan passes the roll-off filter before the Kalman filter sees it (docs/controllers.md,
+    section 14).
     """
 
     def __init__(self, design: LQGDesign, reference: MPCReference, limits: MPCLimits,
@@ -500,6 +507,7 @@ class MPCController:
                  full_state: bool = False, prime: bool = True) -> None:
         self.design = design
         self.dt = design.dt
+        self.delay = design.delay
         self.reference = reference
         self.limits = limits
         self.qp = CondensedMPC(design, limits, settings, pole_pairs=pole_pairs, ratio=ratio)
@@ -507,8 +515,8 @@ class MPCController:
         self._projector: ModalProjector | None = None
         n = design.plant.nstates
         self._a, self._b = design.plant.A, design.plant.B[:, 0]
-        self._c = np.vstack([design.plant.C[design.plant.output_labels.index(k)]
-                             for k in ("slider_pos", "root_strain")])
+        self._c = design.measurement_rows()
+        self._raw_strain = design.plant.C[design.plant.output_labels.index("root_strain")]
         self._m = design.kalman_gain
         self._n = n
         self._primed = self._prime() if prime else None
@@ -520,6 +528,7 @@ class MPCController:
         """Solve sample ``k``'s QP (on the plan, no deviation) once, to warm-start that sample:
         the first at construction, or the one where this MPC takes over (:meth:`prime_at`, from
         ``warm``, a solution of a QP of the same shape)."""
+        k += self.delay  # the first sample this MPC's commands reach
         u = self.feedforward(k - 1) if k > 0 else 0.0
         q, lower, upper = self.qp.qp_vectors(np.zeros(self._n + 1), 0.0, u, self.reference, k)
         usable = warm is not None and len(warm) == self.qp.n_vars
@@ -539,6 +548,8 @@ class MPCController:
         self._k = 0
         self._du_prev = 0.0
         self._u_prev = 0.0
+        self._in_flight = [0.0] * self.delay  # computed, not yet at the drive (at rest at first)
+        self._roll_off = self.design.roll_off_filter()
         self._plan: NDArray | None = None
         self._solution: NDArray | None = None if self._primed is None else self._primed.copy()
         self.fallbacks = 0
@@ -549,8 +560,8 @@ class MPCController:
         self.iterations: list[int] = []
         self.max_slack = np.zeros(len(SOFT_KINDS))
         self._fresh_warm = False
-        self._measured: list[NDArray] = []  # what the filter saw and the commands sent, for
-        self._sent: list[float] = []  # retarget()
+        self._measured: list[NDArray] = []  # what the filter saw and the commands the drive
+        self._sent: list[float] = []  # applied, for retarget()
         # the solver's own warm-start state goes back to the primed solution: equal runs
         self.qp.restart(self._primed, self._primed_duals)
 
@@ -564,24 +575,29 @@ class MPCController:
                 if self.design.model is None:
                     raise ParameterError("full_state MPC needs an LQG design with its model")
                 self._projector = ModalProjector(self.design.model)
-            return (self._projector(measurement.plant_state)
-                    - self._projector(self.reference.states[:, k]))
+            deviation = (self._projector(measurement.plant_state)
+                         - self._projector(self.reference.states[:, k]))
+            return np.concatenate([deviation, np.zeros(self._n - len(deviation))])  # roll-off
         measured = np.array([measurement.slider_pos, measurement.root_strain], dtype=float)
         if len(self._measured) == self._k:
             self._measured.append(measured)
         if not np.all(np.isfinite(measured)):  # a sensor fault: predict through the sample
             self.rejected_samples += 1
-            return self._x
-        return self._corrected(self._x, measured, self.reference, k)
+        return self._corrected(self._x, measured, self.reference, k, self._roll_off)
 
-    def _corrected(self, x: NDArray, measured: NDArray, reference: MPCReference, k: int
-                   ) -> NDArray:
+    def _corrected(self, x: NDArray, measured: NDArray, reference: MPCReference, k: int,
+                   roll_off: RollOff | None) -> NDArray:
         """The filter's measurement update of ``x`` at sample ``k`` against ``reference``
-        (``x`` itself for a sample that is not finite)."""
-        if not np.all(np.isfinite(measured)):
-            return x
+        (``x`` itself for a sample that is not finite); ``roll_off`` filters the strain's
+        deviation (fed the prediction through a sample that is not finite)."""
+        ok = bool(np.all(np.isfinite(measured)))
         expected = reference.measured[:, min(k, reference.measured.shape[1] - 1)]
-        return x + self._m @ (measured - expected - self._c @ x)
+        deviation = measured - expected
+        if roll_off is not None:
+            deviation[1] = roll_off(deviation[1] if ok else float(self._raw_strain @ x))
+        if not ok:
+            return x
+        return x + self._m @ (deviation - self._c @ x)
 
     def _predicted(self, x_post: NDArray, z: float, u: float, reference: MPCReference, k: int
                    ) -> tuple[NDArray, float, float]:
@@ -591,14 +607,20 @@ class MPCController:
         return self._a @ x_post + self._b * du, z + self.dt * float(x_post[0]), du
 
     def command(self, x_post: NDArray) -> float:
-        """Solve this sample's QP from ``x_post`` (or fall back); the command in Hz, within limits."""
-        x0 = np.append(x_post, self._z)
-        k = self._k
-        q, lower, upper = self.qp.qp_vectors(x0, self._du_prev, self._u_prev, self.reference, k)
+        """Solve this sample's QP from ``x_post`` (or fall back); the command in Hz, within limits.
+
+        With a computation delay the QP starts ``delay`` samples ahead, from ``x_post`` predicted
+        through the commands in flight, and the command is the one for that sample."""
+        x, z, k, du_prev, u_prev = x_post, self._z, self._k, self._du_prev, self._u_prev
+        for u_flight in self._in_flight:
+            x, z, du_prev = self._predicted(x, z, u_flight, self.reference, k)
+            k, u_prev = k + 1, u_flight
+        x0 = np.append(x, z)
+        q, lower, upper = self.qp.qp_vectors(x0, du_prev, u_prev, self.reference, k)
         warm = None
         if self._solution is not None:
             warm = self._solution.copy()
-            if k > 0 and not self._fresh_warm:  # shift the previous plan by one sample (a
+            if self._k > 0 and not self._fresh_warm:  # shift the previous plan by one sample (a
                 warm[: self.qp.n - 1] = self._solution[1: self.qp.n]  # primed one is for k)
             self._fresh_warm = False
         outcome, solution, iterations = self.qp.solve(q, lower, upper, warm)
@@ -614,18 +636,28 @@ class MPCController:
         else:
             self.fallbacks += 1
             du = self._shifted_plan()
-        return self._within_limits(self.feedforward(k) + du)
+        return self._within_limits(self.feedforward(k) + du, u_prev)
 
     def feedforward(self, k: int) -> float:
         """The plan's command at sample ``k`` (its last value past the end)."""
         return float(self.reference.feedforward[min(k, len(self.reference.feedforward) - 1)])
 
-    def advance(self, x_post: NDArray, u: float) -> None:
-        """Predict the next sample's deviation after the command ``u`` was applied."""
+    def advance(self, x_post: NDArray, u: float) -> float:
+        """Send the command ``u`` and predict the next sample's deviation after the command the
+        drive applies now (``u`` itself without a delay, else the oldest in flight): returned."""
+        if self.delay:
+            self._in_flight.append(u)
+            u = self._in_flight.pop(0)
         self._x, self._z, du = self._predicted(x_post, self._z, u, self.reference, self._k)
         self._du_prev, self._u_prev = du, u
         self._sent.append(u)
         self._k += 1
+        return u
+
+    @property
+    def applied(self) -> float:
+        """The command the drive applied at the last sample (Hz; 0 before the first)."""
+        return self._sent[-1] if self._sent else 0.0
 
     def prime_at(self, k: int, warm: NDArray | None = None) -> None:
         """Warm-start sample ``k``'s QP (on the plan): for an MPC built with ``prime=False``
@@ -643,6 +675,10 @@ class MPCController:
         self._sent = list(previous._sent)
         self._k = previous._k
         self._u_prev = previous._u_prev
+        if previous.delay != self.delay:
+            raise ParameterError(f"an MPC with a {self.delay}-sample delay cannot take over from "
+                                 f"one with {previous.delay}")
+        self._in_flight = list(previous._in_flight)
         self.fallbacks, self.inaccurate = previous.fallbacks, previous.inaccurate
         self.rejected_samples = previous.rejected_samples
         self.outcomes = dict(previous.outcomes)
@@ -665,11 +701,13 @@ class MPCController:
         if self.full_state or len(self._measured) != self._k or len(self._sent) != self._k:
             raise ParameterError("retarget needs the filtered MPC between two samples")
         x, z, du = np.zeros(self._n), 0.0, 0.0
+        roll_off = self.design.roll_off_filter()
         for k, (measured, u) in enumerate(zip(self._measured, self._sent, strict=True)):
-            x, z, du = self._predicted(self._corrected(x, measured, reference, k), z, u,
-                                       reference, k)
+            x, z, du = self._predicted(self._corrected(x, measured, reference, k, roll_off), z,
+                                       u, reference, k)
         self.reference = reference
         self._x, self._z, self._du_prev = x, z, du
+        self._roll_off = roll_off
 
     def step(self, t: float, measurement: Measurement) -> float:
         """One sample: estimate, solve the QP (or fall back), return the command in Hz."""
@@ -687,10 +725,10 @@ class MPCController:
         self._plan = np.append(self._plan[1:], 0.0)
         return float(self._plan[0])
 
-    def _within_limits(self, u: float) -> float:
+    def _within_limits(self, u: float, u_prev: float) -> float:
         lim = self.limits
         step = lim.max_rate * self.dt
-        u = min(max(u, self._u_prev - step), self._u_prev + step)
+        u = min(max(u, u_prev - step), u_prev + step)
         return min(max(u, -lim.max_frequency), lim.max_frequency)
 
     def stats(self) -> dict[str, Any]:

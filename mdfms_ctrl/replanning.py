@@ -246,9 +246,9 @@ class ReplanningMPC:
 
     @property
     def first_prefix(self) -> int:
-        """Samples of the nominal plan the first re-plan keeps (its estimate's time plus the
-        latency)."""
-        return self._first + self._latency
+        """Samples of the nominal plan the first re-plan keeps (its estimate's time, the
+        latency and the MPC's computation delay)."""
+        return self._first + self._latency + self.mpc.delay
 
     def reset(self) -> None:
         """The nominal plan back, the record emptied, the statistics at zero."""
@@ -275,13 +275,15 @@ class ReplanningMPC:
         estimate and re-plan (whose wall time counts against the latency, not this step)."""
         started = time.perf_counter()
         k = self._k
-        if self._pending is not None and self._pending.at == k:
+        # a re-plan for sample `at` is tracked from the sample whose command reaches the drive
+        # there (`at` itself without a computation delay)
+        if self._pending is not None and self._pending.at == k + self.mpc.delay:
             self._apply(self._pending)
             self._pending = None
         u = self.mpc.step(t, measurement)
         ref = self.mpc.reference
-        sent = u - float(ref.feedforward[min(k, len(ref.feedforward) - 1)])
-        self._inputs.append(self._model_command(k) + sent)
+        applied = self.mpc.applied - float(ref.feedforward[min(k, len(ref.feedforward) - 1)])
+        self._inputs.append(self._model_command(k) + applied)
         self._strain.append(float(measurement.root_strain))
         self._k += 1
         self.solve_times.append(time.perf_counter() - started)
@@ -401,7 +403,7 @@ class ReplanningMPC:
             return
         if self.plan_residual(arm) <= s.worth:
             return  # the current plan suits the estimated arm: nothing to gain
-        at = now + self._budget
+        at = now + self._budget + self.mpc.delay  # the commands up to `at` are sent by then
         if at >= len(self.plan.command) - 1:
             return
         plan = self._replan(arm, at)
