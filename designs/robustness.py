@@ -7,8 +7,11 @@ grid that designs/mpc.py uses), the tip mass in 0.02-0.15 kg, the damping ratio 
 friction x0.5-x2 and the drive's slip gradient +/-20 % (the rated slip scaled by its inverse); every
 other point also has a one-sample computation delay in the loop (column ``delay``). The controllers
 are designed on the nominal design and run on the seed move (0.2 m, 0.15 m/s, 2 m/s^2) at their own
-sample time. Beside each point: the arm's own vibration-free minimum time, the planner's minimum-time
-plan on that arm's model under the same limits (the LP limit of issue 12).
+sample time; on the points with the delay they are designed for it (``MoveSpec.compute_delay``: a
+computer's delay is known; the feedback designs predict across it and see the strain through the
+roll-off, docs/controllers.md, section 14), and the move starts when the first command arrives.
+Beside each point: the arm's own vibration-free minimum time, the planner's minimum-time plan on
+that arm's model under the same limits (the LP limit of issue 12).
 
 Writes ``robustness.csv`` (one row per point and controller), ``robustness.json``, ``robustness.md``
 (median, 95th percentile and worst settling time per controller, with and without the delay, and the
@@ -90,6 +93,11 @@ def plant_of(point: dict) -> mc.Design:
 _SETUPS: dict = {}
 
 
+def _spec(name: str, delay: int) -> mc.MoveSpec:
+    """The controller's spec: its sample time, designed for the loop's delay."""
+    return mc.MoveSpec(dt=mc.default_sample_time(name), compute_delay=delay)
+
+
 def run_point(job: tuple[dict, tuple[str, ...]]) -> list[dict]:
     """One point's rows: its LP limit and each controller's settling time (controllers are
     designed once per process)."""
@@ -99,17 +107,16 @@ def run_point(job: tuple[dict, tuple[str, ...]]) -> list[dict]:
 
 
 def _run_point(point: dict, names: tuple[str, ...]) -> list[dict]:
+    delay = point["delay"]
     for name in names:
-        if name not in _SETUPS:
-            _SETUPS[name] = mc.make_controller(name, DESIGN,
-                                               mc.MoveSpec(dt=mc.default_sample_time(name)))
+        if (name, delay) not in _SETUPS:
+            _SETUPS[name, delay] = mc.make_controller(name, DESIGN, _spec(name, delay))
     plant = plant_of(point)
     limit = lp_limit(plant)
     rows = []
     for name in names:
-        run_spec = mc.MoveSpec(dt=mc.default_sample_time(name))
-        result = mc.simulate_move(_SETUPS[name], plant, run_spec, duration=RUN,
-                                  delay_samples=point["delay"])
+        result = mc.simulate_move(_SETUPS[name, delay], plant, _spec(name, delay), duration=RUN,
+                                  delay_samples=delay)
         stats = result.controller_stats
         rows.append({**point, "controller": name, "lp_limit_s": limit,
                      "settling_time_s": result.metrics.settling_time,

@@ -154,7 +154,14 @@ def _parser() -> argparse.ArgumentParser:
                       help="the end effector's mass becomes MASS kg at T s (a part picked or "
                            "dropped), unknown to the controller")
     move.add_argument("--delay", type=int, default=0, metavar="N",
-                      help="computation delay: each command reaches the drive N samples late")
+                      help="computation delay: each command reaches the drive N samples late; "
+                           "the feedback controllers are designed for it (predicting across it)")
+    move.add_argument("--delay-untold", action="store_true",
+                      help="with --delay: the controllers are not told of the delay")
+    move.add_argument("--roll-off", type=float, default=None, metavar="HZ",
+                      help="cutoff of the low-pass the LQR/LQG/MPC filters see the strain "
+                           "through; 0: none; default: 6 Hz with a delay the controller is "
+                           "told of, none without")
     move.add_argument("--record", metavar="FILE",
                       help="write the run's record (docs/identification.md) for identify")
     report = sub.add_parser("report", parents=[common], description=DESCRIPTIONS["report"],
@@ -674,6 +681,9 @@ def _cmd_move(args: argparse.Namespace, design: Design) -> None:
     check_number("--tip-bound", args.tip_bound, "m", low=0, low_open=True)
     check_number("--load-torque", args.load_torque, "N m")
     check_integer("--delay", args.delay, low=0, high=100, unit="samples")
+    if args.roll_off is not None:
+        check_number("--roll-off", args.roll_off, "Hz", low=0, high=0.5 / args.ts,
+                     high_open=True)
     payload = None if args.payload_change is None else _payload_change(args.payload_change)
     sensors = Sensors(seed=check_integer("--seed", args.seed, low=0, high=2**63 - 1))
     csv_path = _output_file("--csv", args.csv)
@@ -686,7 +696,9 @@ def _cmd_move(args: argparse.Namespace, design: Design) -> None:
     spec = MoveSpec(distance=args.distance, v_max=args.vmax, a_max=args.amax,
                     profile=args.profile, j_max=args.jmax, dt=args.ts,
                     tip_tolerance=args.tip_tol, tip_bound=args.tip_bound,
-                    robust_band=args.band, mpc_horizon=args.horizon, **bank)
+                    robust_band=args.band, mpc_horizon=args.horizon,
+                    compute_delay=0 if args.delay_untold else args.delay,
+                    strain_roll_off=args.roll_off, **bank)
     spec.check_stroke(design)
     spec.check_stroke(plant_design)
     check_load_torque(plant_design, spec, args.load_torque)

@@ -127,6 +127,16 @@ def test_move_lqg_reports_poles_and_margins(capsys):
     assert all(np.hypot(*p) < 1 for p in out["lqg"]["regulator_poles"])
 
 
+def test_move_with_a_delay_designs_the_lqg_for_it(capsys):
+    """With ``--delay 1`` the LQG predicts across the delay (and sees the strain through the
+    roll-off) and settles; told nothing (``--delay-untold``) the same loop does not."""
+    told = _json(capsys, "move", "--controller", "lqg", "--delay", "1", "--json")
+    assert told["metrics"]["settling_time_s"] is not None
+    untold = _json(capsys, "move", "--controller", "lqg", "--delay", "1", "--delay-untold",
+                   "--duration", "4", "--json")
+    assert untold["metrics"]["settling_time_s"] is None
+
+
 def test_move_mpc_with_a_small_bank_reports_what_it_identified(capsys):
     # plant arm 10 % low in frequency (E times 0.81): the supervisor passes to the -10 % member
     out = _json(capsys, "move", "--controller", "mpc", "--model-bank=-0.1,0,0.1", "--json",
@@ -146,6 +156,8 @@ def test_move_mpc_with_a_small_bank_reports_what_it_identified(capsys):
     ["move", "--controller", "zv", "--vmax", "nan"],
     ["move", "--controller", "zv", "--plant-set", "arm.youngs_modulus=197"],
     ["move", "--controller", "zz"],
+    ["move", "--controller", "lqg", "--roll-off", "150"],
+    ["move", "--controller", "lqg", "--roll-off", "-1"],
 ])
 def test_move_bad_input_exits_2(capsys, argv):
     with pytest.raises(SystemExit) as exc:
