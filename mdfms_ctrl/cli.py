@@ -868,7 +868,7 @@ def _cmd_export(args: argparse.Namespace, design: Design) -> None:
     from .controllers import MoveSpec, default_sample_time, make_controller
     from .export import export_controller, refusal
 
-    reason = refusal(args.controller, args.format)
+    reason = refusal(args.controller, args.format, design)
     if reason:  # before any design work
         raise ParameterError(reason)
     out = _output_folder("--out", args.out)

@@ -299,7 +299,9 @@ def make_controller(name: str, design: Design, spec: MoveSpec, *,
     """Build the named controller from the nominal ``design`` (never from the simulated plant).
 
     ``progress(done, total)`` is called as the MPC's bank is built (one member at a time);
-    ``replan_settings`` are ``mpc-replan``'s (:class:`~mdfms_ctrl.replanning.ReplanSettings`)."""
+    ``replan_settings`` are ``mpc-replan``'s (:class:`~mdfms_ctrl.replanning.ReplanSettings`).
+    ``mpc`` is the adaptive bank, or ``mpc-replan`` when the design states an uncertain arm
+    (``model.first_mode_uncertainty`` above 0)."""
     if name not in CONTROLLERS:
         raise ParameterError(f"controller = {name!r} is not one of " + ", ".join(CONTROLLERS))
     if not isinstance(design, Design) or not isinstance(spec, MoveSpec):
@@ -327,6 +329,9 @@ def make_controller(name: str, design: Design, spec: MoveSpec, *,
                                move=move, shaper=shaper,
                                ei_tolerance=tolerance if name.startswith("ei") else None)
     if name == "mpc":
+        if design.model.first_mode_uncertainty:  # the design says its arm is not known well
+            return replace(_replanning_mpc(design, spec, lqg_weights, replan_settings),
+                           name="mpc")
         return _make_mpc(design, spec, lqg_weights, progress)
     if name == "robust-plan":
         return _robust_plan(design, spec)

@@ -78,7 +78,7 @@ def export_controller(setup: ControllerSetup, design: Design, spec: MoveSpec, *,
         For a format that does not fit the controller (a command table has no C; the LQG has no
         CSV), ``lqr`` and ``mpc``.
     """
-    reason = refusal(setup.name, fmt)
+    reason = refusal(setup.name, fmt, design)
     if reason:
         raise ParameterError(reason)
     if setup.lqg is not None and (setup.lqg.delay or setup.lqg.roll_off is not None):
@@ -184,10 +184,15 @@ def _csc(matrix: Any) -> dict[str, Any]:
             "indices": matrix.indices.tolist(), "indptr": matrix.indptr.tolist()}
 
 
-def refusal(name: str, fmt: str) -> str | None:
-    """Why controller ``name`` cannot be exported as ``fmt`` (one line), or ``None``."""
+def refusal(name: str, fmt: str, design: Design | None = None) -> str | None:
+    """Why controller ``name`` (made from ``design``) cannot be exported as ``fmt`` (one line), or
+    ``None``."""
     if fmt not in EXPORT_FORMATS:
         return f"--format {fmt!r} is not one of " + ", ".join(EXPORT_FORMATS)
+    if name == "mpc" and design is not None and design.model.first_mode_uncertainty:
+        return ("--controller mpc re-plans on line for this design (its "
+                f"model.first_mode_uncertainty = {design.model.first_mode_uncertainty:g}), which "
+                "no table or C export holds yet: set it to 0 to export the bank")
     if name == "mpc-replan":
         return ("--controller mpc-replan plans on line (an estimator and the planner's QP in the "
                 "loop), which no table or C export holds yet: export mpc (its bank) instead")

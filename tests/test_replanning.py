@@ -32,7 +32,7 @@ from mdfms_ctrl.replanning import ReplanSettings
 
 DESIGN = mc.seed_design()
 SPEC = mc.MoveSpec(dt=0.005)
-STUDY = ReplanSettings(drop_late=False)  # results that do not depend on the machine's load
+STUDY = ReplanSettings(late="on-time")  # results that do not depend on the machine's load
 
 
 @pytest.fixture(scope="module")
@@ -165,7 +165,7 @@ def test_off_nominal_arms_settle_near_their_own_limit(replanning, error, damping
 def test_retuned_filter_and_qp_take_over_the_move():
     """With ``retune`` each re-plan also brings the estimated arm's filter and QP, primed for the
     sample they take over: the move settles as with the nominal ones, without a fallback."""
-    setup = _replanning_mpc(DESIGN, SPEC, None, ReplanSettings(drop_late=False, retune=True))
+    setup = _replanning_mpc(DESIGN, SPEC, None, ReplanSettings(late="on-time", retune=True))
     result = mc.simulate_move(setup, mc.scale_first_mode(DESIGN, -0.0863), SPEC)
     stats = result.controller_stats
     assert setup.controller.replans_applied >= 1
@@ -177,7 +177,7 @@ def test_a_replan_that_comes_too_late_is_dropped_and_counted():
     """With a latency of one sample no re-plan can be ready: each is dropped, and the loop is the
     nominal MPC's, sample for sample."""
     slow = _replanning_mpc(DESIGN, SPEC, None, ReplanSettings(latency=SPEC.dt,
-                                                              max_latency=SPEC.dt))
+                                                              max_latency=SPEC.dt, late="drop"))
     plant = mc.scale_first_mode(DESIGN, -0.1121)
     result = mc.simulate_move(slow, plant, SPEC)
     stats = result.controller_stats
@@ -191,13 +191,38 @@ def test_a_replan_that_comes_too_late_is_dropped_and_counted():
 
 def test_after_a_late_replan_the_next_gets_twice_the_time():
     """A budget of 20 ms (too short for a planning solve of about 0.1 s) doubles after each late
-    re-plan, to 40, 80, 160 ms: one of them is then applied."""
-    slow = _replanning_mpc(DESIGN, SPEC, None, ReplanSettings(latency=0.02))
+    re-plan, to 40, 80, 160 ms (``late="drop"``): one of them is then applied."""
+    slow = _replanning_mpc(DESIGN, SPEC, None, ReplanSettings(latency=0.02, late="drop"))
     result = mc.simulate_move(slow, mc.scale_first_mode(DESIGN, -0.1121), SPEC)
     stats = result.controller_stats
     assert stats["late_replans"] >= 1 and slow.controller.replans_applied >= 1
     applied = [r for r in stats["replans"] if not r.get("late")]
     assert applied[0]["applied_at_s"] - applied[0]["t_s"] > 0.02
+
+
+def test_a_late_replan_is_applied_when_it_is_ready():
+    """With 20 ms for a re-plan (a planning solve alone takes about 0.1 s) every first re-plan is
+    late; by default it takes effect at the first sample after its measured wall time (the
+    commands sent meanwhile are a deviation the filter sees), the next is given its time with a
+    quarter to spare, and the arm still settles (1.80 s measured: the plan assumed 20 ms and
+    about 0.1 s of the old plan's commands went out meanwhile; 1.64 s on time, and 1.64 s when
+    the late ones are dropped and the next given twice the time, to 160 ms)."""
+    slow = _replanning_mpc(DESIGN, SPEC, None, ReplanSettings(latency=0.02))
+    result = mc.simulate_move(slow, mc.scale_first_mode(DESIGN, -0.1121), SPEC)
+    stats = result.controller_stats
+    late = [r for r in stats["replans"] if r.get("late")]
+    assert late and not any(r.get("dropped") for r in stats["replans"])
+    for r in late:
+        waited = r["applied_at_s"] - r["t_s"]
+        assert r["wall_time_s"] <= waited + 1e-9 <= r["wall_time_s"] + SPEC.dt + 1e-9
+    assert slow.controller.replans_applied == len(stats["replans"])
+    assert slow.controller._budget >= math.ceil(1.25 * late[0]["wall_time_s"] / SPEC.dt)
+    assert result.metrics.settling_time <= 1.9
+
+
+def test_late_must_be_one_of_its_choices():
+    with pytest.raises(ParameterError, match=r'late = .* "when-ready", "drop", "on-time"'):
+        ReplanSettings(late="later")
 
 
 @pytest.mark.parametrize("field", ["latency", "band", "every", "tolerance"])
@@ -235,3 +260,23 @@ def test_its_filter_is_stable_on_lightly_damped_arms_across_the_band(replanning)
     _, default, _, _ = _single_mpc(DESIGN, SPEC, LQGWeights())
     soft = mc.scale_first_mode(DESIGN, -0.189).replace(**{"model.damping_ratio": 0.005})
     assert closed_loop_spectral_radius(default, soft) > 1.0
+
+
+def test_an_uncertain_design_makes_mpc_re_plan(tmp_path):
+    """``model.first_mode_uncertainty`` above 0 turns the default ``mpc`` into the re-planning
+    MPC: the nominal move as fast as the bank's, the part picked at the start (0.05 -> 0.15 kg,
+    not told) within the issue's 1.9 s; export refuses it before any work."""
+    from mdfms_ctrl.export import export_controller
+    from mdfms_ctrl.replanning import ReplanningMPC
+
+    uncertain = DESIGN.replace(**{"model.first_mode_uncertainty": 0.3})
+    setup = mc.make_controller("mpc", uncertain, SPEC,
+                               replan_settings=ReplanSettings(late="on-time"))
+    assert setup.name == "mpc" and isinstance(setup.controller, ReplanningMPC)
+    assert mc.simulate_move(setup, DESIGN, SPEC).metrics.settling_time <= 1.56
+    picked = mc.simulate_move(setup, DESIGN, SPEC, payload_change=(0.0, 0.15))
+    assert picked.metrics.settling_time <= 1.9
+    with pytest.raises(mc.ParameterError, match="first_mode_uncertainty"):
+        export_controller(setup, uncertain, SPEC, fmt="json", out_dir=tmp_path)
+    with pytest.raises(mc.ParameterError, match="first_mode_uncertainty"):
+        mc.load_design(None, ["model.first_mode_uncertainty=0.7"])
