@@ -357,25 +357,25 @@ def _controller_system(a, b, c, gain, kalman, dt, pos_row, delay: int = 0) -> ct
     """
     n = a.shape[0]
     kx, kz = gain[:, :n], gain[:, n:]
-    ns = n + 1 + delay
-    select = np.eye(ns)
-    xp_s, z_s = select[:n], select[n:n + 1]
-    flight = [select[n + 1 + i:n + 2 + i] for i in range(delay)]
-    post_s, post_y = (np.eye(n) - kalman @ c) @ xp_s, kalman
-    x_s, x_y, z_s_i, z_y_i = post_s, post_y, z_s, np.zeros((1, 2))
+    # each quantity as a pair (matrix on the state s, matrix on the input y)
+    select = np.eye(n + 1 + delay)
+    no_y = np.zeros((1, 2))
+    x_prior, z = (select[:n], np.zeros((n, 2))), (select[n:n + 1], no_y)
+    flight = [(select[n + 1 + i:n + 2 + i], no_y) for i in range(delay)]
+    post = ((np.eye(n) - kalman @ c) @ x_prior[0], kalman)
+    x_i, z_i = post, z
     for u_i in flight:
-        z_s_i, z_y_i = z_s_i + dt * pos_row @ x_s, z_y_i + dt * pos_row @ x_y
-        x_s, x_y = a @ x_s + b @ u_i, a @ x_y
-    c_u = -kx @ x_s - kz @ z_s_i
-    d_u = -kx @ x_y - kz @ z_y_i
-    applied_s, applied_y = (flight[0], np.zeros((1, 2))) if delay else (c_u, d_u)
-    rows_s = [a @ post_s + b @ applied_s, z_s + dt * pos_row @ post_s, *flight[1:], c_u]
-    rows_y = [a @ post_y + b @ applied_y, dt * pos_row @ post_y,
-              *([np.zeros((1, 2))] * (delay - 1)), d_u][:len(rows_s)]
-    if not delay:
-        rows_s, rows_y = rows_s[:2], rows_y[:2]
-    return ct.ss(np.vstack(rows_s), np.vstack(rows_y), c_u, d_u, dt,
-                 inputs=["slider_pos", "root_strain"], outputs=["supply_freq"],
+        z_i = tuple(zi + dt * pos_row @ xi for zi, xi in zip(z_i, x_i, strict=True))
+        x_i = tuple(a @ xi + b @ ui for xi, ui in zip(x_i, u_i, strict=True))
+    u = tuple(-kx @ xi - kz @ zi for xi, zi in zip(x_i, z_i, strict=True))
+    applied = flight[0] if delay else u
+    following = [
+        tuple(a @ p + b @ q for p, q in zip(post, applied, strict=True)),  # x_prior+
+        tuple(zz + dt * pos_row @ p for zz, p in zip(z, post, strict=True)),  # z+
+        *flight[1:], *([u] if delay else []),  # the commands in flight move up by one
+    ]
+    return ct.ss(np.vstack([f[0] for f in following]), np.vstack([f[1] for f in following]),
+                 u[0], u[1], dt, inputs=["slider_pos", "root_strain"], outputs=["supply_freq"],
                  name="lqg_controller")
 
 

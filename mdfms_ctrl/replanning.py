@@ -27,10 +27,12 @@ what it tracks:
    leaves more than the planner's tolerance.
 3. **Latency.** A re-plan started at sample ``k`` may take ``latency`` seconds: its prefix holds
    the current plan up to sample ``k + L`` (``L = latency / dt``), and it takes effect there. Its
-   wall time (estimate and plan) is measured; one that took longer than ``latency`` is dropped
-   and counted (``late_replans``), because the samples it was to replace were already sent: the
-   simulation is honest about the computer it runs on. After a late one the next is given twice
-   the time (up to ``max_latency``): a slower computer re-plans later, not never.
+   wall time (estimate and plan) is measured: the simulation is honest about the computer it
+   runs on. One that took longer is counted (``late_replans``) and, by default, takes effect at
+   the first sample after it was done (``late``): the commands the old plan sent meanwhile are a
+   deviation from the new plan, which the filter (run again over the record) sees and the QP
+   corrects; the next re-plan is given the time this one took, with a quarter to spare (up to
+   ``max_latency``). ``late="drop"`` drops a late one instead (the next then gets twice the time).
 4. **Retarget.** The MPC then tracks the new plan (with ``retune``, on a filter and QP designed on
    the estimated arm, ``mpc_for``; by default the nominal ones): its Kalman filter is run again from
    the start against the new reference (the deviation of the plant from the new model's
@@ -64,6 +66,10 @@ from .plant import CoupledModel, build_model, linear_model
 __all__ = ["Arm", "ReplanSettings", "ReplanningMPC"]
 
 
+LATE_CHOICES = ("when-ready", "drop", "on-time")
+"""What :class:`ReplanSettings` ``late`` may be."""
+
+
 @dataclass(frozen=True)
 class ReplanSettings:
     """When the arm is estimated and the move re-planned (module docstring).
@@ -73,8 +79,10 @@ class ReplanSettings:
     first, every, last
         The first estimate, the time between estimates and the last time a re-plan may start, s.
     latency, max_latency
-        Time a re-plan may take, s: it takes effect this long after the data it was made from;
-        after one that was too late, the next may take twice as long, up to ``max_latency``.
+        Time a re-plan may take, s: it takes effect this long after the data it was made from
+        (its prefix holds the current plan to there); after one that took longer, the next is
+        given the time the last one took, with a quarter to spare (twice the time with
+        ``late="drop"``), up to ``max_latency``.
     change, refine, confidence, worth
         Leave the nominal plan when the estimated first-mode error is more than ``change``
         (fraction; the estimator's bias on the nominal arm at 0.1 s is 0.3 %) and ``confidence``
@@ -89,10 +97,15 @@ class ReplanSettings:
         Predicted residual a re-plan must leave on its model, m.
     tip_grace
         After the prefix the re-plan's tip bound holds only from this much later, s.
-    drop_late
-        Drop a re-plan that took longer than ``latency`` (the default: the samples it was to
-        replace are gone); ``False`` pretends the computer was fast enough (for studies that must
-        not depend on the machine's load; the late ones are still counted).
+    late
+        What happens to a re-plan that took longer than its time (its wall time is measured):
+        ``"when-ready"`` (the default) applies it at the first sample after it was done, the
+        commands sent meanwhile from the old plan being a deviation the MPC's filter sees (it is
+        run again over the record against the new plan) and its QP corrects; ``"drop"`` drops it
+        (the samples it was to replace are gone); ``"on-time"`` pretends the computer was fast
+        enough and applies it where it was planned to take effect (for studies that must not
+        depend on the machine's load). The late ones are counted (``late_replans``) in every
+        case.
     retune
         Put the MPC's filter and QP on the estimated arm too, at each re-plan (the controller
         then needs ``mpc_for``). Off by default: it adds about 40 ms to each re-plan, which then
@@ -120,7 +133,7 @@ class ReplanSettings:
     stretch: float = 0.04
     pad: float = 0.015
     tip_grace: float = 0.1
-    drop_late: bool = True
+    late: str = "when-ready"
     retune: bool = False
 
     def __post_init__(self) -> None:
@@ -137,10 +150,12 @@ class ReplanSettings:
             check_number(f"re-plan setting {name}", getattr(self, name), "m", low=0,
                          low_open=True)
         check_integer("re-plan setting max_solves", self.max_solves, low=1, high=100)
-        for name in ("drop_late", "retune"):
-            if not isinstance(getattr(self, name), bool):
-                raise ParameterError(f"re-plan setting {name} = {getattr(self, name)!r} must be "
-                                     "True or False")
+        if not isinstance(self.retune, bool):
+            raise ParameterError(f"re-plan setting retune = {self.retune!r} must be True or "
+                                 "False")
+        if self.late not in LATE_CHOICES:
+            raise ParameterError(f"re-plan setting late = {self.late!r} is not one of "
+                                 + ", ".join(f'"{c}"' for c in LATE_CHOICES))
 
 
 class Arm(NamedTuple):
@@ -420,14 +435,23 @@ class ReplanningMPC:
                   "youngs_modulus_error": arm.error, "damping_ratio": arm.zeta,
                   "tip_mass_kg": arm.mass, "duration_s": plan.duration, "wall_time_s": wall,
                   "applied_at_s": at * self.dt}
-        if wall > self._budget * self.dt and s.drop_late:
-            self.late_replans += 1
-            # a slower computer than the budget assumed: the next re-plan is given twice as long
-            self._budget = min(2 * self._budget, max(self._latency, round(s.max_latency / self.dt)))
-            record["late"] = 1.0
-            self.replans.append(record)
-            return
         self.replans.append(record)
+        if wall > self._budget * self.dt and s.late != "on-time":
+            self.late_replans += 1
+            record["late"] = 1.0
+            # a slower computer than the budget assumed: the next re-plan is given more time
+            cap = max(self._latency, round(s.max_latency / self.dt))
+            took = math.ceil(wall / self.dt)
+            if s.late == "drop" or successor is not None:  # (a retuned MPC is primed for `at`)
+                self._budget = min(2 * self._budget, cap)
+                record["dropped"] = 1.0
+                return
+            self._budget = min(cap, max(self._budget, math.ceil(1.25 * took)))
+            at = now + took + self.mpc.delay  # its first command is computed once it is done
+            if at >= len(plan.command) - 1:
+                record["dropped"] = 1.0
+                return
+            record["applied_at_s"] = at * self.dt
         self._pending = _Pending(at=at, plan=plan, arm=arm, reference=reference, mpc=successor)
 
     def _planning_model(self, arm: Arm) -> CoupledModel:

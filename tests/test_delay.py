@@ -105,7 +105,7 @@ def test_the_roll_off_makes_the_delayed_loop_stable_at_low_damping():
 def delayed_replanning():
     spec = mc.MoveSpec(dt=DT, compute_delay=1)
     return spec, mc.make_controller("mpc-replan", DESIGN, spec, replan_settings=ReplanSettings(
-        drop_late=False))
+        late="on-time"))
 
 
 DELAYED_ARMS = [  # first-mode error, damping ratio, tip mass (kg), settling time allowed (s)
@@ -132,7 +132,7 @@ def test_moves_with_a_one_sample_delay_settle(delayed_replanning, error, damping
 def test_a_controller_not_told_of_the_delay_does_not_settle():
     spec = mc.MoveSpec(dt=DT)
     setup = mc.make_controller("mpc-replan", DESIGN, spec,
-                               replan_settings=ReplanSettings(drop_late=False))
+                               replan_settings=ReplanSettings(late="on-time"))
     result = mc.simulate_move(setup, DESIGN, spec, duration=6.0, delay_samples=1)
     assert result.metrics.settling_time is None
 
