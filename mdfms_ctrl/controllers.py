@@ -434,7 +434,7 @@ def _replanning_mpc(design: Design, spec: MoveSpec, weights: LQGWeights | None,
     weights = weights or (LQGWeights() if spec.roll_off else REPLAN_WEIGHTS)
     mpc, lqg, planned, _ = _single_mpc(design, spec, weights)
     move = {"distance": spec.distance, "v_max": spec.v_max, "a_max": spec.a_max,
-            "tip_bound": PLAN_MARGIN * spec.tip_bound,
+            "tip_bound": PLAN_MARGIN * spec.tip_bound, "relaxed_tip_bound": spec.tip_bound,
             "j_max": spec.j_max if spec.profile == "s-curve" else None}
     padding = round((spec.settle_time + 1.0) / spec.dt) + round(spec.mpc_horizon / spec.dt)
     nominal = design_model(design, spec)
@@ -461,7 +461,7 @@ def _replanning_mpc(design: Design, spec: MoveSpec, weights: LQGWeights | None,
     controller = ReplanningMPC(mpc, planned, arm_at, move=move,
                                design_modes=spec.design_modes,
                                reference_modes=spec.reference_modes, padding=padding,
-                               mpc_for=mpc_for if settings.retune else None,
+                               mpc_for=mpc_for if settings.retune != math.inf else None,
                                settings=settings)
     durations = [(0.0, planned.duration)]
     guess = planned.duration

@@ -24,7 +24,8 @@ what it tracks:
    the estimated arm (:func:`~mdfms_ctrl.planner.plan_fixed_duration` with the commands already
    committed as a ``prefix``), the first time at the duration interpolated from the design's
    curve of first re-plans, later at the current plan's length; longer by ``stretch`` if that
-   leaves more than the planner's tolerance.
+   leaves more than the planner's tolerance (and with the MPC's own tip bound if the planner's
+   cannot be kept: an arm far from the plan's may have swung past it already).
 3. **Latency.** A re-plan started at sample ``k`` may take ``latency`` seconds: its prefix holds
    the current plan up to sample ``k + L`` (``L = latency / dt``), and it takes effect there. Its
    wall time (estimate and plan) is measured: the simulation is honest about the computer it
@@ -107,9 +108,13 @@ class ReplanSettings:
         depend on the machine's load). The late ones are counted (``late_replans``) in every
         case.
     retune
-        Put the MPC's filter and QP on the estimated arm too, at each re-plan (the controller
-        then needs ``mpc_for``). Off by default: it adds about 40 ms to each re-plan, which then
-        misses the 0.15 s latency on this machine, and settled no better when it did not.
+        A re-plan for an arm whose first-mode frequency is more than this fraction from the
+        nominal one also puts the MPC's filter and QP on the estimated arm (the controller then
+        needs ``mpc_for``); 0: every re-plan, ``inf``: none. It adds about 40 ms to a re-plan and
+        did not settle the arms within 30 % sooner (-29 %: 1.94 s for 1.85 s), but beyond, the
+        nominal filter and QP are what holds the move up: on the 20 slowest points of the Monte
+        Carlo study (soft arms with heavy end effectors, first mode 18-38 % low) the worst went
+        from 4.96 s to 2.43 s (docs/controllers.md, 13).
     max_solves, stretch
         Planning solves per re-plan (each about 0.1 s on this machine's core), and how much
         longer each one is than the last, s.
@@ -134,7 +139,7 @@ class ReplanSettings:
     pad: float = 0.015
     tip_grace: float = 0.1
     late: str = "when-ready"
-    retune: bool = False
+    retune: float = 0.3
 
     def __post_init__(self) -> None:
         for name in ("first", "every", "last", "latency", "max_latency", "stretch", "pad",
@@ -150,9 +155,8 @@ class ReplanSettings:
             check_number(f"re-plan setting {name}", getattr(self, name), "m", low=0,
                          low_open=True)
         check_integer("re-plan setting max_solves", self.max_solves, low=1, high=100)
-        if not isinstance(self.retune, bool):
-            raise ParameterError(f"re-plan setting retune = {self.retune!r} must be True or "
-                                 "False")
+        if self.retune != math.inf:  # inf: never
+            check_number("re-plan setting retune", self.retune, "(fraction)", low=0)
         if self.late not in LATE_CHOICES:
             raise ParameterError(f"re-plan setting late = {self.late!r} is not one of "
                                  + ", ".join(f'"{c}"' for c in LATE_CHOICES))
@@ -201,7 +205,9 @@ class ReplanningMPC:
         The design of an :class:`Arm` (the nominal design with its stiffness, damping and
         end-effector mass changed; a NaN field keeps the design's).
     move
-        ``distance``, ``v_max``, ``a_max``, ``tip_bound`` and optionally ``j_max`` of the move.
+        ``distance``, ``v_max``, ``a_max``, ``tip_bound`` and optionally ``j_max`` of the move, and
+        ``relaxed_tip_bound``: the bound a re-plan that cannot keep the tip within ``tip_bound``
+        (the arm has already swung past it) is made with instead.
     design_modes, reference_modes
         Modes of the planning model and of the reference model (the MPC's prediction).
     padding
@@ -274,6 +280,7 @@ class ReplanningMPC:
         self.planned = Arm(0.0, self._zeta, self._mass)
         self.estimates: list[tuple[float, Arm, Arm]] = []
         self._samples: int | None = None  # the last re-plan's length that met the tolerance
+        self._bound: float | None = None  # the tip bound of the last re-plan
         self.replans: list[dict[str, float]] = []
         self.late_replans = 0
         self._budget = self._latency
@@ -427,14 +434,15 @@ class ReplanningMPC:
             return
         reference = self._reference(arm, plan, at)
         successor = None
-        if self._mpc_for is not None:
+        if self._mpc_for is not None and abs(self.frequency_error(arm)) > s.retune:
             successor = self._mpc_for(arm, reference)
             successor.prime_at(at, self.mpc._solution)
         wall = time.perf_counter() - started
         record = {"t_s": now * self.dt, "frequency_error": self.frequency_error(arm),
                   "youngs_modulus_error": arm.error, "damping_ratio": arm.zeta,
                   "tip_mass_kg": arm.mass, "duration_s": plan.duration, "wall_time_s": wall,
-                  "applied_at_s": at * self.dt}
+                  "applied_at_s": at * self.dt, "tip_bound_m": self._bound,
+                  "retuned": float(successor is not None)}
         self.replans.append(record)
         if wall > self._budget * self.dt and s.late != "on-time":
             self.late_replans += 1
@@ -442,7 +450,7 @@ class ReplanningMPC:
             # a slower computer than the budget assumed: the next re-plan is given more time
             cap = max(self._latency, round(s.max_latency / self.dt))
             took = math.ceil(wall / self.dt)
-            if s.late == "drop" or successor is not None:  # (a retuned MPC is primed for `at`)
+            if s.late == "drop":
                 self._budget = min(2 * self._budget, cap)
                 record["dropped"] = 1.0
                 return
@@ -452,6 +460,8 @@ class ReplanningMPC:
                 record["dropped"] = 1.0
                 return
             record["applied_at_s"] = at * self.dt
+            if successor is not None:  # primed for the sample it now takes over
+                successor.prime_at(at, self.mpc._solution)
         self._pending = _Pending(at=at, plan=plan, arm=arm, reference=reference, mpc=successor)
 
     def _planning_model(self, arm: Arm) -> CoupledModel:
@@ -491,15 +501,21 @@ class ReplanningMPC:
             error = float(model.arm_frequencies[0]) / self._nominal_frequency - 1
             guess = float(np.interp(error, errors, durations)) + self.settings.pad
             samples = max(samples, math.ceil(guess / self.dt - 1e-9))
+        bound = m["tip_bound"]
         for _ in range(self.settings.max_solves):
             plan = plan_fixed_duration(model, distance=float(m["distance"]), samples=samples,
                                        dt=self.dt, v_max=float(m["v_max"]),
-                                       a_max=float(m["a_max"]), tip_bound=m["tip_bound"],
+                                       a_max=float(m["a_max"]), tip_bound=bound,
                                        j_max=m.get("j_max"), prefix=prefix,
                                        tip_grace=self.grace)
             if plan.feasible and plan.residual <= self.settings.tolerance:
-                self._samples = samples
+                self._samples, self._bound = samples, bound
                 return plan
+            if not plan.feasible and bound != m.get("relaxed_tip_bound", bound):
+                # the tip has swung too far for the planner's bound (an arm far from the plan's):
+                # the MPC's own bound, at the same length, before any longer one
+                bound = m["relaxed_tip_bound"]
+                continue
             samples += self._stretch
         return None
 

@@ -163,9 +163,9 @@ def test_off_nominal_arms_settle_near_their_own_limit(replanning, error, damping
 
 
 def test_retuned_filter_and_qp_take_over_the_move():
-    """With ``retune`` each re-plan also brings the estimated arm's filter and QP, primed for the
+    """With ``retune=0`` each re-plan also brings the estimated arm's filter and QP, primed for the
     sample they take over: the move settles as with the nominal ones, without a fallback."""
-    setup = _replanning_mpc(DESIGN, SPEC, None, ReplanSettings(late="on-time", retune=True))
+    setup = _replanning_mpc(DESIGN, SPEC, None, ReplanSettings(late="on-time", retune=0.0))
     result = mc.simulate_move(setup, mc.scale_first_mode(DESIGN, -0.0863), SPEC)
     stats = result.controller_stats
     assert setup.controller.replans_applied >= 1
@@ -218,6 +218,27 @@ def test_a_late_replan_is_applied_when_it_is_ready():
     assert slow.controller.replans_applied == len(stats["replans"])
     assert slow.controller._budget >= math.ceil(1.25 * late[0]["wall_time_s"] / SPEC.dt)
     assert result.metrics.settling_time <= 1.9
+
+
+def test_a_soft_arm_with_a_heavy_end_effector_is_retuned_and_replanned():
+    """Stiffness 26.13 % low in first-mode terms and a 0.137 kg end effector (the first mode 34.9 %
+    low: past the design's curve, no design point): the first estimate misjudges the mass, the
+    tip swings past the planner's bound, and the re-plan for the arm found later is made with the
+    MPC's own bound; beyond 30 % the re-plans bring a filter and QP on the estimated arm
+    (``retune``): 1.945 s measured, 2.085 s with the nominal ones (``retune=inf``), 3.0 s or never
+    for such arms before either (the Monte Carlo study's slowest points)."""
+    plant = mc.scale_first_mode(DESIGN, -0.2613).replace(**{"arm.tip_mass": 0.137,
+                                                          "model.damping_ratio": 0.011})
+    result = mc.simulate_move(_replanning_mpc(DESIGN, SPEC, None, STUDY), plant, SPEC,
+                              duration=6.0)
+    replans = result.controller_stats["replans"]
+    assert any(r["retuned"] for r in replans)
+    assert any(r["tip_bound_m"] == SPEC.tip_bound for r in replans)
+    assert result.metrics.settling_time is not None and result.metrics.settling_time <= 2.0
+    nominal_filter = _replanning_mpc(DESIGN, SPEC, None, ReplanSettings(late="on-time",
+                                                                        retune=math.inf))
+    untuned = mc.simulate_move(nominal_filter, plant, SPEC, duration=6.0).metrics.settling_time
+    assert untuned is None or untuned > result.metrics.settling_time
 
 
 def test_late_must_be_one_of_its_choices():
