@@ -218,6 +218,12 @@ class ReplanningMPC:
         without it the nominal MPC tracks every plan.
     settings
         When to estimate and re-plan.
+
+    Attributes
+    ----------
+    clock
+        The wall clock a re-plan's time is measured with (``time.perf_counter``; a test may put
+        a clock of its own here to make the latency deterministic).
     """
 
     def __init__(self, mpc: MPCController, plan: MovePlan,
@@ -228,6 +234,7 @@ class ReplanningMPC:
                  settings: ReplanSettings | None = None) -> None:
         self.mpc = self._nominal_mpc = mpc
         self._mpc_for = mpc_for
+        self.clock: Callable[[], float] = time.perf_counter
         self.dt = mpc.dt
         if abs(plan.dt - self.dt) > 1e-12:
             raise ParameterError(f"the plan's sample time {plan.dt} s is not the MPC's {self.dt} s")
@@ -413,7 +420,7 @@ class ReplanningMPC:
     # -- re-plan --------------------------------------------------------------------------------
 
     def _estimate_and_replan(self, now: int) -> None:
-        started = time.perf_counter()
+        started = self.clock()
         arm, sigma = self.estimate()
         self.estimates.append((now * self.dt, arm, sigma))
         s = self.settings
@@ -437,7 +444,7 @@ class ReplanningMPC:
         if self._mpc_for is not None and abs(self.frequency_error(arm)) > s.retune:
             successor = self._mpc_for(arm, reference)
             successor.prime_at(at, self.mpc._solution)
-        wall = time.perf_counter() - started
+        wall = self.clock() - started
         record = {"t_s": now * self.dt, "frequency_error": self.frequency_error(arm),
                   "youngs_modulus_error": arm.error, "damping_ratio": arm.zeta,
                   "tip_mass_kg": arm.mass, "duration_s": plan.duration, "wall_time_s": wall,

@@ -173,6 +173,20 @@ def test_retuned_filter_and_qp_take_over_the_move():
     assert result.metrics.settling_time <= 1.75 and stats["fallbacks"] == 0
 
 
+class SlowComputer:
+    """A clock on which every re-plan takes ``seconds`` (each is timed by two readings): the
+    latency tests do not depend on the machine's load."""
+
+    def __init__(self, seconds: float) -> None:
+        self.seconds, self.now, self.readings = seconds, 0.0, 0
+
+    def __call__(self) -> float:
+        self.readings += 1
+        if self.readings % 2 == 0:
+            self.now += self.seconds
+        return self.now
+
+
 def test_a_replan_that_comes_too_late_is_dropped_and_counted():
     """With a latency of one sample no re-plan can be ready: each is dropped, and the loop is the
     nominal MPC's, sample for sample."""
@@ -191,8 +205,10 @@ def test_a_replan_that_comes_too_late_is_dropped_and_counted():
 
 def test_after_a_late_replan_the_next_gets_twice_the_time():
     """A budget of 20 ms (too short for a planning solve of about 0.1 s) doubles after each late
-    re-plan, to 40, 80, 160 ms (``late="drop"``): one of them is then applied."""
+    re-plan, to 40, 80, 160 ms (``late="drop"``): one of them is then applied (each takes 0.1 s
+    here)."""
     slow = _replanning_mpc(DESIGN, SPEC, None, ReplanSettings(latency=0.02, late="drop"))
+    slow.controller.clock = SlowComputer(0.1)
     result = mc.simulate_move(slow, mc.scale_first_mode(DESIGN, -0.1121), SPEC)
     stats = result.controller_stats
     assert stats["late_replans"] >= 1 and slow.controller.replans_applied >= 1
@@ -204,10 +220,13 @@ def test_a_late_replan_is_applied_when_it_is_ready():
     """With 20 ms for a re-plan (a planning solve alone takes about 0.1 s) every first re-plan is
     late; by default it takes effect at the first sample after its measured wall time (the
     commands sent meanwhile are a deviation the filter sees), the next is given its time with a
-    quarter to spare, and the arm still settles (1.80 s measured: the plan assumed 20 ms and
-    about 0.1 s of the old plan's commands went out meanwhile; 1.64 s on time, and 1.64 s when
-    the late ones are dropped and the next given twice the time, to 160 ms)."""
+    quarter to spare, and the arm still settles. Each re-plan takes 0.1 s here (a computer of
+    about this machine's speed, whatever its load): 1.714 s; dropping the late ones instead, the
+    first re-plan applied is at 0.36 s for 0.15 s, and settles in 1.644 s (a budget this far below
+    the computer's time leaves the plan's prefix 0.08 s of commands wrong; under the study's load
+    applying them when ready was the better of the two, docs/controllers.md 14)."""
     slow = _replanning_mpc(DESIGN, SPEC, None, ReplanSettings(latency=0.02))
+    slow.controller.clock = SlowComputer(0.1)
     result = mc.simulate_move(slow, mc.scale_first_mode(DESIGN, -0.1121), SPEC)
     stats = result.controller_stats
     late = [r for r in stats["replans"] if r.get("late")]
@@ -218,6 +237,13 @@ def test_a_late_replan_is_applied_when_it_is_ready():
     assert slow.controller.replans_applied == len(stats["replans"])
     assert slow.controller._budget >= math.ceil(1.25 * late[0]["wall_time_s"] / SPEC.dt)
     assert result.metrics.settling_time <= 1.9
+    # the same computer, the late ones dropped: the first re-plan that fits comes later
+    dropping = _replanning_mpc(DESIGN, SPEC, None, ReplanSettings(latency=0.02, late="drop"))
+    dropping.controller.clock = SlowComputer(0.1)
+    dropped = mc.simulate_move(dropping, mc.scale_first_mode(DESIGN, -0.1121), SPEC)
+    first_applied = min(r["applied_at_s"] for r in dropped.controller_stats["replans"]
+                        if not r.get("dropped"))
+    assert late[0]["applied_at_s"] < first_applied
 
 
 def test_a_soft_arm_with_a_heavy_end_effector_is_retuned_and_replanned():
