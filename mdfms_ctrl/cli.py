@@ -785,13 +785,14 @@ def _cmd_move(args: argparse.Namespace, design: Design) -> None:
               f"{len(stats['model_bank'])} (hand-overs: {len(stats['switches'])})")
     if "identified_arm" in stats:
         arm = stats["identified_arm"]
-        applied = sum(1 for r in stats["replans"] if not r.get("late"))
+        applied = sum(1 for r in stats["replans"] if not r.get("dropped"))
+        dropped = len(stats["replans"]) - applied
         walls = [r["wall_time_s"] for r in stats["replans"]]
         print(f"  identified arm               first-mode error "
               f"{100 * stats['identified_frequency_error']:+.1f} %, damping "
               f"{100 * arm['zeta']:.2f} %, end effector {arm['mass']:.3f} kg")
-        print(f"  re-plans                     {applied} applied, {stats['late_replans']} too late "
-              f"(dropped), {stats['failed_replans']} without a plan"
+        print(f"  re-plans                     {applied} applied ({stats['late_replans']} late), "
+              f"{dropped} dropped, {stats['failed_replans']} without a plan"
               + (f"; wall time {eng(min(walls), 's')} - {eng(max(walls), 's')}"
                  if walls else ""))
 
