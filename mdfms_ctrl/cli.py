@@ -248,6 +248,9 @@ def _parser() -> argparse.ArgumentParser:
                         help="csv/json for command tables, json/c for the lqg")
     export.add_argument("--out", required=True, metavar="DIR", help="output folder")
     export.add_argument("--float32", action="store_true", help="C in float instead of double")
+    export.add_argument("--delay", type=int, default=0, metavar="N",
+                        help="lqg: design for a computation delay of N samples (the rig's "
+                             "computer answers a measurement N samples later)")
     export.add_argument("--distance", type=float, default=0.2, help="travel, m")
     export.add_argument("--vmax", type=float, default=0.15, help="speed limit, m/s")
     export.add_argument("--amax", type=float, default=2.0, help="acceleration limit, m/s^2")
@@ -869,13 +872,14 @@ def _cmd_export(args: argparse.Namespace, design: Design) -> None:
     from .controllers import MoveSpec, default_sample_time, make_controller
     from .export import export_controller, refusal
 
-    reason = refusal(args.controller, args.format, design)
+    check_integer("--delay", args.delay, low=0, high=100, unit="samples")
+    reason = refusal(args.controller, args.format, design, args.delay)
     if reason:  # before any design work
         raise ParameterError(reason)
     out = _output_folder("--out", args.out)
     ts = default_sample_time(args.controller) if args.ts is None else args.ts
     spec = MoveSpec(distance=args.distance, v_max=args.vmax, a_max=args.amax, dt=ts,
-                    robust_band=args.band, mpc_horizon=args.horizon)
+                    robust_band=args.band, mpc_horizon=args.horizon, compute_delay=args.delay)
     spec.check_stroke(design)
     setup = make_controller(args.controller, design, spec)
     files = export_controller(setup, design, spec, fmt=args.format, out_dir=out,

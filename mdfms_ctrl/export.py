@@ -78,16 +78,20 @@ def export_controller(setup: ControllerSetup, design: Design, spec: MoveSpec, *,
         For a format that does not fit the controller (a command table has no C; the LQG has no
         CSV), ``lqr`` and ``mpc``.
     """
-    reason = refusal(setup.name, fmt, design)
+    reason = refusal(setup.name, fmt, design, spec.compute_delay)
     if reason:
         raise ParameterError(reason)
-    if setup.lqg is not None and (setup.lqg.delay or setup.lqg.roll_off is not None):
+    designed_for_delay = setup.lqg is not None and (setup.lqg.delay or
+                                                    setup.lqg.roll_off is not None)
+    if designed_for_delay and (not isinstance(setup.controller, LQGController)
+                               or isinstance(setup.controller, FullStateLQR)):
         raise ParameterError(
             f"--controller {setup.name} was designed for a computation delay of "
             f"{setup.lqg.delay} samples (compute_delay) and a strain roll-off of "
-            f"{setup.lqg.strain_roll_off} Hz (strain_roll_off): the export does not write the "
-            "prediction across the delay or the roll-off filter yet; export a design with "
-            "compute_delay = 0 and strain_roll_off = 0 (docs/controllers.md, section 14)")
+            f"{setup.lqg.strain_roll_off} Hz (strain_roll_off): the export writes the "
+            "prediction across the delay and the roll-off filter for the LQG only so far; "
+            "export an MPC designed with compute_delay = 0 and strain_roll_off = 0 "
+            "(docs/controllers.md, section 14)")
     controller = setup.controller
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -184,11 +188,15 @@ def _csc(matrix: Any) -> dict[str, Any]:
             "indices": matrix.indices.tolist(), "indptr": matrix.indptr.tolist()}
 
 
-def refusal(name: str, fmt: str, design: Design | None = None) -> str | None:
-    """Why controller ``name`` (made from ``design``) cannot be exported as ``fmt`` (one line), or
-    ``None``."""
+def refusal(name: str, fmt: str, design: Design | None = None, delay: int = 0) -> str | None:
+    """Why controller ``name`` (made from ``design`` for a computation delay of ``delay``
+    samples) cannot be exported as ``fmt`` (one line), or ``None``."""
     if fmt not in EXPORT_FORMATS:
         return f"--format {fmt!r} is not one of " + ", ".join(EXPORT_FORMATS)
+    if delay and name in ("lqr", "mpc"):
+        return (f"--controller {name} designed for a computation delay ({delay} samples) is not "
+                "exported yet (the prediction across it and the strain roll-off are written for "
+                "lqg only): export lqg, or this controller without --delay")
     if name == "mpc" and design is not None and design.model.first_mode_uncertainty:
         return ("--controller mpc re-plans on line for this design (its "
                 f"model.first_mode_uncertainty = {design.model.first_mode_uncertainty:g}), which "
@@ -230,14 +238,23 @@ def _write_table(setup: ControllerSetup, controller: FeedforwardController,
     return path
 
 
-def _lqg_data(controller: LQGController) -> dict[str, NDArray | float]:
+def _lqg_data(controller: LQGController) -> dict[str, NDArray | float | None]:
+    """The LQG as data; with a computation delay, ``delay`` (samples, the commands in flight) and
+    with a strain roll-off its matrices ``roll_off_a`` .. ``roll_off_d`` and ``raw_strain_row``
+    (the model's unfiltered strain, fed to the roll-off through a sample that is not finite)."""
     design = controller.design
     n = design.plant.nstates
-    return {"dt": controller.dt, "a": controller._a, "b": controller._b, "c": controller._c,
-            "m": controller._m, "kx": controller._kx, "kz": controller._kz,
-            "position_row": controller._pos, "feedforward": controller.feedforward,
-            "reference": controller.reference, "max_frequency": controller.max_frequency,
-            "max_rate": controller.max_rate, "states": float(n)}
+    data: dict[str, NDArray | float | None] = {
+        "dt": controller.dt, "a": controller._a, "b": controller._b, "c": controller._c,
+        "m": controller._m, "kx": controller._kx, "kz": controller._kz,
+        "position_row": controller._pos, "feedforward": controller.feedforward,
+        "reference": controller.reference, "max_frequency": controller.max_frequency,
+        "max_rate": controller.max_rate, "states": float(n), "delay": float(design.delay)}
+    if design.roll_off is not None:
+        for name, matrix in zip("abcd", design.roll_off, strict=True):
+            data[f"roll_off_{name}"] = matrix
+        data["raw_strain_row"] = controller._raw_strain
+    return data
 
 
 def _lqr_data(controller: FullStateLQR, design: Design, plant_modes: int) -> dict[str, Any]:
@@ -321,51 +338,100 @@ endforeach()
 
 def _write_c(data: dict[str, Any], header: dict[str, Any], out: Path, *, float32: bool
              ) -> list[Path]:
+    """The LQG as C99: :meth:`~mdfms_ctrl.lqg.LQGController.step` line for line (the roll-off on
+    the strain's deviation and the prediction across the commands in flight when the design has
+    them)."""
     real = "float" if float32 else "double"
     n = int(data["states"])
+    delay = int(data.get("delay") or 0)
+    roll = data.get("roll_off_a") is not None
+    nf = np.asarray(data["roll_off_a"]).shape[0] if roll else 0
     ff = np.asarray(data["feedforward"])
     ref = np.asarray(data["reference"])
     limit = data["max_frequency"]
     rate = data["max_rate"] * data["dt"]
+    tables = [_c_array("A", data["a"], "real"), _c_array("B", data["b"], "real"),
+              _c_array("C", data["c"], "real"), _c_array("M", data["m"], "real"),
+              _c_array("KX", data["kx"], "real"), _c_array("POS", data["position_row"], "real"),
+              _c_array("FF", ff, "real"), _c_array("REF", ref, "real")]
+    state = ["static real x[NX];", "static real z;", "static real u_prev;", "static long k;",
+             "static int rejected;"]
+    reset = ["    for (i = 0; i < NX; ++i) x[i] = 0;", "    z = 0; u_prev = 0; k = 0; rejected = 0;"]
+    if roll:
+        tables += [_c_array("RA", data["roll_off_a"], "real"),
+                   _c_array("RB", np.asarray(data["roll_off_b"])[:, 0], "real"),
+                   _c_array("RC", np.asarray(data["roll_off_c"])[0], "real"),
+                   f"static const real RD = {float(np.asarray(data['roll_off_d'])[0, 0]):.17g};",
+                   _c_array("RAW", data["raw_strain_row"], "real")]
+        state.append("static real f[NF]; /* the strain roll-off's state */")
+        reset.append("    for (i = 0; i < NF; ++i) f[i] = 0;")
+    if delay:
+        state.append("static real flight[ND]; /* computed, not yet at the drive, oldest first */")
+        reset.append("    for (i = 0; i < ND; ++i) flight[i] = 0;")
+    roll_lines = [] if not roll else [
+        "    /* the roll-off on the strain's deviation (fed the prediction through a bad sample) */",
+        "    if (!ok) {", "        dev[1] = 0;",
+        "        for (i = 0; i < NX; ++i) dev[1] += RAW[i] * x[i];", "    }",
+        "    {", "        real filtered = RD * dev[1], next[NF];",
+        "        for (i = 0; i < NF; ++i) {", "            filtered += RC[i] * f[i];",
+        "            next[i] = RB[i] * dev[1];",
+        "            for (j = 0; j < NF; ++j) next[i] += RA[i][j] * f[j];", "        }",
+        "        for (i = 0; i < NF; ++i) f[i] = next[i];", "        dev[1] = filtered;", "    }"]
+    ahead_lines = ["    for (i = 0; i < NX; ++i) ahead[i] = post[i];", "    za = z; ka = k;"]
+    if delay:
+        ahead_lines += [
+            "    /* the estimate carried across the commands in flight */",
+            "    for (q = 0; q < ND; ++q) {", "        real p = 0, tmp[NX];",
+            "        for (i = 0; i < NX; ++i) p += POS[i] * ahead[i];", "        za += DT * p;",
+            "        for (i = 0; i < NX; ++i) {",
+            "            real s = B[i] * (flight[q] - (ka < NFF ? FF[ka] : 0));",
+            "            for (j = 0; j < NX; ++j) s += A[i][j] * ahead[j];",
+            "            tmp[i] = s;", "        }",
+            "        for (i = 0; i < NX; ++i) ahead[i] = tmp[i];", "        ++ka;", "    }"]
+    applied_lines = ["    u_now = u;"] if not delay else [
+        "    u_now = flight[0];", "    for (q = 0; q + 1 < ND; ++q) flight[q] = flight[q + 1];",
+        "    flight[ND - 1] = u;"]
     lines = [f"/* mdfms_controller.c: the LQG exported by mdfms-ctrl for {header['controller']}, "
              f"design sha256 {header['design_sha256'][:16]}..., "
              f"{header['sample_time_s'] * 1e3:g} ms. Generated: edit the design, not this file. */",
              "#include <math.h>", '#include "mdfms_controller.h"', "",
              f"#define NX {n}", f"#define NFF {len(ff)}", f"#define NREF {ref.shape[1]}",
+             *([f"#define NF {nf}"] if roll else []), *([f"#define ND {delay}"] if delay else []),
              f"typedef {real} real;", "",
-             _c_array("A", data["a"], "real"), _c_array("B", data["b"], "real"),
-             _c_array("C", data["c"], "real"), _c_array("M", data["m"], "real"),
-             _c_array("KX", data["kx"], "real"), _c_array("POS", data["position_row"], "real"),
-             _c_array("FF", ff, "real"), _c_array("REF", ref, "real"),
+             *tables,
              f"static const real KZ = {data['kz']:.17g};",
              f"static const real DT = {data['dt']:.17g};",
              f"static const real MAX_F = {limit if np.isfinite(limit) else 1e300:.17g};",
              f"static const real MAX_STEP = {rate if np.isfinite(rate) else 1e300:.17g};",
              "",
-             "static real x[NX];", "static real z;", "static real u_prev;", "static long k;",
-             "static int rejected;", "",
-             "void mdfms_init(void)", "{", "    int i;",
-             "    for (i = 0; i < NX; ++i) x[i] = 0;",
-             "    z = 0; u_prev = 0; k = 0; rejected = 0;", "}", "",
+             *state, "",
+             "void mdfms_init(void)", "{", "    int i;", *reset, "}", "",
              "int mdfms_status(void) { return rejected; }", "",
              "double mdfms_step(double t_s, double slider_pos_m, double root_strain)", "{",
-             "    real post[NX], inn[2], y[2], u_ff, correction, requested, u, lo, hi;",
-             "    long r = k < NREF ? k : NREF - 1;", "    int i, j;", "    (void)t_s;",
-             "    u_ff = k < NFF ? FF[k] : 0;",
-             "    y[0] = (real)slider_pos_m; y[1] = (real)root_strain;",
-             "    if (!isfinite(slider_pos_m) || !isfinite(root_strain)) {",
+             "    real post[NX], ahead[NX], inn[2], dev[2], correction, requested, u, u_now, lo, hi;",
+             "    real za, u_ff;",
+             "    long r = k < NREF ? k : NREF - 1, ka;",
+             "    int i, j, ok = isfinite(slider_pos_m) && isfinite(root_strain);",
+             *(["    int q;"] if delay else []),
+             "    (void)t_s;",
+             "    dev[0] = (real)slider_pos_m - REF[0][r];",
+             "    dev[1] = (real)root_strain - REF[1][r];",
+             *roll_lines,
+             "    if (!ok) {",
              "        ++rejected;",
              "        for (i = 0; i < NX; ++i) post[i] = x[i];",
              "    } else {",
              "        for (j = 0; j < 2; ++j) {",
-             "            inn[j] = y[j] - REF[j][r];",
+             "            inn[j] = dev[j];",
              "            for (i = 0; i < NX; ++i) inn[j] -= C[j][i] * x[i];",
              "        }",
              "        for (i = 0; i < NX; ++i)",
              "            post[i] = x[i] + M[i][0] * inn[0] + M[i][1] * inn[1];",
              "    }",
-             "    correction = -KZ * z;",
-             "    for (i = 0; i < NX; ++i) correction -= KX[i] * post[i];",
+             *ahead_lines,
+             "    u_ff = ka < NFF ? FF[ka] : 0;",
+             "    correction = -KZ * za;",
+             "    for (i = 0; i < NX; ++i) correction -= KX[i] * ahead[i];",
              "    requested = u_ff + correction;",
              "    /* as the drive will apply it: the rate from the last command, then the range */",
              "    lo = requested;",
@@ -378,12 +444,14 @@ def _write_c(data: dict[str, Any], header: dict[str, Any], out: Path, *, float32
              "        for (i = 0; i < NX; ++i) p += POS[i] * post[i];",
              "        z += DT * p;",
              "    }",
+             "    u_prev = u;",
+             *applied_lines,
              "    for (i = 0; i < NX; ++i) {",
-             "        real s = B[i] * (u - u_ff);",
+             "        real s = B[i] * (u_now - (k < NFF ? FF[k] : 0));",
              "        for (j = 0; j < NX; ++j) s += A[i][j] * post[j];",
              "        x[i] = s;",
              "    }",
-             "    u_prev = u;", "    ++k;", "    return (double)u;", "}", ""]
+             "    ++k;", "    return (double)u;", "}", ""]
     files = {"mdfms_controller.h": HEADER_TEXT.replace("{dt_ms}", f"{data['dt'] * 1e3:g}"),
              "mdfms_controller.c": "\n".join(lines), "CMakeLists.txt": CMAKE_TEXT}
     written = []

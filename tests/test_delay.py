@@ -137,11 +137,11 @@ def test_a_controller_not_told_of_the_delay_does_not_settle():
     assert result.metrics.settling_time is None
 
 
-def test_export_refuses_a_design_for_a_delay(tmp_path):
+def test_export_refuses_an_mpc_designed_for_a_delay(tmp_path):
     from mdfms_ctrl.export import export_controller
 
-    spec = mc.MoveSpec(dt=DT, compute_delay=1)
-    setup = mc.make_controller("lqg", DESIGN, spec)
-    with pytest.raises(mc.ParameterError, match="compute_delay"):
+    spec = mc.MoveSpec(dt=DT, compute_delay=1, model_bank=(0.0,))
+    setup = mc.make_controller("mpc", DESIGN, spec)
+    with pytest.raises(mc.ParameterError, match="computation delay"):
         export_controller(setup, DESIGN, spec, fmt="json", out_dir=tmp_path)
     assert not list(tmp_path.iterdir())

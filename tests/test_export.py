@@ -101,18 +101,22 @@ def _build(folder, *extra: str) -> ctypes.CDLL:
 
 
 def _settles_as_python_does(setup, spec, library, plants) -> None:
-    """The C controller in closed loop with the Python plant settles within 1 ms of Python."""
+    """The C controller in closed loop with the Python plant settles within 1 ms of Python (the
+    loop with the computation delay the controller was designed for)."""
+    delay = spec.compute_delay
     for plant in plants:
-        python = mc.simulate_move(setup, plant, spec)
+        python = mc.simulate_move(setup, plant, spec, delay_samples=delay)
         native = mc.simulate_move(dataclass_replace(setup, CController(library, spec.dt)),
-                                  plant, spec)
+                                  plant, spec, delay_samples=delay)
         assert native.metrics.settling_time is not None
         assert abs(native.metrics.settling_time - python.metrics.settling_time) <= 1e-3
 
 
-@pytest.fixture(scope="module")
-def lqg_export(seed, tmp_path_factory):
-    spec = mc.MoveSpec(dt=mc.default_sample_time("lqg"))
+@pytest.fixture(scope="module", params=[0, 1], ids=["no-delay", "delay-and-roll-off"])
+def lqg_export(seed, tmp_path_factory, request):
+    """The LQG exported as C, as designed (no delay), and designed for a one-sample computation
+    delay (with it, the strain roll-off)."""
+    spec = mc.MoveSpec(dt=mc.default_sample_time("lqg"), compute_delay=request.param)
     setup = mc.make_controller("lqg", seed, spec)
     folder = tmp_path_factory.mktemp("lqg_c")
     export_controller(setup, seed, spec, fmt="c", out_dir=folder)
@@ -124,7 +128,8 @@ def test_lqg_in_c_equals_python_step_for_step(seed, lqg_export):
     setup, spec, folder = lqg_export
     recorder = Recorder(setup.controller)
     plant = mc.scale_first_mode(seed, -0.17)  # off nominal: the feedback works
-    python = mc.simulate_move(dataclass_replace(setup, recorder), plant, spec)
+    python = mc.simulate_move(dataclass_replace(setup, recorder), plant, spec,
+                              delay_samples=spec.compute_delay)
     library = _build(folder)
     library.mdfms_step.restype = ctypes.c_double
     library.mdfms_step.argtypes = [ctypes.c_double] * 3
@@ -170,6 +175,9 @@ def test_float32_export_and_cmake_build(seed, tmp_path):
     (["--controller", "zv", "--format", "c"], "command table"),
     (["--controller", "lqg", "--format", "csv"], "feedback controller"),
     (["--controller", "mpc", "--format", "csv"], "feedback controller"),
+    (["--controller", "mpc", "--format", "json", "--delay", "1"], "computation delay"),
+    (["--controller", "lqr", "--format", "json", "--delay", "1"], "computation delay"),
+    (["--controller", "lqg", "--format", "c", "--delay", "-1"], "--delay"),
 ])
 def test_bad_combinations_are_refused_with_one_line(argv, fragment, tmp_path, capsys):
     assert main(["export", *argv, "--out", str(tmp_path / "x")]) == 2
