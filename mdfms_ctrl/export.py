@@ -253,7 +253,7 @@ def _lqg_data(controller: LQGController) -> dict[str, NDArray | float | None]:
     if design.roll_off is not None:
         for name, matrix in zip("abcd", design.roll_off, strict=True):
             data[f"roll_off_{name}"] = matrix
-        data["raw_strain_row"] = controller._raw_strain
+        data["raw_strain_row"] = design.raw_strain_row
     return data
 
 

@@ -18,6 +18,7 @@ the feedforward command is the planned move's (docs/controllers.md, section 5).
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field
 from typing import Any
@@ -126,9 +127,9 @@ class LQGDesign:
     measured_outputs
         The outputs of ``plant`` the filter compares with the sensors: ``slider_pos`` and
         ``root_strain``, or ``root_strain_filtered`` with a roll-off.
-    roll_off, strain_roll_off
-        The strain roll-off filter's matrices ``(a, b, c, d)`` (:func:`roll_off_filter`) and its
-        cutoff in Hz, or ``None``: then ``plant`` ends with the filter's states.
+    strain_roll_off
+        The strain roll-off filter's cutoff in Hz, or ``None``; with one, ``plant`` ends with the
+        filter's states (its matrices: :attr:`roll_off`).
     delay
         The computation delay (samples) the controller predicts across.
     gain_margin, phase_margin_deg, crossover_hz
@@ -153,13 +154,25 @@ class LQGDesign:
     riccati: NDArray[np.float64] = field(default_factory=lambda: np.zeros((0, 0)))
     model: CoupledModel | None = None
     measured_outputs: tuple[str, str] = ("slider_pos", "root_strain")
-    roll_off: tuple[NDArray[np.float64], ...] | None = None
     strain_roll_off: float | None = None
     delay: int = 0
 
+    @functools.cached_property
+    def roll_off(self) -> tuple[NDArray[np.float64], ...] | None:
+        """The roll-off filter's matrices ``(a, b, c, d)`` (:func:`roll_off_filter`), or ``None``."""
+        if self.strain_roll_off is None:
+            return None
+        return roll_off_filter(self.strain_roll_off, self.dt)
+
+    @functools.cached_property
     def measurement_rows(self) -> NDArray[np.float64]:
         """The rows of ``plant``'s C the filter compares with the encoder and the gauge."""
         return _output_rows(self.plant, list(self.measured_outputs))
+
+    @functools.cached_property
+    def raw_strain_row(self) -> NDArray[np.float64]:
+        """The row of ``plant``'s C of the unfiltered root strain."""
+        return self.plant.C[self.plant.output_labels.index("root_strain")]
 
     def roll_off_filter(self) -> RollOff | None:
         """A fresh :class:`RollOff` for the measured strain (``None`` without a roll-off)."""
@@ -217,6 +230,23 @@ class RollOff:
         out = float(self._c @ self.state) + self._d * value
         self.state = self._a @ self.state + self._b * value
         return out
+
+
+def measurement_update(design: LQGDesign, x: NDArray[np.float64], deviation: NDArray[np.float64],
+                       roll_off: RollOff | None) -> NDArray[np.float64]:
+    """The Kalman filter's measurement update of the deviation estimate ``x`` with the sensors'
+    ``deviation`` from the plan's prediction (encoder, strain), shared by the LQG and the MPC.
+
+    ``roll_off`` (the design's, running) filters the strain's deviation first; through a sample
+    that is not finite it is fed the estimate's own strain and ``x`` is returned unchanged (the
+    filter predicts through it)."""
+    ok = bool(np.all(np.isfinite(deviation)))
+    if roll_off is not None:
+        deviation = deviation.copy()
+        deviation[1] = roll_off(float(deviation[1]) if ok else float(design.raw_strain_row @ x))
+    if not ok:
+        return x
+    return x + design.kalman_gain @ (deviation - design.measurement_rows @ x)
 
 
 def design_lqg(model: CoupledModel, dt: float, weights: LQGWeights | None = None, *,
@@ -312,7 +342,7 @@ def design_lqg(model: CoupledModel, dt: float, weights: LQGWeights | None = None
                      crossover_hz=float(wgc) / (2 * math.pi), weights=weights,
                      augmented_a=a_aug, augmented_b=b_aug, state_weight=q_kept,
                      input_weight=float(r[0, 0]), riccati=riccati, model=model,
-                     measured_outputs=measured_outputs, roll_off=roll_off, delay=delay,
+                     measured_outputs=measured_outputs, delay=delay,
                      strain_roll_off=strain_roll_off)
 
 
@@ -485,8 +515,7 @@ class LQGController:
         self.reference_states, self.reference = run_reference(reference, driven)
         n = design.plant.nstates
         self._a, self._b = design.plant.A, design.plant.B[:, 0]
-        self._c = design.measurement_rows()
-        self._raw_strain = design.plant.C[design.plant.output_labels.index("root_strain")]
+        self._c = design.measurement_rows
         self._pos = self._c[0]
         self._kx, self._kz = design.gain[0, :n], float(design.gain[0, n])
         self._m = design.kalman_gain
@@ -513,14 +542,9 @@ class LQGController:
                   ) -> NDArray[np.float64]:
         """The deviation estimate after this sample (the prediction alone if it is not finite)."""
         measured = np.array([measurement.slider_pos, measurement.root_strain], dtype=float)
-        deviation = measured - y_ref
-        ok = bool(np.all(np.isfinite(measured)))
-        if self._roll_off is not None:  # fed the prediction through a faulty sample
-            deviation[1] = self._roll_off(deviation[1] if ok else float(self._raw_strain @ self._x))
-        if not ok:
+        if not np.all(np.isfinite(measured)):
             self.rejected_samples += 1
-            return self._x
-        return self._x + self._m @ (deviation - self._c @ self._x)
+        return measurement_update(self.design, self._x, measured - y_ref, self._roll_off)
 
     def _applied(self, u: float) -> float:
         """``u`` clipped as the drive will apply it (range, then rate from the last command)."""

@@ -49,7 +49,7 @@ from numpy.typing import NDArray
 from .checks import check_integer, check_number
 from .closed_loop import Measurement
 from .errors import ParameterError
-from .lqg import LQGDesign, ModalProjector, RollOff, run_reference
+from .lqg import LQGDesign, ModalProjector, RollOff, measurement_update, run_reference
 
 __all__ = [
     "FAULTS",
@@ -515,8 +515,7 @@ class MPCController:
         self._projector: ModalProjector | None = None
         n = design.plant.nstates
         self._a, self._b = design.plant.A, design.plant.B[:, 0]
-        self._c = design.measurement_rows()
-        self._raw_strain = design.plant.C[design.plant.output_labels.index("root_strain")]
+        self._c = design.measurement_rows
         self._m = design.kalman_gain
         self._n = n
         self._primed = self._prime() if prime else None
@@ -588,16 +587,10 @@ class MPCController:
     def _corrected(self, x: NDArray, measured: NDArray, reference: MPCReference, k: int,
                    roll_off: RollOff | None) -> NDArray:
         """The filter's measurement update of ``x`` at sample ``k`` against ``reference``
-        (``x`` itself for a sample that is not finite); ``roll_off`` filters the strain's
-        deviation (fed the prediction through a sample that is not finite)."""
-        ok = bool(np.all(np.isfinite(measured)))
+        (:func:`~mdfms_ctrl.lqg.measurement_update`: ``x`` itself for a sample that is not
+        finite; ``roll_off`` filters the strain's deviation)."""
         expected = reference.measured[:, min(k, reference.measured.shape[1] - 1)]
-        deviation = measured - expected
-        if roll_off is not None:
-            deviation[1] = roll_off(deviation[1] if ok else float(self._raw_strain @ x))
-        if not ok:
-            return x
-        return x + self._m @ (deviation - self._c @ x)
+        return measurement_update(self.design, x, measured - expected, roll_off)
 
     def _predicted(self, x_post: NDArray, z: float, u: float, reference: MPCReference, k: int
                    ) -> tuple[NDArray, float, float]:

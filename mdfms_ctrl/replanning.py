@@ -441,11 +441,12 @@ class ReplanningMPC:
             return
         reference = self._reference(arm, plan, at)
         successor = None
-        if self._mpc_for is not None and abs(self.frequency_error(arm)) > s.retune:
+        frequency_error = self.frequency_error(arm)
+        if self._mpc_for is not None and abs(frequency_error) > s.retune:
             successor = self._mpc_for(arm, reference)
             successor.prime_at(at, self.mpc._solution)
         wall = self.clock() - started
-        record = {"t_s": now * self.dt, "frequency_error": self.frequency_error(arm),
+        record = {"t_s": now * self.dt, "frequency_error": frequency_error,
                   "youngs_modulus_error": arm.error, "damping_ratio": arm.zeta,
                   "tip_mass_kg": arm.mass, "duration_s": plan.duration, "wall_time_s": wall,
                   "applied_at_s": at * self.dt, "tip_bound_m": self._bound,
