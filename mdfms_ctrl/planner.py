@@ -26,7 +26,7 @@ import math
 import os
 import tempfile
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -62,6 +62,9 @@ class MovePlan:
         Predicted residual tip vibration amplitude on the design model at the end, m.
     feasible
         Whether the QP found a move that meets every constraint.
+    band_residual
+        A robust plan's: the largest predicted residual on the band's arms, m (0 otherwise, and
+        for a plan read from the cache).
     """
 
     command: NDArray[np.float64]
@@ -69,6 +72,7 @@ class MovePlan:
     duration: float
     residual: float
     feasible: bool
+    band_residual: float = 0.0
 
 
 def rigid_minimum_time(distance: float, v_max: float, a_max: float) -> float:
@@ -89,13 +93,12 @@ def plan_fixed_duration(model: CoupledModel, *, distance: float, samples: int, d
     """Solve the planning QP (module docstring) for a move of ``samples`` samples of ``dt``;
     ``j_max`` (m/s^3) also bounds the jerk, from successive accelerations.
 
-    ``band``: other arms' models (the same drive; say, first-mode errors across a band), each of
-    whose predicted residual tip vibration at the end must stay within ``band_tolerance`` (m): the
-    robust plan (docs/controllers.md, section 11). Each arm's end state is a linear function of the
-    commands; its residual ``sum_i |W_i(L) Phi_i| sqrt(eta_i^2 + (eta_i'/omega_i)^2)`` is bounded
-    from above through each mode's amplitude bounded by a regular octagon (``|cos(t) eta_i +
-    sin(t) eta_i'/omega_i| <= s_i`` at four angles, and ``sum_i |W_i Phi_i| s_i <= cos(pi/8)
-    band_tolerance``): conservative, so every sampled arm is within the tolerance.
+    ``band``: other arms' models (the same drive; say, first-mode errors across a band, in order),
+    each of whose predicted residual tip vibration at the end, ``sum_i |W_i(L) Phi_i|
+    sqrt(eta_i^2 + (eta_i'/omega_i)^2)``, must stay within ``band_tolerance`` (m): the robust plan
+    (docs/controllers.md, section 11). Each arm's end state is linear in the commands, and each
+    mode's amplitude is bounded by a second-order cone (the QP becomes an SOCP, which Clarabel
+    solves as it solves the QP).
 
     ``prefix``: commands already sent (Hz, on the model), which the plan's first samples must
     equal: a re-plan of the rest of a move under way (:mod:`mdfms_ctrl.replanning`); the tip bound
@@ -203,20 +206,42 @@ def plan_fixed_duration(model: CoupledModel, *, distance: float, samples: int, d
         free = min(n, len(fixed) + tip_grace) if len(fixed) else 0
         lower.append(np.concatenate([np.full(free, -np.inf), np.full(n - free, -tip_bound)]))
         upper.append(np.concatenate([np.full(free, np.inf), np.full(n - free, tip_bound)]))
-    n_band = 0
-    if band:
-        if band_tolerance is None or not band_tolerance > 0:
-            raise ParameterError("a band of arms needs band_tolerance > 0 m")
-        band_rows, band_lower, band_upper, n_band = _band_rows(band, n, dt, n_x,
-                                                               band_tolerance)
-        rows = [sp.hstack([r, sp.csc_matrix((r.shape[0], n_band))]) for r in rows]
-        rows += band_rows
-        lower += band_lower
-        upper += band_upper
-        p = sp.block_diag([p, sp.csc_matrix((n_band, n_band))], format="csc")
-        q = np.concatenate([q, np.zeros(n_band)])
     a_all = sp.vstack(rows, format="csc")
-    z, feasible = _solve_interior_point(p, q, a_all, np.concatenate(lower), np.concatenate(upper))
+    lower_all, upper_all = np.concatenate(lower), np.concatenate(upper)
+    if not band:
+        z, feasible = _solve_interior_point(p, q, a_all, lower_all, upper_all)
+        return _plan_from(z, feasible, model, n, nx, n_x, dt)
+    if band_tolerance is None or not band_tolerance > 0:
+        raise ParameterError("a band of arms needs band_tolerance > 0 m")
+    responses = [_end_amplitudes(arm, n, dt) for arm in band]
+    extra, cones, sums = _band_cones(responses, n_x, n, band_tolerance)
+    z, feasible = _solve_interior_point(
+        sp.block_diag([p, sp.csc_matrix((extra, extra))], format="csc"),
+        np.concatenate([q, np.zeros(extra)]),
+        sp.vstack([sp.hstack([a_all, sp.csc_matrix((a_all.shape[0], extra))]), sums],
+                  format="csc"),
+        np.concatenate([lower_all, np.full(len(band), -np.inf)]),
+        np.concatenate([upper_all, np.ones(len(band))]), cones)
+    if z is None:
+        return _plan_from(z, False, model, n, nx, n_x, dt)
+    u = z[n_x:n_x + n]
+    worst = max(_band_residual(r, u) for r in responses)
+    # near the shortest duration the feasible set is thin and Clarabel may stop "almost solved"
+    # (measured: one sample of the seed's search in five); such a plan is taken when every arm's
+    # residual, computed from its commands, is within the tolerance (the limits then hold to
+    # Clarabel's reduced accuracy, 1e-4), else the bisection would skip shorter durations
+    feasible = feasible or worst <= band_tolerance * (1 + BAND_SLACK)
+    return replace(_plan_from(z, feasible, model, n, nx, n_x, dt), band_residual=worst)
+
+
+BAND_SLACK = 1e-4
+"""Relative excess over the band's tolerance that an "almost solved" robust plan may leave on an
+arm: Clarabel's reduced accuracy (0.08 mm becomes at most 0.080008 mm)."""
+
+
+def _plan_from(z: NDArray | None, feasible: bool, model: CoupledModel, n: int, nx: int,
+               n_x: int, dt: float) -> MovePlan:
+    """The :class:`MovePlan` of the planning QP's solution ``z`` (None: no solution)."""
     if z is None:
         return MovePlan(command=np.zeros(n), dt=dt, duration=n * dt, residual=math.inf,
                         feasible=False)
@@ -226,55 +251,62 @@ def plan_fixed_duration(model: CoupledModel, *, distance: float, samples: int, d
                     feasible=feasible)
 
 
-def _band_rows(band: Sequence[CoupledModel], n: int, dt: float, n_x: int, tolerance: float
-               ) -> tuple[list[sp.csc_matrix], list[NDArray], list[NDArray], int]:
-    """The rows of :func:`plan_fixed_duration`'s band constraints, with ``n_band`` new columns
-    (the octagons' radii ``s``) after the ``n_x`` states and ``n`` inputs."""
-    angles = np.pi * np.arange(4) / 4
-    radii: list[tuple[int, float]] = []  # (column, tip gain) per arm and mode
-    projections = []
-    for model in band:
-        sys = linear_model(model, supply_freq=0.0, dt=dt)
-        a, b = sys.A, sys.B[:, 0]
-        m = model.modes
-        end = np.empty((a.shape[0], n))  # end state per unit command at each sample
-        column = b.copy()
-        for j in range(n - 1, -1, -1):
-            end[:, j] = column
-            column = a @ column
-        for i in range(m):
-            amplitude = np.vstack([end[2 + i], end[2 + m + i] / model.arm_frequencies[i]])
-            radius = len(radii)
-            radii.append((radius, abs(float(model.tip_gain[i]))))
-            for angle in angles:
-                projections.append((np.cos(angle) * amplitude[0] + np.sin(angle) * amplitude[1],
-                                    radius))
-    n_band = len(radii)
-    # in units of the tolerance (the radii too): rows of order one, which the interior-point
-    # solver needs (in metres it stopped with a numerical error)
-    dense = np.array([row for row, _ in projections]) / tolerance
-    pick = sp.csc_matrix((np.ones(len(projections)),
-                          (np.arange(len(projections)), [r for _, r in projections])),
-                         shape=(len(projections), n_band))
-    zeros = sp.csc_matrix((len(projections), n_x))
-    upper_rows = sp.hstack([zeros, sp.csc_matrix(dense), -pick])  # p - s <= 0
-    lower_rows = sp.hstack([zeros, sp.csc_matrix(dense), pick])  # p + s >= 0
-    per_arm = len(radii) // len(band)
-    sums = sp.lil_matrix((len(band), n_x + n + n_band))
-    for arm in range(len(band)):
-        for radius, gain in radii[arm * per_arm:(arm + 1) * per_arm]:
-            sums[arm, n_x + n + radius] = gain
-    bound = math.cos(math.pi / 8)
-    return ([upper_rows.tocsc(), lower_rows.tocsc(), sums.tocsc()],
-            [np.full(len(projections), -np.inf), np.zeros(len(projections)),
-             np.full(len(band), -np.inf)],
-            [np.zeros(len(projections)), np.full(len(projections), np.inf),
-             np.full(len(band), bound)], n_band)
+def _end_amplitudes(model: CoupledModel, n: int, dt: float) -> tuple[NDArray, NDArray]:
+    """The arm's tip gains ``|W_i(L) Phi_i|`` and, per mode, the two rows (``eta_i`` and
+    ``eta_i' / omega_i`` at the end, per unit command at each of the ``n`` samples) whose
+    norm is the mode's residual amplitude: shapes ``(m,)`` and ``(m, 2, n)``."""
+    sys = linear_model(model, supply_freq=0.0, dt=dt)
+    a, b = sys.A, sys.B[:, 0]
+    m = model.modes
+    end = np.empty((a.shape[0], n))  # end state per unit command at each sample
+    column = b.copy()
+    for j in range(n - 1, -1, -1):
+        end[:, j] = column
+        column = a @ column
+    rows = np.stack([end[2:2 + m], end[2 + m:2 + 2 * m] / model.arm_frequencies[:, None]], axis=1)
+    return np.abs(np.asarray(model.tip_gain, dtype=float)), rows
+
+
+def _band_residual(response: tuple[NDArray, NDArray], u: NDArray) -> float:
+    """The residual tip vibration ``sum_i |W_i Phi_i| |(eta_i, eta_i'/omega_i)|`` the commands
+    ``u`` leave on one arm of the band, m (:func:`residual_amplitude` from the end state)."""
+    gains, rows = response
+    return float(gains @ np.linalg.norm(rows @ u, axis=1))
+
+
+def _band_cones(responses: Sequence[tuple[NDArray, NDArray]], n_x: int, n: int,
+                tolerance: float) -> tuple[int, list[sp.csc_matrix], sp.csc_matrix]:
+    """The robust plan's constraints on the band's arms: one new column ``s_i``
+    per arm and mode, the second-order cone ``s_i >= |W_i Phi_i| |(eta_i, eta_i'/omega_i)| /
+    tolerance`` (exact: the octagon of the first version was up to 8 % conservative) and one row
+    per arm, ``sum_i s_i <= 1``. In units of the tolerance at the tip: rows and ``s_i`` of order
+    one, which the interior-point solver needs (in metres it stopped with a numerical error, and
+    with the tip gain in the sums instead of the cones it often did).
+
+    Returns the number of new columns, the cones' ``3 x (n_x + n + columns)`` matrices ``G``
+    (``G z`` in the cone) and the rows of the sums."""
+    extra = sum(len(gains) for gains, _ in responses)
+    width = n_x + n + extra
+    cones, sums = [], sp.lil_matrix((len(responses), width))
+    column = n_x + n
+    for row, (gains, amplitude) in enumerate(responses):
+        for i in range(len(gains)):
+            g = sp.lil_matrix((3, width))
+            g[0, column] = 1.0
+            g[1:, n_x:n_x + n] = amplitude[i] * (gains[i] / tolerance)
+            cones.append(g.tocsc())
+            sums[row, column] = 1.0
+            column += 1
+    return extra, cones, sums.tocsc()
 
 
 def _solve_interior_point(p: sp.csc_matrix, q: NDArray, a: sp.csc_matrix, lower: NDArray,
-                          upper: NDArray) -> tuple[NDArray | None, bool]:
-    """``min 1/2 z'Pz + q'z`` s.t. ``lower <= A z <= upper`` with Clarabel (interior point).
+                          upper: NDArray, cones: Sequence[sp.csc_matrix] = ()
+                          ) -> tuple[NDArray | None, bool]:
+    """``min 1/2 z'Pz + q'z`` s.t. ``lower <= A z <= upper`` and every ``G z`` of ``cones`` in
+    the second-order cone (first entry >= the norm of the rest), with Clarabel (interior point):
+    the solution (None if there is none) and whether it was solved to full accuracy (False:
+    "almost solved", to Clarabel's reduced tolerances, about 1e-4).
 
     The planning QP is one long horizon solved once, to high accuracy, where an interior-point
     method converges in tens of iterations and ADMM (OSQP) needs hundreds of thousands.
@@ -282,16 +314,25 @@ def _solve_interior_point(p: sp.csc_matrix, q: NDArray, a: sp.csc_matrix, lower:
     equal = lower == upper
     finite_upper = ~equal & np.isfinite(upper)
     finite_lower = ~equal & np.isfinite(lower)
-    a_cone = sp.vstack([a[equal], a[finite_upper], -a[finite_lower]], format="csc")
-    b_cone = np.concatenate([upper[equal], upper[finite_upper], -lower[finite_lower]])
-    cones = [clarabel.ZeroConeT(int(equal.sum())),
+    a_cone = sp.vstack([a[equal], a[finite_upper], -a[finite_lower], *(-g for g in cones)],
+                       format="csc")
+    b_cone = np.concatenate([upper[equal], upper[finite_upper], -lower[finite_lower],
+                             np.zeros(sum(g.shape[0] for g in cones))])
+    kinds = [clarabel.ZeroConeT(int(equal.sum())),
              clarabel.NonnegativeConeT(int(finite_upper.sum() + finite_lower.sum()))]
+    kinds += [clarabel.SecondOrderConeT(g.shape[0]) for g in cones]
     settings = clarabel.DefaultSettings()
     settings.verbose = False
     # more equilibration than the default 10 passes: with a lead screw the rows' scales differ by
     # orders of magnitude and Clarabel otherwise stops with a numerical error (measured)
     settings.equilibrate_max_iter = 50
-    solver = clarabel.DefaultSolver(sp.triu(p, format="csc"), q, a_cone, b_cone, cones, settings)
+    # one thread: with Clarabel's default (all cores) a robust plan's solve took 3 times as long on
+    # 2 cores (measured, docs/controllers.md 11); shorter steps than the default 0.99 keep the
+    # cones' solves from stopping "almost solved" short of the answer (measured)
+    settings.max_threads = 1
+    if cones:
+        settings.max_step_fraction = 0.95
+    solver = clarabel.DefaultSolver(sp.triu(p, format="csc"), q, a_cone, b_cone, kinds, settings)
     solution = solver.solve()
     status = str(solution.status)
     z = np.asarray(solution.x)
@@ -368,7 +409,8 @@ def minimum_time_plan(model: CoupledModel, *, distance: float, dt: float, v_max:
     key = _plan_key(model, distance=distance, dt=dt, v_max=v_max, a_max=a_max,
                     tolerance=tolerance, tip_bound=tip_bound, longest=longest, j_max=j_max,
                     band=[[design_to_mapping(m.design), m.modes, m.coupling, m.torque_law]
-                          for m in band] or None, **replan)
+                          for m in band] or None, **replan,
+                    **({"band_form": "cones"} if band else {}))  # octagons before: old keys kept
     cached = _cached_plan(key)
     if cached is not None:
         return cached

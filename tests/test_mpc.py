@@ -15,6 +15,7 @@ from mdfms_ctrl.controllers import MODEL_BANK, make_controller, scale_first_mode
 from mdfms_ctrl.mpc import CondensedMPC, MPCController, MPCLimits, MPCSettings
 from mdfms_ctrl.mpc_reference import CvxpyMPC, TextbookSparseMPC
 from mdfms_ctrl.planner import minimum_time_plan, plan_fixed_duration, rigid_minimum_time
+from mdfms_ctrl.plant import linear_model
 
 DT = 0.005
 TIGHT = dict(eps_abs=1e-9, eps_rel=1e-9, max_iter=200000, polish=True)
@@ -366,3 +367,35 @@ def test_payload_bank_settles_a_picked_part_it_was_not_told_of(seed):
     nominal = simulate_move(setup, seed, spec)
     assert nominal.metrics.settling_time <= 1.56
     assert nominal.controller_stats["identified_frequency_error"] == 0.0
+
+
+def test_band_plan_leaves_each_arm_within_its_tolerance_exactly(seed):
+    """The robust plan's QP (second-order cones on each sampled arm's residual): simulated on
+    each arm's discrete model with python-control, independently of the planner's rows, every
+    arm's residual at the end is within the tolerance, the worst one at it (the cones are exact:
+    the octagons before them stopped up to 8 % short), and two samples less has no plan."""
+    import control
+
+    from mdfms_ctrl.planner import residual_amplitude
+
+    errors = (-0.2, -0.1, 0.0, 0.1, 0.2)
+    band = [build_model(scale_first_mode(seed, e), modes=2, coupling="two-way", torque_law="vf")
+            for e in errors]
+    problem = dict(distance=0.1, dt=0.01, v_max=0.15, a_max=2.0, tip_bound=6e-3)
+    plan = minimum_time_plan(band[2], tolerance=5e-5, band=band, **problem)
+    assert plan.feasible
+    residuals = []
+    for arm in band:
+        sys = linear_model(arm, supply_freq=0.0, dt=0.01)
+        n = len(plan.command)
+        inputs = np.zeros((sys.ninputs, n + 1))
+        inputs[sys.input_labels.index("supply_freq"), :n] = plan.command
+        response = control.forced_response(sys, T=np.arange(n + 1) * 0.01, U=inputs,
+                                           return_x=True)
+        residuals.append(residual_amplitude(arm, response.states[:, n]))
+    assert max(residuals) <= 5e-5 * (1 + 1e-6)
+    assert max(residuals) >= 5e-5 * (1 - 1e-4)  # the worst arm at the tolerance: exact cones
+    assert plan.band_residual == pytest.approx(max(residuals), rel=1e-6)
+    shorter = plan_fixed_duration(band[2], samples=len(plan.command) - 2, band=band,
+                                  band_tolerance=5e-5, **problem)
+    assert not shorter.feasible
