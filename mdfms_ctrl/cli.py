@@ -160,8 +160,8 @@ def _parser() -> argparse.ArgumentParser:
                       help="with --delay: the controllers are not told of the delay")
     move.add_argument("--roll-off", type=float, default=None, metavar="HZ",
                       help="cutoff of the low-pass the LQR/LQG/MPC filters see the strain "
-                           "through; 0: none; default: 6 Hz with a delay the controller is "
-                           "told of, none without")
+                           "through; 0: none; default: 6 Hz for the MPC bank (mpc) and with a "
+                           "delay the controller is told of, none otherwise")
     move.add_argument("--record", metavar="FILE",
                       help="write the run's record (docs/identification.md) for identify")
     report = sub.add_parser("report", parents=[common], description=DESCRIPTIONS["report"],

@@ -5,11 +5,12 @@
 - ``mdfms_controller.h``, the export API every C export has (``mdfms_init``, ``mdfms_step``,
   ``mdfms_status``);
 - ``mdfms_controller.c``: :meth:`~mdfms_ctrl.mpc.MPCController.step` line for line: the Kalman
-  filter (a sample that is not finite is not used), the condensed QP's vectors ``q``, ``l``,
-  ``u`` from the estimate and the plan's tables, OSQP's update, warm start (the previous solution
-  shifted by one sample) and solve, the plausibility check of a "solved" answer, the fallback
-  (the previous solution's next correction), the drive's range and rate, the integrator; fixed-size
-  static arrays, no heap;
+  filter (a sample that is not finite is not used; with a strain roll-off the strain's deviation
+  runs through it first, as :func:`~mdfms_ctrl.lqg.measurement_update` does), the condensed QP's
+  vectors ``q``, ``l``, ``u`` from the estimate and the plan's tables, OSQP's update, warm start
+  (the previous solution shifted by one sample) and solve, the plausibility check of a "solved"
+  answer, the fallback (the previous solution's next correction), the drive's range and rate, the
+  integrator; fixed-size static arrays, no heap;
 - OSQP's own sources and the generated workspace (``mdfms_workspace.c``), written by OSQP's
   ``codegen`` from the same solver set-up the Python controller uses, flattened into the folder so
   that ``cc -std=c99 -Wall -Wextra -Werror -O2 *.c -lm`` builds it. OSQP's code is unchanged but
@@ -107,6 +108,10 @@ def write_mpc_c(member: MPCController, header: dict[str, Any], out: Path, *,
     st = qp.settings
     if member.full_state:
         raise ParameterError("a full-state MPC cannot be exported: a rig measures no state")
+    if member.delay:
+        raise ParameterError("an MPC designed for a computation delay is not exported yet (the "
+                             "prediction across the commands in flight is written for the LQG "
+                             "only): export lqg, or the MPC designed without the delay")
     out.mkdir(parents=True, exist_ok=True)
     before = {p.name for p in out.iterdir()}
     _vendor_osqp(member, out, float32=float32)
@@ -133,12 +138,22 @@ def write_mpc_c(member: MPCController, header: dict[str, Any], out: Path, *,
         _array("A_DATA", a_csc.data, "real"), _array("A_ROW", a_csc.indices, "int"),
         _array("A_COL", a_csc.indptr, "int"),
     ]
+    roll_off = member.design.roll_off
+    # without a roll-off, a one-state filter that passes the strain's deviation unchanged: the
+    # same loop, and the same arithmetic (times 1, plus 0) as the Python controller's
+    ra, rb, rc, rd = roll_off if roll_off is not None else (np.zeros((1, 1)), np.zeros((1, 1)),
+                                                           np.zeros((1, 1)), np.ones((1, 1)))
+    tables += [_array("RO_A", ra, "real"), _array("RO_B", rb[:, 0], "real"),
+               _array("RO_C", rc[0], "real"),
+               _array("RAW", member.design.raw_strain_row if roll_off is not None
+                      else np.zeros(nx), "real")]
     defines = {"NX": nx, "NQ": nx + 1, "N": big_n, "NV": qp.n_vars, "NR": qp.n_rows,
                "NS": len(qp._soft_kind), "L": length, "BOX0": box.start, "RATE0": rate.start,
-               "UP0": upper.start, "LO0": lower.start, "SLACK0": lower.stop}
+               "UP0": upper.start, "LO0": lower.start, "SLACK0": lower.stop, "NF": ra.shape[0]}
     scalars = {"DT": member.dt, "MAX_F": lim.max_frequency, "MAX_STEP": lim.max_rate * member.dt,
                "RATE_Q": st.rate_weight * qp.cost_factor, "EPS_ABS": st.eps_abs,
-               "EPS_REL": st.eps_rel, "MAX_SLACK": MAX_PLAUSIBLE_SLACK, "RHO0": st.rho_admm}
+               "EPS_REL": st.eps_rel, "MAX_SLACK": MAX_PLAUSIBLE_SLACK, "RHO0": st.rho_admm,
+               "RO_D": float(rd[0, 0])}
     source = [
         f"/* mdfms_controller.c: the MPC exported by mdfms-ctrl for {header['controller']}, design "
         f"sha256 {header['design_sha256'][:16]}..., {member.dt * 1e3:g} ms, horizon {big_n}. "
@@ -177,6 +192,7 @@ def _mpc_header(header_text: str, dt: float) -> str:
 
 _LOOP = r"""
 static real x[NX];        /* the filter's deviation estimate */
+static real f[NF];        /* the strain roll-off's state */
 static real z;            /* the integral of the slider's position deviation */
 static real du_prev, u_prev;
 static long k;
@@ -192,6 +208,7 @@ void mdfms_init(void)
 {
     int i;
     for (i = 0; i < NX; ++i) x[i] = 0;
+    for (i = 0; i < NF; ++i) f[i] = 0;
     z = 0; du_prev = 0; u_prev = 0; k = 0;
     for (i = 0; i < NV; ++i) sol[i] = PRIMED_X[i];
     for (i = 0; i < N; ++i) plan[i] = 0;
@@ -234,12 +251,31 @@ double mdfms_step(double t_s, double slider_pos_m, double root_strain)
 {
     real post[NX], x0[NQ], dev[2], du, u, lo, hi;
     long kk = clamp(k);
-    int i, j, ok = 1;
+    int i, j, ok;
     (void)t_s;
-    /* the filter */
-    if (isfinite(slider_pos_m) && isfinite(root_strain)) {
-        dev[0] = (real)slider_pos_m - MEAS[kk];
+    /* the filter: the strain's deviation through the roll-off first (fed the estimate's own
+       strain through a sample that is not finite, which the filter then predicts through) */
+    ok = isfinite(slider_pos_m) && isfinite(root_strain);
+    dev[0] = ok ? (real)slider_pos_m - MEAS[kk] : 0;
+    if (ok) {
         dev[1] = (real)root_strain - MEAS[L + kk];
+    } else {
+        dev[1] = 0;
+        for (j = 0; j < NX; ++j) dev[1] += RAW[j] * x[j];
+    }
+    {
+        real filtered = 0, next[NF];
+        for (i = 0; i < NF; ++i) filtered += RO_C[i] * f[i];
+        filtered += RO_D * dev[1];
+        for (i = 0; i < NF; ++i) {  /* in the Python controller's order: A f, then + B dev */
+            next[i] = 0;
+            for (j = 0; j < NF; ++j) next[i] += RO_A[i * NF + j] * f[j];
+            next[i] += RO_B[i] * dev[1];
+        }
+        for (i = 0; i < NF; ++i) f[i] = next[i];
+        dev[1] = filtered;
+    }
+    if (ok) {
         for (i = 0; i < 2; ++i)
             for (j = 0; j < NX; ++j) dev[i] -= EST_C[i * NX + j] * x[j];
         for (i = 0; i < NX; ++i)
@@ -248,6 +284,7 @@ double mdfms_step(double t_s, double slider_pos_m, double root_strain)
         ++rejected;
         for (i = 0; i < NX; ++i) post[i] = x[i];
     }
+    ok = 1;
     for (i = 0; i < NX; ++i) x0[i] = post[i];
     x0[NX] = z;
     /* the QP's vectors at sample k */

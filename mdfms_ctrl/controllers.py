@@ -151,7 +151,8 @@ class MoveSpec:
     strain_roll_off
         Cutoff (Hz) of the low-pass the LQR, LQG and MPC filters see the root strain through
         (:func:`~mdfms_ctrl.lqg.roll_off_filter`, its states in the filter's model); 0 for none;
-        ``None`` (the default): :data:`DELAY_ROLL_OFF` with a computation delay, none without.
+        ``None`` (the default): :data:`BANK_ROLL_OFF` for the MPC bank (``mpc``),
+        :data:`DELAY_ROLL_OFF` for the others with a computation delay, none without.
         It keeps the arm's higher modes, which the one-mode filter leaves out, from being fed
         back across the delay (docs/controllers.md, section 14).
     """
@@ -240,6 +241,12 @@ DELAY_ROLL_OFF = 6.0
 """The strain roll-off's cutoff (Hz) with a computation delay: the one-sample-delayed loop of the
 seed arm is linearly stable at 0.5 % damping over -30..+30 % with it (5 and 6 Hz), not at 8 Hz or
 without; 6 Hz delays the first mode's estimate least (docs/controllers.md, section 14)."""
+
+BANK_ROLL_OFF = 6.0
+"""The strain roll-off's cutoff (Hz) of the MPC bank (``mpc``), with a delay or without: without
+it the bank's members are linearly unstable on arms damped 0.5 % (spectral radius up to 1.0028,
+the arm's higher modes fed back), with it stable (0.9995); it also settles most arms between the
+members sooner (docs/controllers.md, section 14). Not the LQG's: it slows the soft arms there."""
 
 
 def delayed_start(plan: MovePlan, samples: int) -> MovePlan:
@@ -335,6 +342,8 @@ def make_controller(name: str, design: Design, spec: MoveSpec, *,
         if design.model.first_mode_uncertainty:  # the design says its arm is not known well
             return replace(_replanning_mpc(design, spec, lqg_weights, replan_settings),
                            name="mpc")
+        if spec.strain_roll_off is None:
+            spec = replace(spec, strain_roll_off=BANK_ROLL_OFF)
         return _make_mpc(design, spec, lqg_weights, progress)
     if name == "robust-plan":
         return _robust_plan(design, spec)

@@ -41,7 +41,7 @@ from .adaptive import AdaptiveMPC
 from .codegen import write_mpc_c
 from .controllers import ControllerSetup, FullStateLQR, MoveSpec, simulate_move
 from .errors import ParameterError
-from .lqg import LQGController
+from .lqg import LQGController, LQGDesign
 from .moves import FeedforwardController
 from .mpc import SOFT_KINDS, MPCController
 from .parameters import Design, design_to_toml
@@ -81,16 +81,18 @@ def export_controller(setup: ControllerSetup, design: Design, spec: MoveSpec, *,
     reason = refusal(setup.name, fmt, design, spec.compute_delay)
     if reason:
         raise ParameterError(reason)
-    designed_for_delay = setup.lqg is not None and (setup.lqg.delay or
-                                                    setup.lqg.roll_off is not None)
-    if designed_for_delay and (not isinstance(setup.controller, LQGController)
-                               or isinstance(setup.controller, FullStateLQR)):
+    lqg, full_state = setup.lqg, isinstance(setup.controller, FullStateLQR)
+    delay_written = isinstance(setup.controller, LQGController) and not full_state
+    roll_off_written = (isinstance(setup.controller, LQGController | AdaptiveMPC | MPCController)
+                        and not full_state)
+    if lqg is not None and ((lqg.delay and not delay_written)
+                            or (lqg.roll_off is not None and not roll_off_written)):
         raise ParameterError(
             f"--controller {setup.name} was designed for a computation delay of "
-            f"{setup.lqg.delay} samples (compute_delay) and a strain roll-off of "
-            f"{setup.lqg.strain_roll_off} Hz (strain_roll_off): the export writes the "
-            "prediction across the delay and the roll-off filter for the LQG only so far; "
-            "export an MPC designed with compute_delay = 0 and strain_roll_off = 0 "
+            f"{lqg.delay} samples (compute_delay) and a strain roll-off of "
+            f"{lqg.strain_roll_off} Hz (strain_roll_off): the export writes the prediction "
+            "across the delay for the LQG only so far, and the roll-off for the LQG and the "
+            "MPC; export this controller designed with compute_delay = 0 and strain_roll_off = 0 "
             "(docs/controllers.md, section 14)")
     controller = setup.controller
     out = Path(out_dir)
@@ -151,7 +153,7 @@ def mpc_tables(controller: AdaptiveMPC | MPCController) -> dict[str, Any]:
             "first_mode_error": error,
             "dt": member.dt,
             "estimator": _listed({"a": member._a, "b": member._b, "c": member._c,
-                                  "m": member._m}),
+                                  "m": member._m, **_roll_off_data(member.design)}),
             "reference": {"feedforward": ref.feedforward.tolist(),
                           "measured": ref.measured.tolist(), "soft": ref.soft_table.tolist()},
             "limits": {"max_frequency_hz": member.limits.max_frequency,
@@ -195,8 +197,8 @@ def refusal(name: str, fmt: str, design: Design | None = None, delay: int = 0) -
         return f"--format {fmt!r} is not one of " + ", ".join(EXPORT_FORMATS)
     if delay and name in ("lqr", "mpc"):
         return (f"--controller {name} designed for a computation delay ({delay} samples) is not "
-                "exported yet (the prediction across it and the strain roll-off are written for "
-                "lqg only): export lqg, or this controller without --delay")
+                "exported yet (the prediction across it is written for lqg only): export lqg, or "
+                "this controller without --delay")
     if name == "mpc" and design is not None and design.model.first_mode_uncertainty:
         return ("--controller mpc re-plans on line for this design (its "
                 f"model.first_mode_uncertainty = {design.model.first_mode_uncertainty:g}), which "
@@ -250,11 +252,19 @@ def _lqg_data(controller: LQGController) -> dict[str, NDArray | float | None]:
         "position_row": controller._pos, "feedforward": controller.feedforward,
         "reference": controller.reference, "max_frequency": controller.max_frequency,
         "max_rate": controller.max_rate, "states": float(n), "delay": float(design.delay)}
-    if design.roll_off is not None:
-        for name, matrix in zip("abcd", design.roll_off, strict=True):
-            data[f"roll_off_{name}"] = matrix
-        data["raw_strain_row"] = design.raw_strain_row
-    return data
+    return {**data, **_roll_off_data(design)}
+
+
+def _roll_off_data(design: LQGDesign) -> dict[str, NDArray]:
+    """A design's strain roll-off as data (none without): its matrices ``roll_off_a`` ..
+    ``roll_off_d``, run on the strain's deviation before the filter's update, and
+    ``raw_strain_row`` (the model's unfiltered strain, fed to it through a sample that is not
+    finite)."""
+    if design.roll_off is None:
+        return {}
+    data = {f"roll_off_{name}": matrix for name, matrix in zip("abcd", design.roll_off,
+                                                                 strict=True)}
+    return {**data, "raw_strain_row": design.raw_strain_row}
 
 
 def _lqr_data(controller: FullStateLQR, design: Design, plant_modes: int) -> dict[str, Any]:

@@ -231,6 +231,11 @@ def test_mpc_tables_rebuild_every_members_qp_and_its_solution(seed, tmp_path):
     export_controller(setup, seed, spec, fmt="json", out_dir=tmp_path)
     data = json.loads((tmp_path / "mpc.json").read_text())
     assert [m["first_mode_error"] for m in data["members"]] == [-0.1, 0.0, 0.1]
+    for table, member in zip(data["members"], setup.controller.members, strict=True):
+        estimator, roll_off = table["estimator"], member.design.roll_off  # the bank's default
+        for name, matrix in zip("abcd", roll_off, strict=True):
+            np.testing.assert_array_equal(estimator[f"roll_off_{name}"], matrix)
+        np.testing.assert_array_equal(estimator["raw_strain_row"], member.design.raw_strain_row)
     assert data["supervisor"]["window_s"] == 0.1
     recorded = []
     for index, member in enumerate(setup.controller.members):
@@ -271,11 +276,14 @@ def test_mpc_tables_rebuild_every_members_qp_and_its_solution(seed, tmp_path):
     np.testing.assert_allclose(ours[:5], theirs[:5], atol=1e-6)  # the first corrections, Hz
 
 
-@pytest.fixture(scope="module")
-def mpc_export(seed, tmp_path_factory):
-    """The single-model MPC and its C export."""
-    spec = mc.MoveSpec(dt=mc.default_sample_time("mpc"), model_bank=(0.0,))
+@pytest.fixture(scope="module", params=["roll-off", "no roll-off"])
+def mpc_export(seed, tmp_path_factory, request):
+    """The single-model MPC and its C export: the default (the strain roll-off,
+    ``BANK_ROLL_OFF``), and without the roll-off."""
+    spec = mc.MoveSpec(dt=mc.default_sample_time("mpc"), model_bank=(0.0,),
+                       strain_roll_off=None if request.param == "roll-off" else 0.0)
     setup = mc.make_controller("mpc", seed, spec)
+    assert (setup.lqg.roll_off is not None) == (request.param == "roll-off")
     folder = tmp_path_factory.mktemp("mpc_c")
     files = export_controller(setup, seed, spec, fmt="c", out_dir=folder)
     return setup, spec, folder, files
@@ -378,8 +386,12 @@ def test_lqr_tables_give_its_commands_from_the_plant_state(seed, tmp_path, plant
 @needs_cc
 def test_short_horizon_mpc_in_c_equals_python(seed, tmp_path):
     """The MPC with a 0.15 s horizon (the C step under 50 us on this machine, docs/deploy.md):
-    its C export repeats the Python controller's commands on a recorded off-nominal run."""
-    spec = mc.MoveSpec(dt=mc.default_sample_time("mpc"), model_bank=(0.0,), mpc_horizon=0.15)
+    its C export repeats the Python controller's commands on a recorded off-nominal run. Without
+    the roll-off (the full-horizon tests above have it): with it the C and the numpy filter round
+    differently in the last bit, and OSQP's 1e-4 termination made one command of 1012 differ by
+    1.06e-6 Hz, over this test's 1e-6."""
+    spec = mc.MoveSpec(dt=mc.default_sample_time("mpc"), model_bank=(0.0,), mpc_horizon=0.15,
+                       strain_roll_off=0.0)
     setup = mc.make_controller("mpc", seed, spec)
     assert setup.controller.qp.n == 30
     export_controller(setup, seed, spec, fmt="c", out_dir=tmp_path)
