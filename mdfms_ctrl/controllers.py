@@ -242,11 +242,13 @@ DELAY_ROLL_OFF = 6.0
 seed arm is linearly stable at 0.5 % damping over -30..+30 % with it (5 and 6 Hz), not at 8 Hz or
 without; 6 Hz delays the first mode's estimate least (docs/controllers.md, section 14)."""
 
-BANK_ROLL_OFF = 6.0
-"""The strain roll-off's cutoff (Hz) of the MPC bank (``mpc``), with a delay or without: without
-it the bank's members are linearly unstable on arms damped 0.5 % (spectral radius up to 1.0028,
-the arm's higher modes fed back), with it stable (0.9995); it also settles most arms between the
-members sooner (docs/controllers.md, section 14). Not the LQG's: it slows the soft arms there."""
+BANK_ROLL_OFF = 5.0
+"""The strain roll-off's cutoff (Hz) of the MPC bank (``mpc``), with a delay or without. Without
+it the bank's members are linearly unstable on arms damped 0.5 % (spectral radius up to 1.0046,
+the arm's higher modes fed back); at 6 Hz a member is unstable on arms 24 % softer than its own
+(the -20 % member on a -44 % arm: 1.020); at 5 Hz every member is stable within 25 % of its own
+arm at 0.5, 1 and 3 % damping (0.9995, the integrator), at 10 and 15 Hz not even near it
+(docs/controllers.md, section 14). Not the LQG's: it slows the soft arms there."""
 
 
 def delayed_start(plan: MovePlan, samples: int) -> MovePlan:

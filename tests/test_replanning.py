@@ -196,8 +196,9 @@ def test_a_replan_that_comes_too_late_is_dropped_and_counted():
     result = mc.simulate_move(slow, plant, SPEC)
     stats = result.controller_stats
     assert stats["late_replans"] >= 1 and slow.controller.replans_applied == 0
-    plain = mc.make_controller("mpc", DESIGN, mc.MoveSpec(dt=SPEC.dt, model_bank=(0.0,)),
-                               lqg_weights=REPLAN_WEIGHTS)
+    plain = mc.make_controller("mpc", DESIGN, mc.MoveSpec(dt=SPEC.dt, model_bank=(0.0,),
+                                                          strain_roll_off=0.0),
+                               lqg_weights=REPLAN_WEIGHTS)  # the re-planner's MPC: no roll-off
     alone = mc.simulate_move(plain, plant, SPEC)
     np.testing.assert_allclose(result.sampled["supply_freq"], alone.sampled["supply_freq"],
                                rtol=0, atol=1e-9)
