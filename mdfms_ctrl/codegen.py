@@ -10,7 +10,8 @@
   vectors ``q``, ``l``, ``u`` from the estimate and the plan's tables, OSQP's update, warm start
   (the previous solution shifted by one sample) and solve, the plausibility check of a "solved"
   answer, the fallback (the previous solution's next correction), the drive's range and rate, the
-  integrator; fixed-size static arrays, no heap;
+  integrator; designed for a computation delay, the estimate carried across the commands in flight
+  and the QP started at the sample the command reaches; fixed-size static arrays, no heap;
 - OSQP's own sources and the generated workspace (``mdfms_workspace.c``), written by OSQP's
   ``codegen`` from the same solver set-up the Python controller uses, flattened into the folder so
   that ``cc -std=c99 -Wall -Wextra -Werror -O2 *.c -lm`` builds it. OSQP's code is unchanged but
@@ -108,10 +109,6 @@ def write_mpc_c(member: MPCController, header: dict[str, Any], out: Path, *,
     st = qp.settings
     if member.full_state:
         raise ParameterError("a full-state MPC cannot be exported: a rig measures no state")
-    if member.delay:
-        raise ParameterError("an MPC designed for a computation delay is not exported yet (the "
-                             "prediction across the commands in flight is written for the LQG "
-                             "only): export lqg, or the MPC designed without the delay")
     out.mkdir(parents=True, exist_ok=True)
     before = {p.name for p in out.iterdir()}
     _vendor_osqp(member, out, float32=float32)
@@ -149,7 +146,8 @@ def write_mpc_c(member: MPCController, header: dict[str, Any], out: Path, *,
                       else np.zeros(nx), "real")]
     defines = {"NX": nx, "NQ": nx + 1, "N": big_n, "NV": qp.n_vars, "NR": qp.n_rows,
                "NS": len(qp._soft_kind), "L": length, "BOX0": box.start, "RATE0": rate.start,
-               "UP0": upper.start, "LO0": lower.start, "SLACK0": lower.stop, "NF": ra.shape[0]}
+               "UP0": upper.start, "LO0": lower.start, "SLACK0": lower.stop, "NF": ra.shape[0],
+               "ND": member.delay}
     scalars = {"DT": member.dt, "MAX_F": lim.max_frequency, "MAX_STEP": lim.max_rate * member.dt,
                "RATE_Q": st.rate_weight * qp.cost_factor, "EPS_ABS": st.eps_abs,
                "EPS_REL": st.eps_rel, "MAX_SLACK": MAX_PLAUSIBLE_SLACK, "RHO0": st.rho_admm,
@@ -193,6 +191,9 @@ def _mpc_header(header_text: str, dt: float) -> str:
 _LOOP = r"""
 static real x[NX];        /* the filter's deviation estimate */
 static real f[NF];        /* the strain roll-off's state */
+#if ND > 0
+static real flight[ND];   /* commands computed, not yet at the drive, oldest first */
+#endif
 static real z;            /* the integral of the slider's position deviation */
 static real du_prev, u_prev;
 static long k;
@@ -209,6 +210,9 @@ void mdfms_init(void)
     int i;
     for (i = 0; i < NX; ++i) x[i] = 0;
     for (i = 0; i < NF; ++i) f[i] = 0;
+#if ND > 0
+    for (i = 0; i < ND; ++i) flight[i] = 0;
+#endif
     z = 0; du_prev = 0; u_prev = 0; k = 0;
     for (i = 0; i < NV; ++i) sol[i] = PRIMED_X[i];
     for (i = 0; i < N; ++i) plan[i] = 0;
@@ -249,9 +253,12 @@ static int plausible(const OSQPFloat *v)
 
 double mdfms_step(double t_s, double slider_pos_m, double root_strain)
 {
-    real post[NX], x0[NQ], dev[2], du, u, lo, hi;
-    long kk = clamp(k);
+    real post[NX], x0[NQ], dev[2], du, u, lo, hi, za, dpa, upa, ua;
+    long kk = clamp(k), ka = k;
     int i, j, ok;
+#if ND > 0
+    int q;
+#endif
     (void)t_s;
     /* the filter: the strain's deviation through the roll-off first (fed the estimate's own
        strain through a sample that is not finite, which the filter then predicts through) */
@@ -285,26 +292,42 @@ double mdfms_step(double t_s, double slider_pos_m, double root_strain)
         for (i = 0; i < NX; ++i) post[i] = x[i];
     }
     ok = 1;
+    /* the QP starts at the sample this command reaches: the estimate carried across the
+       commands in flight (none without a computation delay) */
     for (i = 0; i < NX; ++i) x0[i] = post[i];
-    x0[NX] = z;
-    /* the QP's vectors at sample k */
+    za = z; dpa = du_prev; upa = u_prev;
+#if ND > 0
+    for (q = 0; q < ND; ++q) {
+        real tmp[NX], df = flight[q] - FF[clamp(ka)];
+        za += DT * x0[0];
+        for (i = 0; i < NX; ++i) {
+            real acc = 0;
+            for (j = 0; j < NX; ++j) acc += EST_A[i * NX + j] * x0[j];
+            tmp[i] = acc + EST_B[i] * df;
+        }
+        for (i = 0; i < NX; ++i) x0[i] = tmp[i];
+        dpa = df; upa = flight[q]; ++ka;
+    }
+#endif
+    x0[NX] = za;
+    /* the QP's vectors at sample ka */
     for (i = 0; i < N; ++i) {
         real acc = 0;
         for (j = 0; j < NQ; ++j) acc += LIN_X[i * NQ + j] * x0[j];
         qv[i] = 2 * acc;
     }
-    qv[0] -= 2 * RATE_Q * du_prev;
+    qv[0] -= 2 * RATE_Q * dpa;
     for (i = N; i < NV; ++i) qv[i] = Q_CONST[i - N];
     for (i = 0; i < N; ++i) {
-        real u_ff = FF[clamp(k + i)];
-        real before = i == 0 ? u_prev : FF[clamp(k + i - 1)];
+        real u_ff = FF[clamp(ka + i)];
+        real before = i == 0 ? upa : FF[clamp(ka + i - 1)];
         lv[BOX0 + i] = -MAX_F - u_ff;
         uv[BOX0 + i] = MAX_F - u_ff;
         lv[RATE0 + i] = -MAX_STEP - (u_ff - before);
         uv[RATE0 + i] = MAX_STEP - (u_ff - before);
     }
     for (i = 0; i < NS; ++i) {
-        real moved = SOFT[SOFT_KIND[i] * L + clamp(k + SOFT_STEP[i])];
+        real moved = SOFT[SOFT_KIND[i] * L + clamp(ka + SOFT_STEP[i])];
         for (j = 0; j < NQ; ++j) moved += SOFT_GX[i * NQ + j] * x0[j];
         uv[UP0 + i] = SOFT_HI[i] - moved;
         lv[UP0 + i] = -OSQP_INFTY;
@@ -345,16 +368,24 @@ double mdfms_step(double t_s, double slider_pos_m, double root_strain)
             du = plan[0];
         }
     }
-    /* the drive's rate and range */
-    u = FF[kk] + du;
-    lo = u_prev - MAX_STEP;
-    hi = u_prev + MAX_STEP;
+    /* the drive's rate (from the last command sent) and range */
+    u = FF[clamp(ka)] + du;
+    lo = upa - MAX_STEP;
+    hi = upa + MAX_STEP;
     if (u < lo) u = lo;
     if (u > hi) u = hi;
     if (u < -MAX_F) u = -MAX_F;
     if (u > MAX_F) u = MAX_F;
-    /* the prediction to the next sample */
-    du = u - FF[kk];
+    /* u is sent; the drive applies the oldest command in flight (u itself without a delay) */
+#if ND > 0
+    ua = flight[0];
+    for (q = 0; q + 1 < ND; ++q) flight[q] = flight[q + 1];
+    flight[ND - 1] = u;
+#else
+    ua = u;
+#endif
+    /* the prediction to the next sample, after the command applied now */
+    du = ua - FF[kk];
     z += DT * post[0];
     for (i = 0; i < NX; ++i) {
         real acc = EST_B[i] * du;
@@ -362,7 +393,7 @@ double mdfms_step(double t_s, double slider_pos_m, double root_strain)
         x[i] = acc;
     }
     du_prev = du;
-    u_prev = u;
+    u_prev = ua;
     ++k;
     return u;
 }

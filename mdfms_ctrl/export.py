@@ -82,17 +82,15 @@ def export_controller(setup: ControllerSetup, design: Design, spec: MoveSpec, *,
     if reason:
         raise ParameterError(reason)
     lqg, full_state = setup.lqg, isinstance(setup.controller, FullStateLQR)
-    delay_written = isinstance(setup.controller, LQGController) and not full_state
-    roll_off_written = (isinstance(setup.controller, LQGController | AdaptiveMPC | MPCController)
-                        and not full_state)
-    if lqg is not None and ((lqg.delay and not delay_written)
-                            or (lqg.roll_off is not None and not roll_off_written)):
+    written = (isinstance(setup.controller, LQGController | AdaptiveMPC | MPCController)
+               and not full_state)  # the exports that write the prediction and the roll-off
+    if lqg is not None and (lqg.delay or lqg.roll_off is not None) and not written:
         raise ParameterError(
             f"--controller {setup.name} was designed for a computation delay of "
             f"{lqg.delay} samples (compute_delay) and a strain roll-off of "
-            f"{lqg.strain_roll_off} Hz (strain_roll_off): the export writes the prediction "
-            "across the delay for the LQG only so far, and the roll-off for the LQG and the "
-            "MPC; export this controller designed with compute_delay = 0 and strain_roll_off = 0 "
+            f"{lqg.strain_roll_off} Hz (strain_roll_off): the exports write the prediction "
+            "across the delay and the roll-off for the LQG and the MPC only; export this "
+            "controller designed with compute_delay = 0 and strain_roll_off = 0 "
             "(docs/controllers.md, section 14)")
     controller = setup.controller
     out = Path(out_dir)
@@ -152,6 +150,7 @@ def mpc_tables(controller: AdaptiveMPC | MPCController) -> dict[str, Any]:
         table = {
             "first_mode_error": error,
             "dt": member.dt,
+            "delay": member.delay,
             "estimator": _listed({"a": member._a, "b": member._b, "c": member._c,
                                   "m": member._m, **_roll_off_data(member.design)}),
             "reference": {"feedforward": ref.feedforward.tolist(),
@@ -195,10 +194,10 @@ def refusal(name: str, fmt: str, design: Design | None = None, delay: int = 0) -
     samples) cannot be exported as ``fmt`` (one line), or ``None``."""
     if fmt not in EXPORT_FORMATS:
         return f"--format {fmt!r} is not one of " + ", ".join(EXPORT_FORMATS)
-    if delay and name in ("lqr", "mpc"):
+    if delay and name == "lqr":
         return (f"--controller {name} designed for a computation delay ({delay} samples) is not "
-                "exported yet (the prediction across it is written for lqg only): export lqg, or "
-                "this controller without --delay")
+                "exported yet (the prediction across it is written for lqg and mpc only): export "
+                "lqg, or this controller without --delay")
     if name == "mpc" and design is not None and design.model.first_mode_uncertainty:
         return ("--controller mpc re-plans on line for this design (its "
                 f"model.first_mode_uncertainty = {design.model.first_mode_uncertainty:g}), which "

@@ -137,11 +137,20 @@ def test_a_controller_not_told_of_the_delay_does_not_settle():
     assert result.metrics.settling_time is None
 
 
-def test_export_refuses_an_mpc_designed_for_a_delay(tmp_path):
+def test_export_writes_an_mpc_designed_for_a_delay_and_refuses_the_lqr(tmp_path):
+    """The MPC's export carries the delay it was designed for (its C predicts across it:
+    tests/test_export.py); the full-state LQR's does not write the prediction, and is refused
+    before any file is written."""
+    import json
+
     from mdfms_ctrl.export import export_controller
 
     spec = mc.MoveSpec(dt=DT, compute_delay=1, model_bank=(0.0,))
     setup = mc.make_controller("mpc", DESIGN, spec)
+    path, = export_controller(setup, DESIGN, spec, fmt="json", out_dir=tmp_path / "mpc")
+    member, = json.loads(path.read_text())["members"]
+    assert member["delay"] == 1 and "roll_off_a" in member["estimator"]
+    lqr = mc.make_controller("lqr", DESIGN, spec)
     with pytest.raises(mc.ParameterError, match="computation delay"):
-        export_controller(setup, DESIGN, spec, fmt="json", out_dir=tmp_path)
-    assert not list(tmp_path.iterdir())
+        export_controller(lqr, DESIGN, spec, fmt="json", out_dir=tmp_path / "lqr")
+    assert not (tmp_path / "lqr").exists()

@@ -175,7 +175,7 @@ def test_float32_export_and_cmake_build(seed, tmp_path):
     (["--controller", "zv", "--format", "c"], "command table"),
     (["--controller", "lqg", "--format", "csv"], "feedback controller"),
     (["--controller", "mpc", "--format", "csv"], "feedback controller"),
-    (["--controller", "mpc", "--format", "json", "--delay", "1"], "computation delay"),
+    (["--controller", "mpc-replan", "--format", "json"], "plans on line"),
     (["--controller", "lqr", "--format", "json", "--delay", "1"], "computation delay"),
     (["--controller", "lqg", "--format", "c", "--delay", "-1"], "--delay"),
 ])
@@ -276,14 +276,17 @@ def test_mpc_tables_rebuild_every_members_qp_and_its_solution(seed, tmp_path):
     np.testing.assert_allclose(ours[:5], theirs[:5], atol=1e-6)  # the first corrections, Hz
 
 
-@pytest.fixture(scope="module", params=["roll-off", "no roll-off"])
+@pytest.fixture(scope="module", params=["roll-off", "no roll-off", "delay"])
 def mpc_export(seed, tmp_path_factory, request):
     """The single-model MPC and its C export: the default (the strain roll-off,
-    ``BANK_ROLL_OFF``), and without the roll-off."""
+    ``BANK_ROLL_OFF``), without the roll-off, and designed for a one-sample computation delay
+    (with the roll-off)."""
     spec = mc.MoveSpec(dt=mc.default_sample_time("mpc"), model_bank=(0.0,),
-                       strain_roll_off=None if request.param == "roll-off" else 0.0)
+                       strain_roll_off=0.0 if request.param == "no roll-off" else None,
+                       compute_delay=1 if request.param == "delay" else 0)
     setup = mc.make_controller("mpc", seed, spec)
-    assert (setup.lqg.roll_off is not None) == (request.param == "roll-off")
+    assert (setup.lqg.roll_off is not None) == (request.param != "no roll-off")
+    assert setup.controller.delay == spec.compute_delay
     folder = tmp_path_factory.mktemp("mpc_c")
     files = export_controller(setup, seed, spec, fmt="c", out_dir=folder)
     return setup, spec, folder, files
@@ -301,14 +304,15 @@ def _build_all(folder) -> ctypes.CDLL:
 @needs_cc
 def test_mpc_in_c_equals_python_step_for_step(seed, mpc_export):
     """OSQP's generated solver in the exported loop against the Python MPC on a recorded
-    off-nominal run: the same commands to 1e-6 Hz (OSQP's tolerances rule), a NaN sample
-    predicted through and counted."""
+    off-nominal run (the loop delayed as the controller was designed for): the same commands to
+    1e-6 Hz (OSQP's tolerances rule), a NaN sample predicted through and counted."""
     setup, spec, folder, files = mpc_export
     assert {"mdfms_controller.h", "mdfms_controller.c", "mdfms_workspace.c", "osqp.h",
             "CMakeLists.txt", "mpc.json"} <= {f.name for f in files}
     recorder = Recorder(setup.controller)
     plant = mc.scale_first_mode(seed, -0.12)  # off nominal: the constraints and feedback act
-    python = mc.simulate_move(dataclass_replace(setup, recorder), plant, spec)
+    python = mc.simulate_move(dataclass_replace(setup, recorder), plant, spec,
+                              delay_samples=spec.compute_delay)
     assert python.controller_stats["fallbacks"] == 0
     library = _build_all(folder)
     controller = CController(library, spec.dt)
