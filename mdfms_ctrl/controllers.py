@@ -467,7 +467,7 @@ def _replanning_mpc(design: Design, spec: MoveSpec, weights: LQGWeights | None,
         return design_of.replace(**changes) if changes else design_of
 
     def mpc_for(arm: Arm, reference: MPCReference) -> MPCController:
-        filter_design, _ = _deviation_design(arm_at(arm), spec, weights, margins=False)
+        filter_design = _filter_design(arm_at(arm), spec, weights, margins=False)
         return MPCController(filter_design, reference, limits, mpc.qp.settings,
                              pole_pairs=nominal.drive.pole_pairs, ratio=nominal.ratio,
                              prime=False)
@@ -502,12 +502,19 @@ def _deviation_design(design: Design, spec: MoveSpec, weights: LQGWeights | None
                       margins: bool = True) -> tuple[LQGDesign, ct.StateSpace]:
     """The LQG of the deviation from a plan (``lqg_modes`` modes) and the nominal reference model
     (``reference_modes`` modes) that predicts the plan: shared by the LQR, LQG and MPC."""
-    filter_model = build_model(design, modes=spec.lqg_modes, coupling="two-way", torque_law="vf")
-    lqg = design_lqg(filter_model, spec.dt, weights or LQGWeights(), margins=margins,
-                     strain_roll_off=spec.roll_off, delay=spec.compute_delay)
     reference_model = build_model(design, modes=spec.reference_modes, coupling="two-way",
                                   torque_law="vf")
-    return lqg, linear_model(reference_model, supply_freq=0.0, dt=spec.dt)[:, "supply_freq"]
+    return (_filter_design(design, spec, weights, margins=margins),
+            linear_model(reference_model, supply_freq=0.0, dt=spec.dt)[:, "supply_freq"])
+
+
+def _filter_design(design: Design, spec: MoveSpec, weights: LQGWeights | None, *,
+                   margins: bool = True) -> LQGDesign:
+    """The LQG of the deviation from a plan on ``design``'s arm (``lqg_modes`` modes, the spec's
+    roll-off and delay)."""
+    filter_model = build_model(design, modes=spec.lqg_modes, coupling="two-way", torque_law="vf")
+    return design_lqg(filter_model, spec.dt, weights or LQGWeights(), margins=margins,
+                      strain_roll_off=spec.roll_off, delay=spec.compute_delay)
 
 
 def _make_mpc(design: Design, spec: MoveSpec, weights: LQGWeights | None,
