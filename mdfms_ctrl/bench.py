@@ -43,7 +43,7 @@ def run_benchmarks(design: Design | None = None, *, quick: bool = False) -> list
       coupling) on a 1 kHz grid with 6 modes, from standstill on a 10 Hz supply (target 0.2 s);
     - ``closed_loop_zv_5s_6_modes``: 5 s of a ZV-shaped move in closed loop (target: 500 times
       faster than real time, issue 13; 100 times before the compiled inner loop);
-    - ``design_mpc_bank``, ``design_mpc_replan``: :func:`design_benchmark`;
+    - ``design_mpc_bank``, ``design_mpc_replan``, ``design_robust_plan``: :func:`design_benchmark`;
     - ``mpc_step_median``: :func:`mpc_benchmark`.
     """
     design = seed_design() if design is None else design
@@ -66,6 +66,7 @@ def run_benchmarks(design: Design | None = None, *, quick: bool = False) -> list
     results.append(_closed_loop_benchmark(design, repeat=max(3, repeat // 4)))
     results.append(design_benchmark(design, quick=quick))
     results.append(design_benchmark(design, quick=quick, controller="mpc-replan"))
+    results.append(design_benchmark(design, quick=quick, controller="robust-plan"))
     mpc = mpc_benchmark(design, steps=100 if quick else 300)
     results.append({"name": "mpc_step_median", "target_s": mpc["target_median_s"],
                     "median_s": mpc["mpc_median_s"], "p99_s": mpc["mpc_p99_s"],
@@ -78,17 +79,19 @@ def run_benchmarks(design: Design | None = None, *, quick: bool = False) -> list
 
 def design_benchmark(design: Design | None = None, *, quick: bool = False,
                      controller: str = "mpc") -> dict[str, Any]:
-    """Building the MPC (the adaptive bank of 14 models; 3 with ``quick``) or ``mpc-replan`` (its
-    nominal plan and the two plans of its duration curve) at 5 ms, from an empty plan cache
-    (``cold_s``: every minimum-time plan solved) and again with the plans on disk (``warm_s``, the
-    ``median_s``; target 2 s, issue 12). The cache is a temporary folder."""
+    """Building the MPC (the adaptive bank of 14 models; 3 with ``quick``), ``mpc-replan`` (its
+    nominal plan and the two plans of its duration curve) or ``robust-plan`` (its plan for the
+    +/-30 % band; +/-5 % with ``quick``) at 5 ms, from an empty plan cache (``cold_s``: every
+    minimum-time plan solved) and again with the plans on disk (``warm_s``, the ``median_s``;
+    target 2 s, issue 12). The cache is a temporary folder."""
     import os
     import tempfile
 
     from .controllers import MODEL_BANK, MoveSpec, make_controller
 
     design = seed_design() if design is None else design
-    spec = MoveSpec(dt=0.005, model_bank=(-0.1, 0.0, 0.1) if quick else MODEL_BANK)
+    spec = MoveSpec(dt=0.005, model_bank=(-0.1, 0.0, 0.1) if quick else MODEL_BANK,
+                    robust_band=0.05 if quick else 0.3)
     before = os.environ.get("MDFMS_CACHE_DIR")
     times = []
     with tempfile.TemporaryDirectory() as cache:

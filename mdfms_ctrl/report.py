@@ -54,9 +54,10 @@ SECTIONS = ("Summary", "Plant", "Modes", "Frequency responses", "Controllers", "
 SETTLING_TOLERANCE = 1e-4
 """The settling tolerance of the tip, m (the metrics' 0.1 mm), from which the EI shapers' V is set."""
 REPORTED = tuple(n for n in CONTROLLERS if n not in ("robust-plan", "mpc-replan"))
-"""The controllers on the page: all but ``robust-plan``, whose design (a plan for 97 arms, about a
-minute the first time) would triple the report's time; ``mdfms-ctrl move --controller
-robust-plan`` runs it, and docs/controllers.md, section 11, has its numbers."""
+"""The controllers on the page: all but ``robust-plan`` (a plan for 100 arms, 15 s the first time,
+before its band search) and ``mpc-replan`` (re-plans on line, its times the computer's);
+``mdfms-ctrl move --controller robust-plan`` runs it, and docs/controllers.md, sections 11 and 13,
+have their numbers."""
 BAND_RESOLUTION = 0.01
 """The band search's resolution (a fraction): bands are printed to it."""
 BAND_LEVEL = 0.05

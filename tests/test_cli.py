@@ -67,11 +67,13 @@ def test_bench_json(capsys):
     names = {row["name"] for row in out["benchmarks"]}
     assert names == {"build_model_10_modes", "simulate_1s_1khz_6_modes",
                      "closed_loop_zv_5s_6_modes", "design_mpc_bank", "design_mpc_replan",
-                     "mpc_step_median"}
+                     "design_robust_plan", "mpc_step_median"}
     design = next(row for row in out["benchmarks"] if row["name"] == "design_mpc_bank")
     assert design["cold_s"] > 0 and design["warm_s"] > 0 and design["members"] == 3
     replan = next(row for row in out["benchmarks"] if row["name"] == "design_mpc_replan")
     assert 0 < replan["warm_s"] <= replan["cold_s"]
+    robust = next(row for row in out["benchmarks"] if row["name"] == "design_robust_plan")
+    assert 0 < robust["warm_s"] <= robust["cold_s"]
     mpc = next(row for row in out["benchmarks"] if row["name"] == "mpc_step_median")["details"]
     for key in ("mpc_median_s", "mpc_p99_s", "textbook_sparse_median_s", "cvxpy_median_s",
                 "ratio_to_textbook_sparse", "ratio_to_cvxpy", "closed_loop_real_time_factor"):
