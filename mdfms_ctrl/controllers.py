@@ -18,7 +18,9 @@ plant. The CLI's ``move`` command, the design scripts and the sweeps all go thro
 from __future__ import annotations
 
 import math
+import threading
 from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, replace
 from typing import Any
 
@@ -524,13 +526,15 @@ def _make_mpc(design: Design, spec: MoveSpec, weights: LQGWeights | None,
 
     The members are built outward from the nominal one, each plan's search starting from the
     duration extrapolated linearly from its two inner neighbours (from the nominal one's for the
-    first on each side): the same plans, in 37 planning solves for the default bank (107 from no
-    guess, 77 from the neighbour's duration)."""
+    first on each side): the same plans in fewer planning solves (61 for the default bank in the
+    last count, 107 from no guess). The soft and the stiff side are built on two threads."""
     members = {0.0: _single_mpc(design, spec, weights)}
     if progress:
         progress(1, len(spec.model_bank))
-    for side in (sorted(e for e in spec.model_bank if e < 0)[::-1],
-                 sorted(e for e in spec.model_bank if e > 0)):
+    lock = threading.Lock()
+
+    def build_side(side: list[float]) -> None:
+        """The members of one side of the bank, outward from the nominal one."""
         inner = [0.0]
         for error in side:
             guess = members[inner[-1]][2].duration
@@ -538,15 +542,25 @@ def _make_mpc(design: Design, spec: MoveSpec, weights: LQGWeights | None,
                 (e0, e1), (d0, d1) = inner[-2:], (members[e][2].duration for e in inner[-2:])
                 guess = d1 + (d1 - d0) * (error - e1) / (e1 - e0)
             try:
-                members[error] = _single_mpc(scale_first_mode(design, error), spec, weights,
-                                             guess=guess, margins=False)
+                member = _single_mpc(scale_first_mode(design, error), spec, weights,
+                                     guess=guess, margins=False)
             except SolverError as exc:
                 raise SolverError(f"the MPC bank's model {100 * error:+.1f} % (first-mode "
                                   f"frequency): {exc}; choose the bank with model_bank "
                                   "(--model-bank)") from None
+            with lock:
+                members[error] = member
+                if progress:
+                    progress(len(members), len(spec.model_bank))
             inner.append(error)
-            if progress:
-                progress(len(members), len(spec.model_bank))
+
+    # the two sides on two threads: the planner's interior-point solves release the GIL, so on
+    # two cores the stiff side is built while the soft one is (docs/controllers.md, section 8)
+    sides = (sorted(e for e in spec.model_bank if e < 0)[::-1],
+             sorted(e for e in spec.model_bank if e > 0))
+    with ThreadPoolExecutor(max_workers=2) as pool:
+        for done in [pool.submit(build_side, side) for side in sides]:
+            done.result()
     order = list(spec.model_bank)
     nominal_frequency = float(design_model(design, spec).arm_frequencies[0])
     for mass in spec.payload_bank:  # end effectors of other masses (a part picked or dropped)
