@@ -45,6 +45,10 @@ __all__ = ["MovePlan", "kloss_command", "minimum_time_plan", "plan_cache_dir",
 PLAN_CACHE_VERSION = 1
 """Part of every plan's cache key: raise it when the planning QP or the search changes."""
 
+BAND_SLACK = 1e-4
+"""Relative excess over the band's tolerance that an "almost solved" robust plan may leave on an
+arm: Clarabel's reduced accuracy (a 0.075 mm bound becomes at most 0.0750075 mm)."""
+
 
 @dataclass(frozen=True)
 class MovePlan:
@@ -232,11 +236,6 @@ def plan_fixed_duration(model: CoupledModel, *, distance: float, samples: int, d
     # Clarabel's reduced accuracy, 1e-4), else the bisection would skip shorter durations
     feasible = feasible or worst <= band_tolerance * (1 + BAND_SLACK)
     return replace(_plan_from(z, feasible, model, n, nx, n_x, dt), band_residual=worst)
-
-
-BAND_SLACK = 1e-4
-"""Relative excess over the band's tolerance that an "almost solved" robust plan may leave on an
-arm: Clarabel's reduced accuracy (0.08 mm becomes at most 0.080008 mm)."""
 
 
 def _plan_from(z: NDArray | None, feasible: bool, model: CoupledModel, n: int, nx: int,
