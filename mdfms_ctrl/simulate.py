@@ -240,6 +240,13 @@ class FixedStepIntegrator:
         ``max_rate_step`` Hz, then advances the plant by :meth:`step` with that frequency and
         the step's load torque ``loads[i]`` (N m). Compiled for the ``vf`` and ``kloss`` laws.
 
+        A known approximation: holding the slewed frequency's end value over the step makes the
+        drive lead its slew by up to half a step (a command step below ``max_rate_step`` is not
+        slewed at all). Measured at 1 ms against 0.1 ms: the tip's motion 0.44 % of its peak off
+        on a ragged move, and robust-plan's residual on a -27 % arm 0.0996 for 0.1043 mm; the
+        frequency's mean over the step instead agrees with 0.1 ms to 1e-4 mm
+        (docs/controllers.md, section 11: not yet the default, it moves every golden).
+
         Parameters
         ----------
         x
