@@ -527,14 +527,16 @@ def _make_mpc(design: Design, spec: MoveSpec, weights: LQGWeights | None,
     The members are built outward from the nominal one, each plan's search starting from the
     duration extrapolated linearly from its two inner neighbours (from the nominal one's for the
     first on each side): the same plans in fewer planning solves (61 for the default bank in the
-    last count, 107 from no guess). The soft and the stiff side are built on two threads."""
+    last count, 107 from no guess). Three chains are built on threads: the soft side's inner half
+    outward, its outer half inward from its end, and the stiff side."""
     members = {0.0: _single_mpc(design, spec, weights)}
     if progress:
         progress(1, len(spec.model_bank))
     lock = threading.Lock()
 
     def build_side(side: list[float]) -> None:
-        """The members of one side of the bank, outward from the nominal one."""
+        """One chain of the bank's members, in order, each search starting from the durations
+        of the chain's members before it (the nominal one first)."""
         inner = [0.0]
         for error in side:
             guess = members[inner[-1]][2].duration
@@ -554,12 +556,14 @@ def _make_mpc(design: Design, spec: MoveSpec, weights: LQGWeights | None,
                     progress(len(members), len(spec.model_bank))
             inner.append(error)
 
-    # the two sides on two threads: the planner's interior-point solves release the GIL, so on
-    # two cores the stiff side is built while the soft one is (docs/controllers.md, section 8)
-    sides = (sorted(e for e in spec.model_bank if e < 0)[::-1],
-             sorted(e for e in spec.model_bank if e > 0))
-    with ThreadPoolExecutor(max_workers=2) as pool:
-        for done in [pool.submit(build_side, side) for side in sides]:
+    # three chains on threads: the planner's interior-point solves release the GIL, so on two
+    # cores the chains overlap; the soft side is split, its far half built inward from its end
+    # (from the nominal duration, then interpolated) (docs/controllers.md, section 8)
+    soft = sorted((e for e in spec.model_bank if e < 0), reverse=True)
+    half = (len(soft) + 1) // 2
+    chains = (soft[:half], soft[half:][::-1], sorted(e for e in spec.model_bank if e > 0))
+    with ThreadPoolExecutor(max_workers=3) as pool:
+        for done in [pool.submit(build_side, chain) for chain in chains if chain]:
             done.result()
     order = list(spec.model_bank)
     nominal_frequency = float(design_model(design, spec).arm_frequencies[0])
