@@ -40,7 +40,7 @@ import osqp
 from .errors import ParameterError
 from .mpc import MAX_PLAUSIBLE_SLACK, MPCController
 
-__all__ = ["OSQP_WARNINGS", "write_mpc_c"]
+__all__ = ["OSQP_WARNINGS", "ROLL_OFF_STEP", "roll_off_tables", "write_mpc_c"]
 
 OSQP_WARNINGS = ("-Wempty-body", "-Wmissing-field-initializers", "-Wparentheses",
                  "-Wunused-function", "-Wunused-parameter")
@@ -61,6 +61,42 @@ def _array(name: str, values: Any, ctype: str) -> str:
     body = (_c_values(flat.astype(np.int64), "{:d}") if ctype == "int"
             else _c_values(flat.astype(float)))
     return f"static const {ctype} {name}[{max(1, len(flat))}] = {{\n    {body or '0'}\n}};\n"
+
+
+def roll_off_tables(roll_off: tuple[np.ndarray, ...], raw_strain_row: np.ndarray) -> list[str]:
+    """The C tables :data:`ROLL_OFF_STEP` reads: the roll-off's matrices ``(a, b, c, d)``
+    (:func:`~mdfms_ctrl.lqg.roll_off_filter`) as ``RO_A`` (flat, ``NF x NF``), ``RO_B``, ``RO_C``,
+    ``RO_D`` and the model's unfiltered strain row ``RAW``; the file defines ``NF``, ``NX``."""
+    a, b, c, d = roll_off
+    return [_array("RO_A", a, "real"), _array("RO_B", b[:, 0], "real"),
+            _array("RO_C", c[0], "real"), f"static const real RO_D = {float(d[0, 0]):.17g};",
+            _array("RAW", raw_strain_row, "real")]
+
+
+ROLL_OFF_STEP = """\
+    /* the strain's deviation through the roll-off (fed the estimate's own strain through a
+       sample that is not finite, which the filter then predicts through), as
+       lqg.measurement_update: out = c f + d dev, then f = a f + b dev */
+    if (!ok) {
+        dev[1] = 0;
+        for (j = 0; j < NX; ++j) dev[1] += RAW[j] * x[j];
+    }
+    {
+        real filtered = 0, next[NF];
+        for (i = 0; i < NF; ++i) filtered += RO_C[i] * f[i];
+        filtered += RO_D * dev[1];
+        for (i = 0; i < NF; ++i) {
+            next[i] = 0;
+            for (j = 0; j < NF; ++j) next[i] += RO_A[i * NF + j] * f[j];
+            next[i] += RO_B[i] * dev[1];
+        }
+        for (i = 0; i < NF; ++i) f[i] = next[i];
+        dev[1] = filtered;
+    }
+"""
+"""One sample of the strain roll-off in C, shared by the LQG's and the MPC's exports: reads
+``ok`` (the sample is finite), ``dev[1]`` (the strain's deviation), ``x`` (the estimate) and the
+state ``f[NF]``; ``i``, ``j`` and ``real`` declared by the caller (:func:`roll_off_tables`)."""
 
 
 def _vendor_osqp(member: MPCController, out: Path, *, float32: bool) -> None:
@@ -135,23 +171,19 @@ def write_mpc_c(member: MPCController, header: dict[str, Any], out: Path, *,
         _array("A_DATA", a_csc.data, "real"), _array("A_ROW", a_csc.indices, "int"),
         _array("A_COL", a_csc.indptr, "int"),
     ]
-    roll_off = member.design.roll_off
     # without a roll-off, a one-state filter that passes the strain's deviation unchanged: the
     # same loop, and the same arithmetic (times 1, plus 0) as the Python controller's
-    ra, rb, rc, rd = roll_off if roll_off is not None else (np.zeros((1, 1)), np.zeros((1, 1)),
-                                                           np.zeros((1, 1)), np.ones((1, 1)))
-    tables += [_array("RO_A", ra, "real"), _array("RO_B", rb[:, 0], "real"),
-               _array("RO_C", rc[0], "real"),
-               _array("RAW", member.design.raw_strain_row if roll_off is not None
-                      else np.zeros(nx), "real")]
+    roll_off = member.design.roll_off or (np.zeros((1, 1)), np.zeros((1, 1)), np.zeros((1, 1)),
+                                          np.ones((1, 1)))
+    tables += roll_off_tables(roll_off, member.design.raw_strain_row
+                              if member.design.roll_off is not None else np.zeros(nx))
     defines = {"NX": nx, "NQ": nx + 1, "N": big_n, "NV": qp.n_vars, "NR": qp.n_rows,
                "NS": len(qp._soft_kind), "L": length, "BOX0": box.start, "RATE0": rate.start,
-               "UP0": upper.start, "LO0": lower.start, "SLACK0": lower.stop, "NF": ra.shape[0],
+               "UP0": upper.start, "LO0": lower.start, "SLACK0": lower.stop, "NF": roll_off[0].shape[0],
                "ND": member.delay}
     scalars = {"DT": member.dt, "MAX_F": lim.max_frequency, "MAX_STEP": lim.max_rate * member.dt,
                "RATE_Q": st.rate_weight * qp.cost_factor, "EPS_ABS": st.eps_abs,
-               "EPS_REL": st.eps_rel, "MAX_SLACK": MAX_PLAUSIBLE_SLACK, "RHO0": st.rho_admm,
-               "RO_D": float(rd[0, 0])}
+               "EPS_REL": st.eps_rel, "MAX_SLACK": MAX_PLAUSIBLE_SLACK, "RHO0": st.rho_admm}
     source = [
         f"/* mdfms_controller.c: the MPC exported by mdfms-ctrl for {header['controller']}, design "
         f"sha256 {header['design_sha256'][:16]}..., {member.dt * 1e3:g} ms, horizon {big_n}. "
@@ -162,7 +194,7 @@ def write_mpc_c(member: MPCController, header: dict[str, Any], out: Path, *,
         f"typedef {real} real;", "",
         *(f"static const real {k} = {v:.17g};" for k, v in scalars.items()), "",
         *tables,
-        _LOOP,
+        _LOOP.replace("@ROLL_OFF_STEP@\n", ROLL_OFF_STEP),
     ]
     (out / "mdfms_controller.c").write_text("\n".join(source))
     (out / "mdfms_controller.h").write_text(_mpc_header(header_text, member.dt))
@@ -260,28 +292,11 @@ double mdfms_step(double t_s, double slider_pos_m, double root_strain)
     int q;
 #endif
     (void)t_s;
-    /* the filter: the strain's deviation through the roll-off first (fed the estimate's own
-       strain through a sample that is not finite, which the filter then predicts through) */
+    /* the filter */
     ok = isfinite(slider_pos_m) && isfinite(root_strain);
-    dev[0] = ok ? (real)slider_pos_m - MEAS[kk] : 0;
-    if (ok) {
-        dev[1] = (real)root_strain - MEAS[L + kk];
-    } else {
-        dev[1] = 0;
-        for (j = 0; j < NX; ++j) dev[1] += RAW[j] * x[j];
-    }
-    {
-        real filtered = 0, next[NF];
-        for (i = 0; i < NF; ++i) filtered += RO_C[i] * f[i];
-        filtered += RO_D * dev[1];
-        for (i = 0; i < NF; ++i) {  /* in the Python controller's order: A f, then + B dev */
-            next[i] = 0;
-            for (j = 0; j < NF; ++j) next[i] += RO_A[i * NF + j] * f[j];
-            next[i] += RO_B[i] * dev[1];
-        }
-        for (i = 0; i < NF; ++i) f[i] = next[i];
-        dev[1] = filtered;
-    }
+    dev[0] = (real)slider_pos_m - MEAS[kk];
+    dev[1] = (real)root_strain - MEAS[L + kk];
+@ROLL_OFF_STEP@
     if (ok) {
         for (i = 0; i < 2; ++i)
             for (j = 0; j < NX; ++j) dev[i] -= EST_C[i * NX + j] * x[j];

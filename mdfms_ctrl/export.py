@@ -38,7 +38,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .adaptive import AdaptiveMPC
-from .codegen import write_mpc_c
+from .codegen import ROLL_OFF_STEP, roll_off_tables, write_mpc_c
 from .controllers import ControllerSetup, FullStateLQR, MoveSpec, simulate_move
 from .errors import ParameterError
 from .lqg import LQGController, LQGDesign
@@ -367,25 +367,14 @@ def _write_c(data: dict[str, Any], header: dict[str, Any], out: Path, *, float32
              "static int rejected;"]
     reset = ["    for (i = 0; i < NX; ++i) x[i] = 0;", "    z = 0; u_prev = 0; k = 0; rejected = 0;"]
     if roll:
-        tables += [_c_array("RA", data["roll_off_a"], "real"),
-                   _c_array("RB", np.asarray(data["roll_off_b"])[:, 0], "real"),
-                   _c_array("RC", np.asarray(data["roll_off_c"])[0], "real"),
-                   f"static const real RD = {float(np.asarray(data['roll_off_d'])[0, 0]):.17g};",
-                   _c_array("RAW", data["raw_strain_row"], "real")]
+        tables += roll_off_tables(tuple(np.asarray(data[f"roll_off_{m}"]) for m in "abcd"),
+                                  np.asarray(data["raw_strain_row"]))
         state.append("static real f[NF]; /* the strain roll-off's state */")
         reset.append("    for (i = 0; i < NF; ++i) f[i] = 0;")
     if delay:
         state.append("static real flight[ND]; /* computed, not yet at the drive, oldest first */")
         reset.append("    for (i = 0; i < ND; ++i) flight[i] = 0;")
-    roll_lines = [] if not roll else [
-        "    /* the roll-off on the strain's deviation (fed the prediction through a bad sample) */",
-        "    if (!ok) {", "        dev[1] = 0;",
-        "        for (i = 0; i < NX; ++i) dev[1] += RAW[i] * x[i];", "    }",
-        "    {", "        real filtered = RD * dev[1], next[NF];",
-        "        for (i = 0; i < NF; ++i) {", "            filtered += RC[i] * f[i];",
-        "            next[i] = RB[i] * dev[1];",
-        "            for (j = 0; j < NF; ++j) next[i] += RA[i][j] * f[j];", "        }",
-        "        for (i = 0; i < NF; ++i) f[i] = next[i];", "        dev[1] = filtered;", "    }"]
+    roll_lines = ROLL_OFF_STEP.rstrip("\n").split("\n") if roll else []
     ahead_lines = ["    for (i = 0; i < NX; ++i) ahead[i] = post[i];", "    za = z; ka = k;"]
     if delay:
         ahead_lines += [
