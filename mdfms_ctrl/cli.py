@@ -160,8 +160,8 @@ def _parser() -> argparse.ArgumentParser:
                       help="with --delay: the controllers are not told of the delay")
     move.add_argument("--roll-off", type=float, default=None, metavar="HZ",
                       help="cutoff of the low-pass the LQR/LQG/MPC filters see the strain "
-                           "through; 0: none; default: 6 Hz for the MPC bank (mpc) and with a "
-                           "delay the controller is told of, none otherwise")
+                           "through; 0: none; default: 5 Hz for the MPC bank (mpc), 6 Hz for "
+                           "the others with a delay they are told of, none otherwise")
     move.add_argument("--record", metavar="FILE",
                       help="write the run's record (docs/identification.md) for identify")
     report = sub.add_parser("report", parents=[common], description=DESCRIPTIONS["report"],
@@ -245,12 +245,12 @@ def _parser() -> argparse.ArgumentParser:
     export.add_argument("--controller", required=True, choices=CONTROLLERS,
                         help="the controller to export")
     export.add_argument("--format", required=True, choices=("csv", "json", "c"),
-                        help="csv/json for command tables, json/c for the lqg")
+                        help="csv/json for command tables, json/c for the lqg and the mpc")
     export.add_argument("--out", required=True, metavar="DIR", help="output folder")
     export.add_argument("--float32", action="store_true", help="C in float instead of double")
     export.add_argument("--delay", type=int, default=0, metavar="N",
-                        help="lqg: design for a computation delay of N samples (the rig's "
-                             "computer answers a measurement N samples later)")
+                        help="lqg, mpc: design for a computation delay of N samples (the "
+                             "rig's computer answers a measurement N samples later)")
     export.add_argument("--distance", type=float, default=0.2, help="travel, m")
     export.add_argument("--vmax", type=float, default=0.15, help="speed limit, m/s")
     export.add_argument("--amax", type=float, default=2.0, help="acceleration limit, m/s^2")
