@@ -42,7 +42,7 @@ from .lqg import LQGController, LQGDesign, LQGWeights, ModalProjector, design_lq
 from .moves import FeedforwardController, Move, frequency_command, s_curve_move, trapezoidal_move
 from .mpc import MPCController, MPCLimits, MPCReference, MPCSettings, build_reference
 from .parameters import Design
-from .planner import MovePlan, kloss_command, minimum_time_plan, rigid_minimum_time
+from .planner import MovePlan, drive_command, minimum_time_plan, rigid_minimum_time
 from .plant import CoupledModel, build_model, coupled_modes, linear_model
 from .replanning import Arm, ReplanningMPC, ReplanSettings
 from .shaping import SHAPER_KINDS, Shaper, design_shaper, shape_move, tolerance_for_settling
@@ -355,7 +355,7 @@ def make_controller(name: str, design: Design, spec: MoveSpec, *,
         return _replanning_mpc(design, spec, lqg_weights, replan_settings)
     if name == "mpc-plan":
         planned = plan_for_move(model, spec)
-        command = kloss_command(planned, model)  # the plant's drive is on the Kloss curve
+        command = drive_command(planned, model)  # the plant's drive is on the Kloss curve
         return ControllerSetup(name=name, controller=FeedforwardController(command, spec.dt),
                                move=_planned_move(spec, planned.duration), plan=planned)
     lqg, reference = _deviation_design(design, spec, lqg_weights)
@@ -421,7 +421,7 @@ def _robust_plan(design: Design, spec: MoveSpec) -> ControllerSetup:
                                 a_max=spec.a_max, tolerance=ROBUST_TOLERANCE,
                                 tip_bound=spec.tip_bound, band=band, guess=guess,
                                 j_max=spec.j_max if spec.profile == "s-curve" else None)
-    command = kloss_command(planned, model)
+    command = drive_command(planned, model)
     return ControllerSetup(name="robust-plan", controller=FeedforwardController(command, spec.dt),
                            move=_planned_move(spec, planned.duration), plan=planned)
 
@@ -595,7 +595,7 @@ def _single_mpc(design: Design, spec: MoveSpec, weights: LQGWeights | None, *,
     planned = delayed_start(plan_for_move(model, spec, guess), spec.compute_delay)
     settings = MPCSettings(horizon=round(spec.mpc_horizon / spec.dt))
     padding = round((spec.settle_time + 1.0) / spec.dt) + settings.horizon
-    reference = build_reference(lqg, reference_model, kloss_command(planned, model),
+    reference = build_reference(lqg, reference_model, drive_command(planned, model),
                                 ratio=model.ratio, pole_pairs=model.drive.pole_pairs, dt=spec.dt,
                                 padding=padding, model_command=planned.command)
     controller = MPCController(lqg, reference, mpc_limits(design, spec, model), settings,

@@ -886,15 +886,23 @@ def _frequency_response(channels: _Channels, model: CoupledModel, gauge: float
 
 
 def _applied_frequency(record: Record, design: Design) -> NDArray:
-    """The supply frequency the drive applies for the recorded command (range, then rate), held
-    over each sample interval, as :func:`~mdfms_ctrl.closed_loop.run_closed_loop` applies it."""
+    """The supply frequency the drive applies for the recorded command (range, then rate) as
+    each sample interval's mean, as :func:`~mdfms_ctrl.closed_loop.run_closed_loop`'s integrator
+    applies it: the drive slews linearly at its rate limit towards the command, reaching it in
+    ``|d| / (rate dt)`` of the interval on a step ``d`` (mean ``command - d |d| / (2 rate dt)``),
+    or slews the whole interval (mean half-way)."""
     limit, step = design.drive.max_frequency, design.drive.max_frequency_rate * record.dt
     command = np.clip(record.supply_freq, -limit, limit)
     applied = np.empty(len(command))
     value = 0.0
     for k in range(len(command) - 1):
-        value += min(max(command[k + 1] - value, -step), step)
-        applied[k] = value
+        delta = command[k + 1] - value
+        if abs(delta) > step:
+            applied[k] = value + math.copysign(step / 2, delta)
+            value += math.copysign(step, delta)
+        else:
+            applied[k] = command[k + 1] - 0.5 * delta * abs(delta) / step
+            value = float(command[k + 1])
     applied[-1] = value
     return applied
 

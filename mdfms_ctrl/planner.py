@@ -28,7 +28,7 @@ import tempfile
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import clarabel
 import numpy as np
@@ -39,8 +39,17 @@ from .errors import ParameterError, SolverError
 from .parameters import design_to_mapping
 from .plant import CoupledModel, linear_model
 
-__all__ = ["MovePlan", "kloss_command", "minimum_time_plan", "plan_cache_dir",
-           "plan_fixed_duration", "residual_amplitude", "rigid_minimum_time"]
+__all__ = [
+    "MovePlan",
+    "SlewedDrive",
+    "drive_command",
+    "minimum_time_plan",
+    "plan_cache_dir",
+    "plan_fixed_duration",
+    "residual_amplitude",
+    "rigid_minimum_time",
+    "slew_compensated",
+]
 
 PLAN_CACHE_VERSION = 1
 """Part of every plan's cache key: raise it when the planning QP or the search changes."""
@@ -340,13 +349,19 @@ def _solve_interior_point(p: sp.csc_matrix, q: NDArray, a: sp.csc_matrix, lower:
     return z, status == "Solved"
 
 
-def kloss_command(plan: MovePlan, model: CoupledModel) -> NDArray[np.float64]:
-    """The plan's supply frequencies for a drive on the Kloss curve instead of the V/f line.
+def drive_command(plan: MovePlan, model: CoupledModel) -> NDArray[np.float64]:
+    """The plan's supply frequencies for the plant's drive: on the Kloss curve instead of the V/f
+    line, and slewing at its rate limit instead of stepping.
 
-    The plan is computed on the V/f model, where the torque is ``k_vf`` times the slip speed. Along
-    the planned motion the same torque needs, on the Kloss curve, the slip speed of its small root
-    (:func:`~mdfms_ctrl.moves.slip_speed_for_torque`); the command is the planned shaft speed plus
-    that slip. The two agree at small torques and differ by a few per cent near the rated torque.
+    The plan is computed on the V/f model with a zero-order hold, where the torque is ``k_vf``
+    times the slip speed. Along the planned motion the same torque needs, on the Kloss curve, the
+    slip speed of its small root (:func:`~mdfms_ctrl.moves.slip_speed_for_torque`); the target is
+    the planned shaft speed plus that slip (the two laws agree at small torques and differ by a few
+    per cent near the rated torque). The drive then slews to each target at ``max_frequency_rate``
+    and loses ``d |d| / (2 rate)`` of the sample's frequency-time area on a step ``d``;
+    :func:`slew_compensated` steps a little further so that each sample's area is the target's,
+    and its last two commands stop the motor where the plan stops (docs/controllers.md, section
+    11: the robust plan's 63 checks all settle by its end, within 0.087 mm).
     """
     from .moves import slip_speed_for_torque
     from .plant import build_model
@@ -363,7 +378,145 @@ def kloss_command(plan: MovePlan, model: CoupledModel) -> NDArray[np.float64]:
     torque = model.drive.vf_gradient * slip_vf
     kloss = build_model(model.design, modes=model.modes, coupling=model.coupling,
                         torque_law="kloss")
-    return (speeds + slip_speed_for_torque(kloss, torque)) * p / (2 * np.pi)
+    targets = (speeds + slip_speed_for_torque(kloss, torque)) * p / (2 * np.pi)
+    return slew_compensated(targets, slewed_drive(model, plan.dt))
+
+
+def slewed_drive(model: CoupledModel, dt: float) -> SlewedDrive:
+    """The model's drive as :class:`SlewedDrive`: its slew-rate limit, and the motor's lag
+    (the linear model's real eigenvalue farthest from 0: the slip's time constant, about 2.5 ms
+    on the seed drive) through which every other state sees the supply frequency."""
+    values = np.linalg.eigvals(linear_model(model, supply_freq=0.0).A)
+    real = values[np.abs(values.imag) < 1e-9 * np.maximum(1.0, np.abs(values))].real
+    return SlewedDrive(model.design.drive.max_frequency_rate, dt, float(real.min()))
+
+
+class SlewedDrive(NamedTuple):
+    """A drive that slews its frequency at ``rate`` (Hz/s) to each command and holds it, seen
+    through the motor's first-order lag ``pole`` (1/s, < 0; 0 for the frequency's area alone),
+    sampled every ``dt`` s.
+
+    Over a sample that starts at ``f`` and commands ``f + d`` (``|d| <= rate dt``), the lag's
+    input integral ``int_0^dt e^(pole (dt - s)) u(s) ds`` is ``(f + d) phi - d kappa(tau)``:
+    the held level's ``phi = (e^(pole dt) - 1) / pole``, less the ramp ``d (1 - s / tau)`` the
+    slew takes in its first ``tau = |d| / rate`` s, ``kappa(tau) = e^(pole dt) int_0^tau
+    e^(-pole s) (1 - s / tau) ds = (e^(pole dt) (x - 1) + e^(pole (dt - tau))) / (pole^2 tau)``
+    with ``x = pole tau`` (``tau / 2`` at ``pole = 0``: the area).
+    """
+
+    rate: float
+    dt: float
+    pole: float = 0.0
+
+    @property
+    def full(self) -> float:
+        """The largest step the drive makes in one sample, Hz."""
+        return self.rate * self.dt
+
+    @property
+    def phi(self) -> float:
+        x = self.pole * self.dt
+        return self.dt * (1 + x / 2 + x * x / 6) if abs(x) < 1e-6 else math.expm1(x) / self.pole
+
+    def kappa(self, tau: float) -> float:
+        x = self.pole * tau
+        if abs(x) < 1e-4:
+            return math.exp(self.pole * self.dt) * tau * (0.5 - x / 6 + x * x / 24)
+        return ((math.exp(self.pole * self.dt) * (x - 1) + math.exp(self.pole * (self.dt - tau)))
+                / (self.pole * self.pole * tau))
+
+    def gain(self, step: float) -> float:
+        """What a step ``d`` adds to the sample's input integral: ``d (phi - kappa(|d| /
+        rate))``, increasing in ``d`` up to the largest step."""
+        return step * (self.phi - self.kappa(abs(step) / self.rate))
+
+    def held_level(self, command: float, before: float) -> float:
+        """The level that, held over the sample, gives the integral of the drive slewing from
+        ``before`` to ``command`` (the inverse of :func:`slew_compensated`'s step)."""
+        step = max(-self.full, min(self.full, command - before))
+        return before + self.gain(step) / self.phi
+
+    def step_for(self, wanted: float) -> float:
+        """The step whose :meth:`gain` is ``wanted`` (bisection), or the largest step with its
+        sign when none is large enough."""
+        full = self.full
+        if abs(wanted) >= self.gain(full):
+            return math.copysign(full, wanted)
+        low, high = 0.0, full
+        target = abs(wanted)
+        for _ in range(48):
+            middle = 0.5 * (low + high)
+            if self.gain(middle) < target:
+                low = middle
+            else:
+                high = middle
+        return math.copysign(0.5 * (low + high), wanted)
+
+
+def slew_compensated(targets: NDArray, drive: SlewedDrive) -> NDArray[np.float64]:
+    """Commands for a slewing drive (:class:`SlewedDrive`) whose frequency-time area over every
+    sample is that of ``targets`` held (a zero-order hold), from rest, and after which the motor's
+    lag is at rest as the held targets leave it.
+
+    Each command steps from the frequency reached by the :meth:`~SlewedDrive.step_for` the
+    sample's wanted area (the drive with its pole at 0); a wanted step beyond the drive's largest
+    gets the largest, and the area it could not give is asked of the next sample. The area keeps
+    the slider's position (its total is the frequency's, through the lag); the motor's speed at
+    each sample's end is then off by the lag's share of each slew, which matters only where the
+    plan stops: the last two commands are chosen so that the whole table's area, the drive's slew
+    back to 0 after it included, is the held targets', and the lag (``drive.pole``) is at rest as
+    they leave it (the slider at rest when the plan says so; docs/controllers.md, section 11)."""
+    area = drive._replace(pole=0.0)
+    n = len(targets)
+    commands = np.empty(n)
+    reached, owed = 0.0, 0.0
+    lag_error, phi, decay = 0.0, drive.phi, math.exp(drive.pole * drive.dt)
+    dt = drive.dt
+    for k in range(max(0, n - 2)):
+        target = float(targets[k])
+        step = area.step_for((target - reached) * dt + owed)
+        owed += (target - reached) * dt - area.gain(step)
+        lag_error = decay * lag_error + reached * phi + drive.gain(step) - target * phi
+        reached = commands[k] = reached + step
+    if n == 0:
+        return commands
+
+    def last_for(before: float, error: float, target: float) -> float:
+        """The last command after which, and the slew back to 0, the lag is at rest."""
+        last = before
+        for _ in range(20):  # a contraction: the slew back is small beside the sample
+            back = last * drive.kappa(abs(last) / drive.rate)
+            last = before + drive.step_for((target - before) * phi - decay * error - back / decay)
+        return last
+
+    if n == 1:
+        commands[0] = last_for(0.0, 0.0, float(targets[0]))
+        return commands
+    first, second = float(targets[-2]), float(targets[-1])
+
+    def tail(step: float) -> tuple[float, float]:
+        """The last command, and the area still owed after the table, for the last-but-one
+        ``step``."""
+        before = reached + step
+        error = decay * lag_error + reached * phi + drive.gain(step) - first * phi
+        last = last_for(before, error, second)
+        left = (owed + (first - reached) * dt - area.gain(step)
+                + (second - before) * dt - area.gain(last - before)
+                - last * abs(last) / (2 * drive.rate))
+        return last, left
+
+    # the last-but-one step that leaves no area owed (secant, from the area-matched step)
+    x0 = area.step_for((first - reached) * dt + owed)
+    x1 = x0 + 1e-3 * drive.full
+    f0, f1 = tail(x0)[1], tail(x1)[1]
+    for _ in range(30):
+        if f1 == f0 or abs(f1) < 1e-15:
+            break
+        x0, x1, f0 = x1, min(drive.full, max(-drive.full, x1 - f1 * (x1 - x0) / (f1 - f0))), f1
+        f1 = tail(x1)[1]
+    commands[-2] = reached + x1
+    commands[-1] = tail(x1)[0]
+    return commands
 
 
 def residual_amplitude(model: CoupledModel, x_end: NDArray) -> float:

@@ -54,14 +54,14 @@ from typing import Any, NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy import optimize
+from scipy import optimize, signal
 
 from .checks import check_integer, check_number
 from .closed_loop import Measurement
 from .errors import ParameterError
 from .mpc import MPCController, MPCReference, build_reference
 from .parameters import Design
-from .planner import MovePlan, kloss_command, plan_fixed_duration, residual_amplitude
+from .planner import MovePlan, drive_command, plan_fixed_duration, residual_amplitude, slewed_drive
 from .plant import CoupledModel, build_model, linear_model
 
 __all__ = ["Arm", "ReplanSettings", "ReplanningMPC"]
@@ -183,6 +183,14 @@ _STEPS = (1e-4, 1e-4, 1e-4)
 """The estimator's finite-difference steps in each of :class:`Arm`'s fields."""
 
 
+class _Response(NamedTuple):
+    """An arm's root-strain response for the estimator (:meth:`ReplanningMPC._impulse`)."""
+
+    held: NDArray  # to a unit command held over a sample, per sample from lag 0
+    rates: NDArray  # the continuous model's eigenvalues (1/s) that reach the strain
+    weights: NDArray  # each one's residue from the supply frequency to the strain
+
+
 @dataclass(frozen=True)
 class _Pending:
     at: int
@@ -251,6 +259,8 @@ class ReplanningMPC:
         self._zeta = float(nominal.model.damping(1)[0])
         self._mass = float(nominal.arm.tip_mass)
         self._mass_limit = 10 * self._mass + 1.0
+        self._drive = slewed_drive(build_model(nominal, modes=design_modes, coupling="two-way",
+                                               torque_law="vf"), self.dt)._replace(pole=0.0)
         self._nominal_frequency = float(build_model(nominal, modes=1, coupling="two-way",
                                                     torque_law="vf").arm_frequencies[0])
         s = self.settings
@@ -298,6 +308,7 @@ class ReplanningMPC:
         self._inputs: list[float] = []
         self._pending: _Pending | None = None
         self._k = 0
+        self._reached = 0.0  # the drive's frequency at the sample's start (Hz)
 
     def step(self, t: float, measurement: Measurement) -> float:
         """One sample: a re-plan that is due takes effect, the MPC's step, then maybe a new
@@ -310,9 +321,7 @@ class ReplanningMPC:
             self._apply(self._pending)
             self._pending = None
         u = self.mpc.step(t, measurement)
-        ref = self.mpc.reference
-        applied = self.mpc.applied - float(ref.feedforward[min(k, len(ref.feedforward) - 1)])
-        self._inputs.append(self._model_command(k) + applied)
+        self._inputs.append(self._model_input(k))
         self._strain.append(float(measurement.root_strain))
         self._k += 1
         self.solve_times.append(time.perf_counter() - started)
@@ -325,14 +334,39 @@ class ReplanningMPC:
         command = self.plan.command
         return float(command[k]) if k < len(command) else 0.0
 
+    def _model_input(self, k: int) -> tuple[float, float, float]:
+        """Sample ``k``'s input to the reference model: the held command ``v_k`` in the model's
+        terms, and the step ``d`` (Hz) the drive slews through at its start and the time ``tau``
+        (s) it takes.
+
+        The drive slews from the frequency it reached, ``f``, to the applied command ``u`` at
+        ``rate`` and holds it (:class:`~mdfms_ctrl.simulate.FixedStepIntegrator`): against ``u``
+        held, the sample loses the ramp ``d (1 - t / tau)`` for ``t < tau``, ``d = u - f``,
+        ``tau = |d| / rate`` (:meth:`strain_prediction`). The plan's feedforward ``u_ff`` slews
+        too; the level whose hold gives its area over the sample
+        (:meth:`~mdfms_ctrl.planner.SlewedDrive.held_level` with the pole at 0,
+        ``planner.slew_compensated``'s target) is what stands for the plan's model command:
+        ``v_k = model command + u - held level of u_ff``."""
+        full = self._drive.full
+        ff = self.mpc.reference.feedforward
+        feedforward = float(ff[min(k, len(ff) - 1)])
+        ff_before = float(ff[min(k - 1, len(ff) - 1)]) if k > 0 else 0.0
+        step = float(np.clip(self.mpc.applied - self._reached, -full, full))
+        self._reached += step
+        held = (self._model_command(k) + self._reached
+                - self._drive.held_level(feedforward, ff_before))
+        return held, step, abs(step) / full * self.dt
+
     # -- estimate -------------------------------------------------------------------------------
 
     def _grid(self) -> NDArray:
         return np.arange(-self.settings.band, self.settings.band + 1e-12, self.settings.grid)
 
-    def _impulse(self, arm: Arm) -> NDArray:
-        """The root strain's response to a unit model command, sample by sample, of ``arm`` (the
-        reference model, ZOH-discrete, exact for the held commands)."""
+    def _impulse(self, arm: Arm) -> _Response:
+        """The root strain's response of ``arm`` (the reference model) to a unit model command
+        held over one sample, sample by sample (ZOH-discrete, exact), and its continuous modes
+        (the eigenvalues of ``A`` and each one's weight from the input to the strain) for the
+        drive's slew (:meth:`strain_prediction`)."""
         key = Arm(*(round(float(v), 7) for v in arm))
         if key not in self._impulses:
             model = build_model(self._arm_at(key), modes=self._reference_modes,
@@ -343,15 +377,44 @@ class ReplanningMPC:
             values, vectors = np.linalg.eig(a)
             weights = (c @ vectors) * np.linalg.solve(vectors, sys.B[:, 0])
             powers = values[None, :] ** np.arange(self._last + 1)[:, None]
-            self._impulses[key] = np.concatenate([[0.0], np.real(powers @ weights)])
+            held = np.concatenate([[0.0], np.real(powers @ weights)])
+            continuous = linear_model(model, supply_freq=0.0)[:, "supply_freq"]
+            rates, basis = np.linalg.eig(continuous.A)
+            weights = (c @ basis) * np.linalg.solve(basis, continuous.B[:, 0])
+            keep = np.abs(weights) > 1e-12 * np.abs(weights).max()  # not the slider's position
+            self._impulses[key] = _Response(held, rates[keep], weights[keep])
         return self._impulses[key]
 
     def strain_prediction(self, arm: Arm) -> NDArray:
-        """The root strain of ``arm`` under the commands sent so far, in the model's terms
-        (``v_j``, module docstring), one value per sample: the convolution of ``v`` with
-        :meth:`_impulse`."""
+        """The root strain of ``arm`` under the commands sent so far, in the model's terms, one
+        value per sample: the held commands ``v_j`` (:meth:`_model_input`) convolved with the
+        held-sample response, less each sample's slew ramp ``d_j (1 - t / tau_j)``.
+
+        The ramp acts on mode ``m`` (eigenvalue ``l``, weight ``w``) at the sample's end as
+        ``d_j e^(l dt) int_0^tau e^(-l s) (1 - s / tau) ds = d_j e^(l dt) (x - 1 + e^-x) /
+        (l^2 tau)`` with ``x = l tau`` (exact, for every mode however fast), and on the strain
+        ``k - j - 1`` samples later through ``w e^(l dt (k - j - 1))``: a first-order recursion
+        per mode."""
         n = len(self._strain)
-        return np.convolve(self._inputs, self._impulse(arm)[:n])[:n]
+        if n == 0:
+            return np.zeros(0)
+        inputs = np.asarray(self._inputs, dtype=float).reshape(-1, 3)[:n]
+        response = self._impulse(arm)
+        strain = np.convolve(inputs[:, 0], response.held[:n])[:n]
+        rates, tau = response.rates, inputs[:, 2:3]
+        x = rates[None, :] * tau
+        small = np.abs(x) < 1e-4
+        # e^(l dt) (x - 1 + e^-x) / (l^2 tau), written without e^-x alone (a fast real pole)
+        ramp = np.where(
+            small, np.exp(rates * self.dt) * tau * (0.5 - x / 6 + x * x / 24),
+            (np.exp(rates * self.dt) * (x - 1) + np.exp(rates * (self.dt - tau)))
+            / (rates[None, :] ** 2 * np.where(small, 1.0, tau)))
+        kicks = inputs[:, 1:2] * ramp  # samples x modes
+        decay = np.exp(rates * self.dt)
+        lost = np.zeros(n)
+        for m, weight in enumerate(response.weights):  # the state after sample j, seen at j + 1
+            lost[1:] += np.real(weight * signal.lfilter([1.0], [1.0, -decay[m]], kicks[:-1, m]))
+        return strain - lost
 
     def _residuals(self, theta: NDArray) -> NDArray:
         strain = np.asarray(self._strain)
@@ -531,7 +594,7 @@ class ReplanningMPC:
         model = build_model(self._arm_at(arm), modes=self._reference_modes,
                             coupling="two-way", torque_law="vf")
         reference_model = linear_model(model, supply_freq=0.0, dt=self.dt)[:, "supply_freq"]
-        feedforward = kloss_command(plan, self._planning_model(arm))
+        feedforward = drive_command(plan, self._planning_model(arm))
         # the samples already committed are sent as they were
         old = self.mpc.reference.feedforward
         feedforward[:at] = old[:at]
@@ -566,4 +629,3 @@ class ReplanningMPC:
         out["identified_arm"] = self.planned._asdict()
         out["planned_duration_s"] = self.plan.duration
         return out
-

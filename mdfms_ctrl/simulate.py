@@ -80,12 +80,14 @@ def _advance(x, commands, max_df, f_applied, loads, states, applied, start, law,
         delta = commands[i] - f_applied
         f_next = f_applied
         step_limited = False
-        if abs(delta) > max_df:
+        if abs(delta) > max_df:  # slewing all step long: the mean is half-way
             f_next = f_applied + (max_df if delta > 0 else -max_df)
+            f_mean = f_applied + 0.5 * (max_df if delta > 0 else -max_df)
             step_limited = True
-        else:
+        else:  # the command reached in |delta| / max_df of the step, then held
             f_next = commands[i]
-        sync = two_pi_over_p * f_next
+            f_mean = f_next - 0.5 * delta * abs(delta) / max_df
+        sync = two_pi_over_p * f_mean
         omega = x[1]
         if law == 0:
             level = 0
@@ -236,16 +238,14 @@ class FixedStepIntegrator:
                 max_rate_step: float = math.inf) -> tuple[NDArray, float, bool]:
         """``len(loads)`` steps, the drive slewing the applied frequency to the commands.
 
-        Step ``i`` first moves the applied frequency towards ``commands[i]`` by at most
-        ``max_rate_step`` Hz, then advances the plant by :meth:`step` with that frequency and
-        the step's load torque ``loads[i]`` (N m). Compiled for the ``vf`` and ``kloss`` laws.
-
-        A known approximation: holding the slewed frequency's end value over the step makes the
-        drive lead its slew by up to half a step (a command step below ``max_rate_step`` is not
-        slewed at all). Measured at 1 ms against 0.1 ms: the tip's motion 0.44 % of its peak off
-        on a ragged move, and robust-plan's residual on a -27 % arm 0.0996 for 0.1043 mm; the
-        frequency's mean over the step instead agrees with 0.1 ms to 1e-4 mm
-        (docs/controllers.md, section 11: not yet the default, it moves every golden).
+        Step ``i`` moves the applied frequency towards ``commands[i]`` at the drive's rate, at
+        most ``max_rate_step`` Hz in the step, and advances the plant by :meth:`step` with the
+        frequency's mean over the step (the slew is linear in time: from ``f`` to ``c`` in
+        ``|c - f| / max_rate_step`` of the step, then held) and the step's load torque
+        ``loads[i]`` (N m). Holding the end value instead made the drive lead its slew by up to
+        half a step: at 1 ms the tip's motion was 0.44 % of its peak off a 0.05 ms step on a
+        ragged move, with the mean 0.003 % (tests/test_simulate.py; docs/controllers.md, 11).
+        Compiled for the ``vf`` and ``kloss`` laws.
 
         Parameters
         ----------
@@ -281,11 +281,13 @@ class FixedStepIntegrator:
             limited = False
             for i, load in enumerate(loads):
                 delta = commands[i] - f_applied
-                if abs(delta) > max_rate_step:
+                if abs(delta) > max_rate_step:  # slewing all step long: the mean is half-way
+                    f_mean = f_applied + math.copysign(max_rate_step / 2, delta)
                     f_applied, limited = f_applied + math.copysign(max_rate_step, delta), True
-                else:
+                else:  # the command reached in |delta| / max_rate_step of the step, then held
                     f_applied = float(commands[i])
-                x = self.step(x, f_applied, float(load))
+                    f_mean = f_applied - 0.5 * delta * abs(delta) / max_rate_step
+                x = self.step(x, f_mean, float(load))
                 states[:, start + 1 + i] = x
                 applied[start + 1 + i] = f_applied
             return x, f_applied, limited

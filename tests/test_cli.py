@@ -199,9 +199,9 @@ def test_engineering_notation():
 def test_move_text_is_rounded_with_units_and_json_keeps_precision(capsys):
     assert main(["move", "--controller", "zv"]) == 0
     text = capsys.readouterr().out
-    assert "residual_vibration_m         8.46 um" in text
+    assert "residual_vibration_m         10.1 um" in text
     out = _json(capsys, "move", "--controller", "zv", "--json")
-    assert out["metrics"]["residual_vibration_m"] == pytest.approx(8.4639535842e-06, rel=1e-9)
+    assert out["metrics"]["residual_vibration_m"] == pytest.approx(1.0149735935e-05, rel=1e-9)
 
 
 def test_sweep_csv_has_units_and_says_why_a_point_has_no_value(tmp_path, capsys):

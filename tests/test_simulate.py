@@ -191,8 +191,13 @@ def test_compiled_loop_equals_the_python_step(seed, law):
     expected = np.zeros_like(states)
     for i in range(n_steps):
         delta = commands[i] - f_ref
-        f_ref = f_ref + np.sign(delta) * rate_steps[i] if abs(delta) > rate_steps[i] else commands[i]
-        x_ref = reference.step(x_ref, f_ref, loads[i])
+        if abs(delta) > rate_steps[i]:  # the drive slews all step long: its mean is half-way
+            f_mean = f_ref + np.sign(delta) * rate_steps[i] / 2
+            f_ref = f_ref + np.sign(delta) * rate_steps[i]
+        else:  # it reaches the command within the step, in |delta| / rate of it
+            f_mean = commands[i] - 0.5 * delta * abs(delta) / rate_steps[i]
+            f_ref = commands[i]
+        x_ref = reference.step(x_ref, f_mean, loads[i])
         expected[:, i + 1] = x_ref
         assert applied[i + 1] == pytest.approx(f_ref, rel=1e-14, abs=1e-12)
     assert any_limited
@@ -214,3 +219,31 @@ def test_compiled_loop_refuses_a_state_that_is_not_finite(seed):
     with pytest.raises(SolverError, match="non-finite"):
         FixedStepIntegrator(model, 1e-3).advance(x, 10.0, 0.0, np.zeros(5),
                                                  np.zeros((model.n_states, 6)), np.zeros(6), 0)
+
+
+def test_the_drive_slew_converges_in_the_step(seed):
+    """The drive's slew-rate limit within the integrator's step: a move whose 5 ms commands step
+    by 0.3-1.5 Hz (the drive slewing 0.6-3 ms of each), on the 6-mode Kloss plant at the loop's
+    1 ms step and at 0.05 ms (the converged reference): the tip's motion agrees to 0.02 % of its
+    peak (measured 0.003 %). Holding the slewed frequency's end value over the step instead of its
+    mean (the drive leading its slew by up to half a step) was 0.44 % off."""
+    from mdfms_ctrl.simulate import FixedStepIntegrator
+
+    model = build_model(seed, modes=6, coupling="two-way", torque_law="kloss")
+    dt, rate = 0.005, seed.drive.max_frequency_rate
+    k = np.arange(200)
+    commands = 30 * np.sin(np.pi * k / 200) ** 2 + 1.5 * np.sin(0.9 * k)  # ragged 5 ms steps
+    tip_row = model.output_matrices()[0][3]
+    tips = []
+    for h in (1e-3, 5e-5):
+        substeps = round(dt / h)
+        integrator = FixedStepIntegrator(model, h)
+        states = np.zeros((model.n_states, len(k) * substeps + 1))
+        applied = np.zeros(states.shape[1])
+        x, f = np.zeros(model.n_states), 0.0
+        for j, u in enumerate(commands):
+            x, f, _ = integrator.advance(x, u, f, np.zeros(substeps), states, applied,
+                                         j * substeps, max_rate_step=rate * h)
+        tips.append((tip_row @ states)[::substeps])
+    peak = np.abs(tips[1]).max()
+    assert np.abs(tips[0] - tips[1]).max() <= 2e-4 * peak
