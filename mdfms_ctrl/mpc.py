@@ -702,6 +702,12 @@ class MPCController:
         self._x, self._z, self._du_prev = x, z, du
         self._roll_off = roll_off
 
+    def restart_integral(self) -> None:
+        """Start the integral of the slider's deviation again from 0 (after :meth:`retarget`
+        to a plan made from the state the move has reached: what the old plan's deviation wound
+        up is not an offset the new plan has to hold)."""
+        self._z = 0.0
+
     def step(self, t: float, measurement: Measurement) -> float:
         """One sample: estimate, solve the QP (or fall back), return the command in Hz."""
         started = time.perf_counter()

@@ -37,8 +37,10 @@ what it tracks:
 4. **Retarget.** The MPC then tracks the new plan (with ``retune``, on a filter and QP designed on
    the estimated arm, ``mpc_for``; by default the nominal ones): its Kalman filter is run again from
    the start against the new reference (the deviation of the plant from the new model's
-   prediction), and its QP starts from a solution primed for that sample during the re-plan
-   (:meth:`~mdfms_ctrl.mpc.MPCController.take_over`, :meth:`~mdfms_ctrl.mpc.MPCController.retarget`).
+   prediction), its integral of the slider's deviation starts again from 0, and its QP starts
+   from a solution primed for that sample during the re-plan
+   (:meth:`~mdfms_ctrl.mpc.MPCController.take_over`, :meth:`~mdfms_ctrl.mpc.MPCController.retarget`,
+   :meth:`~mdfms_ctrl.mpc.MPCController.restart_integral`).
 
 After ``last`` seconds no new re-plan starts (the move's end is then too close for a plan to
 change much, and the feedback finishes the move).
@@ -609,6 +611,10 @@ class ReplanningMPC:
         else:
             pending.mpc.take_over(self.mpc)
             self.mpc = pending.mpc
+        # the integral restarts with the plan: the deviation it wound up tracking a plan made for
+        # another arm (a soft, heavy arm lagging the first plans by 1.8 mm for 0.7 s) would hold
+        # the slider 0.1 mm past the target at the end (docs/controllers.md, section 13)
+        self.mpc.restart_integral()
         self.plan = pending.plan
         self.planned = pending.arm
 

@@ -341,29 +341,19 @@ def _soft_heavy_plant() -> mc.Design:
 def test_a_soft_arm_with_a_heavy_end_effector_is_retuned_and_replanned():
     """The first estimate misjudges the mass, the tip swings past the planner's bound, and the
     re-plan for the arm found later is made with the MPC's own bound; beyond 30 % the re-plans
-    bring a filter and QP on the estimated arm (``retune``), the estimate is right, and the move
-    settles (2.90 s measured; the arm's own plan, known in advance, 1.79 s)."""
-    result = mc.simulate_move(_replanning_mpc(DESIGN, SPEC, None, STUDY), _soft_heavy_plant(),
-                              SPEC, duration=6.0)
+    bring a filter and QP on the estimated arm (``retune``), and the integral restarts with each
+    plan: 1.81 s measured, 1.88 s with the nominal filter and QP (the arm's own plan, known in
+    advance, 1.79 s). With the integral kept across re-plans 2.90 s (2.20 s with the nominal
+    ones): the slider held 0.11-0.13 mm past the target by what it wound up while lagging the
+    first plans by 1.8 mm."""
+    plant = _soft_heavy_plant()
+    result = mc.simulate_move(_replanning_mpc(DESIGN, SPEC, None, STUDY), plant, SPEC,
+                              duration=6.0)
     replans = result.controller_stats["replans"]
     assert any(r["retuned"] for r in replans)
     assert any(r["tip_bound_m"] == SPEC.tip_bound for r in replans)
     assert result.controller_stats["identified_arm"]["error"] == pytest.approx(SOFT_HEAVY["error"],
                                                                                abs=0.003)
-    assert result.metrics.settling_time is not None
-
-
-@pytest.mark.xfail(strict=True, reason=(
-    "known, issue 12: with the drive slewing within the step the slider ends 0.11-0.13 mm past "
-    "the target and the MPC's integral, wound up while the slider lagged the first re-plans' "
-    "reference by 1.8 mm, holds it there: 2.90 s (retuned), 2.20 s (nominal filter)"))
-def test_a_soft_arm_with_a_heavy_end_effector_settles_within_1_9_s():
-    """What the re-planner should do on :data:`SOFT_HEAVY` (1.945 s on the drive that held each
-    step's end value, which left the slider 0.097 mm past the target, just inside the
-    tolerance), and that retuning the filter and QP is what gets it there."""
-    plant = _soft_heavy_plant()
-    result = mc.simulate_move(_replanning_mpc(DESIGN, SPEC, None, STUDY), plant, SPEC,
-                              duration=6.0)
     assert result.metrics.settling_time is not None and result.metrics.settling_time <= 1.9
     nominal_filter = _replanning_mpc(DESIGN, SPEC, None, ReplanSettings(late="on-time",
                                                                         retune=math.inf))
