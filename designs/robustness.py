@@ -17,8 +17,13 @@ Writes ``robustness.csv`` (one row per point and controller), ``robustness.json`
 (median, 95th percentile and worst settling time per controller, with and without the delay, and the
 points that never settled) and ``robustness.png``.
 
+``--on-time`` makes ``mpc-replan``'s re-plans take effect at their budgeted latency however long
+they took (``ReplanSettings(late="on-time")``): results that do not depend on the machine's load, to
+compare two versions of the code; without it a re-plan that took longer is applied when it is ready,
+as on a real computer (column ``late_replans``).
+
 Run: python designs/robustness.py OUT_DIR [--points 200] [--controllers zv,lqg,mpc,mpc-replan]
-[--workers 2] [--first-mode-only]
+[--workers 2] [--first-mode-only] [--on-time]
 """
 
 import argparse
@@ -38,6 +43,7 @@ import mdfms_ctrl as mc
 from mdfms_ctrl.console import progress_bar
 from mdfms_ctrl.controllers import MODEL_BANK, design_model
 from mdfms_ctrl.planner import minimum_time_plan
+from mdfms_ctrl.replanning import ReplanSettings
 from mdfms_ctrl.sweep import single_threaded_blas
 
 DESIGN = mc.load_design()
@@ -98,19 +104,21 @@ def _spec(name: str, delay: int) -> mc.MoveSpec:
     return mc.MoveSpec(dt=mc.default_sample_time(name), compute_delay=delay)
 
 
-def run_point(job: tuple[dict, tuple[str, ...]]) -> list[dict]:
+def run_point(job: tuple[dict, tuple[str, ...], bool]) -> list[dict]:
     """One point's rows: its LP limit and each controller's settling time (controllers are
     designed once per process)."""
-    point, names = job
+    point, names, on_time = job
     with single_threaded_blas():  # one core per process
-        return _run_point(point, names)
+        return _run_point(point, names, on_time)
 
 
-def _run_point(point: dict, names: tuple[str, ...]) -> list[dict]:
+def _run_point(point: dict, names: tuple[str, ...], on_time: bool = False) -> list[dict]:
     delay = point["delay"]
+    settings = ReplanSettings(late="on-time") if on_time else None
     for name in names:
         if (name, delay) not in _SETUPS:
-            _SETUPS[name, delay] = mc.make_controller(name, DESIGN, _spec(name, delay))
+            _SETUPS[name, delay] = mc.make_controller(name, DESIGN, _spec(name, delay),
+                                                      replan_settings=settings)
     plant = plant_of(point)
     limit = lp_limit(plant)
     rows = []
@@ -126,13 +134,13 @@ def _run_point(point: dict, names: tuple[str, ...]) -> list[dict]:
 
 
 def main(out: Path, count: int, names: tuple[str, ...], workers: int,
-         first_mode_only: bool) -> None:
+         first_mode_only: bool, on_time: bool = False) -> None:
     out.mkdir(parents=True, exist_ok=True)
     points = draw(np.random.default_rng(SEED), count, first_mode_only)
     rows: list[dict] = []
     bar = progress_bar("points")
     with ProcessPoolExecutor(workers) as pool:
-        for i, point_rows in enumerate(pool.map(run_point, [(p, names) for p in points])):
+        for i, point_rows in enumerate(pool.map(run_point, [(p, names, on_time) for p in points])):
             rows.extend(point_rows)
             if bar:
                 bar(i + 1, len(points))
@@ -143,6 +151,7 @@ def main(out: Path, count: int, names: tuple[str, ...], workers: int,
     summary = _summary(rows, names)
     (out / "robustness.json").write_text(json.dumps({"seed": SEED, "points": len(points),
                                                     "first_mode_only": first_mode_only,
+                                                    "replans_on_time": on_time,
                                                     "summary": summary, "rows": rows}, indent=2))
     (out / "robustness.md").write_text(_table(summary, len(points)))
     _plot(rows, names, out / "robustness.png")
@@ -214,6 +223,9 @@ if __name__ == "__main__":
     parser.add_argument("--first-mode-only", action="store_true",
                         help="vary only the first mode (tip mass, damping, friction, drive "
                         "nominal, no delay)")
+    parser.add_argument("--on-time", action="store_true",
+                        help="mpc-replan's re-plans take effect at their budgeted latency, "
+                        "however long they took: results independent of the machine's load")
     args = parser.parse_args()
     main(args.out, args.points, tuple(args.controllers.split(",")), args.workers,
-         args.first_mode_only)
+         args.first_mode_only, args.on_time)
