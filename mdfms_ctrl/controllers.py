@@ -77,12 +77,12 @@ ROBUST_EDGE = 0.01
 """``robust-plan`` samples arms this far (first-mode error) beyond its band on each side: sampled
 only to the edge, the plan left the arm at the edge itself (-30 %) 0.1 mm on the plant (settling
 2.173 s); with 0.01 every arm settles by the plan's end (2.07 s), with 0.02 too (2.105 s)."""
-ROBUST_TOLERANCE = 0.75e-4
-"""The residual ``robust-plan`` leaves on every sampled arm, m: 0.75 of the 0.1 mm settling
-tolerance, the rest for what the plan's linear 3-mode V/f model leaves out: the drive's slew-rate
-limit (0.02 mm on the nominal arm), the Kloss drive (0.01 mm) and the higher modes. At 0.8 two
-arms between samples (-26.85 %, -27.85 %) were left 0.103 mm on the plant (docs/controllers.md,
-11)."""
+ROBUST_TOLERANCE = 0.8e-4
+"""The residual ``robust-plan`` leaves on every sampled arm, m: 0.8 of the 0.1 mm settling
+tolerance, the rest for what the plan's linear 3-mode V/f model leaves out (the Kloss drive, the
+higher modes; the drive's slew the commands pre-compensate, planner.slew_compensated). Measured on
+the 63 checks of docs/controllers.md, 11: 0.075 mm 2.070 s (worst tip 0.087 mm), 0.08 mm 2.065 s
+(0.088 mm), 0.085 mm 2.055 s (0.0996 mm: no margin left)."""
 
 MIN_SAMPLE_TIME = 5e-4
 """The shortest controller sample time, s: 0.5 ms (the MPC's 0.5 s horizon is then its largest,

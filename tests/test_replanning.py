@@ -228,7 +228,7 @@ ARMS = [  # first-mode error, damping ratio, friction factor, settling time allo
 def test_off_nominal_arms_settle_near_their_own_limit(replanning, error, damping, friction,
                                                       allowed):
     """Each arm settles near its own minimum time (its re-plan: 1.57-1.69 s; the bank took up to
-    2.4 s, robust-plan 2.07 s), on a plan made for it during the move. Below -20 % the plan's
+    2.4 s, robust-plan 2.065 s), on a plan made for it during the move. Below -20 % the plan's
     residual on the plant is marginal (70 um of the 100 um band; docs/controllers.md, 13): up to
     1.86 s measured, hence 1.9 s there (the issue asks 1.75 s: not met on the soft side)."""
     plant = mc.scale_first_mode(DESIGN, error).replace(**{
