@@ -415,10 +415,13 @@ class SlewedDrive(NamedTuple):
 
     @property
     def phi(self) -> float:
+        """The lag's input integral over a sample per Hz held, s (``dt`` at ``pole = 0``)."""
         x = self.pole * self.dt
         return self.dt * (1 + x / 2 + x * x / 6) if abs(x) < 1e-6 else math.expm1(x) / self.pole
 
     def kappa(self, tau: float) -> float:
+        """What the slew's ramp over its first ``tau`` s takes from the sample's input integral,
+        per Hz of step, s (the class docstring; a series for ``|pole tau| < 1e-4``)."""
         x = self.pole * tau
         if abs(x) < 1e-4:
             return math.exp(self.pole * self.dt) * tau * (0.5 - x / 6 + x * x / 24)
