@@ -440,11 +440,15 @@ class SlewedDrive(NamedTuple):
         return before + self.gain(step) / self.phi
 
     def step_for(self, wanted: float) -> float:
-        """The step whose :meth:`gain` is ``wanted`` (bisection), or the largest step with its
-        sign when none is large enough."""
+        """The step whose :meth:`gain` is ``wanted``, or the largest step with its sign when none
+        is large enough: at ``pole = 0`` the small root of ``|d| dt - d^2 / (2 rate) = |wanted|``,
+        otherwise by bisection."""
         full = self.full
         if abs(wanted) >= self.gain(full):
             return math.copysign(full, wanted)
+        if self.pole == 0.0:
+            return math.copysign(full - math.sqrt(full * full - 2 * self.rate * abs(wanted)),
+                                 wanted)
         low, high = 0.0, full
         target = abs(wanted)
         for _ in range(48):
