@@ -66,9 +66,11 @@ __all__ = [
 CONTROLLERS = ("unshaped", *SHAPER_KINDS, "lqr", "lqg", "mpc", "mpc-plan", "robust-plan",
                "mpc-replan")
 
-ROBUST_MODES = 3
+ROBUST_MODES = 4
 """Modes of ``robust-plan``'s arm models: with 2 the plan left up to 0.06 mm more on the 6-mode
-plant's stiff arms than it predicted (settling 2.18 s), with 3 none (docs/controllers.md, 11)."""
+plant's stiff arms than it predicted (settling 2.18 s); with 3 the model's error took 0.015-0.02 mm
+of the tolerance (the bound 0.08 mm: 2.065 s); with 4 the bound can be 0.093 mm (2.050 s), with 5
+no better (2.048 s at 0.095 mm; docs/controllers.md, 11)."""
 ROBUST_SPACING = 0.00625
 """First-mode error between ``robust-plan``'s sampled arms: at 2.5 % the residual between samples
 of the soft arms reached 0.11 mm, at 1.25 % 0.104 mm (settling 2.19 s between samples); at
@@ -77,12 +79,14 @@ ROBUST_EDGE = 0.01
 """``robust-plan`` samples arms this far (first-mode error) beyond its band on each side: sampled
 only to the edge, the plan left the arm at the edge itself (-30 %) 0.1 mm on the plant (settling
 2.173 s); with 0.01 every arm settles by the plan's end (2.07 s), with 0.02 too (2.105 s)."""
-ROBUST_TOLERANCE = 0.8e-4
-"""The residual ``robust-plan`` leaves on every sampled arm, m: 0.8 of the 0.1 mm settling
-tolerance, the rest for what the plan's linear 3-mode V/f model leaves out (the Kloss drive, the
+ROBUST_TOLERANCE = 0.93e-4
+"""The residual ``robust-plan`` leaves on every sampled arm, m: 0.93 of the 0.1 mm settling
+tolerance, the rest for what the plan's linear 4-mode V/f model leaves out (the Kloss drive, the
 higher modes; the drive's slew the commands pre-compensate, planner.slew_compensated). Measured on
-the 63 checks of docs/controllers.md, 11: 0.075 mm 2.070 s (worst tip 0.087 mm), 0.08 mm 2.065 s
-(0.088 mm), 0.085 mm 2.055 s (0.0996 mm: no margin left)."""
+the 63 checks of docs/controllers.md, 11 (worst tip after the plan): 4 modes 0.09 mm 2.055 s (0.089
+mm), 0.093 mm 2.050 s (0.0915 mm), 0.095 mm 2.050 or 2.045 s (with one BLAS thread or two: a
+duration at the solver's edge), 0.1 mm 2.040 s (one arm 0.1001 mm); 3 modes 0.08 mm 2.065 s (0.088
+mm), 0.085 mm 2.055 s (0.0996 mm)."""
 
 MIN_SAMPLE_TIME = 5e-4
 """The shortest controller sample time, s: 0.5 ms (the MPC's 0.5 s horizon is then its largest,
