@@ -44,6 +44,7 @@ from .errors import ParameterError, SolverError
 from .parameters import Design
 from .plant import CoupledModel, build_model, coupled_modes
 from .records import Record, first_mode_period_check
+from .simulate import slewed_step
 
 __all__ = ["DEFAULT_FREE", "DRIVE_KEYS", "FREE_KEYS", "IdentificationResult", "identify"]
 
@@ -896,13 +897,7 @@ def _applied_frequency(record: Record, design: Design) -> NDArray:
     applied = np.empty(len(command))
     value = 0.0
     for k in range(len(command) - 1):
-        delta = command[k + 1] - value
-        if abs(delta) > step:
-            applied[k] = value + math.copysign(step / 2, delta)
-            value += math.copysign(step, delta)
-        else:
-            applied[k] = command[k + 1] - 0.5 * delta * abs(delta) / step
-            value = float(command[k + 1])
+        value, applied[k] = slewed_step(value, float(command[k + 1]), step)
     applied[-1] = value
     return applied
 

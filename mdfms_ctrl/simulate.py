@@ -38,7 +38,7 @@ from .drive import electromagnetic_torque
 from .errors import ParameterError, SolverError
 from .plant import FRICTION_SMOOTHING_SPEED, INPUTS, NONLINEAR_OUTPUTS, CoupledModel
 
-__all__ = ["FixedStepIntegrator", "simulate"]
+__all__ = ["FixedStepIntegrator", "simulate", "slewed_step"]
 
 
 _LAW_CODES = {"vf": 0, "kloss": 1}
@@ -135,6 +135,17 @@ def _float_vector(values: ArrayLike) -> NDArray:
         return values
     return np.ascontiguousarray(values, dtype=float).reshape(-1)
 
+
+def slewed_step(f_applied: float, command: float, max_step: float) -> tuple[float, float]:
+    """One step of the drive slewing from ``f_applied`` towards ``command`` (Hz) by at most
+    ``max_step`` Hz, linearly in time, then holding it: the frequency it reaches and its mean over
+    the step (``command - d |d| / (2 max_step)`` on a step ``d`` it completes, half-way on one it
+    cannot). ``_advance`` compiles the same rule into the integrator's loop."""
+    delta = command - f_applied
+    if abs(delta) > max_step:  # slewing all step long: the mean is half-way
+        return f_applied + math.copysign(max_step, delta), f_applied + math.copysign(max_step / 2,
+                                                                                      delta)
+    return command, command - 0.5 * delta * abs(delta) / max_step
 
 class FixedStepIntegrator:
     """Advances the nonlinear plant by fixed steps of ``h`` seconds (ETD2RK, inputs held).
@@ -280,13 +291,8 @@ class FixedStepIntegrator:
         if not self.compiled:
             limited = False
             for i, load in enumerate(loads):
-                delta = commands[i] - f_applied
-                if abs(delta) > max_rate_step:  # slewing all step long: the mean is half-way
-                    f_mean = f_applied + math.copysign(max_rate_step / 2, delta)
-                    f_applied, limited = f_applied + math.copysign(max_rate_step, delta), True
-                else:  # the command reached in |delta| / max_rate_step of the step, then held
-                    f_applied = float(commands[i])
-                    f_mean = f_applied - 0.5 * delta * abs(delta) / max_rate_step
+                limited = limited or abs(commands[i] - f_applied) > max_rate_step
+                f_applied, f_mean = slewed_step(f_applied, float(commands[i]), max_rate_step)
                 x = self.step(x, f_mean, float(load))
                 states[:, start + 1 + i] = x
                 applied[start + 1 + i] = f_applied
