@@ -366,25 +366,30 @@ class ReplanningMPC:
 
     def _impulse(self, arm: Arm) -> _Response:
         """The root strain's response of ``arm`` (the reference model) to a unit model command
-        held over one sample, sample by sample (ZOH-discrete, exact), and its continuous modes
-        (the eigenvalues of ``A`` and each one's weight from the input to the strain) for the
-        drive's slew (:meth:`strain_prediction`)."""
+        held over one sample, sample by sample, and its continuous modes (the eigenvalues of
+        ``A`` and each one's weight from the input to the strain) for the drive's slew
+        (:meth:`strain_prediction`).
+
+        Both from one eigendecomposition of the continuous model: with mode ``m``'s eigenvalue
+        ``l`` and weight ``w``, the zero-order hold's response is ``h_0 = 0`` and ``h_j = sum_m
+        w e^(l dt (j - 1)) (e^(l dt) - 1) / l`` (``dt`` at ``l = 0``), python-control's ZOH model
+        (``linear_model(..., dt=dt)``) exactly (tests/test_replanning.py), without a second
+        model and eigendecomposition for every arm the fit tries."""
         key = Arm(*(round(float(v), 7) for v in arm))
         if key not in self._impulses:
             model = build_model(self._arm_at(key), modes=self._reference_modes,
                                 coupling="two-way", torque_law="vf")
-            sys = linear_model(model, supply_freq=0.0, dt=self.dt)[:, "supply_freq"]
-            a, c = sys.A, sys.C[sys.output_labels.index("root_strain")]
-            # strain_j = sum_i h_(j-i) v_i with h_0 = 0, h_j = c A^(j-1) b: from A's eigenvalues
-            values, vectors = np.linalg.eig(a)
-            weights = (c @ vectors) * np.linalg.solve(vectors, sys.B[:, 0])
-            powers = values[None, :] ** np.arange(self._last + 1)[:, None]
-            held = np.concatenate([[0.0], np.real(powers @ weights)])
             continuous = linear_model(model, supply_freq=0.0)[:, "supply_freq"]
+            c = continuous.C[continuous.output_labels.index("root_strain")]
             rates, basis = np.linalg.eig(continuous.A)
             weights = (c @ basis) * np.linalg.solve(basis, continuous.B[:, 0])
             keep = np.abs(weights) > 1e-12 * np.abs(weights).max()  # not the slider's position
-            self._impulses[key] = _Response(held, rates[keep], weights[keep])
+            rates, weights = rates[keep], weights[keep]
+            x = rates * self.dt
+            hold = np.where(np.abs(x) < 1e-8, self.dt, np.expm1(x) / np.where(x == 0, 1, rates))
+            powers = np.exp(x)[None, :] ** np.arange(self._last + 1)[:, None]
+            held = np.concatenate([[0.0], np.real(powers @ (weights * hold))])
+            self._impulses[key] = _Response(held, rates, weights)
         return self._impulses[key]
 
     def strain_prediction(self, arm: Arm) -> NDArray:
