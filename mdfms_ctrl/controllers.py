@@ -44,7 +44,7 @@ from .mpc import MPCController, MPCLimits, MPCReference, MPCSettings, build_refe
 from .parameters import Design
 from .planner import MovePlan, drive_command, minimum_time_plan, rigid_minimum_time
 from .plant import CoupledModel, build_model, coupled_modes, linear_model
-from .replanning import Arm, ReplanningMPC, ReplanSettings
+from .replanning import Arm, ReplanningMPC, ReplanSettings, first_prefix
 from .shaping import SHAPER_KINDS, Shaper, design_shaper, shape_move, tolerance_for_settling
 
 __all__ = [
@@ -452,53 +452,60 @@ def _replanning_mpc(design: Design, spec: MoveSpec, weights: LQGWeights | None,
     # with the roll-off the higher modes are out of the loop already: the shared weights then
     # settle the soft arms sooner (docs/controllers.md, section 14)
     weights = weights or (LQGWeights() if spec.roll_off else REPLAN_WEIGHTS)
-    mpc, lqg, planned, _ = _single_mpc(design, spec, weights)
+    nominal = design_model(design, spec)
+    planned = delayed_start(plan_for_move(nominal, spec), spec.compute_delay)
     move = {"distance": spec.distance, "v_max": spec.v_max, "a_max": spec.a_max,
             "tip_bound": PLAN_MARGIN * spec.tip_bound, "relaxed_tip_bound": spec.tip_bound,
             "j_max": spec.j_max if spec.profile == "s-curve" else None}
-    padding = round((spec.settle_time + 1.0) / spec.dt) + round(spec.mpc_horizon / spec.dt)
-    nominal = design_model(design, spec)
-    limits = mpc_limits(design, spec, nominal)
+    prefix = planned.command[:first_prefix(settings, spec.dt, spec.compute_delay)]
 
-    def arm_at(arm: Arm) -> Design:
-        design_of = scale_first_mode(design, arm.error)
-        changes: dict[str, Any] = {}
-        if math.isfinite(arm.zeta):  # every mode gets the estimated damping
-            changes["model.damping_ratio"] = arm.zeta
-            listed = len(design_of.model.mode_damping or ())
-            if listed:
-                changes["model.mode_damping"] = [arm.zeta] * listed
-        if math.isfinite(arm.mass):
-            changes["arm.tip_mass"] = arm.mass
-        return design_of.replace(**changes) if changes else design_of
+    def first_replan(error: float) -> float:
+        """The duration of the shortest first re-plan of the arm ``error`` off, s."""
+        return minimum_time_plan(design_model(scale_first_mode(design, error), spec),
+                                 distance=spec.distance, dt=spec.dt, v_max=spec.v_max,
+                                 a_max=spec.a_max, tip_bound=move["tip_bound"],
+                                 j_max=move["j_max"], guess=planned.duration, prefix=prefix,
+                                 tip_grace=round(settings.tip_grace / spec.dt)).duration
 
-    def mpc_for(arm: Arm, reference: MPCReference) -> MPCController:
-        filter_design = _filter_design(arm_at(arm), spec, weights, margins=False)
-        return MPCController(filter_design, reference, limits, mpc.qp.settings,
-                             pole_pairs=nominal.drive.pole_pairs, ratio=nominal.ratio,
-                             prime=False)
+    # the first re-plans' curve is planned on two threads (the interior-point solves release
+    # the GIL) while this one designs the filter, the QP and the estimator: the design 3.6 ->
+    # 2.6 s on two cores (docs/controllers.md, section 13)
+    errors = [e for e in (-spec.robust_band / 2, -spec.robust_band) if e != 0]
+    with ThreadPoolExecutor(max_workers=2) as pool:
+        curve = [(error, pool.submit(first_replan, error)) for error in errors]
+        mpc, lqg, planned, _ = _single_mpc(design, spec, weights, planned=planned)
+        padding = round((spec.settle_time + 1.0) / spec.dt) + round(spec.mpc_horizon / spec.dt)
+        limits = mpc_limits(design, spec, nominal)
 
-    controller = ReplanningMPC(mpc, planned, arm_at, move=move,
-                               design_modes=spec.design_modes,
-                               reference_modes=spec.reference_modes, padding=padding,
-                               mpc_for=mpc_for if settings.retune != math.inf else None,
-                               settings=settings)
-    durations = [(0.0, planned.duration)]
-    guess = planned.duration
-    for error in (-spec.robust_band / 2, -spec.robust_band):
-        if error == 0:
-            continue
-        try:
-            curve = minimum_time_plan(design_model(scale_first_mode(design, error), spec),
-                                      distance=spec.distance, dt=spec.dt, v_max=spec.v_max,
-                                      a_max=spec.a_max, tip_bound=move["tip_bound"],
-                                      j_max=move["j_max"], guess=guess,
-                                      prefix=planned.command[:controller.first_prefix],
-                                      tip_grace=controller.grace)
-        except SolverError:  # no re-plan for that arm: the curve ends at the last one
-            break
-        durations.append((error, curve.duration))
-        guess = curve.duration
+        def arm_at(arm: Arm) -> Design:
+            design_of = scale_first_mode(design, arm.error)
+            changes: dict[str, Any] = {}
+            if math.isfinite(arm.zeta):  # every mode gets the estimated damping
+                changes["model.damping_ratio"] = arm.zeta
+                listed = len(design_of.model.mode_damping or ())
+                if listed:
+                    changes["model.mode_damping"] = [arm.zeta] * listed
+            if math.isfinite(arm.mass):
+                changes["arm.tip_mass"] = arm.mass
+            return design_of.replace(**changes) if changes else design_of
+
+        def mpc_for(arm: Arm, reference: MPCReference) -> MPCController:
+            filter_design = _filter_design(arm_at(arm), spec, weights, margins=False)
+            return MPCController(filter_design, reference, limits, mpc.qp.settings,
+                                 pole_pairs=nominal.drive.pole_pairs, ratio=nominal.ratio,
+                                 prime=False)
+
+        controller = ReplanningMPC(mpc, planned, arm_at, move=move,
+                                   design_modes=spec.design_modes,
+                                   reference_modes=spec.reference_modes, padding=padding,
+                                   mpc_for=mpc_for if settings.retune != math.inf else None,
+                                   settings=settings)
+        durations = [(0.0, planned.duration)]
+        for error, duration in curve:
+            try:
+                durations.append((error, duration.result()))
+            except SolverError:  # no re-plan for that arm: the curve ends at the last one
+                break
     controller.set_durations(durations)
     return ControllerSetup(name="mpc-replan", controller=controller,
                            move=_planned_move(spec, planned.duration), lqg=lqg, plan=planned)
@@ -591,12 +598,15 @@ def _make_mpc(design: Design, spec: MoveSpec, weights: LQGWeights | None,
 
 
 def _single_mpc(design: Design, spec: MoveSpec, weights: LQGWeights | None, *,
-                guess: float | None = None, margins: bool = True
+                guess: float | None = None, margins: bool = True,
+                planned: MovePlan | None = None
                 ) -> tuple[MPCController, LQGDesign, MovePlan, ct.StateSpace]:
-    """The MPC of one model: its minimum-time plan, its filter, its QP and its reference model."""
+    """The MPC of one model: its minimum-time plan (or ``planned``, that plan already made, its
+    start delayed), its filter, its QP and its reference model."""
     model = design_model(design, spec)
     lqg, reference_model = _deviation_design(design, spec, weights, margins=margins)
-    planned = delayed_start(plan_for_move(model, spec, guess), spec.compute_delay)
+    if planned is None:
+        planned = delayed_start(plan_for_move(model, spec, guess), spec.compute_delay)
     settings = MPCSettings(horizon=round(spec.mpc_horizon / spec.dt))
     padding = round((spec.settle_time + 1.0) / spec.dt) + settings.horizon
     reference = build_reference(lqg, reference_model, drive_command(planned, model),

@@ -164,6 +164,13 @@ class ReplanSettings:
                                  + ", ".join(f'"{c}"' for c in LATE_CHOICES))
 
 
+def first_prefix(settings: ReplanSettings, dt: float, delay: int) -> int:
+    """Samples of the nominal plan the first re-plan keeps: its estimate's time, the latency
+    and the MPC's computation delay of ``delay`` samples (for a design that plans the first
+    re-plans before the controller exists)."""
+    return round(settings.first / dt) + max(1, round(settings.latency / dt)) + delay
+
+
 class Arm(NamedTuple):
     """An arm as the estimator sees it: the first-mode frequency error of the nominal arm's
     stiffness (Young's modulus scaled by ``(1 + error)^2``), the damping ratio of every mode and
@@ -287,8 +294,8 @@ class ReplanningMPC:
     @property
     def first_prefix(self) -> int:
         """Samples of the nominal plan the first re-plan keeps (its estimate's time, the
-        latency and the MPC's computation delay)."""
-        return self._first + self._latency + self.mpc.delay
+        latency and the MPC's computation delay): :func:`first_prefix`."""
+        return first_prefix(self.settings, self.dt, self.mpc.delay)
 
     def reset(self) -> None:
         """The nominal plan back, the record emptied, the statistics at zero."""
