@@ -440,14 +440,21 @@ and most soft arms settle 0.1-0.3 s sooner (docs/controllers.md, 13). With a str
 (:attr:`MoveSpec.roll_off`) the shared weights are used instead."""
 
 
+REPLAN_CURVE = (-1.0, -5 / 6, -2 / 3, -1 / 2, -1 / 3, -1 / 6, 1 / 6, 1 / 3, 2 / 3, 1.0)
+"""The arms of ``mpc-replan``'s curve of first re-plans, as fractions of ``robust_band`` (the
+default: -30, -25, ..., -5, +5, +10, +20, +30 %). With -15 and -30 % alone the interpolated
+duration was 5-30 ms over the arm's shortest on the soft side, and on the stiff side the nominal
+length 5-40 ms over it, or short of it by a sample, so that the re-plan took a second solve at
+40 ms more (docs/controllers.md, section 13)."""
+
+
 def _replanning_mpc(design: Design, spec: MoveSpec, weights: LQGWeights | None,
                     settings: ReplanSettings | None = None) -> ControllerSetup:
     """The MPC on the nominal arm that estimates the arm and re-plans the rest of the move
     (:mod:`mdfms_ctrl.replanning`), on :data:`REPLAN_WEIGHTS` (the shared ones with a strain
-    roll-off) unless ``weights`` are given. Its
-    design also plans the first re-plan of the arms at ``-robust_band`` and ``-robust_band / 2``
-    (the nominal plan's first samples kept, the planner's bound on the tip), whose durations the
-    first re-plan interpolates between."""
+    roll-off) unless ``weights`` are given. Its design also plans the shortest first re-plan of
+    the arms at :data:`REPLAN_CURVE` (times ``robust_band``; the nominal plan's first samples kept,
+    the planner's bound on the tip), whose durations the first re-plan interpolates between."""
     settings = settings or ReplanSettings()
     # with the roll-off the higher modes are out of the loop already: the shared weights then
     # settle the soft arms sooner (docs/controllers.md, section 14)
@@ -459,20 +466,36 @@ def _replanning_mpc(design: Design, spec: MoveSpec, weights: LQGWeights | None,
             "j_max": spec.j_max if spec.profile == "s-curve" else None}
     prefix = planned.command[:first_prefix(settings, spec.dt, spec.compute_delay)]
 
-    def first_replan(error: float) -> float:
-        """The duration of the shortest first re-plan of the arm ``error`` off, s."""
-        return minimum_time_plan(design_model(scale_first_mode(design, error), spec),
-                                 distance=spec.distance, dt=spec.dt, v_max=spec.v_max,
-                                 a_max=spec.a_max, tip_bound=move["tip_bound"],
-                                 j_max=move["j_max"], guess=planned.duration, prefix=prefix,
-                                 tip_grace=round(settings.tip_grace / spec.dt)).duration
+    def first_replans(errors: list[float]) -> list[tuple[float, float]]:
+        """``(error, duration in s)`` of the shortest first re-plans of the arms ``errors`` off,
+        in order, each search starting from the duration extrapolated from the two before it
+        (the nominal plan's first): the curve's durations change smoothly. The chain ends at an
+        arm with no re-plan."""
+        done = [(0.0, planned.duration)]
+        for error in errors:
+            guess = done[-1][1]
+            if len(done) > 1:
+                (e0, d0), (e1, d1) = done[-2:]
+                guess = d1 + (d1 - d0) * (error - e1) / (e1 - e0)
+            try:
+                done.append((error, minimum_time_plan(
+                    design_model(scale_first_mode(design, error), spec), distance=spec.distance,
+                    dt=spec.dt, v_max=spec.v_max, a_max=spec.a_max, tip_bound=move["tip_bound"],
+                    j_max=move["j_max"], guess=guess, prefix=prefix,
+                    tip_grace=round(settings.tip_grace / spec.dt)).duration))
+            except SolverError:  # no re-plan for that arm: the curve ends at the last one
+                break
+        return done[1:]
 
-    # the first re-plans' curve is planned on two threads (the interior-point solves release
-    # the GIL) while this one designs the filter, the QP and the estimator: the design 3.6 ->
-    # 2.6 s on two cores (docs/controllers.md, section 13)
-    errors = [e for e in (-spec.robust_band / 2, -spec.robust_band) if e != 0]
+    # the curve is planned in two chains on threads, the soft side and the stiff side (the
+    # interior-point solves release the GIL), while this thread designs the filter, the QP and
+    # the estimator (docs/controllers.md, section 13)
+    errors = sorted({float(spec.robust_band * f) for f in REPLAN_CURVE} - {0.0})
+    if len(prefix) >= len(planned.command) - 1:  # the first re-plan comes after the plan's end
+        errors = []
     with ThreadPoolExecutor(max_workers=2) as pool:
-        curve = [(error, pool.submit(first_replan, error)) for error in errors]
+        chains = [pool.submit(first_replans, side) for side in
+                  ([e for e in errors if e < 0][::-1], [e for e in errors if e > 0]) if side]
         mpc, lqg, planned, _ = _single_mpc(design, spec, weights, planned=planned)
         padding = round((spec.settle_time + 1.0) / spec.dt) + round(spec.mpc_horizon / spec.dt)
         limits = mpc_limits(design, spec, nominal)
@@ -500,12 +523,7 @@ def _replanning_mpc(design: Design, spec: MoveSpec, weights: LQGWeights | None,
                                    reference_modes=spec.reference_modes, padding=padding,
                                    mpc_for=mpc_for if settings.retune != math.inf else None,
                                    settings=settings)
-        durations = [(0.0, planned.duration)]
-        for error, duration in curve:
-            try:
-                durations.append((error, duration.result()))
-            except SolverError:  # no re-plan for that arm: the curve ends at the last one
-                break
+        durations = [(0.0, planned.duration)] + [p for chain in chains for p in chain.result()]
     controller.set_durations(durations)
     return ControllerSetup(name="mpc-replan", controller=controller,
                            move=_planned_move(spec, planned.duration), lqg=lqg, plan=planned)

@@ -85,7 +85,11 @@ class ReplanSettings:
         Time a re-plan may take, s: it takes effect this long after the data it was made from
         (its prefix holds the current plan to there); after one that took longer, the next is
         given the time the last one took, with a quarter to spare (twice the time with
-        ``late="drop"``), up to ``max_latency``.
+        ``late="drop"``), up to ``max_latency``. The first re-plan takes effect at ``first +
+        latency`` (0.2 s): later leaves the soft arms too little of the move (0.25 s: the
+        Monte Carlo study's first-mode p95 3.24 s for 1.72 s); an earlier estimate (0.03 s,
+        0.17 s for the re-plan) misjudges a heavy end effector (0.052 kg for 0.137 kg: that arm
+        2.35 s for 1.81 s) (docs/controllers.md, section 13).
     change, refine, confidence, worth
         Leave the nominal plan when the estimated first-mode error is more than ``change``
         (fraction; the estimator's bias on the nominal arm at 0.1 s is 0.3 %) and ``confidence``
@@ -121,7 +125,12 @@ class ReplanSettings:
         Planning solves per re-plan (each about 0.1 s on this machine's core), and how much
         longer each one is than the last, s.
     pad
-        Added to the first re-plan's duration interpolated from the design's curve, s.
+        Added to the first re-plan's duration interpolated from the design's curve
+        (:data:`~mdfms_ctrl.controllers.REPLAN_CURVE`), s: room for the estimate's error and a
+        late re-plan. 5 ms settled the Monte Carlo study's first-mode points a little sooner with
+        the re-plans on time (p95 1.710 s for 1.720 s) but an arm whose re-plans all come 80 ms
+        late in 2.04 s for 1.71 s (tests/test_replanning.py), and a soft arm's feedback fell back
+        more often.
     """
 
     first: float = 0.05
