@@ -20,9 +20,11 @@ what it tracks:
    starts a bounded Gauss-Newton fit (SciPy ``least_squares``) of all three.
 2. **Re-plan.** When the estimate has moved from the arm the current plan was made for (by more
    than ``change``, ``refine`` once re-planned, and ``confidence`` standard deviations) and the
-   current plan would leave more than ``worth`` on it, the rest of the move is planned again on
-   the estimated arm (:func:`~mdfms_ctrl.planner.plan_fixed_duration` with the commands already
-   committed as a ``prefix``), the first time at the duration interpolated from the design's
+   move would leave more than ``worth`` on it -- or, once re-planned, when the commands sent
+   would leave the slider more than ``offset`` off the target -- the rest of the move is planned
+   again on the estimated arm (:func:`~mdfms_ctrl.planner.plan_fixed_duration` with the commands
+   already committed as a ``prefix``: those the drive applied so far, the feedback's corrections
+   in them, then the current plan's), the first time at the duration interpolated from the design's
    curve of first re-plans, later at the current plan's length; longer by ``stretch`` if that
    leaves more than the planner's tolerance (and with the MPC's own tip bound if the planner's
    cannot be kept: an arm far from the plan's may have swung past it already).
@@ -96,6 +98,10 @@ class ReplanSettings:
         standard deviations from 0, and the plan would leave more than ``worth`` (m) on the
         estimated arm; re-plan again when the estimate moved by more than ``refine`` and as many
         standard deviations, and the same holds.
+    offset
+        Once re-planned, re-plan again, whatever the estimate, when the commands applied so far
+        and the plan's after them would leave the slider more than this from the target (m): the
+        feedback's corrections while the last re-plan was computed, which it did not know of.
     band
         The estimate is searched within ``+/- band`` (fraction of the nominal first mode).
     grid
@@ -148,6 +154,7 @@ class ReplanSettings:
     max_solves: int = 4
     stretch: float = 0.04
     pad: float = 0.015
+    offset: float = 2e-5
     tip_grace: float = 0.1
     late: str = "when-ready"
     retune: float = 0.3
@@ -162,7 +169,7 @@ class ReplanSettings:
                          high=0.9, low_open=True, high_open=True)
         check_number("re-plan setting confidence", self.confidence, "(standard deviations)",
                      low=0, low_open=True)
-        for name in ("worth", "tolerance"):
+        for name in ("worth", "tolerance", "offset"):
             check_number(f"re-plan setting {name}", getattr(self, name), "m", low=0,
                          low_open=True)
         check_integer("re-plan setting max_solves", self.max_solves, low=1, high=100)
@@ -514,10 +521,15 @@ class ReplanningMPC:
         moved = (abs(arm.error - self.planned.error) > max(floor, s.confidence * sigma.error)
                  or abs(arm.mass - self.planned.mass) > max(floor * max(self._mass, 0.01),
                                                             s.confidence * sigma.mass))
-        if not moved:
+        residual, offset = self.plan_end(arm)
+        # a new estimate whose arm the plan does not suit; or, once the move is on a plan made
+        # for the estimated arm, the commands sent so far (the feedback's corrections while the
+        # last re-plan was computed) leaving the slider off the target at the plan's end (on
+        # the nominal plan the corrections are mostly the plant's difference from the model,
+        # and the offset they predict on the model is not the plant's)
+        drift = self.replans_applied > 0 and abs(offset) > s.offset
+        if not ((moved and residual > s.worth) or drift):
             return
-        if self.plan_residual(arm) <= s.worth:
-            return  # the current plan suits the estimated arm: nothing to gain
         at = now + self._budget + self.mpc.delay  # the commands up to `at` are sent by then
         if at >= len(self.plan.command) - 1:
             return
@@ -566,18 +578,25 @@ class ReplanningMPC:
         return self._planning[1]
 
     def plan_residual(self, arm: Arm) -> float:
-        """The residual vibration (m) the current plan leaves on ``arm``'s planning model (its
-        modal amplitudes at the plan's end, as the planner measures them)."""
+        """The residual vibration (m) the move leaves on ``arm``'s planning model (its modal
+        amplitudes at the plan's end, as the planner measures them): :meth:`plan_end`'s."""
+        return self.plan_end(arm)[0]
+
+    def plan_end(self, arm: Arm) -> tuple[float, float]:
+        """The residual vibration (m) and the slider's distance past the target (m) at the
+        plan's end on ``arm``'s planning model, under the commands applied so far (the
+        feedback's corrections in them, :meth:`_committed`) and the plan's after them."""
         model = self._planning_model(arm)
         sys = linear_model(model, supply_freq=0.0, dt=self.dt)
         a, b = sys.A, sys.B[:, 0]
         x = np.zeros(a.shape[0])
-        for u in self.plan.command:
+        for u in self._committed(len(self.plan.command)):
             x = a @ x + b * u
-        return residual_amplitude(model, x)
+        return residual_amplitude(model, x), float(x[0]) - float(self._move["distance"])
 
     def _replan(self, arm: Arm, at: int) -> MovePlan | None:
-        """The plan on ``arm`` whose first ``at`` commands are the current plan's.
+        """The plan on ``arm`` whose first ``at`` commands are those committed (:meth:`_committed`:
+        the ones applied so far, then the current plan's).
 
         The first re-plan starts from the duration the design's curve gives for the arm's
         first-mode frequency error (never shorter than the current plan: a stiffer arm keeps the
@@ -585,7 +604,7 @@ class ReplanningMPC:
         length; a plan that leaves more than the tolerance is tried again ``stretch`` longer, for
         at most ``max_solves`` solves."""
         model = self._planning_model(arm)
-        prefix = self.plan.command[:at]
+        prefix = self._committed(at)
         m = self._move
         samples = len(self.plan.command)
         if self._samples is not None:
@@ -613,14 +632,32 @@ class ReplanningMPC:
             samples += self._stretch
         return None
 
+    def _committed(self, at: int) -> NDArray:
+        """The first ``at`` commands of the move in the model's terms: those the drive has
+        applied so far, the plan's and the feedback's together (:meth:`_model_input`), then the
+        current plan's up to ``at``. A re-plan starts from where the arm is, not from where the
+        plan would have put it: the feedback's corrections before a re-plan (an arm far from the
+        plan's) were not in the plan's commands, and the re-plan did not know of them (the
+        -29 % arm's slider ended the re-plan 0.11 mm past the target, its tip settled)."""
+        inputs = np.asarray(self._inputs, dtype=float).reshape(-1, 3)[:at]
+        # each sample's held level less the area its slew did not give, d tau / 2 (the ZOH
+        # planning model's input of the same frequency-time area)
+        past = inputs[:, 0] - inputs[:, 1] * inputs[:, 2] / (2 * self.dt)
+        return np.concatenate([past, self.plan.command[len(past):at]])
+
     def _reference(self, arm: Arm, plan: MovePlan, at: int) -> MPCReference:
         model = build_model(self._arm_at(arm), modes=self._reference_modes,
                             coupling="two-way", torque_law="vf")
         reference_model = linear_model(model, supply_freq=0.0, dt=self.dt)[:, "supply_freq"]
         feedforward = drive_command(plan, self._planning_model(arm))
-        # the samples already committed are sent as they were
+        # the samples already committed are sent as they were: those applied so far as the
+        # drive applied them (the plan's model commands hold the feedback's corrections there,
+        # so the filter run again over the record sees no deviation of the commands), the rest
+        # of the prefix as the current plan sends them
         old = self.mpc.reference.feedforward
         feedforward[:at] = old[:at]
+        sent = self.mpc._sent[:at]
+        feedforward[:len(sent)] = sent
         return build_reference(self.mpc.design, reference_model, feedforward, ratio=model.ratio,
                                pole_pairs=model.drive.pole_pairs, dt=self.dt,
                                padding=self._padding, model_command=plan.command)

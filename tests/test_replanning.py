@@ -264,6 +264,25 @@ def test_off_nominal_arms_settle_near_their_own_limit(replanning, error, damping
     assert stats["fallbacks"] <= 3
 
 
+def test_a_soft_arm_ends_its_replan_at_the_target(replanning):
+    """A -29.31 % arm (between the curve's -30 and -25 %, 0.56 % from the nearest 1.25 % grid
+    node): the feedback corrects the nominal plan hard while the first re-plan is computed, and
+    the re-plan, which did not know of those corrections, would leave the slider 0.1 mm past the
+    target at its end (measured: 108 um, the move settled 0.18 s after its plan). The prefix of
+    every re-plan is the commands the drive applied, and once re-planned the controller re-plans
+    again when the commands sent would leave the slider more than ``offset`` off: it ends its
+    plan within 20 um of the target and settles there."""
+    plant = mc.scale_first_mode(DESIGN, -0.2931)
+    result = mc.simulate_move(replanning, plant, SPEC)
+    stats = result.controller_stats
+    end = stats["planned_duration_s"]
+    t, position = result.series["t"], result.series["slider_pos"]
+    past = position[np.searchsorted(t, end + 0.01)] - SPEC.distance
+    assert abs(past) <= 2e-5
+    assert len(stats["replans"]) >= 2
+    assert result.metrics.settling_time <= end + 0.01
+
+
 def test_retuned_filter_and_qp_take_over_the_move():
     """With ``retune=0`` each re-plan also brings the estimated arm's filter and QP, primed for the
     sample they take over: the move settles as with the nominal ones. The QP of the sample the
@@ -363,22 +382,33 @@ def _soft_heavy_plant() -> mc.Design:
 
 
 def test_a_soft_arm_with_a_heavy_end_effector_is_retuned_and_replanned():
-    """The first estimate misjudges the mass, the tip swings past the planner's bound, and the
-    re-plan for the arm found later is made with the MPC's own bound; beyond 30 % the re-plans
-    bring a filter and QP on the estimated arm (``retune``), and the integral restarts with each
-    plan: 1.81-1.91 s measured (the tip is left near the tolerance, so the settling time moves
-    by a first-mode period with the estimate's fourth digit; 1.88 s with the nominal filter and
-    QP, the arm's own plan known in advance 1.79 s). With the integral kept across re-plans
-    2.90 s: the slider held 0.11-0.13 mm past the target by what it wound up while lagging the
-    first plans by 1.8 mm."""
+    """The first estimate misjudges the mass (0.078 kg for 0.137 kg at 0.05 s); beyond 30 % the
+    re-plans bring a filter and QP on the estimated arm (``retune``), and the integral restarts
+    with each plan. Measured 1.724 s since every re-plan starts from the commands the drive
+    applied (1.81-1.91 s before, the slider left 0.1 mm past the target; the settling time moved
+    by a first-mode period with the estimate's fourth digit). With the integral kept across
+    re-plans it had been 2.90 s: the slider held 0.11-0.13 mm past the target by what it wound
+    up while lagging the first plans by 1.8 mm."""
     result = mc.simulate_move(_replanning_mpc(DESIGN, SPEC, None, STUDY), _soft_heavy_plant(),
                               SPEC, duration=6.0)
     replans = result.controller_stats["replans"]
     assert any(r["retuned"] for r in replans)
-    assert any(r["tip_bound_m"] == SPEC.tip_bound for r in replans)
     assert result.controller_stats["identified_arm"]["error"] == pytest.approx(SOFT_HEAVY["error"],
                                                                                abs=0.003)
     assert result.metrics.settling_time is not None and result.metrics.settling_time <= 2.0
+
+
+def test_a_replan_past_the_planners_tip_bound_uses_the_mpcs(replanning):
+    """A soft, heavy, lightly damped arm (-18 %, 0.15 kg, 0.6 %; 0.5 % from the nearest bank
+    member and grid node): its tip has swung past the planner's 6 mm before the second re-plan
+    takes over, no plan of any length keeps it within 6 mm, and that re-plan is made with the
+    MPC's own 10 mm at the same length instead; the move settles (measured 1.951 s)."""
+    plant = mc.scale_first_mode(DESIGN, -0.18).replace(
+        **{"arm.tip_mass": 0.15, "model.damping_ratio": 0.006})
+    result = mc.simulate_move(replanning, plant, SPEC, duration=6.0)
+    bounds = [r["tip_bound_m"] for r in result.controller_stats["replans"]]
+    assert SPEC.tip_bound in bounds and PLAN_MARGIN * SPEC.tip_bound in bounds
+    assert result.metrics.settling_time is not None and result.metrics.settling_time <= 2.1
 
 
 def test_late_must_be_one_of_its_choices():
