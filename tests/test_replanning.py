@@ -260,8 +260,10 @@ def test_off_nominal_arms_settle_near_their_own_limit(replanning, error, damping
     assert result.metrics.settling_time <= allowed, stats["replans"]
     assert stats["identified_frequency_error"] == pytest.approx(error, abs=0.01)
     # the soft arms' QPs right after a re-plan, with the tip near the MPC's soft bound, can reach
-    # OSQP's iteration limit a few times (each step then falls back to the shifted plan)
-    assert stats["fallbacks"] <= 3
+    # OSQP's iteration limit a few times (each step then falls back to the shifted plan): on the
+    # -21.37 % arm 2 with one BLAS thread, 4 with two (samples 40-46, the first re-plan's
+    # take-over at 40), the settling time the same (1.704 s)
+    assert stats["fallbacks"] <= 6
 
 
 def test_a_soft_arm_ends_its_replan_at_the_target(replanning):
