@@ -521,6 +521,8 @@ class ReplanningMPC:
         moved = (abs(arm.error - self.planned.error) > max(floor, s.confidence * sigma.error)
                  or abs(arm.mass - self.planned.mass) > max(floor * max(self._mass, 0.01),
                                                             s.confidence * sigma.mass))
+        if not (moved or self.replans_applied):
+            return  # on the nominal plan only a new estimate re-plans
         residual, offset = self.plan_end(arm)
         # a new estimate whose arm the plan does not suit; or, once the move is on a plan made
         # for the estimated arm, the commands sent so far (the feedback's corrections while the
@@ -576,11 +578,6 @@ class ReplanningMPC:
             self._planning = (arm, build_model(self._arm_at(arm), modes=self._design_modes,
                                                coupling="two-way", torque_law="vf"))
         return self._planning[1]
-
-    def plan_residual(self, arm: Arm) -> float:
-        """The residual vibration (m) the move leaves on ``arm``'s planning model (its modal
-        amplitudes at the plan's end, as the planner measures them): :meth:`plan_end`'s."""
-        return self.plan_end(arm)[0]
 
     def plan_end(self, arm: Arm) -> tuple[float, float]:
         """The residual vibration (m) and the slider's distance past the target (m) at the

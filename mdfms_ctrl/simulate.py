@@ -147,6 +147,7 @@ def slewed_step(f_applied: float, command: float, max_step: float) -> tuple[floa
                                                                                       delta)
     return command, command - 0.5 * delta * abs(delta) / max_step
 
+
 class FixedStepIntegrator:
     """Advances the nonlinear plant by fixed steps of ``h`` seconds (ETD2RK, inputs held).
 
