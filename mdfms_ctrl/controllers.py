@@ -477,12 +477,15 @@ def _replanning_mpc(design: Design, spec: MoveSpec, weights: LQGWeights | None,
             if len(done) > 1:
                 (e0, d0), (e1, d1) = done[-2:]
                 guess = d1 + (d1 - d0) * (error - e1) / (e1 - e0)
+            arm = scale_first_mode(design, error)
             try:
                 done.append((error, minimum_time_plan(
-                    design_model(scale_first_mode(design, error), spec), distance=spec.distance,
+                    design_model(arm, spec), distance=spec.distance,
                     dt=spec.dt, v_max=spec.v_max, a_max=spec.a_max, tip_bound=move["tip_bound"],
                     j_max=move["j_max"], guess=guess, prefix=prefix,
-                    tip_grace=round(settings.tip_grace / spec.dt)).duration))
+                    tip_grace=round(settings.tip_grace / spec.dt),
+                    end_model=build_model(arm, modes=spec.reference_modes, coupling="two-way",
+                                          torque_law="vf")).duration))
             except SolverError:  # no re-plan for that arm: the curve ends at the last one
                 break
         return done[1:]

@@ -54,6 +54,16 @@ __all__ = [
 PLAN_CACHE_VERSION = 1
 """Part of every plan's cache key: raise it when the planning QP or the search changes."""
 
+END_MODES = 3
+"""The end model's modes whose residual a plan with ``end_model`` minimises (the rest, 73 Hz
+and up on the seed arm, are left within 0.1 um by those plans; with all six each solve took
+up to 30 % longer: measured, docs/controllers.md 15)."""
+
+END_WEIGHT = 1e5
+"""Cost per m^2 of the end model's squared modal tip amplitudes (a 3 mm residual costs about
+one): 1e6 took the interior-point solver 55 iterations for 40, for residuals within 0.04 um
+either way (measured)."""
+
 BAND_SLACK = 1e-4
 """Relative excess over the band's tolerance that an "almost solved" robust plan may leave on an
 arm: Clarabel's reduced accuracy (a 0.075 mm bound becomes at most 0.0750075 mm)."""
@@ -102,7 +112,8 @@ def plan_fixed_duration(model: CoupledModel, *, distance: float, samples: int, d
                         j_max: float | None = None,
                         band: Sequence[CoupledModel] = (),
                         band_tolerance: float | None = None,
-                        prefix: NDArray | None = None, tip_grace: int = 0) -> MovePlan:
+                        prefix: NDArray | None = None, tip_grace: int = 0,
+                        end_model: CoupledModel | None = None) -> MovePlan:
     """Solve the planning QP (module docstring) for a move of ``samples`` samples of ``dt``;
     ``j_max`` (m/s^3) also bounds the jerk, from successive accelerations.
 
@@ -116,7 +127,15 @@ def plan_fixed_duration(model: CoupledModel, *, distance: float, samples: int, d
     ``prefix``: commands already sent (Hz, on the model), which the plan's first samples must
     equal: a re-plan of the rest of a move under way (:mod:`mdfms_ctrl.replanning`); the tip bound
     then holds only from ``tip_grace`` samples after it (an arm the prefix was not made for may
-    already swing past it)."""
+    already swing past it).
+
+    ``end_model``: the same arm with more modes (say, the MPC's 6-mode reference model). The
+    plan then minimises the residual tip vibration on its end state instead of ``model``'s, the
+    squared tip amplitude of each of its first :data:`END_MODES` modes, and reports its residual
+    over all of its modes; the dynamics, limits and tip bound stay ``model``'s. ``model``'s
+    truncated coupling puts the modes a little off the converged arm's (0.7 % on the second
+    mode with a 0.14 kg end effector), enough for a plan that stops them exactly on ``model``
+    to leave 36 um on the six-mode arm (docs/controllers.md, section 15)."""
     if samples < 2:
         raise ParameterError(f"a plan needs at least 2 samples, not {samples}")
     fixed = np.zeros(0) if prefix is None else np.asarray(prefix, dtype=float)
@@ -221,6 +240,11 @@ def plan_fixed_duration(model: CoupledModel, *, distance: float, samples: int, d
         upper.append(np.concatenate([np.full(free, np.inf), np.full(n - free, tip_bound)]))
     a_all = sp.vstack(rows, format="csc")
     lower_all, upper_all = np.concatenate(lower), np.concatenate(upper)
+    if end_model is not None:
+        if band:
+            raise ParameterError("a plan takes a band of arms or an end model, not both")
+        return _plan_on_end_model(model, end_model, a_all, lower_all, upper_all,
+                                  n=n, nx=nx, dt=dt, smoothing=smoothing)
     if not band:
         z, feasible = _solve_interior_point(p, q, a_all, lower_all, upper_all)
         return _plan_from(z, feasible, model, n, nx, n_x, dt)
@@ -245,6 +269,35 @@ def plan_fixed_duration(model: CoupledModel, *, distance: float, samples: int, d
     # Clarabel's reduced accuracy, 1e-4), else the bisection would skip shorter durations
     feasible = feasible or worst <= band_tolerance * (1 + BAND_SLACK)
     return replace(_plan_from(z, feasible, model, n, nx, n_x, dt), band_residual=worst)
+
+
+def _plan_on_end_model(model: CoupledModel, end_model: CoupledModel, a: sp.csc_matrix,
+                       lower: NDArray, upper: NDArray, *, n: int, nx: int,
+                       dt: float, smoothing: float) -> MovePlan:
+    """:func:`plan_fixed_duration` with ``end_model``: its constraints ``a`` on ``model``, its
+    cost ``end_model``'s end residual and the smoothing. Each of its first :data:`END_MODES` modes' end
+    coordinates per unit command (:func:`_end_amplitudes`: ``eta_i`` and ``eta_i' / omega_i``,
+    times the mode's tip gain) is a new variable ``s`` (dense rows ``s = R u``), and
+    :data:`END_WEIGHT` ``|s|^2`` is the cost."""
+    n_x = (n + 1) * nx
+    n_var = n_x + n
+    gains, rows = _end_amplitudes(end_model, n, dt)
+    kept = min(END_MODES, len(gains))
+    tip_rows = (rows[:kept] * gains[:kept, None, None]).reshape(2 * kept, n)
+    extra = tip_rows.shape[0]
+    diff = sp.eye(n) - sp.eye(n, k=-1)
+    objective = sp.block_diag([sp.csc_matrix((n_x, n_x)), smoothing * (diff.T @ diff),
+                               END_WEIGHT * sp.eye(extra)], format="csc")
+    constraints = sp.vstack([sp.hstack([a, sp.csc_matrix((a.shape[0], extra))]),
+                             sp.hstack([sp.csc_matrix((extra, n_x)), sp.csc_matrix(tip_rows),
+                                        -sp.eye(extra)])], format="csc")
+    z, feasible = _solve_interior_point(objective, np.zeros(n_var + extra), constraints,
+                                        np.concatenate([lower, np.zeros(extra)]),
+                                        np.concatenate([upper, np.zeros(extra)]))
+    plan = _plan_from(None if z is None else z[:n_var], feasible, model, n, nx, n_x, dt)
+    if z is None:
+        return plan
+    return replace(plan, residual=_band_residual((gains, rows), plan.command))
 
 
 def _plan_from(z: NDArray | None, feasible: bool, model: CoupledModel, n: int, nx: int,
@@ -540,11 +593,11 @@ def minimum_time_plan(model: CoupledModel, *, distance: float, dt: float, v_max:
                       longest: float | None = None, guess: float | None = None,
                       j_max: float | None = None,
                       band: Sequence[CoupledModel] = (), prefix: NDArray | None = None,
-                      tip_grace: int = 0) -> MovePlan:
+                      tip_grace: int = 0, end_model: CoupledModel | None = None) -> MovePlan:
     """The shortest plan (to one sample) whose predicted residual stays below ``tolerance`` (m).
 
-    ``prefix`` and ``tip_grace`` are :func:`plan_fixed_duration`'s (the shortest re-plan of a
-    move under way).
+    ``prefix``, ``tip_grace`` and ``end_model`` are :func:`plan_fixed_duration`'s (the shortest
+    re-plan of a move under way; the residual on a model with more modes).
 
     With ``band`` (other arms' models), the shortest plan that leaves every one of them, too,
     within ``tolerance`` (:func:`plan_fixed_duration`): the robust plan; the default ``longest``
@@ -565,6 +618,9 @@ def minimum_time_plan(model: CoupledModel, *, distance: float, dt: float, v_max:
         raise ParameterError(f"tolerance = {tolerance} m must be finite and > 0 m")
     replan = {} if prefix is None else {"prefix": [float(v) for v in prefix],
                                         "tip_grace": tip_grace}  # old keys kept as they were
+    if end_model is not None:
+        replan["end_model"] = [design_to_mapping(end_model.design), end_model.modes,
+                               end_model.coupling, end_model.torque_law, END_MODES, END_WEIGHT]
     key = _plan_key(model, distance=distance, dt=dt, v_max=v_max, a_max=a_max,
                     tolerance=tolerance, tip_bound=tip_bound, longest=longest, j_max=j_max,
                     band=[[design_to_mapping(m.design), m.modes, m.coupling, m.torque_law]
@@ -576,7 +632,7 @@ def minimum_time_plan(model: CoupledModel, *, distance: float, dt: float, v_max:
     plan = _search_minimum_time(model, distance=distance, dt=dt, v_max=v_max, a_max=a_max,
                                 tolerance=tolerance, tip_bound=tip_bound, longest=longest,
                                 guess=guess, j_max=j_max, band=band, prefix=prefix,
-                                tip_grace=tip_grace)
+                                tip_grace=tip_grace, end_model=end_model)
     _store_plan(key, plan)
     return plan
 
@@ -643,7 +699,8 @@ def _search_minimum_time(model: CoupledModel, *, distance: float, dt: float, v_m
                          a_max: float, tolerance: float, tip_bound: float | None,
                          longest: float | None, guess: float | None,
                          j_max: float | None, band: Sequence[CoupledModel] = (),
-                         prefix: NDArray | None = None, tip_grace: int = 0) -> MovePlan:
+                         prefix: NDArray | None = None, tip_grace: int = 0,
+                         end_model: CoupledModel | None = None) -> MovePlan:
     """The bisection of :func:`minimum_time_plan` (no cache)."""
     rigid = rigid_minimum_time(distance, v_max, a_max)
     period = 2 * math.pi / float(model.arm_frequencies[0])
@@ -656,7 +713,8 @@ def _search_minimum_time(model: CoupledModel, *, distance: float, dt: float, v_m
                                                  v_max=v_max, a_max=a_max, tip_bound=tip_bound,
                                                  j_max=j_max, band=band,
                                                  band_tolerance=tolerance if band else None,
-                                                 prefix=prefix, tip_grace=tip_grace)
+                                                 prefix=prefix, tip_grace=tip_grace,
+                                                 end_model=end_model)
         return cache[samples]
 
     def good(samples: int) -> bool:

@@ -280,6 +280,7 @@ class ReplanningMPC:
         self._padding = padding
         self._impulses: dict[Arm, NDArray] = {}
         self._planning: tuple[Arm, CoupledModel] | None = None
+        self._ending: tuple[Arm, CoupledModel] | None = None
         nominal = arm_at(Arm(0.0, math.nan, math.nan))
         self._zeta = float(nominal.model.damping(1)[0])
         self._mass = float(nominal.arm.tip_mass)
@@ -579,17 +580,31 @@ class ReplanningMPC:
                                                coupling="two-way", torque_law="vf"))
         return self._planning[1]
 
+    def _end_model(self, arm: Arm) -> CoupledModel:
+        """``arm``'s reference model (the MPC's), on which a re-plan's residual is taken
+        (:func:`~mdfms_ctrl.planner.plan_fixed_duration`'s ``end_model``; the last one is kept)."""
+        if self._ending is None or self._ending[0] != arm:
+            self._ending = (arm, build_model(self._arm_at(arm), modes=self._reference_modes,
+                                             coupling="two-way", torque_law="vf"))
+        return self._ending[1]
+
     def plan_end(self, arm: Arm) -> tuple[float, float]:
-        """The residual vibration (m) and the slider's distance past the target (m) at the
-        plan's end on ``arm``'s planning model, under the commands applied so far (the
-        feedback's corrections in them, :meth:`_committed`) and the plan's after them."""
-        model = self._planning_model(arm)
-        sys = linear_model(model, supply_freq=0.0, dt=self.dt)
-        a, b = sys.A, sys.B[:, 0]
-        x = np.zeros(a.shape[0])
-        for u in self._committed(len(self.plan.command)):
-            x = a @ x + b * u
-        return residual_amplitude(model, x), float(x[0]) - float(self._move["distance"])
+        """The residual vibration (m, on ``arm``'s reference model) and the slider's distance
+        past the target (m, on its planning model) at the plan's end, under the commands
+        applied so far (the feedback's corrections in them, :meth:`_committed`) and the plan's
+        after them."""
+        commands = self._committed(len(self.plan.command))
+        ends = []
+        for model in (self._end_model(arm), self._planning_model(arm)):
+            sys = linear_model(model, supply_freq=0.0, dt=self.dt)
+            a, b = sys.A, sys.B[:, 0]
+            x = np.zeros(a.shape[0])
+            for u in commands:
+                x = a @ x + b * u
+            ends.append((model, x))
+        (end_model, x_end), (_, x_plan) = ends
+        return (residual_amplitude(end_model, x_end),
+                float(x_plan[0]) - float(self._move["distance"]))
 
     def _replan(self, arm: Arm, at: int) -> MovePlan | None:
         """The plan on ``arm`` whose first ``at`` commands are those committed (:meth:`_committed`:
@@ -617,7 +632,7 @@ class ReplanningMPC:
                                        dt=self.dt, v_max=float(m["v_max"]),
                                        a_max=float(m["a_max"]), tip_bound=bound,
                                        j_max=m.get("j_max"), prefix=prefix,
-                                       tip_grace=self.grace)
+                                       tip_grace=self.grace, end_model=self._end_model(arm))
             if plan.feasible and plan.residual <= self.settings.tolerance:
                 self._samples, self._bound = samples, bound
                 return plan

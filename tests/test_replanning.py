@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 import mdfms_ctrl as mc
-from mdfms_ctrl.closed_loop import Measurement
+from mdfms_ctrl.closed_loop import Measurement, run_closed_loop
 from mdfms_ctrl.controllers import (
     PLAN_MARGIN,
     REPLAN_WEIGHTS,
@@ -23,11 +23,13 @@ from mdfms_ctrl.controllers import (
     _single_mpc,
     design_model,
     plan_for_move,
+    plant_for,
 )
 from mdfms_ctrl.errors import ParameterError
+from mdfms_ctrl.moves import FeedforwardController
 from mdfms_ctrl.mpc import build_reference
-from mdfms_ctrl.planner import plan_fixed_duration
-from mdfms_ctrl.plant import linear_model
+from mdfms_ctrl.planner import drive_command, plan_fixed_duration
+from mdfms_ctrl.plant import build_model, linear_model
 from mdfms_ctrl.replanning import Arm, ReplanSettings
 
 DESIGN = mc.seed_design()
@@ -70,6 +72,52 @@ def test_a_replan_keeps_its_prefix_and_still_arrives_vibration_free(nominal_plan
     x_nominal = _simulate_plan(arm, nominal_plan.command)
     amplitude = np.hypot(x_nominal[2:2 + m], x_nominal[2 + m:2 + 2 * m] / arm.arm_frequencies)
     assert float(np.sum(np.abs(arm.tip_gain) * amplitude)) > 1e-4
+
+
+def _residual(model, x_end):
+    m = model.modes
+    amplitude = np.hypot(x_end[2:2 + m], x_end[2 + m:2 + 2 * m] / model.arm_frequencies)
+    return float(np.sum(np.abs(model.tip_gain) * amplitude))
+
+
+@pytest.mark.parametrize(("error", "mass", "samples"), [(-0.083, 0.14, 340), (0.11, 0.12, 330)])
+def test_a_plan_on_the_reference_models_end_leaves_the_six_mode_arm_still(error, mass, samples):
+    """With a heavy end effector the 2-mode design model's truncated coupling puts its second
+    mode 0.7 % off the six-mode arm's: a plan that stops the design model exactly leaves 35-61 um
+    on the six-mode arm (python-control's simulation of it) and 33-54 um on the nonlinear 6-mode
+    Kloss plant, where the re-plans' residual is now taken (``end_model``): 0.5-2 um on the
+    six-mode arm and 0.7-3.1 um on the plant (measured). The limits stay the design model's: it
+    still arrives at rest."""
+    arm = mc.scale_first_mode(DESIGN, error).replace(
+        **{"arm.tip_mass": mass, "model.damping_ratio": 0.0066})
+    design, six = design_model(arm, SPEC), build_model(arm, modes=6, coupling="two-way",
+                                                       torque_law="vf")
+    problem = dict(distance=SPEC.distance, samples=samples, dt=SPEC.dt, v_max=SPEC.v_max,
+                   a_max=SPEC.a_max, tip_bound=PLAN_MARGIN * SPEC.tip_bound)
+    plain = plan_fixed_duration(design, **problem)
+    ended = plan_fixed_duration(design, end_model=six, **problem)
+    assert plain.feasible and ended.feasible
+    assert _residual(six, _simulate_plan(six, plain.command)) > 3e-5
+    on_six = _residual(six, _simulate_plan(six, ended.command))
+    assert on_six < 3e-6
+    assert ended.residual == pytest.approx(on_six, rel=1e-6, abs=1e-10)
+    x_design = _simulate_plan(design, ended.command)
+    assert x_design[0] == pytest.approx(SPEC.distance, abs=1e-6) and abs(x_design[1]) < 1e-6
+    on_plant = []
+    for plan in (plain, ended):
+        result = run_closed_loop(plant_for(arm, SPEC), FeedforwardController(
+            drive_command(plan, design), SPEC.dt), target=SPEC.distance,
+            duration=plan.duration + 1.0)
+        after = result.series["t"] > plan.duration + 0.01
+        on_plant.append(float(np.max(np.abs(result.series["tip_deflection"][after]))))
+    assert on_plant[0] > 3e-5 and on_plant[1] < 5e-6
+
+
+def test_a_plan_takes_a_band_or_an_end_model_not_both(nominal_plan):
+    model = design_model(DESIGN, SPEC)
+    with pytest.raises(ParameterError, match="end model"):
+        plan_fixed_duration(model, distance=0.2, samples=330, dt=SPEC.dt, v_max=0.15,
+                            a_max=2.0, band=[model], band_tolerance=1e-4, end_model=model)
 
 
 def test_a_prefix_as_long_as_the_plan_is_refused(nominal_plan):
@@ -404,13 +452,15 @@ def test_a_replan_past_the_planners_tip_bound_uses_the_mpcs(replanning):
     """A soft, heavy, lightly damped arm (-18 %, 0.15 kg, 0.6 %; 0.5 % from the nearest bank
     member and grid node): its tip has swung past the planner's 6 mm before the second re-plan
     takes over, no plan of any length keeps it within 6 mm, and that re-plan is made with the
-    MPC's own 10 mm at the same length instead; the move settles (measured 1.951 s)."""
+    MPC's own 10 mm at the same length instead; the move settles at its plan's end (measured
+    1.709 s; 1.951 s, ringing 0.1 mm in the second mode, before the re-plans' residual was taken
+    on the six-mode arm)."""
     plant = mc.scale_first_mode(DESIGN, -0.18).replace(
         **{"arm.tip_mass": 0.15, "model.damping_ratio": 0.006})
     result = mc.simulate_move(replanning, plant, SPEC, duration=6.0)
     bounds = [r["tip_bound_m"] for r in result.controller_stats["replans"]]
     assert SPEC.tip_bound in bounds and PLAN_MARGIN * SPEC.tip_bound in bounds
-    assert result.metrics.settling_time is not None and result.metrics.settling_time <= 2.1
+    assert result.metrics.settling_time is not None and result.metrics.settling_time <= 1.8
 
 
 def test_late_must_be_one_of_its_choices():
