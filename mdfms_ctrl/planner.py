@@ -25,7 +25,7 @@ import json
 import math
 import os
 import tempfile
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any, NamedTuple
@@ -63,6 +63,10 @@ END_WEIGHT = 1e5
 """Cost per m^2 of the end model's squared modal tip amplitudes (a 3 mm residual costs about
 one): 1e6 took the interior-point solver 55 iterations for 40, for residuals within 0.04 um
 either way (measured)."""
+
+LAZY_SLACK = 1e-9
+"""How far (relative to the bound, at least 1 unit) a row left out of a plan's first solve may
+be broken by its solution before the QP is solved again with it (:func:`_solve_lazily`)."""
 
 BAND_SLACK = 1e-4
 """Relative excess over the band's tolerance that an "almost solved" robust plan may leave on an
@@ -200,11 +204,13 @@ def plan_fixed_duration(model: CoupledModel, *, distance: float, samples: int, d
     command_low[:len(fixed)] = command_high[:len(fixed)] = fixed  # equalities for the solver
     lower.append(command_low)
     upper.append(command_high)
+    later = [len(rows) - 1]  # the groups of rows checked after the first solve (_solve_lazily)
     step = design.drive.max_frequency_rate * dt
     rate = sp.vstack([diff, sp.csc_matrix(([1.0], ([0], [n - 1])), shape=(1, n))])
     rows.append(sp.hstack([sp.csc_matrix((n + 1, n_x)), rate]))
     lower.append(np.full(n + 1, -step))
     upper.append(np.full(n + 1, step))
+    later.append(len(rows) - 1)
     # speed, stroke
     rows.append(state_rows(r * e_w, range(1, n + 1)))
     lower.append(past(-1, np.full(n, -v_max)))
@@ -212,6 +218,7 @@ def plan_fixed_duration(model: CoupledModel, *, distance: float, samples: int, d
     rows.append(state_rows(e_y, range(1, n + 1)))
     lower.append(past(-1, np.full(n, min(0.0, distance))))
     upper.append(past(1, np.full(n, design.screw.length)))
+    later.append(len(rows) - 1)
     # acceleration from successive speeds
     speed_diff = sp.eye(n, n + 1, k=1) - sp.eye(n, n + 1)
     rows.append(sp.hstack([sp.kron(speed_diff, sp.csr_matrix(e_w * (r / dt))),
@@ -232,6 +239,7 @@ def plan_fixed_duration(model: CoupledModel, *, distance: float, samples: int, d
                            sp.eye(n) * (2 * math.pi / c.pole_pairs)], format="csc"))
     lower.append(past(-1, np.full(n, -slip_limit)))
     upper.append(past(1, np.full(n, slip_limit)))
+    later.append(len(rows) - 1)
     if tip_bound is not None:
         tip = sys.C[sys.output_labels.index("tip_deflection")]
         rows.append(state_rows(tip, range(1, n + 1)))
@@ -240,25 +248,31 @@ def plan_fixed_duration(model: CoupledModel, *, distance: float, samples: int, d
         upper.append(np.concatenate([np.full(free, np.inf), np.full(n - free, tip_bound)]))
     a_all = sp.vstack(rows, format="csc")
     lower_all, upper_all = np.concatenate(lower), np.concatenate(upper)
+    checked = np.concatenate([np.full(block.shape[0], i in later) for i, block in enumerate(rows)])
+    checked &= lower_all != upper_all  # the prefix's commands stay equalities
     if end_model is not None:
         if band:
             raise ParameterError("a plan takes a band of arms or an end model, not both")
-        return _plan_on_end_model(model, end_model, a_all, lower_all, upper_all,
+        return _plan_on_end_model(model, end_model, a_all, lower_all, upper_all, checked,
                                   n=n, nx=nx, dt=dt, smoothing=smoothing)
     if not band:
-        z, feasible = _solve_interior_point(p, q, a_all, lower_all, upper_all)
+        z, feasible = _solve_lazily(
+            lambda low, high: _solve_interior_point(p, q, a_all, low, high),
+            a_all, lower_all, upper_all, checked)
         return _plan_from(z, feasible, model, n, nx, n_x, dt)
     if band_tolerance is None or not band_tolerance > 0:
         raise ParameterError("a band of arms needs band_tolerance > 0 m")
     responses = [_end_amplitudes(arm, n, dt) for arm in band]
     extra, cones, sums = _band_cones(responses, n_x, n, band_tolerance)
-    z, feasible = _solve_interior_point(
-        sp.block_diag([p, sp.csc_matrix((extra, extra))], format="csc"),
-        np.concatenate([q, np.zeros(extra)]),
-        sp.vstack([sp.hstack([a_all, sp.csc_matrix((a_all.shape[0], extra))]), sums],
-                  format="csc"),
-        np.concatenate([lower_all, np.full(len(band), -np.inf)]),
-        np.concatenate([upper_all, np.ones(len(band))]), cones)
+    p_band = sp.block_diag([p, sp.csc_matrix((extra, extra))], format="csc")
+    q_band = np.concatenate([q, np.zeros(extra)])
+    a_band = sp.vstack([sp.hstack([a_all, sp.csc_matrix((a_all.shape[0], extra))]), sums],
+                       format="csc")
+    z, feasible = _solve_lazily(
+        lambda low, high: _solve_interior_point(p_band, q_band, a_band, low, high, cones),
+        a_band, np.concatenate([lower_all, np.full(len(band), -np.inf)]),
+        np.concatenate([upper_all, np.ones(len(band))]),
+        np.concatenate([checked, np.zeros(len(band), dtype=bool)]))
     if z is None:
         return _plan_from(z, False, model, n, nx, n_x, dt)
     u = z[n_x:n_x + n]
@@ -272,7 +286,7 @@ def plan_fixed_duration(model: CoupledModel, *, distance: float, samples: int, d
 
 
 def _plan_on_end_model(model: CoupledModel, end_model: CoupledModel, a: sp.csc_matrix,
-                       lower: NDArray, upper: NDArray, *, n: int, nx: int,
+                       lower: NDArray, upper: NDArray, checked: NDArray, *, n: int, nx: int,
                        dt: float, smoothing: float) -> MovePlan:
     """:func:`plan_fixed_duration` with ``end_model``: its constraints ``a`` on ``model``, its
     cost ``end_model``'s end residual and the smoothing. Each of its first :data:`END_MODES` modes' end
@@ -291,9 +305,12 @@ def _plan_on_end_model(model: CoupledModel, end_model: CoupledModel, a: sp.csc_m
     constraints = sp.vstack([sp.hstack([a, sp.csc_matrix((a.shape[0], extra))]),
                              sp.hstack([sp.csc_matrix((extra, n_x)), sp.csc_matrix(tip_rows),
                                         -sp.eye(extra)])], format="csc")
-    z, feasible = _solve_interior_point(objective, np.zeros(n_var + extra), constraints,
-                                        np.concatenate([lower, np.zeros(extra)]),
-                                        np.concatenate([upper, np.zeros(extra)]))
+    z, feasible = _solve_lazily(
+        lambda low, high: _solve_interior_point(objective, np.zeros(n_var + extra), constraints,
+                                                low, high),
+        constraints, np.concatenate([lower, np.zeros(extra)]),
+        np.concatenate([upper, np.zeros(extra)]),
+        np.concatenate([checked, np.zeros(extra, dtype=bool)]))
     plan = _plan_from(None if z is None else z[:n_var], feasible, model, n, nx, n_x, dt)
     if z is None:
         return plan
@@ -359,6 +376,29 @@ def _band_cones(responses: Sequence[tuple[NDArray, NDArray]], n_x: int, n: int,
             sums[row, column] = 1.0
             column += 1
     return extra, cones, sums.tocsc()
+
+
+def _solve_lazily(solve: Callable[[NDArray, NDArray], tuple[NDArray | None, bool]],
+                  a: sp.csc_matrix, lower: NDArray, upper: NDArray, checked: NDArray
+                  ) -> tuple[NDArray | None, bool]:
+    """``solve(lower, upper)`` first without the rows ``checked`` (their bounds lifted), then,
+    if its solution breaks one of them by more than :data:`LAZY_SLACK` of its bound, with all.
+
+    The rows checked are the limits the planned moves stay far from (the command's range and
+    rate, the slip, the stroke: on the seed's moves at most 10, 30, 35 and 25 % of theirs): the
+    optimum without them that meets them is the optimum with them, and the interior-point
+    solver, which carries every inequality through every iteration, solves the QP without them
+    in 25 % less time (measured, docs/controllers.md 15). A design whose plans reach one of them
+    pays a second solve."""
+    z, feasible = solve(np.where(checked, -np.inf, lower), np.where(checked, np.inf, upper))
+    if z is None:  # no solution without them: none with them
+        return z, feasible
+    values = a[checked] @ z
+    low, high = lower[checked], upper[checked]
+    slack = LAZY_SLACK * np.maximum(1.0, np.maximum(np.abs(low), np.abs(high)))
+    if np.all(values >= low - slack) and np.all(values <= high + slack):
+        return z, feasible
+    return solve(lower, upper)
 
 
 def _solve_interior_point(p: sp.csc_matrix, q: NDArray, a: sp.csc_matrix, lower: NDArray,

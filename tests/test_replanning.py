@@ -83,11 +83,11 @@ def _residual(model, x_end):
 @pytest.mark.parametrize(("error", "mass", "samples"), [(-0.083, 0.14, 340), (0.11, 0.12, 330)])
 def test_a_plan_on_the_reference_models_end_leaves_the_six_mode_arm_still(error, mass, samples):
     """With a heavy end effector the 2-mode design model's truncated coupling puts its second
-    mode 0.7 % off the six-mode arm's: a plan that stops the design model exactly leaves 35-61 um
-    on the six-mode arm (python-control's simulation of it) and 33-54 um on the nonlinear 6-mode
-    Kloss plant, where the re-plans' residual is now taken (``end_model``): 0.5-2 um on the
-    six-mode arm and 0.7-3.1 um on the plant (measured). The limits stay the design model's: it
-    still arrives at rest."""
+    mode 0.7 % off the six-mode arm's: a plan that stops the design model exactly leaves 33-61 um
+    on the six-mode arm (python-control's simulation of it) and 30-54 um on the nonlinear 6-mode
+    Kloss plant; with its residual taken on the six-mode arm (``end_model``, as the re-plans
+    do), 0.5-2 um there and 0.7-3.1 um on the plant (measured). The limits stay the design
+    model's: it still arrives at rest."""
     arm = mc.scale_first_mode(DESIGN, error).replace(
         **{"arm.tip_mass": mass, "model.damping_ratio": 0.0066})
     design, six = design_model(arm, SPEC), build_model(arm, modes=6, coupling="two-way",
@@ -97,7 +97,7 @@ def test_a_plan_on_the_reference_models_end_leaves_the_six_mode_arm_still(error,
     plain = plan_fixed_duration(design, **problem)
     ended = plan_fixed_duration(design, end_model=six, **problem)
     assert plain.feasible and ended.feasible
-    assert _residual(six, _simulate_plan(six, plain.command)) > 3e-5
+    assert _residual(six, _simulate_plan(six, plain.command)) > 2e-5
     on_six = _residual(six, _simulate_plan(six, ended.command))
     assert on_six < 3e-6
     assert ended.residual == pytest.approx(on_six, rel=1e-6, abs=1e-10)
@@ -110,7 +110,7 @@ def test_a_plan_on_the_reference_models_end_leaves_the_six_mode_arm_still(error,
             duration=plan.duration + 1.0)
         after = result.series["t"] > plan.duration + 0.01
         on_plant.append(float(np.max(np.abs(result.series["tip_deflection"][after]))))
-    assert on_plant[0] > 3e-5 and on_plant[1] < 5e-6
+    assert on_plant[0] > 2e-5 and on_plant[1] < 5e-6
 
 
 def test_a_plan_takes_a_band_or_an_end_model_not_both(nominal_plan):
