@@ -44,7 +44,7 @@ from .mpc import MPCController, MPCLimits, MPCReference, MPCSettings, build_refe
 from .parameters import Design
 from .planner import MovePlan, drive_command, minimum_time_plan, rigid_minimum_time
 from .plant import CoupledModel, build_model, coupled_modes, linear_model
-from .replanning import Arm, ReplanningMPC, ReplanSettings, first_prefix
+from .replanning import Arm, ReplanningMPC, ReplanSettings, first_prefix, tip_grace_samples
 from .shaping import SHAPER_KINDS, Shaper, design_shaper, shape_move, tolerance_for_settling
 
 __all__ = [
@@ -483,7 +483,7 @@ def _replanning_mpc(design: Design, spec: MoveSpec, weights: LQGWeights | None,
                     design_model(arm, spec), distance=spec.distance,
                     dt=spec.dt, v_max=spec.v_max, a_max=spec.a_max, tip_bound=move["tip_bound"],
                     j_max=move["j_max"], guess=guess, prefix=prefix,
-                    tip_grace=round(settings.tip_grace / spec.dt),
+                    tip_grace=tip_grace_samples(settings, spec.dt),
                     end_model=build_model(arm, modes=spec.reference_modes, coupling="two-way",
                                           torque_law="vf")).duration))
             except SolverError:  # no re-plan for that arm: the curve ends at the last one

@@ -652,6 +652,17 @@ class MPCController:
         """The command the drive applied at the last sample (Hz; 0 before the first)."""
         return self._sent[-1] if self._sent else 0.0
 
+    @property
+    def sent(self) -> NDArray[np.float64]:
+        """The commands the drive applied so far, one per sample (Hz; a copy)."""
+        return np.array(self._sent, dtype=float)
+
+    @property
+    def last_solution(self) -> NDArray | None:
+        """The last QP's solution (the warm start an MPC taking the move over begins from;
+        None before the first solve)."""
+        return self._solution
+
     def prime_at(self, k: int, warm: NDArray | None = None) -> None:
         """Warm-start sample ``k``'s QP (on the plan): for an MPC built with ``prime=False``
         that will :meth:`take_over` a move at sample ``k`` (``warm``: the running MPC's last

@@ -187,6 +187,11 @@ def first_prefix(settings: ReplanSettings, dt: float, delay: int) -> int:
     return round(settings.first / dt) + max(1, round(settings.latency / dt)) + delay
 
 
+def tip_grace_samples(settings: ReplanSettings, dt: float) -> int:
+    """Samples after a re-plan's prefix before its tip bound holds (``settings.tip_grace``)."""
+    return round(settings.tip_grace / dt)
+
+
 class Arm(NamedTuple):
     """An arm as the estimator sees it: the first-mode frequency error of the nominal arm's
     stiffness (Young's modulus scaled by ``(1 + error)^2``), the damping ratio of every mode and
@@ -295,7 +300,7 @@ class ReplanningMPC:
         self._last = round(s.last / self.dt)
         self._latency = max(1, round(s.latency / self.dt))
         self._stretch = max(1, round(s.stretch / self.dt))
-        self.grace = round(s.tip_grace / self.dt)
+        self.grace = tip_grace_samples(s, self.dt)
         self._durations: list[tuple[float, float]] = []  # set_durations
         for error in self._grid():  # the first estimate's grid, made at design time (~50 ms)
             self._impulse(Arm(float(error), self._zeta, self._mass))
@@ -545,7 +550,7 @@ class ReplanningMPC:
         frequency_error = self.frequency_error(arm)
         if self._mpc_for is not None and abs(frequency_error) > s.retune:
             successor = self._mpc_for(arm, reference)
-            successor.prime_at(at, self.mpc._solution)
+            successor.prime_at(at, self.mpc.last_solution)
         wall = self.clock() - started
         record = {"t_s": now * self.dt, "frequency_error": frequency_error,
                   "youngs_modulus_error": arm.error, "damping_ratio": arm.zeta,
@@ -570,7 +575,7 @@ class ReplanningMPC:
                 return
             record["applied_at_s"] = at * self.dt
             if successor is not None:  # primed for the sample it now takes over
-                successor.prime_at(at, self.mpc._solution)
+                successor.prime_at(at, self.mpc.last_solution)
         self._pending = _Pending(at=at, plan=plan, arm=arm, reference=reference, mpc=successor)
 
     def _planning_model(self, arm: Arm) -> CoupledModel:
@@ -668,7 +673,7 @@ class ReplanningMPC:
         # of the prefix as the current plan sends them
         old = self.mpc.reference.feedforward
         feedforward[:at] = old[:at]
-        sent = self.mpc._sent[:at]
+        sent = self.mpc.sent[:at]
         feedforward[:len(sent)] = sent
         return build_reference(self.mpc.design, reference_model, feedforward, ratio=model.ratio,
                                pole_pairs=model.drive.pole_pairs, dt=self.dt,

@@ -314,6 +314,42 @@ def test_s_curve_plan_holds_the_jerk_limit(seed):
             assert plan.duration >= rigid_minimum_time(0.2, 0.15, 2.0) + 2.0 / j_max
 
 
+@pytest.mark.parametrize(("limit", "value"), [("slip_limit", 1.5), ("max_rate", 0.4)])
+def test_a_limit_left_out_of_the_first_solve_holds_when_the_plan_reaches_it(seed, limit, value):
+    """The slip and the command's rate are left out of the planner's first solve (the seed's
+    plans stay within 35 % and 30 % of them) and checked on its solution: tightened below what
+    a 1.6 s plan uses (1.67 rad/s of slip, 0.52 Hz per sample), the plan is solved again with them
+    and holds them, checked on python-control's simulation of the plan; the plan without the
+    tightened limit breaks it (the check can fail)."""
+    from mdfms_ctrl.controllers import design_model
+
+    design = seed
+    kwargs: dict = {}
+    if limit == "slip_limit":
+        kwargs["slip_limit"] = value
+    else:
+        design = seed.replace(**{"drive.max_frequency_rate": value / DT})
+    model = design_model(design, MoveSpec(dt=DT))
+    problem = dict(distance=0.2, samples=320, dt=DT, v_max=0.15, a_max=2.0, tip_bound=0.006)
+    sys = linear_model(model, supply_freq=0.0, dt=DT)
+
+    def used(plan) -> float:
+        """The slip speed (rad/s) or the command's step per sample (Hz) the plan reaches."""
+        if limit == "max_rate":
+            return float(np.max(np.abs(np.diff(np.concatenate([[0.0], plan.command, [0.0]])))))
+        x, slip = np.zeros(sys.A.shape[0]), []
+        for u in plan.command:
+            slip.append(2 * np.pi * u / model.drive.pole_pairs - x[1])
+            x = sys.A @ x + sys.B[:, 0] * u
+        return float(np.max(np.abs(slip)))
+
+    free = plan_fixed_duration(design_model(seed, MoveSpec(dt=DT)), **problem)
+    held = plan_fixed_duration(model, **problem, **kwargs)
+    assert free.feasible and held.feasible and held.residual < 2e-5
+    assert used(free) > 1.05 * value
+    assert used(held) <= value * (1 + 1e-6)
+
+
 @pytest.mark.parametrize("distance", [0.2, -0.2])
 def test_moves_in_both_directions_keep_the_stroke_row_slack(seed, distance):
     # the stroke row follows the move's side of the start; with 0 <= y <= stroke for a backward
