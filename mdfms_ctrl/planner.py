@@ -394,9 +394,10 @@ def _solve_lazily(solve: Callable[[NDArray, NDArray], tuple[NDArray | None, bool
     if z is None:  # no solution without them: none with them
         return z, feasible
     values = a[checked] @ z
-    low, high = lower[checked], upper[checked]
-    slack = LAZY_SLACK * np.maximum(1.0, np.maximum(np.abs(low), np.abs(high)))
-    if np.all(values >= low - slack) and np.all(values <= high + slack):
+    low, high = lower[checked], upper[checked]  # each side's slack its own (one may be infinite)
+    below = values < low - LAZY_SLACK * np.maximum(1.0, np.abs(low))
+    above = values > high + LAZY_SLACK * np.maximum(1.0, np.abs(high))
+    if not (below.any() or above.any()):
         return z, feasible
     return solve(lower, upper)
 
