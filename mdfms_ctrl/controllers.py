@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import math
 import threading
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, replace
 from typing import Any
@@ -448,6 +448,17 @@ length 5-40 ms over it, or short of it by a sample, so that the re-plan took a s
 40 ms more (docs/controllers.md, section 13)."""
 
 
+def _extrapolated_duration(done: Sequence[tuple[float, float]], error: float) -> float:
+    """The minimum-time duration (s) of the arm ``error`` off, extrapolated linearly from the
+    last two ``(error, duration)`` of a chain of arms planned in order (the last one's alone when
+    there is one): the durations change smoothly with the first-mode error, so a search started
+    there takes few solves (the bank's members and the first re-plans' curve)."""
+    if len(done) < 2:
+        return done[-1][1]
+    (e0, d0), (e1, d1) = done[-2:]
+    return d1 + (d1 - d0) * (error - e1) / (e1 - e0)
+
+
 def _replanning_mpc(design: Design, spec: MoveSpec, weights: LQGWeights | None,
                     settings: ReplanSettings | None = None) -> ControllerSetup:
     """The MPC on the nominal arm that estimates the arm and re-plans the rest of the move
@@ -473,10 +484,7 @@ def _replanning_mpc(design: Design, spec: MoveSpec, weights: LQGWeights | None,
         arm with no re-plan."""
         done = [(0.0, planned.duration)]
         for error in errors:
-            guess = done[-1][1]
-            if len(done) > 1:
-                (e0, d0), (e1, d1) = done[-2:]
-                guess = d1 + (d1 - d0) * (error - e1) / (e1 - e0)
+            guess = _extrapolated_duration(done, error)
             arm = scale_first_mode(design, error)
             try:
                 done.append((error, minimum_time_plan(
@@ -571,10 +579,8 @@ def _make_mpc(design: Design, spec: MoveSpec, weights: LQGWeights | None,
         of the chain's members before it (the nominal one first)."""
         inner = [0.0]
         for error in side:
-            guess = members[inner[-1]][2].duration
-            if len(inner) > 1:  # the durations change smoothly with the error: extrapolate
-                (e0, e1), (d0, d1) = inner[-2:], (members[e][2].duration for e in inner[-2:])
-                guess = d1 + (d1 - d0) * (error - e1) / (e1 - e0)
+            guess = _extrapolated_duration([(e, members[e][2].duration) for e in inner[-2:]],
+                                           error)
             try:
                 member = _single_mpc(scale_first_mode(design, error), spec, weights,
                                      guess=guess, margins=False)
