@@ -142,6 +142,8 @@ def plan_fixed_duration(model: CoupledModel, *, distance: float, samples: int, d
     to leave 36 um on the six-mode arm (docs/controllers.md, section 15)."""
     if samples < 2:
         raise ParameterError(f"a plan needs at least 2 samples, not {samples}")
+    if end_model is not None and band:
+        raise ParameterError("a plan takes a band of arms or an end model, not both")
     fixed = np.zeros(0) if prefix is None else np.asarray(prefix, dtype=float)
     if len(fixed) >= samples or not np.all(np.isfinite(fixed)):
         raise ParameterError(f"a prefix of {len(fixed)} commands for a plan of {samples} samples "
@@ -162,7 +164,9 @@ def plan_fixed_duration(model: CoupledModel, *, distance: float, samples: int, d
     w[2 + modes:] = 1.0
     scale = 1.0 / max(1e-12, float(np.max(w)) * 1e-6)  # a residual of ~1e-3 m costs ~1
     diff = sp.eye(n) - sp.eye(n, k=-1)
-    p = sp.block_diag([sp.csc_matrix((n * nx, n * nx)), sp.diags(w * scale),
+    # (with an end model its residual is the cost instead: _plan_on_end_model)
+    energy = sp.diags(w * scale) if end_model is None else sp.csc_matrix((nx, nx))
+    p = sp.block_diag([sp.csc_matrix((n * nx, n * nx)), energy,
                        smoothing * (diff.T @ diff + sp.eye(n, k=0) * 0)], format="csc")
     q = np.zeros(n_var)
     # dynamics x_{j+1} = A x_j + B u_j, x_0 = 0
@@ -251,10 +255,8 @@ def plan_fixed_duration(model: CoupledModel, *, distance: float, samples: int, d
     checked = np.concatenate([np.full(block.shape[0], i in later) for i, block in enumerate(rows)])
     checked &= lower_all != upper_all  # the prefix's commands stay equalities
     if end_model is not None:
-        if band:
-            raise ParameterError("a plan takes a band of arms or an end model, not both")
-        return _plan_on_end_model(model, end_model, a_all, lower_all, upper_all, checked,
-                                  n=n, nx=nx, dt=dt, smoothing=smoothing)
+        return _plan_on_end_model(model, end_model, p, a_all, lower_all, upper_all, checked,
+                                  n=n, nx=nx, dt=dt)
     if not band:
         z, feasible = _solve_lazily(
             lambda low, high: _solve_interior_point(p, q, a_all, low, high),
@@ -285,23 +287,21 @@ def plan_fixed_duration(model: CoupledModel, *, distance: float, samples: int, d
     return replace(_plan_from(z, feasible, model, n, nx, n_x, dt), band_residual=worst)
 
 
-def _plan_on_end_model(model: CoupledModel, end_model: CoupledModel, a: sp.csc_matrix,
-                       lower: NDArray, upper: NDArray, checked: NDArray, *, n: int, nx: int,
-                       dt: float, smoothing: float) -> MovePlan:
+def _plan_on_end_model(model: CoupledModel, end_model: CoupledModel, p: sp.csc_matrix,
+                       a: sp.csc_matrix, lower: NDArray, upper: NDArray, checked: NDArray, *,
+                       n: int, nx: int, dt: float) -> MovePlan:
     """:func:`plan_fixed_duration` with ``end_model``: its constraints ``a`` on ``model``, its
-    cost ``end_model``'s end residual and the smoothing. Each of its first :data:`END_MODES` modes' end
-    coordinates per unit command (:func:`_end_amplitudes`: ``eta_i`` and ``eta_i' / omega_i``,
-    times the mode's tip gain) is a new variable ``s`` (dense rows ``s = R u``), and
-    :data:`END_WEIGHT` ``|s|^2`` is the cost."""
+    cost ``p`` (the smoothing alone) and ``end_model``'s end residual. Each of its first
+    :data:`END_MODES` modes' end coordinates per unit command (:func:`_end_amplitudes`:
+    ``eta_i`` and ``eta_i' / omega_i``, times the mode's tip gain) is a new variable ``s``
+    (dense rows ``s = R u``), and :data:`END_WEIGHT` ``|s|^2`` is added to the cost."""
     n_x = (n + 1) * nx
     n_var = n_x + n
     gains, rows = _end_amplitudes(end_model, n, dt)
     kept = min(END_MODES, len(gains))
     tip_rows = (rows[:kept] * gains[:kept, None, None]).reshape(2 * kept, n)
     extra = tip_rows.shape[0]
-    diff = sp.eye(n) - sp.eye(n, k=-1)
-    objective = sp.block_diag([sp.csc_matrix((n_x, n_x)), smoothing * (diff.T @ diff),
-                               END_WEIGHT * sp.eye(extra)], format="csc")
+    objective = sp.block_diag([p, END_WEIGHT * sp.eye(extra)], format="csc")
     constraints = sp.vstack([sp.hstack([a, sp.csc_matrix((a.shape[0], extra))]),
                              sp.hstack([sp.csc_matrix((extra, n_x)), sp.csc_matrix(tip_rows),
                                         -sp.eye(extra)])], format="csc")

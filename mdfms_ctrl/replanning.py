@@ -89,9 +89,11 @@ class ReplanSettings:
         given the time the last one took, with a quarter to spare (twice the time with
         ``late="drop"``), up to ``max_latency``. The first re-plan takes effect at ``first +
         latency`` (0.2 s): later leaves the soft arms too little of the move (0.25 s: the
-        Monte Carlo study's first-mode p95 3.24 s for 1.72 s); an earlier estimate (0.03 s,
-        0.17 s for the re-plan) misjudges a heavy end effector (0.052 kg for 0.137 kg: that arm
-        2.35 s for 1.81 s) (docs/controllers.md, section 13).
+        Monte Carlo study's first-mode p95 3.24 s for 1.72 s; with 0.2 s, 2.14 s today); an
+        earlier estimate (0.03 s, 0.17 s for the re-plan) misjudges a heavy end effector (0.052
+        kg for 0.137 kg) but, the re-plans starting from the applied commands, settles the study
+        within 0.01 s of this on time; with the wall clock the comparison was not conclusive
+        (docs/controllers.md, sections 13 and 15).
     change, refine, confidence, worth
         Leave the nominal plan when the estimated first-mode error is more than ``change``
         (fraction; the estimator's bias on the nominal arm at 0.1 s is 0.3 %) and ``confidence``
@@ -213,6 +215,16 @@ _STEPS = (1e-4, 1e-4, 1e-4)
 """The estimator's finite-difference steps in each of :class:`Arm`'s fields."""
 
 
+class _ArmModel(NamedTuple):
+    """An arm's model (two-way, V/f) and its zero-order-hold matrices at the loop's sample time
+    (:meth:`ReplanningMPC._model`)."""
+
+    arm: Arm
+    model: CoupledModel
+    a: NDArray
+    b: NDArray
+
+
 class _Response(NamedTuple):
     """An arm's root-strain response for the estimator (:meth:`ReplanningMPC._impulse`)."""
 
@@ -284,8 +296,7 @@ class ReplanningMPC:
         self._design_modes, self._reference_modes = design_modes, reference_modes
         self._padding = padding
         self._impulses: dict[Arm, NDArray] = {}
-        self._planning: tuple[Arm, CoupledModel] | None = None
-        self._ending: tuple[Arm, CoupledModel] | None = None
+        self._models: dict[int, _ArmModel] = {}  # the last arm's, by number of modes
         nominal = arm_at(Arm(0.0, math.nan, math.nan))
         self._zeta = float(nominal.model.damping(1)[0])
         self._mass = float(nominal.arm.tip_mass)
@@ -578,20 +589,25 @@ class ReplanningMPC:
                 successor.prime_at(at, self.mpc.last_solution)
         self._pending = _Pending(at=at, plan=plan, arm=arm, reference=reference, mpc=successor)
 
+    def _model(self, arm: Arm, modes: int) -> _ArmModel:
+        """``arm``'s model with ``modes`` modes and its ZOH matrices; the last arm's of each size
+        is kept (an estimate and its re-plan ask for each several times)."""
+        kept = self._models.get(modes)
+        if kept is None or kept.arm != arm:
+            model = build_model(self._arm_at(arm), modes=modes, coupling="two-way",
+                                torque_law="vf")
+            sys = linear_model(model, supply_freq=0.0, dt=self.dt)
+            kept = self._models[modes] = _ArmModel(arm, model, sys.A, sys.B[:, 0])
+        return kept
+
     def _planning_model(self, arm: Arm) -> CoupledModel:
-        """``arm``'s planning model (the last one is kept: a re-plan asks for it three times)."""
-        if self._planning is None or self._planning[0] != arm:
-            self._planning = (arm, build_model(self._arm_at(arm), modes=self._design_modes,
-                                               coupling="two-way", torque_law="vf"))
-        return self._planning[1]
+        """``arm``'s planning model (the design model's modes)."""
+        return self._model(arm, self._design_modes).model
 
     def _end_model(self, arm: Arm) -> CoupledModel:
         """``arm``'s reference model (the MPC's), on which a re-plan's residual is taken
-        (:func:`~mdfms_ctrl.planner.plan_fixed_duration`'s ``end_model``; the last one is kept)."""
-        if self._ending is None or self._ending[0] != arm:
-            self._ending = (arm, build_model(self._arm_at(arm), modes=self._reference_modes,
-                                             coupling="two-way", torque_law="vf"))
-        return self._ending[1]
+        (:func:`~mdfms_ctrl.planner.plan_fixed_duration`'s ``end_model``)."""
+        return self._model(arm, self._reference_modes).model
 
     def plan_end(self, arm: Arm) -> tuple[float, float]:
         """The residual vibration (m, on ``arm``'s reference model) and the slider's distance
@@ -600,15 +616,13 @@ class ReplanningMPC:
         after them."""
         commands = self._committed(len(self.plan.command))
         ends = []
-        for model in (self._end_model(arm), self._planning_model(arm)):
-            sys = linear_model(model, supply_freq=0.0, dt=self.dt)
-            a, b = sys.A, sys.B[:, 0]
-            x = np.zeros(a.shape[0])
+        for kept in (self._model(arm, self._reference_modes), self._model(arm, self._design_modes)):
+            x = np.zeros(kept.a.shape[0])
             for u in commands:
-                x = a @ x + b * u
-            ends.append((model, x))
-        (end_model, x_end), (_, x_plan) = ends
-        return (residual_amplitude(end_model, x_end),
+                x = kept.a @ x + kept.b * u
+            ends.append(x)
+        x_end, x_plan = ends
+        return (residual_amplitude(self._end_model(arm), x_end),
                 float(x_plan[0]) - float(self._move["distance"]))
 
     def _replan(self, arm: Arm, at: int) -> MovePlan | None:
@@ -663,8 +677,7 @@ class ReplanningMPC:
         return np.concatenate([past, self.plan.command[len(past):at]])
 
     def _reference(self, arm: Arm, plan: MovePlan, at: int) -> MPCReference:
-        model = build_model(self._arm_at(arm), modes=self._reference_modes,
-                            coupling="two-way", torque_law="vf")
+        model = self._end_model(arm)
         reference_model = linear_model(model, supply_freq=0.0, dt=self.dt)[:, "supply_freq"]
         feedforward = drive_command(plan, self._planning_model(arm))
         # the samples already committed are sent as they were: those applied so far as the
