@@ -533,25 +533,32 @@ class SlewedDrive(NamedTuple):
         step = max(-self.full, min(self.full, command - before))
         return before + self.gain(step) / self.phi
 
+    def slope(self, step: float) -> float:
+        """The derivative of :meth:`gain` in ``d`` (``d >= 0``): the lag's input integral from the
+        slew's end to the sample's, ``(e^(pole (dt - tau)) - 1) / pole`` (``dt - tau`` at
+        ``pole = 0``), decreasing from ``phi`` to 0 at the largest step."""
+        left = self.dt - abs(step) / self.rate
+        x = self.pole * left
+        return left * (1 + x / 2 + x * x / 6) if abs(x) < 1e-6 else math.expm1(x) / self.pole
+
     def step_for(self, wanted: float) -> float:
         """The step whose :meth:`gain` is ``wanted``, or the largest step with its sign when none
         is large enough: at ``pole = 0`` the small root of ``|d| dt - d^2 / (2 rate) = |wanted|``,
-        otherwise by bisection."""
+        otherwise by Newton's method from 0 (the gain is concave and increasing, so each step
+        stays below the root and the iterates rise to it)."""
         full = self.full
         if abs(wanted) >= self.gain(full):
             return math.copysign(full, wanted)
         if self.pole == 0.0:
             return math.copysign(full - math.sqrt(full * full - 2 * self.rate * abs(wanted)),
                                  wanted)
-        low, high = 0.0, full
-        target = abs(wanted)
-        for _ in range(48):
-            middle = 0.5 * (low + high)
-            if self.gain(middle) < target:
-                low = middle
-            else:
-                high = middle
-        return math.copysign(0.5 * (low + high), wanted)
+        target, step = abs(wanted), 0.0
+        for _ in range(60):
+            change = (target - self.gain(step)) / self.slope(step)
+            step = min(full, step + change)
+            if change <= 1e-15 * full:
+                break
+        return math.copysign(step, wanted)
 
 
 def slew_compensated(targets: NDArray, drive: SlewedDrive) -> NDArray[np.float64]:
@@ -587,7 +594,10 @@ def slew_compensated(targets: NDArray, drive: SlewedDrive) -> NDArray[np.float64
         last = before
         for _ in range(20):  # a contraction: the slew back is small beside the sample
             back = last * drive.kappa(abs(last) / drive.rate)
-            last = before + drive.step_for((target - before) * phi - decay * error - back / decay)
+            previous, last = last, before + drive.step_for((target - before) * phi
+                                                           - decay * error - back / decay)
+            if abs(last - previous) <= 1e-15 * max(1.0, abs(last)):
+                break
         return last
 
     if n == 1:

@@ -214,6 +214,41 @@ def test_the_estimators_held_response_is_python_controls_zoh_model(arm):
     assert np.abs(held - stepped).max() <= 1e-9 * np.abs(stepped).max()
 
 
+def test_a_drive_steps_gain_is_the_lags_integral_and_step_for_inverts_it():
+    """planner.SlewedDrive against SciPy's quadrature of the lag's input integral ``int_0^dt
+    e^(pole (dt - s)) u(s) ds`` over a sample that slews by ``d`` then holds (less the held
+    start's): its ``gain`` and ``slope`` (the gain's derivative, by central differences), and
+    ``step_for`` (Newton's method) returning the step whose gain is asked, to 1e-12 of the
+    largest, the largest when more is asked."""
+    from scipy import integrate
+
+    from mdfms_ctrl.planner import slewed_drive
+
+    drive = slewed_drive(design_model(DESIGN, SPEC), SPEC.dt)
+    full, dt, pole = drive.full, drive.dt, drive.pole
+
+    def integral(step: float) -> float:
+        tau = abs(step) / drive.rate
+        ramp = integrate.quad(lambda s: math.exp(pole * (dt - s)) * step * s / tau, 0, tau,
+                              epsabs=1e-16, epsrel=1e-12)[0] if tau > 0 else 0.0
+        held = integrate.quad(lambda s: math.exp(pole * (dt - s)) * step, tau, dt,
+                              epsabs=1e-16, epsrel=1e-12)[0]
+        return ramp + held
+
+    for step in np.linspace(-full, full, 9):
+        assert drive.gain(step) == pytest.approx(integral(step), rel=1e-9, abs=1e-15)
+    for step in (0.1 * full, 0.5 * full, 0.9 * full):
+        h = 1e-6 * full
+        numeric = (drive.gain(step + h) - drive.gain(step - h)) / (2 * h)
+        assert drive.slope(step) == pytest.approx(numeric, rel=1e-6)
+    assert drive.slope(full) == pytest.approx(0.0, abs=1e-12)
+    largest = drive.gain(full)
+    for wanted in np.linspace(-0.999, 0.999, 21) * largest:
+        step = drive.step_for(wanted)
+        assert abs(step) <= full and drive.gain(step) == pytest.approx(wanted, abs=1e-12 * largest)
+    assert drive.step_for(1.5 * largest) == full and drive.step_for(-1.5 * largest) == -full
+
+
 def test_compensated_commands_give_the_held_targets_area_and_stop_the_motor():
     """planner.slew_compensated against the slewing drive on a fine grid: each sample's
     frequency-time area is the held target's (a plan's targets, steps up to 0.9 Hz; a ragged
