@@ -151,43 +151,52 @@ def plan_fixed_duration(model: CoupledModel, *, distance: float, samples: int, d
     design = model.design
     sys = linear_model(model, supply_freq=0.0, dt=dt)
     a, b = sys.A, sys.B[:, 0]
-    nx, n = a.shape[0], samples
+    nx = a.shape[0]
     modes = model.modes
     r = model.ratio
     c = model.drive
     slip_limit = c.rated_torque / c.vf_gradient if slip_limit is None else slip_limit
-    n_x = (n + 1) * nx
-    n_var = n_x + n
+    # the prefix's commands are not variables: the QP is the rest of the move, ``m`` samples from
+    # the state the prefix leaves on the model (exactly the QP with the prefix as equalities, the
+    # past's limits lifted as they were: a re-plan 0.2 s into the move solves 12 % fewer rows)
+    k = len(fixed)
+    m = samples - k
+    start = np.zeros(nx)
+    speeds = np.zeros(k + 1)  # the shaft speed at each sample of the prefix, and where it ends
+    for j, u in enumerate(fixed):
+        start = a @ start + b * u
+        speeds[j + 1] = start[1]
+    held = 1 if k else 0  # the prefix's last command, a variable held by an equality
+    n_x = (m + 1) * nx
+    n_var = n_x + m + held
     # objective: modal energy at the end, smoothing on the input's changes
     w = np.zeros(nx)
     w[2:2 + modes] = model.arm_frequencies**2
     w[2 + modes:] = 1.0
     scale = 1.0 / max(1e-12, float(np.max(w)) * 1e-6)  # a residual of ~1e-3 m costs ~1
-    diff = sp.eye(n) - sp.eye(n, k=-1)
+    diff = sp.eye(m) - sp.eye(m, k=-1)
     # (with an end model its residual is the cost instead: _plan_on_end_model)
     energy = sp.diags(w * scale) if end_model is None else sp.csc_matrix((nx, nx))
-    p = sp.block_diag([sp.csc_matrix((n * nx, n * nx)), energy,
-                       smoothing * (diff.T @ diff + sp.eye(n, k=0) * 0)], format="csc")
+    # after a prefix the first change is from its last command, a variable held by an equality:
+    # with it as a linear term instead, the interior-point solver's scaling of that term (1e-5
+    # beside the constraints' 1..30) took some re-plans 200 iterations for 20 (measured)
+    changes = diff if not held else sp.hstack(
+        [diff, sp.csc_matrix((-np.ones(1), ([0], [0])), shape=(m, 1))])
+    p = sp.block_diag([sp.csc_matrix((m * nx, m * nx)), energy,
+                       smoothing * (changes.T @ changes)], format="csc")
     q = np.zeros(n_var)
-    # dynamics x_{j+1} = A x_j + B u_j, x_0 = 0
-    ax = sp.kron(sp.eye(n + 1), -sp.eye(nx)) + sp.kron(sp.eye(n + 1, k=-1), a)
-    bu = sp.kron(sp.vstack([sp.csc_matrix((1, n)), sp.eye(n)]), b.reshape(-1, 1))
+    # dynamics x_{j+1} = A x_j + B u_j from x_0 = the prefix's end (0 at rest)
+    ax = sp.kron(sp.eye(m + 1), -sp.eye(nx)) + sp.kron(sp.eye(m + 1, k=-1), a)
+    bu = sp.kron(sp.vstack([sp.csc_matrix((1, m)), sp.eye(m)]), b.reshape(-1, 1))
     rows = [sp.hstack([ax, bu])]
-    lower = [np.zeros(n_x)]
-    upper = [np.zeros(n_x)]
-
-    def past(side: int, bounds: NDArray) -> NDArray:
-        """The bounds with the rows the prefix alone decides (the first ``len(prefix)``: the
-        past, whatever it was) lifted: the model the plan is made on is not the one that sent
-        it, and its motion under the prefix may already touch a limit."""
-        bounds[:len(fixed)] = side * np.inf
-        return bounds
+    lower = [np.concatenate([-start, np.zeros(m * nx)])]
+    upper = [lower[0]]
 
     def state_rows(coeff: NDArray, steps: range) -> sp.csc_matrix:
         """Rows ``coeff @ x_j`` for ``j`` in ``steps`` (zero on the inputs)."""
         pick = sp.csc_matrix((np.ones(len(steps)), (np.arange(len(steps)), np.asarray(steps))),
-                             shape=(len(steps), n + 1))
-        return sp.hstack([sp.kron(pick, sp.csr_matrix(coeff)), sp.csc_matrix((len(steps), n))],
+                             shape=(len(steps), m + 1))
+        return sp.hstack([sp.kron(pick, sp.csr_matrix(coeff)), sp.csc_matrix((len(steps), m))],
                          format="csc")
 
     e_y = np.zeros(nx)
@@ -195,138 +204,176 @@ def plan_fixed_duration(model: CoupledModel, *, distance: float, samples: int, d
     e_w = np.zeros(nx)
     e_w[1] = 1.0
     # arrival
-    rows.append(state_rows(e_y, range(n, n + 1)))
+    rows.append(state_rows(e_y, range(m, m + 1)))
     lower.append([distance])
     upper.append([distance])
-    rows.append(state_rows(e_w, range(n, n + 1)))
+    rows.append(state_rows(e_w, range(m, m + 1)))
     lower.append([0.0])
     upper.append([0.0])
-    # input range and rate (u_-1 = 0 and u_n = 0 implied by the last row)
-    rows.append(sp.hstack([sp.csc_matrix((n, n_x)), sp.eye(n)]))
-    command_low = np.full(n, -design.drive.max_frequency)
-    command_high = np.full(n, design.drive.max_frequency)
-    command_low[:len(fixed)] = command_high[:len(fixed)] = fixed  # equalities for the solver
-    lower.append(command_low)
-    upper.append(command_high)
+    # input range and rate (from the prefix's last command, or 0; u_M = 0 implied by the last row)
+    rows.append(sp.hstack([sp.csc_matrix((m, n_x)), sp.eye(m)]))
+    lower.append(np.full(m, -design.drive.max_frequency))
+    upper.append(np.full(m, design.drive.max_frequency))
     later = [len(rows) - 1]  # the groups of rows checked after the first solve (_solve_lazily)
     step = design.drive.max_frequency_rate * dt
-    rate = sp.vstack([diff, sp.csc_matrix(([1.0], ([0], [n - 1])), shape=(1, n))])
-    rows.append(sp.hstack([sp.csc_matrix((n + 1, n_x)), rate]))
-    lower.append(np.full(n + 1, -step))
-    upper.append(np.full(n + 1, step))
+    rate = sp.vstack([diff, sp.csc_matrix(([1.0], ([0], [m - 1])), shape=(1, m))])
+    rows.append(sp.hstack([sp.csc_matrix((m + 1, n_x)), rate]))
+    rate_row = sum(block.shape[0] for block in rows[:-1])  # its first: u_0 - the prefix's last
+    lower.append(np.full(m + 1, -step))
+    upper.append(np.full(m + 1, step))
     later.append(len(rows) - 1)
     # speed, stroke
-    rows.append(state_rows(r * e_w, range(1, n + 1)))
-    lower.append(past(-1, np.full(n, -v_max)))
-    upper.append(past(1, np.full(n, v_max)))
-    rows.append(state_rows(e_y, range(1, n + 1)))
-    lower.append(past(-1, np.full(n, min(0.0, distance))))
-    upper.append(past(1, np.full(n, design.screw.length)))
+    rows.append(state_rows(r * e_w, range(1, m + 1)))
+    lower.append(np.full(m, -v_max))
+    upper.append(np.full(m, v_max))
+    rows.append(state_rows(e_y, range(1, m + 1)))
+    lower.append(np.full(m, min(0.0, distance)))
+    upper.append(np.full(m, design.screw.length))
     later.append(len(rows) - 1)
     # acceleration from successive speeds
-    speed_diff = sp.eye(n, n + 1, k=1) - sp.eye(n, n + 1)
+    speed_diff = sp.eye(m, m + 1, k=1) - sp.eye(m, m + 1)
     rows.append(sp.hstack([sp.kron(speed_diff, sp.csr_matrix(e_w * (r / dt))),
-                           sp.csc_matrix((n, n))], format="csc"))
-    lower.append(past(-1, np.full(n, -a_max)))
-    upper.append(past(1, np.full(n, a_max)))
+                           sp.csc_matrix((m, m))], format="csc"))
+    lower.append(np.full(m, -a_max))
+    upper.append(np.full(m, a_max))
     if j_max is not None:
-        # jerk from successive accelerations, at rest before and after: (a_j - a_{j-1}) / dt for
-        # j = 0..n with a_{-1} = a_n = 0
-        empty = sp.csc_matrix((1, n + 1))
+        # jerk from successive accelerations, at rest after: (a_j - a_{j-1}) / dt for j = 0..M
+        # with a_M = 0 and a_{-1} the prefix's last acceleration (0 at rest)
+        empty = sp.csc_matrix((1, m + 1))
         jerk = (sp.vstack([speed_diff, empty]) - sp.vstack([empty, speed_diff])) / dt
         rows.append(sp.hstack([sp.kron(jerk, sp.csr_matrix(e_w * (r / dt))),
-                               sp.csc_matrix((n + 1, n))], format="csc"))
-        lower.append(past(-1, np.full(n + 1, -j_max)))
-        upper.append(past(1, np.full(n + 1, j_max)))
+                               sp.csc_matrix((m + 1, m))], format="csc"))
+        shift = np.zeros(m + 1)
+        shift[0] = (speeds[k] - speeds[k - 1]) * r / dt**2 if k else 0.0
+        lower.append(shift - j_max)
+        upper.append(shift + j_max)
     # slip speed 2 pi u_j / p - omega_j
-    rows.append(sp.hstack([sp.kron(sp.eye(n, n + 1), sp.csr_matrix(-e_w)),
-                           sp.eye(n) * (2 * math.pi / c.pole_pairs)], format="csc"))
-    lower.append(past(-1, np.full(n, -slip_limit)))
-    upper.append(past(1, np.full(n, slip_limit)))
+    rows.append(sp.hstack([sp.kron(sp.eye(m, m + 1), sp.csr_matrix(-e_w)),
+                           sp.eye(m) * (2 * math.pi / c.pole_pairs)], format="csc"))
+    lower.append(np.full(m, -slip_limit))
+    upper.append(np.full(m, slip_limit))
     later.append(len(rows) - 1)
     if tip_bound is not None:
         tip = sys.C[sys.output_labels.index("tip_deflection")]
-        rows.append(state_rows(tip, range(1, n + 1)))
-        free = min(n, len(fixed) + tip_grace) if len(fixed) else 0
-        lower.append(np.concatenate([np.full(free, -np.inf), np.full(n - free, -tip_bound)]))
-        upper.append(np.concatenate([np.full(free, np.inf), np.full(n - free, tip_bound)]))
+        rows.append(state_rows(tip, range(1, m + 1)))
+        free = min(m, tip_grace) if k else 0
+        lower.append(np.concatenate([np.full(free, -np.inf), np.full(m - free, -tip_bound)]))
+        upper.append(np.concatenate([np.full(free, np.inf), np.full(m - free, tip_bound)]))
+    checked = np.concatenate([np.full(block.shape[0], i in later) for i, block in enumerate(rows)])
+    if held:  # the prefix's last command: a column (in the first rate row) and its equality
+        last = sp.csc_matrix(([-1.0], ([rate_row], [0])), shape=(len(checked), 1))
+        rows = [sp.hstack([sp.vstack(rows), last]),
+                sp.csc_matrix(([1.0], ([0], [n_var - 1])), shape=(1, n_var))]
+        lower.append([float(fixed[-1])])
+        upper.append([float(fixed[-1])])
+        checked = np.append(checked, False)
     a_all = sp.vstack(rows, format="csc")
     lower_all, upper_all = np.concatenate(lower), np.concatenate(upper)
-    checked = np.concatenate([np.full(block.shape[0], i in later) for i, block in enumerate(rows)])
-    checked &= lower_all != upper_all  # the prefix's commands stay equalities
+    qp = _RestOfMove(fixed, m, nx, n_x, dt)
     if end_model is not None:
-        return _plan_on_end_model(model, end_model, p, a_all, lower_all, upper_all, checked,
-                                  n=n, nx=nx, dt=dt)
+        return _plan_on_end_model(model, end_model, p, q, a_all, lower_all, upper_all, checked,
+                                  qp)
     if not band:
         z, feasible = _solve_lazily(
             lambda low, high: _solve_interior_point(p, q, a_all, low, high),
             a_all, lower_all, upper_all, checked)
-        return _plan_from(z, feasible, model, n, nx, n_x, dt)
+        return qp.plan(z, feasible, model)
     if band_tolerance is None or not band_tolerance > 0:
         raise ParameterError("a band of arms needs band_tolerance > 0 m")
-    responses = [_end_amplitudes(arm, n, dt) for arm in band]
-    extra, cones, sums = _band_cones(responses, n_x, n, band_tolerance)
+    responses = [_end_amplitudes(arm, samples, dt) for arm in band]
+    extra, cones, offsets, sums = _band_cones(responses, qp, band_tolerance)
     p_band = sp.block_diag([p, sp.csc_matrix((extra, extra))], format="csc")
     q_band = np.concatenate([q, np.zeros(extra)])
     a_band = sp.vstack([sp.hstack([a_all, sp.csc_matrix((a_all.shape[0], extra))]), sums],
                        format="csc")
     z, feasible = _solve_lazily(
-        lambda low, high: _solve_interior_point(p_band, q_band, a_band, low, high, cones),
+        lambda low, high: _solve_interior_point(p_band, q_band, a_band, low, high, cones,
+                                                offsets),
         a_band, np.concatenate([lower_all, np.full(len(band), -np.inf)]),
         np.concatenate([upper_all, np.ones(len(band))]),
         np.concatenate([checked, np.zeros(len(band), dtype=bool)]))
     if z is None:
-        return _plan_from(z, False, model, n, nx, n_x, dt)
-    u = z[n_x:n_x + n]
+        return qp.plan(z, False, model)
+    u = qp.command(z)
     worst = max(_band_residual(r, u) for r in responses)
     # near the shortest duration the feasible set is thin and Clarabel may stop "almost solved"
     # (measured: one sample of the seed's search in five); such a plan is taken when every arm's
     # residual, computed from its commands, is within the tolerance (the limits then hold to
     # Clarabel's reduced accuracy, 1e-4), else the bisection would skip shorter durations
     feasible = feasible or worst <= band_tolerance * (1 + BAND_SLACK)
-    return replace(_plan_from(z, feasible, model, n, nx, n_x, dt), band_residual=worst)
+    return replace(qp.plan(z, feasible, model), band_residual=worst)
+
+
+class _RestOfMove(NamedTuple):
+    """The planning QP's layout (:func:`plan_fixed_duration`): the ``prefix``'s commands fixed,
+    then ``m`` samples' states ``x_0..x_m`` (``nx`` each, ``n_x`` in all, ``x_0`` where the
+    prefix ends), inputs, and the prefix's last command (fixed) as the variables."""
+
+    prefix: NDArray
+    m: int
+    nx: int
+    n_x: int
+    dt: float
+
+    @property
+    def n_var(self) -> int:
+        """The number of variables (the prefix's last command the last, if there is one)."""
+        return self.n_x + self.m + self.held
+
+    @property
+    def held(self) -> int:
+        """1 if the prefix's last command is a variable (there is a prefix), else 0."""
+        return 1 if len(self.prefix) else 0
+
+    def command(self, z: NDArray) -> NDArray:
+        """The whole move's commands: the prefix's and the solution's."""
+        return np.concatenate([self.prefix, z[self.n_x:self.n_x + self.m]])
+
+    def split(self, rows: NDArray) -> tuple[NDArray, NDArray]:
+        """Rows on the whole move's commands as rows on the variables' (the last ``m``) and the
+        prefix's constant part."""
+        k = len(self.prefix)
+        return rows[..., k:], rows[..., :k] @ self.prefix
+
+    def plan(self, z: NDArray | None, feasible: bool, model: CoupledModel) -> MovePlan:
+        """The :class:`MovePlan` of the solution ``z`` (None: no solution)."""
+        n = len(self.prefix) + self.m
+        if z is None:
+            return MovePlan(command=np.zeros(n), dt=self.dt, duration=n * self.dt,
+                            residual=math.inf, feasible=False)
+        x_end = z[self.m * self.nx:(self.m + 1) * self.nx]
+        return MovePlan(command=self.command(z), dt=self.dt, duration=n * self.dt,
+                        residual=residual_amplitude(model, x_end), feasible=feasible)
 
 
 def _plan_on_end_model(model: CoupledModel, end_model: CoupledModel, p: sp.csc_matrix,
-                       a: sp.csc_matrix, lower: NDArray, upper: NDArray, checked: NDArray, *,
-                       n: int, nx: int, dt: float) -> MovePlan:
+                       q: NDArray, a: sp.csc_matrix, lower: NDArray, upper: NDArray,
+                       checked: NDArray, qp: _RestOfMove) -> MovePlan:
     """:func:`plan_fixed_duration` with ``end_model``: its constraints ``a`` on ``model``, its
-    cost ``p`` (the smoothing alone) and ``end_model``'s end residual. Each of its first
+    cost ``p``, ``q`` (the smoothing alone) and ``end_model``'s end residual. Each of its first
     :data:`END_MODES` modes' end coordinates per unit command (:func:`_end_amplitudes`:
     ``eta_i`` and ``eta_i' / omega_i``, times the mode's tip gain) is a new variable ``s``
-    (dense rows ``s = R u``), and :data:`END_WEIGHT` ``|s|^2`` is added to the cost."""
-    n_x = (n + 1) * nx
-    n_var = n_x + n
-    gains, rows = _end_amplitudes(end_model, n, dt)
+    (dense rows ``s = R u``, the prefix's part a constant), and :data:`END_WEIGHT` ``|s|^2`` is
+    added to the cost."""
+    n_var = qp.n_var
+    gains, rows = _end_amplitudes(end_model, len(qp.prefix) + qp.m, qp.dt)
     kept = min(END_MODES, len(gains))
-    tip_rows = (rows[:kept] * gains[:kept, None, None]).reshape(2 * kept, n)
-    extra = tip_rows.shape[0]
+    free, known = qp.split((rows[:kept] * gains[:kept, None, None]).reshape(2 * kept, -1))
+    extra = free.shape[0]
     objective = sp.block_diag([p, END_WEIGHT * sp.eye(extra)], format="csc")
     constraints = sp.vstack([sp.hstack([a, sp.csc_matrix((a.shape[0], extra))]),
-                             sp.hstack([sp.csc_matrix((extra, n_x)), sp.csc_matrix(tip_rows),
+                             sp.hstack([sp.csc_matrix((extra, qp.n_x)), sp.csc_matrix(free),
+                                        *[sp.csc_matrix((extra, 1))] * qp.held,
                                         -sp.eye(extra)])], format="csc")
     z, feasible = _solve_lazily(
-        lambda low, high: _solve_interior_point(objective, np.zeros(n_var + extra), constraints,
-                                                low, high),
-        constraints, np.concatenate([lower, np.zeros(extra)]),
-        np.concatenate([upper, np.zeros(extra)]),
+        lambda low, high: _solve_interior_point(objective, np.concatenate([q, np.zeros(extra)]),
+                                                constraints, low, high),
+        constraints, np.concatenate([lower, -known]), np.concatenate([upper, -known]),
         np.concatenate([checked, np.zeros(extra, dtype=bool)]))
-    plan = _plan_from(None if z is None else z[:n_var], feasible, model, n, nx, n_x, dt)
+    plan = qp.plan(None if z is None else z[:n_var], feasible, model)
     if z is None:
         return plan
     return replace(plan, residual=_band_residual((gains, rows), plan.command))
-
-
-def _plan_from(z: NDArray | None, feasible: bool, model: CoupledModel, n: int, nx: int,
-               n_x: int, dt: float) -> MovePlan:
-    """The :class:`MovePlan` of the planning QP's solution ``z`` (None: no solution)."""
-    if z is None:
-        return MovePlan(command=np.zeros(n), dt=dt, duration=n * dt, residual=math.inf,
-                        feasible=False)
-    u = z[n_x:n_x + n]
-    x_end = z[n * nx:(n + 1) * nx]
-    return MovePlan(command=u, dt=dt, duration=n * dt, residual=residual_amplitude(model, x_end),
-                    feasible=feasible)
 
 
 def _end_amplitudes(model: CoupledModel, n: int, dt: float) -> tuple[NDArray, NDArray]:
@@ -352,8 +399,8 @@ def _band_residual(response: tuple[NDArray, NDArray], u: NDArray) -> float:
     return float(gains @ np.linalg.norm(rows @ u, axis=1))
 
 
-def _band_cones(responses: Sequence[tuple[NDArray, NDArray]], n_x: int, n: int,
-                tolerance: float) -> tuple[int, list[sp.csc_matrix], sp.csc_matrix]:
+def _band_cones(responses: Sequence[tuple[NDArray, NDArray]], qp: _RestOfMove,
+                tolerance: float) -> tuple[int, list[sp.csc_matrix], list[NDArray], sp.csc_matrix]:
     """The robust plan's constraints on the band's arms: one new column ``s_i``
     per arm and mode, the second-order cone ``s_i >= |W_i Phi_i| |(eta_i, eta_i'/omega_i)| /
     tolerance`` (exact: the octagon of the first version was up to 8 % conservative) and one row
@@ -361,21 +408,23 @@ def _band_cones(responses: Sequence[tuple[NDArray, NDArray]], n_x: int, n: int,
     one, which the interior-point solver needs (in metres it stopped with a numerical error, and
     with the tip gain in the sums instead of the cones it often did).
 
-    Returns the number of new columns, the cones' ``3 x (n_x + n + columns)`` matrices ``G``
-    (``G z`` in the cone) and the rows of the sums."""
+    Returns the number of new columns, the cones' ``3 x (variables + columns)`` matrices ``G``
+    and offsets ``h`` (``G z + h`` in the cone: the prefix's part) and the rows of the sums."""
     extra = sum(len(gains) for gains, _ in responses)
-    width = n_x + n + extra
-    cones, sums = [], sp.lil_matrix((len(responses), width))
-    column = n_x + n
+    width = qp.n_var + extra
+    cones, offsets, sums = [], [], sp.lil_matrix((len(responses), width))
+    column = qp.n_var
     for row, (gains, amplitude) in enumerate(responses):
         for i in range(len(gains)):
+            free, known = qp.split(amplitude[i] * (gains[i] / tolerance))
             g = sp.lil_matrix((3, width))
             g[0, column] = 1.0
-            g[1:, n_x:n_x + n] = amplitude[i] * (gains[i] / tolerance)
+            g[1:, qp.n_x:qp.n_x + qp.m] = free
             cones.append(g.tocsc())
+            offsets.append(np.concatenate([[0.0], known]))
             sums[row, column] = 1.0
             column += 1
-    return extra, cones, sums.tocsc()
+    return extra, cones, offsets, sums.tocsc()
 
 
 def _solve_lazily(solve: Callable[[NDArray, NDArray], tuple[NDArray | None, bool]],
@@ -403,10 +452,11 @@ def _solve_lazily(solve: Callable[[NDArray, NDArray], tuple[NDArray | None, bool
 
 
 def _solve_interior_point(p: sp.csc_matrix, q: NDArray, a: sp.csc_matrix, lower: NDArray,
-                          upper: NDArray, cones: Sequence[sp.csc_matrix] = ()
-                          ) -> tuple[NDArray | None, bool]:
-    """``min 1/2 z'Pz + q'z`` s.t. ``lower <= A z <= upper`` and every ``G z`` of ``cones`` in
-    the second-order cone (first entry >= the norm of the rest), with Clarabel (interior point):
+                          upper: NDArray, cones: Sequence[sp.csc_matrix] = (),
+                          offsets: Sequence[NDArray] = ()) -> tuple[NDArray | None, bool]:
+    """``min 1/2 z'Pz + q'z`` s.t. ``lower <= A z <= upper`` and every ``G z + h`` of ``cones``
+    and ``offsets`` (``h = 0`` without) in the second-order cone (first entry >= the norm of the
+    rest), with Clarabel (interior point):
     the solution (None if there is none) and whether it was solved to full accuracy (False:
     "almost solved", to Clarabel's reduced tolerances, about 1e-4).
 
@@ -419,7 +469,7 @@ def _solve_interior_point(p: sp.csc_matrix, q: NDArray, a: sp.csc_matrix, lower:
     a_cone = sp.vstack([a[equal], a[finite_upper], -a[finite_lower], *(-g for g in cones)],
                        format="csc")
     b_cone = np.concatenate([upper[equal], upper[finite_upper], -lower[finite_lower],
-                             np.zeros(sum(g.shape[0] for g in cones))])
+                             *(offsets or [np.zeros(g.shape[0]) for g in cones])])
     kinds = [clarabel.ZeroConeT(int(equal.sum())),
              clarabel.NonnegativeConeT(int(finite_upper.sum() + finite_lower.sum()))]
     kinds += [clarabel.SecondOrderConeT(g.shape[0]) for g in cones]

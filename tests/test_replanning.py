@@ -74,6 +74,74 @@ def test_a_replan_keeps_its_prefix_and_still_arrives_vibration_free(nominal_plan
     assert float(np.sum(np.abs(arm.tip_gain) * amplitude)) > 1e-4
 
 
+@pytest.mark.parametrize("end", [False, True])
+def test_a_replan_solves_the_whole_moves_qp_with_its_prefix_held(nominal_plan, end):
+    """plan_fixed_duration with a prefix plans only the rest of the move, from the state the
+    prefix leaves (planner.py): against the whole move's QP stated in cvxpy, every command a
+    variable, the prefix (the nominal plan's first 40 commands with a feedback-like ripple)
+    as equalities and the states from python-control's ZOH model, solved by Clarabel through
+    cvxpy. The same optimum: its cost (a smoothing weight of 1e-3 for the planner's 1e-6, so
+    that the optimum is sharp), the limits after the prefix, the arrival and, with the six-mode
+    model's end (``end_model``), the residual there."""
+    import cvxpy as cp
+
+    arm = mc.scale_first_mode(DESIGN, -0.1337).replace(**{"arm.tip_mass": 0.09})
+    model, six = design_model(arm, SPEC), build_model(arm, modes=6, coupling="two-way",
+                                                      torque_law="vf")
+    k, n, grace, smoothing, dt = 40, 330, 20, 1e-3, SPEC.dt
+    prefix = nominal_plan.command[:k] + 0.05 * np.sin(0.7 * np.arange(k))
+    bound = PLAN_MARGIN * SPEC.tip_bound
+    plan = plan_fixed_duration(model, distance=SPEC.distance, samples=n, dt=dt,
+                               v_max=SPEC.v_max, a_max=SPEC.a_max, tip_bound=bound,
+                               smoothing=smoothing, prefix=prefix, tip_grace=grace,
+                               end_model=six if end else None)
+    assert plan.feasible
+
+    sys = linear_model(model, supply_freq=0.0, dt=dt)
+    a, b = sys.A, sys.B[:, 0]
+    tip = sys.C[sys.output_labels.index("tip_deflection")]
+    nx, r, drive = a.shape[0], model.ratio, DESIGN.drive
+    u, x = cp.Variable(n), cp.Variable((n + 1, nx))
+    changes = cp.hstack([u[:1], u[1:] - u[:-1], -u[n - 1:]])
+    speed = r * x[:, 1]
+    slip = model.drive.rated_torque / model.drive.vf_gradient
+    constraints = [x[0] == 0, x[1:] == x[:-1] @ a.T + cp.reshape(u, (n, 1), order="C") @ b[None, :],
+                   u[:k] == prefix, x[n, 0] == SPEC.distance, x[n, 1] == 0,
+                   cp.abs(u) <= drive.max_frequency,
+                   cp.abs(changes) <= drive.max_frequency_rate * dt,
+                   cp.abs(speed[k + 1:]) <= SPEC.v_max,
+                   cp.abs(speed[k + 1:] - speed[k:-1]) <= SPEC.a_max * dt,
+                   x[k + 1:, 0] >= 0, x[k + 1:, 0] <= DESIGN.screw.length,
+                   cp.abs(2 * math.pi * u[k:] / model.drive.pole_pairs - x[k:n, 1]) <= slip,
+                   cp.abs(x[k + 1 + grace:] @ tip) <= bound]
+    cost = 0.5 * smoothing * cp.sum_squares(changes[:n])
+    if end:  # the six-mode model's first three modes' tip amplitudes at the end
+        six_sys = linear_model(six, supply_freq=0.0, dt=dt)
+        a6, b6 = six_sys.A, six_sys.B[:, 0]
+        impulse = np.empty((a6.shape[0], n))
+        column = b6.copy()
+        for j in range(n - 1, -1, -1):
+            impulse[:, j] = column
+            column = a6 @ column
+        gains = np.abs(np.asarray(six.tip_gain))[:3, None]
+        rows = np.vstack([gains * impulse[2:5], gains * impulse[8:11] / six.arm_frequencies[:3, None]])
+        cost += 0.5 * 1e5 * cp.sum_squares(rows @ u)
+    else:  # the design model's modal energy at the end, in the planner's scale
+        w = np.concatenate([[0.0, 0.0], model.arm_frequencies**2, np.ones(model.modes)])
+        cost += 0.5 * cp.sum_squares(cp.multiply(np.sqrt(w / (w.max() * 1e-6)), x[n]))
+    reference = cp.Problem(cp.Minimize(cost), constraints)
+    reference.solve(solver=cp.CLARABEL)
+    assert reference.status == "optimal"
+    u.value = plan.command  # the planner's commands in the reference's cost, through its states
+    states = np.zeros((n + 1, nx))
+    for j in range(n):
+        states[j + 1] = a @ states[j] + b * plan.command[j]
+    x.value = states
+    assert cost.value == pytest.approx(reference.value, rel=1e-5)
+    assert max(float(np.max(c.violation())) for c in constraints[2:]) < 1e-6
+    np.testing.assert_allclose(plan.command[:k], prefix, atol=1e-12)
+
+
 def _residual(model, x_end):
     m = model.modes
     amplitude = np.hypot(x_end[2:2 + m], x_end[2 + m:2 + 2 * m] / model.arm_frequencies)
