@@ -174,101 +174,95 @@ def plan_fixed_duration(model: CoupledModel, *, distance: float, samples: int, d
     w[2:2 + modes] = model.arm_frequencies**2
     w[2 + modes:] = 1.0
     scale = 1.0 / max(1e-12, float(np.max(w)) * 1e-6)  # a residual of ~1e-3 m costs ~1
-    diff = sp.eye(m) - sp.eye(m, k=-1)
-    # (with an end model its residual is the cost instead: _plan_on_end_model)
-    energy = sp.diags(w * scale) if end_model is None else sp.csc_matrix((nx, nx))
-    # after a prefix the first change is from its last command, a variable held by an equality:
-    # with it as a linear term instead, the interior-point solver's scaling of that term (1e-5
-    # beside the constraints' 1..30) took some re-plans 200 iterations for 20 (measured)
-    changes = diff if not held else sp.hstack(
-        [diff, sp.csc_matrix((-np.ones(1), ([0], [0])), shape=(m, 1))])
-    p = sp.block_diag([sp.csc_matrix((m * nx, m * nx)), energy,
-                       smoothing * (changes.T @ changes)], format="csc")
+    p = _Coordinates()
+    if end_model is None:  # (with an end model its residual is the cost instead)
+        p.add(m * nx + np.arange(nx), m * nx + np.arange(nx), w * scale)
+    # smoothing * sum_j (u_j - u_{j-1})^2: tridiagonal; after a prefix the first change is from
+    # its last command, a variable held by an equality (with it as a linear term instead, the
+    # interior-point solver's scaling of that term, 1e-5 beside the constraints' 1..30, took
+    # some re-plans 200 iterations for 20: measured)
+    inputs = n_x + np.arange(m)
+    p.add(inputs, inputs, smoothing * np.append(np.full(m - 1, 2.0), 1.0))
+    p.add(inputs[1:], inputs[:-1], np.full(m - 1, -smoothing))
+    p.add(inputs[:-1], inputs[1:], np.full(m - 1, -smoothing))
+    if held:
+        p.add([n_var - 1, n_x, n_var - 1], [n_var - 1, n_var - 1, n_x], smoothing * np.array(
+            [1.0, -1.0, -1.0]))
+    p = p.matrix((n_var, n_var))
     q = np.zeros(n_var)
-    # dynamics x_{j+1} = A x_j + B u_j from x_0 = the prefix's end (0 at rest)
-    ax = sp.kron(sp.eye(m + 1), -sp.eye(nx)) + sp.kron(sp.eye(m + 1, k=-1), a)
-    bu = sp.kron(sp.vstack([sp.csc_matrix((1, m)), sp.eye(m)]), b.reshape(-1, 1))
-    rows = [sp.hstack([ax, bu])]
-    lower = [np.concatenate([-start, np.zeros(m * nx)])]
-    upper = [lower[0]]
+    rows = _Rows()
+    steps = np.arange(m + 1)
 
-    def state_rows(coeff: NDArray, steps: range) -> sp.csc_matrix:
-        """Rows ``coeff @ x_j`` for ``j`` in ``steps`` (zero on the inputs)."""
-        pick = sp.csc_matrix((np.ones(len(steps)), (np.arange(len(steps)), np.asarray(steps))),
-                             shape=(len(steps), m + 1))
-        return sp.hstack([sp.kron(pick, sp.csr_matrix(coeff)), sp.csc_matrix((len(steps), m))],
-                         format="csc")
+    def states(coeff: NDArray, at: NDArray) -> tuple[NDArray, NDArray, NDArray]:
+        """Coordinates of the rows ``coeff @ x_j`` for ``j`` in ``at`` (row ``i`` for ``at[i]``)."""
+        nonzero = np.flatnonzero(coeff)
+        return (np.repeat(np.arange(len(at)), len(nonzero)),
+                (np.asarray(at)[:, None] * nx + nonzero[None, :]).ravel(),
+                np.tile(coeff[nonzero], len(at)))
+
+    # dynamics x_{j+1} = A x_j + B u_j from x_0 = the prefix's end (0 at rest): row j nx + i
+    dynamics = _Coordinates()
+    dynamics.add(np.arange(n_x), np.arange(n_x), np.full(n_x, -1.0))
+    ia, la = np.nonzero(a)
+    dynamics.add((steps[1:, None] * nx + ia).ravel(), (steps[:-1, None] * nx + la).ravel(),
+                 np.tile(a[ia, la], m))
+    ib = np.flatnonzero(b)
+    dynamics.add((steps[1:, None] * nx + ib).ravel(), np.repeat(inputs, len(ib)),
+                 np.tile(b[ib], m))
+    rows.add(dynamics, np.concatenate([-start, np.zeros(m * nx)]))
 
     e_y = np.zeros(nx)
     e_y[0] = 1.0
     e_w = np.zeros(nx)
     e_w[1] = 1.0
     # arrival
-    rows.append(state_rows(e_y, range(m, m + 1)))
-    lower.append([distance])
-    upper.append([distance])
-    rows.append(state_rows(e_w, range(m, m + 1)))
-    lower.append([0.0])
-    upper.append([0.0])
-    # input range and rate (from the prefix's last command, or 0; u_M = 0 implied by the last row)
-    rows.append(sp.hstack([sp.csc_matrix((m, n_x)), sp.eye(m)]))
-    lower.append(np.full(m, -design.drive.max_frequency))
-    upper.append(np.full(m, design.drive.max_frequency))
-    later = [len(rows) - 1]  # the groups of rows checked after the first solve (_solve_lazily)
+    rows.add(states(e_y, steps[m:]), [distance])
+    rows.add(states(e_w, steps[m:]), [0.0])
+    # input range and rate (from the prefix's last command, or 0; u_M = 0 by the last row)
+    limit = design.drive.max_frequency
+    rows.add((np.arange(m), inputs, np.ones(m)), np.full(m, -limit), np.full(m, limit),
+             checked=True)
     step = design.drive.max_frequency_rate * dt
-    rate = sp.vstack([diff, sp.csc_matrix(([1.0], ([0], [m - 1])), shape=(1, m))])
-    rows.append(sp.hstack([sp.csc_matrix((m + 1, n_x)), rate]))
-    rate_row = sum(block.shape[0] for block in rows[:-1])  # its first: u_0 - the prefix's last
-    lower.append(np.full(m + 1, -step))
-    upper.append(np.full(m + 1, step))
-    later.append(len(rows) - 1)
+    rate = _Coordinates()
+    rate.add(np.arange(m), inputs, np.ones(m))  # row j: u_j - u_{j-1}
+    rate.add(np.arange(1, m), inputs[:-1], np.full(m - 1, -1.0))
+    rate.add([m], inputs[-1:], [1.0])  # the last: u_{M-1} - u_M with u_M = 0
+    if held:
+        rate.add([0], [n_var - 1], [-1.0])
+    rows.add(rate, np.full(m + 1, -step), np.full(m + 1, step), checked=True)
     # speed, stroke
-    rows.append(state_rows(r * e_w, range(1, m + 1)))
-    lower.append(np.full(m, -v_max))
-    upper.append(np.full(m, v_max))
-    rows.append(state_rows(e_y, range(1, m + 1)))
-    lower.append(np.full(m, min(0.0, distance)))
-    upper.append(np.full(m, design.screw.length))
-    later.append(len(rows) - 1)
-    # acceleration from successive speeds
-    speed_diff = sp.eye(m, m + 1, k=1) - sp.eye(m, m + 1)
-    rows.append(sp.hstack([sp.kron(speed_diff, sp.csr_matrix(e_w * (r / dt))),
-                           sp.csc_matrix((m, m))], format="csc"))
-    lower.append(np.full(m, -a_max))
-    upper.append(np.full(m, a_max))
+    rows.add(states(r * e_w, steps[1:]), np.full(m, -v_max), np.full(m, v_max))
+    rows.add(states(e_y, steps[1:]), np.full(m, min(0.0, distance)),
+             np.full(m, design.screw.length), checked=True)
+    # acceleration from successive speeds, (r / dt) (omega_{j+1} - omega_j)
+    gain = r / dt
+    acceleration = _Coordinates()
+    acceleration.add(np.arange(m), steps[1:] * nx + 1, np.full(m, gain))
+    acceleration.add(np.arange(m), steps[:-1] * nx + 1, np.full(m, -gain))
+    rows.add(acceleration, np.full(m, -a_max), np.full(m, a_max))
     if j_max is not None:
         # jerk from successive accelerations, at rest after: (a_j - a_{j-1}) / dt for j = 0..M
         # with a_M = 0 and a_{-1} the prefix's last acceleration (0 at rest)
-        empty = sp.csc_matrix((1, m + 1))
-        jerk = (sp.vstack([speed_diff, empty]) - sp.vstack([empty, speed_diff])) / dt
-        rows.append(sp.hstack([sp.kron(jerk, sp.csr_matrix(e_w * (r / dt))),
-                               sp.csc_matrix((m + 1, m))], format="csc"))
-        shift = np.zeros(m + 1)
-        shift[0] = (speeds[k] - speeds[k - 1]) * r / dt**2 if k else 0.0
-        lower.append(shift - j_max)
-        upper.append(shift + j_max)
+        jerk = _Coordinates()
+        for sign, shift in ((1.0, 0), (-1.0, 1)):  # +a_j (j < M), -a_{j-1} (j >= 1)
+            jerk.add(np.arange(m) + shift, steps[1:] * nx + 1, np.full(m, sign / dt * gain))
+            jerk.add(np.arange(m) + shift, steps[:-1] * nx + 1, np.full(m, -sign / dt * gain))
+        before_jerk = np.zeros(m + 1)
+        before_jerk[0] = (speeds[k] - speeds[k - 1]) * r / dt**2 if k else 0.0
+        rows.add(jerk, before_jerk - j_max, before_jerk + j_max)
     # slip speed 2 pi u_j / p - omega_j
-    rows.append(sp.hstack([sp.kron(sp.eye(m, m + 1), sp.csr_matrix(-e_w)),
-                           sp.eye(m) * (2 * math.pi / c.pole_pairs)], format="csc"))
-    lower.append(np.full(m, -slip_limit))
-    upper.append(np.full(m, slip_limit))
-    later.append(len(rows) - 1)
+    slip = _Coordinates()
+    slip.add(np.arange(m), steps[:-1] * nx + 1, np.full(m, -1.0))
+    slip.add(np.arange(m), inputs, np.full(m, 2 * math.pi / c.pole_pairs))
+    rows.add(slip, np.full(m, -slip_limit), np.full(m, slip_limit), checked=True)
     if tip_bound is not None:
         tip = sys.C[sys.output_labels.index("tip_deflection")]
-        rows.append(state_rows(tip, range(1, m + 1)))
         free = min(m, tip_grace) if k else 0
-        lower.append(np.concatenate([np.full(free, -np.inf), np.full(m - free, -tip_bound)]))
-        upper.append(np.concatenate([np.full(free, np.inf), np.full(m - free, tip_bound)]))
-    checked = np.concatenate([np.full(block.shape[0], i in later) for i, block in enumerate(rows)])
-    if held:  # the prefix's last command: a column (in the first rate row) and its equality
-        last = sp.csc_matrix(([-1.0], ([rate_row], [0])), shape=(len(checked), 1))
-        rows = [sp.hstack([sp.vstack(rows), last]),
-                sp.csc_matrix(([1.0], ([0], [n_var - 1])), shape=(1, n_var))]
-        lower.append([float(fixed[-1])])
-        upper.append([float(fixed[-1])])
-        checked = np.append(checked, False)
-    a_all = sp.vstack(rows, format="csc")
-    lower_all, upper_all = np.concatenate(lower), np.concatenate(upper)
+        bounds = np.concatenate([np.full(free, np.inf), np.full(m - free, tip_bound)])
+        rows.add(states(tip, steps[1:]), -bounds, bounds)
+    if held:
+        rows.add(([0], [n_var - 1], [1.0]), [float(fixed[-1])])
+    a_all, lower_all, upper_all, checked = rows.matrix(n_var)
     qp = _RestOfMove(fixed, m, nx, n_x, dt)
     if end_model is not None:
         return _plan_on_end_model(model, end_model, p, q, a_all, lower_all, upper_all, checked,
@@ -302,6 +296,57 @@ def plan_fixed_duration(model: CoupledModel, *, distance: float, samples: int, d
     # Clarabel's reduced accuracy, 1e-4), else the bisection would skip shorter durations
     feasible = feasible or worst <= band_tolerance * (1 + BAND_SLACK)
     return replace(qp.plan(z, feasible, model), band_residual=worst)
+
+
+class _Coordinates:
+    """A sparse matrix's entries gathered as coordinates (duplicates add up)."""
+
+    def __init__(self) -> None:
+        self.rows: list[NDArray] = []
+        self.columns: list[NDArray] = []
+        self.values: list[NDArray] = []
+
+    def add(self, rows: Any, columns: Any, values: Any) -> None:
+        self.rows.append(np.asarray(rows, dtype=np.int64))
+        self.columns.append(np.asarray(columns, dtype=np.int64))
+        self.values.append(np.asarray(values, dtype=float))
+
+    def arrays(self) -> tuple[NDArray, NDArray, NDArray]:
+        return (np.concatenate(self.rows), np.concatenate(self.columns),
+                np.concatenate(self.values))
+
+    def matrix(self, shape: tuple[int, int]) -> sp.csc_matrix:
+        rows, columns, values = self.arrays()
+        return sp.csc_matrix((values, (rows, columns)), shape=shape)
+
+
+class _Rows:
+    """The planning QP's constraint rows ``lower <= A z <= upper``, block by block, each
+    block's rows numbered from 0 (:func:`plan_fixed_duration`); ``checked`` marks the blocks
+    left out of the first solve (:func:`_solve_lazily`)."""
+
+    def __init__(self) -> None:
+        self.entries = _Coordinates()
+        self.lower: list[NDArray] = []
+        self.upper: list[NDArray] = []
+        self.checked: list[NDArray] = []
+        self.count = 0
+
+    def add(self, block: _Coordinates | tuple[Any, Any, Any], lower: Any, upper: Any = None, *,
+            checked: bool = False) -> None:
+        """A block of rows (an equality without ``upper``)."""
+        rows, columns, values = block.arrays() if isinstance(block, _Coordinates) else block
+        lower = np.asarray(lower, dtype=float)
+        self.entries.add(np.asarray(rows) + self.count, columns, values)
+        self.lower.append(lower)
+        self.upper.append(lower if upper is None else np.asarray(upper, dtype=float))
+        self.checked.append(np.full(len(lower), checked))
+        self.count += len(lower)
+
+    def matrix(self, width: int) -> tuple[sp.csc_matrix, NDArray, NDArray, NDArray]:
+        """``A`` (CSC), ``lower``, ``upper`` and ``checked``."""
+        return (self.entries.matrix((self.count, width)), np.concatenate(self.lower),
+                np.concatenate(self.upper), np.concatenate(self.checked))
 
 
 class _RestOfMove(NamedTuple):
