@@ -332,9 +332,15 @@ def _check_value(key: str, value: Any, spec: KeySpec) -> Any:
     return value
 
 
-def _build_section(section: str, values: Mapping[str, Any]) -> Any:
-    cls = _SECTIONS[section]
-    fields = {f.name: f for f in dataclasses.fields(cls)}
+def _section_fields(section: str, values: Mapping[str, Any]) -> dict[str, dataclasses.Field]:
+    """The section's fields, after checking that ``values`` names only its keys."""
+    if section not in _SECTIONS:
+        raise ParameterError(
+            f"[{section}] is not a design section; sections: "
+            + ", ".join(_SECTIONS)
+            + _closest(section, _SECTIONS)
+        )
+    fields = {f.name: f for f in dataclasses.fields(_SECTIONS[section])}
     for name in values:
         if name not in fields:
             raise ParameterError(
@@ -342,6 +348,12 @@ def _build_section(section: str, values: Mapping[str, Any]) -> Any:
                 + ", ".join(fields)
                 + _closest(name, fields)
             )
+    return fields
+
+
+def _build_section(section: str, values: Mapping[str, Any]) -> Any:
+    cls = _SECTIONS[section]
+    fields = _section_fields(section, values)
     checked: dict[str, Any] = {}
     for name, f in fields.items():
         spec: KeySpec = f.metadata["spec"]
@@ -475,12 +487,7 @@ def design_from_mapping(data: Mapping[str, Any]) -> Design:
         outside its range or an inconsistent combination of values.
     """
     for section in data:
-        if section not in _SECTIONS:
-            raise ParameterError(
-                f"[{section}] is not a design section; sections: "
-                + ", ".join(_SECTIONS)
-                + _closest(section, _SECTIONS)
-            )
+        _section_fields(section, {})
         if not isinstance(data[section], Mapping):
             raise ParameterError(f"{section} must be a table [{section}], not {data[section]!r}")
     for section in _SECTIONS:
@@ -631,8 +638,11 @@ def apply_overrides(design: Design, changes: Iterable[tuple[str, Any]] | Iterabl
     """A validated copy of ``design`` with changes applied.
 
     ``changes`` holds either ``"section.key=value"`` strings or ``("section.key", value)`` pairs.
+    Each changed key is checked as on load, then the relations between keys; the rest of the
+    design was checked when it was made (a tenth of the time of building it again: the
+    re-planner's estimator makes dozens of arms per estimate).
     """
-    data = design_to_mapping(design)
+    data: dict[str, dict[str, Any]] = {}
     for change in changes:
         if isinstance(change, str):
             for section, values in parse_overrides([change]).items():
@@ -643,4 +653,12 @@ def apply_overrides(design: Design, changes: Iterable[tuple[str, Any]] | Iterabl
         if not dot:
             raise ParameterError(f"{name!r} is not of the form section.key")
         data.setdefault(section, {})[key] = value
-    return design_from_mapping(data)
+    sections = {}
+    for section, values in data.items():
+        fields = _section_fields(section, values)
+        checked = {name: _check_value(f"{section}.{name}", value, fields[name].metadata["spec"])
+                   for name, value in values.items()}
+        sections[section] = dataclasses.replace(getattr(design, section), **checked)
+    changed = dataclasses.replace(design, **sections)
+    _check_relations(changed)
+    return changed
