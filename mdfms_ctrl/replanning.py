@@ -504,10 +504,15 @@ class ReplanningMPC:
         s = self.settings
         grid = self._grid()
         costs = [self.output_error(Arm(float(e), self._zeta, self._mass)) for e in grid]
-        best = float(grid[int(np.argmin(costs))])
+        start = Arm(float(grid[int(np.argmin(costs))]), self._zeta, self._mass)
+        best = start.error
+        if self.estimates:  # the last estimate, if it fits the record so far better
+            last = self.estimates[-1][1]
+            if self.output_error(last) < min(costs):
+                start = last
         low, high = -s.band, s.band
         fit = optimize.least_squares(
-            self._residuals, np.array([best, self._zeta, self._mass]), jac=self._jacobian,
+            self._residuals, np.array(start), jac=self._jacobian,
             bounds=([low, 1e-4, 0.0], [high, 0.2, self._mass_limit]),
             x_scale=[0.01, 0.01, 0.01 + 0.1 * self._mass], xtol=1e-5)
         found = Arm(*(float(v) for v in fit.x))
