@@ -32,11 +32,21 @@ what it tracks:
    the current plan up to sample ``k + L`` (``L = latency / dt``), and it takes effect there. Its
    wall time (estimate and plan) is measured: the simulation is honest about the computer it
    runs on. One that took longer is counted (``late_replans``) and, by default, takes effect at
-   the first sample after it was done (``late``): the commands the old plan sent meanwhile are a
-   deviation from the new plan, which the filter (run again over the record) sees and the QP
-   corrects; the next re-plan is given the time this one took, with a quarter to spare (up to
-   ``max_latency``). ``late="drop"`` drops a late one instead (the next then gets twice the time).
-4. **Retarget.** The MPC then tracks the new plan (with ``retune``, on a filter and QP designed on
+   the first sample after it was done (``late``); the next re-plan is given the time this one
+   took, with a quarter to spare (up to ``max_latency``). ``late="drop"`` drops a late one
+   instead (the next then gets twice the time).
+4. **Rebase.** ``rebase`` seconds before a re-plan takes effect, its commands up to there are
+   replaced by those committed by then -- the feedback's corrections while it was computed and,
+   for a late one, the old plan's commands it came too late for -- and its later commands get
+   the smallest change to their steps that leaves the estimated arm's reference model where the
+   plan leaves it (the slider's position and speed, the first modes' coordinates: linear in the
+   commands, a KKT system of the rest's size; :meth:`ReplanningMPC._rebase_pending`), its
+   reference built again. Without it the commands sent meanwhile were a deviation from the new
+   plan, which the filter saw and the QP corrected without regard to the move's end: a soft arm
+   whose first re-plan came 35 ms late rang in its second mode and settled 0.7 s later
+   (docs/controllers.md, sections 15 and 16). Its wall time is measured too; one slower than
+   its lead moves the take-over to the first sample after it is done (``late_rebases``).
+5. **Retarget.** The MPC then tracks the new plan (with ``retune``, on a filter and QP designed on
    the estimated arm, ``mpc_for``; by default the nominal ones): its Kalman filter is run again from
    the start against the new reference (the deviation of the plant from the new model's
    prediction), its integral of the slider's deviation starts again from 0, and its QP starts
@@ -53,7 +63,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any, NamedTuple
 
 import numpy as np
@@ -65,7 +75,14 @@ from .closed_loop import Measurement
 from .errors import ParameterError
 from .mpc import MPCController, MPCReference, build_reference
 from .parameters import Design
-from .planner import MovePlan, drive_command, plan_fixed_duration, residual_amplitude, slewed_drive
+from .planner import (
+    END_MODES,
+    MovePlan,
+    drive_command,
+    plan_fixed_duration,
+    residual_amplitude,
+    slewed_drive,
+)
 from .plant import CoupledModel, build_model, linear_model
 
 __all__ = ["Arm", "ReplanSettings", "ReplanningMPC"]
@@ -114,13 +131,20 @@ class ReplanSettings:
         After the prefix the re-plan's tip bound holds only from this much later, s.
     late
         What happens to a re-plan that took longer than its time (its wall time is measured):
-        ``"when-ready"`` (the default) applies it at the first sample after it was done, the
-        commands sent meanwhile from the old plan being a deviation the MPC's filter sees (it is
-        run again over the record against the new plan) and its QP corrects; ``"drop"`` drops it
+        ``"when-ready"`` (the default) applies it at the first sample after it was done, rebased
+        on the commands the old plan sent meanwhile (``rebase``; without, they are a deviation the
+        MPC's filter sees and its QP corrects); ``"drop"`` drops it
         (the samples it was to replace are gone); ``"on-time"`` pretends the computer was fast
         enough and applies it where it was planned to take effect (for studies that must not
         depend on the machine's load). The late ones are counted (``late_replans``) in every
         case.
+    rebase
+        This long (s) before a re-plan takes effect, its commands up to there are replaced by
+        those committed by then (the feedback's corrections while it was computed, and, for a
+        late one, the old plan's commands it was too late for), and its later commands are
+        corrected by the smallest change that keeps its end state on the estimated arm's
+        reference model (:meth:`ReplanningMPC._rebase`); ``inf``: never (the MPC then corrects
+        those differences as deviations).
     retune
         A re-plan for an arm whose first-mode frequency is more than this fraction from the
         nominal one also puts the MPC's filter and QP on the estimated arm (the controller then
@@ -160,10 +184,11 @@ class ReplanSettings:
     tip_grace: float = 0.1
     late: str = "when-ready"
     retune: float = 0.3
+    rebase: float = 0.025
 
     def __post_init__(self) -> None:
         for name in ("first", "every", "last", "latency", "max_latency", "stretch", "pad",
-                     "tip_grace"):
+                     "tip_grace") + (("rebase",) if self.rebase != math.inf else ()):
             check_number(f"re-plan setting {name}", getattr(self, name), "s", low=0,
                          low_open=name not in ("pad", "tip_grace"))
         for name in ("change", "refine", "band", "grid"):
@@ -240,6 +265,7 @@ class _Pending:
     arm: Arm
     reference: MPCReference
     mpc: MPCController | None
+    rebased: bool = False
 
 
 class ReplanningMPC:
@@ -271,9 +297,10 @@ class ReplanningMPC:
 
     Attributes
     ----------
-    clock
-        The wall clock a re-plan's time is measured with (``time.perf_counter``; a test may put
-        a clock of its own here to make the latency deterministic).
+    clock, rebase_clock
+        The wall clocks a re-plan's and a rebase's time are measured with
+        (``time.perf_counter``; a test may put clocks of its own here to make the latency
+        deterministic).
     """
 
     def __init__(self, mpc: MPCController, plan: MovePlan,
@@ -285,6 +312,7 @@ class ReplanningMPC:
         self.mpc = self._nominal_mpc = mpc
         self._mpc_for = mpc_for
         self.clock: Callable[[], float] = time.perf_counter
+        self.rebase_clock: Callable[[], float] = time.perf_counter
         self.dt = mpc.dt
         if abs(plan.dt - self.dt) > 1e-12:
             raise ParameterError(f"the plan's sample time {plan.dt} s is not the MPC's {self.dt} s")
@@ -311,6 +339,7 @@ class ReplanningMPC:
         self._last = round(s.last / self.dt)
         self._latency = max(1, round(s.latency / self.dt))
         self._stretch = max(1, round(s.stretch / self.dt))
+        self._rebase = None if s.rebase == math.inf else max(1, round(s.rebase / self.dt))
         self.grace = tip_grace_samples(s, self.dt)
         self._durations: list[tuple[float, float]] = []  # set_durations
         for error in self._grid():  # the first estimate's grid, made at design time (~50 ms)
@@ -342,6 +371,7 @@ class ReplanningMPC:
         self._bound: float | None = None  # the tip bound of the last re-plan
         self.replans: list[dict[str, float]] = []
         self.late_replans = 0
+        self.late_rebases = 0
         self._budget = self._latency
         self.replans_applied = 0
         self.failed_replans = 0
@@ -367,6 +397,10 @@ class ReplanningMPC:
         self._strain.append(float(measurement.root_strain))
         self._k += 1
         self.solve_times.append(time.perf_counter() - started)
+        pending = self._pending
+        if (pending is not None and not pending.rebased and self._rebase is not None
+                and self._k >= pending.at - self.mpc.delay - self._rebase):
+            self._pending = self._rebase_pending(pending)
         if (self._pending is None and k + 1 >= self._first and k + 1 <= self._last
                 and (k + 1 - self._first) % self._every == 0):
             self._estimate_and_replan(k + 1)
@@ -594,6 +628,65 @@ class ReplanningMPC:
                 successor.prime_at(at, self.mpc.last_solution)
         self._pending = _Pending(at=at, plan=plan, arm=arm, reference=reference, mpc=successor)
 
+    def _rebase_pending(self, pending: _Pending) -> _Pending:
+        """``pending`` with its plan's commands before its take-over ``at`` replaced by those
+        committed now (:meth:`_committed`: the ones applied so far, the feedback's corrections
+        in them, then the current plan's), and its commands from ``at`` on corrected by the
+        smallest change (least squares) that leaves the estimated arm's reference model where
+        the plan leaves it -- the slider's position and speed and the first
+        :data:`~mdfms_ctrl.planner.END_MODES` modes' coordinates, each linear in the commands --,
+        with its reference built again (settings ``rebase``). Its wall time is recorded with
+        the re-plan's (``rebase_wall_time_s``)."""
+        started = self.rebase_clock()
+        plan, at = pending.plan, pending.at
+        committed = self._committed(at)
+        change = committed - plan.command[:at]
+        if not np.any(change):
+            return replace(pending, rebased=True)
+        kept = self._model(pending.arm, self._reference_modes)
+        n = len(plan.command)
+        end = np.empty((kept.a.shape[0], n))  # the end state per unit command at each sample
+        column = kept.b.copy()
+        for j in range(n - 1, -1, -1):
+            end[:, j] = column
+            column = kept.a @ column
+        modes = kept.model.modes
+        kept_modes = min(END_MODES, modes)
+        rows = np.vstack([end[:2], end[2:2 + kept_modes],
+                          end[2 + modes:2 + modes + kept_modes]
+                          / kept.model.arm_frequencies[:kept_modes, None]])
+        scale = np.max(np.abs(rows), axis=1, keepdims=True)  # each row of order one
+        rows = rows / np.where(scale > 0, scale, 1.0)
+        # the smallest change to the plan's own steps: from the last committed command to the
+        # plan's first as the plan stepped there, then each step as the plan's, and back to 0
+        # after its end (u_M = 0), subject to the end state (a KKT system, of the rest's size)
+        m = n - at
+        steps = np.eye(m + 1, m) - np.eye(m + 1, m, k=-1)
+        wanted = np.zeros(m + 1)
+        wanted[0] = change[-1]
+        constraint = rows[:, at:]
+        system = np.block([[steps.T @ steps, constraint.T],
+                           [constraint, np.zeros((len(rows), len(rows)))]])
+        right = np.concatenate([steps.T @ wanted, -(rows[:, :at] @ change)])
+        try:
+            correction = np.linalg.solve(system, right)[:m]
+        except np.linalg.LinAlgError:  # the end rows dependent (a plan too short for them)
+            correction = np.linalg.lstsq(system, right, rcond=None)[0][:m]
+        rebased = replace(plan, command=np.concatenate([committed, plan.command[at:] + correction]))
+        reference = self._reference(pending.arm, rebased, at)
+        if pending.mpc is not None:
+            pending.mpc.reference = reference
+        wall = self.rebase_clock() - started
+        if self.replans:
+            self.replans[-1]["rebase_wall_time_s"] = wall
+        if wall > self._rebase * self.dt and self.settings.late != "on-time":
+            # slower than its lead: the plan takes over at the first sample after it was done
+            self.late_rebases += 1
+            at = max(at, self._k + math.ceil(wall / self.dt) + self.mpc.delay)
+            if pending.mpc is not None:
+                pending.mpc.prime_at(at, self.mpc.last_solution)
+        return replace(pending, at=at, plan=rebased, reference=reference, rebased=True)
+
     def _model(self, arm: Arm, modes: int) -> _ArmModel:
         """``arm``'s model with ``modes`` modes and its ZOH matrices; the last arm's of each size
         is kept (an estimate and its re-plan ask for each several times)."""
@@ -723,6 +816,7 @@ class ReplanningMPC:
                             for t, arm, sd in self.estimates]
         out["replans"] = self.replans
         out["late_replans"] = self.late_replans
+        out["late_rebases"] = self.late_rebases
         out["failed_replans"] = self.failed_replans
         out["identified_frequency_error"] = self.frequency_error(self.planned)
         out["identified_arm"] = self.planned._asdict()

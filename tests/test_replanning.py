@@ -487,6 +487,7 @@ def test_after_a_late_replan_the_next_gets_twice_the_time():
     here)."""
     slow = _replanning_mpc(DESIGN, SPEC, None, ReplanSettings(latency=0.02, late="drop"))
     slow.controller.clock = SlowComputer(0.1)
+    slow.controller.rebase_clock = lambda: 0.0
     result = mc.simulate_move(slow, mc.scale_first_mode(DESIGN, -0.1121), SPEC)
     stats = result.controller_stats
     assert stats["late_replans"] >= 1 and slow.controller.replans_applied >= 1
@@ -499,12 +500,12 @@ def test_a_late_replan_is_applied_when_it_is_ready():
     late; by default it takes effect at the first sample after its measured wall time (the
     commands sent meanwhile are a deviation the filter sees), the next is given its time with a
     quarter to spare, and the arm still settles. Each re-plan takes 0.1 s here (a computer of
-    about this machine's speed, whatever its load): 1.714 s; dropping the late ones instead, the
-    first re-plan applied is at 0.36 s for 0.15 s, and settles in 1.644 s (a budget this far below
-    the computer's time leaves the plan's prefix 0.08 s of commands wrong; under the study's load
-    applying them when ready was the better of the two, docs/controllers.md 14)."""
+    about this machine's speed, whatever its load): 1.634 s (rebased on the commands sent
+    meanwhile: ``ReplanSettings.rebase``); dropping the late ones instead, the first re-plan
+    applied is at 0.36 s for 0.15 s, and settles in 1.634 s too."""
     slow = _replanning_mpc(DESIGN, SPEC, None, ReplanSettings(latency=0.02))
     slow.controller.clock = SlowComputer(0.1)
+    slow.controller.rebase_clock = lambda: 0.0  # every rebase within its lead
     result = mc.simulate_move(slow, mc.scale_first_mode(DESIGN, -0.1121), SPEC)
     stats = result.controller_stats
     late = [r for r in stats["replans"] if r.get("late")]
@@ -518,10 +519,50 @@ def test_a_late_replan_is_applied_when_it_is_ready():
     # the same computer, the late ones dropped: the first re-plan that fits comes later
     dropping = _replanning_mpc(DESIGN, SPEC, None, ReplanSettings(latency=0.02, late="drop"))
     dropping.controller.clock = SlowComputer(0.1)
+    dropping.controller.rebase_clock = lambda: 0.0
     dropped = mc.simulate_move(dropping, mc.scale_first_mode(DESIGN, -0.1121), SPEC)
     first_applied = min(r["applied_at_s"] for r in dropped.controller_stats["replans"]
                         if not r.get("dropped"))
     assert late[0]["applied_at_s"] < first_applied
+
+
+class FirstLate:
+    """A clock on which the first re-plan takes ``first`` seconds and every later one ``later``
+    (each is timed by two readings)."""
+
+    def __init__(self, first: float, later: float) -> None:
+        self.first, self.later, self.now, self.readings = first, later, 0.0, 0
+
+    def __call__(self) -> float:
+        self.readings += 1
+        if self.readings % 2 == 0:
+            self.now += self.first if self.readings == 2 else self.later
+        return self.now
+
+
+@pytest.mark.parametrize("late_by", [0.035, 0.1])
+def test_a_late_replan_is_rebased_on_the_commands_sent_meanwhile(late_by):
+    """A soft arm (-29.23 %, between the bank's -30 and -27.5 % and the curve's nodes) whose
+    first re-plan comes ``late_by`` past its 0.15 s: the old plan's commands went out in the
+    meantime. Rebased (``ReplanSettings.rebase``, the default) the plan keeps them and the
+    smallest change to its later steps restores its end state; the arm settles as on time
+    (1.723 and 1.722 s measured, 1.724 s on time). Without (``rebase=inf``) the MPC corrects the
+    difference as a deviation and the arm rings in its second mode at the plan's end: not settled
+    within 4 s either way (2.43 s in 5 s at 35 ms; docs/controllers.md, sections 15 and 16)."""
+    plant = mc.scale_first_mode(DESIGN, -0.2923)
+    settled = {}
+    for rebase in (ReplanSettings().rebase, math.inf):
+        setup = _replanning_mpc(DESIGN, SPEC, None, ReplanSettings(rebase=rebase))
+        setup.controller.clock = FirstLate(0.15 + late_by, 0.1)
+        setup.controller.rebase_clock = lambda: 0.0  # every rebase within its lead
+        result = mc.simulate_move(setup, plant, SPEC, duration=4.0)
+        stats = result.controller_stats
+        assert stats["replans"][0].get("late") and stats["late_replans"] == 1
+        assert stats["late_rebases"] == 0
+        settled[rebase] = result.metrics.settling_time
+    rebased, plain = settled[ReplanSettings().rebase], settled[math.inf]
+    assert rebased is not None and rebased <= 1.75
+    assert plain is None or plain > 2.0
 
 
 SOFT_HEAVY = {"error": -0.2613, "arm.tip_mass": 0.137, "model.damping_ratio": 0.011}
