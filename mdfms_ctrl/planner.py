@@ -43,6 +43,7 @@ __all__ = [
     "MovePlan",
     "SlewedDrive",
     "drive_command",
+    "end_state_response",
     "minimum_time_plan",
     "plan_cache_dir",
     "plan_fixed_duration",
@@ -421,18 +422,24 @@ def _plan_on_end_model(model: CoupledModel, end_model: CoupledModel, p: sp.csc_m
     return replace(plan, residual=_band_residual((gains, rows), plan.command))
 
 
+def end_state_response(a: NDArray, b: NDArray, n: int) -> NDArray[np.float64]:
+    """The state after ``n`` samples of ``x_{j+1} = a x_j + b u_j`` from rest per unit command at
+    each sample: column ``j`` is ``a^(n-1-j) b``, shape ``(len(b), n)``."""
+    end = np.empty((len(b), n))
+    column = np.array(b, dtype=float)
+    for j in range(n - 1, -1, -1):
+        end[:, j] = column
+        column = a @ column
+    return end
+
+
 def _end_amplitudes(model: CoupledModel, n: int, dt: float) -> tuple[NDArray, NDArray]:
     """The arm's tip gains ``|W_i(L) Phi_i|`` and, per mode, the two rows (``eta_i`` and
     ``eta_i' / omega_i`` at the end, per unit command at each of the ``n`` samples) whose
     norm is the mode's residual amplitude: shapes ``(m,)`` and ``(m, 2, n)``."""
     sys = linear_model(model, supply_freq=0.0, dt=dt)
-    a, b = sys.A, sys.B[:, 0]
     m = model.modes
-    end = np.empty((a.shape[0], n))  # end state per unit command at each sample
-    column = b.copy()
-    for j in range(n - 1, -1, -1):
-        end[:, j] = column
-        column = a @ column
+    end = end_state_response(sys.A, sys.B[:, 0], n)
     rows = np.stack([end[2:2 + m], end[2 + m:2 + 2 * m] / model.arm_frequencies[:, None]], axis=1)
     return np.abs(np.asarray(model.tip_gain, dtype=float)), rows
 

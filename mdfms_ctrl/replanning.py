@@ -79,6 +79,7 @@ from .planner import (
     END_MODES,
     MovePlan,
     drive_command,
+    end_state_response,
     plan_fixed_duration,
     residual_amplitude,
     slewed_drive,
@@ -142,9 +143,9 @@ class ReplanSettings:
         This long (s) before a re-plan takes effect, its commands up to there are replaced by
         those committed by then (the feedback's corrections while it was computed, and, for a
         late one, the old plan's commands it was too late for), and its later commands are
-        corrected by the smallest change that keeps its end state on the estimated arm's
-        reference model (:meth:`ReplanningMPC._rebase`); ``inf``: never (the MPC then corrects
-        those differences as deviations).
+        corrected by the smallest change to their steps that keeps its end state on the
+        estimated arm's reference model (:meth:`ReplanningMPC._rebase_pending`); ``inf``: never
+        (the MPC then corrects those differences as deviations).
     retune
         A re-plan for an arm whose first-mode frequency is more than this fraction from the
         nominal one also puts the MPC's filter and QP on the estimated arm (the controller then
@@ -628,15 +629,16 @@ class ReplanningMPC:
                 successor.prime_at(at, self.mpc.last_solution)
         self._pending = _Pending(at=at, plan=plan, arm=arm, reference=reference, mpc=successor)
 
-    def _rebase_pending(self, pending: _Pending) -> _Pending:
+    def _rebase_pending(self, pending: _Pending) -> _Pending | None:
         """``pending`` with its plan's commands before its take-over ``at`` replaced by those
         committed now (:meth:`_committed`: the ones applied so far, the feedback's corrections
         in them, then the current plan's), and its commands from ``at`` on corrected by the
-        smallest change (least squares) that leaves the estimated arm's reference model where
-        the plan leaves it -- the slider's position and speed and the first
+        smallest change to their steps (least squares) that leaves the estimated arm's reference
+        model where the plan leaves it -- the slider's position and speed and the first
         :data:`~mdfms_ctrl.planner.END_MODES` modes' coordinates, each linear in the commands --,
         with its reference built again (settings ``rebase``). Its wall time is recorded with
-        the re-plan's (``rebase_wall_time_s``)."""
+        the re-plan's (``rebase_wall_time_s``); None if, slower than its lead, it would take
+        over after the plan's end."""
         started = self.rebase_clock()
         plan, at = pending.plan, pending.at
         committed = self._committed(at)
@@ -645,11 +647,7 @@ class ReplanningMPC:
             return replace(pending, rebased=True)
         kept = self._model(pending.arm, self._reference_modes)
         n = len(plan.command)
-        end = np.empty((kept.a.shape[0], n))  # the end state per unit command at each sample
-        column = kept.b.copy()
-        for j in range(n - 1, -1, -1):
-            end[:, j] = column
-            column = kept.a @ column
+        end = end_state_response(kept.a, kept.b, n)
         modes = kept.model.modes
         kept_modes = min(END_MODES, modes)
         rows = np.vstack([end[:2], end[2:2 + kept_modes],
@@ -683,6 +681,12 @@ class ReplanningMPC:
             # slower than its lead: the plan takes over at the first sample after it was done
             self.late_rebases += 1
             at = max(at, self._k + math.ceil(wall / self.dt) + self.mpc.delay)
+            if at >= n - 1:
+                if self.replans:
+                    self.replans[-1]["dropped"] = 1.0
+                return None
+            if self.replans:
+                self.replans[-1]["applied_at_s"] = at * self.dt
             if pending.mpc is not None:
                 pending.mpc.prime_at(at, self.mpc.last_solution)
         return replace(pending, at=at, plan=rebased, reference=reference, rebased=True)

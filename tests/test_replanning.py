@@ -565,6 +565,24 @@ def test_a_late_replan_is_rebased_on_the_commands_sent_meanwhile(late_by):
     assert plain is None or plain > 2.0
 
 
+def test_a_rebase_slower_than_its_lead_moves_the_take_over():
+    """A computer on which every rebase takes 40 ms (its lead is 25 ms): each is counted late
+    and its plan takes over at the first sample after it was done, not before."""
+    setup = _replanning_mpc(DESIGN, SPEC, None, ReplanSettings())
+    setup.controller.clock = SlowComputer(0.1)
+    setup.controller.rebase_clock = SlowComputer(0.04)  # two readings per rebase
+    result = mc.simulate_move(setup, mc.scale_first_mode(DESIGN, -0.1121), SPEC)
+    stats = result.controller_stats
+    rebased = [r for r in stats["replans"] if "rebase_wall_time_s" in r]
+    assert rebased and stats["late_rebases"] == len(rebased)
+    for r in rebased:
+        assert r["rebase_wall_time_s"] == pytest.approx(0.04)
+        # planned to take over 0.15 s after its data; now 0.04 s after the rebase began
+        assert r["applied_at_s"] - r["t_s"] >= 0.15 - 0.025 + 0.04 - 1e-9
+    assert setup.controller.replans_applied >= 1
+    assert result.metrics.settling_time is not None and result.metrics.settling_time <= 1.75
+
+
 SOFT_HEAVY = {"error": -0.2613, "arm.tip_mass": 0.137, "model.damping_ratio": 0.011}
 """Stiffness 26.13 % low in first-mode terms and a 0.137 kg end effector (the first mode 34.9 %
 low: past the design's curve, no design point)."""
