@@ -20,7 +20,8 @@ points that never settled) and ``robustness.png``.
 ``--on-time`` makes ``mpc-replan``'s re-plans take effect at their budgeted latency however long
 they took (``ReplanSettings(late="on-time")``): results that do not depend on the machine's load, to
 compare two versions of the code; without it a re-plan that took longer is applied when it is ready,
-as on a real computer (column ``late_replans``).
+as on a real computer (columns ``late_replans``, and ``late_rebases``: rebases slower than their
+lead, ``ReplanSettings.rebase``).
 
 Run: python designs/robustness.py OUT_DIR [--points 200] [--controllers zv,lqg,mpc,mpc-replan]
 [--workers 2] [--first-mode-only] [--on-time]
@@ -129,7 +130,8 @@ def _run_point(point: dict, names: tuple[str, ...], on_time: bool = False) -> li
         rows.append({**point, "controller": name, "lp_limit_s": limit,
                      "settling_time_s": result.metrics.settling_time,
                      "fallbacks": stats.get("fallbacks", 0),
-                     "late_replans": stats.get("late_replans", 0)})
+                     "late_replans": stats.get("late_replans", 0),
+                     "late_rebases": stats.get("late_rebases", 0)})
     return rows
 
 
