@@ -41,7 +41,10 @@ what it tracks:
    the smallest change to their steps that leaves the estimated arm's reference model where the
    plan leaves it (the slider's position and speed, the first modes' coordinates: linear in the
    commands, a KKT system of the rest's size; :meth:`ReplanningMPC._rebase_pending`), its
-   reference built again. Without it the commands sent meanwhile were a deviation from the new
+   reference built again. A rebase that would take the planning model past the move's speed,
+   acceleration or (relaxed) tip bound -- a late re-plan whose own commands were far from the old
+   plan's -- solves the plan again from the commands committed ``resolve`` ahead, then rebases
+   that. Without it the commands sent meanwhile were a deviation from the new
    plan, which the filter saw and the QP corrected without regard to the move's end: a soft arm
    whose first re-plan came 35 ms late rang in its second mode and settled 0.7 s later
    (docs/controllers.md, sections 15 and 16). Its wall time is measured too; one slower than
@@ -146,6 +149,10 @@ class ReplanSettings:
         corrected by the smallest change to their steps that keeps its end state on the
         estimated arm's reference model (:meth:`ReplanningMPC._rebase_pending`); ``inf``: never
         (the MPC then corrects those differences as deviations).
+    resolve
+        Time (s) given to solving a re-plan again when its rebase breaks the move's limits (a
+        late re-plan, the old plan's commands far from its own): the planning QP from the
+        commands committed this long ahead, on the same arm and length, then rebased in turn.
     retune
         A re-plan for an arm whose first-mode frequency is more than this fraction from the
         nominal one also puts the MPC's filter and QP on the estimated arm (the controller then
@@ -186,10 +193,11 @@ class ReplanSettings:
     late: str = "when-ready"
     retune: float = 0.3
     rebase: float = 0.025
+    resolve: float = 0.08
 
     def __post_init__(self) -> None:
         for name in ("first", "every", "last", "latency", "max_latency", "stretch", "pad",
-                     "tip_grace") + (("rebase",) if self.rebase != math.inf else ()):
+                     "tip_grace", "resolve") + (("rebase",) if self.rebase != math.inf else ()):
             check_number(f"re-plan setting {name}", getattr(self, name), "s", low=0,
                          low_open=name not in ("pad", "tip_grace"))
         for name in ("change", "refine", "band", "grid"):
@@ -237,18 +245,25 @@ PRIOR_SIGMA = Arm(math.inf, 0.01, 0.04)
 """The priors' standard deviations: none on the stiffness, 0.01 on the damping ratio, 0.04 kg
 on the end effector."""
 
+LIMIT_SLACK = 0.02
+"""How far (relative) a rebased plan may go past the move's speed and acceleration on the
+planning model (:meth:`ReplanningMPC._within_limits`: the MPC tracks it within a few per cent of
+them anyway; on time the rebases measured went 1 % past the speed and 1.4 % past the
+acceleration, a 35 ms late one 24 % past the speed)."""
+
 _STEPS = (1e-4, 1e-4, 1e-4)
 """The estimator's finite-difference steps in each of :class:`Arm`'s fields."""
 
 
 class _ArmModel(NamedTuple):
-    """An arm's model (two-way, V/f) and its zero-order-hold matrices at the loop's sample time
-    (:meth:`ReplanningMPC._model`)."""
+    """An arm's model (two-way, V/f), its zero-order-hold matrices at the loop's sample time and
+    its tip deflection's output row (:meth:`ReplanningMPC._model`)."""
 
     arm: Arm
     model: CoupledModel
     a: NDArray
     b: NDArray
+    tip: NDArray
 
 
 class _Response(NamedTuple):
@@ -267,6 +282,7 @@ class _Pending:
     reference: MPCReference
     mpc: MPCController | None
     rebased: bool = False
+    resolved: bool = False  # solved again once already (its rebase broke a limit)
 
 
 class ReplanningMPC:
@@ -341,6 +357,7 @@ class ReplanningMPC:
         self._latency = max(1, round(s.latency / self.dt))
         self._stretch = max(1, round(s.stretch / self.dt))
         self._rebase = None if s.rebase == math.inf else max(1, round(s.rebase / self.dt))
+        self._resolve = max(1, round(s.resolve / self.dt))
         self.grace = tip_grace_samples(s, self.dt)
         self._durations: list[tuple[float, float]] = []  # set_durations
         for error in self._grid():  # the first estimate's grid, made at design time (~50 ms)
@@ -593,10 +610,10 @@ class ReplanningMPC:
         if at >= len(self.plan.command) - 1:
             return
         plan = self._replan(arm, at)
-        if plan is None:
+        reference = None if plan is None else self._drive_reference(arm, plan, at)
+        if plan is None or reference is None:
             self.failed_replans += 1
             return
-        reference = self._reference(arm, plan, at)
         successor = None
         frequency_error = self.frequency_error(arm)
         if self._mpc_for is not None and abs(frequency_error) > s.retune:
@@ -633,20 +650,63 @@ class ReplanningMPC:
         """``pending`` with its plan's commands before its take-over ``at`` replaced by those
         committed now (:meth:`_committed`: the ones applied so far, the feedback's corrections
         in them, then the current plan's), and its commands from ``at`` on corrected by the
-        smallest change to their steps (least squares) that leaves the estimated arm's reference
-        model where the plan leaves it -- the slider's position and speed and the first
-        :data:`~mdfms_ctrl.planner.END_MODES` modes' coordinates, each linear in the commands --,
-        with its reference built again (settings ``rebase``). Its wall time is recorded with
-        the re-plan's (``rebase_wall_time_s``); None if, slower than its lead, it would take
-        over after the plan's end."""
+        smallest change to their steps (:meth:`_rebased_commands`), with its reference built
+        again (settings ``rebase``). If that breaks the move's limits (:meth:`_within_limits`:
+        a late re-plan whose own commands were far from the old plan's), the plan is solved
+        again from the commands committed ``resolve`` ahead (:meth:`_resolve_pending`), once;
+        a re-solved plan whose rebase breaks them is kept as it is. The wall times are recorded
+        with the re-plan's (``rebase_wall_time_s``, ``resolve_wall_time_s``); None if, slower
+        than its lead, it would take over after the plan's end."""
         started = self.rebase_clock()
         plan, at = pending.plan, pending.at
         committed = self._committed(at)
         change = committed - plan.command[:at]
         if not np.any(change):
             return replace(pending, rebased=True)
-        kept = self._model(pending.arm, self._reference_modes)
-        n = len(plan.command)
+        rebased = replace(plan, command=self._rebased_commands(pending.arm, plan.command,
+                                                               committed))
+        record = self.replans[-1] if self.replans else {}
+        if not self._within_limits(pending.arm, rebased.command, at):
+            record["rebase_broke_limits"] = 1.0
+            if pending.resolved:
+                return replace(pending, rebased=True)
+            return self._resolve_pending(pending, started)
+        reference = self._drive_reference(pending.arm, rebased, at)
+        if reference is None:
+            return replace(pending, rebased=True)
+        if pending.mpc is not None:
+            pending.mpc.reference = reference
+        wall = self.rebase_clock() - started
+        record["rebase_wall_time_s"] = wall
+        return self._when_ready(replace(pending, plan=rebased, reference=reference, rebased=True),
+                                wall, self._rebase)
+
+    def _when_ready(self, pending: _Pending, wall: float, lead: int) -> _Pending | None:
+        """``pending`` (rebased or solved again within ``wall`` s, ``lead`` samples before it
+        takes over), its take-over moved to the first sample after it was done if it was slower
+        (``late_rebases``; not with ``late="on-time"``); None past the plan's end."""
+        if wall <= lead * self.dt or self.settings.late == "on-time":
+            return pending
+        self.late_rebases += 1
+        at = max(pending.at, self._k + math.ceil(wall / self.dt) + self.mpc.delay)
+        record = self.replans[-1] if self.replans else {}
+        if at >= len(pending.plan.command) - 1:
+            record["dropped"] = 1.0
+            return None
+        record["applied_at_s"] = at * self.dt
+        if pending.mpc is not None:
+            pending.mpc.prime_at(at, self.mpc.last_solution)
+        return replace(pending, at=at)
+
+    def _rebased_commands(self, arm: Arm, command: NDArray, committed: NDArray) -> NDArray:
+        """``command`` with its first ``len(committed)`` commands ``committed``, and the rest
+        changed by the smallest change to their steps that leaves ``arm``'s reference model where
+        ``command`` leaves it: the slider's position and speed and the first
+        :data:`~mdfms_ctrl.planner.END_MODES` modes' coordinates, each linear in the commands
+        (an equality-constrained least squares: one KKT system of the rest's size)."""
+        at, n = len(committed), len(command)
+        change = committed - command[:at]
+        kept = self._model(arm, self._reference_modes)
         end = end_state_response(kept.a, kept.b, n)
         modes = kept.model.modes
         kept_modes = min(END_MODES, modes)
@@ -657,7 +717,7 @@ class ReplanningMPC:
         rows = rows / np.where(scale > 0, scale, 1.0)
         # the smallest change to the plan's own steps: from the last committed command to the
         # plan's first as the plan stepped there, then each step as the plan's, and back to 0
-        # after its end (u_M = 0), subject to the end state (a KKT system, of the rest's size)
+        # after its end (u_M = 0), subject to the end state
         m = n - at
         steps = np.eye(m + 1, m) - np.eye(m + 1, m, k=-1)
         wanted = np.zeros(m + 1)
@@ -670,26 +730,53 @@ class ReplanningMPC:
             correction = np.linalg.solve(system, right)[:m]
         except np.linalg.LinAlgError:  # the end rows dependent (a plan too short for them)
             correction = np.linalg.lstsq(system, right, rcond=None)[0][:m]
-        rebased = replace(plan, command=np.concatenate([committed, plan.command[at:] + correction]))
-        reference = self._reference(pending.arm, rebased, at)
+        return np.concatenate([committed, command[at:] + correction])
+
+    def _within_limits(self, arm: Arm, command: NDArray, at: int) -> bool:
+        """Whether ``command`` keeps ``arm``'s planning model within the move's speed,
+        acceleration and the planner's slip limit (the rated torque's; to :data:`LIMIT_SLACK`)
+        and, from ``at`` plus the tip grace on, its relaxed tip bound, after sample ``at`` (the
+        past is what it was)."""
+        kept = self._model(arm, self._design_modes)
+        states = np.empty((len(command) + 1, kept.a.shape[0]))
+        states[0] = 0.0
+        for j, u in enumerate(command):
+            states[j + 1] = kept.a @ states[j] + kept.b * u
+        speed = kept.model.ratio * states[at:, 1]
+        acceleration = np.diff(speed) / self.dt
+        tip = states[at + 1 + self.grace:] @ kept.tip
+        drive = kept.model.drive
+        slip = 2 * math.pi * command[at:] / drive.pole_pairs - states[at:-1, 1]
+        m = self._move
+        return bool(np.max(np.abs(speed[1:]), initial=0.0) <= m["v_max"] * (1 + LIMIT_SLACK)
+                    and np.max(np.abs(acceleration), initial=0.0)
+                    <= m["a_max"] * (1 + LIMIT_SLACK)
+                    and np.max(np.abs(slip), initial=0.0)
+                    <= drive.rated_torque / drive.vf_gradient * (1 + LIMIT_SLACK)
+                    and np.max(np.abs(tip), initial=0.0)
+                    <= m.get("relaxed_tip_bound", m["tip_bound"]))
+
+    def _resolve_pending(self, pending: _Pending, started: float) -> _Pending | None:
+        """``pending`` solved again (:meth:`_replan`, the same arm, from its length) from the
+        commands committed ``resolve`` ahead, to be rebased in turn; ``pending`` unrebased if
+        there is no such plan (or no room for it before the plan's end)."""
+        at = self._k + self._resolve + self.mpc.delay
+        if at >= len(self.plan.command) - 1:
+            return replace(pending, rebased=True)
+        plan = self._replan(pending.arm, at)
+        reference = None if plan is None else self._drive_reference(pending.arm, plan, at)
+        if plan is None or reference is None:
+            return replace(pending, rebased=True)
         if pending.mpc is not None:
             pending.mpc.reference = reference
+            pending.mpc.prime_at(at, self.mpc.last_solution)
         wall = self.rebase_clock() - started
         if self.replans:
-            self.replans[-1]["rebase_wall_time_s"] = wall
-        if wall > self._rebase * self.dt and self.settings.late != "on-time":
-            # slower than its lead: the plan takes over at the first sample after it was done
-            self.late_rebases += 1
-            at = max(at, self._k + math.ceil(wall / self.dt) + self.mpc.delay)
-            if at >= n - 1:
-                if self.replans:
-                    self.replans[-1]["dropped"] = 1.0
-                return None
-            if self.replans:
-                self.replans[-1]["applied_at_s"] = at * self.dt
-            if pending.mpc is not None:
-                pending.mpc.prime_at(at, self.mpc.last_solution)
-        return replace(pending, at=at, plan=rebased, reference=reference, rebased=True)
+            self.replans[-1]["resolve_wall_time_s"] = wall
+            self.replans[-1]["applied_at_s"] = at * self.dt
+            self.replans[-1]["duration_s"] = plan.duration
+        return self._when_ready(replace(pending, at=at, plan=plan, reference=reference,
+                                        resolved=True), wall, self._resolve)
 
     def _model(self, arm: Arm, modes: int) -> _ArmModel:
         """``arm``'s model with ``modes`` modes and its ZOH matrices; the last arm's of each size
@@ -699,7 +786,8 @@ class ReplanningMPC:
             model = build_model(self._arm_at(arm), modes=modes, coupling="two-way",
                                 torque_law="vf")
             sys = linear_model(model, supply_freq=0.0, dt=self.dt)
-            kept = self._models[modes] = _ArmModel(arm, model, sys.A, sys.B[:, 0])
+            kept = self._models[modes] = _ArmModel(
+                arm, model, sys.A, sys.B[:, 0], sys.C[sys.output_labels.index("tip_deflection")])
         return kept
 
     def _planning_model(self, arm: Arm) -> CoupledModel:
@@ -777,6 +865,16 @@ class ReplanningMPC:
         # planning model's input of the same frequency-time area)
         past = inputs[:, 0] - inputs[:, 1] * inputs[:, 2] / (2 * self.dt)
         return np.concatenate([past, self.plan.command[len(past):at]])
+
+    def _drive_reference(self, arm: Arm, plan: MovePlan, at: int) -> MPCReference | None:
+        """:meth:`_reference`, or None when the plan's commands would ask the drive for more than
+        its breakdown torque on the Kloss curve somewhere (:func:`~mdfms_ctrl.planner.
+        drive_command` refuses them): the plan is then not taken (a failed re-plan, or a rebase
+        not made), and the move goes on on the plan it has."""
+        try:
+            return self._reference(arm, plan, at)
+        except ParameterError:
+            return None
 
     def _reference(self, arm: Arm, plan: MovePlan, at: int) -> MPCReference:
         model = self._end_model(arm)

@@ -500,10 +500,11 @@ def test_a_late_replan_is_applied_when_it_is_ready():
     late; by default it takes effect at the first sample after its measured wall time (the
     commands sent meanwhile are a deviation the filter sees), the next is given its time with a
     quarter to spare, and the arm still settles. Each re-plan takes 0.1 s here (a computer of
-    about this machine's speed, whatever its load): 1.634 s (rebased on the commands sent
-    meanwhile: ``ReplanSettings.rebase``); dropping the late ones instead, the first re-plan
-    applied is at 0.36 s for 0.15 s, and settles in 1.634 s too."""
-    slow = _replanning_mpc(DESIGN, SPEC, None, ReplanSettings(latency=0.02))
+    about this machine's speed, whatever its load): 1.634 s; dropping the late ones instead, the
+    first re-plan applied is at 0.36 s for 0.15 s, and settles in 1.635 s. Without the rebase
+    (``rebase=inf``), whose re-solves would move the take-over further (the test of the rebase
+    is below)."""
+    slow = _replanning_mpc(DESIGN, SPEC, None, ReplanSettings(latency=0.02, rebase=math.inf))
     slow.controller.clock = SlowComputer(0.1)
     slow.controller.rebase_clock = lambda: 0.0  # every rebase within its lead
     result = mc.simulate_move(slow, mc.scale_first_mode(DESIGN, -0.1121), SPEC)
@@ -517,7 +518,8 @@ def test_a_late_replan_is_applied_when_it_is_ready():
     assert slow.controller._budget >= math.ceil(1.25 * late[0]["wall_time_s"] / SPEC.dt)
     assert result.metrics.settling_time <= 1.9
     # the same computer, the late ones dropped: the first re-plan that fits comes later
-    dropping = _replanning_mpc(DESIGN, SPEC, None, ReplanSettings(latency=0.02, late="drop"))
+    dropping = _replanning_mpc(DESIGN, SPEC, None, ReplanSettings(latency=0.02, late="drop",
+                                                                  rebase=math.inf))
     dropping.controller.clock = SlowComputer(0.1)
     dropping.controller.rebase_clock = lambda: 0.0
     dropped = mc.simulate_move(dropping, mc.scale_first_mode(DESIGN, -0.1121), SPEC)
@@ -544,11 +546,14 @@ class FirstLate:
 def test_a_late_replan_is_rebased_on_the_commands_sent_meanwhile(late_by):
     """A soft arm (-29.23 %, between the bank's -30 and -27.5 % and the curve's nodes) whose
     first re-plan comes ``late_by`` past its 0.15 s: the old plan's commands went out in the
-    meantime. Rebased (``ReplanSettings.rebase``, the default) the plan keeps them and the
-    smallest change to its later steps restores its end state; the arm settles as on time
-    (1.723 and 1.722 s measured, 1.724 s on time). Without (``rebase=inf``) the MPC corrects the
-    difference as a deviation and the arm rings in its second mode at the plan's end: not settled
-    within 4 s either way (2.43 s in 5 s at 35 ms; docs/controllers.md, sections 15 and 16)."""
+    meantime. Rebased (``ReplanSettings.rebase``, the default) its commands would take the
+    slider 20-24 % past v_max on the planning model: it is solved again from the commands
+    committed 80 ms ahead (``resolve``; at 100 ms late no such plan is found and it is kept as it
+    is, the later re-plans rebased). The arm settles in 1.764 / 1.724 s (measured; on time 1.724
+    s) and the plant's slider peaks at 0.151 / 0.160 m/s (the rebase without the limits' check:
+    0.195 m/s). Without (``rebase=inf``) the MPC corrects the difference as a deviation and the
+    arm rings in its second mode at the plan's end: not settled within 4 s either way (2.43 s in
+    5 s at 35 ms; docs/controllers.md, sections 15 and 16)."""
     plant = mc.scale_first_mode(DESIGN, -0.2923)
     settled = {}
     for rebase in (ReplanSettings().rebase, math.inf):
@@ -557,11 +562,15 @@ def test_a_late_replan_is_rebased_on_the_commands_sent_meanwhile(late_by):
         setup.controller.rebase_clock = lambda: 0.0  # every rebase within its lead
         result = mc.simulate_move(setup, plant, SPEC, duration=4.0)
         stats = result.controller_stats
-        assert stats["replans"][0].get("late") and stats["late_replans"] == 1
+        first = stats["replans"][0]
+        assert first.get("late") and stats["late_replans"] == 1
         assert stats["late_rebases"] == 0
+        if rebase != math.inf:
+            assert first.get("rebase_broke_limits")
+            assert np.max(np.abs(result.series["slider_vel"])) <= 1.1 * SPEC.v_max
         settled[rebase] = result.metrics.settling_time
     rebased, plain = settled[ReplanSettings().rebase], settled[math.inf]
-    assert rebased is not None and rebased <= 1.75
+    assert rebased is not None and rebased <= 1.8
     assert plain is None or plain > 2.0
 
 
@@ -581,6 +590,25 @@ def test_a_rebase_slower_than_its_lead_moves_the_take_over():
         assert r["applied_at_s"] - r["t_s"] >= 0.15 - 0.025 + 0.04 - 1e-9
     assert setup.controller.replans_applied >= 1
     assert result.metrics.settling_time is not None and result.metrics.settling_time <= 1.75
+
+
+def test_a_replan_the_drive_cannot_follow_is_a_failed_replan(monkeypatch):
+    """A re-plan whose commands the drive cannot make (``drive_command`` refuses them: more than
+    the breakdown torque on the Kloss curve) is counted as failed and the move goes on on the
+    plan it has, instead of ending in the exception in the middle of the move (a rebased plan's
+    later re-plan did, before the rebase checked the slip: docs/controllers.md, section 16)."""
+    import mdfms_ctrl.replanning as replanning
+
+    setup = _replanning_mpc(DESIGN, SPEC, None, STUDY)
+
+    def refused(plan, model):
+        raise ParameterError("the move needs 31.8 N m, beyond the breakdown torque 26.4 N m")
+
+    monkeypatch.setattr(replanning, "drive_command", refused)
+    result = mc.simulate_move(setup, mc.scale_first_mode(DESIGN, -0.1121), SPEC)
+    stats = result.controller_stats
+    assert stats["failed_replans"] >= 1 and setup.controller.replans_applied == 0
+    assert np.all(np.isfinite(result.sampled["supply_freq"]))
 
 
 SOFT_HEAVY = {"error": -0.2613, "arm.tip_mass": 0.137, "model.damping_ratio": 0.011}
