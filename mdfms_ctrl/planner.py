@@ -50,6 +50,7 @@ __all__ = [
     "residual_amplitude",
     "rigid_minimum_time",
     "slew_compensated",
+    "zoh_states",
 ]
 
 PLAN_CACHE_VERSION = 1
@@ -162,11 +163,8 @@ def plan_fixed_duration(model: CoupledModel, *, distance: float, samples: int, d
     # past's limits lifted as they were: a re-plan 0.2 s into the move solves 12 % fewer rows)
     k = len(fixed)
     m = samples - k
-    start = np.zeros(nx)
-    speeds = np.zeros(k + 1)  # the shaft speed at each sample of the prefix, and where it ends
-    for j, u in enumerate(fixed):
-        start = a @ start + b * u
-        speeds[j + 1] = start[1]
+    past = zoh_states(a, b, fixed)  # the prefix's motion; x_0 of the QP is where it ends
+    start = past[-1]
     held = 1 if k else 0  # the prefix's last command, a variable held by an equality
     n_x = (m + 1) * nx
     n_var = n_x + m + held
@@ -249,7 +247,7 @@ def plan_fixed_duration(model: CoupledModel, *, distance: float, samples: int, d
             jerk.add(np.arange(m) + shift, steps[1:] * nx + 1, np.full(m, sign / dt * gain))
             jerk.add(np.arange(m) + shift, steps[:-1] * nx + 1, np.full(m, -sign / dt * gain))
         before_jerk = np.zeros(m + 1)
-        before_jerk[0] = (speeds[k] - speeds[k - 1]) * r / dt**2 if k else 0.0
+        before_jerk[0] = (past[k, 1] - past[k - 1, 1]) * r / dt**2 if k else 0.0
         rows.add(jerk, before_jerk - j_max, before_jerk + j_max)
     # slip speed 2 pi u_j / p - omega_j
     slip = _Coordinates()
@@ -264,10 +262,9 @@ def plan_fixed_duration(model: CoupledModel, *, distance: float, samples: int, d
     if held:
         rows.add(([0], [n_var - 1], [1.0]), [float(fixed[-1])])
     a_all, lower_all, upper_all, checked = rows.matrix(n_var)
-    qp = _RestOfMove(fixed, m, nx, n_x, dt)
+    qp = _RestOfMove(fixed, m, nx, dt)
     if end_model is not None:
-        return _plan_on_end_model(model, end_model, p, q, a_all, lower_all, upper_all, checked,
-                                  qp)
+        return _plan_on_end_model(model, end_model, p, a_all, lower_all, upper_all, checked, qp)
     if not band:
         z, feasible = _solve_lazily(
             lambda low, high: _solve_interior_point(p, q, a_all, low, high),
@@ -358,8 +355,12 @@ class _RestOfMove(NamedTuple):
     prefix: NDArray
     m: int
     nx: int
-    n_x: int
     dt: float
+
+    @property
+    def n_x(self) -> int:
+        """The number of state variables."""
+        return (self.m + 1) * self.nx
 
     @property
     def n_var(self) -> int:
@@ -393,10 +394,10 @@ class _RestOfMove(NamedTuple):
 
 
 def _plan_on_end_model(model: CoupledModel, end_model: CoupledModel, p: sp.csc_matrix,
-                       q: NDArray, a: sp.csc_matrix, lower: NDArray, upper: NDArray,
-                       checked: NDArray, qp: _RestOfMove) -> MovePlan:
+                       a: sp.csc_matrix, lower: NDArray, upper: NDArray, checked: NDArray,
+                       qp: _RestOfMove) -> MovePlan:
     """:func:`plan_fixed_duration` with ``end_model``: its constraints ``a`` on ``model``, its
-    cost ``p``, ``q`` (the smoothing alone) and ``end_model``'s end residual. Each of its first
+    cost ``p`` (the smoothing alone) and ``end_model``'s end residual. Each of its first
     :data:`END_MODES` modes' end coordinates per unit command (:func:`_end_amplitudes`:
     ``eta_i`` and ``eta_i' / omega_i``, times the mode's tip gain) is a new variable ``s``
     (dense rows ``s = R u``, the prefix's part a constant), and :data:`END_WEIGHT` ``|s|^2`` is
@@ -412,14 +413,23 @@ def _plan_on_end_model(model: CoupledModel, end_model: CoupledModel, p: sp.csc_m
                                         *[sp.csc_matrix((extra, 1))] * qp.held,
                                         -sp.eye(extra)])], format="csc")
     z, feasible = _solve_lazily(
-        lambda low, high: _solve_interior_point(objective, np.concatenate([q, np.zeros(extra)]),
-                                                constraints, low, high),
+        lambda low, high: _solve_interior_point(objective, np.zeros(n_var + extra), constraints,
+                                                low, high),
         constraints, np.concatenate([lower, -known]), np.concatenate([upper, -known]),
         np.concatenate([checked, np.zeros(extra, dtype=bool)]))
     plan = qp.plan(None if z is None else z[:n_var], feasible, model)
     if z is None:
         return plan
     return replace(plan, residual=_band_residual((gains, rows), plan.command))
+
+
+def zoh_states(a: NDArray, b: NDArray, commands: NDArray) -> NDArray[np.float64]:
+    """The states ``x_0 = 0, x_{j+1} = a x_j + b u_j`` under ``commands``, one row per sample:
+    shape ``(len(commands) + 1, len(b))`` (the plan's and a re-plan's motion on a ZOH model)."""
+    states = np.zeros((len(commands) + 1, len(b)))
+    for j, u in enumerate(commands):
+        states[j + 1] = a @ states[j] + b * u
+    return states
 
 
 def end_state_response(a: NDArray, b: NDArray, n: int) -> NDArray[np.float64]:
@@ -563,12 +573,7 @@ def drive_command(plan: MovePlan, model: CoupledModel) -> NDArray[np.float64]:
     from .plant import build_model
 
     sys = linear_model(model, supply_freq=0.0, dt=plan.dt)
-    a, b = sys.A, sys.B[:, 0]
-    x = np.zeros(a.shape[0])
-    speeds = np.empty(len(plan.command))
-    for k, u in enumerate(plan.command):
-        speeds[k] = x[1]
-        x = a @ x + b * u
+    speeds = zoh_states(sys.A, sys.B[:, 0], plan.command)[:-1, 1]  # at each sample's start
     p = model.drive.pole_pairs
     slip_vf = 2 * np.pi * plan.command / p - speeds
     torque = model.drive.vf_gradient * slip_vf

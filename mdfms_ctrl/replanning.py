@@ -86,6 +86,7 @@ from .planner import (
     plan_fixed_duration,
     residual_amplitude,
     slewed_drive,
+    zoh_states,
 )
 from .plant import CoupledModel, build_model, linear_model
 
@@ -401,8 +402,9 @@ class ReplanningMPC:
         self._reached = 0.0  # the drive's frequency at the sample's start (Hz)
 
     def step(self, t: float, measurement: Measurement) -> float:
-        """One sample: a re-plan that is due takes effect, the MPC's step, then maybe a new
-        estimate and re-plan (whose wall time counts against the latency, not this step)."""
+        """One sample: a re-plan that is due takes effect, the MPC's step, then maybe a pending
+        re-plan's rebase or a new estimate and re-plan (whose wall times count against their
+        lead and latency, not this step: work a real controller does beside the loop)."""
         started = time.perf_counter()
         k = self._k
         # a re-plan for sample `at` is tracked from the sample whose command reaches the drive
@@ -610,7 +612,7 @@ class ReplanningMPC:
         if at >= len(self.plan.command) - 1:
             return
         plan = self._replan(arm, at)
-        reference = None if plan is None else self._drive_reference(arm, plan, at)
+        reference = None if plan is None else self._reference(arm, plan, at)
         if plan is None or reference is None:
             self.failed_replans += 1
             return
@@ -660,18 +662,17 @@ class ReplanningMPC:
         started = self.rebase_clock()
         plan, at = pending.plan, pending.at
         committed = self._committed(at)
-        change = committed - plan.command[:at]
-        if not np.any(change):
+        if np.array_equal(committed, plan.command[:at]):
             return replace(pending, rebased=True)
         rebased = replace(plan, command=self._rebased_commands(pending.arm, plan.command,
                                                                committed))
-        record = self.replans[-1] if self.replans else {}
+        record = self.replans[-1]  # the pending re-plan's (made with it)
         if not self._within_limits(pending.arm, rebased.command, at):
             record["rebase_broke_limits"] = 1.0
             if pending.resolved:
                 return replace(pending, rebased=True)
             return self._resolve_pending(pending, started)
-        reference = self._drive_reference(pending.arm, rebased, at)
+        reference = self._reference(pending.arm, rebased, at)
         if reference is None:
             return replace(pending, rebased=True)
         if pending.mpc is not None:
@@ -689,7 +690,7 @@ class ReplanningMPC:
             return pending
         self.late_rebases += 1
         at = max(pending.at, self._k + math.ceil(wall / self.dt) + self.mpc.delay)
-        record = self.replans[-1] if self.replans else {}
+        record = self.replans[-1]
         if at >= len(pending.plan.command) - 1:
             record["dropped"] = 1.0
             return None
@@ -738,10 +739,7 @@ class ReplanningMPC:
         and, from ``at`` plus the tip grace on, its relaxed tip bound, after sample ``at`` (the
         past is what it was)."""
         kept = self._model(arm, self._design_modes)
-        states = np.empty((len(command) + 1, kept.a.shape[0]))
-        states[0] = 0.0
-        for j, u in enumerate(command):
-            states[j + 1] = kept.a @ states[j] + kept.b * u
+        states = zoh_states(kept.a, kept.b, command)
         speed = kept.model.ratio * states[at:, 1]
         acceleration = np.diff(speed) / self.dt
         tip = states[at + 1 + self.grace:] @ kept.tip
@@ -764,17 +762,15 @@ class ReplanningMPC:
         if at >= len(self.plan.command) - 1:
             return replace(pending, rebased=True)
         plan = self._replan(pending.arm, at)
-        reference = None if plan is None else self._drive_reference(pending.arm, plan, at)
+        reference = None if plan is None else self._reference(pending.arm, plan, at)
         if plan is None or reference is None:
             return replace(pending, rebased=True)
         if pending.mpc is not None:
             pending.mpc.reference = reference
             pending.mpc.prime_at(at, self.mpc.last_solution)
         wall = self.rebase_clock() - started
-        if self.replans:
-            self.replans[-1]["resolve_wall_time_s"] = wall
-            self.replans[-1]["applied_at_s"] = at * self.dt
-            self.replans[-1]["duration_s"] = plan.duration
+        self.replans[-1].update(resolve_wall_time_s=wall, applied_at_s=at * self.dt,
+                                duration_s=plan.duration)
         return self._when_ready(replace(pending, at=at, plan=plan, reference=reference,
                                         resolved=True), wall, self._resolve)
 
@@ -805,13 +801,8 @@ class ReplanningMPC:
         applied so far (the feedback's corrections in them, :meth:`_committed`) and the plan's
         after them."""
         commands = self._committed(len(self.plan.command))
-        ends = []
-        for kept in (self._model(arm, self._reference_modes), self._model(arm, self._design_modes)):
-            x = np.zeros(kept.a.shape[0])
-            for u in commands:
-                x = kept.a @ x + kept.b * u
-            ends.append(x)
-        x_end, x_plan = ends
+        x_end, x_plan = (zoh_states(kept.a, kept.b, commands)[-1] for kept in (
+            self._model(arm, self._reference_modes), self._model(arm, self._design_modes)))
         return (residual_amplitude(self._end_model(arm), x_end),
                 float(x_plan[0]) - float(self._move["distance"]))
 
@@ -866,20 +857,17 @@ class ReplanningMPC:
         past = inputs[:, 0] - inputs[:, 1] * inputs[:, 2] / (2 * self.dt)
         return np.concatenate([past, self.plan.command[len(past):at]])
 
-    def _drive_reference(self, arm: Arm, plan: MovePlan, at: int) -> MPCReference | None:
-        """:meth:`_reference`, or None when the plan's commands would ask the drive for more than
-        its breakdown torque on the Kloss curve somewhere (:func:`~mdfms_ctrl.planner.
-        drive_command` refuses them): the plan is then not taken (a failed re-plan, or a rebase
-        not made), and the move goes on on the plan it has."""
-        try:
-            return self._reference(arm, plan, at)
-        except ParameterError:
-            return None
-
-    def _reference(self, arm: Arm, plan: MovePlan, at: int) -> MPCReference:
+    def _reference(self, arm: Arm, plan: MovePlan, at: int) -> MPCReference | None:
+        """The MPC's reference for ``plan`` taking over at ``at``, or None when its commands would
+        ask the drive for more than its breakdown torque on the Kloss curve somewhere
+        (:func:`~mdfms_ctrl.planner.drive_command` refuses them): the plan is then not taken (a
+        failed re-plan, or a rebase not made), and the move goes on on the plan it has."""
         model = self._end_model(arm)
         reference_model = linear_model(model, supply_freq=0.0, dt=self.dt)[:, "supply_freq"]
-        feedforward = drive_command(plan, self._planning_model(arm))
+        try:
+            feedforward = drive_command(plan, self._planning_model(arm))
+        except ParameterError:
+            return None
         # the samples already committed are sent as they were: those applied so far as the
         # drive applied them (the plan's model commands hold the feedback's corrections there,
         # so the filter run again over the record sees no deviation of the commands), the rest
