@@ -53,7 +53,7 @@ __all__ = [
     "zoh_states",
 ]
 
-PLAN_CACHE_VERSION = 1
+PLAN_CACHE_VERSION = 2
 """Part of every plan's cache key: raise it when the planning QP or the search changes."""
 
 END_MODES = 3
@@ -859,7 +859,7 @@ def _search_minimum_time(model: CoupledModel, *, distance: float, dt: float, v_m
                          j_max: float | None, band: Sequence[CoupledModel] = (),
                          prefix: NDArray | None = None, tip_grace: int = 0,
                          end_model: CoupledModel | None = None) -> MovePlan:
-    """The bisection of :func:`minimum_time_plan` (no cache)."""
+    """The search of :func:`minimum_time_plan` (no cache)."""
     rigid = rigid_minimum_time(distance, v_max, a_max)
     period = 2 * math.pi / float(model.arm_frequencies[0])
     longest = rigid + (2 if band else 1) * period if longest is None else longest
@@ -875,15 +875,11 @@ def _search_minimum_time(model: CoupledModel, *, distance: float, dt: float, v_m
                                                  end_model=end_model)
         return cache[samples]
 
-    def good(samples: int) -> bool:
-        plan = solve(samples)
-        return plan.feasible and plan.residual <= tolerance
-
     lo = max(2, math.floor(rigid / dt), 0 if prefix is None else len(prefix) + 1)
     hi = math.ceil(longest / dt)
-    if guess is not None and lo < round(guess / dt) < hi:
-        lo, hi = _bracket(good, round(guess / dt), lo, hi)
-    if not good(hi):
+    start = round(guess / dt) if guess is not None and lo < round(guess / dt) < hi else hi
+    samples = _fewest_good_samples(solve, tolerance, lo, hi, start)
+    if samples is None:
         best = solve(hi)
         found = (f"the best leaves {best.residual:.3g} m" if best.feasible
                  and math.isfinite(best.residual) else "the planning QP has no solution there: "
@@ -892,29 +888,65 @@ def _search_minimum_time(model: CoupledModel, *, distance: float, dt: float, v_m
             f"no plan of {hi * dt:.3f} s keeps the residual below {tolerance:g} m ({found}; "
             "lower a_max or v_max, or raise the tip bound)"
         )
-    while hi - lo > 1:
-        mid = (lo + hi) // 2
-        if good(mid):
-            hi = mid
+    return solve(samples)
+
+
+def _fewest_good_samples(solve: Callable[[int], MovePlan], tolerance: float, lo: int, hi: int,
+                         start: int) -> int | None:
+    """The fewest samples in ``(lo, hi]`` whose plan (``solve``) is feasible and leaves a residual
+    within ``tolerance``, taking every number below the answer to fail and every one above to
+    pass (None when ``hi`` fails); the first plan tried has ``start`` samples.
+
+    Too short a plan's residual falls almost linearly with its length, to the tolerance at the
+    answer (the seed bank's arms: 300-1000 um per sample, 20 um at the answer; docs/controllers.md,
+    section 17), so the next length tried is where the secant through the two longest plans that
+    failed with a finite residual reaches the tolerance: the regula falsi of a root from one side.
+    Without two such plans the search widens from the last failure in steps of 1, 2, 4... samples
+    (downward from a ``start`` below ``hi`` that passed), and bisects once both sides are known. A
+    secant that sent it to a pass just below the shortest pass known is not trusted for the next
+    length (bisection instead): a bad model of the residual costs about the bisection's solves.
+    """
+    bad, top = lo, None  # the longest known (lo: taken) to fail, the shortest known to pass
+    failures: list[tuple[int, float]] = []  # (samples, residual) of feasible plans that failed
+    step, samples, use_secant = 1, start, True
+    while True:
+        plan = solve(samples)
+        if plan.feasible and plan.residual <= tolerance:
+            top = samples
         else:
-            lo = mid
-    return solve(hi)
+            bad = samples
+            if plan.feasible and math.isfinite(plan.residual):
+                failures.append((samples, plan.residual))
+        if top is not None and top - bad <= 1:
+            return top
+        if top is None and bad >= hi:
+            return None
+        upper = hi if top is None else top - 1
+        estimate = _secant_estimate(failures, tolerance) if use_secant else None
+        use_secant = True
+        if estimate is not None:
+            # a secant at or past the shortest pass asks whether one sample less fails: if that
+            # passes too, the secant was off, and the next length is bisected
+            use_secant = estimate <= upper
+            samples = min(max(estimate, bad + 1), upper)
+        elif top is None:  # widen upward from the last failure
+            samples = min(bad + step, hi)
+            step *= 2
+        elif bad == lo and start < hi:  # widen downward from a guess that passed
+            samples = max(top - step, lo + 1)
+            step *= 2
+        else:
+            samples = (bad + top) // 2
 
 
-def _bracket(good, start: int, lo: int, hi: int) -> tuple[int, int]:
-    """Samples ``(bad, good)`` around the answer, searched outward from ``start`` within
-    ``[lo, hi]`` (``hi`` is returned unchecked when nothing below it was good)."""
-    step = 1
-    if good(start):
-        top = start
-        while top - step > lo:
-            if not good(top - step):
-                return top - step, top
-            top, step = top - step, 2 * step
-        return lo, top
-    bottom = start
-    while bottom + step < hi:
-        if good(bottom + step):
-            return bottom, bottom + step
-        bottom, step = bottom + step, 2 * step
-    return bottom, hi
+def _secant_estimate(failures: list[tuple[int, float]], tolerance: float) -> int | None:
+    """The first length at which the secant through the two longest failed plans reaches
+    ``tolerance`` (at least one more than the longer); None without two, or when the residual
+    did not fall between them."""
+    if len(failures) < 2:
+        return None
+    (n1, r1), (n2, r2) = sorted(failures)[-2:]
+    slope = (r1 - r2) / (n2 - n1)
+    if not slope > 0:
+        return None
+    return n2 + max(1, math.ceil((r2 - tolerance) / slope))

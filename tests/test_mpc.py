@@ -5,6 +5,9 @@ planner; the adaptive MPC's supervisor; closed-loop results; moves in both direc
 from __future__ import annotations
 
 import dataclasses
+import math
+from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 import pytest
@@ -211,13 +214,71 @@ def test_planner_minimum_time_and_gap_to_rigid(seed, zv_settling):
     assert rigid == pytest.approx(0.2 / 0.15 + 0.15 / 2.0)
     assert rigid < plan.duration < zv_settling
     assert plan.feasible and plan.residual <= 2e-5
-    shorter = plan_fixed_duration(model, distance=0.2, samples=round(plan.duration / DT) - 2,
+    shorter = plan_fixed_duration(model, distance=0.2, samples=round(plan.duration / DT) - 1,
                                   dt=DT, v_max=0.15, a_max=2.0, tip_bound=6e-3)
     assert not (shorter.feasible and shorter.residual <= 2e-5)  # one sample is the resolution
     spec = MoveSpec(dt=DT)
     result = simulate_move(make_controller("mpc-plan", seed, spec), seed, spec)
     assert result.metrics.settling_time <= zv_settling
     assert result.metrics.peak_tip_deflection <= 6e-3 * 1.05
+
+
+def _stub_planner(left: Callable[[int], float], calls: list[int]) -> Callable[[int], Any]:
+    """A stand-in for the planning QP: the plan of ``n`` samples leaves ``left(n)`` (m; infinite:
+    no plan), and ``calls`` records the lengths asked for."""
+    from mdfms_ctrl.planner import MovePlan
+
+    def solve(n: int) -> MovePlan:
+        calls.append(n)
+        residual = left(n)
+        return MovePlan(np.zeros(n), DT, n * DT, residual, math.isfinite(residual))
+
+    return solve
+
+
+def test_the_minimum_time_search_finds_what_trying_every_length_finds():
+    """The search (secant on the failing plans' residuals, widening, bisection) against the
+    first passing length found by trying every one, on residual curves of several shapes: the
+    planner's near-linear fall, convex and concave ones, a plateau, infeasible short lengths,
+    and a curve that falls in steps; from guesses on both sides and none."""
+    from mdfms_ctrl.planner import _fewest_good_samples
+
+    tolerance, lo, hi = 2e-5, 280, 380
+    shapes = {
+        "linear": lambda short: 400e-6 * short + 15e-6,
+        "convex": lambda short: 30e-6 * short**2 + 15e-6,
+        "concave": lambda short: 2e-3 * math.sqrt(short) + 1e-6,
+        "plateau": lambda short: 5e-3 if short > 3 else 25e-6,
+        "steps": lambda short: 1e-3 * (1 + short // 7),
+    }
+    rng = np.random.default_rng(12)
+    for name, shape in shapes.items():
+        for _ in range(12):
+            answer = int(rng.integers(lo + 1, hi + 1))
+            cut = int(rng.integers(lo, answer))  # shorter plans have no solution
+
+            def left(n: int, answer: int = answer, cut: int = cut, shape=shape) -> float:
+                if n < cut:
+                    return math.inf
+                return 1e-7 if n >= answer else max(shape(answer - n), 1.01 * tolerance)
+
+            calls: list[int] = []
+            solve = _stub_planner(left, calls)
+            truth = next(n for n in range(lo + 1, hi + 1) if solve(n).residual <= tolerance)
+            for start in (hi, answer, int(rng.integers(lo + 1, hi)), answer - 1, answer + 1):
+                calls.clear()
+                assert _fewest_good_samples(solve, tolerance, lo, hi, min(start, hi)) == truth
+                assert len(calls) <= 16, (name, start, truth, calls)  # bisection of 100: 7-8
+    calls = []
+    never = _stub_planner(lambda n: 1e-3, calls)
+    assert _fewest_good_samples(never, tolerance, lo, hi, 300) is None
+    assert calls[-1] == hi  # no pass: the longest was tried
+    # the planner's residuals fall near-linearly: from a guess 36 samples short (the soft end of
+    # the bank from the nominal duration) the secant takes 5 solves (widening and bisection: 12)
+    calls.clear()
+    linear = _stub_planner(lambda n: 1e-7 if n >= 348 else shapes["linear"](348 - n), calls)
+    assert _fewest_good_samples(linear, tolerance, lo, hi, 312) == 348
+    assert len(calls) <= 5, calls
 
 
 def test_minimum_time_plans_are_kept_on_disk_and_replanned_when_unreadable(seed, tmp_path,
