@@ -513,6 +513,11 @@ def _solve_lazily(solve: Callable[[NDArray, NDArray], tuple[NDArray | None, bool
     return solve(lower, upper)
 
 
+_CERTAIN = frozenset({"Solved", "PrimalInfeasible", "DualInfeasible"})
+"""Clarabel's outcomes taken from a solve without iterative refinement (any other: solved again
+with it)."""
+
+
 def _solve_interior_point(p: sp.csc_matrix, q: NDArray, a: sp.csc_matrix, lower: NDArray,
                           upper: NDArray, cones: Sequence[sp.csc_matrix] = (),
                           offsets: Sequence[NDArray] = ()) -> tuple[NDArray | None, bool]:
@@ -546,9 +551,18 @@ def _solve_interior_point(p: sp.csc_matrix, q: NDArray, a: sp.csc_matrix, lower:
     settings.max_threads = 1
     if cones:
         settings.max_step_fraction = 0.95
-    solver = clarabel.DefaultSolver(sp.triu(p, format="csc"), q, a_cone, b_cone, kinds, settings)
-    solution = solver.solve()
+    # first without iterative refinement of the KKT solves (half the time on a planning QP, the
+    # same plans to the solver's accuracy: docs/controllers.md 17); Clarabel's termination tests
+    # the iterate's own residuals, so a "Solved" or an infeasibility certificate holds without
+    # it, and any other outcome is solved again with the refinement (the default)
+    settings.iterative_refinement_enable = False
+    upper_p = sp.triu(p, format="csc")
+    solution = clarabel.DefaultSolver(upper_p, q, a_cone, b_cone, kinds, settings).solve()
     status = str(solution.status)
+    if status not in _CERTAIN:
+        settings.iterative_refinement_enable = True
+        solution = clarabel.DefaultSolver(upper_p, q, a_cone, b_cone, kinds, settings).solve()
+        status = str(solution.status)
     z = np.asarray(solution.x)
     if not np.all(np.isfinite(z)) or status not in ("Solved", "AlmostSolved"):
         return None, False

@@ -281,6 +281,55 @@ def test_the_minimum_time_search_finds_what_trying_every_length_finds():
     assert len(calls) <= 5, calls
 
 
+def test_a_planning_solve_that_fails_without_refinement_is_solved_with_it(seed, monkeypatch):
+    """The planning QP is solved first without Clarabel's iterative refinement; an outcome other
+    than solved or infeasible (here forced: "NumericalError") is solved again with it: the plan
+    is then the refined solve's, to the bit. Without the failure, one unrefined solve, within
+    solver accuracy of the refined plan (the residual to 0.01 um; the commands differ in the
+    cost's flat directions, within 5 % of the peak command: docs/controllers.md 17)."""
+    import clarabel
+
+    import mdfms_ctrl.planner as planner
+
+    model = build_model(seed, modes=2, coupling="two-way", torque_law="vf")
+    problem = {"distance": 0.2, "samples": 314, "dt": DT, "v_max": 0.15, "a_max": 2.0,
+               "tip_bound": 6e-3}
+    real, refinements = clarabel.DefaultSolver, []
+
+    class Recording:
+        fail_unrefined = False
+        always_refine = False
+
+        def __init__(self, *args):
+            if self.always_refine:
+                args[-1].iterative_refinement_enable = True
+            self._refine = args[-1].iterative_refinement_enable
+            refinements.append(self._refine)
+            self._solver = real(*args)
+
+        def solve(self):
+            solution = self._solver.solve()
+            if self._refine or not self.fail_unrefined:
+                return solution
+            return type("Failed", (), {"status": "NumericalError", "x": solution.x})()
+
+    monkeypatch.setattr(planner.clarabel, "DefaultSolver", Recording)
+    unrefined = plan_fixed_duration(model, **problem)
+    assert refinements == [False]
+    Recording.always_refine = True
+    refined = plan_fixed_duration(model, **problem)
+    Recording.always_refine, Recording.fail_unrefined = False, True
+    refinements.clear()
+    fallback = plan_fixed_duration(model, **problem)
+    assert refinements == [False, True]
+    np.testing.assert_array_equal(fallback.command, refined.command)
+    assert fallback.residual == refined.residual and fallback.feasible
+    assert unrefined.feasible and refined.residual <= 2e-5
+    assert unrefined.residual == pytest.approx(refined.residual, abs=1e-8)
+    peak = np.max(np.abs(refined.command))
+    assert np.max(np.abs(unrefined.command - refined.command)) <= 0.05 * peak
+
+
 def test_minimum_time_plans_are_kept_on_disk_and_replanned_when_unreadable(seed, tmp_path,
                                                                           monkeypatch):
     import mdfms_ctrl.planner as planner
