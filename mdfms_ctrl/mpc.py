@@ -233,20 +233,23 @@ class CondensedMPC:
         for _ in range(big_n):
             powers.append(a @ powers[-1])
         sx = np.vstack(powers)
+        impulse = np.array([(power @ b)[:, 0] for power in powers[:big_n]])  # row m: A^m b
         su = np.zeros(((big_n + 1) * n, big_n))
-        for j in range(1, big_n + 1):
-            for i in range(j):
-                su[j * n:(j + 1) * n, i] = (powers[j - 1 - i] @ b)[:, 0]
+        for j in range(1, big_n + 1):  # block (j, i) is A^(j-1-i) b
+            su[j * n:(j + 1) * n, :j] = impulse[j - 1::-1].T
         self._sx, self._su = sx, su
         # cost
-        q_bar = np.zeros(((big_n + 1) * n, (big_n + 1) * n))
-        for j in range(1, big_n):
-            q_bar[j * n:(j + 1) * n, j * n:(j + 1) * n] = design.state_weight
-        q_bar[big_n * n:, big_n * n:] = design.riccati
+        # the block diagonal Q~ = diag(0, Q, ..., Q, P) applied block by block: Q~ su and Q~ sx
+        weighted_u, weighted_x = np.zeros_like(su), np.zeros_like(sx)
+        for j in range(1, big_n + 1):
+            block = slice(j * n, (j + 1) * n)
+            weight = design.riccati if j == big_n else design.state_weight
+            weighted_u[block] = weight @ su[block]
+            weighted_x[block] = weight @ sx[block]
         diff = np.eye(big_n) - np.eye(big_n, k=-1)
-        hessian = su.T @ q_bar @ su + design.input_weight * np.eye(big_n)
+        hessian = su.T @ weighted_u + design.input_weight * np.eye(big_n)
         hessian += settings.rate_weight * diff.T @ diff
-        self._linear_x = su.T @ q_bar @ sx  # q = 2 (linear_x x0 - R_d du_prev e_0)
+        self._linear_x = su.T @ weighted_x  # q = 2 (linear_x x0 - R_d du_prev e_0)
         # soft rows: value = ref + gx x0 + gu dU
         c_plant = design.plant.C
         labels = design.plant.output_labels
@@ -264,11 +267,11 @@ class CondensedMPC:
 
         def add(kind: str, step: int, coeff: dict[int, NDArray], du_coeff: float = 0.0) -> None:
             self.soft_rows.append((SOFT_KINDS.index(kind), step, coeff, du_coeff))
-            row = np.zeros((big_n + 1) * n)
-            for j, c in coeff.items():
-                row[j * n:(j + 1) * n] += c
-            rows_x.append(row @ sx)
-            u_row = row @ su
+            x_row, u_row = np.zeros(n), np.zeros(big_n)
+            for j, c in coeff.items():  # the row's blocks of the stacked predictions only
+                x_row += c @ sx[j * n:(j + 1) * n]
+                u_row += c @ su[j * n:(j + 1) * n]
+            rows_x.append(x_row)
             if du_coeff:
                 u_row[step] += du_coeff
             rows_u.append(u_row)
