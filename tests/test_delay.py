@@ -68,8 +68,10 @@ def test_controllers_run_the_law_of_their_state_space(delay, roll_off):
                       slip_limit=1e6)
     reference = build_reference(lqg, reference_model, zero, ratio=model.ratio,
                                 pole_pairs=model.drive.pole_pairs, dt=DT, padding=50)
+    # 1e-9, not 1e-10: at 1e-10 one sample of the (1, 0.0) case ran OSQP to its 200000
+    # iterations after the QP's matrices changed by 1e-15 (relative), and took the fallback
     mpc = MPCController(lqg, reference, loose,
-                        MPCSettings(horizon=25, eps_abs=1e-10, eps_rel=1e-10, max_iter=200000,
+                        MPCSettings(horizon=25, eps_abs=1e-9, eps_rel=1e-9, max_iter=200000,
                                     polish=True),
                         pole_pairs=model.drive.pole_pairs, ratio=model.ratio)
     got_lqg, got_mpc = [], []
@@ -80,6 +82,7 @@ def test_controllers_run_the_law_of_their_state_space(delay, roll_off):
     scale = np.max(np.abs(expected))
     assert scale > 1e-3
     np.testing.assert_allclose(got_lqg, expected, atol=1e-9 * scale)
+    assert mpc.fallbacks == 0  # every command the QP's, none the fallback's
     np.testing.assert_allclose(got_mpc, expected, atol=1e-5 * scale)
 
 
