@@ -17,6 +17,7 @@ The package's modules, in the order of its architecture (each depends only on th
 ``moves``         rest-to-rest reference moves and their supply-frequency commands
 ``shaping``       input shapers (ZV ... three-hump EI), multi-mode and sample-aligned
 ``lqg``           LQR/LQG with integral action and a Kalman filter
+``interior_point`` QPs (and cones) to high accuracy with Clarabel, duals in OSQP's convention
 ``mpc``           model-predictive control on OSQP (condensed QP, safe fallback)
 ``mpc_reference`` the same QP in the textbook sparse OSQP layout and in cvxpy (tests, benchmarks)
 ``planner``       one long-horizon QP for a whole move; minimum-time search

@@ -49,6 +49,7 @@ from numpy.typing import NDArray
 from .checks import check_integer, check_number
 from .closed_loop import Measurement
 from .errors import ParameterError
+from .interior_point import solve_qp
 from .lqg import LQGDesign, ModalProjector, RollOff, measurement_update, run_reference
 
 __all__ = [
@@ -208,7 +209,8 @@ class MPCReference:
 class CondensedMPC:
     """The condensed QP of the module docstring, set up once in OSQP.
 
-    ``PRIME_ITERATIONS`` bounds the one cold solve made at construction.
+    ``PRIME_ITERATIONS`` bounds a cold first solve (made only when the interior-point solve that
+    warm-starts it at its optimum finds none).
 
     Parameters
     ----------
@@ -435,6 +437,15 @@ class CondensedMPC:
         self._solver.warm_start(x=np.zeros(self.n_vars) if x is None else x,
                                 y=np.zeros(self.n_rows) if y is None else y)
 
+    def warm_at_optimum(self, q: NDArray, lower: NDArray, upper: NDArray) -> bool:
+        """Warm-start the next solve at the QP's exact optimum and its duals (interior point,
+        :func:`~mdfms_ctrl.interior_point.solve_qp`); False, nothing changed, if it found none."""
+        exact = solve_qp(self._p, q, self._a, lower, upper)
+        if exact.x is None or exact.duals is None or not exact.full_accuracy:
+            return False
+        self._solver.warm_start(x=exact.x, y=exact.duals)
+        return True
+
     def warm(self, x: NDArray, y: NDArray | None) -> None:
         """Warm-start the next solve at primal ``x`` and dual ``y`` (zeros where ``None``)."""
         self._solver.warm_start(x=x, y=np.zeros(self.n_rows) if y is None else y)
@@ -534,8 +545,10 @@ class MPCController:
         u = self.feedforward(k - 1) if k > 0 else 0.0
         q, lower, upper = self.qp.qp_vectors(np.zeros(self._n + 1), 0.0, u, self.reference, k)
         usable = warm is not None and len(warm) == self.qp.n_vars
-        # cold, the first solve may need many iterations; from another MPC's solution, the loop's
-        big = self.qp.settings.max_iter if usable else CondensedMPC.PRIME_ITERATIONS
+        # from another MPC's solution, the loop's iterations; otherwise from the QP's optimum (an
+        # interior-point solve: then a few OSQP iterations), or cold with many, when it has none
+        exact = not usable and self.qp.warm_at_optimum(q, lower, upper)
+        big = self.qp.settings.max_iter if usable or exact else CondensedMPC.PRIME_ITERATIONS
         self.qp.set_max_iter(big)
         _, solution, _ = self.qp.solve(q, lower, upper, warm if usable else None)
         self.qp.set_max_iter(self.qp.settings.max_iter)

@@ -30,12 +30,12 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any, NamedTuple
 
-import clarabel
 import numpy as np
 import scipy.sparse as sp
 from numpy.typing import NDArray
 
 from .errors import ParameterError, SolverError
+from .interior_point import solve_qp
 from .parameters import design_to_mapping
 from .plant import CoupledModel, linear_model
 
@@ -267,7 +267,7 @@ def plan_fixed_duration(model: CoupledModel, *, distance: float, samples: int, d
         return _plan_on_end_model(model, end_model, p, a_all, lower_all, upper_all, checked, qp)
     if not band:
         z, feasible = _solve_lazily(
-            lambda low, high: _solve_interior_point(p, q, a_all, low, high),
+            lambda low, high: _interior_point(p, q, a_all, low, high),
             a_all, lower_all, upper_all, checked)
         return qp.plan(z, feasible, model)
     if band_tolerance is None or not band_tolerance > 0:
@@ -279,7 +279,7 @@ def plan_fixed_duration(model: CoupledModel, *, distance: float, samples: int, d
     a_band = sp.vstack([sp.hstack([a_all, sp.csc_matrix((a_all.shape[0], extra))]), sums],
                        format="csc")
     z, feasible = _solve_lazily(
-        lambda low, high: _solve_interior_point(p_band, q_band, a_band, low, high, cones,
+        lambda low, high: _interior_point(p_band, q_band, a_band, low, high, cones,
                                                 offsets),
         a_band, np.concatenate([lower_all, np.full(len(band), -np.inf)]),
         np.concatenate([upper_all, np.ones(len(band))]),
@@ -413,7 +413,7 @@ def _plan_on_end_model(model: CoupledModel, end_model: CoupledModel, p: sp.csc_m
                                         *[sp.csc_matrix((extra, 1))] * qp.held,
                                         -sp.eye(extra)])], format="csc")
     z, feasible = _solve_lazily(
-        lambda low, high: _solve_interior_point(objective, np.zeros(n_var + extra), constraints,
+        lambda low, high: _interior_point(objective, np.zeros(n_var + extra), constraints,
                                                 low, high),
         constraints, np.concatenate([lower, -known]), np.concatenate([upper, -known]),
         np.concatenate([checked, np.zeros(extra, dtype=bool)]))
@@ -513,60 +513,10 @@ def _solve_lazily(solve: Callable[[NDArray, NDArray], tuple[NDArray | None, bool
     return solve(lower, upper)
 
 
-_CERTAIN = frozenset({"Solved", "PrimalInfeasible", "DualInfeasible"})
-"""Clarabel's outcomes taken from a solve without iterative refinement (any other: solved again
-with it)."""
-
-
-def _solve_interior_point(p: sp.csc_matrix, q: NDArray, a: sp.csc_matrix, lower: NDArray,
-                          upper: NDArray, cones: Sequence[sp.csc_matrix] = (),
-                          offsets: Sequence[NDArray] = ()) -> tuple[NDArray | None, bool]:
-    """``min 1/2 z'Pz + q'z`` s.t. ``lower <= A z <= upper`` and every ``G z + h`` of ``cones``
-    and ``offsets`` (``h = 0`` without) in the second-order cone (first entry >= the norm of the
-    rest), with Clarabel (interior point):
-    the solution (None if there is none) and whether it was solved to full accuracy (False:
-    "almost solved", to Clarabel's reduced tolerances, about 1e-4).
-
-    The planning QP is one long horizon solved once, to high accuracy, where an interior-point
-    method converges in tens of iterations and ADMM (OSQP) needs hundreds of thousands.
-    """
-    equal = lower == upper
-    finite_upper = ~equal & np.isfinite(upper)
-    finite_lower = ~equal & np.isfinite(lower)
-    a_cone = sp.vstack([a[equal], a[finite_upper], -a[finite_lower], *(-g for g in cones)],
-                       format="csc")
-    b_cone = np.concatenate([upper[equal], upper[finite_upper], -lower[finite_lower],
-                             *(offsets or [np.zeros(g.shape[0]) for g in cones])])
-    kinds = [clarabel.ZeroConeT(int(equal.sum())),
-             clarabel.NonnegativeConeT(int(finite_upper.sum() + finite_lower.sum()))]
-    kinds += [clarabel.SecondOrderConeT(g.shape[0]) for g in cones]
-    settings = clarabel.DefaultSettings()
-    settings.verbose = False
-    # more equilibration than the default 10 passes: with a lead screw the rows' scales differ by
-    # orders of magnitude and Clarabel otherwise stops with a numerical error (measured)
-    settings.equilibrate_max_iter = 50
-    # one thread: with Clarabel's default (all cores) a robust plan's solve took 3 times as long on
-    # 2 cores (measured, docs/controllers.md 11); shorter steps than the default 0.99 keep the
-    # cones' solves from stopping "almost solved" short of the answer (measured)
-    settings.max_threads = 1
-    if cones:
-        settings.max_step_fraction = 0.95
-    # first without iterative refinement of the KKT solves (half the time on a planning QP, the
-    # same plans to the solver's accuracy: docs/controllers.md 17); Clarabel's termination tests
-    # the iterate's own residuals, so a "Solved" or an infeasibility certificate holds without
-    # it, and any other outcome is solved again with the refinement (the default)
-    settings.iterative_refinement_enable = False
-    upper_p = sp.triu(p, format="csc")
-    solution = clarabel.DefaultSolver(upper_p, q, a_cone, b_cone, kinds, settings).solve()
-    status = str(solution.status)
-    if status not in _CERTAIN:
-        settings.iterative_refinement_enable = True
-        solution = clarabel.DefaultSolver(upper_p, q, a_cone, b_cone, kinds, settings).solve()
-        status = str(solution.status)
-    z = np.asarray(solution.x)
-    if not np.all(np.isfinite(z)) or status not in ("Solved", "AlmostSolved"):
-        return None, False
-    return z, status == "Solved"
+def _interior_point(*problem: Any) -> tuple[NDArray | None, bool]:
+    """:func:`~mdfms_ctrl.interior_point.solve_qp`'s solution and whether it is to full accuracy."""
+    solution = solve_qp(*problem)
+    return solution.x, solution.full_accuracy
 
 
 def drive_command(plan: MovePlan, model: CoupledModel) -> NDArray[np.float64]:

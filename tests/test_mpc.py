@@ -79,6 +79,27 @@ def test_condensed_textbook_and_cvxpy_agree(single):
         np.testing.assert_allclose(du_tb, du_cv, atol=1e-5 * scale)
 
 
+def test_the_mpcs_first_solve_is_primed_at_the_qps_optimum(single, seed):
+    """Each MPC solves its first sample's QP at construction to warm-start the loop: from the
+    QP's interior-point optimum and duals, then OSQP, whose answer is the cvxpy statement's (a
+    cold OSQP start stopped 0.017 Hz off, the size of the answer, after 1,500 iterations)."""
+    for ctrl in (single.controller, MPCController(
+            single.lqg, single.controller.reference, single.controller.limits,
+            MPCSettings(horizon=40), pole_pairs=2, ratio=0.005)):
+        k = ctrl.delay
+        u = ctrl.feedforward(k - 1) if k > 0 else 0.0
+        x0 = np.zeros(ctrl.qp.nx)
+        status, du = CvxpyMPC(ctrl.qp, solver="CLARABEL").step(x0, 0.0, u, ctrl.reference, k)
+        assert status == "optimal"
+        assert ctrl._primed is not None and ctrl._primed_duals is not None
+        np.testing.assert_allclose(ctrl._primed[:ctrl.qp.n], du, atol=1e-6)
+        q, lower, upper = ctrl.qp.qp_vectors(x0, 0.0, u, ctrl.reference, k)
+        ctrl.qp.restart(ctrl._primed, ctrl._primed_duals)  # from the primed pair: solved at once
+        outcome, again, iterations = ctrl.qp.solve(q, lower, upper, None)
+        assert outcome == "OSQP_SOLVED" and iterations <= ctrl.qp.settings.check_termination
+        np.testing.assert_allclose(again, ctrl._primed, atol=1e-6)
+
+
 def test_unconstrained_mpc_with_riccati_terminal_is_the_lqr(single):
     lqg = single.lqg
     loose = MPCLimits(max_frequency=1e6, max_rate=1e9, stroke=1e6, tip_bound=1e6, slip_limit=1e6)
@@ -289,7 +310,7 @@ def test_a_planning_solve_that_fails_without_refinement_is_solved_with_it(seed, 
     cost's flat directions, within 5 % of the peak command: docs/controllers.md 17)."""
     import clarabel
 
-    import mdfms_ctrl.planner as planner
+    import mdfms_ctrl.interior_point as interior_point
 
     model = build_model(seed, modes=2, coupling="two-way", torque_law="vf")
     problem = {"distance": 0.2, "samples": 314, "dt": DT, "v_max": 0.15, "a_max": 2.0,
@@ -313,7 +334,7 @@ def test_a_planning_solve_that_fails_without_refinement_is_solved_with_it(seed, 
                 return solution
             return type("Failed", (), {"status": "NumericalError", "x": solution.x})()
 
-    monkeypatch.setattr(planner.clarabel, "DefaultSolver", Recording)
+    monkeypatch.setattr(interior_point.clarabel, "DefaultSolver", Recording)
     unrefined = plan_fixed_duration(model, **problem)
     assert refinements == [False]
     Recording.always_refine = True
