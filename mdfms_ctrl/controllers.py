@@ -17,6 +17,7 @@ plant. The CLI's ``move`` command, the design scripts and the sweeps all go thro
 
 from __future__ import annotations
 
+import functools
 import math
 import threading
 from collections.abc import Callable, Sequence
@@ -26,6 +27,7 @@ from typing import Any
 
 import control as ct
 import numpy as np
+from threadpoolctl import ThreadpoolController
 
 from .adaptive import AdaptiveMPC
 from .checks import check_integer, check_number
@@ -310,6 +312,19 @@ def _unshaped_residual(plant: CoupledModel, spec: MoveSpec, move: Move) -> float
     return float(np.max(np.abs(tip)))
 
 
+@functools.cache
+def _thread_pools() -> ThreadpoolController:
+    """The process's BLAS/OpenMP thread pools, found once (finding them reads every loaded
+    library's header: about 1 ms, a sixth of a shaped move's point)."""
+    return ThreadpoolController()
+
+
+def single_threaded_blas() -> Any:
+    """A context in which BLAS and OpenMP run on one thread (the designs' threads, or worker
+    processes, that share the machine's cores: threads of their own would only contend)."""
+    return _thread_pools().limit(limits=1)
+
+
 def make_controller(name: str, design: Design, spec: MoveSpec, *,
                     lqg_weights: LQGWeights | None = None,
                     progress: Callable[[int, int], None] | None = None,
@@ -325,6 +340,19 @@ def make_controller(name: str, design: Design, spec: MoveSpec, *,
     if not isinstance(design, Design) or not isinstance(spec, MoveSpec):
         raise ParameterError("make_controller needs a Design (load_design) and a MoveSpec")
     spec.check_stroke(design)
+    # the designs' threads (the bank's chains, the re-planner's curve) share the cores: BLAS
+    # threads of their own only contend (the bank from Python: 2.7 s with OpenBLAS's two, 1.8 s
+    # with one; docs/controllers.md 17)
+    with single_threaded_blas():
+        return _design_controller(name, design, spec, lqg_weights=lqg_weights, progress=progress,
+                                  replan_settings=replan_settings)
+
+
+def _design_controller(name: str, design: Design, spec: MoveSpec, *,
+                       lqg_weights: LQGWeights | None,
+                       progress: Callable[[int, int], None] | None,
+                       replan_settings: ReplanSettings | None) -> ControllerSetup:
+    """:func:`make_controller` once its arguments are checked."""
     base = plan_move(spec)
     model = design_model(design, spec)
     modes = coupled_modes(model, 0.0)[: spec.design_modes]

@@ -17,7 +17,6 @@ the sweep with its traceback (:data:`POINT_FAILURES`).
 from __future__ import annotations
 
 import csv
-import functools
 import itertools
 import json
 import math
@@ -30,7 +29,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from threadpoolctl import ThreadpoolController
 
 from .controllers import (
     CONTROLLERS,
@@ -39,6 +37,7 @@ from .controllers import (
     default_sample_time,
     make_controller,
     simulate_move,
+    single_threaded_blas,
 )
 from .errors import MdfmsError, ParameterError
 from .parameters import Design, apply_overrides, design_from_mapping, design_to_mapping
@@ -245,19 +244,6 @@ def evaluate_point(task: tuple[dict, dict, str, str, dict, bool]) -> dict[str, A
     # local processes would not, and threaded reductions round differently
     with single_threaded_blas():
         return _evaluate(nominal_map, point, controller, metric, spec_fields, redesign)
-
-
-@functools.cache
-def _thread_pools() -> ThreadpoolController:
-    """The process's BLAS/OpenMP thread pools, found once (finding them reads every loaded
-    library's header: about 1 ms, a sixth of a shaped move's point)."""
-    return ThreadpoolController()
-
-
-def single_threaded_blas() -> Any:
-    """A context in which BLAS and OpenMP run on one thread (worker processes that share the
-    machine's cores: threads of their own would only contend)."""
-    return _thread_pools().limit(limits=1)
 
 
 _NOMINAL_SETUPS = threading.local()

@@ -578,3 +578,26 @@ def test_band_plan_leaves_each_arm_within_its_tolerance_exactly(seed):
     shorter = plan_fixed_duration(band[2], samples=len(plan.command) - 2, band=band,
                                   band_tolerance=5e-5, **problem)
     assert not shorter.feasible
+
+
+def test_controllers_are_designed_on_one_blas_thread(seed, monkeypatch):
+    """make_controller limits BLAS to one thread while it designs (its own threads share the
+    cores) and gives the process its pools back afterwards."""
+    from threadpoolctl import threadpool_info
+
+    import mdfms_ctrl.controllers as controllers
+
+    def blas_threads() -> list[int]:
+        return [pool["num_threads"] for pool in threadpool_info() if pool["user_api"] == "blas"]
+
+    before, during = blas_threads(), []
+    design_controller = controllers._design_controller
+
+    def recording(*args, **kwargs):
+        during.extend(blas_threads())
+        return design_controller(*args, **kwargs)
+
+    monkeypatch.setattr(controllers, "_design_controller", recording)
+    make_controller("zv", seed, MoveSpec(dt=0.01))
+    assert during and set(during) == {1}
+    assert blas_threads() == before

@@ -19,7 +19,6 @@ from mdfms_ctrl.closed_loop import Measurement, run_closed_loop
 from mdfms_ctrl.controllers import (
     PLAN_MARGIN,
     REPLAN_WEIGHTS,
-    _replanning_mpc,
     _single_mpc,
     design_model,
     plan_for_move,
@@ -35,6 +34,14 @@ from mdfms_ctrl.replanning import Arm, ReplanSettings
 DESIGN = mc.seed_design()
 SPEC = mc.MoveSpec(dt=0.005)
 STUDY = ReplanSettings(late="on-time")  # results that do not depend on the machine's load
+
+
+def _replanning_mpc(design: mc.Design, spec: mc.MoveSpec, weights: mc.LQGWeights | None,
+                    settings: ReplanSettings) -> mc.controllers.ControllerSetup:
+    """``mpc-replan`` as make_controller designs it (on one BLAS thread, as every controller:
+    the comparisons with make_controller's other controllers are to the bit)."""
+    return mc.make_controller("mpc-replan", design, spec, lqg_weights=weights,
+                              replan_settings=settings)
 
 
 @pytest.fixture(scope="module")
