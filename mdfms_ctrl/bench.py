@@ -73,6 +73,8 @@ def run_benchmarks(design: Design | None = None, *, quick: bool = False) -> list
                     "repeat": mpc["steps"], "details": mpc})
     for row in results:
         row["meets_target"] = row["median_s"] <= row["target_s"]
+        if "cold_s" in row:  # the designs: the target is the for a design from scratch too
+            row["meets_target_cold"] = row["cold_s"] <= row["target_s"]
     results[-1]["meets_ratio_targets"] = results[-1]["details"]["meets_target"]
     return results
 

@@ -600,9 +600,11 @@ def _cmd_bench(args: argparse.Namespace, design: Design) -> None:
     for row in rows:
         verdict = "meets" if row["meets_target"] else "MISSES"
         if "cold_s" in row:
+            cold = "meets" if row["meets_target_cold"] else "MISSES"
             print(f"{row['name']:<28} warm   {row['warm_s'] * 1e3:9.3f} ms  cold "
                   f"{row['cold_s'] * 1e3:9.3f} ms  target {row['target_s'] * 1e3:7.3f} ms  "
-                  f"{verdict} ({row['members']} models; warm: plans from the disk cache)")
+                  f"{verdict} warm, {cold} cold ({row['members']} models; warm: plans from the "
+                  "disk cache)")
             continue
         spread = "p99" if "p99_s" in row else "p90"
         print(f"{row['name']:<28} median {row['median_s'] * 1e3:9.3f} ms  {spread} "

@@ -70,6 +70,7 @@ def test_bench_json(capsys):
                      "design_robust_plan", "mpc_step_median"}
     design = next(row for row in out["benchmarks"] if row["name"] == "design_mpc_bank")
     assert design["cold_s"] > 0 and design["warm_s"] > 0 and design["members"] == 3
+    assert design["meets_target_cold"] == (design["cold_s"] <= design["target_s"])
     replan = next(row for row in out["benchmarks"] if row["name"] == "design_mpc_replan")
     assert 0 < replan["warm_s"] <= replan["cold_s"]
     robust = next(row for row in out["benchmarks"] if row["name"] == "design_robust_plan")
