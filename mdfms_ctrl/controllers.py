@@ -315,7 +315,7 @@ def _unshaped_residual(plant: CoupledModel, spec: MoveSpec, move: Move) -> float
 @functools.cache
 def _thread_pools() -> ThreadpoolController:
     """The process's BLAS/OpenMP thread pools, found once (finding them reads every loaded
-    library's header: about 1 ms, a sixth of a shaped move's point)."""
+    library's header: about 1 ms, paid by every design and every sweep point otherwise)."""
     return ThreadpoolController()
 
 
