@@ -53,7 +53,7 @@ int main(void)
 }
 """
 
-TARGETS = {"lqg": 2e-6, "mpc": 50e-6}
+TARGETS = {"lqg": 2e-6, "mpc-bank": 50e-6}
 
 
 def bench(name: str, horizon: float = 0.5) -> dict:
@@ -61,7 +61,7 @@ def bench(name: str, horizon: float = 0.5) -> dict:
     Python, time both."""
     design = mc.load_design()
     spec = mc.MoveSpec(dt=mc.default_sample_time(name), mpc_horizon=horizon,
-                       **({"model_bank": (0.0,)} if name == "mpc" else {}))
+                       **({"model_bank": (0.0,)} if name == "mpc-bank" else {}))
     setup = mc.make_controller(name, design, spec)
     seen = []
 
@@ -110,7 +110,8 @@ def bench(name: str, horizon: float = 0.5) -> dict:
         python_steps.append(time.perf_counter() - started)
     shutil.rmtree(folder)
     median = float(np.median(steps))
-    return {"name": f"{name}_c_step" + (f"_horizon_{horizon:g}_s" if name == "mpc" else ""),
+    return {"name": f"{name.replace('-', '_')}_c_step"
+            + (f"_horizon_{horizon:g}_s" if name == "mpc-bank" else ""),
             "settling_time_s": settled, "c_step_median_s": median,
             "c_step_p99_s": float(np.percentile(steps, 99)),
             "python_step_median_s": float(np.median(python_steps)),
@@ -123,7 +124,7 @@ def main() -> int:
     if shutil.which("cc") is None:
         print(json.dumps({"name": "c_step", "skipped": "no C compiler"}))
         return 0
-    results = [bench("lqg"), bench("mpc"), bench("mpc", horizon=0.15)]
+    results = [bench("lqg"), bench("mpc-bank"), bench("mpc-bank", horizon=0.15)]
     print(json.dumps(results, indent=2))
     return 0 if results[0]["meets_target"] and results[-1]["meets_target"] else 1
 

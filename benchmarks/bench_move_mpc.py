@@ -1,8 +1,10 @@
 """Benchmark of `mdfms-ctrl move --controller mpc` from the shell (issue 12: at most 5 s wall on 2
-cores, the adaptive bank included): once with an empty plan cache (every minimum-time plan solved)
-and three times with the plans on disk, the cache a temporary folder.
+cores, the controller's design included; on the seed design, which states its arm uncertain, `mpc`
+is the re-planner, `mpc-replan`; `mpc-bank` for the adaptive bank): once with an empty plan cache
+(every minimum-time plan solved) and three times with the plans on disk, the cache a temporary
+folder.
 
-Run: python benchmarks/bench_move_mpc.py [mpc-replan]
+Run: python benchmarks/bench_move_mpc.py [mpc-bank]
 """
 
 from __future__ import annotations

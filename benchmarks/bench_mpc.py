@@ -21,7 +21,7 @@ def adaptive_move() -> dict[str, float]:
     design = seed_design()
     spec = MoveSpec(dt=0.005)
     started = time.perf_counter()
-    setup = make_controller("mpc", design, spec)
+    setup = make_controller("mpc-bank", design, spec)
     built = time.perf_counter() - started
     plant = scale_first_mode(design, -0.2)
     started = time.perf_counter()

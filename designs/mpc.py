@@ -24,13 +24,13 @@ from mdfms_ctrl.console import progress_bar
 from mdfms_ctrl.controllers import MODEL_BANK
 
 DESIGN = mc.load_design()
-SPEC = mc.MoveSpec(dt=mc.default_sample_time("mpc"))  # 0.2 m, 0.15 m/s, 2 m/s^2, 5 ms
+SPEC = mc.MoveSpec(dt=mc.default_sample_time("mpc-bank"))  # 0.2 m, 0.15 m/s, 2 m/s^2, 5 ms
 BANK = MODEL_BANK  # first-mode frequency errors of the adaptive MPC's models
 LIMIT = 2.8  # the settling limit over +/-30 %, s
 RUN = 8.0  # simulated seconds per plant (a settling time needs 2 s of run after it)
 CONTROLLERS = {
-    "mpc (adaptive bank)": ("mpc", dataclasses.replace(SPEC, model_bank=BANK)),
-    "mpc (single model)": ("mpc", dataclasses.replace(SPEC, model_bank=(0.0,))),
+    "mpc (adaptive bank)": ("mpc-bank", dataclasses.replace(SPEC, model_bank=BANK)),
+    "mpc (single model)": ("mpc-bank", dataclasses.replace(SPEC, model_bank=(0.0,))),
     "lqg": ("lqg", SPEC),
 }
 

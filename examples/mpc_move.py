@@ -13,7 +13,7 @@ out = Path(sys.argv[1] if len(sys.argv) > 1 else ".")
 out.mkdir(parents=True, exist_ok=True)
 design = mc.load_design()
 spec = mc.MoveSpec(dt=0.005)  # 0.2 m, 0.15 m/s, 2 m/s^2
-setup = mc.make_controller("mpc", design, spec)
+setup = mc.make_controller("mpc-bank", design, spec)
 plant = mc.scale_first_mode(design, -0.15)  # the real arm's first mode 15 % below the model's
 result = mc.simulate_move(setup, plant, spec)
 m = result.metrics

@@ -80,7 +80,7 @@ def run_benchmarks(design: Design | None = None, *, quick: bool = False) -> list
 
 
 def design_benchmark(design: Design | None = None, *, quick: bool = False,
-                     controller: str = "mpc") -> dict[str, Any]:
+                     controller: str = "mpc-bank") -> dict[str, Any]:
     """Building the MPC (the adaptive bank of 14 models; 3 with ``quick``), ``mpc-replan`` (its
     nominal plan and the two plans of its duration curve) or ``robust-plan`` (its plan for the
     +/-30 % band; +/-5 % with ``quick``) at 5 ms, from an empty plan cache (``cold_s``: every
@@ -108,9 +108,9 @@ def design_benchmark(design: Design | None = None, *, quick: bool = False,
                 os.environ.pop("MDFMS_CACHE_DIR", None)
             else:
                 os.environ["MDFMS_CACHE_DIR"] = before
-    name = "design_mpc_bank" if controller == "mpc" else f"design_{controller.replace('-', '_')}"
+    name = f"design_{controller.replace('-', '_')}"
     return {"name": name, "target_s": 2.0, "median_s": times[1], "cold_s": times[0],
-            "warm_s": times[1], "members": len(spec.model_bank) if controller == "mpc" else 1,
+            "warm_s": times[1], "members": len(spec.model_bank) if controller == "mpc-bank" else 1,
             "repeat": 1}
 
 

@@ -119,7 +119,7 @@ def _parser() -> argparse.ArgumentParser:
     move.add_argument("--jmax", type=float, default=40.0, help="jerk limit of s-curve, m/s^3")
     move.add_argument("--ts", type=float, default=None,
                       help="controller sample time, s (default 0.01 for the open-loop commands; "
-                           "0.005 for lqr, lqg, mpc, mpc-plan, robust-plan and mpc-replan)")
+                           "0.005 for lqr, lqg, robust-plan and the mpc controllers)")
     move.add_argument("--duration", type=float, default=None,
                       help="simulated time, s (default: planned move + 3.5 s)")
     move.add_argument("--plant-set", metavar="SECTION.KEY=VALUE", action="append", default=[],
@@ -132,7 +132,7 @@ def _parser() -> argparse.ArgumentParser:
     move.add_argument("--tip-bound", type=float, default=10e-3, metavar="M",
                       help="MPC's soft bound on the tip deflection, m (the plan keeps 60 %% of it)")
     move.add_argument("--model-bank", default=None, metavar="E1,E2,...",
-                      help="mpc: first-mode frequency errors of the adaptive bank's models "
+                      help="mpc-bank: first-mode frequency errors of the adaptive bank's models "
                            "(fractions, must hold 0; '0' is the single-model MPC; default: "
                            "docs/controllers.md section 8; write --model-bank=-0.1,0,0.1)")
     move.add_argument("--seed", type=int, default=0, help="sensor-noise seed, >= 0 (default 0)")
@@ -148,7 +148,7 @@ def _parser() -> argparse.ArgumentParser:
     move.add_argument("--horizon", type=float, default=0.5, metavar="S",
                       help="mpc: prediction horizon, s")
     move.add_argument("--payload-bank", metavar="M1,M2,...", default=None,
-                      help="mpc: end-effector masses (kg) the adaptive bank adds models for, "
+                      help="mpc-bank: end-effector masses (kg) the adaptive bank adds models for, "
                            "the parts it may pick (not told which); default: none")
     move.add_argument("--payload-change", metavar="T:MASS", default=None,
                       help="the end effector's mass becomes MASS kg at T s (a part picked or "
@@ -160,7 +160,7 @@ def _parser() -> argparse.ArgumentParser:
                       help="with --delay: the controllers are not told of the delay")
     move.add_argument("--roll-off", type=float, default=None, metavar="HZ",
                       help="cutoff of the low-pass the LQR/LQG/MPC filters see the strain "
-                           "through; 0: none; default: 5 Hz for the MPC bank (mpc), 6 Hz for "
+                           "through; 0: none; default: 5 Hz for the MPC bank (mpc-bank), 6 Hz for "
                            "the others with a delay they are told of, none otherwise")
     move.add_argument("--record", metavar="FILE",
                       help="write the run's record (docs/identification.md) for identify")

@@ -6,9 +6,10 @@ plant. The CLI's ``move`` command, the design scripts and the sweeps all go thro
 
 - :class:`MoveSpec` (distance, limits, profile, sample time, model sizes) and :func:`plan_move`;
 - :func:`make_controller` for ``unshaped``, ``zv``, ``zvd``, ``zvdd``, ``ei``, ``ei2``, ``ei3``,
-  ``lqr`` (full state), ``lqg``, ``mpc`` (OSQP, tracking a minimum-time plan; by default the
-  adaptive bank of :mod:`mdfms_ctrl.adaptive`, one model per entry of ``MoveSpec.model_bank``),
-  ``mpc-plan`` (the nominal minimum-time plan played open loop), ``robust-plan`` (one open-loop
+  ``lqr`` (full state), ``lqg``, ``mpc-bank`` (OSQP, tracking a minimum-time plan: the adaptive
+  bank of :mod:`mdfms_ctrl.adaptive`, one model per entry of ``MoveSpec.model_bank``), ``mpc``
+  (``mpc-replan`` on a design that states an uncertain arm, as the seed design does, else the
+  bank), ``mpc-plan`` (the nominal minimum-time plan played open loop), ``robust-plan`` (one open-loop
   plan for a band of arms) and ``mpc-replan`` (one MPC that estimates the arm from the strain during
   the move and re-plans the rest: :mod:`mdfms_ctrl.replanning`);
 - :func:`simulate_move` runs one on the nonlinear plant (Kloss law, two-way, ``plant_modes`` modes);
@@ -65,8 +66,8 @@ __all__ = [
     "simulate_move",
 ]
 
-CONTROLLERS = ("unshaped", *SHAPER_KINDS, "lqr", "lqg", "mpc", "mpc-plan", "robust-plan",
-               "mpc-replan")
+CONTROLLERS = ("unshaped", *SHAPER_KINDS, "lqr", "lqg", "mpc", "mpc-bank", "mpc-plan",
+               "robust-plan", "mpc-replan")
 
 ROBUST_MODES = 4
 """Modes of ``robust-plan``'s arm models: with 2 the plan left up to 0.06 mm more on the 6-mode
@@ -108,7 +109,8 @@ def default_sample_time(name: str) -> float:
     frequencies are 20 % off, and the LQG loses stability there; at 5 ms it stays stable over
     +/-36 % (tests/test_lqg.py; docs/controllers.md).
     """
-    return 0.005 if name in ("lqr", "lqg", "mpc", "mpc-plan", "robust-plan", "mpc-replan") else 0.01
+    return 0.005 if name in ("lqr", "lqg", "mpc", "mpc-bank", "mpc-plan", "robust-plan",
+                             "mpc-replan") else 0.01
 
 
 @dataclass(frozen=True)
@@ -159,7 +161,7 @@ class MoveSpec:
     strain_roll_off
         Cutoff (Hz) of the low-pass the LQR, LQG and MPC filters see the root strain through
         (:func:`~mdfms_ctrl.lqg.roll_off_filter`, its states in the filter's model); 0 for none;
-        ``None`` (the default): :data:`BANK_ROLL_OFF` for the MPC bank (``mpc``),
+        ``None`` (the default): :data:`BANK_ROLL_OFF` for the MPC bank (``mpc-bank``),
         :data:`DELAY_ROLL_OFF` for the others with a computation delay, none without.
         It keeps the arm's higher modes, which the one-mode filter leaves out, from being fed
         back across the delay (docs/controllers.md, section 14).
@@ -251,7 +253,7 @@ seed arm is linearly stable at 0.5 % damping over -30..+30 % with it (5 and 6 Hz
 without; 6 Hz delays the first mode's estimate least (docs/controllers.md, section 14)."""
 
 BANK_ROLL_OFF = 5.0
-"""The strain roll-off's cutoff (Hz) of the MPC bank (``mpc``), with a delay or without. Without
+"""The strain roll-off's cutoff (Hz) of the MPC bank (``mpc-bank``), with a delay or without. Without
 it the bank's members are linearly unstable on arms damped 0.5 % (spectral radius up to 1.0046,
 the arm's higher modes fed back); at 6 Hz a member is unstable on arms 24 % softer than its own
 (the -20 % member on a -44 % arm: 1.020); at 5 Hz every member is stable within 25 % of its own
@@ -333,8 +335,9 @@ def make_controller(name: str, design: Design, spec: MoveSpec, *,
 
     ``progress(done, total)`` is called as the MPC's bank is built (one member at a time);
     ``replan_settings`` are ``mpc-replan``'s (:class:`~mdfms_ctrl.replanning.ReplanSettings`).
-    ``mpc`` is the adaptive bank, or ``mpc-replan`` when the design states an uncertain arm
-    (``model.first_mode_uncertainty`` above 0)."""
+    ``mpc`` is ``mpc-replan`` when the design states an uncertain arm
+    (``model.first_mode_uncertainty`` above 0, as the seed design does), else ``mpc-bank``, the
+    adaptive bank."""
     if name not in CONTROLLERS:
         raise ParameterError(f"controller = {name!r} is not one of " + ", ".join(CONTROLLERS))
     if not isinstance(design, Design) or not isinstance(spec, MoveSpec):
@@ -374,13 +377,12 @@ def _design_controller(name: str, design: Design, spec: MoveSpec, *,
         return ControllerSetup(name=name, controller=FeedforwardController(command, spec.dt),
                                move=move, shaper=shaper,
                                ei_tolerance=tolerance if name.startswith("ei") else None)
-    if name == "mpc":
-        if design.model.first_mode_uncertainty:  # the design says its arm is not known well
-            return replace(_replanning_mpc(design, spec, lqg_weights, replan_settings),
-                           name="mpc")
+    if name == "mpc" and design.model.first_mode_uncertainty:  # its arm is not known well
+        return replace(_replanning_mpc(design, spec, lqg_weights, replan_settings), name="mpc")
+    if name in ("mpc", "mpc-bank"):
         if spec.strain_roll_off is None:
             spec = replace(spec, strain_roll_off=BANK_ROLL_OFF)
-        return _make_mpc(design, spec, lqg_weights, progress)
+        return replace(_make_mpc(design, spec, lqg_weights, progress), name=name)
     if name == "robust-plan":
         return _robust_plan(design, spec)
     if name == "mpc-replan":

@@ -14,7 +14,8 @@ docs/deploy.md says how each export maps onto a drive, a PLC or a microcontrolle
   line: the filter (a non-finite sample is not used, ``mdfms_status`` counts them), the regulator,
   the drive's range and rate, the integrator held while clipped.
 
-- ``mpc``: every member of the adaptive bank (one for ``--model-bank 0``) as data tables in JSON:
+- ``mpc-bank`` (and ``mpc`` on a design that states no uncertainty, where it is the bank): every
+  member of the adaptive bank (one for ``--model-bank 0``) as data tables in JSON:
   its filter, its plan and the plan's reference tables, its condensed QP (``P`` and ``A`` in CSC
   form, and the matrices that make ``q``, ``l``, ``u`` from the state at each sample), OSQP's
   settings, its limits; and the supervisor's settings and each member's strain predictor. Enough to
@@ -76,7 +77,8 @@ def export_controller(setup: ControllerSetup, design: Design, spec: MoveSpec, *,
     ------
     ParameterError
         For a format that does not fit the controller (a command table has no C; the LQG has no
-        CSV), ``lqr`` and ``mpc``.
+        CSV), ``lqr`` and ``mpc-bank``; for ``mpc-replan`` and ``mpc`` on a design that states an
+        uncertain arm (which re-plans on line).
     """
     reason = refusal(setup.name, fmt, design, spec.compute_delay)
     if reason:
@@ -201,18 +203,19 @@ def refusal(name: str, fmt: str, design: Design | None = None, delay: int = 0) -
     if name == "mpc" and design is not None and design.model.first_mode_uncertainty:
         return ("--controller mpc re-plans on line for this design (its "
                 f"model.first_mode_uncertainty = {design.model.first_mode_uncertainty:g}), which "
-                "no table or C export holds yet: set it to 0 to export the bank")
+                "no table or C export holds yet: export mpc-bank, the adaptive bank, instead")
     if name == "mpc-replan":
         return ("--controller mpc-replan plans on line (an estimator and the planner's QP in the "
-                "loop), which no table or C export holds yet: export mpc (its bank) instead")
+                "loop), which no table or C export holds yet: export mpc-bank (the adaptive "
+                "bank) instead")
     if name == "lqr" and fmt != "json":
         return ("--controller lqr feeds back the plant's full state, which the export API's "
                 "encoder and gauge do not give: export it as json (its gains and tables), or "
                 "lqg, its output-feedback form, as c")
-    if name in ("lqg", "mpc") and fmt == "csv":  # lqr: json only, above
+    if name in ("lqg", "mpc", "mpc-bank") and fmt == "csv":  # lqr: json only, above
         return f"--controller {name} is a feedback controller: export it as json" + (
             " or c" if name == "lqg" else "")
-    if name not in ("lqg", "mpc", "lqr") and fmt == "c":
+    if name not in ("lqg", "mpc", "mpc-bank", "lqr") and fmt == "c":
         return (f"--controller {name} is a command table: export it as csv or json (a drive or "
                 "PLC replays it)")
     return None

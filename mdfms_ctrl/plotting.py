@@ -235,7 +235,7 @@ def save_bode_figures(design: Design, out_dir: str | Path, *, max_modes: int | N
 FAMILIES = (("open loop: unshaped and shapers", ("unshaped", "zv", "zvd", "zvdd", "ei", "ei2",
                                                   "ei3")),
             ("feedback", ("lqr", "lqg")),
-            ("model-predictive", ("mpc", "mpc-plan")))
+            ("model-predictive", ("mpc-bank", "mpc-plan")))
 """The time-response panels: each controller in the family's panel."""
 
 

@@ -53,9 +53,11 @@ SECTIONS = ("Summary", "Plant", "Modes", "Frequency responses", "Controllers", "
             "Sensitivity", "Robustness sweep", "Seed claims")
 SETTLING_TOLERANCE = 1e-4
 """The settling tolerance of the tip, m (the metrics' 0.1 mm), from which the EI shapers' V is set."""
-REPORTED = tuple(n for n in CONTROLLERS if n not in ("robust-plan", "mpc-replan"))
+REPORTED = tuple(n for n in CONTROLLERS if n not in ("mpc", "robust-plan", "mpc-replan"))
 """The controllers on the page: all but ``robust-plan`` (a plan for 100 arms, 15 s the first time,
-before its band search) and ``mpc-replan`` (re-plans on line, its times the computer's);
+before its band search) and ``mpc-replan`` (re-plans on line, its times the computer's), and
+``mpc``, which on the seed design is ``mpc-replan`` (on a design that states no uncertainty, the
+bank, ``mpc-bank``, which is on the page);
 ``mdfms-ctrl move --controller robust-plan`` runs it, and docs/controllers.md, sections 11 and 13,
 have their numbers."""
 BAND_RESOLUTION = 0.01
@@ -155,12 +157,13 @@ def write_report(design: Design, out_dir: str | Path, *, workers: int = 2,
     design_map = design_to_mapping(design)
     unshaped = _controller_row((design_map, "unshaped", 1.0, "all"))
     residual = unshaped["row"]["residual_vibration_m"] or 1e-3
-    names = [n for n in REPORTED if n not in ("unshaped", "mpc")]
+    names = [n for n in REPORTED if n not in ("unshaped", "mpc-bank")]
     with ProcessPoolExecutor(max_workers=workers) as pool:
         # the longest chain first: the MPC's bank (its plans go to the plan cache), then its two
         # band edges as two jobs that build the bank again from the cache; the other controllers
         # fill the other worker meanwhile
-        mpc_design = pool.submit(_controller_row, (design_map, "mpc", residual, "design"))
+        mpc_design = pool.submit(_controller_row,
+                                 (design_map, "mpc-bank", residual, "design"))
         futures = {n: pool.submit(_controller_row, (design_map, n, residual, "all"))
                    for n in names}
         tick(1)
@@ -185,15 +188,15 @@ def write_report(design: Design, out_dir: str | Path, *, workers: int = 2,
         points = [{"arm.youngs_modulus": design.arm.youngs_modulus * (1 + e) ** 2}
                   for e in errors]
         mpc_design.result()
-        mpc_low = pool.submit(_controller_row, (design_map, "mpc", residual, "low"))
-        mpc_high = pool.submit(_controller_row, (design_map, "mpc", residual, "high"))
+        mpc_low = pool.submit(_controller_row, (design_map, "mpc-bank", residual, "low"))
+        mpc_high = pool.submit(_controller_row, (design_map, "mpc-bank", residual, "high"))
         sweep = run_sweep(design, points, controller="ei", metric="residual_vibration",
                           executor=pool, spec=MoveSpec(dt=default_sample_time("ei"),
                                                        tip_tolerance=SETTLING_TOLERANCE))
         done = {n: f.result() for n, f in futures.items()}
-        done["mpc"] = mpc_low.result()
-        if done["mpc"]["row"]["band_5pct_low"] is not None:
-            done["mpc"]["row"]["band_5pct_high"] = mpc_high.result()["band_5pct_high"]
+        done["mpc-bank"] = mpc_low.result()
+        if done["mpc-bank"]["row"]["band_5pct_low"] is not None:
+            done["mpc-bank"]["row"]["band_5pct_high"] = mpc_high.result()["band_5pct_high"]
     rows = [unshaped, *(done[n] for n in REPORTED if n != "unshaped")]
     report["controllers"] = [r["row"] for r in rows]
     report["planner"] = _planner_summary(report["controllers"])
@@ -483,9 +486,11 @@ def _page(report: dict[str, Any]) -> str:
     parts.append(f"<p>Planner: the minimum-time plan lasts {p['plan_duration_s']:.3f} s against the "
                  f"rigid-body minimum time {p['rigid_minimum_time_s']:.3f} s (gap "
                  f"{p['gap_to_rigid_s']:.3f} s); the ZV- and ZVD-shaped moves last "
-                 f"{p['zv_duration_s']:.3f} s and {p['zvd_duration_s']:.3f} s. <code>mpc</code> is "
-                 "the adaptive bank (docs/controllers.md, section 8); its step time is the "
-                 "estimator and the QP together, per sample.</p>")
+                 f"{p['zv_duration_s']:.3f} s and {p['zvd_duration_s']:.3f} s. <code>mpc-bank</code> "
+                 "is the adaptive bank (docs/controllers.md, section 8; <code>mpc</code> is the "
+                 "bank on a design that states no uncertainty, and re-plans on line on one that "
+                 "does, as the seed design does: section 13); its step time is the estimator "
+                 "and the QP together, per sample.</p>")
     parts.append("<h2 id='time-responses'>Time responses</h2>")
     parts.append(figure("responses.png",
                         "Every controller on the reference move, by family, on a common time "

@@ -149,9 +149,9 @@ CLI_CASES: list[tuple[list[str], list[str]]] = [
     (_move("--payload-change", "0.15"), ["--payload-change", "T:MASS"]),
     (_move("--payload-change", "0:-1"), ["--payload-change mass", "outside"]),
     (_move("--delay", "-1"), ["--delay", "outside"]),
-    (["move", "--controller", "mpc", "--model-bank", "0.1,x"], ["--model-bank"]),
-    (["move", "--controller", "mpc", "--model-bank", "0,inf"], ["--model-bank", "not finite"]),
-    (["move", "--controller", "mpc", "--model-bank=-0.1,0.1"], ["model_bank", "hold 0"]),
+    (["move", "--controller", "mpc-bank", "--model-bank", "0.1,x"], ["--model-bank"]),
+    (["move", "--controller", "mpc-bank", "--model-bank", "0,inf"], ["--model-bank", "not finite"]),
+    (["move", "--controller", "mpc-bank", "--model-bank=-0.1,0.1"], ["model_bank", "hold 0"]),
     (_move("--profile", "sine"), ["--profile", "invalid choice"]),
     (["move", "--controller", "zz"], ["--controller", "invalid choice"]),
     (["move"], ["--controller"]),
@@ -363,8 +363,8 @@ def test_the_catalogue_covers_sixty_inputs():
 def test_console_entry_refuses_in_seconds_without_traceback(files):
     # the installed entry point, as a user runs it: exit 2, one line, quickly (the design is
     # refused before any model is built)
-    for argv in (["move", "--controller", "mpc", "--design", str(files / "thin9.toml")],
-                 ["sweep", "--controller", "mpc", "--param", "model.modes=1:6:6", "--out", "x"]):
+    for argv in (["move", "--controller", "mpc-bank", "--design", str(files / "thin9.toml")],
+                 ["sweep", "--controller", "mpc-bank", "--param", "model.modes=1:6:6", "--out", "x"]):
         proc = subprocess.run([sys.executable, "-m", "mdfms_ctrl", *argv], capture_output=True,
                               text=True, timeout=60, check=False)
         assert proc.returncode == 2

@@ -142,7 +142,7 @@ def test_move_with_a_delay_designs_the_lqg_for_it(capsys):
 
 def test_move_mpc_with_a_small_bank_reports_what_it_identified(capsys):
     # plant arm 10 % low in frequency (E times 0.81): the supervisor passes to the -10 % member
-    out = _json(capsys, "move", "--controller", "mpc", "--model-bank=-0.1,0,0.1", "--json",
+    out = _json(capsys, "move", "--controller", "mpc-bank", "--model-bank=-0.1,0,0.1", "--json",
                 "--plant-set", f"arm.youngs_modulus={197e9 * 0.81}")
     stats = out["controller_stats"]
     assert stats["model_bank"] == [-0.1, 0.0, 0.1]
@@ -152,9 +152,9 @@ def test_move_mpc_with_a_small_bank_reports_what_it_identified(capsys):
 
 
 @pytest.mark.parametrize("argv", [
-    ["move", "--controller", "mpc", "--model-bank", "0.1,x"],
-    ["move", "--controller", "mpc", "--model-bank", "0.1,0.2"],
-    ["move", "--controller", "mpc", "--model-bank", "0,inf"],
+    ["move", "--controller", "mpc-bank", "--model-bank", "0.1,x"],
+    ["move", "--controller", "mpc-bank", "--model-bank", "0.1,0.2"],
+    ["move", "--controller", "mpc-bank", "--model-bank", "0,inf"],
     ["move", "--controller", "zv", "--ts", "-1"],
     ["move", "--controller", "zv", "--vmax", "nan"],
     ["move", "--controller", "zv", "--plant-set", "arm.youngs_modulus=197"],

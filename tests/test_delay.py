@@ -149,7 +149,7 @@ def test_export_writes_an_mpc_designed_for_a_delay_and_refuses_the_lqr(tmp_path)
     from mdfms_ctrl.export import export_controller
 
     spec = mc.MoveSpec(dt=DT, compute_delay=1, model_bank=(0.0,))
-    setup = mc.make_controller("mpc", DESIGN, spec)
+    setup = mc.make_controller("mpc-bank", DESIGN, spec)
     path, = export_controller(setup, DESIGN, spec, fmt="json", out_dir=tmp_path / "mpc")
     member, = json.loads(path.read_text())["members"]
     assert member["delay"] == 1 and "roll_off_a" in member["estimator"]

@@ -174,7 +174,8 @@ def test_float32_export_and_cmake_build(seed, tmp_path):
     (["--controller", "lqr", "--format", "csv"], "full state"),
     (["--controller", "zv", "--format", "c"], "command table"),
     (["--controller", "lqg", "--format", "csv"], "feedback controller"),
-    (["--controller", "mpc", "--format", "csv"], "feedback controller"),
+    (["--controller", "mpc-bank", "--format", "csv"], "feedback controller"),
+    (["--controller", "mpc", "--format", "json"], "export mpc-bank"),
     (["--controller", "mpc-replan", "--format", "json"], "plans on line"),
     (["--controller", "lqr", "--format", "json", "--delay", "1"], "computation delay"),
     (["--controller", "lqg", "--format", "c", "--delay", "-1"], "--delay"),
@@ -227,7 +228,7 @@ def test_mpc_tables_rebuild_every_members_qp_and_its_solution(seed, tmp_path):
     import scipy.sparse as sp
 
     spec = mc.MoveSpec(dt=0.005, model_bank=(-0.1, 0.0, 0.1))
-    setup = mc.make_controller("mpc", seed, spec)
+    setup = mc.make_controller("mpc-bank", seed, spec)
     export_controller(setup, seed, spec, fmt="json", out_dir=tmp_path)
     data = json.loads((tmp_path / "mpc.json").read_text())
     assert [m["first_mode_error"] for m in data["members"]] == [-0.1, 0.0, 0.1]
@@ -281,10 +282,10 @@ def mpc_export(seed, tmp_path_factory, request):
     """The single-model MPC and its C export: the default (the strain roll-off,
     ``BANK_ROLL_OFF``), without the roll-off, and designed for a one-sample computation delay
     (with the roll-off)."""
-    spec = mc.MoveSpec(dt=mc.default_sample_time("mpc"), model_bank=(0.0,),
+    spec = mc.MoveSpec(dt=mc.default_sample_time("mpc-bank"), model_bank=(0.0,),
                        strain_roll_off=0.0 if request.param == "no roll-off" else None,
                        compute_delay=1 if request.param == "delay" else 0)
-    setup = mc.make_controller("mpc", seed, spec)
+    setup = mc.make_controller("mpc-bank", seed, spec)
     assert (setup.lqg.roll_off is not None) == (request.param != "no roll-off")
     assert setup.controller.delay == spec.compute_delay
     folder = tmp_path_factory.mktemp("mpc_c")
@@ -394,9 +395,9 @@ def test_short_horizon_mpc_in_c_equals_python(seed, tmp_path):
     the roll-off (the full-horizon tests above have it): with it the C and the numpy filter round
     differently in the last bit, and OSQP's 1e-4 termination made one command of 1012 differ by
     1.06e-6 Hz, over this test's 1e-6."""
-    spec = mc.MoveSpec(dt=mc.default_sample_time("mpc"), model_bank=(0.0,), mpc_horizon=0.15,
+    spec = mc.MoveSpec(dt=mc.default_sample_time("mpc-bank"), model_bank=(0.0,), mpc_horizon=0.15,
                        strain_roll_off=0.0)
-    setup = mc.make_controller("mpc", seed, spec)
+    setup = mc.make_controller("mpc-bank", seed, spec)
     assert setup.controller.qp.n == 30
     export_controller(setup, seed, spec, fmt="c", out_dir=tmp_path)
     recorder = Recorder(setup.controller)

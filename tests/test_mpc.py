@@ -27,13 +27,13 @@ TIGHT = dict(eps_abs=1e-9, eps_rel=1e-9, max_iter=200000, polish=True)
 @pytest.fixture(scope="module")
 def setup(seed):
     """The default MPC: the adaptive bank."""
-    return make_controller("mpc", seed, MoveSpec(dt=DT))
+    return make_controller("mpc-bank", seed, MoveSpec(dt=DT))
 
 
 @pytest.fixture(scope="module")
 def single(seed):
     """The single-model MPC (a bank of the nominal model alone)."""
-    return make_controller("mpc", seed, MoveSpec(dt=DT, model_bank=(0.0,)))
+    return make_controller("mpc-bank", seed, MoveSpec(dt=DT, model_bank=(0.0,)))
 
 
 @pytest.fixture(scope="module")
@@ -398,7 +398,7 @@ def test_planner_and_mpc_on_a_lead_screw(seed):
     # interior-point solver with a numerical error
     design = seed.replace(**{"screw.transmission": "lead", "screw.lead": 0.01})
     spec = MoveSpec(dt=DT, model_bank=(-0.1, 0.0, 0.1))
-    setup = make_controller("mpc", design, spec)
+    setup = make_controller("mpc-bank", design, spec)
     assert setup.plan.feasible and setup.plan.residual < 2e-5
     result = simulate_move(setup, design, spec)
     assert result.metrics.settling_time is not None
@@ -416,7 +416,7 @@ def test_planned_move_on_a_lead_screw_settles_open_loop(seed):
 def test_a_bank_model_without_a_plan_is_named(seed):
     # an arm 85 % low in frequency has no plan within one of its periods: the error says which model
     with pytest.raises(SolverError, match=r"bank's model -85\.0 %.*model_bank"):
-        make_controller("mpc", seed, MoveSpec(dt=DT, model_bank=(0.0, -0.85)))
+        make_controller("mpc-bank", seed, MoveSpec(dt=DT, model_bank=(0.0, -0.85)))
 
 
 def test_s_curve_plan_holds_the_jerk_limit(seed):
@@ -486,7 +486,7 @@ def test_moves_in_both_directions_keep_the_stroke_row_slack(seed, distance):
     # the stroke row follows the move's side of the start; with 0 <= y <= stroke for a backward
     # move the slack was active all move long (relative violation 0.5) and the move never settled
     spec = MoveSpec(dt=DT, distance=distance, model_bank=(0.0,))
-    result = simulate_move(make_controller("mpc", seed, spec), seed, spec)
+    result = simulate_move(make_controller("mpc-bank", seed, spec), seed, spec)
     assert result.metrics.settling_time is not None and result.metrics.settling_time <= 1.56
     assert result.controller_stats["max_relative_violation"]["stroke"] < 1e-6
     assert abs(result.metrics.final_position_error) <= 1e-4
@@ -539,7 +539,7 @@ def test_payload_bank_settles_a_picked_part_it_was_not_told_of(seed):
     finds the 0.15 kg model and the move settles within the issue's 1.9 s; the nominal move and
     the first-mode-error behaviour are unchanged."""
     spec = MoveSpec(dt=0.005, payload_bank=(0.1, 0.15))
-    setup = make_controller("mpc", seed, spec)
+    setup = make_controller("mpc-bank", seed, spec)
     picked = simulate_move(setup, seed, spec, payload_change=(0.0, 0.15))
     assert picked.metrics.settling_time is not None and picked.metrics.settling_time <= 1.9
     assert picked.controller_stats["identified_frequency_error"] < -0.1

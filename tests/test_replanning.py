@@ -480,7 +480,7 @@ def test_a_replan_that_comes_too_late_is_dropped_and_counted():
     result = mc.simulate_move(slow, plant, SPEC)
     stats = result.controller_stats
     assert stats["late_replans"] >= 1 and slow.controller.replans_applied == 0
-    plain = mc.make_controller("mpc", DESIGN, mc.MoveSpec(dt=SPEC.dt, model_bank=(0.0,),
+    plain = mc.make_controller("mpc-bank", DESIGN, mc.MoveSpec(dt=SPEC.dt, model_bank=(0.0,),
                                                           strain_roll_off=0.0),
                                lqg_weights=REPLAN_WEIGHTS)  # the re-planner's MPC: no roll-off
     alone = mc.simulate_move(plain, plant, SPEC)
@@ -703,13 +703,21 @@ def test_its_filter_is_stable_on_lightly_damped_arms_across_the_band(replanning)
 
 
 def test_an_uncertain_design_makes_mpc_re_plan(tmp_path):
-    """``model.first_mode_uncertainty`` above 0 turns the default ``mpc`` into the re-planning
-    MPC: the nominal move as fast as the bank's, the part picked at the start (0.05 -> 0.15 kg,
-    not told) within the issue's 1.9 s; export refuses it before any work."""
+    """``model.first_mode_uncertainty`` above 0 (the seed design states 0.3) turns the default
+    ``mpc`` into the re-planning MPC: the nominal move as fast as the bank's, the part picked at
+    the start (0.05 -> 0.15 kg, not told) within the issue's 1.9 s; export refuses it before any
+    work. At 0 ``mpc`` is the bank, as ``mpc-bank`` is on any design."""
+    from mdfms_ctrl.adaptive import AdaptiveMPC
     from mdfms_ctrl.export import export_controller
     from mdfms_ctrl.replanning import ReplanningMPC
 
-    uncertain = DESIGN.replace(**{"model.first_mode_uncertainty": 0.3})
+    uncertain = DESIGN
+    assert uncertain.model.first_mode_uncertainty == 0.3
+    bank_spec = mc.MoveSpec(dt=SPEC.dt, model_bank=(-0.1, 0.0, 0.1))
+    certain = DESIGN.replace(**{"model.first_mode_uncertainty": 0.0})
+    for name, design in (("mpc", certain), ("mpc-bank", uncertain)):
+        bank = mc.make_controller(name, design, bank_spec)
+        assert bank.name == name and isinstance(bank.controller, AdaptiveMPC)
     setup = mc.make_controller("mpc", uncertain, SPEC,
                                replan_settings=ReplanSettings(late="on-time"))
     assert setup.name == "mpc" and isinstance(setup.controller, ReplanningMPC)

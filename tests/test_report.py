@@ -91,7 +91,7 @@ def test_summary_comes_first_with_a_verdict_per_controller(report_dir):
     assert [row[0] for row in summary[1:]] == [r["controller"] for r in report["controllers"]]
     verdicts = {row[0]: row[-1] for row in summary[1:]}
     assert verdicts["unshaped"] == "does not settle within the run"
-    assert verdicts["mpc"].startswith("at the vibration-free limit")
+    assert verdicts["mpc-bank"].startswith("at the vibration-free limit")
     assert "over the vibration-free limit" in verdicts["zvd"]
     for row in summary[1:]:  # engineering notation with units, never raw floats
         assert re.fullmatch(r"(\d+(\.\d+)? (s|ms)|never)", row[1]), row
@@ -127,8 +127,8 @@ def test_robustness_sweep_is_over_first_mode_error_and_matches_the_table(report_
 def test_report_json_holds_the_comparison(report_dir):
     report = json.loads((report_dir / "report.json").read_text())
     names = [row["controller"] for row in report["controllers"]]
-    assert names[0] == "unshaped" and "mpc" in names and "lqg" in names
-    mpc = next(row for row in report["controllers"] if row["controller"] == "mpc")
+    assert names[0] == "unshaped" and "mpc-bank" in names and "lqg" in names
+    mpc = next(row for row in report["controllers"] if row["controller"] == "mpc-bank")
     assert 0 < mpc["solve_time_median_s"] < mpc["sample_time_s"]
     planner = report["planner"]  # the issue: the plan's time beside rigid-body minimum, ZV, ZVD
     assert planner["rigid_minimum_time_s"] == pytest.approx(0.2 / 0.15 + 0.15 / 2.0)

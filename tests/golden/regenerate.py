@@ -26,7 +26,7 @@ TOLERANCES = {
     "settling_time_s_minus_30pct": {"abs": 0.002},
     "settling_time_s_plus_30pct": {"abs": 0.002},
 }
-FEEDBACK = ("lqr", "lqg", "mpc", "robust-plan")
+FEEDBACK = ("lqr", "lqg", "mpc-bank", "robust-plan")
 """Controllers whose settling is also held on the plants with the first mode 30 % off (the
 feedback controllers, and the open-loop plan made for that band)."""
 
