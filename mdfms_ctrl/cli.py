@@ -139,9 +139,10 @@ def _parser() -> argparse.ArgumentParser:
     move.add_argument("--settling-band", action="store_true",
                       help="also search the settling band over first-mode frequency error "
                            "(10-25 more runs)")
-    move.add_argument("--band", type=float, default=0.3, metavar="FRACTION",
-                      help="robust-plan: first-mode frequency error its plan must cover, "
-                           "+/- (0.3: +/-30 %%)")
+    move.add_argument("--band", type=float, default=None, metavar="FRACTION",
+                      help="robust-plan, mpc-replan: first-mode frequency error to cover, +/- "
+                           "(0.3: +/-30 %%; default: the design's model.first_mode_uncertainty, "
+                           "else 0.3)")
     move.add_argument("--no-band", action="store_true", help=argparse.SUPPRESS)  # the default now
     move.add_argument("--csv", metavar="FILE", help="write the sampled series as CSV")
     move.add_argument("--plot", metavar="FILE", help="write a PNG of the run")
@@ -258,8 +259,9 @@ def _parser() -> argparse.ArgumentParser:
                         help="sample time, s (default: the controller's own)")
     export.add_argument("--horizon", type=float, default=0.5, metavar="S",
                         help="mpc: prediction horizon, s (0.15: the C step under 50 us here)")
-    export.add_argument("--band", type=float, default=0.3, metavar="FRACTION",
-                        help="robust-plan: first-mode frequency error its plan must cover, +/-")
+    export.add_argument("--band", type=float, default=None, metavar="FRACTION",
+                        help="robust-plan: first-mode frequency error its plan must cover, +/- "
+                             "(default: the design's model.first_mode_uncertainty, else 0.3)")
     bench = sub.add_parser("bench", parents=[common], description=DESCRIPTIONS["bench"],
                            help="time the model's benchmarks")
     bench.add_argument("--quick", action="store_true", help="fewer repetitions")
@@ -620,6 +622,13 @@ def _cmd_bench(args: argparse.Namespace, design: Design) -> None:
                   f"<= 0.0333); closed loop {d['closed_loop_real_time_factor']:.0f}x real time")
 
 
+def _band(band: float | None, design: Design) -> float:
+    """``--band``: as given, else the design's stated first-mode uncertainty, else 0.3 (+/-30 %)."""
+    if band is not None:
+        return band
+    return design.model.first_mode_uncertainty or 0.3
+
+
 def _payload_change(text: str) -> tuple[float, float]:
     """``--payload-change T:MASS`` as ``(T s, MASS kg)``."""
     time_text, sep, mass_text = text.partition(":")
@@ -701,7 +710,7 @@ def _cmd_move(args: argparse.Namespace, design: Design) -> None:
     spec = MoveSpec(distance=args.distance, v_max=args.vmax, a_max=args.amax,
                     profile=args.profile, j_max=args.jmax, dt=args.ts,
                     tip_tolerance=args.tip_tol, tip_bound=args.tip_bound,
-                    robust_band=args.band, mpc_horizon=args.horizon,
+                    robust_band=_band(args.band, design), mpc_horizon=args.horizon,
                     compute_delay=0 if args.delay_untold else args.delay,
                     strain_roll_off=args.roll_off, **bank)
     spec.check_stroke(design)
@@ -881,7 +890,8 @@ def _cmd_export(args: argparse.Namespace, design: Design) -> None:
     out = _output_folder("--out", args.out)
     ts = default_sample_time(args.controller) if args.ts is None else args.ts
     spec = MoveSpec(distance=args.distance, v_max=args.vmax, a_max=args.amax, dt=ts,
-                    robust_band=args.band, mpc_horizon=args.horizon, compute_delay=args.delay)
+                    robust_band=_band(args.band, design), mpc_horizon=args.horizon,
+                    compute_delay=args.delay)
     spec.check_stroke(design)
     setup = make_controller(args.controller, design, spec)
     files = export_controller(setup, design, spec, fmt=args.format, out_dir=out,

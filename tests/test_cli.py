@@ -236,3 +236,15 @@ def test_a_closed_pipe_ends_quietly():
     proc = subprocess.run(f"{sys.executable} -m mdfms_ctrl plant | head -c 10", shell=True,
                           capture_output=True, text=True, timeout=120, check=False)
     assert proc.returncode == 0 and "Traceback" not in proc.stderr and "Error" not in proc.stderr
+
+
+def test_band_defaults_to_the_designs_stated_uncertainty(seed):
+    """``--band`` (robust-plan's and the re-planner's band): as given, else the design's
+    ``model.first_mode_uncertainty`` when above 0, else +/-30 %."""
+    from mdfms_ctrl.cli import _band
+
+    assert seed.model.first_mode_uncertainty == 0.3
+    narrow = seed.replace(**{"model.first_mode_uncertainty": 0.12})
+    unstated = seed.replace(**{"model.first_mode_uncertainty": 0.0})
+    assert _band(None, narrow) == 0.12 and _band(0.2, narrow) == 0.2
+    assert _band(None, unstated) == 0.3 and _band(None, seed) == 0.3

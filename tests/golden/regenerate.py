@@ -21,8 +21,11 @@ TOLERANCES = {
     "peak_tip_deflection_m": {"rel": 0.01, "abs": 1e-6},
     "peak_torque_n_m": {"rel": 0.01, "abs": 1e-4},
     "lqg_gain": {"rel": 1e-6, "abs": 1e-9},
-    "lqg_regulator_pole_magnitudes": {"abs": 1e-9},
-    "lqg_estimator_pole_magnitudes": {"abs": 1e-9},
+    # the poles to 1e-7: the bank's estimator (with its 5 Hz roll-off) moved by 4e-9 between a
+    # fresh install of 2026-12-15 and one of 2026-12-20 (SciPy 1.17.1, NumPy 2.4.6), the same
+    # code; a change of weights or model moves them by 1e-3 and more
+    "lqg_regulator_pole_magnitudes": {"abs": 1e-7},
+    "lqg_estimator_pole_magnitudes": {"abs": 1e-7},
     "settling_time_s_minus_30pct": {"abs": 0.002},
     "settling_time_s_plus_30pct": {"abs": 0.002},
 }
