@@ -680,9 +680,10 @@ class MPCController:
         return self._solution
 
     def prime_at(self, k: int, warm: NDArray | None = None) -> None:
-        """Warm-start sample ``k``'s QP (on the plan): for an MPC built with ``prime=False``
-        that will :meth:`take_over` a move at sample ``k`` (``warm``: the running MPC's last
-        solution, from which the solve starts)."""
+        """Warm-start step ``k``'s QP (on the plan; with a computation delay it plans from drive
+        sample ``k + delay``): for an MPC built with ``prime=False`` that will :meth:`take_over`
+        a move at step ``k`` (``warm``: the running MPC's last solution, from which the solve
+        starts)."""
         self._primed = self._prime(k, warm)
         if self._primed is not None:
             self.qp.warm(self._primed, self._primed_duals)

@@ -620,7 +620,7 @@ class ReplanningMPC:
         frequency_error = self.frequency_error(arm)
         if self._mpc_for is not None and abs(frequency_error) > s.retune:
             successor = self._mpc_for(arm, reference)
-            successor.prime_at(at, self.mpc.last_solution)
+            successor.prime_at(at - self.mpc.delay, self.mpc.last_solution)
         wall = self.clock() - started
         record = {"t_s": now * self.dt, "frequency_error": frequency_error,
                   "youngs_modulus_error": arm.error, "damping_ratio": arm.zeta,
@@ -645,7 +645,7 @@ class ReplanningMPC:
                 return
             record["applied_at_s"] = at * self.dt
             if successor is not None:  # primed for the sample it now takes over
-                successor.prime_at(at, self.mpc.last_solution)
+                successor.prime_at(at - self.mpc.delay, self.mpc.last_solution)
         self._pending = _Pending(at=at, plan=plan, arm=arm, reference=reference, mpc=successor)
 
     def _rebase_pending(self, pending: _Pending) -> _Pending | None:
@@ -696,7 +696,7 @@ class ReplanningMPC:
             return None
         record["applied_at_s"] = at * self.dt
         if pending.mpc is not None:
-            pending.mpc.prime_at(at, self.mpc.last_solution)
+            pending.mpc.prime_at(at - self.mpc.delay, self.mpc.last_solution)
         return replace(pending, at=at)
 
     def _rebased_commands(self, arm: Arm, command: NDArray, committed: NDArray) -> NDArray:
@@ -767,7 +767,7 @@ class ReplanningMPC:
             return replace(pending, rebased=True)
         if pending.mpc is not None:
             pending.mpc.reference = reference
-            pending.mpc.prime_at(at, self.mpc.last_solution)
+            pending.mpc.prime_at(at - self.mpc.delay, self.mpc.last_solution)
         wall = self.rebase_clock() - started
         self.replans[-1].update(resolve_wall_time_s=wall, applied_at_s=at * self.dt,
                                 duration_s=plan.duration)
