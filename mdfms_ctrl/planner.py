@@ -34,6 +34,7 @@ import numpy as np
 import scipy.sparse as sp
 from numpy.typing import NDArray
 
+from .band_planner import BandProblem, solve_band_qp
 from .errors import ParameterError, SolverError
 from .interior_point import solve_qp
 from .parameters import design_to_mapping
@@ -294,6 +295,80 @@ def plan_fixed_duration(model: CoupledModel, *, distance: float, samples: int, d
     # Clarabel's reduced accuracy, 1e-4), else the bisection would skip shorter durations
     feasible = feasible or worst <= band_tolerance * (1 + BAND_SLACK)
     return replace(qp.plan(z, feasible, model), band_residual=worst)
+
+
+def plan_band_condensed(problem: BandProblem, *, distance: float, samples: int, v_max: float,
+                        a_max: float, band_tolerance: float, slip_limit: float | None = None,
+                        tip_bound: float | None = None, smoothing: float = 1e-6,
+                        j_max: float | None = None) -> MovePlan | None:
+    """:func:`plan_fixed_duration`'s robust plan (a band, no prefix) in the condensed form of
+    :mod:`mdfms_ctrl.band_planner`: the same QP, the accelerations the variables, with the band's
+    worst residual an exact penalty (docs/controllers.md, section 19). None when its solve fails
+    or its solution breaks a limit left out of it (the command's range and rate, the slip, the
+    stroke, the tip bound: the caller then solves the sparse form).
+
+    The plan is feasible when every arm's residual, computed from its commands, is within
+    ``band_tolerance`` (to :data:`BAND_SLACK`); a plan too short for the band is not, and still
+    has commands, those of the smallest worst residual, and that residual (``band_residual``; a
+    lower bound when those commands break a limit left out of the solve)."""
+    model, dt, m = problem.model, problem.dt, samples
+    if not 2 <= m <= problem.longest:
+        raise ParameterError(f"a condensed plan needs 2..{problem.longest} samples, not {m}")
+    design = model.design
+    c = model.drive
+    slip_limit = c.rated_torque / c.vf_gradient if slip_limit is None else slip_limit
+    inverse = problem.inverse_drive(m) * a_max  # u = inverse @ (scaled accelerations)
+    end = problem.end_response(m) @ inverse  # the nominal end state per scaled acceleration
+    modes = model.modes
+    weight = np.zeros(end.shape[0])
+    weight[2:2 + modes] = model.arm_frequencies**2
+    weight[2 + modes:] = 1.0
+    scale = 1.0 / max(1e-12, float(np.max(weight)) * 1e-6)  # plan_fixed_duration's cost
+    changes = np.diff(inverse, axis=0, prepend=0.0)  # u_j - u_{j-1} from u_{-1} = 0
+    p = (end.T * (weight * scale)) @ end + smoothing * (changes.T @ changes)
+    p = 0.5 * (p + p.T)
+    equalities = np.vstack([end[0] / distance, np.ones(m)])  # y_M = distance, omega_M = 0
+    targets = np.array([1.0, 0.0])
+    if j_max is None:
+        dense_rows, dense_bounds = np.zeros((0, m)), np.zeros(0)
+    else:  # (a_j - a_{j-1}) / dt for j = 0..M, a_{-1} = a_M = 0
+        dense_rows = (np.eye(m + 1, m) - np.eye(m + 1, m, -1)) * (a_max / dt / j_max)
+        dense_bounds = np.ones(m + 1)
+    gains, rows = problem.arm_rows(m)
+    responses = list(zip(gains, rows, strict=True))
+    tip = np.asarray(gains)[:, :, None, None] / band_tolerance
+    cone_rows = (rows * tip).reshape(-1, m) @ inverse
+    cone_rows = cone_rows.reshape(-1, 2, m)
+    arm_of_cone = np.repeat(np.arange(len(gains)), rows.shape[1])
+    solution = solve_band_qp(p, dt * a_max / v_max, equalities, targets, dense_rows,
+                             dense_bounds, cone_rows, arm_of_cone, stop_above=1 + BAND_SLACK)
+    if solution is None:
+        return None
+    u = inverse @ solution.a
+    states = zoh_states(problem.a_matrix, problem.b_vector, u)
+
+    def within(values: NDArray, low: float, high: float) -> bool:
+        slack = LAZY_SLACK * max(1.0, abs(low), abs(high))
+        return bool(np.all(values >= low - slack) and np.all(values <= high + slack))
+
+    limit = design.drive.max_frequency
+    step = design.drive.max_frequency_rate * dt
+    slip = 2 * math.pi * u / c.pole_pairs - states[:-1, 1]
+    kept = (within(u, -limit, limit)
+            and within(np.diff(u, prepend=0.0, append=0.0), -step, step)
+            and within(slip, -slip_limit, slip_limit)
+            and within(states[1:, 0], min(0.0, distance), design.screw.length)
+            and (tip_bound is None or within(states[1:] @ problem.tip_row, -tip_bound, tip_bound)))
+    worst = max(_band_residual(response, u) for response in responses)
+    within_band = worst <= band_tolerance * (1 + BAND_SLACK)
+    if not kept and within_band:
+        return None
+    # a plan that breaks a limit left out but not the band is no plan (the caller solves the
+    # sparse form); one past the band fails either way: the limits left out can only raise the
+    # smallest worst residual, of which its residual is then a lower bound
+    return replace(MovePlan(command=u, dt=dt, duration=m * dt,
+                            residual=residual_amplitude(model, states[-1]),
+                            feasible=within_band and kept), band_residual=worst)
 
 
 class _Coordinates:
@@ -747,7 +822,9 @@ def minimum_time_plan(model: CoupledModel, *, distance: float, dt: float, v_max:
                     tolerance=tolerance, tip_bound=tip_bound, longest=longest, j_max=j_max,
                     band=[[design_to_mapping(m.design), m.modes, m.coupling, m.torque_law]
                           for m in band] or None, **replan,
-                    **({"band_form": "cones"} if band else {}))  # octagons before: old keys kept
+                    **({"band_form": "cones"} if band else {}),  # octagons before: old keys kept
+                    **({"band_solver": "condensed"} if band and prefix is None
+                       and end_model is None else {}))
     cached = _cached_plan(key)
     if cached is not None:
         return cached
@@ -828,8 +905,20 @@ def _search_minimum_time(model: CoupledModel, *, distance: float, dt: float, v_m
     period = 2 * math.pi / float(model.arm_frequencies[0])
     longest = rigid + (2 if band else 1) * period if longest is None else longest
     cache: dict[int, MovePlan] = {}
+    lo = max(2, math.floor(rigid / dt), 0 if prefix is None else len(prefix) + 1)
+    hi = math.ceil(longest / dt)
+    # a robust plan from rest is solved in the condensed form (docs/controllers.md 19), the
+    # sparse form the fallback when its solve fails or breaks a limit it leaves out
+    condensed = (BandProblem(model, band, longest=hi, dt=dt)
+                 if band and prefix is None and end_model is None and hi >= 2 else None)
 
     def solve(samples: int) -> MovePlan:
+        if samples not in cache and condensed is not None:
+            plan = plan_band_condensed(condensed, distance=distance, samples=samples,
+                                       v_max=v_max, a_max=a_max, band_tolerance=tolerance,
+                                       tip_bound=tip_bound, j_max=j_max)
+            if plan is not None:
+                cache[samples] = plan
         if samples not in cache:
             cache[samples] = plan_fixed_duration(model, distance=distance, samples=samples, dt=dt,
                                                  v_max=v_max, a_max=a_max, tip_bound=tip_bound,
@@ -839,15 +928,18 @@ def _search_minimum_time(model: CoupledModel, *, distance: float, dt: float, v_m
                                                  end_model=end_model)
         return cache[samples]
 
-    lo = max(2, math.floor(rigid / dt), 0 if prefix is None else len(prefix) + 1)
-    hi = math.ceil(longest / dt)
     start = round(guess / dt) if guess is not None and lo < round(guess / dt) < hi else hi
-    samples = _fewest_good_samples(solve, tolerance, lo, hi, start)
+    samples = _fewest_good_samples(solve, tolerance, lo, hi, start,
+                                   _band_shortfall if band else _design_shortfall)
     if samples is None:
         best = solve(hi)
-        found = (f"the best leaves {best.residual:.3g} m" if best.feasible
-                 and math.isfinite(best.residual) else "the planning QP has no solution there: "
-                 "the drive's limits or the tip bound cannot be met")
+        if best.band_residual > 0:
+            found = f"the best leaves {best.band_residual:.3g} m on the band's worst arm"
+        elif best.feasible and math.isfinite(best.residual):
+            found = f"the best leaves {best.residual:.3g} m"
+        else:
+            found = ("the planning QP has no solution there: the drive's limits or the tip "
+                     "bound cannot be met")
         raise SolverError(
             f"no plan of {hi * dt:.3f} s keeps the residual below {tolerance:g} m ({found}; "
             "lower a_max or v_max, or raise the tip bound)"
@@ -855,8 +947,21 @@ def _search_minimum_time(model: CoupledModel, *, distance: float, dt: float, v_m
     return solve(samples)
 
 
+def _design_shortfall(plan: MovePlan) -> float | None:
+    """A plan's residual on the design model, for the search's secant (None: no plan)."""
+    return plan.residual if plan.feasible and math.isfinite(plan.residual) else None
+
+
+def _band_shortfall(plan: MovePlan) -> float | None:
+    """A robust plan's worst residual over its band, for the search's secant (None: no plan; a
+    plan too short for the band has one only from the condensed form, :func:`plan_band_condensed`)."""
+    return plan.band_residual if plan.band_residual > 0 else None
+
+
 def _fewest_good_samples(solve: Callable[[int], MovePlan], tolerance: float, lo: int, hi: int,
-                         start: int) -> int | None:
+                         start: int,
+                         shortfall: Callable[[MovePlan], float | None] = _design_shortfall
+                         ) -> int | None:
     """The fewest samples in ``(lo, hi]`` whose plan (``solve``) is feasible and leaves a residual
     within ``tolerance``, taking every number below the answer to fail and every one above to
     pass (None when ``hi`` fails); the first plan tried has ``start`` samples.
@@ -869,6 +974,8 @@ def _fewest_good_samples(solve: Callable[[int], MovePlan], tolerance: float, lo:
     (downward from a ``start`` below ``hi`` that passed), and bisects once both sides are known. A
     secant that sent it to a pass just below the shortest pass known is not trusted for the next
     length (bisection instead): a bad model of the residual costs about the bisection's solves.
+    ``shortfall`` is the residual of a plan that failed (None: it has none), the design model's
+    or, for a robust plan, its band's worst (section 19: 0.055-0.065 of the tolerance a sample).
     """
     bad, top = lo, None  # the longest known (lo: taken) to fail, the shortest known to pass
     failures: list[tuple[int, float]] = []  # (samples, residual) of feasible plans that failed
@@ -879,8 +986,9 @@ def _fewest_good_samples(solve: Callable[[int], MovePlan], tolerance: float, lo:
             top = samples
         else:
             bad = samples
-            if plan.feasible and math.isfinite(plan.residual):
-                failures.append((samples, plan.residual))
+            residual = shortfall(plan)
+            if residual is not None:
+                failures.append((samples, residual))
         if top is not None and top - bad <= 1:
             return top
         if top is None and bad >= hi:
