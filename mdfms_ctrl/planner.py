@@ -46,6 +46,7 @@ __all__ = [
     "drive_command",
     "end_state_response",
     "minimum_time_plan",
+    "plan_band_condensed",
     "plan_cache_dir",
     "plan_fixed_duration",
     "residual_amplitude",
