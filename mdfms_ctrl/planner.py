@@ -95,7 +95,7 @@ class MovePlan:
         Whether the QP found a move that meets every constraint.
     band_residual
         A robust plan's: the largest predicted residual on the band's arms, m (0 otherwise, and
-        for a plan read from the cache).
+        for a plan read from a cache file written before it was kept).
     """
 
     command: NDArray[np.float64]
@@ -873,12 +873,14 @@ def _cached_plan(key: str) -> MovePlan | None:
         with np.load(folder / f"{key}.npz", allow_pickle=False) as data:
             command, dt = np.asarray(data["command"], dtype=float), float(data["dt"])
             residual, feasible = float(data["residual"]), bool(data["feasible"])
+            # (files written before the band's residual was kept have none: 0)
+            band_residual = float(data["band_residual"]) if "band_residual" in data else 0.0
     except (OSError, KeyError, ValueError, EOFError):
         return None  # not there, or unreadable: plan again
     if command.ndim != 1 or not np.all(np.isfinite(command)) or not dt > 0:
         return None
     return MovePlan(command=command, dt=dt, duration=len(command) * dt, residual=residual,
-                    feasible=feasible)
+                    feasible=feasible, band_residual=band_residual)
 
 
 def _store_plan(key: str, plan: MovePlan) -> None:
@@ -891,7 +893,7 @@ def _store_plan(key: str, plan: MovePlan) -> None:
         folder.mkdir(parents=True, exist_ok=True)
         with tempfile.NamedTemporaryFile(dir=folder, suffix=".npz", delete=False) as handle:
             np.savez(handle, command=plan.command, dt=plan.dt, residual=plan.residual,
-                     feasible=plan.feasible)
+                     feasible=plan.feasible, band_residual=plan.band_residual)
         os.replace(handle.name, folder / f"{key}.npz")
 
 

@@ -168,3 +168,16 @@ def test_the_search_finds_the_sparse_forms_duration_and_falls_back_to_it(small_b
     fallback = planner.minimum_time_plan(model, tolerance=5e-5, band=band, dt=0.01, **PROBLEM)
     assert calls  # every plan from the sparse form
     assert fallback.feasible and len(fallback.command) == len(fast.command)
+
+
+def test_a_cached_band_plan_keeps_its_band_residual(small_band, monkeypatch, tmp_path):
+    """A robust plan read back from the plan cache is the plan solved: its commands, and the
+    worst residual over its band (a cache without it once read back 0)."""
+    model, band = small_band
+    monkeypatch.setenv("MDFMS_CACHE_DIR", str(tmp_path))
+    solved = planner.minimum_time_plan(model, tolerance=5e-5, band=band, dt=0.01, **PROBLEM)
+    assert list((tmp_path / "plans").glob("*.npz"))
+    monkeypatch.setattr(planner, "_search_minimum_time", None)  # no search: from the cache
+    cached = planner.minimum_time_plan(model, tolerance=5e-5, band=band, dt=0.01, **PROBLEM)
+    assert np.array_equal(cached.command, solved.command)
+    assert cached.band_residual == solved.band_residual > 0
