@@ -184,7 +184,22 @@ def solve_band_qp(p: NDArray, speed_gain: float, equalities: NDArray, targets: N
     ``stop_above``: stop as soon as the optimum's ``w`` is shown to exceed it (a duration too
     short: its ``w`` is then known to the duality gap, enough for the search's secant).
 
-    Returns None when the method does not converge in :data:`MAX_ITERATIONS`."""
+    Returns None when the method does not converge in :data:`MAX_ITERATIONS` (an iterate that
+    leaves double precision, overflowing near the boundary of a cone, ends it too: the warnings
+    NumPy would print for it are silenced, and no such iterate is returned)."""
+    with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+        solution = _solve(p, speed_gain, equalities, targets, dense_rows, dense_bounds,
+                          cone_rows, arm_of_cone, penalty, stop_above)
+    if solution is None or not (np.all(np.isfinite(solution.a)) and np.all(np.isfinite(solution.t))
+                                and math.isfinite(solution.w)):
+        return None
+    return solution
+
+
+def _solve(p: NDArray, speed_gain: float, equalities: NDArray, targets: NDArray,
+           dense_rows: NDArray, dense_bounds: NDArray, cone_rows: NDArray, arm_of_cone: NDArray,
+           penalty: float, stop_above: float | None) -> ConeSolution | None:
+    """:func:`solve_band_qp`'s method."""
     m = p.shape[0]
     n_cone = cone_rows.shape[0]
     arms = int(arm_of_cone[-1]) + 1 if n_cone else 0

@@ -15,7 +15,8 @@ from mdfms_ctrl.band_planner import BandProblem, solve_band_qp
 from mdfms_ctrl.controllers import scale_first_mode
 from mdfms_ctrl.plant import build_model, linear_model
 
-J = np.diag([1.0, -1.0, -1.0])
+# the method silences NumPy's warnings of an iterate that overflows (it then stops): none leaks
+pytestmark = pytest.mark.filterwarnings("error::RuntimeWarning")
 
 
 def _interior(rng: np.random.Generator, n: int) -> np.ndarray:
