@@ -447,11 +447,13 @@ def _robust_plan(design: Design, spec: MoveSpec) -> ControllerSetup:
     errors = np.linspace(-reach, reach, count)
     band = [build_model(scale_first_mode(design, float(e)), modes=ROBUST_MODES,
                         coupling="two-way", torque_law="vf") for e in errors]
-    # the search starts 1.4 first-mode periods over the rigid minimum, short of where the seed
-    # design's robust plans end (1.48 periods, 2.05 s), so that its first plans fail and their
-    # worst residuals give the secant (docs/controllers.md 19); from there the search widens
+    # the search starts short of where the seed design's robust plans end over the rigid minimum
+    # (0.51, 0.93 and 1.48 first-mode periods for bands of +/-5, 15 and 30 %: about 0.33 + 3.85
+    # band), so that its first plans fail and their worst residuals give the secant
+    # (docs/controllers.md 19); from there the search widens, for any design
     period = 2 * math.pi / float(model.arm_frequencies[0])
-    guess = rigid_minimum_time(spec.distance, spec.v_max, spec.a_max) + 1.4 * period
+    guess = (rigid_minimum_time(spec.distance, spec.v_max, spec.a_max)
+             + (0.3 + 3.6 * spec.robust_band) * period)
     planned = minimum_time_plan(model, distance=spec.distance, dt=spec.dt, v_max=spec.v_max,
                                 a_max=spec.a_max, tolerance=ROBUST_TOLERANCE,
                                 tip_bound=spec.tip_bound, band=band, guess=guess,
