@@ -70,6 +70,10 @@ REFINEMENTS = 3
 """Iterative refinements of a KKT solve at most (each until the system's residual is 1e-13 of
 its right-hand side)."""
 
+REFINE_BELOW = 1e-3
+"""The relative gap below which the KKT solves are refined (above it one solve is accurate
+enough: the same iterations without, measured)."""
+
 STEP_FRACTION = 0.99
 """The fraction of the step to the cones' boundary that is taken."""
 
@@ -278,22 +282,23 @@ def _solve(p: NDArray, speed_gain: float, equalities: NDArray, targets: NDArray,
         l10 = np.where(l00 > 0, schur[:, 1, 0] / np.where(l00 > 0, l00, 1.0), 0.0)
         l11 = np.sqrt(np.maximum(schur[:, 1, 1] - l10**2, 0.0))
         g0, g1 = cone_rows[:, 0], cone_rows[:, 1]
-        scaled = np.empty((2, n_cone, m))
-        np.multiply(l00[:, None], g0, out=scaled[0])
-        scaled[0] += l10[:, None] * g1
-        np.multiply(l11[:, None], g1, out=scaled[1])
-        if n_cone:
-            # (its lower triangle, from the rows' transpose in Fortran order, no copy: the
-            # Cholesky factorisation reads no other triangle)
-            k += la.blas.dsyrk(1.0, scaled.reshape(2 * n_cone, m).T, trans=0, lower=True)
         c_at = g0 * v_xt[:, :1] + g1 * v_xt[:, 1:]  # the a-t block's columns
         inv_tt = 1.0 / v_tt
         tau = np.add.reduceat(inv_tt, arm_start) if arms else np.zeros(0)
         y_arm = np.add.reduceat(c_at * inv_tt[:, None], arm_start, axis=0) if arms else \
             np.zeros((0, m))
         beta = d_sum / (1 + d_sum * tau)
-        if arms:
-            k += (y_arm.T * beta) @ y_arm
+        # the rank-(2C + K) update sum_c g_c' schur_c g_c + sum_k beta_k y_k y_k' as one syrk of
+        # its rows: L_c' g_c per cone, sqrt(beta_k) y_k per arm
+        rows = np.empty((2 * n_cone + arms, m))
+        np.multiply(l00[:, None], g0, out=rows[:n_cone])
+        rows[:n_cone] += l10[:, None] * g1
+        np.multiply(l11[:, None], g1, out=rows[n_cone:2 * n_cone])
+        np.multiply(np.sqrt(beta)[:, None], y_arm, out=rows[2 * n_cone:])
+        if len(rows):
+            # (its lower triangle, from the rows' transpose in Fortran order, no copy: the
+            # Cholesky factorisation reads no other triangle)
+            k += la.blas.dsyrk(1.0, rows.T, trans=0, lower=True)
         big[:m, m] = big[m, :m] = y_arm.T @ (d_sum / (1 + d_sum * tau))
         big[m, m] = d_w + float(np.sum(d_sum / (1 + d_sum * tau)))
         chol = la.cho_factor(big, lower=True, overwrite_a=True, check_finite=False)
@@ -370,15 +375,15 @@ def _solve(p: NDArray, speed_gain: float, equalities: NDArray, targets: NDArray,
         return x + (1 + max(0.0, -lowest)) * e_vector if lowest < 1e-8 else x.copy()
 
     def newton_step(r_c: NDArray, residuals: tuple, lam: NDArray, w_lp: NDArray,
-                    w_cone: NDArray, solve: Callable) -> tuple:
+                    w_cone: NDArray, solve: Callable, refinements: int) -> tuple:
         """The Newton step for the complementarity ``lambda o (W dz + W^-1 ds) = r_c`` (``da,
-        dt, dw, dy, dz, ds``), its KKT solve refined up to :data:`REFINEMENTS` times (near the
+        dt, dw, dy, dz, ds``), its KKT solve refined up to ``refinements`` times (near the
         optimum the scaling spans 1e12 and one solve alone left the primal residual at 1e-4)."""
         scaled = divide(lam, r_c)
         rhs = (*(-r for r in residuals[:4]), -residuals[4] - apply_w(w_lp, w_cone, scaled))
         da, dt, dw, dy, dz = solve(*rhs)
         size = math.sqrt(sum(float(np.sum(np.square(r))) for r in rhs))
-        for _ in range(REFINEMENTS):
+        for _ in range(refinements):
             ga, gt, gw = g_transpose(dz)
             left = (rhs[0] - (p @ da + equalities.T @ dy + ga), rhs[1] - gt, rhs[2] - gw,
                     rhs[3] - equalities @ da,
@@ -442,14 +447,15 @@ def _solve(p: NDArray, speed_gain: float, equalities: NDArray, targets: NDArray,
 
         lam_sq = product(lam, lam)
         residuals = (res_a, res_t, res_w, res_y, res_z)
-        affine = newton_step(-lam_sq, residuals, lam, w_lp, w_cone, solve)
+        refinements = REFINEMENTS if relative_gap < REFINE_BELOW else 0
+        affine = newton_step(-lam_sq, residuals, lam, w_lp, w_cone, solve, refinements)
         alpha = min(1.0, max_step(s, affine[5]), max_step(z, affine[4]))
         sigma = max(0.0, min(1.0, 1 - alpha)) ** 3
         ds_scaled = apply_w_inverse(w_lp, w_cone_inv, affine[5])
         dz_scaled = apply_w(w_lp, w_cone, affine[4])
         da, dt, dw, dy, dz, ds = newton_step(
             -lam_sq - product(ds_scaled, dz_scaled) + sigma * mu * e_vector, residuals, lam,
-            w_lp, w_cone, solve)
+            w_lp, w_cone, solve, refinements)
         alpha = min(1.0, STEP_FRACTION * min(max_step(s, ds), max_step(z, dz)))
         a, t, w, y = a + alpha * da, t + alpha * dt, w + alpha * dw, y + alpha * dy
         s, z = s + alpha * ds, z + alpha * dz
