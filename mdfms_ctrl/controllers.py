@@ -429,9 +429,20 @@ def _planned_move(spec: MoveSpec, duration: float) -> Move:
                 velocity=base.velocity, acceleration=base.acceleration, name="planned")
 
 
+PLAN_GUESS_PERIODS = 0.3
+"""Without a guess, the minimum-time search starts this many first-mode periods over the rigid
+minimum: short of where the seed's plans end (0.35 periods, 1.56 s), so that its first plans fail
+and their residuals give the secant (4 solves; from the longest duration, 7)."""
+
+
 def plan_for_move(model: CoupledModel, spec: MoveSpec, guess: float | None = None) -> MovePlan:
     """The minimum-time plan of a spec's move, its tip within ``PLAN_MARGIN`` of the bound, its
-    jerk within ``j_max`` for an s-curve spec (``guess``: a duration to start the search from, s)."""
+    jerk within ``j_max`` for an s-curve spec (``guess``: a duration to start the search from, s;
+    by default :data:`PLAN_GUESS_PERIODS` first-mode periods over the rigid minimum)."""
+    if guess is None:
+        period = 2 * math.pi / float(model.arm_frequencies[0])
+        guess = (rigid_minimum_time(spec.distance, spec.v_max, spec.a_max)
+                 + PLAN_GUESS_PERIODS * period)
     return minimum_time_plan(model, distance=spec.distance, dt=spec.dt, v_max=spec.v_max,
                              a_max=spec.a_max, tip_bound=PLAN_MARGIN * spec.tip_bound,
                              guess=guess, j_max=spec.j_max if spec.profile == "s-curve" else None)
@@ -481,13 +492,17 @@ length 5-40 ms over it, or short of it by a sample, so that the re-plan took a s
 40 ms more (docs/controllers.md, section 13)."""
 
 
-def _extrapolated_duration(done: Sequence[tuple[float, float]], error: float) -> float:
+def _extrapolated_duration(done: Sequence[tuple[float, float]], error: float,
+                           rigid: float) -> float:
     """The minimum-time duration (s) of the arm ``error`` off, extrapolated linearly from the
-    last two ``(error, duration)`` of a chain of arms planned in order (the last one's alone when
-    there is one): the durations change smoothly with the first-mode error, so a search started
-    there takes few solves (the bank's members and the first re-plans' curve)."""
+    last two ``(error, duration)`` of a chain of arms planned in order: the durations change
+    smoothly with the first-mode error, so a search started there takes few solves (the bank's
+    members and the first re-plans' curve). From one arm alone, its time over the ``rigid``
+    minimum scaled by the ratio of the first-mode periods (the -30 % member from the nominal:
+    5 solves, 8 from the nominal's duration itself)."""
     if len(done) < 2:
-        return done[-1][1]
+        e0, d0 = done[-1]
+        return rigid + (d0 - rigid) * (1 + e0) / (1 + error)
     (e0, d0), (e1, d1) = done[-2:]
     return d1 + (d1 - d0) * (error - e1) / (e1 - e0)
 
@@ -509,6 +524,7 @@ def _replanning_mpc(design: Design, spec: MoveSpec, weights: LQGWeights | None,
             "tip_bound": PLAN_MARGIN * spec.tip_bound, "relaxed_tip_bound": spec.tip_bound,
             "j_max": spec.j_max if spec.profile == "s-curve" else None}
     prefix = planned.command[:first_prefix(settings, spec.dt, spec.compute_delay)]
+    rigid = rigid_minimum_time(spec.distance, spec.v_max, spec.a_max)
 
     def first_replans(errors: list[float]) -> list[tuple[float, float]]:
         """``(error, duration in s)`` of the shortest first re-plans of the arms ``errors`` off,
@@ -517,7 +533,7 @@ def _replanning_mpc(design: Design, spec: MoveSpec, weights: LQGWeights | None,
         arm with no re-plan."""
         done = [(0.0, planned.duration)]
         for error in errors:
-            guess = _extrapolated_duration(done, error)
+            guess = _extrapolated_duration(done, error, rigid)
             arm = scale_first_mode(design, error)
             try:
                 done.append((error, minimum_time_plan(
@@ -603,6 +619,7 @@ def _make_mpc(design: Design, spec: MoveSpec, weights: LQGWeights | None,
     last count, 107 from no guess). Three chains are built on threads: the soft side's inner half
     outward, its outer half inward from its end, and the stiff side."""
     members = {0.0: _single_mpc(design, spec, weights)}
+    rigid = rigid_minimum_time(spec.distance, spec.v_max, spec.a_max)
     if progress:
         progress(1, len(spec.model_bank))
     lock = threading.Lock()
@@ -613,7 +630,7 @@ def _make_mpc(design: Design, spec: MoveSpec, weights: LQGWeights | None,
         inner = [0.0]
         for error in side:
             guess = _extrapolated_duration([(e, members[e][2].duration) for e in inner[-2:]],
-                                           error)
+                                           error, rigid)
             try:
                 member = _single_mpc(scale_first_mode(design, error), spec, weights,
                                      guess=guess, margins=False)
