@@ -40,9 +40,10 @@ import numpy as np
 import scipy.linalg as la
 from numpy.typing import NDArray
 
+from .errors import ParameterError
 from .plant import CoupledModel, linear_model
 
-__all__ = ["BAND_PENALTY", "BandProblem", "ConeSolution", "solve_band_qp"]
+__all__ = ["BAND_PENALTY", "BandProblem", "ConeSolution", "impulse_response", "solve_band_qp"]
 
 BAND_PENALTY = 1.0
 """Cost of the band's worst residual ``w`` (in tolerances, ``w >= 1``): larger than the multiplier
@@ -397,11 +398,9 @@ def _solve(p: NDArray, speed_gain: float, equalities: NDArray, targets: NDArray,
         ds = apply_w(w_lp, w_cone, scaled - apply_w(w_lp, w_cone, dz))
         return da, dt, dw, dy, dz, ds
 
-    q_a = np.zeros(m)
-    q_t = np.zeros(n_cone)
     # the starting point: the KKT system with W = I (CVXOPT's coneqp)
     solve = factor(np.ones(lp), np.broadcast_to(np.eye(3), (n_cone, 3, 3)).copy())
-    a, t, w, y, z = solve(-q_a, -q_t, -penalty, targets, h)
+    a, t, w, y, z = solve(np.zeros(m), np.zeros(n_cone), -penalty, targets, h)
     s = shift_inside(-z)
     z = shift_inside(z)
     # (with W = I the solve's z is G x - h, so s = h - G x = -z before the shift)
@@ -412,8 +411,8 @@ def _solve(p: NDArray, speed_gain: float, equalities: NDArray, targets: NDArray,
         gx = g_times(a, t, w)
         ga, gt, gw = g_transpose(z)
         pa = p @ a
-        res_a = pa + q_a + equalities.T @ y + ga
-        res_t = q_t + gt
+        res_a = pa + equalities.T @ y + ga
+        res_t = gt
         res_w = penalty + gw
         res_y = equalities @ a - targets
         res_z = gx + s - h
@@ -475,14 +474,13 @@ class BandProblem:
         sys = linear_model(model, supply_freq=0.0, dt=dt)
         self.a_matrix, self.b_vector = sys.A, sys.B[:, 0]
         self.tip_row = sys.C[sys.output_labels.index("tip_deflection")]
-        self.impulse = _impulse(self.a_matrix, self.b_vector, longest)  # (longest, nx)
-        omega = self.impulse[:, 1]
+        self.impulse = impulse_response(self.a_matrix, self.b_vector, longest)  # (longest, nx)
         # a = T u: a_j = r (omega_{j+1} - omega_j) / dt, T's first column
-        self.drive_column = model.ratio * np.diff(omega, prepend=0.0) / dt
+        drive = model.ratio * np.diff(self.impulse[:, 1], prepend=0.0) / dt
         inverse = np.zeros(longest)
-        inverse[0] = 1.0 / self.drive_column[0]
+        inverse[0] = 1.0 / drive[0]
         for j in range(1, longest):  # T's inverse is lower-triangular Toeplitz too
-            inverse[j] = -(self.drive_column[1:j + 1] @ inverse[j - 1::-1]) / self.drive_column[0]
+            inverse[j] = -(drive[1:j + 1] @ inverse[j - 1::-1]) / drive[0]
         self.inverse_column = inverse
         # the band's arms' modal end coordinates per unit command, all arms at once: (arms,
         # longest, modes, 2), eta_i and eta_i' / omega_i (planner._end_amplitudes)
@@ -491,8 +489,8 @@ class BandProblem:
         if band:
             modes = band[0].modes
             if any(arm.modes != modes for arm in band):
-                raise ValueError("the band's arms must have the same number of modes")
-            response = _impulse(np.stack([s.A for s in systems]),
+                raise ParameterError("the band's arms must have the same number of modes")
+            response = impulse_response(np.stack([s.A for s in systems]),
                                 np.stack([s.B[:, 0] for s in systems]), longest)
             frequencies = np.stack([arm.arm_frequencies for arm in band])[:, None, :]
             self.rows = np.stack([response[:, :, 2:2 + modes],
@@ -515,7 +513,7 @@ class BandProblem:
         return self.gains, np.transpose(self.rows[:, samples - 1::-1], (0, 2, 3, 1))
 
 
-def _impulse(a: NDArray, b: NDArray, n: int) -> NDArray:
+def impulse_response(a: NDArray, b: NDArray, n: int) -> NDArray[np.float64]:
     """``a^k b`` for ``k = 0..n-1``: shape ``(n, len(b))``, or ``(batch, n, len(b))`` for a batch
     of systems (``a`` (batch, nx, nx), ``b`` (batch, nx))."""
     x = np.array(b, dtype=float)

@@ -34,7 +34,7 @@ import numpy as np
 import scipy.sparse as sp
 from numpy.typing import NDArray
 
-from .band_planner import BandProblem, solve_band_qp
+from .band_planner import BandProblem, impulse_response, solve_band_qp
 from .errors import ParameterError, SolverError
 from .interior_point import solve_qp
 from .parameters import design_to_mapping
@@ -156,7 +156,6 @@ def plan_fixed_duration(model: CoupledModel, *, distance: float, samples: int, d
     sys = linear_model(model, supply_freq=0.0, dt=dt)
     a, b = sys.A, sys.B[:, 0]
     nx = a.shape[0]
-    modes = model.modes
     r = model.ratio
     c = model.drive
     slip_limit = c.rated_torque / c.vf_gradient if slip_limit is None else slip_limit
@@ -171,13 +170,9 @@ def plan_fixed_duration(model: CoupledModel, *, distance: float, samples: int, d
     n_x = (m + 1) * nx
     n_var = n_x + m + held
     # objective: modal energy at the end, smoothing on the input's changes
-    w = np.zeros(nx)
-    w[2:2 + modes] = model.arm_frequencies**2
-    w[2 + modes:] = 1.0
-    scale = 1.0 / max(1e-12, float(np.max(w)) * 1e-6)  # a residual of ~1e-3 m costs ~1
     p = _Coordinates()
     if end_model is None:  # (with an end model its residual is the cost instead)
-        p.add(m * nx + np.arange(nx), m * nx + np.arange(nx), w * scale)
+        p.add(m * nx + np.arange(nx), m * nx + np.arange(nx), _end_energy_weights(model, nx))
     # smoothing * sum_j (u_j - u_{j-1})^2: tridiagonal; after a prefix the first change is from
     # its last command, a variable held by an equality (with it as a linear term instead, the
     # interior-point solver's scaling of that term, 1e-5 beside the constraints' 1..30, took
@@ -320,13 +315,9 @@ def plan_band_condensed(problem: BandProblem, *, distance: float, samples: int, 
     slip_limit = c.rated_torque / c.vf_gradient if slip_limit is None else slip_limit
     inverse = problem.inverse_drive(m) * a_max  # u = inverse @ (scaled accelerations)
     end = problem.end_response(m) @ inverse  # the nominal end state per scaled acceleration
-    modes = model.modes
-    weight = np.zeros(end.shape[0])
-    weight[2:2 + modes] = model.arm_frequencies**2
-    weight[2 + modes:] = 1.0
-    scale = 1.0 / max(1e-12, float(np.max(weight)) * 1e-6)  # plan_fixed_duration's cost
     changes = np.diff(inverse, axis=0, prepend=0.0)  # u_j - u_{j-1} from u_{-1} = 0
-    p = (end.T * (weight * scale)) @ end + smoothing * (changes.T @ changes)
+    p = ((end.T * _end_energy_weights(model, end.shape[0])) @ end
+         + smoothing * (changes.T @ changes))  # plan_fixed_duration's cost
     p = 0.5 * (p + p.T)
     equalities = np.vstack([end[0] / distance, np.ones(m)])  # y_M = distance, omega_M = 0
     targets = np.array([1.0, 0.0])
@@ -370,6 +361,23 @@ def plan_band_condensed(problem: BandProblem, *, distance: float, samples: int, 
     return replace(MovePlan(command=u, dt=dt, duration=m * dt,
                             residual=residual_amplitude(model, states[-1]),
                             feasible=within_band and kept), band_residual=worst)
+
+
+def _end_energy_weights(model: CoupledModel, nx: int) -> NDArray:
+    """The planning QP's cost per squared end state (module docstring): the modal energy
+    ``diag(omega_i^2, 1)`` over the modal coordinates and rates, scaled so that a residual of
+    about 1e-3 m costs about one; zero on the slider and the shaft."""
+    weights = np.zeros(nx)
+    weights[2:2 + model.modes] = model.arm_frequencies**2
+    weights[2 + model.modes:] = 1.0
+    return weights / max(1e-12, float(np.max(weights)) * 1e-6)
+
+
+def _condensed_band(band: Sequence[CoupledModel], prefix: NDArray | None,
+                    end_model: CoupledModel | None) -> bool:
+    """Whether a search's plans come from the condensed form (:func:`plan_band_condensed`): a
+    robust plan from rest."""
+    return bool(band) and prefix is None and end_model is None
 
 
 class _Coordinates:
@@ -511,12 +519,7 @@ def zoh_states(a: NDArray, b: NDArray, commands: NDArray) -> NDArray[np.float64]
 def end_state_response(a: NDArray, b: NDArray, n: int) -> NDArray[np.float64]:
     """The state after ``n`` samples of ``x_{j+1} = a x_j + b u_j`` from rest per unit command at
     each sample: column ``j`` is ``a^(n-1-j) b``, shape ``(len(b), n)``."""
-    end = np.empty((len(b), n))
-    column = np.array(b, dtype=float)
-    for j in range(n - 1, -1, -1):
-        end[:, j] = column
-        column = a @ column
-    return end
+    return impulse_response(a, b, n)[::-1].T
 
 
 def _end_amplitudes(model: CoupledModel, n: int, dt: float) -> tuple[NDArray, NDArray]:
@@ -824,8 +827,8 @@ def minimum_time_plan(model: CoupledModel, *, distance: float, dt: float, v_max:
                     band=[[design_to_mapping(m.design), m.modes, m.coupling, m.torque_law]
                           for m in band] or None, **replan,
                     **({"band_form": "cones"} if band else {}),  # octagons before: old keys kept
-                    **({"band_solver": "condensed"} if band and prefix is None
-                       and end_model is None else {}))
+                    **({"band_solver": "condensed"} if _condensed_band(band, prefix, end_model)
+                       else {}))
     cached = _cached_plan(key)
     if cached is not None:
         return cached
@@ -913,7 +916,7 @@ def _search_minimum_time(model: CoupledModel, *, distance: float, dt: float, v_m
     # a robust plan from rest is solved in the condensed form (docs/controllers.md 19), the
     # sparse form the fallback when its solve fails or breaks a limit it leaves out
     condensed = (BandProblem(model, band, longest=hi, dt=dt)
-                 if band and prefix is None and end_model is None and hi >= 2 else None)
+                 if _condensed_band(band, prefix, end_model) and hi >= 2 else None)
 
     def solve(samples: int) -> MovePlan:
         if samples not in cache and condensed is not None:
