@@ -1,7 +1,5 @@
 """``python -m mdfms_ctrl``: the same as the ``mdfms-ctrl`` command."""
 
-import sys
+from .cli import run
 
-from .cli import main
-
-sys.exit(main())
+run()

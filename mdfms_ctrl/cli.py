@@ -8,6 +8,7 @@ parameter prints one line naming the key and exits with status 2, without a trac
 from __future__ import annotations
 
 import argparse
+import gc
 import json
 import math
 import os
@@ -996,6 +997,20 @@ def main(argv: Sequence[str] | None = None) -> int:
     return int(status or 0)
 
 
+def run() -> NoReturn:
+    """The ``mdfms-ctrl`` console script and ``python -m mdfms_ctrl``: :func:`main`, then exit
+    with its status.
+
+    The imported modules' objects (a few hundred thousand: python-control, SciPy, matplotlib)
+    live until the process ends, so they are moved out of the garbage collector's sight first
+    (``gc.freeze``): no collection during the command scans them, nor the one at exit (measured
+    on ``move --controller mpc``: 0.6-0.7 s of 5.4 s wall, most of it at exit). Not in
+    :func:`main`, which tests and scripts call in a process that goes on.
+    """
+    gc.freeze()
+    sys.exit(main())
+
+
 def _closed_pipe() -> int:
     """The reader of standard output went away: leave quietly (no second error at exit)."""
     try:
@@ -1007,4 +1022,4 @@ def _closed_pipe() -> int:
 
 
 if __name__ == "__main__":  # pragma: no cover
-    sys.exit(main())
+    run()

@@ -252,6 +252,10 @@ planning model (:meth:`ReplanningMPC._within_limits`: the MPC tracks it within a
 them anyway; on time the rebases measured went 1 % past the speed and 1.4 % past the
 acceleration, a 35 ms late one 24 % past the speed)."""
 
+_BASE_ZETA = 0.01
+"""The damping ratio of the reference model the estimator scales to every arm of one end-effector
+mass (:meth:`ReplanningMPC._strain_model`)."""
+
 _STEPS = (1e-4, 1e-4, 1e-4)
 """The estimator's finite-difference steps in each of :class:`Arm`'s fields."""
 
@@ -273,6 +277,7 @@ class _Response(NamedTuple):
     held: NDArray  # to a unit command held over a sample, per sample from lag 0
     rates: NDArray  # the continuous model's eigenvalues (1/s) that reach the strain
     weights: NDArray  # each one's residue from the supply frequency to the strain
+    powers: NDArray  # e^(rate dt j), samples j from 0 x modes
 
 
 @dataclass(frozen=True)
@@ -341,7 +346,8 @@ class ReplanningMPC:
         self._move = dict(move)
         self._design_modes, self._reference_modes = design_modes, reference_modes
         self._padding = padding
-        self._impulses: dict[Arm, NDArray] = {}
+        self._impulses: dict[Arm, _Response] = {}
+        self._strain_bases: dict[float, tuple[NDArray, NDArray, NDArray]] = {}  # by mass, kg
         self._models: dict[int, _ArmModel] = {}  # the last arm's, by number of modes
         nominal = arm_at(Arm(0.0, math.nan, math.nan))
         self._zeta = float(nominal.model.damping(1)[0])
@@ -471,20 +477,54 @@ class ReplanningMPC:
         model and eigendecomposition for every arm the fit tries."""
         key = Arm(*(round(float(v), 7) for v in arm))
         if key not in self._impulses:
-            model = build_model(self._arm_at(key), modes=self._reference_modes,
-                                coupling="two-way", torque_law="vf")
-            continuous = linear_model(model, supply_freq=0.0)[:, "supply_freq"]
-            c = continuous.C[continuous.output_labels.index("root_strain")]
-            rates, basis = np.linalg.eig(continuous.A)
-            weights = (c @ basis) * np.linalg.solve(basis, continuous.B[:, 0])
+            a, b, c = self._strain_model(key)
+            rates, basis = np.linalg.eig(a)
+            weights = (c @ basis) * np.linalg.solve(basis, b)
             keep = np.abs(weights) > 1e-12 * np.abs(weights).max()  # not the slider's position
             rates, weights = rates[keep], weights[keep]
             x = rates * self.dt
             hold = np.where(np.abs(x) < 1e-8, self.dt, np.expm1(x) / np.where(x == 0, 1, rates))
             powers = np.exp(x)[None, :] ** np.arange(self._last + 1)[:, None]
             held = np.concatenate([[0.0], np.real(powers @ (weights * hold))])
-            self._impulses[key] = _Response(held, rates, weights)
+            self._impulses[key] = _Response(held, rates, weights, powers)
         return self._impulses[key]
+
+    def _strain_model(self, arm: Arm) -> tuple[NDArray, NDArray, NDArray]:
+        """``A``, ``b`` (from the supply frequency) and ``c`` (to the root strain) of ``arm``'s
+        continuous reference model (V/f, two-way, ``reference_modes`` modes).
+
+        Built once per end-effector mass, at the nominal stiffness and a damping ratio of
+        :data:`_BASE_ZETA`, and scaled for the rest: the assumed modes' stiffness is ``E I`` times
+        a fixed matrix (:func:`~mdfms_ctrl.beam.rayleigh_ritz`) and the mass does not depend on
+        ``E``, so Young's modulus times ``(1 + e)^2`` leaves the mode shapes (and with them the
+        coupling and the strain gains) as they are and takes every ``omega_i`` to ``(1 + e)
+        omega_i``. In ``A`` (docs/model.md, section 4: the rows of ``omega'`` and ``eta''`` are
+        ``M^-1 [-diag(omega^2) eta - diag(2 zeta omega) eta']``) the modal stiffness columns then
+        scale by ``(1 + e)^2`` and the damping columns by ``(1 + e) zeta / zeta_base``: the same
+        matrices as :func:`~mdfms_ctrl.plant.build_model` of that arm to rounding
+        (tests/test_replanning.py), for a tenth of its cost (the fit tries a dozen arms an
+        estimate). An arm with a non-finite damping or mass is built whole."""
+        if not (math.isfinite(arm.zeta) and math.isfinite(arm.mass)):
+            return self._built_strain_model(arm)
+        base = self._strain_bases.get(arm.mass)
+        if base is None:
+            base = self._built_strain_model(Arm(0.0, _BASE_ZETA, arm.mass))
+            self._strain_bases[arm.mass] = base
+        a, b, c = base
+        n = self._reference_modes
+        dynamic = [1, *range(2 + n, 2 + 2 * n)]  # the rows of omega' and eta''
+        a = a.copy()
+        a[np.ix_(dynamic, range(2, 2 + n))] *= (1 + arm.error) ** 2
+        a[np.ix_(dynamic, range(2 + n, 2 + 2 * n))] *= (1 + arm.error) * arm.zeta / _BASE_ZETA
+        return a, b, c
+
+    def _built_strain_model(self, arm: Arm) -> tuple[NDArray, NDArray, NDArray]:
+        """:meth:`_strain_model` from :func:`~mdfms_ctrl.plant.build_model` of the arm."""
+        model = build_model(self._arm_at(arm), modes=self._reference_modes,
+                            coupling="two-way", torque_law="vf")
+        continuous = linear_model(model, supply_freq=0.0)[:, "supply_freq"]
+        c = continuous.C[continuous.output_labels.index("root_strain")]
+        return np.asarray(continuous.A), np.asarray(continuous.B[:, 0]), np.asarray(c)
 
     def strain_prediction(self, arm: Arm) -> NDArray:
         """The root strain of ``arm`` under the commands sent so far, in the model's terms, one
@@ -494,8 +534,8 @@ class ReplanningMPC:
         The ramp acts on mode ``m`` (eigenvalue ``l``, weight ``w``) at the sample's end as
         ``d_j e^(l dt) int_0^tau e^(-l s) (1 - s / tau) ds = d_j e^(l dt) (x - 1 + e^-x) /
         (l^2 tau)`` with ``x = l tau`` (exact, for every mode however fast), and on the strain
-        ``k - j - 1`` samples later through ``w e^(l dt (k - j - 1))``: a first-order recursion
-        per mode."""
+        ``k - j - 1`` samples later through ``w e^(l dt (k - j - 1))``: per mode the kicks
+        convolved with the powers of ``e^(l dt)``, every mode's in one FFT convolution."""
         n = len(self._strain)
         if n == 0:
             return np.zeros(0)
@@ -511,10 +551,11 @@ class ReplanningMPC:
             (np.exp(rates * self.dt) * (x - 1) + np.exp(rates * (self.dt - tau)))
             / (rates[None, :] ** 2 * np.where(small, 1.0, tau)))
         kicks = inputs[:, 1:2] * ramp  # samples x modes
-        decay = np.exp(rates * self.dt)
         lost = np.zeros(n)
-        for m, weight in enumerate(response.weights):  # the state after sample j, seen at j + 1
-            lost[1:] += np.real(weight * signal.lfilter([1.0], [1.0, -decay[m]], kicks[:-1, m]))
+        if n > 1:  # the state after sample j, seen from j + 1 on
+            seen = signal.fftconvolve(kicks[:-1], response.weights * response.powers[:n - 1],
+                                      axes=0)[:n - 1]
+            lost[1:] = np.real(seen.sum(axis=1))
         return strain - lost
 
     def _residuals(self, theta: NDArray) -> NDArray:
