@@ -45,6 +45,7 @@ from mdfms_ctrl.console import progress_bar
 from mdfms_ctrl.controllers import MODEL_BANK, design_model
 from mdfms_ctrl.planner import minimum_time_plan
 from mdfms_ctrl.replanning import ReplanSettings
+from mdfms_ctrl.simulate import load_compiled_loop
 from mdfms_ctrl.sweep import single_threaded_blas
 
 DESIGN = mc.load_design()
@@ -109,6 +110,7 @@ def run_point(job: tuple[dict, tuple[str, ...], bool]) -> list[dict]:
     """One point's rows: its LP limit and each controller's settling time (controllers are
     designed once per process)."""
     point, names, on_time = job
+    load_compiled_loop()  # hundreds of short moves a process: the compiled plant pays for its load
     with single_threaded_blas():  # one core per process
         return _run_point(point, names, on_time)
 

@@ -15,7 +15,7 @@ import numpy as np
 
 from .parameters import Design, seed_design
 from .plant import build_model, linear_model
-from .simulate import simulate
+from .simulate import load_compiled_loop, simulate
 
 __all__ = ["design_benchmark", "mpc_benchmark", "run_benchmarks", "time_call"]
 
@@ -47,6 +47,9 @@ def run_benchmarks(design: Design | None = None, *, quick: bool = False) -> list
     - ``mpc_step_median``: :func:`mpc_benchmark`.
     """
     design = seed_design() if design is None else design
+    # the simulations' times are those of a process that runs many (a short run in a fresh
+    # process steps in Python instead: simulate.COMPILED_FROM_STEPS)
+    load_compiled_loop()
     repeat = 3 if quick else 20
     results = []
 

@@ -281,7 +281,7 @@ def run_closed_loop(
     if not isinstance(sensors, Sensors):
         raise ParameterError(f"sensors = {sensors!r} is not a Sensors")
     h = dt / substeps
-    integrator = FixedStepIntegrator(plant, h)
+    integrator = FixedStepIntegrator(plant, h, steps=samples * substeps)
     drive = plant.design.drive
     max_f, max_df = drive.max_frequency, drive.max_frequency_rate * h
     rng = np.random.default_rng(sensors.seed)
@@ -336,7 +336,7 @@ def run_closed_loop(
             x = state_projection(plant, new_plant) @ x
             states[:, j] = x  # this sample in the new plant's coordinates, as its outputs are
             plant = new_plant
-            integrator = FixedStepIntegrator(plant, h)
+            integrator = FixedStepIntegrator(plant, h, steps=samples * substeps)
             strain_row = plant.output_matrices()[0][4]
             segments.append((j, plant))
         load_now = float(load_fn(t_k))

@@ -16,20 +16,22 @@ remainder is constant in the speed, and the step is exact for the motor; the arm
 integrated exactly. Inputs are held over each step (zero-order hold).
 
 The step runs in two implementations of the same arithmetic: :meth:`FixedStepIntegrator.step`,
-plain Python and the readable reference, and :meth:`FixedStepIntegrator.advance`, the same step
-compiled with numba for runs of many steps (the simulator's and the closed loop's inner loop,
-about 20 times faster: docs/model.md, section 6). The propagators are matrix exponentials
-computed in Python (SciPy) and handed to the compiled loop in a table, one entry per quantised
-torque gradient, filled when the loop first asks for a level.
+plain Python and the readable reference, and :meth:`FixedStepIntegrator.advance`, which runs the
+same step compiled with numba (:mod:`mdfms_ctrl.compiled_step`) for runs of many steps (the
+simulator's and the closed loop's inner loop, about 20 times faster: docs/model.md, section 6) and
+the Python step for short ones, unless the compiled loop is loaded (numba's import and the loop's
+load cost a short run more than they save: :data:`COMPILED_FROM_STEPS`). The propagators are matrix
+exponentials computed in Python (SciPy) and handed to the compiled loop in a table, one entry per
+quantised torque gradient, filled when the loop first asks for a level.
 """
 
 from __future__ import annotations
 
 import math
+import sys
 from collections.abc import Callable
 
 import control as ct
-import numba
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy import linalg
@@ -38,7 +40,8 @@ from .drive import electromagnetic_torque
 from .errors import ParameterError, SolverError
 from .plant import FRICTION_SMOOTHING_SPEED, INPUTS, NONLINEAR_OUTPUTS, CoupledModel
 
-__all__ = ["FixedStepIntegrator", "simulate", "slewed_step"]
+__all__ = ["COMPILED_FROM_STEPS", "FixedStepIntegrator", "compiled_loop_loaded", "load_compiled_loop",
+           "simulate", "slewed_step"]
 
 
 _LAW_CODES = {"vf": 0, "kloss": 1}
@@ -51,81 +54,24 @@ quanta, at slip 3^(1/2) critical) to 20 (the small-slip gradient)."""
 
 _LEVELS = 25
 
-
-@numba.njit(cache=True)
-def _torque(law: int, sync: float, omega: float, k_vf: float, slip_speed_critical: float,
-            two_breakdown: float) -> float:
-    """The electromagnetic torque, N m (``vf``: Eq. 38's slope; ``kloss``: docs/model.md, 3)."""
-    if law == 0:
-        return k_vf * (sync - omega)
-    x = (sync - omega) / slip_speed_critical
-    return two_breakdown * x / (1.0 + x * x)
+COMPILED_FROM_STEPS = 50_000
+"""Runs of at least this many steps use the compiled loop (:mod:`mdfms_ctrl.compiled_step`), shorter
+ones the Python step, unless the compiled loop is loaded in the process already. Importing numba and
+loading the loop from its cache take about 0.7 s, the Python step 5-10 us (``move --controller mpc``,
+5000 steps: 0.05 s in Python for 0.7 s compiled; docs/model.md, section 6)."""
 
 
-@numba.njit(cache=True)
-def _advance(x, commands, max_df, f_applied, loads, states, applied, start, law, consts,
-             table_e, table_phi1, table_phi2, have):  # pragma: no cover - compiled
-    """Up to ``len(loads)`` steps from ``x`` (see :meth:`FixedStepIntegrator.advance`).
+def compiled_loop_loaded() -> bool:
+    """Whether this process has imported the compiled loop (then every run uses it)."""
+    return "mdfms_ctrl.compiled_step" in sys.modules
 
-    Returns ``(steps done, applied frequency, rate-limited, missing level)``; ``missing level`` is
-    the table index of a propagator not yet in the table (the caller computes it and calls again),
-    -1 when every step was done, -2 when the state stopped being finite.
-    """
-    two_pi_over_p, k_vf, slip_crit, two_breakdown = consts[0], consts[1], consts[2], consts[3]
-    quantum, ratio, friction, smoothing = consts[4], consts[5], consts[6], consts[7]
-    n = x.shape[0]
-    a = np.empty(n)
-    limited = False
-    for i in range(loads.shape[0]):
-        delta = commands[i] - f_applied
-        f_next = f_applied
-        step_limited = False
-        if abs(delta) > max_df:  # slewing all step long: the mean is half-way
-            f_next = f_applied + (max_df if delta > 0 else -max_df)
-            f_mean = f_applied + 0.5 * (max_df if delta > 0 else -max_df)
-            step_limited = True
-        else:  # the command reached in |delta| / max_df of the step, then held
-            f_next = commands[i]
-            f_mean = f_next - 0.5 * delta * abs(delta) / max_df
-        sync = two_pi_over_p * f_mean
-        omega = x[1]
-        if law == 0:
-            level = 0
-            gradient = k_vf
-        else:
-            xs = (sync - omega) / slip_crit
-            x2 = xs * xs
-            slope = k_vf * (1.0 - x2) / ((1.0 + x2) * (1.0 + x2))
-            ratio_q = slope / quantum
-            if not (-_LEVEL_OFFSET <= ratio_q <= _LEVELS - 1 - _LEVEL_OFFSET):
-                return i, f_applied, limited, -2  # not finite (or outside the law's range)
-            q = round(ratio_q)
-            level = q + _LEVEL_OFFSET
-            gradient = q * quantum
-        if not have[level]:
-            return i, f_applied, limited, level
-        f_applied = f_next
-        limited = limited or step_limited
-        load = loads[i]
-        torque = _torque(law, sync, omega, k_vf, slip_crit, two_breakdown)
-        n0 = (torque - friction * math.tanh(ratio * omega / smoothing) - load + gradient * omega)
-        e = table_e[level]
-        phi1 = table_phi1[level]
-        phi2 = table_phi2[level]
-        for r in range(n):
-            acc = 0.0
-            for c in range(n):
-                acc += e[r, c] * x[c]
-            a[r] = acc + phi1[r] * n0
-        omega_a = a[1]
-        torque_a = _torque(law, sync, omega_a, k_vf, slip_crit, two_breakdown)
-        n1 = (torque_a - friction * math.tanh(ratio * omega_a / smoothing) - load
-              + gradient * omega_a)
-        for r in range(n):
-            x[r] = a[r] + phi2[r] * (n1 - n0)
-            states[r, start + 1 + i] = x[r]
-        applied[start + 1 + i] = f_applied
-    return loads.shape[0], f_applied, limited, -1
+
+def load_compiled_loop() -> Callable[..., tuple[int, float, bool, int]]:
+    """The compiled loop, imported (about 0.7 s the first time in a process): for a process that
+    will run many short simulations (a sweep's worker, a benchmark), so that they all use it."""
+    from .compiled_step import advance_steps
+
+    return advance_steps
 
 
 def _float_vector(values: ArrayLike) -> NDArray:
@@ -140,7 +86,7 @@ def slewed_step(f_applied: float, command: float, max_step: float) -> tuple[floa
     """One step of the drive slewing from ``f_applied`` towards ``command`` (Hz) by at most
     ``max_step`` Hz, linearly in time, then holding it: the frequency it reaches and its mean over
     the step (``command - d |d| / (2 max_step)`` on a step ``d`` it completes, half-way on one it
-    cannot). ``_advance`` compiles the same rule into the integrator's loop."""
+    cannot). ``compiled_step.advance_steps`` compiles the same rule into the integrator's loop."""
     delta = command - f_applied
     if abs(delta) > max_step:  # slewing all step long: the mean is half-way
         return f_applied + math.copysign(max_step, delta), f_applied + math.copysign(max_step / 2,
@@ -157,13 +103,18 @@ class FixedStepIntegrator:
         The plant, from :func:`~mdfms_ctrl.plant.build_model`.
     h
         Step in s, > 0. 1 ms is accurate to about 1e-5 relative on the seed plant with 6 modes.
+    steps
+        How many steps the run will take, if known: a run of fewer than
+        :data:`COMPILED_FROM_STEPS` steps uses the Python step unless the compiled loop is loaded
+        already (:attr:`compiled`). ``None``: a long run.
     """
 
-    def __init__(self, model: CoupledModel, h: float) -> None:
+    def __init__(self, model: CoupledModel, h: float, *, steps: int | None = None) -> None:
         if not (h > 0 and math.isfinite(h)):
             raise ParameterError(f"step h = {h} s must be finite and > 0 s")
         self.model = model
         self.h = float(h)
+        self._long_run = steps is None or steps >= COMPILED_FROM_STEPS
         self._cache: dict[float, tuple[NDArray, NDArray, NDArray]] = {}
         self._law = model.torque_law
         self._p = model.drive.pole_pairs
@@ -187,8 +138,10 @@ class FixedStepIntegrator:
 
     @property
     def compiled(self) -> bool:
-        """Whether :meth:`advance` runs the compiled loop (the ``vf`` and ``kloss`` laws)."""
-        return self._law in _LAW_CODES
+        """Whether :meth:`advance` runs the compiled loop: for the ``vf`` and ``kloss`` laws, on a
+        long run or once the loop is loaded (:data:`COMPILED_FROM_STEPS`). The two agree to
+        rounding (tests/test_simulate.py)."""
+        return self._law in _LAW_CODES and (self._long_run or compiled_loop_loaded())
 
     def _torque_and_gradient(self, supply_freq: float, omega: float) -> tuple[float, float]:
         """Electromagnetic torque (N m) and the speed gradient taken into the linear part.
@@ -257,7 +210,7 @@ class FixedStepIntegrator:
         ``loads[i]`` (N m). Holding the end value instead made the drive lead its slew by up to
         half a step: at 1 ms the tip's motion was 0.44 % of its peak off a 0.05 ms step on a
         ragged move, with the mean 0.003 % (tests/test_simulate.py; docs/controllers.md, 11).
-        Compiled for the ``vf`` and ``kloss`` laws.
+        Compiled for the ``vf`` and ``kloss`` laws on long runs (:attr:`compiled`).
 
         Parameters
         ----------
@@ -292,20 +245,23 @@ class FixedStepIntegrator:
         if not self.compiled:
             limited = False
             for i, load in enumerate(loads):
+                if not np.isfinite(x).all():  # as the compiled loop: no non-finite state goes on
+                    raise SolverError(f"the simulated state became non-finite at step {start + i}")
                 limited = limited or abs(commands[i] - f_applied) > max_rate_step
                 f_applied, f_mean = slewed_step(f_applied, float(commands[i]), max_rate_step)
                 x = self.step(x, f_mean, float(load))
                 states[:, start + 1 + i] = x
                 applied[start + 1 + i] = f_applied
             return x, f_applied, limited
+        advance_steps = load_compiled_loop()
         x = np.array(x, dtype=float)
         law = _LAW_CODES[self._law]
         done, any_limited = 0, False
         while True:
-            steps, f_applied, limited, missing = _advance(
+            steps, f_applied, limited, missing = advance_steps(
                 x, commands[done:], float(max_rate_step), float(f_applied), loads[done:], states,
                 applied, start + done, law, self._consts, self._table_e, self._table_phi1,
-                self._table_phi2, self._have)
+                self._table_phi2, self._have, _LEVEL_OFFSET)
             done += steps
             any_limited = any_limited or limited
             if missing == -1:
@@ -377,7 +333,7 @@ def simulate(
     if x.shape != (model.n_states,):
         raise ParameterError(f"x0 must have {model.n_states} states, not shape {x.shape}")
     substeps = max(1, math.ceil(dt / max_step - 1e-9))
-    integrator = FixedStepIntegrator(model, dt / substeps)
+    integrator = FixedStepIntegrator(model, dt / substeps, steps=(len(t) - 1) * substeps)
     states = np.empty((model.n_states, len(t)))
     states[:, 0] = x
     block = max(1, 100_000 // substeps)  # grid intervals per compiled call: bounded memory

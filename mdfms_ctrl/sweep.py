@@ -41,6 +41,7 @@ from .controllers import (
 )
 from .errors import MdfmsError, ParameterError
 from .parameters import Design, apply_overrides, design_from_mapping, design_to_mapping
+from .simulate import load_compiled_loop
 
 __all__ = [
     "MAX_SWEEP_POINTS",
@@ -240,6 +241,7 @@ def _column(key: str) -> str:
 def evaluate_point(task: tuple[dict, dict, str, str, dict, bool]) -> dict[str, Any]:
     """One sweep point (a pure, picklable function: the unit of work on any executor)."""
     nominal_map, point, controller, metric, spec_fields, redesign = task
+    load_compiled_loop()  # a worker runs many short moves: the compiled loop pays for its load
     # one BLAS thread, whatever the worker's environment: Dask workers run single-threaded BLAS,
     # local processes would not, and threaded reductions round differently
     with single_threaded_blas():

@@ -11,11 +11,11 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 ORDER = [
-    "errors", "checks", "parameters", "beam", "drive", "plant", "simulate", "closed_form", "analysis",
-    "metrics", "closed_loop", "records", "moves", "shaping", "lqg", "interior_point", "mpc",
-    "mpc_reference", "band_planner", "planner", "adaptive", "replanning", "paper", "controllers",
-    "excitation", "identification", "codegen", "export", "console", "plotting", "sweep", "report",
-    "bench", "cli",
+    "errors", "checks", "parameters", "beam", "drive", "plant", "compiled_step", "simulate",
+    "closed_form", "analysis", "metrics", "closed_loop", "records", "moves", "shaping", "lqg",
+    "interior_point", "mpc", "mpc_reference", "band_planner", "planner", "adaptive", "replanning",
+    "paper", "controllers", "excitation", "identification", "codegen", "export", "console",
+    "plotting", "sweep", "report", "bench", "cli",
 ]
 
 

@@ -210,15 +210,43 @@ def test_compiled_loop_equals_the_python_step(seed, law):
         assert compiled._have.sum() >= 3
 
 
-def test_compiled_loop_refuses_a_state_that_is_not_finite(seed):
+@pytest.mark.parametrize("steps", [None, 10])
+def test_the_loop_refuses_a_state_that_is_not_finite(seed, steps):
+    """Compiled (a long run) and in Python (a short one, where the compiled loop is not loaded)."""
     from mdfms_ctrl.simulate import FixedStepIntegrator
 
     model = build_model(seed, modes=2, torque_law="kloss")
     x = np.zeros(model.n_states)
     x[1] = np.nan
     with pytest.raises(SolverError, match="non-finite"):
-        FixedStepIntegrator(model, 1e-3).advance(x, 10.0, 0.0, np.zeros(5),
-                                                 np.zeros((model.n_states, 6)), np.zeros(6), 0)
+        FixedStepIntegrator(model, 1e-3, steps=steps).advance(
+            x, 10.0, 0.0, np.zeros(5), np.zeros((model.n_states, 6)), np.zeros(6), 0)
+
+
+def test_a_short_run_steps_in_python_without_importing_numba(seed, tmp_path):
+    """A run shorter than COMPILED_FROM_STEPS in a fresh process steps in Python and never imports
+    numba (its import and the compiled loop's load, 0.7 s, are most of a short move's plant
+    cost); the same 2 s Kloss run from standstill, compiled, agrees to rounding."""
+    import subprocess
+    import sys
+
+    from mdfms_ctrl.simulate import COMPILED_FROM_STEPS, load_compiled_loop
+
+    t = np.arange(2001) * 1e-3
+    assert len(t) < COMPILED_FROM_STEPS
+    code = ("import sys, numpy as np, mdfms_ctrl as mc\n"
+            "m = mc.build_model(mc.seed_design(), modes=6, torque_law='kloss')\n"
+            "r = mc.simulate(m, np.arange(2001) * 1e-3, 10.0)\n"
+            "assert 'numba' not in sys.modules, 'numba imported'\n"
+            "np.save(sys.argv[1], r.states)\n")
+    out = tmp_path / "states.npy"
+    proc = subprocess.run([sys.executable, "-c", code, str(out)], capture_output=True,
+                          text=True, timeout=120, check=False)
+    assert proc.returncode == 0, proc.stderr
+    load_compiled_loop()
+    compiled = simulate(build_model(seed, modes=6, torque_law="kloss"), t, 10.0).states
+    scale = np.abs(compiled).max(axis=1, keepdims=True)
+    np.testing.assert_allclose(np.load(out) / scale, compiled / scale, rtol=0, atol=1e-10)
 
 
 def test_the_drive_slew_converges_in_the_step(seed):
