@@ -71,7 +71,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy import optimize, signal
+from scipy import linalg, optimize
 
 from .checks import check_integer, check_number
 from .closed_loop import Measurement
@@ -277,7 +277,6 @@ class _Response(NamedTuple):
     held: NDArray  # to a unit command held over a sample, per sample from lag 0
     rates: NDArray  # the continuous model's eigenvalues (1/s) that reach the strain
     weights: NDArray  # each one's residue from the supply frequency to the strain
-    powers: NDArray  # e^(rate dt j), samples j from 0 x modes
 
 
 @dataclass(frozen=True)
@@ -464,9 +463,10 @@ class ReplanningMPC:
     def _grid(self) -> NDArray:
         return np.arange(-self.settings.band, self.settings.band + 1e-12, self.settings.grid)
 
-    def _impulse(self, arm: Arm) -> _Response:
+    def _impulse(self, arm: Arm, samples: int = 0) -> _Response:
         """The root strain's response of ``arm`` (the reference model) to a unit model command
-        held over one sample, sample by sample, and its continuous modes (the eigenvalues of
+        held over one sample, sample by sample (for a record of ``samples``, at least to the
+        last estimate's), and its continuous modes (the eigenvalues of
         ``A`` and each one's weight from the input to the strain) for the drive's slew
         (:meth:`strain_prediction`).
 
@@ -476,17 +476,20 @@ class ReplanningMPC:
         (``linear_model(..., dt=dt)``) exactly (tests/test_replanning.py), without a second
         model and eigendecomposition for every arm the fit tries."""
         key = Arm(*(round(float(v), 7) for v in arm))
-        if key not in self._impulses:
+        known = self._impulses.get(key)
+        if known is None or len(known.held) < samples:
             a, b, c = self._strain_model(key)
             rates, basis = np.linalg.eig(a)
             weights = (c @ basis) * np.linalg.solve(basis, b)
-            keep = np.abs(weights) > 1e-12 * np.abs(weights).max()  # not the slider's position
-            rates, weights = rates[keep], weights[keep]
+            # not the slider's position; of a complex pair the upper one, twice (the strain is
+            # the real part of the sum, and LAPACK returns a real matrix's pairs conjugate)
+            keep = (np.abs(weights) > 1e-12 * np.abs(weights).max()) & (rates.imag >= 0)
+            rates, weights = rates[keep], np.where(rates.imag > 0, 2.0, 1.0)[keep] * weights[keep]
             x = rates * self.dt
             hold = np.where(np.abs(x) < 1e-8, self.dt, np.expm1(x) / np.where(x == 0, 1, rates))
-            powers = np.exp(x)[None, :] ** np.arange(self._last + 1)[:, None]
+            powers = np.exp(x)[None, :] ** np.arange(max(self._last + 1, samples - 1))[:, None]
             held = np.concatenate([[0.0], np.real(powers @ (weights * hold))])
-            self._impulses[key] = _Response(held, rates, weights, powers)
+            self._impulses[key] = _Response(held, rates, weights)
         return self._impulses[key]
 
     def _strain_model(self, arm: Arm) -> tuple[NDArray, NDArray, NDArray]:
@@ -528,63 +531,86 @@ class ReplanningMPC:
 
     def strain_prediction(self, arm: Arm) -> NDArray:
         """The root strain of ``arm`` under the commands sent so far, in the model's terms, one
-        value per sample: the held commands ``v_j`` (:meth:`_model_input`) convolved with the
-        held-sample response, less each sample's slew ramp ``d_j (1 - t / tau_j)``.
+        value per sample (:meth:`strain_predictions` of the one arm)."""
+        return self.strain_predictions([arm])[0]
+
+    def strain_predictions(self, arms: Sequence[Arm]) -> NDArray:
+        """The root strain of each of ``arms`` under the commands sent so far, in the model's
+        terms, one row per arm and one value per sample: the held commands ``v_j``
+        (:meth:`_model_input`) convolved with the held-sample response, less each sample's slew
+        ramp ``d_j (1 - t / tau_j)``.
 
         The ramp acts on mode ``m`` (eigenvalue ``l``, weight ``w``) at the sample's end as
         ``d_j e^(l dt) int_0^tau e^(-l s) (1 - s / tau) ds = d_j e^(l dt) (x - 1 + e^-x) /
         (l^2 tau)`` with ``x = l tau`` (exact, for every mode however fast), and on the strain
-        ``k - j - 1`` samples later through ``w e^(l dt (k - j - 1))``: per mode the kicks
-        convolved with the powers of ``e^(l dt)``, every mode's in one FFT convolution."""
+        ``k - j - 1`` samples later through ``w e^(l dt (k - j - 1))``: a first-order recursion
+        per mode, every arm's and mode's in one (the modes padded to the most any arm has, with
+        weight 0): the estimator's grid and the Jacobian's steps are one evaluation each."""
         n = len(self._strain)
         if n == 0:
-            return np.zeros(0)
+            return np.zeros((len(arms), 0))
         inputs = np.asarray(self._inputs, dtype=float).reshape(-1, 3)[:n]
-        response = self._impulse(arm)
-        strain = np.convolve(inputs[:, 0], response.held[:n])[:n]
-        rates, tau = response.rates, inputs[:, 2:3]
-        x = rates[None, :] * tau
+        responses = [self._impulse(arm, n) for arm in arms]
+        count, modes = len(responses), max(len(r.rates) for r in responses)
+        rates = np.full((count, modes), -1.0 + 0j)  # a padded mode: any rate, weight 0
+        weights = np.zeros((count, modes), dtype=complex)
+        for i, r in enumerate(responses):
+            rates[i, :len(r.rates)], weights[i, :len(r.rates)] = r.rates, r.weights
+        held = np.stack([r.held[:n] for r in responses])
+        # v convolved with each held response: sum_i h_i v_(k-i), v's lower Toeplitz matrix
+        strain = held @ linalg.toeplitz(inputs[:, 0], np.zeros(n)).T
+        tau = inputs[:, 2, None, None]
+        x = rates * tau  # samples x arms x modes
+        decay = np.exp(rates * self.dt)
+        # e^(l dt) (x - 1 + e^-x) / (l^2 tau), written without e^-x alone (a fast real pole),
+        # and by its series where x is small (0 where the drive did not slew)
+        ramp = ((decay * (x - 1) + np.exp(rates * (self.dt - tau)))
+                / (rates**2 * np.where(tau > 0, tau, 1.0)))
         small = np.abs(x) < 1e-4
-        # e^(l dt) (x - 1 + e^-x) / (l^2 tau), written without e^-x alone (a fast real pole)
-        ramp = np.where(
-            small, np.exp(rates * self.dt) * tau * (0.5 - x / 6 + x * x / 24),
-            (np.exp(rates * self.dt) * (x - 1) + np.exp(rates * (self.dt - tau)))
-            / (rates[None, :] ** 2 * np.where(small, 1.0, tau)))
-        kicks = inputs[:, 1:2] * ramp  # samples x modes
-        lost = np.zeros(n)
-        if n > 1:  # the state after sample j, seen from j + 1 on
-            seen = signal.fftconvolve(kicks[:-1], response.weights * response.powers[:n - 1],
-                                      axes=0)[:n - 1]
-            lost[1:] = np.real(seen.sum(axis=1))
+        if small.any():
+            series = decay * tau * (0.5 - x / 6 + x * x / 24)
+            ramp[small] = series[small]
+        kicks = inputs[:, 1, None, None] * ramp
+        state = np.zeros((count, modes), dtype=complex)
+        seen = np.empty((max(n - 1, 0), count, modes), dtype=complex)
+        for j in range(n - 1):  # the state after sample j, seen from j + 1 on
+            state = decay * state + kicks[j]
+            seen[j] = state
+        lost = np.zeros((count, n))
+        lost[:, 1:] = np.einsum("jkm,km->kj", seen, weights).real
         return strain - lost
 
     def _residuals(self, theta: NDArray) -> NDArray:
+        return self._residuals_of(np.asarray(theta, dtype=float)[None, :])[0]
+
+    def _residuals_of(self, thetas: NDArray) -> NDArray:
+        """The fit's residuals of each arm (a row of ``thetas``), one row each."""
         strain = np.asarray(self._strain)
         ok = np.isfinite(strain)
         # in microstrain: residuals of order one, which least_squares' tolerances expect
-        data = 1e6 * (strain - self.strain_prediction(Arm(*theta)))[ok]
+        data = 1e6 * (strain - self.strain_predictions([Arm(*t) for t in thetas]))[:, ok]
         # the priors on the damping and the mass, each worth one sample PRIOR_STRAIN off per
         # standard deviation: they hold the first estimates (a few samples, three parameters)
         # near the design, and the record outweighs them within a tenth of a second
-        prior = PRIOR_STRAIN * np.array([(theta[1] - self._zeta) / PRIOR_SIGMA.zeta,
-                                         (theta[2] - self._mass) / PRIOR_SIGMA.mass])
-        return np.concatenate([data, prior])
+        prior = PRIOR_STRAIN * np.column_stack([(thetas[:, 1] - self._zeta) / PRIOR_SIGMA.zeta,
+                                                (thetas[:, 2] - self._mass) / PRIOR_SIGMA.mass])
+        return np.hstack([data, prior])
 
     def _jacobian(self, theta: NDArray) -> NDArray:
         """Forward differences of :meth:`_residuals` (absolute steps: the first-mode error is
-        often near 0)."""
-        base = self._residuals(theta)
-        columns = []
-        for i, h in enumerate(_STEPS):
-            shifted = np.array(theta, dtype=float)
-            shifted[i] += h
-            columns.append((self._residuals(shifted) - base) / h)
-        return np.column_stack(columns)
+        often near 0), the point and its steps in one evaluation."""
+        theta = np.asarray(theta, dtype=float)
+        rows = self._residuals_of(np.vstack([theta, theta + np.diag(_STEPS)]))
+        return ((rows[1:] - rows[0]) / np.array(_STEPS)[:, None]).T
+
+    def _output_errors(self, arms: Sequence[Arm]) -> NDArray:
+        """:meth:`output_error` of each of ``arms``, in one evaluation."""
+        data = self._residuals_of(np.array(arms, dtype=float))[:, :-2]  # without the priors
+        return 1e-12 * np.einsum("ij,ij->i", data, data)
 
     def output_error(self, arm: Arm) -> float:
         """The sum of squared strain errors of ``arm`` over the record so far."""
-        r = self._residuals(np.asarray(arm, dtype=float))[:-2]  # without the priors
-        return 1e-12 * float(r @ r)
+        return float(self._output_errors([arm])[0])
 
     def estimate(self) -> tuple[Arm, Arm]:
         """The arm (first-mode error, damping ratio, end-effector mass) that fits the strain
@@ -598,7 +624,7 @@ class ReplanningMPC:
         stiffness), the first mode's frequency in its timing."""
         s = self.settings
         grid = self._grid()
-        costs = [self.output_error(Arm(float(e), self._zeta, self._mass)) for e in grid]
+        costs = self._output_errors([Arm(float(e), self._zeta, self._mass) for e in grid])
         start = Arm(float(grid[int(np.argmin(costs))]), self._zeta, self._mass)
         best = start.error
         if self.estimates:  # the last estimate, if it fits the record so far better
