@@ -17,6 +17,7 @@ effector as a point mass m_t at x = L (seed Eqs. 1-9; docs/model.md, section 2).
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -53,8 +54,14 @@ def clamped_free_roots(n: int) -> NDArray[np.float64]:
     """The first ``n`` roots ``k_i L`` of ``1 + cos(kL) cosh(kL) = 0`` (clamped-free, no tip mass).
 
     These are the seed's ``k_i L`` in Eq. 3: 1.8751, 4.6941, 7.8548, ... and tend to (2i-1) pi/2.
+    Solved once for each ``n`` (every model the planners and the estimator build asks again).
     """
     _check_count(n)
+    return _clamped_free_roots(n).copy()
+
+
+@functools.lru_cache(maxsize=32)
+def _clamped_free_roots(n: int) -> NDArray[np.float64]:
     roots = np.empty(n)
     for i in range(n):
         centre = (2 * i + 1) * math.pi / 2

@@ -525,9 +525,10 @@ class ReplanningMPC:
         """:meth:`_strain_model` from :func:`~mdfms_ctrl.plant.build_model` of the arm."""
         model = build_model(self._arm_at(arm), modes=self._reference_modes,
                             coupling="two-way", torque_law="vf")
-        continuous = linear_model(model, supply_freq=0.0)[:, "supply_freq"]
+        continuous = linear_model(model, supply_freq=0.0)
+        b = continuous.B[:, continuous.input_labels.index("supply_freq")]
         c = continuous.C[continuous.output_labels.index("root_strain")]
-        return np.asarray(continuous.A), np.asarray(continuous.B[:, 0]), np.asarray(c)
+        return np.asarray(continuous.A), np.asarray(b), np.asarray(c)
 
     def strain_prediction(self, arm: Arm) -> NDArray:
         """The root strain of ``arm`` under the commands sent so far, in the model's terms, one
