@@ -132,9 +132,12 @@ class LQGDesign:
         filter's states (its matrices: :attr:`roll_off`).
     delay
         The computation delay (samples) the controller predicts across.
-    gain_margin, phase_margin_deg, crossover_hz
-        Stability margins of the loop broken at the plant input (``inf`` where the loop never
-        crosses the corresponding line).
+    loop
+        The loop broken at the plant input (``-controller * plant`` on the measured outputs, the
+        delay included), or ``None``. Its stability margins, :attr:`gain_margin`,
+        :attr:`phase_margin_deg` and :attr:`crossover_hz` (``inf`` where the loop never crosses
+        the corresponding line, ``nan`` without the loop), are computed when first asked for: their
+        frequency sweep was 0.1-0.5 s of an MPC's design, which no controller needs.
     """
 
     plant: ct.StateSpace
@@ -143,9 +146,6 @@ class LQGDesign:
     regulator_poles: NDArray[np.complex128]
     estimator_poles: NDArray[np.complex128]
     controller: ct.StateSpace
-    gain_margin: float
-    phase_margin_deg: float
-    crossover_hz: float
     weights: LQGWeights = field(default_factory=LQGWeights)
     augmented_a: NDArray[np.float64] = field(default_factory=lambda: np.zeros((0, 0)))
     augmented_b: NDArray[np.float64] = field(default_factory=lambda: np.zeros((0, 1)))
@@ -156,6 +156,34 @@ class LQGDesign:
     measured_outputs: tuple[str, str] = ("slider_pos", "root_strain")
     strain_roll_off: float | None = None
     delay: int = 0
+    loop: ct.StateSpace | None = None
+
+    @functools.cached_property
+    def margins(self) -> tuple[float, float, float]:
+        """``(gain margin, phase margin in degrees, crossover frequency in Hz)`` of :attr:`loop`,
+        read on :data:`MARGIN_GRID` frequencies to the Nyquist frequency (python-control's own
+        choice of grid converts the loop to a transfer function, badly conditioned for the larger
+        loops); ``nan`` without the loop."""
+        if self.loop is None:
+            return math.nan, math.nan, math.nan
+        omega = np.logspace(-2, math.log10(math.pi / self.dt), MARGIN_GRID)
+        gm, pm, _, _, wgc, _ = ct.stability_margins(ct.frd(self.loop, omega), returnall=False)
+        return float(gm), float(pm), float(wgc) / (2 * math.pi)
+
+    @property
+    def gain_margin(self) -> float:
+        """The loop's gain margin (:attr:`margins`)."""
+        return self.margins[0]
+
+    @property
+    def phase_margin_deg(self) -> float:
+        """The loop's phase margin in degrees (:attr:`margins`)."""
+        return self.margins[1]
+
+    @property
+    def crossover_hz(self) -> float:
+        """The loop's gain-crossover frequency in Hz (:attr:`margins`)."""
+        return self.margins[2]
 
     @functools.cached_property
     def roll_off(self) -> tuple[NDArray[np.float64], ...] | None:
@@ -263,8 +291,8 @@ def design_lqg(model: CoupledModel, dt: float, weights: LQGWeights | None = None
     section 14). ``delay`` (samples): the loop's computation delay the controller predicts across.
 
     Returns the gains, the poles of regulator and estimator, the controller as a StateSpace and the
-    loop's stability margins at the plant input (``nan`` with ``margins=False``, which skips their
-    frequency sweep: a tenth of a second).
+    loop broken at the plant input, whose stability margins are computed when first asked for
+    (``margins=False`` keeps no loop: the margins are then ``nan``).
     """
     weights = weights or LQGWeights()
     delay = check_integer("delay", delay, low=0, high=100, unit="samples")
@@ -328,22 +356,16 @@ def design_lqg(model: CoupledModel, dt: float, weights: LQGWeights | None = None
         filtered = ct.ss(*roll_off, dt)
         controller = ct.ss(controller * ct.append(raw, filtered), inputs=["slider_pos",
                            "root_strain"], outputs=["supply_freq"], name="lqg_controller")
-    loop = -(controller * _delayed(physical[["slider_pos", "root_strain"], :], delay))
-    gm = pm = wgc = math.nan
+    loop = None
     if margins:
-        # on a grid to the Nyquist frequency (python-control's own choice of grid converts the
-        # loop to a transfer function, badly conditioned for the larger loops)
-        omega = np.logspace(-2, math.log10(math.pi / dt), MARGIN_GRID)
-        gm, pm, _, _, wgc, _ = ct.stability_margins(ct.frd(loop, omega), returnall=False)
+        loop = -(controller * _delayed(physical[["slider_pos", "root_strain"], :], delay))
     return LQGDesign(plant=plant, gain=gain, kalman_gain=kalman,
                      regulator_poles=np.asarray(regulator_poles),
-                     estimator_poles=estimator_poles, controller=controller,
-                     gain_margin=float(gm), phase_margin_deg=float(pm),
-                     crossover_hz=float(wgc) / (2 * math.pi), weights=weights,
+                     estimator_poles=estimator_poles, controller=controller, weights=weights,
                      augmented_a=a_aug, augmented_b=b_aug, state_weight=q_kept,
                      input_weight=float(r[0, 0]), riccati=riccati, model=model,
                      measured_outputs=measured_outputs, delay=delay,
-                     strain_roll_off=strain_roll_off)
+                     strain_roll_off=strain_roll_off, loop=loop)
 
 
 MARGIN_GRID = 2000
