@@ -8,6 +8,7 @@ The package's modules, in the order of its architecture (each depends only on th
 ``beam``          the arm: exact modes, the seed's assumed modes, Rayleigh-Ritz matrices
 ``drive``         the motor's constants and torque laws, the screw and the load torque
 ``plant``         the coupled model as python-control systems (``build_model``, ``linear_model``)
+``compiled_step`` the simulator's inner loop compiled with numba (for long runs)
 ``simulate``      a fast fixed-step simulator of the nonlinear plant
 ``closed_form``   the seed's closed-form responses, as references for the one-way model
 ``analysis``      frequency responses of every path, resonances, the modal table
