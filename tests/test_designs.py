@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import matplotlib.image as mpimg
@@ -30,18 +31,29 @@ takes 22 s wall (34 s CPU) on a quiet 2-core machine, and about twice that with 
 busy; the limit was 60 s, which a loaded machine could miss."""
 
 
+LONGEST_FIRST = ("mpc.py", "robustness.py", "shaping.py", "bode.py", "seed_figures.py", "lqg.py")
+"""The scripts by their run time (quiet 2-core machine: 24, 15, 11, 8, 7, 5 s), the order they are
+started in, two at a time: 39 s of wall time for 70 s one after the other."""
+
+
 @pytest.fixture(scope="module")
 def ran(tmp_path_factory):
-    """Each design script run once into its own folder."""
-    folders = {}
-    for script in SCRIPTS:
-        folder = tmp_path_factory.mktemp(script.removesuffix(".py"))
-        proc = subprocess.run([sys.executable, str(ROOT / "designs" / script), str(folder),
-                               *ARGUMENTS.get(script, [])],
+    """Each design script run once into its own folder, two at a time (each is a process of its
+    own, and the plan cache's files are written whole: concurrent scripts share it safely)."""
+    assert set(LONGEST_FIRST) == set(SCRIPTS)
+    folders = {script: tmp_path_factory.mktemp(script.removesuffix(".py"))
+               for script in LONGEST_FIRST}
+
+    def run(script: str) -> subprocess.CompletedProcess:
+        return subprocess.run([sys.executable, str(ROOT / "designs" / script),
+                               str(folders[script]), *ARGUMENTS.get(script, [])],
                               capture_output=True, text=True, timeout=SCRIPT_TIMEOUT,
                               check=False)
-        assert proc.returncode == 0, proc.stderr
-        folders[script] = folder
+
+    with ThreadPoolExecutor(max_workers=2) as pool:
+        done = dict(zip(LONGEST_FIRST, pool.map(run, LONGEST_FIRST), strict=True))
+    for script, proc in done.items():
+        assert proc.returncode == 0, f"{script}: {proc.stderr}"
     return folders
 
 
