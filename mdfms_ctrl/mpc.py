@@ -339,6 +339,7 @@ class CondensedMPC:
     # ------------------------------------------------------------------
     def _setup_solver(self) -> None:
         """(Re)create the OSQP solver: a fresh one has no warm-start or adaptive-rho history."""
+        self._pending_start: tuple[NDArray, NDArray] | None = None
         settings = self.settings
         self._solver = osqp.OSQP()
         self._solver.setup(self._p, self.q_setup, self._a, -np.ones(self.n_rows),
@@ -396,10 +397,11 @@ class CondensedMPC:
         if np.any(lower > upper):
             return "bounds_crossed", None, 0
         try:
-            self._solver.update(q=q, l=lower, u=upper)
+            solver = self._live_solver()
+            solver.update(q=q, l=lower, u=upper)
             if warm is not None:
-                self._solver.warm_start(x=warm)
-            result = self._solver.solve(raise_error=False)
+                solver.warm_start(x=warm)
+            result = solver.solve(raise_error=False)
             status = osqp.SolverStatus(int(result.info.status_val))
             iterations = int(result.info.iter)
         except (osqp.OSQPException, ValueError, RuntimeError, ArithmeticError):
@@ -432,10 +434,19 @@ class CondensedMPC:
         return bool(np.all(rows >= lower - slack) and np.all(rows <= upper + slack))
 
     def restart(self, x: NDArray | None, y: NDArray | None) -> None:
-        """A fresh solver warm-started at primal ``x`` and dual ``y`` (zeros where ``None``)."""
-        self._setup_solver()
-        self._solver.warm_start(x=np.zeros(self.n_vars) if x is None else x,
-                                y=np.zeros(self.n_rows) if y is None else y)
+        """A fresh solver warm-started at primal ``x`` and dual ``y`` (zeros where ``None``), set
+        up when it is next used (:meth:`_live_solver`): the resets of a bank's members, most of
+        which never take over, cost nothing (OSQP's setup factors the KKT matrix: 4-5 ms)."""
+        self._pending_start = (np.zeros(self.n_vars) if x is None else np.array(x, dtype=float),
+                               np.zeros(self.n_rows) if y is None else np.array(y, dtype=float))
+
+    def _live_solver(self) -> osqp.OSQP:
+        """The OSQP solver, set up and warm-started now if a :meth:`restart` is pending."""
+        if self._pending_start is not None:
+            x, y = self._pending_start
+            self._setup_solver()
+            self._solver.warm_start(x=x, y=y)
+        return self._solver
 
     def warm_at_optimum(self, q: NDArray, lower: NDArray, upper: NDArray) -> bool:
         """Warm-start the next solve at the QP's exact optimum and its duals (interior point,
@@ -443,16 +454,16 @@ class CondensedMPC:
         exact = solve_qp(self._p, q, self._a, lower, upper)
         if exact.x is None or exact.duals is None or not exact.full_accuracy:
             return False
-        self._solver.warm_start(x=exact.x, y=exact.duals)
+        self._live_solver().warm_start(x=exact.x, y=exact.duals)
         return True
 
     def warm(self, x: NDArray, y: NDArray | None) -> None:
         """Warm-start the next solve at primal ``x`` and dual ``y`` (zeros where ``None``)."""
-        self._solver.warm_start(x=x, y=np.zeros(self.n_rows) if y is None else y)
+        self._live_solver().warm_start(x=x, y=np.zeros(self.n_rows) if y is None else y)
 
     def set_max_iter(self, max_iter: int) -> None:
         """Change OSQP's iteration limit (the matrices stay)."""
-        self._solver.update_settings(max_iter=max_iter)
+        self._live_solver().update_settings(max_iter=max_iter)
 
     @property
     def matrices(self) -> tuple[sp.csc_matrix, sp.csc_matrix]:
