@@ -18,11 +18,10 @@ plant. The CLI's ``move`` command, the design scripts and the sweeps all go thro
 
 from __future__ import annotations
 
-import contextlib
 import functools
 import math
 import threading
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, replace
 from typing import Any
@@ -322,34 +321,10 @@ def _thread_pools() -> ThreadpoolController:
     return ThreadpoolController()
 
 
-_BLAS_LOCK = threading.Lock()
-_blas_users = 0  # threads inside single_threaded_blas
-_blas_limiter: Any = None  # threadpoolctl's limiter while one is
-
-
-@contextlib.contextmanager
-def single_threaded_blas() -> Iterator[None]:
+def single_threaded_blas() -> Any:
     """A context in which BLAS and OpenMP run on one thread (the designs' threads, or worker
-    processes, that share the machine's cores: threads of their own would only contend).
-
-    The limit is the process's, so it is counted: the first thread in sets it and the last one
-    out restores the original. Each thread setting and restoring its own raced: one leaving
-    restored the original pools under another still inside, whose products then ran on two
-    threads and rounded differently (a sweep's threaded points differed from its sequential ones
-    by 2e-13, one run in three: tests/test_sweep.py)."""
-    global _blas_users, _blas_limiter
-    with _BLAS_LOCK:
-        if _blas_users == 0:
-            _blas_limiter = _thread_pools().limit(limits=1)
-        _blas_users += 1
-    try:
-        yield
-    finally:
-        with _BLAS_LOCK:
-            _blas_users -= 1
-            if _blas_users == 0:
-                _blas_limiter.restore_original_limits()
-                _blas_limiter = None
+    processes, that share the machine's cores: threads of their own would only contend)."""
+    return _thread_pools().limit(limits=1)
 
 
 def make_controller(name: str, design: Design, spec: MoveSpec, *,

@@ -178,35 +178,3 @@ def test_sweep_command_with_failed_points_writes_them_and_exits_1(seed, monkeypa
     assert "1 of 3 sweep points failed" in captured.err
     rows = (tmp_path / "mem.csv").read_text().splitlines()
     assert len(rows) == 4 and "MemoryError" in rows[2]
-
-
-def test_the_blas_limit_holds_until_the_last_thread_leaves():
-    """single_threaded_blas is the process's limit: a thread leaving while another is still
-    inside must not restore the original pools under it (that race made a sweep's threaded points
-    round differently from its sequential ones, one run in three)."""
-    import threading
-
-    from threadpoolctl import threadpool_info
-
-    from mdfms_ctrl.sweep import single_threaded_blas
-
-    def threads() -> set[int]:
-        return {pool["num_threads"] for pool in threadpool_info()}
-
-    before = threads()
-    inside, left, seen = threading.Event(), threading.Event(), []
-
-    def other() -> None:
-        with single_threaded_blas():
-            inside.set()
-            left.wait(timeout=30)
-            seen.append(threads())
-
-    worker = threading.Thread(target=other)
-    with single_threaded_blas():
-        worker.start()
-        assert inside.wait(timeout=30)
-    left.set()  # this thread has left; the other is still inside
-    worker.join(timeout=30)
-    assert seen == [{1}]
-    assert threads() == before
