@@ -20,7 +20,7 @@ __all__ = ["advance_steps", "motor_torque"]
 
 @numba.njit(cache=True)
 def motor_torque(law: int, sync: float, omega: float, k_vf: float, slip_speed_critical: float,
-            two_breakdown: float) -> float:
+                 two_breakdown: float) -> float:
     """The electromagnetic torque, N m (``vf``: Eq. 38's slope; ``kloss``: docs/model.md, 3)."""
     if law == 0:
         return k_vf * (sync - omega)
