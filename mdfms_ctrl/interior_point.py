@@ -28,6 +28,10 @@ CERTAIN = frozenset({"Solved", "PrimalInfeasible", "DualInfeasible"})
 with it)."""
 
 
+RETRY_EQUILIBRATION = 50
+"""Clarabel's equilibration passes on a second attempt (the first takes its default, 10)."""
+
+
 class QPSolution(NamedTuple):
     """A solution of :func:`solve_qp`.
 
@@ -57,8 +61,14 @@ def solve_qp(p: sp.spmatrix, q: NDArray, a: sp.spmatrix, lower: NDArray, upper: 
     equal = lower == upper
     finite_upper = ~equal & np.isfinite(upper)
     finite_lower = ~equal & np.isfinite(lower)
-    a_cone = sp.vstack([a[equal], a[finite_upper], -a[finite_lower], *(-g for g in cones)],
-                       format="csc")
+    # the equalities, the upper bounds and the negated lower bounds, picked in one indexing
+    order = np.concatenate([np.flatnonzero(equal), np.flatnonzero(finite_upper),
+                            np.flatnonzero(finite_lower)])
+    sign = np.ones(len(order))
+    sign[len(order) - int(finite_lower.sum()):] = -1.0
+    picked = a[order]
+    picked.data *= np.repeat(sign, np.diff(picked.indptr))
+    a_cone = sp.vstack([picked, *(-g for g in cones)], format="csc") if cones else picked.tocsc()
     b_cone = np.concatenate([upper[equal], upper[finite_upper], -lower[finite_lower],
                              *(offsets or [np.zeros(g.shape[0]) for g in cones])])
     kinds = [clarabel.ZeroConeT(int(equal.sum())),
@@ -66,9 +76,10 @@ def solve_qp(p: sp.spmatrix, q: NDArray, a: sp.spmatrix, lower: NDArray, upper: 
     kinds += [clarabel.SecondOrderConeT(g.shape[0]) for g in cones]
     settings = clarabel.DefaultSettings()
     settings.verbose = False
-    # more equilibration than the default 10 passes: with a lead screw the rows' scales differ by
-    # orders of magnitude and Clarabel otherwise stops with a numerical error (measured)
-    settings.equilibrate_max_iter = 50
+    # the default 10 equilibration passes first (50 took 6 of a planning QP's 13 ms of set-up,
+    # which holds the GIL: docs/controllers.md 21); with a lead screw the rows' scales differ by
+    # orders of magnitude and 10 may stop with a numerical error: the second attempt below
+    # takes 50 (measured)
     # one thread: with Clarabel's default (all cores) a robust plan's solve took 3 times as long on
     # 2 cores (measured, docs/controllers.md 11); shorter steps than the default 0.99 keep the
     # cones' solves from stopping "almost solved" short of the answer (measured)
@@ -85,6 +96,7 @@ def solve_qp(p: sp.spmatrix, q: NDArray, a: sp.spmatrix, lower: NDArray, upper: 
     status = str(solution.status)
     if status not in CERTAIN:
         settings.iterative_refinement_enable = True
+        settings.equilibrate_max_iter = RETRY_EQUILIBRATION
         solution = clarabel.DefaultSolver(upper_p, q, a_cone, b_cone, kinds, settings).solve()
         status = str(solution.status)
     x = np.asarray(solution.x)

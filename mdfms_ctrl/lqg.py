@@ -32,7 +32,7 @@ from .checks import check_array, check_integer, check_number
 from .closed_loop import Measurement
 from .errors import ParameterError
 from .parameters import Design
-from .plant import CoupledModel, build_model, linear_model, state_projection
+from .plant import CoupledModel, build_model, linear_model, state_projection, zoh_states
 
 __all__ = [
     "LQGController",
@@ -227,6 +227,13 @@ def roll_off_filter(cutoff: float, dt: float) -> tuple[NDArray[np.float64], ...]
     nyquist = 0.5 / dt
     cutoff = check_number("strain_roll_off", cutoff, "Hz", low=0, high=nyquist, low_open=True,
                           high_open=True)
+    return _butterworth(cutoff, float(dt))
+
+
+@functools.lru_cache(maxsize=16)
+def _butterworth(cutoff: float, dt: float) -> tuple[NDArray[np.float64], ...]:
+    """:func:`roll_off_filter`'s matrices, designed once per cutoff and sample time (read-only: the
+    bank's 14 filters share one design, 3 ms of SciPy each, twice per filter)."""
     # a cascade of second-order sections, each well conditioned (one polynomial of order 4 with
     # its poles this close to 1 is not)
     a, b, c, d = np.zeros((0, 0)), np.zeros((0, 1)), np.zeros((1, 0)), np.ones((1, 1))
@@ -236,6 +243,8 @@ def roll_off_filter(cutoff: float, dt: float) -> tuple[NDArray[np.float64], ...]
         m = a.shape[0]
         a = np.block([[a, np.zeros((m, a2.shape[0]))], [b2 @ c, a2]])
         b, c, d = np.vstack([b, b2 @ d]), np.hstack([d2 @ c, c2]), d2 @ d
+    for matrix in (a, b, c, d):
+        matrix.flags.writeable = False
     return a, b, c, d
 
 
@@ -462,11 +471,8 @@ def run_reference(reference_model: ct.StateSpace, feedforward: NDArray[np.float6
                   ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """States and measured signals ``[slider_pos, root_strain]`` of the reference model under the
     feedforward command, one column per sample (before that sample's input takes effect)."""
-    a, b = reference_model.A, reference_model.B[:, 0]
     rows = [reference_model.output_labels.index(k) for k in ("slider_pos", "root_strain")]
-    states = np.zeros((a.shape[0], len(feedforward) + 1))
-    for k, u in enumerate(feedforward):
-        states[:, k + 1] = a @ states[:, k] + b * u
+    states = zoh_states(reference_model.A, reference_model.B[:, 0], feedforward).T
     return states, reference_model.C[rows] @ states
 
 

@@ -38,7 +38,7 @@ from .band_planner import BandProblem, impulse_response, solve_band_qp
 from .errors import ParameterError, SolverError
 from .interior_point import solve_qp
 from .parameters import design_to_mapping
-from .plant import CoupledModel, linear_model
+from .plant import CoupledModel, linear_model, zoh_states
 
 __all__ = [
     "MovePlan",
@@ -507,15 +507,6 @@ def _plan_on_end_model(model: CoupledModel, end_model: CoupledModel, p: sp.csc_m
     return replace(plan, residual=_band_residual((gains, rows), plan.command))
 
 
-def zoh_states(a: NDArray, b: NDArray, commands: NDArray) -> NDArray[np.float64]:
-    """The states ``x_0 = 0, x_{j+1} = a x_j + b u_j`` under ``commands``, one row per sample:
-    shape ``(len(commands) + 1, len(b))`` (the plan's and a re-plan's motion on a ZOH model)."""
-    states = np.zeros((len(commands) + 1, len(b)))
-    for j, u in enumerate(commands):
-        states[j + 1] = a @ states[j] + b * u
-    return states
-
-
 def end_state_response(a: NDArray, b: NDArray, n: int) -> NDArray[np.float64]:
     """The state after ``n`` samples of ``x_{j+1} = a x_j + b u_j`` from rest per unit command at
     each sample: column ``j`` is ``a^(n-1-j) b``, shape ``(len(b), n)``."""
@@ -583,7 +574,7 @@ def _solve_lazily(solve: Callable[[NDArray, NDArray], tuple[NDArray | None, bool
     z, feasible = solve(np.where(checked, -np.inf, lower), np.where(checked, np.inf, upper))
     if z is None:  # no solution without them: none with them
         return z, feasible
-    values = a[checked] @ z
+    values = (a @ z)[checked]  # (a CSC matrix's product, then the rows: no row slicing)
     low, high = lower[checked], upper[checked]  # each side's slack its own (one may be infinite)
     below = values < low - LAZY_SLACK * np.maximum(1.0, np.abs(low))
     above = values > high + LAZY_SLACK * np.maximum(1.0, np.abs(high))

@@ -49,6 +49,7 @@ __all__ = [
     "nonlinear_system",
     "operating_point",
     "state_projection",
+    "zoh_states",
 ]
 
 INPUTS = ("supply_freq", "load_torque")
@@ -383,3 +384,35 @@ def nonlinear_system(model: CoupledModel, *, name: str = "mdfms_nonlinear") -> c
         update, output, inputs=list(INPUTS), outputs=list(NONLINEAR_OUTPUTS),
         states=list(model.state_names), name=name,
     )
+
+
+ZOH_BLOCK = 32
+"""Samples :func:`zoh_states` advances with one product (its lifted recursion)."""
+
+
+def zoh_states(a: NDArray, b: NDArray, commands: NDArray) -> NDArray[np.float64]:
+    """The states ``x_0 = 0, x_{j+1} = a x_j + b u_j`` under ``commands``, one row per sample:
+    shape ``(len(commands) + 1, len(b))`` (the plan's and a re-plan's motion on a ZOH model).
+
+    The recursion is lifted to blocks of :data:`ZOH_BLOCK` samples, ``x_{i+1+j} = a^(j+1) x_i +
+    sum_(l <= j) a^(j-l) b u_(i+l)``, two products a block (a Python step per sample took 7 ms
+    for an MPC's 1,350-sample reference); the same states to rounding."""
+    commands = np.asarray(commands, dtype=float)
+    n, nx = len(commands), len(b)
+    states = np.zeros((n + 1, nx))
+    block = min(ZOH_BLOCK, n)
+    if block == 0:
+        return states
+    pulses = np.empty((block, nx))  # a^j b
+    powers = np.empty((block, nx, nx))  # a^(j+1)
+    pulses[0], powers[0] = b, a
+    for j in range(1, block):
+        pulses[j], powers[j] = a @ pulses[j - 1], a @ powers[j - 1]
+    lower = np.zeros((block, nx, block))  # lower[j, :, l] = a^(j-l) b for l <= j
+    for j in range(block):
+        lower[j, :, :j + 1] = pulses[j::-1].T
+    for first in range(0, n, block):
+        u = commands[first:first + block]
+        m = len(u)
+        states[first + 1:first + 1 + m] = powers[:m] @ states[first] + lower[:m, :, :m] @ u
+    return states

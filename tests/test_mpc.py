@@ -303,11 +303,12 @@ def test_the_minimum_time_search_finds_what_trying_every_length_finds():
 
 
 def test_a_planning_solve_that_fails_without_refinement_is_solved_with_it(seed, monkeypatch):
-    """The planning QP is solved first without Clarabel's iterative refinement; an outcome other
-    than solved or infeasible (here forced: "NumericalError") is solved again with it: the plan
-    is then the refined solve's, to the bit. Without the failure, one unrefined solve, within
-    solver accuracy of the refined plan (the residual to 0.01 um; the commands differ in the
-    cost's flat directions, within 5 % of the peak command: docs/controllers.md 17)."""
+    """The planning QP is solved first without Clarabel's iterative refinement and with its
+    default equilibration; an outcome other than solved or infeasible (here forced:
+    "NumericalError") is solved again with refinement and more equilibration passes: the plan is
+    then that solve's, to the bit. Without the failure, one first solve, within solver accuracy
+    of the second's plan (the residual to 0.01 um; the commands differ in the cost's flat
+    directions, within 5 % of the peak command: docs/controllers.md 17)."""
     import clarabel
 
     import mdfms_ctrl.interior_point as interior_point
@@ -322,8 +323,9 @@ def test_a_planning_solve_that_fails_without_refinement_is_solved_with_it(seed, 
         always_refine = False
 
         def __init__(self, *args):
-            if self.always_refine:
+            if self.always_refine:  # the second attempt's settings from the first
                 args[-1].iterative_refinement_enable = True
+                args[-1].equilibrate_max_iter = interior_point.RETRY_EQUILIBRATION
             self._refine = args[-1].iterative_refinement_enable
             refinements.append(self._refine)
             self._solver = real(*args)
