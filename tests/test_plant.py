@@ -192,3 +192,22 @@ def test_state_projection_is_the_mass_orthogonal_projection(seed):
     first = np.zeros(source.n_states)
     first[2] = 1.0
     assert (projection @ first)[2] == pytest.approx(1.0, abs=0.01)
+
+
+@pytest.mark.parametrize("samples", [0, 1, 31, 32, 33, 700])
+def test_zoh_states_are_python_controls_forced_response(seed, samples):
+    # the lifted recursion against python-control's simulation of the same discrete system
+    from mdfms_ctrl.plant import zoh_states
+
+    model = build_model(seed, modes=6, coupling="two-way", torque_law="vf")
+    sys = linear_model(model, supply_freq=0.0, dt=0.005)[:, "supply_freq"]
+    commands = np.random.default_rng(samples).normal(scale=5.0, size=samples)
+    states = zoh_states(sys.A, sys.B[:, 0], commands)
+    assert states.shape == (samples + 1, sys.nstates)
+    if samples == 0:
+        assert not states.any()
+        return
+    response = ct.forced_response(sys, U=np.append(commands, 0.0), return_x=True)
+    scale = np.abs(response.states).max(axis=1)
+    np.testing.assert_allclose(states.T / scale[:, None], response.states / scale[:, None],
+                               rtol=0, atol=1e-12)
