@@ -616,12 +616,13 @@ def _make_mpc(design: Design, spec: MoveSpec, weights: LQGWeights | None,
     The members are built outward from the nominal one, each plan's search starting from the
     duration extrapolated linearly from its two inner neighbours (from the nominal one's for the
     first on each side): the same plans in fewer planning solves (61 for the default bank in the
-    last count, 107 from no guess). Three chains are built on threads: the soft side's inner half
-    outward, its outer half inward from its end, and the stiff side."""
-    members = {0.0: _single_mpc(design, spec, weights)}
+    last count, 53 now; 107 from no guess). Three chains are built on threads, from the nominal
+    plan: the soft side's inner half outward, its outer half inward from its end, and the stiff
+    side; the nominal member's filter, reference and QP are built meanwhile."""
+    planned = delayed_start(plan_for_move(design_model(design, spec), spec), spec.compute_delay)
+    durations = {0.0: planned.duration}  # each member's plan's, for the next one's guess
+    members: dict[float, tuple[MPCController, LQGDesign, MovePlan, ct.StateSpace]] = {}
     rigid = rigid_minimum_time(spec.distance, spec.v_max, spec.a_max)
-    if progress:
-        progress(1, len(spec.model_bank))
     lock = threading.Lock()
 
     def build_side(side: list[float]) -> None:
@@ -629,8 +630,8 @@ def _make_mpc(design: Design, spec: MoveSpec, weights: LQGWeights | None,
         of the chain's members before it (the nominal one first)."""
         inner = [0.0]
         for error in side:
-            guess = _extrapolated_duration([(e, members[e][2].duration) for e in inner[-2:]],
-                                           error, rigid)
+            guess = _extrapolated_duration([(e, durations[e]) for e in inner[-2:]], error,
+                                           rigid)
             try:
                 member = _single_mpc(scale_first_mode(design, error), spec, weights,
                                      guess=guess, margins=False)
@@ -639,7 +640,7 @@ def _make_mpc(design: Design, spec: MoveSpec, weights: LQGWeights | None,
                                   f"frequency): {exc}; choose the bank with model_bank "
                                   "(--model-bank)") from None
             with lock:
-                members[error] = member
+                members[error], durations[error] = member, member[2].duration
                 if progress:
                     progress(len(members), len(spec.model_bank))
             inner.append(error)
@@ -651,7 +652,14 @@ def _make_mpc(design: Design, spec: MoveSpec, weights: LQGWeights | None,
     half = (len(soft) + 1) // 2
     chains = (soft[:half], soft[half:][::-1], sorted(e for e in spec.model_bank if e > 0))
     with ThreadPoolExecutor(max_workers=3) as pool:
-        for done in [pool.submit(build_side, chain) for chain in chains if chain]:
+        sides = [pool.submit(build_side, chain) for chain in chains if chain]
+        # the nominal member's filter, reference and QP while the chains plan
+        nominal_member = _single_mpc(design, spec, weights, planned=planned)
+        with lock:
+            members[0.0] = nominal_member
+            if progress:
+                progress(len(members), len(spec.model_bank))
+        for done in sides:
             done.result()
     order = list(spec.model_bank)
     nominal_frequency = float(design_model(design, spec).arm_frequencies[0])
