@@ -41,7 +41,7 @@ import scipy.linalg as la
 from numpy.typing import NDArray
 
 from .errors import ParameterError
-from .plant import CoupledModel, linear_model
+from .plant import CoupledModel, impulse_response, linear_model
 
 __all__ = ["BAND_PENALTY", "BandProblem", "ConeSolution", "impulse_response", "solve_band_qp"]
 
@@ -511,14 +511,3 @@ class BandProblem:
         """The band's arms' tip gains and their modes' end rows per unit command, (arms, modes,
         2, samples) (:func:`~mdfms_ctrl.planner._end_amplitudes` for this duration)."""
         return self.gains, np.transpose(self.rows[:, samples - 1::-1], (0, 2, 3, 1))
-
-
-def impulse_response(a: NDArray, b: NDArray, n: int) -> NDArray[np.float64]:
-    """``a^k b`` for ``k = 0..n-1``: shape ``(n, len(b))``, or ``(batch, n, len(b))`` for a batch
-    of systems (``a`` (batch, nx, nx), ``b`` (batch, nx))."""
-    x = np.array(b, dtype=float)
-    out = np.empty((*x.shape[:-1], n, x.shape[-1]))
-    for k in range(n):
-        out[..., k, :] = x
-        x = np.einsum("...ij,...j->...i", a, x)
-    return out

@@ -615,10 +615,10 @@ def _make_mpc(design: Design, spec: MoveSpec, weights: LQGWeights | None,
 
     The members are built outward from the nominal one, each plan's search starting from the
     duration extrapolated linearly from its two inner neighbours (from the nominal one's for the
-    first on each side): the same plans in fewer planning solves (61 for the default bank in the
-    last count, 53 now; 107 from no guess). Three chains are built on threads, from the nominal
-    plan: the soft side's inner half outward, its outer half inward from its end, and the stiff
-    side; the nominal member's filter, reference and QP are built meanwhile."""
+    first on each side): the same plans in fewer planning solves (53 for the default bank, 107
+    from no guess). Three chains are built on threads, from the nominal plan: the soft side's
+    inner half outward, its outer half inward from its end, and the stiff side; the nominal
+    member's filter, reference and QP are built meanwhile."""
     planned = delayed_start(plan_for_move(design_model(design, spec), spec), spec.compute_delay)
     durations = {0.0: planned.duration}  # each member's plan's, for the next one's guess
     members: dict[float, tuple[MPCController, LQGDesign, MovePlan, ct.StateSpace]] = {}

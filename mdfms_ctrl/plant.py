@@ -45,6 +45,7 @@ __all__ = [
     "OperatingPoint",
     "build_model",
     "coupled_modes",
+    "impulse_response",
     "linear_model",
     "nonlinear_system",
     "operating_point",
@@ -386,6 +387,17 @@ def nonlinear_system(model: CoupledModel, *, name: str = "mdfms_nonlinear") -> c
     )
 
 
+def impulse_response(a: NDArray, b: NDArray, n: int) -> NDArray[np.float64]:
+    """``a^k b`` for ``k = 0..n-1``: shape ``(n, len(b))``, or ``(batch, n, len(b))`` for a batch
+    of systems (``a`` (batch, nx, nx), ``b`` (batch, nx))."""
+    x = np.array(b, dtype=float)
+    out = np.empty((*x.shape[:-1], n, x.shape[-1]))
+    for k in range(n):
+        out[..., k, :] = x
+        x = np.einsum("...ij,...j->...i", a, x)
+    return out
+
+
 ZOH_BLOCK = 32
 """Samples :func:`zoh_states` advances with one product (its lifted recursion)."""
 
@@ -395,7 +407,7 @@ def zoh_states(a: NDArray, b: NDArray, commands: NDArray) -> NDArray[np.float64]
     shape ``(len(commands) + 1, len(b))`` (the plan's and a re-plan's motion on a ZOH model).
 
     The recursion is lifted to blocks of :data:`ZOH_BLOCK` samples, ``x_{i+1+j} = a^(j+1) x_i +
-    sum_(l <= j) a^(j-l) b u_(i+l)``, two products a block (a Python step per sample took 7 ms
+    sum_(l <= j) a^(j-l) b u_(i+l)``, two products a block (a Python step per sample took 4-7 ms
     for an MPC's 1,350-sample reference); the same states to rounding."""
     commands = np.asarray(commands, dtype=float)
     n, nx = len(commands), len(b)
@@ -403,11 +415,11 @@ def zoh_states(a: NDArray, b: NDArray, commands: NDArray) -> NDArray[np.float64]
     block = min(ZOH_BLOCK, n)
     if block == 0:
         return states
-    pulses = np.empty((block, nx))  # a^j b
+    pulses = impulse_response(a, b, block)  # a^j b
     powers = np.empty((block, nx, nx))  # a^(j+1)
-    pulses[0], powers[0] = b, a
+    powers[0] = a
     for j in range(1, block):
-        pulses[j], powers[j] = a @ pulses[j - 1], a @ powers[j - 1]
+        powers[j] = a @ powers[j - 1]
     lower = np.zeros((block, nx, block))  # lower[j, :, l] = a^(j-l) b for l <= j
     for j in range(block):
         lower[j, :, :j + 1] = pulses[j::-1].T
