@@ -26,7 +26,7 @@ from pathlib import Path
 import numpy as np
 
 import mdfms_ctrl as mc
-from mdfms_ctrl.export import export_controller
+from mdfms_ctrl.deploy.export import export_controller
 
 HARNESS = r"""
 #define _POSIX_C_SOURCE 199309L

@@ -14,9 +14,9 @@ import sys
 import time
 
 import mdfms_ctrl as mc
-from mdfms_ctrl.excitation import excitation_test, run_test
-from mdfms_ctrl.identification import identify
-from mdfms_ctrl.records import record_from_result
+from mdfms_ctrl.rig.excitation import excitation_test, run_test
+from mdfms_ctrl.rig.identification import identify
+from mdfms_ctrl.rig.records import record_from_result
 
 
 def main() -> int:

@@ -13,7 +13,7 @@ import sys
 import time
 
 from mdfms_ctrl import MoveSpec, make_controller, scale_first_mode, seed_design, simulate_move
-from mdfms_ctrl.bench import mpc_benchmark
+from mdfms_ctrl.studies.bench import mpc_benchmark
 
 
 def adaptive_move() -> dict[str, float]:

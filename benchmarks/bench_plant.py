@@ -8,7 +8,7 @@ from __future__ import annotations
 import json
 import sys
 
-from mdfms_ctrl.bench import run_benchmarks
+from mdfms_ctrl.studies.bench import run_benchmarks
 
 
 def main() -> int:

@@ -1,7 +1,7 @@
 """Benchmark of a sweep: shaped (EI) moves on the 6-mode nonlinear Kloss plant on 2 local workers.
 
 Targets: 100 plants within 60 s on 2 workers (issue 6), and at least 60 moves per second per core
-(issue 13; the compiled simulator of mdfms_ctrl.simulate). The per-core rate is the 2-worker total
+(issue 13; the compiled simulator of mdfms_ctrl.model.simulate). The per-core rate is the 2-worker total
 divided by the workers, start-up of the process pool included; it also prints one worker's rate
 with the pool already running (a long sweep's steady state).
 
@@ -15,9 +15,9 @@ import sys
 import time
 
 import mdfms_ctrl as mc
-from mdfms_ctrl.controllers import MoveSpec
-from mdfms_ctrl.parameters import design_to_mapping
-from mdfms_ctrl.sweep import evaluate_point, grid_points, parse_axis, run_sweep
+from mdfms_ctrl.control.controllers import MoveSpec
+from mdfms_ctrl.model.parameters import design_to_mapping
+from mdfms_ctrl.studies.sweep import evaluate_point, grid_points, parse_axis, run_sweep
 
 
 def main() -> int:

@@ -8,7 +8,7 @@ import sys
 from pathlib import Path
 
 import mdfms_ctrl as mc
-from mdfms_ctrl.analysis import bode_summary, modal_table
+from mdfms_ctrl.model.analysis import bode_summary, modal_table
 
 DESIGN = mc.load_design()
 

@@ -42,11 +42,11 @@ import numpy as np
 
 import mdfms_ctrl as mc
 from mdfms_ctrl.console import progress_bar
-from mdfms_ctrl.controllers import MODEL_BANK, design_model
-from mdfms_ctrl.planner import minimum_time_plan
-from mdfms_ctrl.replanning import ReplanSettings
-from mdfms_ctrl.simulate import load_compiled_loop
-from mdfms_ctrl.sweep import single_threaded_blas
+from mdfms_ctrl.control.controllers import MODEL_BANK, design_model
+from mdfms_ctrl.control.planner import minimum_time_plan
+from mdfms_ctrl.control.replanning import ReplanSettings
+from mdfms_ctrl.model.simulate import load_compiled_loop
+from mdfms_ctrl.studies.sweep import single_threaded_blas
 
 DESIGN = mc.load_design()
 SEED = 2026

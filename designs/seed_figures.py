@@ -8,7 +8,7 @@ import sys
 from pathlib import Path
 
 import mdfms_ctrl as mc
-from mdfms_ctrl.paper import write_paper
+from mdfms_ctrl.studies.paper import write_paper
 
 DESIGN = mc.load_design()  # e.g. mc.load_design(None, ["arm.thickness=0.003"])
 

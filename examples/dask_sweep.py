@@ -10,7 +10,7 @@ from pathlib import Path
 from dask.distributed import Client, LocalCluster
 
 import mdfms_ctrl as mc
-from mdfms_ctrl.sweep import grid_points, parse_axis, run_sweep
+from mdfms_ctrl.studies.sweep import grid_points, parse_axis, run_sweep
 
 if __name__ == "__main__":
     out = Path(sys.argv[1] if len(sys.argv) > 1 else ".")

@@ -21,15 +21,15 @@ from typing import Any, NoReturn
 import numpy as np
 
 from . import __version__
-from .beam import exact_frequencies_hz, tip_mass_roots
 from .checks import check_integer, check_number
-from .closed_loop import Sensors
 from .console import eng, progress_bar, unit_of_key
-from .controllers import CONTROLLERS
+from .control.controllers import CONTROLLERS
 from .errors import MdfmsError, ParameterError
-from .parameters import Design, apply_overrides, design_to_mapping, load_design
-from .plant import build_model, coupled_modes, linear_model, operating_point
-from .sweep import MAX_SWEEP_POINTS, METRIC_UNITS, METRICS, single_threaded_blas
+from .model.beam import exact_frequencies_hz, tip_mass_roots
+from .model.closed_loop import Sensors
+from .model.parameters import Design, apply_overrides, design_to_mapping, load_design
+from .model.plant import build_model, coupled_modes, linear_model, operating_point
+from .studies.sweep import MAX_SWEEP_POINTS, METRIC_UNITS, METRICS, single_threaded_blas
 
 __all__ = ["main"]
 
@@ -458,7 +458,7 @@ def _cmd_plant(args: argparse.Namespace, design: Design) -> None:
 
 
 def _cmd_report(args: argparse.Namespace, design: Design) -> None:
-    from .report import write_report
+    from .studies.report import write_report
     bar = progress_bar("report", enabled=not args.json)
 
     def progress(stage: str, done: int, total: int) -> None:
@@ -469,8 +469,8 @@ def _cmd_report(args: argparse.Namespace, design: Design) -> None:
     _output_folder("--out", args.out)
     calibration = None
     if args.data:
-        from .identification import identify
-        from .records import read_record
+        from .rig.identification import identify
+        from .rig.records import read_record
 
         calibration = identify([read_record(path) for path in args.data], design)
     report = write_report(design, args.out, workers=args.workers,
@@ -484,7 +484,7 @@ def _cmd_report(args: argparse.Namespace, design: Design) -> None:
 
 
 def _cmd_paper(args: argparse.Namespace, design: Design) -> None:
-    from .paper import write_paper
+    from .studies.paper import write_paper
 
     _output_folder("--out", args.out)
     result = write_paper(design, args.out)
@@ -497,7 +497,7 @@ def _cmd_paper(args: argparse.Namespace, design: Design) -> None:
 
 
 def _cmd_bode(args: argparse.Namespace, design: Design) -> None:
-    from .analysis import bode_summary, modal_table
+    from .model.analysis import bode_summary, modal_table
 
     _output_folder("--out", args.out)
     model = build_model(design)
@@ -507,7 +507,7 @@ def _cmd_bode(args: argparse.Namespace, design: Design) -> None:
                                                                          coupling="one-way")),
                                "modal_table": modal_table(model)}
     if args.out:
-        from .plotting import save_bode_figures
+        from .studies.plotting import save_bode_figures
 
         saved = save_bode_figures(design, args.out)
         payload["figures"] = saved["figures"]
@@ -527,7 +527,7 @@ def _cmd_bode(args: argparse.Namespace, design: Design) -> None:
 
 
 def _cmd_sweep(args: argparse.Namespace, design: Design) -> int:
-    from .sweep import (
+    from .studies.sweep import (
         check_sweep_axes,
         dask_executor,
         grid_points,
@@ -594,7 +594,7 @@ def _sweep_output(path: str) -> Path:
 
 
 def _cmd_bench(args: argparse.Namespace, design: Design) -> None:
-    from .bench import run_benchmarks
+    from .studies.bench import run_benchmarks
 
     rows = run_benchmarks(design, quick=args.quick)
     if args.json:
@@ -672,8 +672,7 @@ def _model_bank(text: str) -> tuple[float, ...]:
 
 
 def _cmd_move(args: argparse.Namespace, design: Design) -> None:
-    from .closed_loop import MAX_SIMULATION_STEPS
-    from .controllers import (
+    from .control.controllers import (
         MoveSpec,
         check_load_torque,
         default_sample_time,
@@ -681,6 +680,7 @@ def _cmd_move(args: argparse.Namespace, design: Design) -> None:
         settling_band,
         simulate_move,
     )
+    from .model.closed_loop import MAX_SIMULATION_STEPS
 
     if args.ts is None:
         args.ts = default_sample_time(args.controller)
@@ -749,7 +749,7 @@ def _cmd_move(args: argparse.Namespace, design: Design) -> None:
             "estimator_poles": [[p.real, p.imag] for p in lqg.estimator_poles],
         }
     if setup.plan is not None:
-        from .planner import rigid_minimum_time
+        from .control.planner import rigid_minimum_time
 
         rigid = rigid_minimum_time(spec.distance, spec.v_max, spec.a_max)
         payload["plan"] = {"duration_s": setup.plan.duration,
@@ -764,11 +764,11 @@ def _cmd_move(args: argparse.Namespace, design: Design) -> None:
     if csv_path is not None:
         _write_csv(str(csv_path), result.sampled)
     if plot_path is not None:
-        from .plotting import plot_result
+        from .studies.plotting import plot_result
 
         plot_result(result).savefig(plot_path, dpi=110)
     if record_path is not None:
-        from .records import record_from_result, write_record
+        from .rig.records import record_from_result, write_record
 
         write_record(record_path, record_from_result(
             result, comments=(f"move --controller {args.controller}, distance {args.distance} m",
@@ -836,8 +836,8 @@ def _plant_comment(overrides: Sequence[str]) -> list[str]:
 
 
 def _cmd_excite(args: argparse.Namespace, design: Design) -> None:
-    from .excitation import excitation_test, run_test
-    from .records import record_from_result, write_record
+    from .rig.excitation import excitation_test, run_test
+    from .rig.records import record_from_result, write_record
 
     out = _output_file("--out", args.out)
     record_path = _output_file("--record", args.record)
@@ -881,8 +881,8 @@ def _cmd_excite(args: argparse.Namespace, design: Design) -> None:
 
 
 def _cmd_export(args: argparse.Namespace, design: Design) -> None:
-    from .controllers import MoveSpec, default_sample_time, make_controller
-    from .export import export_controller, refusal
+    from .control.controllers import MoveSpec, default_sample_time, make_controller
+    from .deploy.export import export_controller, refusal
 
     check_integer("--delay", args.delay, low=0, high=100, unit="samples")
     reason = refusal(args.controller, args.format, design, args.delay)
@@ -905,9 +905,9 @@ def _cmd_export(args: argparse.Namespace, design: Design) -> None:
 
 
 def _cmd_identify(args: argparse.Namespace, design: Design) -> None:
-    from .identification import identify
-    from .parameters import design_to_toml
-    from .records import read_record
+    from .model.parameters import design_to_toml
+    from .rig.identification import identify
+    from .rig.records import read_record
 
     out = _output_file("--out", args.out)
     report = _output_folder("--report", args.report)
@@ -926,7 +926,7 @@ def _cmd_identify(args: argparse.Namespace, design: Design) -> None:
         out.write_text(design_to_toml(result.design, header=header, notes=notes),
                        encoding="utf-8")
     if report is not None:
-        from .report import write_identification_report
+        from .studies.report import write_identification_report
 
         write_identification_report(result, report)
     payload = result.as_json()

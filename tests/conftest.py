@@ -16,7 +16,8 @@ from mdfms_ctrl import Design, seed_design
 
 matplotlib.use("Agg")
 
-# minimum-time plans are cached on disk between runs (mdfms_ctrl.planner.plan_cache_dir): the tests
+# minimum-time plans are cached on disk between runs (mdfms_ctrl.control.planner.plan_cache_dir): the
+# tests
 # plan in a cache of their own, fresh each session (subprocesses and workers inherit it)
 _PLAN_CACHE = tempfile.mkdtemp(prefix="mdfms-test-cache-")
 os.environ["MDFMS_CACHE_DIR"] = _PLAN_CACHE

@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 
 from mdfms_ctrl import build_model, coupled_modes, exact_frequencies_hz
-from mdfms_ctrl.analysis import PATHS, base_excitation_model, bode_summary, find_peaks, path_system
 from mdfms_ctrl.cli import main
-from mdfms_ctrl.paper import check_claims, ideal_velocity, run_study, spectrum
+from mdfms_ctrl.model.analysis import PATHS, base_excitation_model, bode_summary, find_peaks, path_system
+from mdfms_ctrl.studies.paper import check_claims, ideal_velocity, run_study, spectrum
 
 
 @pytest.fixture(scope="module")

@@ -1,4 +1,9 @@
-"""The package's modules depend one way, in the order of the architecture (mdfms_ctrl/__init__)."""
+"""The package's layers are its folders, and they depend one way (mdfms_ctrl/__init__).
+
+A module may import the package's shared modules (``errors``, ``checks``, ``console``), any module of
+a layer above its own, and the modules of its own layer listed before it (each layer's ``__init__``
+lists them in that order). The command line (``cli``) sits on top of everything.
+"""
 
 from __future__ import annotations
 
@@ -10,29 +15,92 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-ORDER = [
-    "errors", "checks", "parameters", "beam", "drive", "plant", "compiled_step", "simulate",
-    "closed_form", "analysis", "metrics", "closed_loop", "records", "moves", "shaping", "lqg",
-    "interior_point", "mpc", "mpc_reference", "band_planner", "planner", "adaptive", "replanning",
-    "paper", "controllers", "excitation", "identification", "codegen", "export", "console",
-    "plotting", "sweep", "report", "bench", "cli",
-]
+PACKAGE = ROOT / "mdfms_ctrl"
+
+#: the modules beside the layers, in their order (each may import those before it)
+SHARED = ["errors", "checks", "console"]
+#: the layers, top to bottom, and each one's modules in their order
+LAYERS = {
+    "model": ["parameters", "beam", "drive", "plant", "compiled_step", "simulate", "closed_form",
+              "analysis", "metrics", "closed_loop"],
+    "control": ["moves", "shaping", "lqg", "interior_point", "mpc", "mpc_reference",
+                "band_planner", "planner", "adaptive", "replanning", "controllers"],
+    "rig": ["records", "excitation", "identification"],
+    "deploy": ["codegen", "export"],
+    "studies": ["paper", "plotting", "sweep", "report", "bench"],
+}
+#: the package's own top-level modules (the shared ones, the command line and the package files)
+TOP_LEVEL = {*SHARED, "cli", "__init__", "__main__"}
+MAX_TOP_LEVEL_MODULES = 10
+
+MODULES = [(layer, module) for layer, modules in LAYERS.items() for module in modules]
 
 
-@pytest.mark.parametrize("module", ORDER)
-def test_module_imports_only_modules_above_it(module):
-    tree = ast.parse((ROOT / "mdfms_ctrl" / f"{module}.py").read_text())
-    imported = set()
-    for node in ast.walk(tree):
-        if isinstance(node, ast.ImportFrom) and node.level == 1:
-            imported.add((node.module or "").split(".")[0])
-    above = set(ORDER[: ORDER.index(module)]) | {""}
-    assert imported <= above, f"{module} imports {imported - above}"
+def _imported(path: Path, layer: str) -> set[tuple[str, str]]:
+    """The package's modules a file imports, as ``(layer, module)`` (layer ``""``: top level)."""
+    found = set()
+    for node in ast.walk(ast.parse(path.read_text())):
+        if not (isinstance(node, ast.ImportFrom) and node.level):
+            continue
+        base = [layer] if layer and node.level == 1 else []
+        parts = [*base, *(node.module or "").split(".")] if node.module else base
+        names = [alias.name for alias in node.names]
+        if len(parts) == 1 and parts[0] in LAYERS:  # from ..control import planner
+            found |= {(parts[0], name) for name in names}
+        elif len(parts) >= 2 and parts[0] in LAYERS:
+            found.add((parts[0], parts[1]))
+        elif parts:
+            found.add(("", parts[0]))
+        else:  # from .. import __version__
+            found |= {("", name) for name in names}
+    return found
 
 
-def test_every_module_is_in_the_order():
-    modules = {p.stem for p in (ROOT / "mdfms_ctrl").glob("*.py")} - {"__init__", "__main__"}
-    assert modules == set(ORDER)
+def _allowed(layer: str, module: str) -> set[tuple[str, str]]:
+    names = list(LAYERS)
+    above = {(upper, m) for upper in names[: names.index(layer)] for m in LAYERS[upper]}
+    own = {(layer, m) for m in LAYERS[layer][: LAYERS[layer].index(module)]}
+    return {("", m) for m in SHARED} | {("", "__version__")} | above | own
+
+
+@pytest.mark.parametrize(("layer", "module"), MODULES, ids=[f"{a}.{b}" for a, b in MODULES])
+def test_module_imports_only_layers_above_it_and_modules_before_it(layer, module):
+    imported = _imported(PACKAGE / layer / f"{module}.py", layer)
+    assert imported <= _allowed(layer, module), (
+        f"{layer}.{module} imports {sorted(imported - _allowed(layer, module))}")
+
+
+@pytest.mark.parametrize("module", SHARED)
+def test_shared_modules_import_only_those_before_them(module):
+    imported = _imported(PACKAGE / f"{module}.py", "")
+    assert imported <= {("", m) for m in SHARED[: SHARED.index(module)]}
+
+
+def test_every_module_is_in_a_layer_and_the_top_level_is_small():
+    layers = {p.name for p in PACKAGE.iterdir() if (p / "__init__.py").is_file()}
+    assert layers == set(LAYERS)
+    for layer, modules in LAYERS.items():
+        found = {p.stem for p in (PACKAGE / layer).glob("*.py")} - {"__init__"}
+        assert found == set(modules), layer
+    top = {p.stem for p in PACKAGE.glob("*.py")}
+    assert top == TOP_LEVEL
+    assert len(top) <= MAX_TOP_LEVEL_MODULES
+
+
+def test_each_layer_lists_its_modules_in_order():
+    """The layer's docstring is its map: every module, in the order they may import."""
+    for layer, modules in LAYERS.items():
+        doc = ast.get_docstring(ast.parse((PACKAGE / layer / "__init__.py").read_text())) or ""
+        listed = [line.split("``")[1] for line in doc.splitlines() if line.startswith("``")]
+        assert listed == modules, layer
+
+
+def test_the_architecture_check_sees_a_wrong_way_import(tmp_path):
+    """The check itself: an import from a lower layer is found (a test that cannot fail is none)."""
+    bad = tmp_path / "bad.py"
+    bad.write_text("from ..control.mpc import MPCController\nfrom .plant import build_model\n")
+    assert _imported(bad, "model") - _allowed("model", "beam") == {("control", "mpc"),
+                                                                   ("model", "plant")}
 
 
 @pytest.mark.parametrize("script", sorted((ROOT / "examples").glob("*.py")), ids=lambda p: p.name)

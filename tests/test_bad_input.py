@@ -20,9 +20,9 @@ import pytest
 
 import mdfms_ctrl as mc
 from mdfms_ctrl.cli import main
-from mdfms_ctrl.closed_loop import run_closed_loop
-from mdfms_ctrl.moves import FeedforwardController
-from mdfms_ctrl.mpc import MPCLimits, MPCSettings
+from mdfms_ctrl.control.moves import FeedforwardController
+from mdfms_ctrl.control.mpc import MPCLimits, MPCSettings
+from mdfms_ctrl.model.closed_loop import run_closed_loop
 
 ROOT = Path(__file__).resolve().parents[1]
 SEED_TEXT = (ROOT / "designs" / "seed.toml").read_text(encoding="utf-8")
@@ -206,7 +206,7 @@ def _fill(argv: list[str], files: Path, tmp: Path) -> list[str]:
                          ids=[" ".join(a)[:60] for a, _ in CLI_CASES])
 def test_cli_refuses_with_one_line_naming_the_key(argv, fragments, files, tmp_path, capsys,
                                                   monkeypatch):
-    import mdfms_ctrl.sweep as sweep
+    import mdfms_ctrl.studies.sweep as sweep
 
     def no_work(*args, **kwargs):
         raise AssertionError("the sweep ran before its input was checked")

@@ -1,4 +1,4 @@
-"""The robust plan's condensed form and its interior-point method (mdfms_ctrl.band_planner):
+"""The robust plan's condensed form and its interior-point method (mdfms_ctrl.control.band_planner):
 the cone algebra against its definitions, the method against cvxpy on random problems, and the
 condensed plans against the sparse form solved by Clarabel (a second formulation of the same QP)."""
 
@@ -9,11 +9,11 @@ import cvxpy as cp
 import numpy as np
 import pytest
 
-import mdfms_ctrl.band_planner as band_planner
-import mdfms_ctrl.planner as planner
-from mdfms_ctrl.band_planner import BandProblem, solve_band_qp
-from mdfms_ctrl.controllers import scale_first_mode
-from mdfms_ctrl.plant import build_model, linear_model
+import mdfms_ctrl.control.band_planner as band_planner
+import mdfms_ctrl.control.planner as planner
+from mdfms_ctrl.control.band_planner import BandProblem, solve_band_qp
+from mdfms_ctrl.control.controllers import scale_first_mode
+from mdfms_ctrl.model.plant import build_model, linear_model
 
 # the method silences NumPy's warnings of an iterate that overflows (it then stops): none leaks
 pytestmark = pytest.mark.filterwarnings("error::RuntimeWarning")

@@ -14,14 +14,14 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from mdfms_ctrl import ParameterError
-from mdfms_ctrl.beam import (
+from mdfms_ctrl.model.beam import (
     clamped_free_roots,
     exact_frequencies_hz,
     rayleigh_ritz,
     seed_mode_shape,
     tip_mass_roots,
 )
-from mdfms_ctrl.parameters import ArmParameters
+from mdfms_ctrl.model.parameters import ArmParameters
 
 
 def _arm(seed, **changes) -> ArmParameters:

@@ -20,7 +20,7 @@ from mdfms_ctrl import (
     scale_first_mode,
     simulate_move,
 )
-from mdfms_ctrl.metrics import first_time_staying, move_metrics
+from mdfms_ctrl.model.metrics import first_time_staying, move_metrics
 
 
 def test_first_time_staying_definition():

@@ -8,11 +8,16 @@ import pytest
 import scipy.signal as sg
 
 import mdfms_ctrl as mc
-from mdfms_ctrl.closed_loop import Measurement
-from mdfms_ctrl.controllers import _deviation_design, design_model
-from mdfms_ctrl.lqg import ROLL_OFF_ORDER, LQGController, closed_loop_spectral_radius, roll_off_filter
-from mdfms_ctrl.mpc import MPCController, MPCLimits, MPCSettings, build_reference
-from mdfms_ctrl.replanning import ReplanSettings
+from mdfms_ctrl.control.controllers import _deviation_design, design_model
+from mdfms_ctrl.control.lqg import (
+    ROLL_OFF_ORDER,
+    LQGController,
+    closed_loop_spectral_radius,
+    roll_off_filter,
+)
+from mdfms_ctrl.control.mpc import MPCController, MPCLimits, MPCSettings, build_reference
+from mdfms_ctrl.control.replanning import ReplanSettings
+from mdfms_ctrl.model.closed_loop import Measurement
 
 DESIGN = mc.seed_design()
 DT = 0.005
@@ -96,7 +101,7 @@ def test_the_roll_off_makes_the_delayed_loop_stable_at_low_damping():
                                   margins=False)
     bare, _ = _deviation_design(DESIGN, mc.MoveSpec(dt=DT, compute_delay=1, strain_roll_off=0),
                                 None, margins=False)
-    assert rolled.strain_roll_off == mc.controllers.DELAY_ROLL_OFF and bare.roll_off is None
+    assert rolled.strain_roll_off == mc.control.controllers.DELAY_ROLL_OFF and bare.roll_off is None
     assert max(closed_loop_spectral_radius(rolled, p) for p in plants) < 1.0
     assert max(closed_loop_spectral_radius(bare, p) for p in plants) > 1.0
     # a controller that does not know of the delay is unstable there, too
@@ -146,7 +151,7 @@ def test_export_writes_an_mpc_designed_for_a_delay_and_refuses_the_lqr(tmp_path)
     before any file is written."""
     import json
 
-    from mdfms_ctrl.export import export_controller
+    from mdfms_ctrl.deploy.export import export_controller
 
     spec = mc.MoveSpec(dt=DT, compute_delay=1, model_bank=(0.0,))
     setup = mc.make_controller("mpc-bank", DESIGN, spec)

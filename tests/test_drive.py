@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from mdfms_ctrl import ParameterError
-from mdfms_ctrl.drive import GRAVITY, drive_constants, electromagnetic_torque, torque_gradients
+from mdfms_ctrl.model.drive import GRAVITY, drive_constants, electromagnetic_torque, torque_gradients
 
 
 def test_constants_from_the_seed_data_by_hand(seed):

@@ -14,8 +14,8 @@ import pytest
 
 import mdfms_ctrl as mc
 from mdfms_ctrl.cli import main
-from mdfms_ctrl.export import export_controller
-from mdfms_ctrl.moves import FeedforwardController
+from mdfms_ctrl.control.moves import FeedforwardController
+from mdfms_ctrl.deploy.export import export_controller
 
 FLAGS = ["-std=c99", "-Wall", "-Wextra", "-Werror", "-O2"]
 needs_cc = pytest.mark.skipif(shutil.which("cc") is None, reason="no C compiler")
@@ -322,7 +322,7 @@ def test_mpc_in_c_equals_python_step_for_step(seed, mpc_export):
     np.testing.assert_allclose(commands, recorder.commands, rtol=0, atol=1e-6)
     assert library.mdfms_status() == 0
     # a NaN strain sample: both predict through it, and count it with any fallback it causes
-    from mdfms_ctrl.closed_loop import Measurement
+    from mdfms_ctrl.model.closed_loop import Measurement
 
     controller.reset()
     python_mpc = setup.controller

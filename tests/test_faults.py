@@ -14,8 +14,8 @@ import osqp
 import pytest
 
 from mdfms_ctrl import Measurement, MoveSpec
-from mdfms_ctrl.controllers import make_controller, simulate_move
-from mdfms_ctrl.mpc import CondensedMPC, MPCController
+from mdfms_ctrl.control.controllers import make_controller, simulate_move
+from mdfms_ctrl.control.mpc import CondensedMPC, MPCController
 
 DT = 0.005
 FAULT_AT = 50  # the sample (0.25 s, mid-acceleration) at which a one-sample fault is injected

@@ -16,9 +16,9 @@ import pytest
 
 import mdfms_ctrl as mc
 from mdfms_ctrl.cli import main
-from mdfms_ctrl.excitation import excitation_test, run_test
-from mdfms_ctrl.identification import identify
-from mdfms_ctrl.records import Record, read_record, record_from_result, write_record
+from mdfms_ctrl.rig.excitation import excitation_test, run_test
+from mdfms_ctrl.rig.identification import identify
+from mdfms_ctrl.rig.records import Record, read_record, record_from_result, write_record
 
 #: (first-mode frequency error, tip mass kg, damping ratio, gauge gain), hidden from the fit
 RIGS = [(-0.27, 0.031, 0.0062, 0.92), (-0.12, 0.118, 0.021, -1.07), (0.043, 0.022, 0.012, 1.05),
@@ -260,7 +260,7 @@ def test_a_record_needs_an_output_channel():
 
 def test_the_report_takes_records_its_calibration_section_shows_the_fit(tmp_path, seed, capsys,
                                                                          test_command):
-    from mdfms_ctrl.report import calibration_section
+    from mdfms_ctrl.studies.report import calibration_section
 
     bad = _write(tmp_path / "bad.csv", "t_s,slider_pos_m", [[0.0, 0.0]])
     assert main(["report", "--data", bad, "--out", str(tmp_path / "r")]) == 2

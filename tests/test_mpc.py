@@ -13,12 +13,12 @@ import numpy as np
 import pytest
 
 from mdfms_ctrl import Measurement, MoveSpec, ParameterError, Sensors, SolverError, build_model
-from mdfms_ctrl.adaptive import AdaptiveMPC, SupervisorSettings
-from mdfms_ctrl.controllers import MODEL_BANK, make_controller, scale_first_mode, simulate_move
-from mdfms_ctrl.mpc import CondensedMPC, MPCController, MPCLimits, MPCSettings
-from mdfms_ctrl.mpc_reference import CvxpyMPC, TextbookSparseMPC
-from mdfms_ctrl.planner import minimum_time_plan, plan_fixed_duration, rigid_minimum_time
-from mdfms_ctrl.plant import linear_model
+from mdfms_ctrl.control.adaptive import AdaptiveMPC, SupervisorSettings
+from mdfms_ctrl.control.controllers import MODEL_BANK, make_controller, scale_first_mode, simulate_move
+from mdfms_ctrl.control.mpc import CondensedMPC, MPCController, MPCLimits, MPCSettings
+from mdfms_ctrl.control.mpc_reference import CvxpyMPC, TextbookSparseMPC
+from mdfms_ctrl.control.planner import minimum_time_plan, plan_fixed_duration, rigid_minimum_time
+from mdfms_ctrl.model.plant import linear_model
 
 DT = 0.005
 TIGHT = dict(eps_abs=1e-9, eps_rel=1e-9, max_iter=200000, polish=True)
@@ -247,7 +247,7 @@ def test_planner_minimum_time_and_gap_to_rigid(seed, zv_settling):
 def _stub_planner(left: Callable[[int], float], calls: list[int]) -> Callable[[int], Any]:
     """A stand-in for the planning QP: the plan of ``n`` samples leaves ``left(n)`` (m; infinite:
     no plan), and ``calls`` records the lengths asked for."""
-    from mdfms_ctrl.planner import MovePlan
+    from mdfms_ctrl.control.planner import MovePlan
 
     def solve(n: int) -> MovePlan:
         calls.append(n)
@@ -262,7 +262,7 @@ def test_the_minimum_time_search_finds_what_trying_every_length_finds():
     first passing length found by trying every one, on residual curves of several shapes: the
     planner's near-linear fall, convex and concave ones, a plateau, infeasible short lengths,
     and a curve that falls in steps; from guesses on both sides and none."""
-    from mdfms_ctrl.planner import _fewest_good_samples
+    from mdfms_ctrl.control.planner import _fewest_good_samples
 
     tolerance, lo, hi = 2e-5, 280, 380
     shapes = {
@@ -311,7 +311,7 @@ def test_a_planning_solve_that_fails_without_refinement_is_solved_with_it(seed, 
     directions, within 5 % of the peak command: docs/controllers.md 17)."""
     import clarabel
 
-    import mdfms_ctrl.interior_point as interior_point
+    import mdfms_ctrl.control.interior_point as interior_point
 
     model = build_model(seed, modes=2, coupling="two-way", torque_law="vf")
     problem = {"distance": 0.2, "samples": 314, "dt": DT, "v_max": 0.15, "a_max": 2.0,
@@ -355,7 +355,7 @@ def test_a_planning_solve_that_fails_without_refinement_is_solved_with_it(seed, 
 
 def test_minimum_time_plans_are_kept_on_disk_and_replanned_when_unreadable(seed, tmp_path,
                                                                           monkeypatch):
-    import mdfms_ctrl.planner as planner
+    import mdfms_ctrl.control.planner as planner
 
     monkeypatch.setenv("MDFMS_CACHE_DIR", str(tmp_path))
     model = build_model(seed, modes=2, coupling="two-way", torque_law="vf")
@@ -424,8 +424,8 @@ def test_a_bank_model_without_a_plan_is_named(seed):
 def test_s_curve_plan_holds_the_jerk_limit(seed):
     # the plan's command run through the design model: slider acceleration and its rate stay within
     # a_max and j_max (the trapezoid's plan jumps its acceleration within one sample)
-    from mdfms_ctrl.controllers import design_model, plan_for_move
-    from mdfms_ctrl.plant import linear_model
+    from mdfms_ctrl.control.controllers import design_model, plan_for_move
+    from mdfms_ctrl.model.plant import linear_model
 
     for profile, j_max, jerk_bound in (("trapezoid", 40.0, None), ("s-curve", 10.0, 10.0)):
         spec = MoveSpec(dt=DT, profile=profile, j_max=j_max)
@@ -454,7 +454,7 @@ def test_a_limit_left_out_of_the_first_solve_holds_when_the_plan_reaches_it(seed
     a 1.6 s plan uses (1.67 rad/s of slip, 0.52 Hz per sample), the plan is solved again with them
     and holds them, checked on python-control's simulation of the plan; the plan without the
     tightened limit breaks it (the check can fail)."""
-    from mdfms_ctrl.controllers import design_model
+    from mdfms_ctrl.control.controllers import design_model
 
     design = seed
     kwargs: dict = {}
@@ -500,7 +500,7 @@ def test_every_bank_member_is_linearly_stable_around_its_own_arm(seed, setup):
     # own first-mode error, at errors off every bank member and grid node (a 2.5 % grid shifted by
     # 0.9 %). (Far from its arm a member can be unstable in narrow windows: the +30 % member on a
     # plant at -19.2..-19.0 %, spectral radius 1.00005; docs/controllers.md, section 10.)
-    from mdfms_ctrl.lqg import closed_loop_spectral_radius
+    from mdfms_ctrl.control.lqg import closed_loop_spectral_radius
 
     errors = np.arange(-0.45, 0.451, 0.025) + 0.009
     for member, own in zip(setup.controller.members, setup.controller.frequency_errors,
@@ -516,7 +516,7 @@ def test_robust_plan_settles_arms_between_its_samples_open_loop(seed):
     band's edges and midway between samples, on the 6-mode nonlinear Kloss plant, every move
     settles by the plan's end, open loop; the plan is shorter than the adaptive bank's worst case
     (2.41 s)."""
-    from mdfms_ctrl.controllers import ROBUST_EDGE, ROBUST_SPACING
+    from mdfms_ctrl.control.controllers import ROBUST_EDGE, ROBUST_SPACING
 
     spec = MoveSpec(dt=0.005)
     setup = make_controller("robust-plan", seed, spec)
@@ -557,7 +557,7 @@ def test_band_plan_leaves_each_arm_within_its_tolerance_exactly(seed):
     the octagons before them stopped up to 8 % short), and two samples less has no plan."""
     import control
 
-    from mdfms_ctrl.planner import residual_amplitude
+    from mdfms_ctrl.control.planner import residual_amplitude
 
     errors = (-0.2, -0.1, 0.0, 0.1, 0.2)
     band = [build_model(scale_first_mode(seed, e), modes=2, coupling="two-way", torque_law="vf")
@@ -587,7 +587,7 @@ def test_controllers_are_designed_on_one_blas_thread(seed, monkeypatch):
     cores) and gives the process its pools back afterwards."""
     from threadpoolctl import threadpool_info
 
-    import mdfms_ctrl.controllers as controllers
+    import mdfms_ctrl.control.controllers as controllers
 
     def blas_threads() -> list[int]:
         return [pool["num_threads"] for pool in threadpool_info() if pool["user_api"] == "blas"]

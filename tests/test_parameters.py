@@ -12,7 +12,7 @@ import pytest
 
 from mdfms_ctrl import ParameterError, load_design, seed_design
 from mdfms_ctrl.cli import main
-from mdfms_ctrl.parameters import describe_keys, design_to_mapping
+from mdfms_ctrl.model.parameters import describe_keys, design_to_mapping
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -21,7 +21,7 @@ from mdfms_ctrl import (
     nonlinear_system,
     operating_point,
 )
-from mdfms_ctrl.plant import LINEAR_OUTPUTS
+from mdfms_ctrl.model.plant import LINEAR_OUTPUTS
 
 
 def test_state_space_carries_named_signals(seed):
@@ -163,8 +163,8 @@ def test_state_projection_is_the_mass_orthogonal_projection(seed):
     # checked by quadrature of the assumed modes, not through the mass matrix the code uses: the
     # deflection left over after projecting a 6-mode state onto 2 modes is mass-orthogonal to
     # the target's modes (int rho A r w_t dx + m_t r(L) w_t(L) = 0)
-    from mdfms_ctrl.beam import seed_mode_shape
-    from mdfms_ctrl.plant import state_projection
+    from mdfms_ctrl.model.beam import seed_mode_shape
+    from mdfms_ctrl.model.plant import state_projection
 
     source, target = build_model(seed, modes=6), build_model(seed, modes=2)
     assert np.allclose(state_projection(source, source), np.eye(source.n_states), atol=1e-12)
@@ -197,7 +197,7 @@ def test_state_projection_is_the_mass_orthogonal_projection(seed):
 @pytest.mark.parametrize("samples", [0, 1, 31, 32, 33, 700])
 def test_zoh_states_are_python_controls_forced_response(seed, samples):
     # the lifted recursion against python-control's simulation of the same discrete system
-    from mdfms_ctrl.plant import zoh_states
+    from mdfms_ctrl.model.plant import zoh_states
 
     model = build_model(seed, modes=6, coupling="two-way", torque_law="vf")
     sys = linear_model(model, supply_freq=0.0, dt=0.005)[:, "supply_freq"]

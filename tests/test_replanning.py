@@ -1,4 +1,4 @@
-"""The re-planning MPC (mdfms_ctrl.replanning): the planner's prefix, the filter's retarget, the
+"""The re-planning MPC (mdfms_ctrl.control.replanning): the planner's prefix, the filter's retarget, the
 on-line estimate of the arm, and closed-loop moves on arms that are none of its design points.
 
 The arms are drawn away from every point the controller is built on: the estimator's first grid
@@ -15,8 +15,7 @@ import numpy as np
 import pytest
 
 import mdfms_ctrl as mc
-from mdfms_ctrl.closed_loop import Measurement, run_closed_loop
-from mdfms_ctrl.controllers import (
+from mdfms_ctrl.control.controllers import (
     PLAN_MARGIN,
     REPLAN_WEIGHTS,
     _single_mpc,
@@ -24,12 +23,13 @@ from mdfms_ctrl.controllers import (
     plan_for_move,
     plant_for,
 )
+from mdfms_ctrl.control.moves import FeedforwardController
+from mdfms_ctrl.control.mpc import build_reference
+from mdfms_ctrl.control.planner import drive_command, plan_fixed_duration
+from mdfms_ctrl.control.replanning import Arm, ReplanSettings
 from mdfms_ctrl.errors import ParameterError
-from mdfms_ctrl.moves import FeedforwardController
-from mdfms_ctrl.mpc import build_reference
-from mdfms_ctrl.planner import drive_command, plan_fixed_duration
-from mdfms_ctrl.plant import build_model, linear_model
-from mdfms_ctrl.replanning import Arm, ReplanSettings
+from mdfms_ctrl.model.closed_loop import Measurement, run_closed_loop
+from mdfms_ctrl.model.plant import build_model, linear_model
 
 DESIGN = mc.seed_design()
 SPEC = mc.MoveSpec(dt=0.005)
@@ -37,7 +37,7 @@ STUDY = ReplanSettings(late="on-time")  # results that do not depend on the mach
 
 
 def _replanning_mpc(design: mc.Design, spec: mc.MoveSpec, weights: mc.LQGWeights | None,
-                    settings: ReplanSettings) -> mc.controllers.ControllerSetup:
+                    settings: ReplanSettings) -> mc.control.controllers.ControllerSetup:
     """``mpc-replan`` as make_controller designs it (on one BLAS thread, as every controller:
     the comparisons with make_controller's other controllers are to the bit)."""
     return mc.make_controller("mpc-replan", design, spec, lqg_weights=weights,
@@ -297,7 +297,7 @@ def test_a_drive_steps_gain_is_the_lags_integral_and_step_for_inverts_it():
     largest, the largest when more is asked."""
     from scipy import integrate
 
-    from mdfms_ctrl.planner import slewed_drive
+    from mdfms_ctrl.control.planner import slewed_drive
 
     drive = slewed_drive(design_model(DESIGN, SPEC), SPEC.dt)
     full, dt, pole = drive.full, drive.dt, drive.pole
@@ -333,7 +333,7 @@ def test_compensated_commands_give_the_held_targets_area_and_stop_the_motor():
     position) and leave the motor's lag at rest as the held targets do, to 1e-5 of the lag's
     peak (measured 2e-7). Matching the area in the last sample too left the slider moving at
     1.7 mm/s where the robust plan ends (its settling 3 ms late)."""
-    from mdfms_ctrl.planner import slew_compensated, slewed_drive
+    from mdfms_ctrl.control.planner import slew_compensated, slewed_drive
 
     drive = slewed_drive(design_model(DESIGN, SPEC), SPEC.dt)
     assert -600 < drive.pole < -300  # the slip's time constant, about 2.5 ms
@@ -604,7 +604,7 @@ def test_a_replan_the_drive_cannot_follow_is_a_failed_replan(monkeypatch):
     the breakdown torque on the Kloss curve) is counted as failed and the move goes on on the
     plan it has, instead of ending in the exception in the middle of the move (a rebased plan's
     later re-plan did, before the rebase checked the slip: docs/controllers.md, section 16)."""
-    import mdfms_ctrl.replanning as replanning
+    import mdfms_ctrl.control.replanning as replanning
 
     setup = _replanning_mpc(DESIGN, SPEC, None, STUDY)
 
@@ -688,7 +688,7 @@ def test_its_filter_is_stable_on_lightly_damped_arms_across_the_band(replanning)
     """The loop's linear closed loop (the MPC's unconstrained law: its filter and gain) with the
     6-mode plant stays stable down to 0.5 % damping on arms -30..+30 % (sampled 3.7 % apart, off
     every design point); with the other designs' strain weighting it is not (the third mode)."""
-    from mdfms_ctrl.lqg import LQGWeights, closed_loop_spectral_radius
+    from mdfms_ctrl.control.lqg import LQGWeights, closed_loop_spectral_radius
 
     lqg = replanning.lqg
     errors = np.arange(-0.3, 0.31, 0.037)
@@ -707,9 +707,9 @@ def test_an_uncertain_design_makes_mpc_re_plan(tmp_path):
     ``mpc`` into the re-planning MPC: the nominal move as fast as the bank's, the part picked at
     the start (0.05 -> 0.15 kg, not told) within the issue's 1.9 s; export refuses it before any
     work. At 0 ``mpc`` is the bank, as ``mpc-bank`` is on any design."""
-    from mdfms_ctrl.adaptive import AdaptiveMPC
-    from mdfms_ctrl.export import export_controller
-    from mdfms_ctrl.replanning import ReplanningMPC
+    from mdfms_ctrl.control.adaptive import AdaptiveMPC
+    from mdfms_ctrl.control.replanning import ReplanningMPC
+    from mdfms_ctrl.deploy.export import export_controller
 
     uncertain = DESIGN
     assert uncertain.model.first_mode_uncertainty == 0.3

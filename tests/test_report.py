@@ -10,7 +10,7 @@ import matplotlib.image as mpimg
 import pytest
 
 from mdfms_ctrl.cli import main
-from mdfms_ctrl.report import SECTIONS
+from mdfms_ctrl.studies.report import SECTIONS
 
 
 class _Page(HTMLParser):

@@ -8,8 +8,8 @@ import pytest
 from scipy import signal
 
 from mdfms_ctrl import ParameterError
-from mdfms_ctrl.moves import s_curve_move, trapezoidal_move
-from mdfms_ctrl.shaping import (
+from mdfms_ctrl.control.moves import s_curve_move, trapezoidal_move
+from mdfms_ctrl.control.shaping import (
     SHAPER_KINDS,
     design_shaper,
     insensitivity_width,

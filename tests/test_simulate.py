@@ -10,15 +10,15 @@ import pytest
 from scipy.integrate import solve_ivp
 
 from mdfms_ctrl import ParameterError, SolverError, build_model, nonlinear_system, simulate
-from mdfms_ctrl.beam import seed_mode_shape
-from mdfms_ctrl.closed_form import (
+from mdfms_ctrl.model.beam import seed_mode_shape
+from mdfms_ctrl.model.closed_form import (
     modal_response_constant_accel,
     modal_response_exponential_accel,
     modal_response_velocity_start,
     motor_start,
     tip_deflection,
 )
-from mdfms_ctrl.drive import electromagnetic_torque, torque_gradients
+from mdfms_ctrl.model.drive import electromagnetic_torque, torque_gradients
 
 
 def _radau(model, t, f_of_t):
@@ -170,7 +170,7 @@ def test_compiled_loop_equals_the_python_step(seed, law):
     """The compiled inner loop (``advance``) against the readable Python step it replaces: a
     40 Hz step from standstill (the Kloss law's large-slip gradient levels), then a reversal with
     the drive's rate limit acting, and a load that changes every step."""
-    from mdfms_ctrl.simulate import FixedStepIntegrator
+    from mdfms_ctrl.model.simulate import FixedStepIntegrator
 
     model = build_model(seed, modes=6, coupling="two-way", torque_law=law)
     n_steps, h, max_rate_step = 1500, 1e-3, 0.08
@@ -213,7 +213,7 @@ def test_compiled_loop_equals_the_python_step(seed, law):
 @pytest.mark.parametrize("steps", [None, 10])
 def test_the_loop_refuses_a_state_that_is_not_finite(seed, steps):
     """Compiled (a long run) and in Python (a short one, where the compiled loop is not loaded)."""
-    from mdfms_ctrl.simulate import FixedStepIntegrator
+    from mdfms_ctrl.model.simulate import FixedStepIntegrator
 
     model = build_model(seed, modes=2, torque_law="kloss")
     x = np.zeros(model.n_states)
@@ -230,7 +230,7 @@ def test_a_short_run_steps_in_python_without_importing_numba(seed, tmp_path):
     import subprocess
     import sys
 
-    from mdfms_ctrl.simulate import COMPILED_FROM_STEPS, load_compiled_loop
+    from mdfms_ctrl.model.simulate import COMPILED_FROM_STEPS, load_compiled_loop
 
     t = np.arange(2001) * 1e-3
     assert len(t) < COMPILED_FROM_STEPS
@@ -255,7 +255,7 @@ def test_the_drive_slew_converges_in_the_step(seed):
     1 ms step and at 0.05 ms (the converged reference): the tip's motion agrees to 0.02 % of its
     peak (measured 0.003 %). Holding the slewed frequency's end value over the step instead of its
     mean (the drive leading its slew by up to half a step) was 0.44 % off."""
-    from mdfms_ctrl.simulate import FixedStepIntegrator
+    from mdfms_ctrl.model.simulate import FixedStepIntegrator
 
     model = build_model(seed, modes=6, coupling="two-way", torque_law="kloss")
     dt, rate = 0.005, seed.drive.max_frequency_rate

@@ -11,7 +11,7 @@ import pytest
 
 from mdfms_ctrl import ParameterError
 from mdfms_ctrl.cli import main
-from mdfms_ctrl.sweep import grid_points, parse_axis, run_sweep, sample_points
+from mdfms_ctrl.studies.sweep import grid_points, parse_axis, run_sweep, sample_points
 
 
 def test_axes_grid_and_samples():
@@ -79,7 +79,7 @@ def test_sweep_runs_the_controllers_default_sample_time(seed):
     # does not (docs/controllers.md, section 5)
     from concurrent.futures import ThreadPoolExecutor
 
-    from mdfms_ctrl.controllers import MoveSpec, make_controller, simulate_move
+    from mdfms_ctrl.control.controllers import MoveSpec, make_controller, simulate_move
 
     with ThreadPoolExecutor(max_workers=1) as pool:
         result = run_sweep(seed, [{"arm.youngs_modulus": 197e9 * 0.8**2}], controller="lqg",
@@ -114,7 +114,7 @@ def test_points_run_concurrently_in_threads_give_the_sequential_numbers(seed):
 def _failing_at(monkeypatch, mass: float, fault):
     """Make the sweep's simulation call ``fault()`` at the point with tip mass ``mass`` (worker
     processes are forked, so they inherit the patch)."""
-    import mdfms_ctrl.sweep as sweep
+    import mdfms_ctrl.studies.sweep as sweep
 
     real = sweep.simulate_move
 

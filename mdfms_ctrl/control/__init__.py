@@ -1,0 +1,16 @@
+"""Controllers: reference moves, shapers, LQG, MPC, planners and the on-line re-planner.
+
+Modules in the order of their dependencies (each imports only those above it and ``model``):
+
+``moves``          rest-to-rest reference moves and their supply-frequency commands
+``shaping``        input shapers (ZV ... three-hump EI), multi-mode and sample-aligned
+``lqg``            LQR/LQG with integral action and a Kalman filter
+``interior_point`` QPs (and cones) to high accuracy with Clarabel, duals in OSQP's convention
+``mpc``            model-predictive control on OSQP (condensed QP, safe fallback)
+``mpc_reference``  the same QP in the textbook sparse OSQP layout and in cvxpy (tests, benchmarks)
+``band_planner``   the robust plan's condensed form and its interior-point method
+``planner``        one long-horizon QP for a whole move; minimum-time search
+``adaptive``       the adaptive MPC: a bank of plans and MPCs, a supervisor that identifies the arm
+``replanning``     the MPC that estimates the arm from the strain during the move and re-plans
+``controllers``    named controllers on a design, simulated moves, settling bands
+"""

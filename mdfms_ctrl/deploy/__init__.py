@@ -1,0 +1,5 @@
+"""Exports for the machine: command tables and controllers as portable C.
+
+``codegen``  the MPC as C: OSQP's generated embedded solver and the loop around it
+``export``   command tables, the LQG and the MPC as C, for a drive, a PLC or a microcontroller
+"""

@@ -1,0 +1,1030 @@
+"""Grey-box identification of the arm's physical parameters from a rig's records.
+
+docs/identification.md has the derivation, the test, the accuracy measured and how to use it on a
+rig. The fitted model is the coupled plant of :func:`~mdfms_ctrl.model.plant.build_model` (the two-way
+Lagrangian of docs/model.md, section 4, with the plant's 6 modes) driven by the slider motion the
+encoder measured. The arm's rows of the two-way equations are, with ``y = r phi``::
+
+    eta_i'' + 2 zeta_i w_i eta_i' + w_i^2 eta_i = -g_i y''
+    root_strain = k sum_i s_i eta_i,          tip_accel = y'' + sum_i t_i eta_i''
+
+(``w_i``, ``g_i``, ``s_i``, ``t_i``: the model's arm frequencies, modal coupling, strain and tip
+gains; ``k`` the strain gauge's gain and sign). The motor, the drive and the friction act on the arm
+only through ``y``, which the encoder measures: so the strain and the accelerometer are exact linear
+responses to the measured slider motion, whatever the torque law, and the fit needs no model of the
+drive. Per mode, ``eta_i = -g_i s^2 / (s^2 + 2 zeta_i w_i s + w_i^2) y`` is a proper filter of the
+sampled position (first-order hold); the accelerometer is compared through a second-order low-pass
+``L(s)`` applied to both sides (a state-variable filter: ``L s^2`` makes the model proper).
+
+The fit is an output-error least-squares problem (``scipy.optimize.least_squares``) in the free
+parameters (default: Young's modulus, the tip mass, the damping of the lowest modes, the gauge's
+gain), every channel weighted by its residual's standard deviation, started from the best point of a
+grid over the first-mode frequency and the tip mass (output-error costs have a local minimum per
+resonance). The 95 % intervals come from the Jacobian at the optimum, the residuals' variance and
+their integrated autocorrelation time (colored residuals carry less information), checked against a
+moving-block residual bootstrap; the wider of the two is reported. A pair whose correlation exceeds
+:data:`NOT_SEPARABLE` is reported as not separable; if it is Young's modulus and the tip mass, the
+tip mass is held at the design's value and the rest fitted again (the product, the first mode's
+frequency, is what the data tell).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy import optimize, signal
+
+from ..errors import ParameterError, SolverError
+from ..model.parameters import Design
+from ..model.plant import CoupledModel, build_model, coupled_modes
+from ..model.simulate import slewed_step
+from .records import Record, first_mode_period_check
+
+__all__ = ["DEFAULT_FREE", "DRIVE_KEYS", "FREE_KEYS", "IdentificationResult", "identify"]
+
+GAUGE = "gauge.strain_gain"
+"""The strain gauge's gain and sign: identified, but a property of the sensor, not of the design."""
+
+FREE_KEYS = ("arm.youngs_modulus", "arm.tip_mass", "model.mode_damping[0]",
+             "model.mode_damping[1]", "model.mode_damping[2]", GAUGE)
+"""The parameters the identification can fit (``--free``)."""
+
+DEFAULT_FREE = ("arm.youngs_modulus", "arm.tip_mass", "model.mode_damping[0]",
+                "model.mode_damping[1]", "model.mode_damping[2]", GAUGE)
+"""The default free parameters: the two that set the modes, the lowest three modes' damping (those
+the records cannot tell are held, :data:`VAGUE_DAMPING`), the gauge (dropped when no record has a
+strain channel)."""
+
+DRIVE_KEYS = ("slider.friction", "motor.rotor_inertia", "motor.overload_factor")
+"""The drive's parameters ``--free`` can add: fitted from the command to the measured slider motion
+(the friction torque, the shaft's inertia and the torque curve's slope set how the slider lags the
+drive's synchronous speed). On the seed rig the friction's slip moves the slider by less than an
+encoder count, and the inertia and the overload factor act through their ratio: the fit says so
+(``held``, ``not_separable``)."""
+
+VAGUE_DRIVE = 0.5
+"""Relative 95 % half-width beyond which a drive parameter is held at the design's value."""
+
+NOT_SEPARABLE = 0.95
+"""Correlation above which two estimates may be not separable by the records: they are reported so
+when one of them is also vague (its 95 % interval wider than :data:`VAGUE` of its value)."""
+
+VAGUE = 0.05
+"""Relative 95 % half-width beyond which a correlated estimate counts as not determined."""
+
+VAGUE_DAMPING = 0.5
+"""Relative 95 % half-width beyond which a damping ratio of the second or a higher mode is held at
+the design's value (the records do not tell it)."""
+
+PLANT_MODES = 6
+"""Modes of the fitted model: the simulated plant's (MoveSpec.plant_modes)."""
+
+SYSTEMATIC = {"arm.youngs_modulus": 3e-4, "arm.tip_mass": 5e-3, "model.mode_damping[0]": 4e-3,
+              "model.mode_damping[1]": 4e-3, "model.mode_damping[2]": 8e-3, GAUGE: 3.5e-3}
+"""The method's own error, a relative standard uncertainty added to each estimate's (a Type-B
+term): the largest bias measured on eight simulated rigs whose gauges had no noise (first-mode
+errors -30..+30 %, tip masses 0.02-0.15 kg, damping 0.5-3 %; the encoder's quantisation and the
+drive's 5 ms steps between samples remain), rounded up (docs/identification.md, section 4). The
+rigs of tests/test_identification.py are others."""
+
+BOOTSTRAP_SAMPLES = 10
+"""Refits of the moving-block residual bootstrap that checks the Jacobian's intervals."""
+
+
+@dataclass(frozen=True)
+class IdentificationResult:
+    """What :func:`identify` found.
+
+    Attributes
+    ----------
+    design
+        The calibrated design: the input design with the identified values.
+    estimates
+        ``{key: value}`` of every free parameter (SI; damping ratios as fractions).
+    intervals
+        ``{key: (low, high)}``, the 95 % intervals.
+    standard_errors
+        ``{key: (from the Jacobian, from the bootstrap)}``.
+    correlation
+        ``{"key1 / key2": correlation}`` of every pair of estimates.
+    not_separable
+        Sentences about pairs the records cannot separate (empty when all are separable).
+    held
+        Parameters asked for but held at the design's value, with the reason.
+    fit
+        Per record and channel: ``nrmse`` (RMS residual over the RMS of the measured signal about
+        its mean) and ``vaf`` (variance accounted for, %).
+    modes
+        The coupled plant's modes of the calibrated design beside the design's: ``index``,
+        ``design_freq_hz``, ``identified_freq_hz``, ``design_damping``, ``identified_damping``
+        (and ``freq_interval_hz`` for the modes the fit determines).
+    frequency_response
+        Per record: ``freq_hz``, the empirical ``measured`` response slider position -> strain
+        (Welch cross-spectra, complex), its ``coherence``, and the fitted model's ``model``.
+    records
+        The records' sources.
+    """
+
+    design: Design
+    estimates: dict[str, float]
+    intervals: dict[str, tuple[float, float]]
+    standard_errors: dict[str, tuple[float, float]]
+    correlation: dict[str, float]
+    not_separable: list[str]
+    held: dict[str, str]
+    fit: list[dict[str, Any]]
+    modes: list[dict[str, Any]]
+    frequency_response: list[dict[str, NDArray]] = field(repr=False)
+    records: list[str] = field(default_factory=list)
+    predictions: list[dict[str, NDArray]] = field(default_factory=list, repr=False)
+    measured: list[dict[str, NDArray]] = field(default_factory=list, repr=False)
+    """Per record, ``t`` and the measured channels as the fit compared them (filtered)."""
+
+    def as_json(self) -> dict[str, Any]:
+        """The result as plain JSON values (the ``identify --json`` payload)."""
+        return {
+            "records": self.records,
+            "estimates": self.estimates,
+            "intervals_95": {k: list(v) for k, v in self.intervals.items()},
+            "standard_errors": {k: {"jacobian": v[0], "bootstrap": v[1]}
+                                for k, v in self.standard_errors.items()},
+            "correlation": self.correlation,
+            "not_separable": self.not_separable,
+            "held": self.held,
+            "fit": self.fit,
+            "modes": self.modes,
+        }
+
+
+# --------------------------------------------------------------------------------------------
+# The model of one record.
+# --------------------------------------------------------------------------------------------
+
+
+def _foh(num: Sequence[float], den: Sequence[float], dt: float) -> tuple[NDArray, NDArray]:
+    """A continuous transfer function discretised with a first-order hold of its input."""
+    b, a, _ = signal.cont2discrete((np.asarray(num, float), np.asarray(den, float)), dt,
+                                   method="foh")
+    return np.atleast_1d(np.squeeze(b)), np.asarray(a, float)
+
+
+@dataclass
+class _Channels:
+    """One record prepared for the fit."""
+
+    record: Record
+    y: NDArray
+    strain: NDArray | None
+    accel_filtered: NDArray | None
+    drive: NDArray | None = None  # s^2 L(s) y, the filtered slider acceleration
+    step: int = 1  # every step-th sample of the record (a decimated copy for the grid search)
+
+    @property
+    def dt(self) -> float:
+        return self.record.dt * self.step
+
+    def decimated(self, step: int) -> _Channels:
+        """Every ``step``-th sample (the channels are low-passed already)."""
+        def cut(x: NDArray | None) -> NDArray | None:
+            return None if x is None else x[::step]
+
+        return _Channels(record=self.record, y=self.y[::step], strain=cut(self.strain),
+                         accel_filtered=cut(self.accel_filtered), drive=cut(self.drive),
+                         step=self.step * step)
+
+
+def _prepare(record: Record, cutoff_hz: float, integrate_hz: float) -> _Channels:
+    """The channels as the fit compares them (state-variable filters, the same on both sides).
+
+    The strain and the position go through one 4th-order Butterworth low-pass ``L(s)`` above the
+    fitted band: for the linear arm ``L strain = G (L y)`` still holds, and the encoder's
+    quantisation steps above the band no longer drive the model (an error in the input that biased
+    the gauge's gain and the damping low by 7 % on a stiff, well-damped rig). The accelerometer is
+    integrated twice with a high-pass, ``H(s) = 1 / (s + w0)^2`` (``w0`` below the band), and
+    compared with the model driven by ``s^2 H(s) y``: a filter of the position with unit gain at
+    high frequency (``s^2 L(s) y`` amplified the 7.7 um encoder steps to metres per second
+    squared).
+    """
+    dt = record.dt
+    wc = 2 * math.pi * min(cutoff_hz, 0.2 / dt)
+    num, den = signal.butter(4, wc, analog=True)
+    lowpass = _foh(num, den, dt)
+    y = signal.lfilter(*lowpass, _hold_compensated(record.slider_pos))
+    strain = None if record.root_strain is None else signal.lfilter(*lowpass, record.root_strain)
+    accel = None
+    drive = None
+    if record.tip_accel is not None:
+        w0 = 2 * math.pi * integrate_hz
+        den2 = [1.0, 2 * w0, w0 * w0]
+        accel = signal.lfilter(*_foh([1.0], den2, dt), _hold_compensated(record.tip_accel))
+        drive = signal.lfilter(*_foh([1.0, 0.0, 0.0], den2, dt),
+                               _hold_compensated(record.slider_pos))
+    return _Channels(record=record, y=y, strain=strain, accel_filtered=accel, drive=drive)
+
+
+def _mode_filter(w: float, zeta: float, dt: float) -> tuple[NDArray, NDArray]:
+    """``s^2 / (s^2 + 2 zeta w s + w^2)`` discretised with a first-order hold of its input.
+
+    The FOH equivalent of ``x' = A x + B u, y = C x + D u`` (Franklin, Powell and Workman, Digital
+    Control, section 6.3.2): with ``Phi = exp(A T)``, ``M = A^-1 (Phi - I)``, ``G1 = M B`` and
+    ``G2 = A^-1 (M - T I) B / T``, the state ``xi = x - G2 u`` obeys ``xi+ = Phi xi + (G1 + (Phi -
+    I) G2) u`` and ``y = C xi + (D + C G2) u``; ``Phi`` of the damped oscillator is written out
+    (``exp`` of a 2x2 matrix), and so is the 2x2 transfer function. Equal to
+    ``scipy.signal.cont2discrete(..., method="foh")`` to 1e-15, at a hundredth of its cost. Its
+    input is compensated for the hold first (:func:`_hold_compensated`).
+    """
+    wd = w * math.sqrt(1.0 - zeta * zeta)
+    decay = math.exp(-zeta * w * dt)
+    cos, sin = math.cos(wd * dt), math.sin(wd * dt)
+    phi = decay * np.array([[cos + zeta * w / wd * sin, sin / wd],
+                            [-w * w / wd * sin, cos - zeta * w / wd * sin]])
+    inverse = np.array([[-2 * zeta / w, -1.0 / (w * w)], [1.0, 0.0]])  # A^-1
+    b = np.array([0.0, 1.0])
+    c = np.array([-w * w, -2 * zeta * w])  # s^2 / D = 1 - (2 zeta w s + w^2) / D
+    m = inverse @ (phi - np.eye(2))
+    g1 = m @ b
+    g2 = inverse @ (m - dt * np.eye(2)) @ b / dt
+    bt = g1 + (phi - np.eye(2)) @ g2
+    d = 1.0 + c @ g2
+    a1, a2 = -(phi[0, 0] + phi[1, 1]), phi[0, 0] * phi[1, 1] - phi[0, 1] * phi[1, 0]
+    adj = np.array([[-phi[1, 1], phi[0, 1]], [phi[1, 0], -phi[0, 0]]])
+    num = d * np.array([1.0, a1, a2]) + np.array([0.0, c @ bt, c @ adj @ bt])
+    return num, np.array([1.0, a1, a2])
+
+
+def _hold_compensated(x: NDArray) -> NDArray:
+    """Samples of a smooth signal made fit for a first-order hold.
+
+    Linear interpolation between samples attenuates a component at ``f`` by ``sinc^2(f T) ~ 1 -
+    (2 pi f T)^2 / 12`` (0.8 % at 50 Hz and 1 kHz: enough to bias the gauge's gain by 0.26 %); the
+    centred filter ``[-1/12, 7/6, -1/12]``, whose gain is ``1 + (2 pi f T)^2 / 12 + ...``, cancels
+    it to fourth order (measured: the exact parameters' best-fitting gain 1.0026 -> 1.0006).
+    """
+    out = np.array(x, dtype=float)
+    out[1:-1] = (7.0 / 6.0) * x[1:-1] - (x[:-2] + x[2:]) / 12.0
+    return out
+
+
+class _ModeResponses:
+    """Each mode's response ``s^2 / D_i(s)`` to a record's input, cached by ``(w_i, zeta_i)``: a
+    change of one damping ratio (a Jacobian column) refilters one mode, not six."""
+
+    def __init__(self, size: int = 96) -> None:
+        self._cache: dict[tuple, NDArray] = {}
+        self._size = size
+
+    def __call__(self, key: int, signal_in: NDArray, w: float, zeta: float, dt: float) -> NDArray:
+        index = (key, w, zeta)
+        out = self._cache.get(index)
+        if out is None:
+            if len(self._cache) >= self._size:
+                self._cache.pop(next(iter(self._cache)))
+            out = self._cache[index] = signal.lfilter(*_mode_filter(w, zeta, dt), signal_in)
+        return out
+
+
+def _predict(model: CoupledModel, channels: _Channels, gauge: float, responses: _ModeResponses,
+             index: int) -> dict[str, NDArray]:
+    """The model's strain (with gain ``gauge``) and filtered tip acceleration for one record."""
+    zeta = model.design.model.damping(model.modes)
+    out: dict[str, NDArray] = {}
+    modes = list(zip(model.arm_frequencies, zeta, model.modal_coupling, strict=True))
+    if channels.strain is not None:
+        strain = np.zeros_like(channels.y)
+        for (w, z, g), s in zip(modes, model.strain_gain, strict=True):
+            strain -= (g * s) * responses(2 * index, channels.y, float(w), z, channels.dt)
+        out["root_strain"] = gauge * strain
+    if channels.accel_filtered is not None:
+        assert channels.drive is not None
+        accel = channels.drive.copy()
+        for (w, z, g), t in zip(modes, model.tip_gain, strict=True):
+            accel -= (g * t) * responses(2 * index + 1, channels.drive, float(w), z, channels.dt)
+        out["tip_accel"] = accel
+    return out
+
+
+def _measured(channels: _Channels) -> dict[str, NDArray]:
+    out = {}
+    if channels.strain is not None:
+        out["root_strain"] = channels.strain
+    if channels.accel_filtered is not None:
+        out["tip_accel"] = channels.accel_filtered
+    return out
+
+
+# --------------------------------------------------------------------------------------------
+# The parameters.
+# --------------------------------------------------------------------------------------------
+
+
+def _design_with(design: Design, values: dict[str, float]) -> Design:
+    """The design with identified values (the gauge left out, damping as per-mode entries)."""
+    changes: dict[str, Any] = {}
+    damping = list(design.model.damping(3))
+    mode_keys = False
+    for key, value in values.items():
+        if key.startswith("model.mode_damping["):
+            damping[int(key[len("model.mode_damping["):-1])] = value
+            mode_keys = True
+        elif key != GAUGE:
+            changes[key] = value
+    if mode_keys:
+        # the modes past the highest identified one take its damping (closer to the rig than the
+        # design's value: their quasi-static and resonant tails reach into the fitted band)
+        last = max(int(k[len("model.mode_damping["):-1]) for k in values
+                   if k.startswith("model.mode_damping["))
+        changes["model.mode_damping"] = [damping[min(i, last)] for i in range(PLANT_MODES)]
+    return design.replace(**changes) if changes else design
+
+
+class _Parameters:
+    """Free parameters: their transforms (logarithms for the positive ones), bounds and names."""
+
+    def __init__(self, design: Design, free: Sequence[str]) -> None:
+        self.keys = list(free)
+        self.design = design
+        mass_cap = 20 * design.arm.mass
+        self._spec = []
+        for key in self.keys:
+            if key == "arm.youngs_modulus":
+                self._spec.append(("log", design.arm.youngs_modulus, 1e8, 1e13))
+            elif key == "arm.tip_mass":
+                self._spec.append(("lin", design.arm.tip_mass, 0.0, mass_cap))
+            elif key.startswith("model.mode_damping["):
+                i = int(key[len("model.mode_damping["):-1])
+                self._spec.append(("log", design.model.damping(i + 1)[i], 1e-4, 0.5))
+            elif key == GAUGE:
+                self._spec.append(("lin", 1.0, -10.0, 10.0))
+
+    @property
+    def kinds(self) -> list[str]:
+        """``"log"`` or ``"lin"``: how each parameter is fitted."""
+        return [kind for kind, *_rest in self._spec]
+
+    def to_theta(self, values: dict[str, float]) -> NDArray:
+        out = []
+        for key, (kind, *_rest) in zip(self.keys, self._spec, strict=True):
+            v = values[key]
+            out.append(math.log(v) if kind == "log" else v)
+        return np.array(out)
+
+    def to_values(self, theta: NDArray) -> dict[str, float]:
+        return {key: float(math.exp(t) if kind == "log" else t)
+                for key, (kind, *_rest), t in zip(self.keys, self._spec, theta, strict=True)}
+
+    def bounds(self) -> tuple[NDArray, NDArray]:
+        low, high = [], []
+        for kind, _v, lo, hi in self._spec:
+            low.append(math.log(lo) if kind == "log" else lo)
+            high.append(math.log(hi) if kind == "log" else hi)
+        return np.array(low), np.array(high)
+
+    def initial(self) -> dict[str, float]:
+        return {key: v for key, (_k, v, _lo, _hi) in zip(self.keys, self._spec, strict=True)}
+
+    def jacobian_to_values(self, theta: NDArray) -> NDArray:
+        """d value / d theta, per parameter (diagonal)."""
+        return np.array([math.exp(t) if kind == "log" else 1.0
+                         for (kind, *_rest), t in zip(self._spec, theta, strict=True)])
+
+
+# --------------------------------------------------------------------------------------------
+# The fit.
+# --------------------------------------------------------------------------------------------
+
+
+class _Problem:
+    def __init__(self, design: Design, channels: list[_Channels], params: _Parameters) -> None:
+        self.design, self.channels, self.params = design, channels, params
+        self.fixed_gauge = 1.0
+        self.responses = _ModeResponses()
+        self._arms: dict[tuple[float, float], CoupledModel] = {}
+        self.scale: dict[tuple[int, str], float] = {}
+        for i, ch in enumerate(channels):
+            for name, values in _measured(ch).items():
+                self.scale[(i, name)] = float(np.std(values)) or 1.0
+
+    def model(self, values: dict[str, float]) -> CoupledModel:
+        """The coupled model at ``values``; the arm's matrices depend on Young's modulus and the
+        tip mass only, so a change of damping reuses them (cached)."""
+        design = _design_with(self.design, values)
+        key = (design.arm.youngs_modulus, design.arm.tip_mass)
+        arm = self._arms.get(key)
+        if arm is None:
+            if len(self._arms) > 64:
+                self._arms.clear()
+            arm = self._arms[key] = build_model(design, modes=PLANT_MODES, coupling="two-way")
+        return dataclasses.replace(arm, design=design)
+
+    def predictions(self, values: dict[str, float]) -> list[dict[str, NDArray]]:
+        model = self.model(values)
+        gauge = values.get(GAUGE, self.fixed_gauge)
+        return [_predict(model, ch, gauge, self.responses, i)
+                for i, ch in enumerate(self.channels)]
+
+    def residuals(self, theta: NDArray) -> NDArray:
+        values = self.params.to_values(theta)
+        try:
+            predictions = self.predictions(values)
+        except (ParameterError, np.linalg.LinAlgError, ValueError):
+            return np.full(self.size, 1e3)
+        parts = []
+        for i, (ch, pred) in enumerate(zip(self.channels, predictions, strict=True)):
+            for name, measured in _measured(ch).items():
+                parts.append((pred[name] - measured) / self.scale[(i, name)])
+        r = np.concatenate(parts)
+        return r if np.all(np.isfinite(r)) else np.full(self.size, 1e3)
+
+    @property
+    def size(self) -> int:
+        return sum(len(v) for ch in self.channels for v in _measured(ch).values())
+
+
+def _grid_start(problem: _Problem, params: _Parameters, cutoff_hz: float) -> dict[str, float]:
+    """The best (first-mode frequency factor, tip mass) of a grid, the gauge solved linearly; the
+    costs are evaluated on the channels decimated to 2.4 times the low-pass cutoff (they are
+    low-passed already: a quarter of the work at 1 kHz, the same grid point chosen)."""
+    step = max(1, math.floor(1.0 / (problem.channels[0].dt * 2.4 * cutoff_hz)))
+    if step > 1:
+        coarse_problem = _Problem(problem.design, [ch.decimated(step) for ch in problem.channels],
+                                  params)
+        coarse_problem.fixed_gauge = problem.fixed_gauge
+        problem = coarse_problem
+    design = problem.design
+    start = params.initial()
+    free_mass = "arm.tip_mass" in params.keys
+    masses = (np.unique(np.concatenate([[design.arm.tip_mass], np.linspace(
+        0.0, min(4 * max(design.arm.tip_mass, 0.05), 20 * design.arm.mass), 5)]))
+        if free_mass else [design.arm.tip_mass])
+    coarse = [(m, f) for m in masses for f in np.exp(np.linspace(math.log(0.55), math.log(1.6),
+                                                                 33))]
+    best = _grid_best(problem, params, start, coarse)
+    factor = math.sqrt(best["arm.youngs_modulus"] / design.arm.youngs_modulus) if (
+        "arm.youngs_modulus" in best) else 1.0
+    mass = best.get("arm.tip_mass", design.arm.tip_mass)
+    fine = [(m, factor * r) for m in ([mass] if not free_mass else
+                                      np.unique(np.clip([mass * 0.7, mass, mass * 1.3 + 0.005],
+                                                        0.0, 20 * design.arm.mass)))
+            for r in np.exp(np.linspace(-0.025, 0.025, 11))]
+    return _grid_best(problem, params, start, fine)
+
+
+def _grid_best(problem: _Problem, params: _Parameters, start: dict[str, float],
+               grid: list[tuple[float, float]]) -> dict[str, float]:
+    """The best ``(tip mass, frequency factor)`` of ``grid``, the gauge solved linearly."""
+    design = problem.design
+    if "arm.youngs_modulus" not in params.keys:
+        grid = list({(m, 1.0) for m, _f in grid})
+    best, best_cost = dict(start), math.inf
+    for mass, factor in grid:
+        values = dict(start)
+        if "arm.youngs_modulus" in params.keys:
+            values["arm.youngs_modulus"] = design.arm.youngs_modulus * factor**2
+        if "arm.tip_mass" in params.keys:
+            values["arm.tip_mass"] = float(mass)
+        try:
+            predictions = problem.predictions({**values, GAUGE: 1.0})
+        except ParameterError:
+            continue
+        gauge = problem.fixed_gauge
+        if GAUGE in params.keys:
+            num = den = 0.0
+            for i, (ch, pred) in enumerate(zip(problem.channels, predictions, strict=True)):
+                if ch.strain is not None:
+                    weight = problem.scale[(i, "root_strain")] ** -2
+                    num += weight * float(pred["root_strain"] @ ch.strain)
+                    den += weight * float(pred["root_strain"] @ pred["root_strain"])
+            gauge = float(np.clip(num / den, -9.9, 9.9)) if den > 0 else 1.0
+        cost = 0.0
+        for i, (ch, pred) in enumerate(zip(problem.channels, predictions, strict=True)):
+            for name, measured in _measured(ch).items():
+                model = gauge * pred[name] if name == "root_strain" else pred[name]
+                cost += float(np.sum((model - measured) ** 2)) / problem.scale[(i, name)] ** 2
+        if cost < best_cost:
+            best_cost, best = cost, {**values, GAUGE: gauge}
+    return {k: best[k] for k in params.keys}
+
+
+def _autocorrelation_time(r: NDArray, max_lag: int = 2000) -> float:
+    """``1 + 2 sum rho_k`` of a residual, summed until the autocorrelation first drops below 0."""
+    r = r - r.mean()
+    n = len(r)
+    spectrum = np.fft.rfft(r, 2 * n)
+    acf = np.fft.irfft(spectrum * np.conj(spectrum))[: min(max_lag, n)]
+    if acf[0] <= 0:
+        return 1.0
+    rho = acf / acf[0]
+    below = np.flatnonzero(rho[1:] <= 0)
+    stop = int(below[0]) + 1 if len(below) else len(rho)
+    return float(max(1.0, 1 + 2 * np.sum(rho[1:stop])))
+
+
+def _fit(problem: _Problem, start: dict[str, float]) -> optimize.OptimizeResult:
+    params = problem.params
+    low, high = params.bounds()
+    theta0 = np.clip(params.to_theta(start), low + 1e-9, high - 1e-9)
+    result = optimize.least_squares(problem.residuals, theta0, bounds=(low, high),
+                                    x_scale="jac", method="trf", xtol=1e-10, ftol=1e-10,
+                                    max_nfev=400)
+    if not np.all(np.isfinite(result.x)):
+        raise SolverError("the identification's least-squares fit did not converge")
+    return result
+
+
+def _reweight(problem: _Problem, values: dict[str, float]) -> None:
+    """Weight each channel by its residual's standard deviation at ``values``."""
+    for i, (ch, pred) in enumerate(zip(problem.channels, problem.predictions(values),
+                                       strict=True)):
+        for name, measured in _measured(ch).items():
+            rms = float(np.std(pred[name] - measured))
+            if rms > 0:
+                problem.scale[(i, name)] = rms
+
+
+def identify(records: Record | Sequence[Record], design: Design, *,
+             free: Sequence[str] | None = None, bootstrap: int = BOOTSTRAP_SAMPLES,
+             seed: int = 0) -> IdentificationResult:
+    """Fit the design's free parameters to one or more records (module docstring).
+
+    The arm's parameters are fitted first (from the measured slider motion to the strain and the
+    accelerometer); the drive's (:data:`DRIVE_KEYS`, when asked for) then from the command to the
+    measured slider motion, on the nonlinear plant with the identified arm.
+
+    Parameters
+    ----------
+    records
+        The records (:func:`~mdfms_ctrl.rig.records.read_record`); each is fitted from rest.
+    design
+        The design to calibrate: its geometry, densities and drive are taken as known.
+    free
+        Keys of :data:`FREE_KEYS` to fit (default :data:`DEFAULT_FREE`).
+    bootstrap
+        Refits of the residual bootstrap that checks the intervals (0: none).
+    seed
+        Seed of the bootstrap's resampling.
+
+    Raises
+    ------
+    ParameterError
+        On an unknown free key, a record shorter than one first-mode period, or a gauge asked for
+        without any strain channel.
+    """
+    records = [records] if isinstance(records, Record) else list(records)
+    if not records:
+        raise ParameterError("identify needs at least one record")
+    if not isinstance(design, Design):
+        raise ParameterError("identify needs a Design (load one with load_design)")
+    free = list(DEFAULT_FREE if free is None else free)
+    for key in free:
+        if key not in FREE_KEYS + DRIVE_KEYS:
+            raise ParameterError(f"--free {key} cannot be identified here; identifiable keys: "
+                                 + ", ".join(FREE_KEYS + DRIVE_KEYS))
+    if len(set(free)) != len(free):
+        raise ParameterError("--free lists a key twice")
+    drive = [k for k in free if k in DRIVE_KEYS]
+    arm = [k for k in free if k not in DRIVE_KEYS]
+    if not arm:
+        raise ParameterError("--free needs at least one of the arm's parameters ("
+                             + ", ".join(FREE_KEYS) + "): the drive is fitted with the arm known")
+    result = _identify_arm(records, design, free=arm, bootstrap=bootstrap, seed=seed)
+    return _with_drive(result, records, drive) if drive else result
+
+
+def _identify_arm(records: list[Record], design: Design, *, free: list[str], bootstrap: int,
+                  seed: int) -> IdentificationResult:
+    """The arm's stage of :func:`identify`."""
+    free = list(free)
+    held: dict[str, str] = {}
+    if GAUGE in free and all(r.root_strain is None for r in records):
+        free.remove(GAUGE)
+        held[GAUGE] = "no record has a root_strain channel"
+    if not free:
+        raise ParameterError("nothing to identify: every free key was dropped")
+    nominal = build_model(design, modes=PLANT_MODES, coupling="two-way", torque_law="vf")
+    modes = coupled_modes(nominal, 0.0)
+    for record in records:
+        first_mode_period_check(record, modes[0][0])
+    highest = modes[min(2, len(modes) - 1)][0] if any(
+        k.endswith("[2]") for k in free) else modes[min(1, len(modes) - 1)][0]
+    cutoff_hz, integrate_hz = max(2.5 * highest, 30.0), 0.2 * modes[0][0]
+    channels = [_prepare(r, cutoff_hz=cutoff_hz, integrate_hz=integrate_hz) for r in records]
+    params = _Parameters(design, free)
+    problem = _Problem(design, channels, params)
+    start = _grid_start(problem, params, cutoff_hz)
+    result = _fit(problem, start)
+    _reweight(problem, params.to_values(result.x))
+    result = _fit(problem, params.to_values(result.x))
+    statistical, tau = _covariance(problem, result)
+    spread = _model_form_spread(problem, result, records, cutoff_hz, integrate_hz)
+    values = params.to_values(result.x)
+    systematic = [SYSTEMATIC.get(k, 0.0) * (1.0 if kind == "log" else abs(values[k]))
+                  for k, kind in zip(params.keys, params.kinds, strict=True)]
+    covariance = statistical + np.diag(spread**2 + np.square(systematic))
+    widths = _relative_widths(params, result.x, covariance)
+    # correlations from what the records tell (the added model-form terms are independent)
+    not_separable, correlation = _separability(params.keys, statistical, widths)
+    pair = "arm.youngs_modulus / arm.tip_mass"
+    if any(s.startswith("arm.youngs_modulus and arm.tip_mass") for s in not_separable):
+        held["arm.tip_mass"] = (f"not separable from arm.youngs_modulus by these records "
+                                f"(correlation {correlation[pair]:+.3f}, tip mass +/-"
+                                f"{100 * widths['arm.tip_mass']:.0f} %): held at the design's "
+                                "value; excite mode 2 to separate them (mdfms-ctrl excite)")
+        return _refit_without(records, design, [k for k in free if k != "arm.tip_mass"], held,
+                              not_separable, bootstrap, seed)
+    vague = [k for k in params.keys if k.startswith("model.mode_damping[")
+             and not k.endswith("[0]") and widths[k] > VAGUE_DAMPING]
+    if vague:
+        for key in vague:
+            held[key] = (f"the records do not tell it (+/-{100 * widths[key]:.0f} % at 95 %): "
+                         "held at the design's value")
+        return _refit_without(records, design, [k for k in free if k not in vague], held,
+                              not_separable, bootstrap, seed)
+    return _result(problem, result, covariance, tau, not_separable, correlation, held,
+                   bootstrap, seed)
+
+
+def _relative_widths(params: _Parameters, theta: NDArray, covariance: NDArray) -> dict[str, float]:
+    """Each estimate's 95 % half-width relative to its value (from the Jacobian)."""
+    sd = np.sqrt(np.maximum(np.diag(covariance), 0.0)) * params.jacobian_to_values(theta)
+    values = params.to_values(theta)
+    return {k: float(1.96 * sd[i] / max(abs(values[k]), 1e-12)) for i, k in enumerate(params.keys)}
+
+
+def _refit_without(records, design, free, held, not_separable, bootstrap, seed
+                   ) -> IdentificationResult:
+    inner = _identify_arm(records, design, free=free, bootstrap=bootstrap, seed=seed)
+    return IdentificationResult(
+        design=inner.design, estimates=inner.estimates, intervals=inner.intervals,
+        standard_errors=inner.standard_errors, correlation=inner.correlation,
+        not_separable=not_separable + inner.not_separable, held={**held, **inner.held},
+        fit=inner.fit, modes=inner.modes, frequency_response=inner.frequency_response,
+        records=inner.records, predictions=inner.predictions, measured=inner.measured)
+
+
+def _covariance(problem: _Problem, result: optimize.OptimizeResult) -> tuple[NDArray, float]:
+    """The estimates' covariance (in the fitted coordinates): the sandwich ``A^-1 B A^-1`` with
+    ``A = J^T J`` and ``B = sum_c s_c^2 tau_c J_c^T J_c`` over the channels ``c`` of every record,
+    ``s_c^2`` the channel's residual variance and ``tau_c`` its integrated autocorrelation time
+    (colored residuals carry less information than white ones). Returns it and the largest
+    ``tau_c``."""
+    r, jac = result.fun, result.jac
+    a = jac.T @ jac
+    b = np.zeros_like(a)
+    largest = 1.0
+    offset = 0
+    p = len(result.x)
+    for ch in problem.channels:
+        for values in _measured(ch).values():
+            rows = slice(offset, offset + len(values))
+            block = r[rows]
+            tau = _autocorrelation_time(block)
+            largest = max(largest, tau)
+            variance = float(block @ block) / max(1, len(block) - p)
+            b += variance * tau * (jac[rows].T @ jac[rows])
+            offset += len(values)
+    try:
+        inverse = np.linalg.pinv(a)
+    except np.linalg.LinAlgError:
+        raise SolverError("the identification's Jacobian is singular") from None
+    return inverse @ b @ inverse, largest
+
+
+def _model_form_spread(problem: _Problem, result: optimize.OptimizeResult,
+                       records: list[Record], cutoff_hz: float, integrate_hz: float) -> NDArray:
+    """How far the estimates move when the fit's filters change (the low-pass cutoff at 0.7
+    times, the integrator's corner at 1.5 times) and when the position is quantised once more by
+    the encoder's own step (an error in the input, which least squares does not see as noise):
+    the model-form part of the uncertainty (standard deviation, fitted coordinates)."""
+    low, high = problem.params.bounds()
+    rng = np.random.default_rng(1)
+    shifts = []
+    for variant in ("filters", "encoder"):
+        if variant == "filters":
+            channels = [_prepare(r, cutoff_hz=0.7 * cutoff_hz, integrate_hz=1.5 * integrate_hz)
+                        for r in records]
+        else:  # a second quantisation of the position: the error the encoder's steps make
+            channels = [_prepare(dataclasses.replace(r, slider_pos=r.slider_pos + _quantum(
+                r.slider_pos) * rng.uniform(-0.5, 0.5, len(r.slider_pos))),
+                cutoff_hz=cutoff_hz, integrate_hz=integrate_hz) for r in records]
+        other = _Problem(problem.design, channels, problem.params)
+        other.fixed_gauge = problem.fixed_gauge
+        _reweight(other, problem.params.to_values(result.x))
+        refit = optimize.least_squares(other.residuals, result.x, bounds=(low, high),
+                                       x_scale="jac", method="trf", max_nfev=60)
+        shifts.append(refit.x - result.x)
+    return np.sqrt(np.sum(np.square(shifts), axis=0))
+
+
+def _quantum(position: NDArray) -> float:
+    """The encoder's step, read off the record (the smallest change that recurs), m."""
+    steps = np.abs(np.diff(position))
+    steps = steps[steps > 0]
+    return float(np.percentile(steps, 5)) if len(steps) else 0.0
+
+
+def _separability(keys: list[str], covariance: NDArray, widths: dict[str, float]
+                  ) -> tuple[list[str], dict[str, float]]:
+    sd = np.sqrt(np.maximum(np.diag(covariance), 1e-300))
+    corr = covariance / np.outer(sd, sd)
+    correlation, sentences = {}, []
+    for i in range(len(keys)):
+        for j in range(i + 1, len(keys)):
+            value = float(np.clip(corr[i, j], -1, 1))
+            correlation[f"{keys[i]} / {keys[j]}"] = value
+            if abs(value) > NOT_SEPARABLE and max(widths[keys[i]], widths[keys[j]]) > VAGUE:
+                sentences.append(f"{keys[i]} and {keys[j]} are not separable by these records "
+                                 f"(correlation {value:+.3f}; 95 % half-widths "
+                                 f"{100 * widths[keys[i]]:.1f} % and "
+                                 f"{100 * widths[keys[j]]:.1f} %)")
+    return sentences, correlation
+
+
+def _bootstrap(problem: _Problem, result: optimize.OptimizeResult, samples: int, seed: int,
+               block: int) -> NDArray:
+    """Standard deviations of the estimates (fitted coordinates) over moving-block residual
+    resamples refitted from the optimum."""
+    if samples < 2:
+        return np.full(len(result.x), np.nan)
+    rng = np.random.default_rng(seed)
+    values = problem.params.to_values(result.x)
+    predictions = problem.predictions(values)
+    originals = [(ch.strain, ch.accel_filtered) for ch in problem.channels]
+    estimates = []
+    low, high = problem.params.bounds()
+    try:
+        for _ in range(samples):
+            for ch, pred in zip(problem.channels, predictions, strict=True):
+                for name in _measured(ch):
+                    measured = ch.strain if name == "root_strain" else ch.accel_filtered
+                    residual = measured - pred[name]
+                    synthetic = pred[name] + _resample_blocks(residual, block, rng)
+                    if name == "root_strain":
+                        ch.strain = synthetic
+                    else:
+                        ch.accel_filtered = synthetic
+            refit = optimize.least_squares(problem.residuals, result.x, bounds=(low, high),
+                                           x_scale="jac", method="trf", max_nfev=40)
+            estimates.append(refit.x)
+            for ch, (strain, accel) in zip(problem.channels, originals, strict=True):
+                ch.strain, ch.accel_filtered = strain, accel
+    finally:
+        for ch, (strain, accel) in zip(problem.channels, originals, strict=True):
+            ch.strain, ch.accel_filtered = strain, accel
+    return np.std(np.array(estimates), axis=0, ddof=1)
+
+
+def _resample_blocks(residual: NDArray, block: int, rng: np.random.Generator) -> NDArray:
+    n = len(residual)
+    block = int(min(max(block, 1), max(1, n // 4)))
+    starts = rng.integers(0, n - block + 1, size=math.ceil(n / block))
+    return np.concatenate([residual[s:s + block] for s in starts])[:n]
+
+
+def _result(problem: _Problem, result: optimize.OptimizeResult, covariance: NDArray, tau: float,
+            not_separable: list[str], correlation: dict[str, float], held: dict[str, str],
+            bootstrap: int, seed: int) -> IdentificationResult:
+    params = problem.params
+    theta = result.x
+    values = params.to_values(theta)
+    derivative = params.jacobian_to_values(theta)
+    sd_theta = np.sqrt(np.maximum(np.diag(covariance), 0.0))
+    first_record = problem.channels[0].record
+    block = max(round(tau), round(0.5 / first_record.dt))
+    sd_boot = _bootstrap(problem, result, bootstrap, seed, block)
+    intervals, errors = {}, {}
+    for i, key in enumerate(params.keys):
+        kind = params.kinds[i]
+        width = max(sd_theta[i], 0.0 if not np.isfinite(sd_boot[i]) else sd_boot[i])
+        if kind == "log":
+            intervals[key] = (float(math.exp(theta[i] - 1.96 * width)),
+                              float(math.exp(theta[i] + 1.96 * width)))
+        else:
+            intervals[key] = (float(theta[i] - 1.96 * width), float(theta[i] + 1.96 * width))
+        errors[key] = (float(sd_theta[i] * derivative[i]),
+                       float(sd_boot[i] * derivative[i]) if np.isfinite(sd_boot[i]) else math.nan)
+    calibrated = _design_with(problem.design, values)
+    predictions = problem.predictions(values)
+    fit = []
+    for ch, pred in zip(problem.channels, predictions, strict=True):
+        for name, measured in _measured(ch).items():
+            residual = pred[name] - measured
+            spread = float(np.std(measured))
+            fit.append({"record": ch.record.source, "channel": name,
+                        "nrmse": float(np.sqrt(np.mean(residual**2))) / spread,
+                        "vaf_pct": 100 * (1 - float(np.var(residual)) / spread**2)})
+    modes = _modes_table(problem, result, covariance, calibrated)
+    responses = [_frequency_response(ch, problem.model(values), values.get(
+        GAUGE, problem.fixed_gauge)) for ch in problem.channels]
+    return IdentificationResult(
+        design=calibrated, estimates=values, intervals=intervals, standard_errors=errors,
+        correlation=correlation, not_separable=not_separable, held=held, fit=fit, modes=modes,
+        frequency_response=responses, records=[ch.record.source for ch in problem.channels],
+        predictions=predictions,
+        measured=[{"t": ch.record.t, **_measured(ch)} for ch in problem.channels])
+
+
+def _modes_table(problem: _Problem, result: optimize.OptimizeResult, covariance: NDArray,
+                 calibrated: Design) -> list[dict[str, Any]]:
+    """The coupled plant's modes of the calibrated design beside the design's, with the
+    frequencies' intervals by the delta method."""
+    params = problem.params
+    design_modes = coupled_modes(build_model(problem.design, modes=PLANT_MODES, torque_law="vf"),
+                                 0.0)
+    fitted = coupled_modes(build_model(calibrated, modes=PLANT_MODES, torque_law="vf"), 0.0)
+    count = 3
+    gradients = np.zeros((count, len(result.x)))
+    for j in range(len(result.x)):
+        step = 1e-6 * max(1.0, abs(result.x[j]))
+        shifted = result.x.copy()
+        shifted[j] += step
+        moved = coupled_modes(build_model(_design_with(problem.design, params.to_values(shifted)),
+                                          modes=PLANT_MODES, torque_law="vf"), 0.0)
+        gradients[:, j] = [(moved[i][0] - fitted[i][0]) / step for i in range(count)]
+    rows = []
+    for i, ((f0, z0), (f1, z1)) in enumerate(zip(design_modes, fitted, strict=True)):
+        row = {"index": i + 1, "design_freq_hz": f0, "identified_freq_hz": f1,
+               "design_damping": z0, "identified_damping": z1}
+        if i < count:
+            sd = float(np.sqrt(max(gradients[i] @ covariance @ gradients[i], 0.0)))
+            row["freq_interval_hz"] = [f1 - 1.96 * sd, f1 + 1.96 * sd]
+        rows.append(row)
+    return rows
+
+
+def _frequency_response(channels: _Channels, model: CoupledModel, gauge: float
+                        ) -> dict[str, NDArray]:
+    """Empirical slider position -> strain (Welch cross-spectra) and the fitted model's."""
+    record = channels.record
+    fs = 1.0 / record.dt
+    if record.root_strain is None:
+        return {}
+    nperseg = int(min(2**14, max(256, len(record.t) // 4)))
+    y = record.slider_pos - np.mean(record.slider_pos)
+    f, pyy = signal.welch(y, fs=fs, nperseg=nperseg)
+    _, pys = signal.csd(y, record.root_strain, fs=fs, nperseg=nperseg)
+    _, coherence = signal.coherence(y, record.root_strain, fs=fs, nperseg=nperseg)
+    keep = (f > 0) & (f <= min(fs / 2, 4 * model.arm_frequencies[min(2, model.modes - 1)]
+                               / (2 * math.pi)))
+    s = 2j * math.pi * f[keep]
+    zeta = model.design.model.damping(model.modes)
+    response = np.zeros(len(s), dtype=complex)
+    for w, z, g, sg in zip(model.arm_frequencies, zeta, model.modal_coupling, model.strain_gain,
+                           strict=True):
+        response += sg * (-g * s * s) / (s * s + 2 * z * w * s + w * w)
+    return {"freq_hz": f[keep], "measured": pys[keep] / np.maximum(pyy[keep], 1e-300),
+            "coherence": coherence[keep], "model": gauge * response}
+
+
+# --------------------------------------------------------------------------------------------
+# The drive's stage: command -> slider position on the nonlinear plant.
+# --------------------------------------------------------------------------------------------
+
+
+def _applied_frequency(record: Record, design: Design) -> NDArray:
+    """The supply frequency the drive applies for the recorded command (range, then rate) as
+    each sample interval's mean, as :func:`~mdfms_ctrl.model.closed_loop.run_closed_loop`'s integrator
+    applies it: the drive slews linearly at its rate limit towards the command, reaching it in
+    ``|d| / (rate dt)`` of the interval on a step ``d`` (mean ``command - d |d| / (2 rate dt)``),
+    or slews the whole interval (mean half-way)."""
+    limit, step = design.drive.max_frequency, design.drive.max_frequency_rate * record.dt
+    command = np.clip(record.supply_freq, -limit, limit)
+    applied = np.empty(len(command))
+    value = 0.0
+    for k in range(len(command) - 1):
+        value, applied[k] = slewed_step(value, float(command[k + 1]), step)
+    applied[-1] = value
+    return applied
+
+
+class _DriveProblem:
+    def __init__(self, design: Design, records: list[Record], keys: list[str]) -> None:
+        self.design, self.records, self.keys = design, records, keys
+        self.applied = [_applied_frequency(r, design) for r in records]
+        self.scale = [max(_quantum(r.slider_pos) / math.sqrt(12), 1e-9) for r in records]
+        self.start = np.array([math.log(_value(design, k)) for k in keys])
+
+    def design_at(self, theta: NDArray) -> Design:
+        return self.design.replace(**{k: float(math.exp(t)) for k, t in
+                                      zip(self.keys, theta, strict=True)})
+
+    def positions(self, theta: NDArray) -> list[NDArray]:
+        from ..model.simulate import simulate
+
+        model = build_model(self.design_at(theta), modes=PLANT_MODES, coupling="two-way",
+                            torque_law="kloss")
+        return [simulate(model, r.t - r.t[0], f).outputs[0] for r, f in
+                zip(self.records, self.applied, strict=True)]
+
+    def residuals(self, theta: NDArray) -> NDArray:
+        try:
+            simulated = self.positions(theta)
+        except (ParameterError, SolverError, np.linalg.LinAlgError, ValueError):
+            return np.full(sum(len(r.t) for r in self.records), 1e3)
+        return np.concatenate([(y - r.slider_pos) / scale for y, r, scale in
+                               zip(simulated, self.records, self.scale, strict=True)])
+
+
+def _value(design: Design, key: str) -> float:
+    section, name = key.split(".")
+    return float(getattr(getattr(design, section), name))
+
+
+def _with_drive(result: IdentificationResult, records: list[Record], keys: list[str]
+                ) -> IdentificationResult:
+    """Fit the drive's ``keys`` with the identified arm and merge them into ``result``.
+
+    The keys are screened first with the Jacobian at the design's values: a key the records cannot
+    tell even with white residuals (95 % half-width over :data:`VAGUE_DRIVE`) is held, and of two
+    keys whose columns correlate over :data:`NOT_SEPARABLE` the weaker is held (the pair is
+    reported not separable): an unidentifiable parameter would only stall the fit."""
+    held = dict(result.held)
+    not_separable = list(result.not_separable)
+    problem = _DriveProblem(result.design, records, list(keys))
+    jac = _drive_jacobian(problem, problem.start)
+    norms = np.sqrt(np.sum(jac**2, axis=0))
+    kept = []
+    for i, key in enumerate(problem.keys):
+        width = 1.96 / max(norms[i], 1e-300)
+        if width > VAGUE_DRIVE:
+            held[key] = (f"the records do not tell it (+/-{100 * width:.0f} % at 95 % even with "
+                         "white residuals): held at the design's value")
+        else:
+            kept.append(i)
+    for a in list(kept):
+        for b in list(kept):
+            if a < b and a in kept and b in kept:
+                corr = float(jac[:, a] @ jac[:, b] / (norms[a] * norms[b]))
+                if abs(corr) > NOT_SEPARABLE:
+                    weak = a if norms[a] < norms[b] else b
+                    kept.remove(weak)
+                    other = b if weak == a else a
+                    not_separable.append(
+                        f"{problem.keys[a]} and {problem.keys[b]} are not separable by these "
+                        f"records (correlation {corr:+.3f})")
+                    held[problem.keys[weak]] = (f"not separable from {problem.keys[other]}: held "
+                                                "at the design's value")
+    estimates, intervals, errors = dict(result.estimates), dict(result.intervals), dict(
+        result.standard_errors)
+    design = result.design
+    rows = list(result.fit)
+    if kept:
+        problem = _DriveProblem(result.design, records, [problem.keys[i] for i in kept])
+        fit = optimize.least_squares(problem.residuals, problem.start, method="trf",
+                                     diff_step=1e-2, max_nfev=30)
+        # the encoder's steps are an error in the measured position that least squares does not
+        # see as noise: refit on the position quantised once more, and count the shift
+        rng = np.random.default_rng(2)
+        requantised = _DriveProblem(result.design, [dataclasses.replace(
+            r, slider_pos=r.slider_pos + _quantum(r.slider_pos) * rng.uniform(
+                -0.5, 0.5, len(r.t))) for r in records], problem.keys)
+        shifted = optimize.least_squares(requantised.residuals, fit.x, method="trf",
+                                         diff_step=1e-2, max_nfev=15)
+        sd = np.sqrt(_drive_errors(problem, fit) ** 2 + (shifted.x - fit.x) ** 2)
+        for i, key in enumerate(problem.keys):
+            value = float(math.exp(fit.x[i]))
+            estimates[key] = value
+            intervals[key] = (float(math.exp(fit.x[i] - 1.96 * sd[i])),
+                              float(math.exp(fit.x[i] + 1.96 * sd[i])))
+            errors[key] = (float(sd[i] * value), math.nan)
+            design = design.replace(**{key: value})
+        theta = fit.x
+    else:
+        theta = problem.start
+    for record, y in zip(records, problem.positions(theta), strict=True):
+        residual = y - record.slider_pos
+        spread = float(np.std(record.slider_pos))
+        rows.append({"record": record.source, "channel": "slider_pos",
+                     "nrmse": float(np.sqrt(np.mean(residual**2))) / spread,
+                     "vaf_pct": 100 * (1 - float(np.var(residual)) / spread**2)})
+    return dataclasses.replace(result, design=design, estimates=estimates, intervals=intervals,
+                               standard_errors=errors, held=held, fit=rows,
+                               not_separable=not_separable)
+
+
+def _drive_jacobian(problem: _DriveProblem, theta: NDArray, step: float = 0.02) -> NDArray:
+    """Forward differences of the normalised position residual in the log-parameters."""
+    base = problem.residuals(theta)
+    columns = []
+    for i in range(len(theta)):
+        shifted = theta.copy()
+        shifted[i] += step
+        columns.append((problem.residuals(shifted) - base) / step)
+    return np.column_stack(columns)
+
+
+def _drive_errors(problem: _DriveProblem, fit: optimize.OptimizeResult) -> NDArray:
+    """Standard errors of the drive's log-parameters: the sandwich covariance with the position
+    residual's autocorrelation time (the residual of a position is smooth: few independent
+    samples)."""
+    r, jac = fit.fun, fit.jac
+    a = jac.T @ jac
+    tau = _autocorrelation_time(r, max_lag=round(1.0 / problem.records[0].dt))
+    variance = float(r @ r) / max(1, len(r) - len(fit.x))
+    covariance = np.linalg.pinv(a) * variance * tau
+    return np.sqrt(np.maximum(np.diag(covariance), 0.0))
