@@ -46,7 +46,7 @@ from mdfms_ctrl.control.controllers import MODEL_BANK, design_model
 from mdfms_ctrl.control.planner import minimum_time_plan
 from mdfms_ctrl.control.replanning import ReplanSettings
 from mdfms_ctrl.model.simulate import load_compiled_loop
-from mdfms_ctrl.studies.sweep import single_threaded_blas
+from mdfms_ctrl.threads import single_threaded_blas
 
 DESIGN = mc.load_design()
 SEED = 2026

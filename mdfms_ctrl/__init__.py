@@ -8,8 +8,8 @@ The package is five layers, each a folder that depends only on the ones above it
 ``deploy``   exports for the machine: command tables and controllers as C
 ``studies``  the seed's paper, figures, sweeps, the report, benchmarks
 
-with ``errors`` and ``checks`` (the exceptions and argument checks every layer uses), ``console``
-(terminal output) and ``cli`` (the ``mdfms-ctrl`` command) beside them.
+with ``errors``, ``checks`` and ``threads`` (the exceptions, argument checks and BLAS thread pools
+every layer uses), ``console`` (terminal output) and ``cli`` (the ``mdfms-ctrl`` command) beside them.
 """
 
 from __future__ import annotations

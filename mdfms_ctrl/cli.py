@@ -29,7 +29,8 @@ from .model.beam import exact_frequencies_hz, tip_mass_roots
 from .model.closed_loop import Sensors
 from .model.parameters import Design, apply_overrides, design_to_mapping, load_design
 from .model.plant import build_model, coupled_modes, linear_model, operating_point
-from .studies.sweep import MAX_SWEEP_POINTS, METRIC_UNITS, METRICS, single_threaded_blas
+from .studies.sweep import MAX_SWEEP_POINTS, METRIC_UNITS, METRICS
+from .threads import single_threaded_blas
 
 __all__ = ["main"]
 
@@ -78,6 +79,8 @@ DESCRIPTIONS = {
     "identify": "Fit Young's modulus, the tip mass, per-mode damping and the gauge's gain to rig "
                 "records, with 95 % intervals; write a calibrated design file.",
     "bench": "Time the model's and the MPC's benchmarks against their targets.",
+    "cache": "Where minimum-time plans are kept between runs, how many and how large (bounded by "
+             "MDFMS_CACHE_MAX_MB, least recently used first out); --clear empties it.",
     "export": "Export a controller for the machine: open-loop controllers as command tables (CSV, "
               "JSON) a drive or PLC replays, the LQG as JSON or portable C99 with a CMakeLists "
               "(docs/deploy.md).",
@@ -266,6 +269,10 @@ def _parser() -> argparse.ArgumentParser:
     bench = sub.add_parser("bench", parents=[common], description=DESCRIPTIONS["bench"],
                            help="time the model's benchmarks")
     bench.add_argument("--quick", action="store_true", help="fewer repetitions")
+    cache = sub.add_parser("cache", description=DESCRIPTIONS["cache"],
+                           help="the plan cache: its folder and size; --clear empties it")
+    cache.add_argument("--clear", action="store_true", help="remove every cached plan")
+    cache.add_argument("--json", action="store_true", help="print one JSON object")
     return parser
 
 
@@ -956,11 +963,31 @@ def _cmd_identify(args: argparse.Namespace, design: Design) -> None:
         print(f"wrote {report / 'index.html'}")
 
 
+def _cmd_cache(args: argparse.Namespace, design: Design) -> None:
+    from .control.plan_cache import cache_usage, clear_plan_cache
+
+    removed = clear_plan_cache() if args.clear else 0
+    usage = cache_usage()
+    payload = {"folder": None if usage.folder is None else str(usage.folder),
+               "plans": usage.files, "size_bytes": usage.size, "bound_bytes": usage.bound,
+               "removed": removed}
+    if args.json:
+        _emit(payload)
+        return
+    if usage.folder is None:
+        print("the plan cache is off (MDFMS_NO_CACHE)")
+        return
+    if args.clear:
+        print(f"removed {removed} files")
+    print(f"{usage.folder}: {usage.files} plans, {usage.size / 1e6:.2f} MB of "
+          f"{usage.bound / 1e6:.0f} MB (MDFMS_CACHE_MAX_MB)")
+
+
 _COMMANDS = {"modes": _cmd_modes, "plant": _cmd_plant, "move": _cmd_move, "report": _cmd_report,
              "paper": _cmd_paper,
              "bode": _cmd_bode,
              "sweep": _cmd_sweep, "bench": _cmd_bench, "excite": _cmd_excite,
-             "identify": _cmd_identify, "export": _cmd_export}
+             "identify": _cmd_identify, "export": _cmd_export, "cache": _cmd_cache}
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -976,7 +1003,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     except SystemExit as exc:  # --help, --version, and argparse's one-line errors
         return exc.code if isinstance(exc.code, int) else 2
     try:
-        design = load_design(args.design, args.overrides)
+        design = load_design(getattr(args, "design", None), getattr(args, "overrides", ()))
         # the toolbox's matrices are small: BLAS threads only cost (measured on `move --controller
         # mpc`: 17.6 s of CPU for 10.1 s wall with two threads, 8.9 s for 9.1 s with one)
         with single_threaded_blas():

@@ -16,12 +16,30 @@ from mdfms_ctrl import Design, seed_design
 
 matplotlib.use("Agg")
 
-# minimum-time plans are cached on disk between runs (mdfms_ctrl.control.planner.plan_cache_dir): the
-# tests
-# plan in a cache of their own, fresh each session (subprocesses and workers inherit it)
+# minimum-time plans are cached on disk between runs (mdfms_ctrl.control.plan_cache): every test
+# plans in a cache of its own, and every module's fixtures in one of the module's (subprocesses
+# and workers inherit it), so that no test passes on a plan another test computed; the tests of
+# sharing (tests/test_plan_cache.py) set their own
 _PLAN_CACHE = tempfile.mkdtemp(prefix="mdfms-test-cache-")
 os.environ["MDFMS_CACHE_DIR"] = _PLAN_CACHE
 os.environ.pop("MDFMS_NO_CACHE", None)
+os.environ.pop("MDFMS_CACHE_MAX_MB", None)
+
+
+@pytest.fixture(scope="module", autouse=True)
+def _module_plan_cache(request):
+    """The plan cache of a module's fixtures."""
+    folder = tempfile.mkdtemp(prefix="module-", dir=_PLAN_CACHE)
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setenv("MDFMS_CACHE_DIR", folder)
+        yield folder
+
+
+@pytest.fixture(autouse=True)
+def _own_plan_cache(_module_plan_cache, monkeypatch):
+    """Each test's own plan cache."""
+    monkeypatch.setenv("MDFMS_CACHE_DIR", tempfile.mkdtemp(prefix="test-", dir=_PLAN_CACHE))
+
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -18,13 +18,13 @@ ROOT = Path(__file__).resolve().parents[1]
 PACKAGE = ROOT / "mdfms_ctrl"
 
 #: the modules beside the layers, in their order (each may import those before it)
-SHARED = ["errors", "checks", "console"]
+SHARED = ["errors", "checks", "threads", "console"]
 #: the layers, top to bottom, and each one's modules in their order
 LAYERS = {
     "model": ["parameters", "beam", "drive", "plant", "compiled_step", "simulate", "closed_form",
               "analysis", "metrics", "closed_loop"],
     "control": ["moves", "shaping", "lqg", "interior_point", "mpc", "mpc_reference",
-                "band_planner", "planner", "adaptive", "replanning", "controllers"],
+                "plan_cache", "band_planner", "planner", "adaptive", "replanning", "controllers"],
     "rig": ["records", "excitation", "identification"],
     "deploy": ["codegen", "export"],
     "studies": ["paper", "plotting", "sweep", "report", "bench"],

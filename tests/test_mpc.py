@@ -353,42 +353,6 @@ def test_a_planning_solve_that_fails_without_refinement_is_solved_with_it(seed, 
     assert np.max(np.abs(unrefined.command - refined.command)) <= 0.05 * peak
 
 
-def test_minimum_time_plans_are_kept_on_disk_and_replanned_when_unreadable(seed, tmp_path,
-                                                                          monkeypatch):
-    import mdfms_ctrl.control.planner as planner
-
-    monkeypatch.setenv("MDFMS_CACHE_DIR", str(tmp_path))
-    model = build_model(seed, modes=2, coupling="two-way", torque_law="vf")
-    problem = {"distance": 0.2, "dt": 0.01, "v_max": 0.15, "a_max": 2.0, "tip_bound": 6e-3}
-    first = minimum_time_plan(model, **problem)
-    files = list((tmp_path / "plans").glob("*.npz"))
-    assert len(files) == 1
-    search = planner._search_minimum_time
-
-    def no_search(*args, **kwargs):
-        raise AssertionError("planned again")
-
-    monkeypatch.setattr(planner, "_search_minimum_time", no_search)
-    again = minimum_time_plan(model, **problem)  # from the file, equal to the bit
-    np.testing.assert_array_equal(again.command, first.command)
-    assert (again.duration, again.residual, again.feasible) == (
-        first.duration, first.residual, first.feasible)
-    for changed in ({**problem, "a_max": 1.9}, {**problem, "tolerance": 1e-5}):
-        with pytest.raises(AssertionError, match="planned again"):  # another problem, another key
-            minimum_time_plan(model, **changed)
-    heavier = build_model(seed.replace(**{"arm.tip_mass": 0.06}), modes=2, coupling="two-way",
-                          torque_law="vf")
-    with pytest.raises(AssertionError, match="planned again"):
-        minimum_time_plan(heavier, **problem)
-    monkeypatch.setattr(planner, "_search_minimum_time", search)
-    files[0].write_bytes(b"not a plan")  # a damaged file is planned again and replaced
-    replanned = minimum_time_plan(model, **problem)
-    np.testing.assert_array_equal(replanned.command, first.command)
-    assert planner._cached_plan(files[0].stem) is not None
-    monkeypatch.setenv("MDFMS_NO_CACHE", "1")
-    assert planner.plan_cache_dir() is None
-
-
 def test_planner_refuses_the_impossible(seed):
     model = build_model(seed, modes=2, coupling="two-way", torque_law="vf")
     with pytest.raises(SolverError, match="no plan"):

@@ -8,6 +8,7 @@ Modules in the order of their dependencies (each imports only those above it and
 ``interior_point`` QPs (and cones) to high accuracy with Clarabel, duals in OSQP's convention
 ``mpc``            model-predictive control on OSQP (condensed QP, safe fallback)
 ``mpc_reference``  the same QP in the textbook sparse OSQP layout and in cvxpy (tests, benchmarks)
+``plan_cache``     the on-disk cache of minimum-time plans (a key that holds all they depend on)
 ``band_planner``   the robust plan's condensed form and its interior-point method
 ``planner``        one long-horizon QP for a whole move; minimum-time search
 ``adaptive``       the adaptive MPC: a bank of plans and MPCs, a supervisor that identifies the arm

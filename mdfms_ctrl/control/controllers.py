@@ -19,7 +19,6 @@ plant. The CLI's ``move`` command, the design scripts and the sweeps all go thro
 
 from __future__ import annotations
 
-import functools
 import math
 import threading
 from collections.abc import Callable, Sequence
@@ -29,7 +28,6 @@ from typing import Any
 
 import control as ct
 import numpy as np
-from threadpoolctl import ThreadpoolController
 
 from ..checks import check_integer, check_number
 from ..errors import ParameterError, SolverError
@@ -43,6 +41,7 @@ from ..model.closed_loop import (
 )
 from ..model.parameters import Design
 from ..model.plant import CoupledModel, build_model, coupled_modes, linear_model
+from ..threads import single_threaded_blas
 from .adaptive import AdaptiveMPC
 from .lqg import LQGController, LQGDesign, LQGWeights, ModalProjector, design_lqg
 from .moves import FeedforwardController, Move, frequency_command, s_curve_move, trapezoidal_move
@@ -313,19 +312,6 @@ def _unshaped_residual(plant: CoupledModel, spec: MoveSpec, move: Move) -> float
                              duration=move.duration + 2.5)
     tip = result.series["tip_deflection"][result.series["t"] > move.duration]
     return float(np.max(np.abs(tip)))
-
-
-@functools.cache
-def _thread_pools() -> ThreadpoolController:
-    """The process's BLAS/OpenMP thread pools, found once (finding them reads every loaded
-    library's header: about 1 ms, paid by every design and every sweep point otherwise)."""
-    return ThreadpoolController()
-
-
-def single_threaded_blas() -> Any:
-    """A context in which BLAS and OpenMP run on one thread (the designs' threads, or worker
-    processes, that share the machine's cores: threads of their own would only contend)."""
-    return _thread_pools().limit(limits=1)
 
 
 def make_controller(name: str, design: Design, spec: MoveSpec, *,

@@ -19,15 +19,9 @@ vibration, ``sum_i |W_i(L) Phi_i| sqrt(eta_i^2 + (eta_i' / omega_i)^2)``, stays 
 
 from __future__ import annotations
 
-import contextlib
-import hashlib
-import json
 import math
-import os
-import tempfile
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
-from pathlib import Path
 from typing import Any, NamedTuple
 
 import numpy as np
@@ -39,6 +33,7 @@ from ..model.parameters import design_to_mapping
 from ..model.plant import CoupledModel, linear_model, zoh_states
 from .band_planner import BandProblem, impulse_response, solve_band_qp
 from .interior_point import solve_qp
+from .plan_cache import cache_key, load_arrays, store_arrays
 
 __all__ = [
     "MovePlan",
@@ -47,16 +42,12 @@ __all__ = [
     "end_state_response",
     "minimum_time_plan",
     "plan_band_condensed",
-    "plan_cache_dir",
     "plan_fixed_duration",
     "residual_amplitude",
     "rigid_minimum_time",
     "slew_compensated",
     "zoh_states",
 ]
-
-PLAN_CACHE_VERSION = 2
-"""Part of every plan's cache key: raise it when the planning QP or the search changes."""
 
 END_MODES = 3
 """The end model's modes whose residual a plan with ``end_model`` minimises (the rest, 73 Hz
@@ -797,7 +788,8 @@ def minimum_time_plan(model: CoupledModel, *, distance: float, dt: float, v_max:
     within ``tolerance`` (:func:`plan_fixed_duration`): the robust plan; the default ``longest``
     is then the rigid minimum plus two periods of the first mode.
 
-    Plans are kept on disk between runs (:func:`plan_cache_dir`): the same problem is solved once.
+    Plans are kept on disk between runs (:mod:`~mdfms_ctrl.control.plan_cache`): the same
+    problem is solved once.
     Bisection on the number of samples between the rigid-body minimum time and ``longest``
     (default: the rigid minimum plus one period of the first mode). A ``guess`` of the duration
     (s; say, a similar arm's) starts the search there instead, widening in steps of 1, 2, 4...
@@ -810,18 +802,17 @@ def minimum_time_plan(model: CoupledModel, *, distance: float, dt: float, v_max:
     """
     if not (tolerance > 0 and math.isfinite(tolerance)):
         raise ParameterError(f"tolerance = {tolerance} m must be finite and > 0 m")
-    replan = {} if prefix is None else {"prefix": [float(v) for v in prefix],
-                                        "tip_grace": tip_grace}  # old keys kept as they were
-    if end_model is not None:
-        replan["end_model"] = [design_to_mapping(end_model.design), end_model.modes,
-                               end_model.coupling, end_model.torque_law, END_MODES, END_WEIGHT]
-    key = _plan_key(model, distance=distance, dt=dt, v_max=v_max, a_max=a_max,
-                    tolerance=tolerance, tip_bound=tip_bound, longest=longest, j_max=j_max,
-                    band=[[design_to_mapping(m.design), m.modes, m.coupling, m.torque_law]
-                          for m in band] or None, **replan,
-                    **({"band_form": "cones"} if band else {}),  # octagons before: old keys kept
-                    **({"band_solver": "condensed"} if _condensed_band(band, prefix, end_model)
-                       else {}))
+    def stated(m: CoupledModel) -> list[Any]:
+        return [design_to_mapping(m.design), m.modes, m.coupling, m.torque_law]
+
+    # the search's first length too: where residuals do not fall monotonically with the length,
+    # the shortest passing length found depends on the lengths tried
+    key = cache_key(_plan_problem(
+        model, distance=distance, dt=dt, v_max=v_max, a_max=a_max, tolerance=tolerance,
+        tip_bound=tip_bound, longest=longest, j_max=j_max, band=[stated(m) for m in band],
+        prefix=None if prefix is None else [float(v) for v in prefix], tip_grace=tip_grace,
+        end_model=None if end_model is None else [*stated(end_model), END_MODES, END_WEIGHT],
+        start=None if guess is None else round(guess / dt)))
     cached = _cached_plan(key)
     if cached is not None:
         return cached
@@ -833,64 +824,32 @@ def minimum_time_plan(model: CoupledModel, *, distance: float, dt: float, v_max:
     return plan
 
 
-def plan_cache_dir() -> Path | None:
-    """Where minimum-time plans are kept between runs, or None when caching is off.
+def _plan_problem(model: CoupledModel, **problem: Any) -> dict[str, Any]:
+    """The whole problem a minimum-time plan solves, as its cache key states it (the key adds the
+    code, the solvers and the BLAS: :func:`~mdfms_ctrl.control.plan_cache.cache_key`)."""
+    return {"design": design_to_mapping(model.design), "modes": model.modes,
+            "coupling": model.coupling, "torque_law": model.torque_law, **problem}
 
-    ``$MDFMS_CACHE_DIR/plans`` if set, else ``$XDG_CACHE_HOME/mdfms-ctrl/plans`` (default
-    ``~/.cache``); ``MDFMS_NO_CACHE=1`` turns it off. A plan is stored under the SHA-256 of its
-    whole problem (the design, the model's modes, coupling and law, the move, the limits, the
-    tolerances, the toolbox's version and :data:`PLAN_CACHE_VERSION`), so a changed input never
-    finds an old plan; a file that cannot be read is planned again and replaced.
-    """
-    if os.environ.get("MDFMS_NO_CACHE", "") not in ("", "0"):
+
+_PLAN_ARRAYS = ("command", "dt", "residual", "feasible", "band_residual")
+
+
+def _cached_plan(key: str | None) -> MovePlan | None:
+    """The plan kept under ``key``, or None (not there, damaged, or not a plan of this shape)."""
+    arrays = load_arrays(key, _PLAN_ARRAYS)
+    if arrays is None:
         return None
-    base = os.environ.get("MDFMS_CACHE_DIR")
-    if not base:
-        base = os.path.join(os.environ.get("XDG_CACHE_HOME") or os.path.expanduser("~/.cache"),
-                            "mdfms-ctrl")
-    return Path(base) / "plans"
-
-
-def _plan_key(model: CoupledModel, **problem: Any) -> str:
-    from .. import __version__
-
-    text = json.dumps({"version": __version__, "cache": PLAN_CACHE_VERSION,
-                       "design": design_to_mapping(model.design), "modes": model.modes,
-                       "coupling": model.coupling, "torque_law": model.torque_law, **problem},
-                      sort_keys=True, default=repr)
-    return hashlib.sha256(text.encode()).hexdigest()
-
-
-def _cached_plan(key: str) -> MovePlan | None:
-    folder = plan_cache_dir()
-    if folder is None:
+    command, dt = arrays["command"].astype(float), float(arrays["dt"])
+    if command.ndim != 1 or not dt > 0 or any(arrays[n].ndim for n in _PLAN_ARRAYS[1:]):
         return None
-    try:
-        with np.load(folder / f"{key}.npz", allow_pickle=False) as data:
-            command, dt = np.asarray(data["command"], dtype=float), float(data["dt"])
-            residual, feasible = float(data["residual"]), bool(data["feasible"])
-            # (files written before the band's residual was kept have none: 0)
-            band_residual = float(data["band_residual"]) if "band_residual" in data else 0.0
-    except (OSError, KeyError, ValueError, EOFError):
-        return None  # not there, or unreadable: plan again
-    if command.ndim != 1 or not np.all(np.isfinite(command)) or not dt > 0:
-        return None
-    return MovePlan(command=command, dt=dt, duration=len(command) * dt, residual=residual,
-                    feasible=feasible, band_residual=band_residual)
+    return MovePlan(command=command, dt=dt, duration=len(command) * dt,
+                    residual=float(arrays["residual"]), feasible=bool(arrays["feasible"]),
+                    band_residual=float(arrays["band_residual"]))
 
 
-def _store_plan(key: str, plan: MovePlan) -> None:
-    """Keep ``plan`` under ``key`` (written to a scratch file and renamed, so concurrent workers
-    never read half a file); a cache that cannot be written is skipped."""
-    folder = plan_cache_dir()
-    if folder is None:
-        return
-    with contextlib.suppress(OSError):
-        folder.mkdir(parents=True, exist_ok=True)
-        with tempfile.NamedTemporaryFile(dir=folder, suffix=".npz", delete=False) as handle:
-            np.savez(handle, command=plan.command, dt=plan.dt, residual=plan.residual,
-                     feasible=plan.feasible, band_residual=plan.band_residual)
-        os.replace(handle.name, folder / f"{key}.npz")
+def _store_plan(key: str | None, plan: MovePlan) -> None:
+    store_arrays(key, {"command": plan.command, "dt": plan.dt, "residual": plan.residual,
+                       "feasible": plan.feasible, "band_residual": plan.band_residual})
 
 
 def _search_minimum_time(model: CoupledModel, *, distance: float, dt: float, v_max: float,

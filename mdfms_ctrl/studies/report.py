@@ -36,6 +36,7 @@ from ..model.drive import drive_constants
 from ..model.parameters import Design, describe_keys, design_from_mapping, design_to_mapping
 from ..model.plant import build_model
 from ..rig.identification import IdentificationResult
+from ..threads import single_threaded_blas
 from .paper import write_paper
 from .plotting import (
     FIGURE_DPI,
@@ -45,7 +46,7 @@ from .plotting import (
     plot_sensitivity,
     save_bode_figures,
 )
-from .sweep import run_sweep, single_threaded_blas
+from .sweep import run_sweep
 
 __all__ = ["SECTIONS", "calibration_section", "write_identification_report", "write_report"]
 

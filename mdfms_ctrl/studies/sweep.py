@@ -37,11 +37,11 @@ from ..control.controllers import (
     default_sample_time,
     make_controller,
     simulate_move,
-    single_threaded_blas,
 )
 from ..errors import MdfmsError, ParameterError
 from ..model.parameters import Design, apply_overrides, design_from_mapping, design_to_mapping
 from ..model.simulate import load_compiled_loop
+from ..threads import single_threaded_blas
 
 __all__ = [
     "MAX_SWEEP_POINTS",
@@ -55,7 +55,6 @@ __all__ = [
     "parse_scheduler",
     "run_sweep",
     "sample_points",
-    "single_threaded_blas",
     "text_progress",
 ]
 
