@@ -630,13 +630,6 @@ def _cmd_bench(args: argparse.Namespace, design: Design) -> None:
                   f"<= 0.0333); closed loop {d['closed_loop_real_time_factor']:.0f}x real time")
 
 
-def _band(band: float | None, design: Design) -> float:
-    """``--band``: as given, else the design's stated first-mode uncertainty, else 0.3 (+/-30 %)."""
-    if band is not None:
-        return band
-    return design.model.first_mode_uncertainty or 0.3
-
-
 def _payload_change(text: str) -> tuple[float, float]:
     """``--payload-change T:MASS`` as ``(T s, MASS kg)``."""
     time_text, sep, mass_text = text.partition(":")
@@ -718,7 +711,7 @@ def _cmd_move(args: argparse.Namespace, design: Design) -> None:
     spec = MoveSpec(distance=args.distance, v_max=args.vmax, a_max=args.amax,
                     profile=args.profile, j_max=args.jmax, dt=args.ts,
                     tip_tolerance=args.tip_tol, tip_bound=args.tip_bound,
-                    robust_band=_band(args.band, design), mpc_horizon=args.horizon,
+                    robust_band=args.band, mpc_horizon=args.horizon,
                     compute_delay=0 if args.delay_untold else args.delay,
                     strain_roll_off=args.roll_off, **bank)
     spec.check_stroke(design)
@@ -898,7 +891,7 @@ def _cmd_export(args: argparse.Namespace, design: Design) -> None:
     out = _output_folder("--out", args.out)
     ts = default_sample_time(args.controller) if args.ts is None else args.ts
     spec = MoveSpec(distance=args.distance, v_max=args.vmax, a_max=args.amax, dt=ts,
-                    robust_band=_band(args.band, design), mpc_horizon=args.horizon,
+                    robust_band=args.band, mpc_horizon=args.horizon,
                     compute_delay=args.delay)
     spec.check_stroke(design)
     setup = make_controller(args.controller, design, spec)

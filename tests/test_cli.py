@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 from fe_beam import cantilever_frequencies_hz
 
+import mdfms_ctrl as mc
 from mdfms_ctrl.cli import main
 
 
@@ -239,12 +240,14 @@ def test_a_closed_pipe_ends_quietly():
 
 
 def test_band_defaults_to_the_designs_stated_uncertainty(seed):
-    """``--band`` (robust-plan's and the re-planner's band): as given, else the design's
-    ``model.first_mode_uncertainty`` when above 0, else +/-30 %."""
-    from mdfms_ctrl.cli import _band
+    """The move's band (robust-plan's and the re-planner's; ``--band``, ``MoveSpec.robust_band``):
+    as given, else the design's ``model.first_mode_uncertainty`` when above 0, else +/-30 %, the
+    same from the command line and the API."""
+    from mdfms_ctrl.control.controllers import move_band
 
     assert seed.model.first_mode_uncertainty == 0.3
     narrow = seed.replace(**{"model.first_mode_uncertainty": 0.12})
     unstated = seed.replace(**{"model.first_mode_uncertainty": 0.0})
-    assert _band(None, narrow) == 0.12 and _band(0.2, narrow) == 0.2
-    assert _band(None, unstated) == 0.3 and _band(None, seed) == 0.3
+    spec = mc.MoveSpec()
+    assert move_band(narrow, spec) == 0.12 and move_band(narrow, mc.MoveSpec(robust_band=0.2)) == 0.2
+    assert move_band(unstated, spec) == 0.3 and move_band(seed, spec) == 0.3

@@ -486,7 +486,7 @@ def test_robust_plan_settles_arms_between_its_samples_open_loop(seed):
     setup = make_controller("robust-plan", seed, spec)
     duration = setup.planned_duration
     assert rigid_minimum_time(0.2, 0.15, 2.0) + 0.4 < duration <= 2.15
-    reach = spec.robust_band + ROBUST_EDGE
+    reach = 0.3 + ROBUST_EDGE  # the seed design's stated first-mode uncertainty
     samples = np.linspace(-reach, reach, round(2 * reach / ROBUST_SPACING) + 1)
     middles = 0.5 * (samples[1:] + samples[:-1])  # the arms farthest from the design's
     between = [middles[np.argmin(np.abs(middles - e))] for e in (-0.27, -0.17, 0.0, 0.11, 0.25)]

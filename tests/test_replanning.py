@@ -263,8 +263,8 @@ def test_the_estimators_strain_model_has_the_drives_slew_exactly():
     fine = linear_model(model, supply_freq=0.0, dt=SPEC.dt / sub)[:, "supply_freq"]
     strain = ct.forced_response(fine, U=wave).outputs[fine.output_labels.index("root_strain")]
     strain = strain[::sub][:n]
-    controller._inputs, controller._strain = samples, list(strain)
-    predicted = controller.strain_prediction(controller.planned)
+    controller.estimator.inputs, controller.estimator.strain = samples, list(strain)
+    predicted = controller.estimator.strain_prediction(controller.planned)
     assert np.abs(predicted - strain).max() <= 1e-6 * np.abs(strain).max()
 
 
@@ -277,8 +277,8 @@ def test_the_estimators_held_response_is_python_controls_zoh_model(arm):
     controller = _replanning_mpc(DESIGN, SPEC, None, ReplanSettings(first=5.0, last=0.8)
                                  ).controller
     arm = Arm(*arm)
-    held = controller._impulse(arm).held
-    model = mc.build_model(controller._arm_at(arm), modes=SPEC.reference_modes,
+    held = controller.estimator.held_response(arm).held
+    model = mc.build_model(controller.estimator.design_of(arm), modes=SPEC.reference_modes,
                            coupling="two-way", torque_law="vf")
     sys = linear_model(model, supply_freq=0.0, dt=SPEC.dt)[:, "supply_freq"]
     c, x = sys.C[sys.output_labels.index("root_strain")], sys.B[:, 0].copy()
@@ -379,9 +379,8 @@ def test_the_estimate_finds_the_arm_of_the_plant(error, damping):
     mc.simulate_move(setup, plant, SPEC)
     controller = setup.controller
     samples = round(0.3 / SPEC.dt)
-    controller._strain = controller._strain[:samples]
-    controller._inputs = controller._inputs[:samples]
-    found, sigma = controller.estimate()
+    controller.estimator.keep_first(samples)
+    found, sigma = controller.estimator.estimate()
     assert found.error == pytest.approx(error, abs=0.003)
     assert found.zeta == pytest.approx(damping, rel=0.15)
     assert found.mass == pytest.approx(DESIGN.arm.tip_mass, rel=0.05)
@@ -472,10 +471,11 @@ class SlowComputer:
 
 
 def test_a_replan_that_comes_too_late_is_dropped_and_counted():
-    """With a latency of one sample no re-plan can be ready: each is dropped, and the loop is the
-    nominal MPC's, sample for sample."""
-    slow = _replanning_mpc(DESIGN, SPEC, None, ReplanSettings(latency=SPEC.dt,
-                                                              max_latency=SPEC.dt, late="drop"))
+    """On the wall clock, with a latency of one sample, no re-plan can be ready (one takes tens of
+    milliseconds on any computer): each is dropped, and the loop is the nominal MPC's, sample for
+    sample."""
+    slow = _replanning_mpc(DESIGN, SPEC, None, ReplanSettings(
+        latency=SPEC.dt, max_latency=SPEC.dt, late="drop", clock="wall"))
     plant = mc.scale_first_mode(DESIGN, -0.1121)
     result = mc.simulate_move(slow, plant, SPEC)
     stats = result.controller_stats
@@ -493,8 +493,8 @@ def test_after_a_late_replan_the_next_gets_twice_the_time():
     re-plan, to 40, 80, 160 ms (``late="drop"``): one of them is then applied (each takes 0.1 s
     here)."""
     slow = _replanning_mpc(DESIGN, SPEC, None, ReplanSettings(latency=0.02, late="drop"))
-    slow.controller.clock = SlowComputer(0.1)
-    slow.controller.rebase_clock = lambda: 0.0
+    slow.controller.latency.clock = SlowComputer(0.1)
+    slow.controller.latency.rebase_clock = lambda: 0.0
     result = mc.simulate_move(slow, mc.scale_first_mode(DESIGN, -0.1121), SPEC)
     stats = result.controller_stats
     assert stats["late_replans"] >= 1 and slow.controller.replans_applied >= 1
@@ -512,8 +512,8 @@ def test_a_late_replan_is_applied_when_it_is_ready():
     (``rebase=inf``), whose re-solves would move the take-over further (the test of the rebase
     is below)."""
     slow = _replanning_mpc(DESIGN, SPEC, None, ReplanSettings(latency=0.02, rebase=math.inf))
-    slow.controller.clock = SlowComputer(0.1)
-    slow.controller.rebase_clock = lambda: 0.0  # every rebase within its lead
+    slow.controller.latency.clock = SlowComputer(0.1)
+    slow.controller.latency.rebase_clock = lambda: 0.0  # every rebase within its lead
     result = mc.simulate_move(slow, mc.scale_first_mode(DESIGN, -0.1121), SPEC)
     stats = result.controller_stats
     late = [r for r in stats["replans"] if r.get("late")]
@@ -522,13 +522,13 @@ def test_a_late_replan_is_applied_when_it_is_ready():
         waited = r["applied_at_s"] - r["t_s"]
         assert r["wall_time_s"] <= waited + 1e-9 <= r["wall_time_s"] + SPEC.dt + 1e-9
     assert slow.controller.replans_applied == len(stats["replans"])
-    assert slow.controller._budget >= math.ceil(1.25 * late[0]["wall_time_s"] / SPEC.dt)
+    assert slow.controller.latency.budget >= math.ceil(1.25 * late[0]["wall_time_s"] / SPEC.dt)
     assert result.metrics.settling_time <= 1.9
     # the same computer, the late ones dropped: the first re-plan that fits comes later
     dropping = _replanning_mpc(DESIGN, SPEC, None, ReplanSettings(latency=0.02, late="drop",
                                                                   rebase=math.inf))
-    dropping.controller.clock = SlowComputer(0.1)
-    dropping.controller.rebase_clock = lambda: 0.0
+    dropping.controller.latency.clock = SlowComputer(0.1)
+    dropping.controller.latency.rebase_clock = lambda: 0.0
     dropped = mc.simulate_move(dropping, mc.scale_first_mode(DESIGN, -0.1121), SPEC)
     first_applied = min(r["applied_at_s"] for r in dropped.controller_stats["replans"]
                         if not r.get("dropped"))
@@ -565,8 +565,8 @@ def test_a_late_replan_is_rebased_on_the_commands_sent_meanwhile(late_by):
     settled = {}
     for rebase in (ReplanSettings().rebase, math.inf):
         setup = _replanning_mpc(DESIGN, SPEC, None, ReplanSettings(rebase=rebase))
-        setup.controller.clock = FirstLate(0.15 + late_by, 0.1)
-        setup.controller.rebase_clock = lambda: 0.0  # every rebase within its lead
+        setup.controller.latency.clock = FirstLate(0.15 + late_by, 0.1)
+        setup.controller.latency.rebase_clock = lambda: 0.0  # every rebase within its lead
         result = mc.simulate_move(setup, plant, SPEC, duration=4.0)
         stats = result.controller_stats
         first = stats["replans"][0]
@@ -585,8 +585,8 @@ def test_a_rebase_slower_than_its_lead_moves_the_take_over():
     """A computer on which every rebase takes 40 ms (its lead is 25 ms): each is counted late
     and its plan takes over at the first sample after it was done, not before."""
     setup = _replanning_mpc(DESIGN, SPEC, None, ReplanSettings())
-    setup.controller.clock = SlowComputer(0.1)
-    setup.controller.rebase_clock = SlowComputer(0.04)  # two readings per rebase
+    setup.controller.latency.clock = SlowComputer(0.1)
+    setup.controller.latency.rebase_clock = SlowComputer(0.04)  # two readings per rebase
     result = mc.simulate_move(setup, mc.scale_first_mode(DESIGN, -0.1121), SPEC)
     stats = result.controller_stats
     rebased = [r for r in stats["replans"] if "rebase_wall_time_s" in r]
@@ -660,14 +660,16 @@ def test_a_replan_past_the_planners_tip_bound_uses_the_mpcs(replanning):
     assert result.metrics.settling_time is not None and result.metrics.settling_time <= 1.8
 
 
-def test_late_must_be_one_of_its_choices():
+def test_late_and_clock_must_be_one_of_their_choices():
     with pytest.raises(ParameterError, match=r'late = .* "when-ready", "drop", "on-time"'):
         ReplanSettings(late="later")
+    with pytest.raises(ParameterError, match=r'clock = .*sundial.* "model", "wall"'):
+        ReplanSettings(clock="sundial")
 
 
-@pytest.mark.parametrize("field", ["latency", "band", "every", "tolerance"])
+@pytest.mark.parametrize("field", ["latency", "refine", "every", "tolerance"])
 def test_bad_settings_are_refused(field):
-    """A negative time, band or tolerance names the setting."""
+    """A negative time, fraction or tolerance names the setting."""
     with pytest.raises(ParameterError, match=field):
         ReplanSettings(**{field: -1.0})
 

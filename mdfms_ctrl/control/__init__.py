@@ -12,6 +12,9 @@ Modules in the order of their dependencies (each imports only those above it and
 ``band_planner``   the robust plan's condensed form and its interior-point method
 ``planner``        one long-horizon QP for a whole move; minimum-time search
 ``adaptive``       the adaptive MPC: a bank of plans and MPCs, a supervisor that identifies the arm
+``estimation``     the on-line estimate of the arm from the strain of a move under way
+``latency``        how long the re-planner's work takes (a model or the wall clock), late work
+``rebase``         a move under way: committed commands, re-plans of its rest, rebases, limits
 ``replanning``     the MPC that estimates the arm from the strain during the move and re-plans
 ``controllers``    named controllers on a design, simulated moves, settling bands
 """

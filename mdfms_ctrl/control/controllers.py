@@ -47,6 +47,7 @@ from .lqg import LQGController, LQGDesign, LQGWeights, ModalProjector, design_lq
 from .moves import FeedforwardController, Move, frequency_command, s_curve_move, trapezoidal_move
 from .mpc import MPCController, MPCLimits, MPCReference, MPCSettings, build_reference
 from .planner import MovePlan, drive_command, minimum_time_plan, rigid_minimum_time
+from .rebase import MoveBounds
 from .replanning import Arm, ReplanningMPC, ReplanSettings, first_prefix, tip_grace_samples
 from .shaping import SHAPER_KINDS, Shaper, design_shaper, shape_move, tolerance_for_settling
 
@@ -59,6 +60,7 @@ __all__ = [
     "default_sample_time",
     "error_band",
     "make_controller",
+    "move_band",
     "plan_move",
     "plant_for",
     "scale_first_mode",
@@ -143,8 +145,11 @@ class MoveSpec:
         First-mode frequency errors of the adaptive MPC's models (docs/controllers.md, section 8);
         it must hold 0 (the nominal model); ``(0.0,)`` is the single-model MPC.
     robust_band
-        ``robust-plan``: the first-mode frequency error (a fraction, 0.3 for +/-30 %) over which
-        its residual vibration must stay within the tolerance (docs/controllers.md, section 11).
+        The first-mode frequency error (a fraction, 0.3 for +/-30 %) the move must cover:
+        ``robust-plan``'s residual vibration stays within the tolerance over it
+        (docs/controllers.md, section 11), and ``mpc-replan`` estimates the arm over
+        :func:`~mdfms_ctrl.control.replanning.estimator_band` of it. ``None`` (the default): the
+        design's ``model.first_mode_uncertainty``, else :data:`DEFAULT_BAND` (:func:`move_band`).
     mpc_horizon
         The MPC's prediction horizon, s (0.5 s by default; 0.15 s settles the measured moves the
         same and halves the step: docs/deploy.md).
@@ -181,7 +186,7 @@ class MoveSpec:
     settle_time: float = 3.5
     tip_bound: float = 10e-3
     model_bank: tuple[float, ...] = MODEL_BANK
-    robust_band: float = 0.3
+    robust_band: float | None = None
     payload_bank: tuple[float, ...] = ()
     mpc_horizon: float = 0.5
     compute_delay: int = 0
@@ -205,7 +210,8 @@ class MoveSpec:
                                                          high=30))
         number("tip_bound", "m", low=0, low_open=True)
         number("settle_time", "s", low=0, high=600)
-        number("robust_band", "(fraction)", low=0, high=0.6)
+        if self.robust_band is not None:
+            number("robust_band", "(fraction)", low=0, high=0.6)
         number("mpc_horizon", "s", low=2 * self.dt, high=5.0)
         object.__setattr__(self, "compute_delay", check_integer(
             "compute_delay", self.compute_delay, low=0, high=100, unit="samples"))
@@ -245,6 +251,18 @@ class MoveSpec:
             raise ParameterError(
                 f"distance = {self.distance:g} m is beyond the screw's stroke screw.length = "
                 f"{stroke:g} m: allowed 0 < |distance| <= {stroke:g} m")
+
+
+DEFAULT_BAND = 0.3
+"""The first-mode error (fraction) a move covers when neither the spec nor the design states one."""
+
+
+def move_band(design: Design, spec: MoveSpec) -> float:
+    """The first-mode error (fraction, +/-) the move must cover: the spec's ``robust_band``, else
+    the design's ``model.first_mode_uncertainty``, else :data:`DEFAULT_BAND`."""
+    if spec.robust_band is not None:
+        return spec.robust_band
+    return design.model.first_mode_uncertainty or DEFAULT_BAND
 
 
 DELAY_ROLL_OFF = 6.0
@@ -330,6 +348,7 @@ def make_controller(name: str, design: Design, spec: MoveSpec, *,
     if not isinstance(design, Design) or not isinstance(spec, MoveSpec):
         raise ParameterError("make_controller needs a Design (load_design) and a MoveSpec")
     spec.check_stroke(design)
+    spec = replace(spec, robust_band=move_band(design, spec))
     # the designs' threads (the bank's chains, the re-planner's curve) share the cores: BLAS
     # threads of their own only contend (the bank from Python: 2.7 s with OpenBLAS's two, 1.8 s
     # with one; docs/controllers.md 17)
@@ -507,9 +526,9 @@ def _replanning_mpc(design: Design, spec: MoveSpec, weights: LQGWeights | None,
     weights = weights or (LQGWeights() if spec.roll_off else REPLAN_WEIGHTS)
     nominal = design_model(design, spec)
     planned = delayed_start(plan_for_move(nominal, spec), spec.compute_delay)
-    move = {"distance": spec.distance, "v_max": spec.v_max, "a_max": spec.a_max,
-            "tip_bound": PLAN_MARGIN * spec.tip_bound, "relaxed_tip_bound": spec.tip_bound,
-            "j_max": spec.j_max if spec.profile == "s-curve" else None}
+    move = MoveBounds(distance=spec.distance, v_max=spec.v_max, a_max=spec.a_max,
+                      tip_bound=PLAN_MARGIN * spec.tip_bound, relaxed_tip_bound=spec.tip_bound,
+                      j_max=spec.j_max if spec.profile == "s-curve" else None)
     prefix = planned.command[:first_prefix(settings, spec.dt, spec.compute_delay)]
     rigid = rigid_minimum_time(spec.distance, spec.v_max, spec.a_max)
 
@@ -525,8 +544,8 @@ def _replanning_mpc(design: Design, spec: MoveSpec, weights: LQGWeights | None,
             try:
                 done.append((error, minimum_time_plan(
                     design_model(arm, spec), distance=spec.distance,
-                    dt=spec.dt, v_max=spec.v_max, a_max=spec.a_max, tip_bound=move["tip_bound"],
-                    j_max=move["j_max"], guess=guess, prefix=prefix,
+                    dt=spec.dt, v_max=spec.v_max, a_max=spec.a_max, tip_bound=move.tip_bound,
+                    j_max=move.j_max, guess=guess, prefix=prefix,
                     tip_grace=tip_grace_samples(settings, spec.dt),
                     end_model=build_model(arm, modes=spec.reference_modes, coupling="two-way",
                                           torque_law="vf")).duration))
@@ -568,6 +587,7 @@ def _replanning_mpc(design: Design, spec: MoveSpec, weights: LQGWeights | None,
         controller = ReplanningMPC(mpc, planned, arm_at, move=move,
                                    design_modes=spec.design_modes,
                                    reference_modes=spec.reference_modes, padding=padding,
+                                   band=spec.robust_band,
                                    mpc_for=mpc_for if settings.retune != math.inf else None,
                                    settings=settings)
         durations = [(0.0, planned.duration)] + [p for chain in chains for p in chain.result()]

@@ -174,6 +174,11 @@ class ClosedLoopResult:
         if stats.get("rejected_samples"):
             out.append(f"{self.name}: {stats['rejected_samples']} sensor samples were not finite "
                        "and were not used (the estimate was predicted through them)")
+        if stats.get("estimates_at_range_edge"):
+            out.append(f"{self.name}: {stats['estimates_at_range_edge']} arm estimates at the edge "
+                       f"of the estimator's range (+/-{100 * stats['estimator_band']:.0f} % "
+                       "first-mode error): the arm may be farther off than the move's band says "
+                       "(model.first_mode_uncertainty)")
         return out
 
     def as_json(self, *, with_series: bool = True) -> dict[str, Any]:
