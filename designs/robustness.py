@@ -17,14 +17,14 @@ Writes ``robustness.csv`` (one row per point and controller), ``robustness.json`
 (median, 95th percentile and worst settling time per controller, with and without the delay, and the
 points that never settled) and ``robustness.png``.
 
-``--on-time`` makes ``mpc-replan``'s re-plans take effect at their budgeted latency however long
-they took (``ReplanSettings(late="on-time")``): results that do not depend on the machine's load, to
-compare two versions of the code; without it a re-plan that took longer is applied when it is ready,
-as on a real computer (columns ``late_replans``, and ``late_rebases``: rebases slower than their
-lead, ``ReplanSettings.rebase``).
+``--latency model`` (the default) has ``mpc-replan``'s re-plans done within the latency they are
+given (``MoveSpec.latency``): results that do not depend on the machine or its load;
+``--latency wall`` times them on this computer, and a re-plan that took longer is applied when it
+is ready, as on a real computer (columns ``late_replans``, and ``late_rebases``: rebases slower than
+their lead, ``ReplanSettings.rebase``).
 
 Run: python designs/robustness.py OUT_DIR [--points 200] [--controllers zv,lqg,mpc,mpc-replan]
-[--workers 2] [--first-mode-only] [--on-time]
+[--workers 2] [--first-mode-only] [--latency model|wall]
 """
 
 import argparse
@@ -44,7 +44,6 @@ import mdfms_ctrl as mc
 from mdfms_ctrl.console import progress_bar
 from mdfms_ctrl.control.controllers import MODEL_BANK, design_model
 from mdfms_ctrl.control.planner import minimum_time_plan
-from mdfms_ctrl.control.replanning import ReplanSettings
 from mdfms_ctrl.model.simulate import load_compiled_loop
 from mdfms_ctrl.threads import single_threaded_blas
 
@@ -101,27 +100,25 @@ def plant_of(point: dict) -> mc.Design:
 _SETUPS: dict = {}
 
 
-def _spec(name: str, delay: int) -> mc.MoveSpec:
+def _spec(name: str, delay: int, latency: str = "model") -> mc.MoveSpec:
     """The controller's spec: its sample time, designed for the loop's delay."""
-    return mc.MoveSpec(dt=mc.default_sample_time(name), compute_delay=delay)
+    return mc.MoveSpec(dt=mc.default_sample_time(name), compute_delay=delay, latency=latency)
 
 
-def run_point(job: tuple[dict, tuple[str, ...], bool]) -> list[dict]:
+def run_point(job: tuple[dict, tuple[str, ...], str]) -> list[dict]:
     """One point's rows: its LP limit and each controller's settling time (controllers are
     designed once per process)."""
-    point, names, on_time = job
+    point, names, latency = job
     load_compiled_loop()  # hundreds of short moves a process: the compiled plant pays for its load
     with single_threaded_blas():  # one core per process
-        return _run_point(point, names, on_time)
+        return _run_point(point, names, latency)
 
 
-def _run_point(point: dict, names: tuple[str, ...], on_time: bool = False) -> list[dict]:
+def _run_point(point: dict, names: tuple[str, ...], latency: str = "model") -> list[dict]:
     delay = point["delay"]
-    settings = ReplanSettings(late="on-time") if on_time else None
     for name in names:
         if (name, delay) not in _SETUPS:
-            _SETUPS[name, delay] = mc.make_controller(name, DESIGN, _spec(name, delay),
-                                                      replan_settings=settings)
+            _SETUPS[name, delay] = mc.make_controller(name, DESIGN, _spec(name, delay, latency))
     plant = plant_of(point)
     limit = lp_limit(plant)
     rows = []
@@ -138,13 +135,13 @@ def _run_point(point: dict, names: tuple[str, ...], on_time: bool = False) -> li
 
 
 def main(out: Path, count: int, names: tuple[str, ...], workers: int,
-         first_mode_only: bool, on_time: bool = False) -> None:
+         first_mode_only: bool, latency: str = "model") -> None:
     out.mkdir(parents=True, exist_ok=True)
     points = draw(np.random.default_rng(SEED), count, first_mode_only)
     rows: list[dict] = []
     bar = progress_bar("points")
     with ProcessPoolExecutor(workers) as pool:
-        for i, point_rows in enumerate(pool.map(run_point, [(p, names, on_time) for p in points])):
+        for i, point_rows in enumerate(pool.map(run_point, [(p, names, latency) for p in points])):
             rows.extend(point_rows)
             if bar:
                 bar(i + 1, len(points))
@@ -155,7 +152,7 @@ def main(out: Path, count: int, names: tuple[str, ...], workers: int,
     summary = _summary(rows, names)
     (out / "robustness.json").write_text(json.dumps({"seed": SEED, "points": len(points),
                                                     "first_mode_only": first_mode_only,
-                                                    "replans_on_time": on_time,
+                                                    "latency": latency,
                                                     "summary": summary, "rows": rows}, indent=2))
     (out / "robustness.md").write_text(_table(summary, len(points)))
     _plot(rows, names, out / "robustness.png")
@@ -227,9 +224,9 @@ if __name__ == "__main__":
     parser.add_argument("--first-mode-only", action="store_true",
                         help="vary only the first mode (tip mass, damping, friction, drive "
                         "nominal, no delay)")
-    parser.add_argument("--on-time", action="store_true",
-                        help="mpc-replan's re-plans take effect at their budgeted latency, "
-                        "however long they took: results independent of the machine's load")
+    parser.add_argument("--latency", choices=("model", "wall"), default="model",
+                        help="mpc-replan's re-plans done within their latency (model: results "
+                        "independent of the machine's load) or timed on this computer (wall)")
     args = parser.parse_args()
     main(args.out, args.points, tuple(args.controllers.split(",")), args.workers,
-         args.first_mode_only, args.on_time)
+         args.first_mode_only, args.latency)

@@ -23,7 +23,8 @@ import numpy as np
 from . import __version__
 from .checks import check_integer, check_number
 from .console import eng, progress_bar, unit_of_key
-from .control.controllers import CONTROLLERS
+from .control.controllers import CONTROLLERS, MoveSpec, default_sample_time
+from .control.latency import LATENCY_CLOCKS
 from .errors import MdfmsError, ParameterError
 from .model.beam import exact_frequencies_hz, tip_mass_roots
 from .model.closed_loop import Sensors
@@ -95,6 +96,11 @@ def _design_options() -> argparse.ArgumentParser:
                         dest="overrides", help="override a design key (repeatable)")
     common.add_argument("--json", action="store_true", help="print one JSON object")
     return common
+
+
+LATENCY_HELP = ("what mpc's re-plans are timed by: model (each done within the latency it is "
+                "given: the same numbers on every machine and load) or wall (measured on this "
+                "computer; late ones applied when ready)")
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -169,6 +175,7 @@ def _parser() -> argparse.ArgumentParser:
                            "the others with a delay they are told of, none otherwise")
     move.add_argument("--record", metavar="FILE",
                       help="write the run's record (docs/identification.md) for identify")
+    move.add_argument("--latency", choices=LATENCY_CLOCKS, default="model", help=LATENCY_HELP)
     report = sub.add_parser("report", parents=[common], description=DESCRIPTIONS["report"],
                             help="the main job: modes, Bode, seed study, every controller, sweep")
     report.add_argument("--out", metavar="DIR", default="mdfms-report",
@@ -178,6 +185,7 @@ def _parser() -> argparse.ArgumentParser:
                              "docs/identification.md): the report is of the calibrated design")
     report.add_argument("--workers", type=int, default=2,
                         help=f"local worker processes, 1 to {MAX_WORKERS} (default 2)")
+    report.add_argument("--latency", choices=LATENCY_CLOCKS, default="model", help=LATENCY_HELP)
     paper = sub.add_parser("paper", parents=[common], description=DESCRIPTIONS["paper"],
                            help="reproduce the seed's Figs. 2-9 and check its claims")
     paper.add_argument("--out", metavar="DIR", required=True, help="output folder")
@@ -200,6 +208,7 @@ def _parser() -> argparse.ArgumentParser:
                        help=f"local worker processes, 1 to {MAX_WORKERS} (default 2)")
     sweep.add_argument("--scheduler", default=None, metavar="ADDRESS",
                        help="run on the Dask scheduler at ADDRESS (tcp://host:port)")
+    sweep.add_argument("--latency", choices=LATENCY_CLOCKS, default="model", help=LATENCY_HELP)
     sweep.add_argument("--redesign", action="store_true",
                        help="design the controller on each point (default: on the nominal design)")
     sweep.add_argument("--out", required=True, metavar="FILE",
@@ -481,13 +490,15 @@ def _cmd_report(args: argparse.Namespace, design: Design) -> None:
 
         calibration = identify([read_record(path) for path in args.data], design)
     report = write_report(design, args.out, workers=args.workers,
-                          progress=None if args.json else progress, calibration=calibration)
+                          progress=None if args.json else progress, calibration=calibration,
+                          latency=args.latency)
     index = Path(args.out) / "index.html"
     if args.json:
         _emit({"index": str(index), "report": str(Path(args.out) / "report.json"),
-               "elapsed_s": report["elapsed_s"]})
+               "timings": str(Path(args.out) / "timings.json"),
+               "elapsed_s": report["timings"]["elapsed_s"]})
         return
-    print(f"wrote {index} and report.json in {report['elapsed_s']:.1f} s")
+    print(f"wrote {index}, report.json and timings.json in {report['timings']['elapsed_s']:.1f} s")
 
 
 def _cmd_paper(args: argparse.Namespace, design: Design) -> None:
@@ -562,8 +573,10 @@ def _cmd_sweep(args: argparse.Namespace, design: Design) -> int:
     out = _sweep_output(args.out)
     executor, client = (None, None) if scheduler is None else dask_executor(scheduler)
     try:
+        spec = MoveSpec(dt=default_sample_time(args.controller), latency=args.latency)
         result = run_sweep(design, points, controller=args.controller, metric=args.metric,
-                           executor=executor, workers=args.workers, redesign=args.redesign,
+                           spec=spec, executor=executor, workers=args.workers,
+                           redesign=args.redesign,
                            progress=None if args.json else text_progress("sweep"))
     finally:
         if client is not None:
@@ -713,7 +726,7 @@ def _cmd_move(args: argparse.Namespace, design: Design) -> None:
                     tip_tolerance=args.tip_tol, tip_bound=args.tip_bound,
                     robust_band=args.band, mpc_horizon=args.horizon,
                     compute_delay=0 if args.delay_untold else args.delay,
-                    strain_roll_off=args.roll_off, **bank)
+                    strain_roll_off=args.roll_off, latency=args.latency, **bank)
     spec.check_stroke(design)
     spec.check_stroke(plant_design)
     check_load_torque(plant_design, spec, args.load_torque)

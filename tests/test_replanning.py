@@ -33,7 +33,7 @@ from mdfms_ctrl.model.plant import build_model, linear_model
 
 DESIGN = mc.seed_design()
 SPEC = mc.MoveSpec(dt=0.005)
-STUDY = ReplanSettings(late="on-time")  # results that do not depend on the machine's load
+STUDY = ReplanSettings()  # re-plans on the model clock: results that do not depend on the machine
 
 
 def _replanning_mpc(design: mc.Design, spec: mc.MoveSpec, weights: mc.LQGWeights | None,
@@ -474,8 +474,8 @@ def test_a_replan_that_comes_too_late_is_dropped_and_counted():
     """On the wall clock, with a latency of one sample, no re-plan can be ready (one takes tens of
     milliseconds on any computer): each is dropped, and the loop is the nominal MPC's, sample for
     sample."""
-    slow = _replanning_mpc(DESIGN, SPEC, None, ReplanSettings(
-        latency=SPEC.dt, max_latency=SPEC.dt, late="drop", clock="wall"))
+    slow = _replanning_mpc(DESIGN, mc.MoveSpec(dt=SPEC.dt, latency="wall"), None, ReplanSettings(
+        latency=SPEC.dt, max_latency=SPEC.dt, late="drop"))
     plant = mc.scale_first_mode(DESIGN, -0.1121)
     result = mc.simulate_move(slow, plant, SPEC)
     stats = result.controller_stats
@@ -660,11 +660,11 @@ def test_a_replan_past_the_planners_tip_bound_uses_the_mpcs(replanning):
     assert result.metrics.settling_time is not None and result.metrics.settling_time <= 1.8
 
 
-def test_late_and_clock_must_be_one_of_their_choices():
+def test_late_and_latency_must_be_one_of_their_choices():
     with pytest.raises(ParameterError, match=r'late = .* "when-ready", "drop", "on-time"'):
         ReplanSettings(late="later")
-    with pytest.raises(ParameterError, match=r'clock = .*sundial.* "model", "wall"'):
-        ReplanSettings(clock="sundial")
+    with pytest.raises(ParameterError, match=r'latency = .*sundial.* "model", "wall"'):
+        mc.MoveSpec(latency="sundial")
 
 
 @pytest.mark.parametrize("field", ["latency", "refine", "every", "tolerance"])

@@ -129,7 +129,9 @@ def test_report_json_holds_the_comparison(report_dir):
     names = [row["controller"] for row in report["controllers"]]
     assert names[0] == "unshaped" and "mpc-bank" in names and "lqg" in names
     mpc = next(row for row in report["controllers"] if row["controller"] == "mpc-bank")
-    assert 0 < mpc["solve_time_median_s"] < mpc["sample_time_s"]
+    timings = json.loads((report_dir / "timings.json").read_text())
+    assert 0 < timings["controllers"]["mpc-bank"]["solve_time_median_s"] < mpc["sample_time_s"]
+    assert "solve_time_median_s" not in mpc  # measured times are not the design's results
     planner = report["planner"]  # the issue: the plan's time beside rigid-body minimum, ZV, ZVD
     assert planner["rigid_minimum_time_s"] == pytest.approx(0.2 / 0.15 + 0.15 / 2.0)
     assert 0 < planner["gap_to_rigid_s"] < 0.3
@@ -137,4 +139,13 @@ def test_report_json_holds_the_comparison(report_dir):
     assert planner["plan_settling_time_s"] <= planner["zv_duration_s"]
     assert len(report["sweep"]["rows"]) == 25
     assert len(report["claims"]) == 9
-    assert report["elapsed_s"] < 120
+    assert "elapsed_s" not in report and timings["elapsed_s"] < 120
+
+
+def test_the_same_report_twice_on_other_workers_gives_the_same_json(report_dir, tmp_path):
+    """report.json is what the design gives: the same on one worker process as on two (the
+    re-planner on the model clock, every worker on one BLAS thread); measured times are apart, in
+    timings.json."""
+    assert main(["report", "--out", str(tmp_path), "--workers", "1", "--json"]) == 0
+    assert (tmp_path / "report.json").read_bytes() == (report_dir / "report.json").read_bytes()
+    assert (tmp_path / "timings.json").read_bytes() != (report_dir / "timings.json").read_bytes()

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import multiprocessing
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -101,14 +102,66 @@ def test_points_run_concurrently_in_threads_give_the_sequential_numbers(seed):
         with ThreadPoolExecutor(threads) as pool:
             results.append(run_sweep(seed, points, controller="zv", metric="residual_vibration",
                                      executor=pool))
-    # the same numbers to rounding: the BLAS limit a worker thread sets (single_threaded_blas)
-    # did not show in that thread's pools with this OpenBLAS (threadpoolctl read 2 threads after a
-    # limit of 1 set from a thread other than the main one), so a product's summation order may
-    # differ between runs: 1 in 10-20 runs differed by 2e-13 relative (2026-12-21)
+    # the same numbers to the bit: one BLAS thread in the process for the whole sweep (a limit
+    # set only inside the worker threads did not hold for the others: 2e-13 apart, 1 run in 10-20)
     sequential = [r["value"] for r in results[0].rows]
     threaded = [r["value"] for r in results[1].rows]
     assert all(value is not None for value in sequential + threaded)
-    np.testing.assert_allclose(threaded, sequential, rtol=1e-11, atol=0)
+    assert threaded == sequential
+
+
+def test_the_re_planning_mpc_gives_the_same_files_on_every_executor(seed, tmp_path):
+    """The default ``mpc`` (estimating and re-planning during the move, on the model clock) over
+    arms that make it re-plan: the same CSV and JSON, byte for byte, on one thread, two threads,
+    two processes, a Dask LocalCluster of two worker processes, and again on two threads."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    distributed = pytest.importorskip("dask.distributed")
+    points = [{"arm.youngs_modulus": 197e9 * (1 + e) ** 2} for e in (-0.17, 0.0, 0.12)]
+
+    def files(name, **executor):
+        result = run_sweep(seed, points, controller="mpc", metric="settling_time", **executor)
+        assert sum(1 for row in result.rows if row.get("value")) == len(points)
+        written = result.write(tmp_path / name)
+        return [Path(f).read_bytes() for f in written if not f.endswith(".png")]
+
+    runs = {}
+    for threads in (1, 2):
+        with ThreadPoolExecutor(threads) as pool:
+            runs[f"threads{threads}"] = files(f"threads{threads}", executor=pool)
+    runs["processes"] = files("processes", workers=2)
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                                  dashboard_address=None) as cluster, \
+            distributed.Client(cluster) as client:
+        runs["dask"] = files("dask", executor=client.get_executor())
+    with ThreadPoolExecutor(2) as pool:
+        runs["again"] = files("again", executor=pool)
+    first = runs.pop("threads1")
+    assert len(first) == 2
+    for name, got in runs.items():
+        assert got == first, name
+
+
+def test_every_threaded_point_runs_on_one_blas_thread(seed, monkeypatch):
+    """The mechanism of the bit-equal threaded sweep: every point, on any worker thread, sees one
+    BLAS thread (a limit set only in the worker threads let some see two)."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    import mdfms_ctrl.studies.sweep as sweep
+    from mdfms_ctrl.threads import thread_pools
+
+    seen = []
+    real = sweep._evaluate
+
+    def watched(*args):
+        seen.append({pool["num_threads"] for pool in thread_pools().info()})
+        return real(*args)
+
+    monkeypatch.setattr(sweep, "_evaluate", watched)
+    points = [{"arm.tip_mass": m} for m in np.linspace(0.01, 0.08, 16)]
+    with ThreadPoolExecutor(4) as pool:
+        run_sweep(seed, points, controller="unshaped", metric="move_time", executor=pool)
+    assert len(seen) == 16 and all(threads == {1} for threads in seen)
 
 
 def _failing_at(monkeypatch, mass: float, fault):

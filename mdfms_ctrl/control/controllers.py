@@ -43,6 +43,7 @@ from ..model.parameters import Design
 from ..model.plant import CoupledModel, build_model, coupled_modes, linear_model
 from ..threads import single_threaded_blas
 from .adaptive import AdaptiveMPC
+from .latency import LATENCY_CLOCKS
 from .lqg import LQGController, LQGDesign, LQGWeights, ModalProjector, design_lqg
 from .moves import FeedforwardController, Move, frequency_command, s_curve_move, trapezoidal_move
 from .mpc import MPCController, MPCLimits, MPCReference, MPCSettings, build_reference
@@ -163,6 +164,11 @@ class MoveSpec:
         controller predicts across it (docs/controllers.md, section 14). It is the controller's
         knowledge; the simulated loop's own delay is ``delay_samples`` of
         :func:`simulate_move`. 0 by default.
+    latency
+        What ``mpc-replan``'s (and ``mpc``'s) re-plans are timed by: ``"model"`` (the default:
+        each is done within the latency it is given, so a move gives the same numbers on every
+        machine, executor and load) or ``"wall"`` (measured on this computer: late ones are
+        applied when ready; :mod:`~mdfms_ctrl.control.latency`).
     strain_roll_off
         Cutoff (Hz) of the low-pass the LQR, LQG and MPC filters see the root strain through
         (:func:`~mdfms_ctrl.control.lqg.roll_off_filter`, its states in the filter's model); 0 for none;
@@ -191,11 +197,15 @@ class MoveSpec:
     mpc_horizon: float = 0.5
     compute_delay: int = 0
     strain_roll_off: float | None = None
+    latency: str = "model"
 
     def __post_init__(self) -> None:
         def number(name: str, unit: str, **bounds: Any) -> None:
             object.__setattr__(self, name, check_number(name, getattr(self, name), unit, **bounds))
 
+        if self.latency not in LATENCY_CLOCKS:
+            raise ParameterError(f"latency = {self.latency!r} is not one of "
+                                 + ", ".join(f'"{c}"' for c in LATENCY_CLOCKS))
         if self.profile not in ("trapezoid", "s-curve"):
             raise ParameterError(f'profile = {self.profile!r} is not one of "trapezoid", "s-curve"')
         number("distance", "m")
@@ -589,7 +599,7 @@ def _replanning_mpc(design: Design, spec: MoveSpec, weights: LQGWeights | None,
                                    reference_modes=spec.reference_modes, padding=padding,
                                    band=spec.robust_band,
                                    mpc_for=mpc_for if settings.retune != math.inf else None,
-                                   settings=settings)
+                                   settings=settings, clock=spec.latency)
         durations = [(0.0, planned.duration)] + [p for chain in chains for p in chain.result()]
     controller.set_durations(durations)
     return ControllerSetup(name="mpc-replan", controller=controller,

@@ -58,7 +58,7 @@ from ..model.closed_loop import Measurement
 from ..model.parameters import Design
 from ..model.plant import build_model, linear_model
 from .estimation import Arm, ArmEstimator
-from .latency import LATE_CHOICES, LATENCY_CLOCKS, ReplanLatency
+from .latency import LATE_CHOICES, ReplanLatency
 from .mpc import MPCController, MPCReference, build_reference
 from .planner import MovePlan, drive_command, slewed_drive
 from .rebase import (
@@ -120,10 +120,6 @@ class ReplanSettings:
         Predicted residual a re-plan must leave on its model, m.
     tip_grace
         After the prefix the re-plan's tip bound holds only from this much later, s.
-    clock
-        What the re-plans' and rebases' time is read from (:mod:`~mdfms_ctrl.control.latency`):
-        ``"model"`` (the default: every one is done within the time it is given, so the numbers
-        do not depend on the computer or its load) or ``"wall"`` (measured on this computer).
     late
         On the wall clock, what happens to a re-plan that took longer than its time:
         ``"when-ready"`` (the default) applies it at the first sample after it was done, rebased
@@ -177,7 +173,6 @@ class ReplanSettings:
     pad: float = 0.015
     offset: float = 2e-5
     tip_grace: float = 0.1
-    clock: str = "model"
     late: str = "when-ready"
     retune: float = 0.3
     rebase: float = 0.025
@@ -199,10 +194,9 @@ class ReplanSettings:
         check_integer("re-plan setting max_solves", self.max_solves, low=1, high=100)
         if self.retune != math.inf:  # inf: never
             check_number("re-plan setting retune", self.retune, "(fraction)", low=0)
-        for name, choices in (("late", LATE_CHOICES), ("clock", LATENCY_CLOCKS)):
-            if getattr(self, name) not in choices:
-                raise ParameterError(f"re-plan setting {name} = {getattr(self, name)!r} is not "
-                                     "one of " + ", ".join(f'"{c}"' for c in choices))
+        if self.late not in LATE_CHOICES:
+            raise ParameterError(f"re-plan setting late = {self.late!r} is not one of "
+                                 + ", ".join(f'"{c}"' for c in LATE_CHOICES))
 
 
 def first_prefix(settings: ReplanSettings, dt: float, delay: int) -> int:
@@ -255,6 +249,11 @@ class ReplanningMPC:
         without it the nominal MPC tracks every plan.
     settings
         When to estimate and re-plan.
+    clock
+        What the re-plans' and rebases' time is read from
+        (:data:`~mdfms_ctrl.control.latency.LATENCY_CLOCKS`): ``"model"`` (the default: each is
+        done within the time it is given, so the numbers do not depend on the computer or its
+        load) or ``"wall"`` (measured on this computer).
 
     Attributes
     ----------
@@ -269,7 +268,7 @@ class ReplanningMPC:
                  arm_at: Callable[[Arm], Design], *, move: MoveBounds, design_modes: int,
                  reference_modes: int, padding: int, band: float,
                  mpc_for: Callable[[Arm, MPCReference], MPCController] | None = None,
-                 settings: ReplanSettings | None = None) -> None:
+                 settings: ReplanSettings | None = None, clock: str = "model") -> None:
         self.mpc = self._nominal_mpc = mpc
         self._mpc_for = mpc_for
         self.dt = mpc.dt
@@ -293,8 +292,9 @@ class ReplanningMPC:
         self.estimator = ArmEstimator(arm_at, dt=self.dt, modes=reference_modes, band=searched,
                                       grid=searched / ESTIMATOR_GRID_POINTS,
                                       samples=self._last + 1)
+        self._clock = clock
         self.latency = ReplanLatency(self.dt, latency=s.latency, max_latency=s.max_latency,
-                                     late=s.late, clock=s.clock)
+                                     late=s.late, clock=clock)
         nominal = arm_at(Arm(0.0, math.nan, math.nan))
         self._drive = slewed_drive(build_model(nominal, modes=design_modes, coupling="two-way",
                                                torque_law="vf"), self.dt)._replace(pole=0.0)
@@ -604,7 +604,7 @@ class ReplanningMPC:
         out["replans"] = self.replans
         out["late_replans"] = self.latency.late_replans
         out["late_rebases"] = self.latency.late_rebases
-        out["latency_clock"] = self.settings.clock
+        out["latency_clock"] = self._clock
         out["failed_replans"] = self.failed_replans
         out["identified_frequency_error"] = self.estimator.frequency_error(self.planned)
         out["identified_arm"] = self.planned._asdict()

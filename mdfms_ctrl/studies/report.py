@@ -71,7 +71,7 @@ wide; the controllers are asked to cover +/-30 %): past about -38 % the MPC's pl
 15 s each to simulate, its solver at its iteration limit every sample."""
 
 
-def _controller_row(task: tuple[dict, str, float, str]) -> dict[str, Any]:
+def _controller_row(task: tuple[dict, str, float, str, str]) -> dict[str, Any]:
     """One controller on the nominal plant and its 5 % band (a picklable unit of work).
 
     ``part``: ``"all"`` (the row and both band edges), ``"low"`` (the row and the low edge),
@@ -83,11 +83,11 @@ def _controller_row(task: tuple[dict, str, float, str]) -> dict[str, Any]:
 
 
 def _controller_row_work(design_map: dict, name: str, unshaped_residual: float,
-                         part: str) -> dict[str, Any]:
+                         part: str, latency: str) -> dict[str, Any]:
     design = design_from_mapping(design_map)
     # the EI family's V from the settling tolerance, as docs/controllers.md designs them (with V at
     # the band's own 5 % they never settled)
-    spec = MoveSpec(dt=default_sample_time(name), tip_tolerance=SETTLING_TOLERANCE)
+    spec = MoveSpec(dt=default_sample_time(name), tip_tolerance=SETTLING_TOLERANCE, latency=latency)
     setup = make_controller(name, design, spec)
     if part == "design":
         return {}
@@ -116,21 +116,29 @@ def _controller_row_work(design_map: dict, name: str, unshaped_residual: float,
         "band_5pct_low": None if band is None else band[0],
         "band_5pct_high": None if band is None else band[1],
     }
-    if "step_time_median_s" in stats:
-        row["solve_time_median_s"] = stats["step_time_median_s"]
-        row["solve_time_p99_s"] = stats["step_time_p99_s"]
     for key in ("fallbacks", "rejected_samples", "solver_outcomes"):
         if key in stats:
             row[key] = stats[key]
     row["warnings"] = result.warnings()
-    return {"row": row, "series": {k: result.series[k].tolist() for k in
+    timing = ({"solve_time_median_s": stats["step_time_median_s"],
+               "solve_time_p99_s": stats["step_time_p99_s"]} if "step_time_median_s" in stats
+              else {})
+    return {"row": row, "timing": timing, "series": {k: result.series[k].tolist() for k in
                                    ("t", "slider_pos", "tip_deflection")}}
 
 
 def write_report(design: Design, out_dir: str | Path, *, workers: int = 2,
                  progress: Callable[[str, int, int], None] | None = None,
-                 calibration: IdentificationResult | None = None) -> dict[str, Any]:
-    """Write ``index.html`` and ``report.json`` into ``out_dir``; returns the report's data.
+                 calibration: IdentificationResult | None = None,
+                 latency: str = "model") -> dict[str, Any]:
+    """Write ``index.html``, ``report.json`` and ``timings.json`` into ``out_dir``; returns the
+    report's data.
+
+    ``report.json`` holds what the design and the controllers give: the same on every machine,
+    load and number of ``workers`` (the re-planner's latency is ``latency``'s,
+    :class:`~mdfms_ctrl.control.controllers.MoveSpec`: the model's by default). What was measured
+    on this computer (the solvers' step times, the report's time) is in ``timings.json`` (and
+    the returned data's ``timings``).
 
     The controllers run in ``workers`` processes, the MPC first (its bank and band take longest),
     while this process draws the modal analysis, the frequency responses and the seed's study; the
@@ -156,7 +164,7 @@ def write_report(design: Design, out_dir: str | Path, *, workers: int = 2,
 
     tick(0)
     design_map = design_to_mapping(design)
-    unshaped = _controller_row((design_map, "unshaped", 1.0, "all"))
+    unshaped = _controller_row((design_map, "unshaped", 1.0, "all", latency))
     residual = unshaped["row"]["residual_vibration_m"] or 1e-3
     names = [n for n in REPORTED if n not in ("unshaped", "mpc-bank")]
     with ProcessPoolExecutor(max_workers=workers) as pool:
@@ -164,8 +172,8 @@ def write_report(design: Design, out_dir: str | Path, *, workers: int = 2,
         # band edges as two jobs that build the bank again from the cache; the other controllers
         # fill the other worker meanwhile
         mpc_design = pool.submit(_controller_row,
-                                 (design_map, "mpc-bank", residual, "design"))
-        futures = {n: pool.submit(_controller_row, (design_map, n, residual, "all"))
+                                 (design_map, "mpc-bank", residual, "design", latency))
+        futures = {n: pool.submit(_controller_row, (design_map, n, residual, "all", latency))
                    for n in names}
         tick(1)
         model = build_model(design)
@@ -189,8 +197,10 @@ def write_report(design: Design, out_dir: str | Path, *, workers: int = 2,
         points = [{"arm.youngs_modulus": design.arm.youngs_modulus * (1 + e) ** 2}
                   for e in errors]
         mpc_design.result()
-        mpc_low = pool.submit(_controller_row, (design_map, "mpc-bank", residual, "low"))
-        mpc_high = pool.submit(_controller_row, (design_map, "mpc-bank", residual, "high"))
+        mpc_low = pool.submit(_controller_row,
+                              (design_map, "mpc-bank", residual, "low", latency))
+        mpc_high = pool.submit(_controller_row,
+                               (design_map, "mpc-bank", residual, "high", latency))
         sweep = run_sweep(design, points, controller="ei", metric="residual_vibration",
                           executor=pool, spec=MoveSpec(dt=default_sample_time("ei"),
                                                        tip_tolerance=SETTLING_TOLERANCE))
@@ -214,8 +224,11 @@ def write_report(design: Design, out_dir: str | Path, *, workers: int = 2,
     tick(6)
     if calibration is not None:
         report["calibration"] = calibration.as_json()
-    report["elapsed_s"] = time.perf_counter() - started
     (out / "report.json").write_text(json.dumps(report, indent=2, default=_json_default))
+    timings = {"elapsed_s": time.perf_counter() - started, "workers": workers,
+               "controllers": {r["row"]["controller"]: r["timing"] for r in rows if r["timing"]}}
+    (out / "timings.json").write_text(json.dumps(timings, indent=2, default=_json_default))
+    report["timings"] = timings
     page = _page(report)
     if calibration_html:
         marker = "<h2 id='summary'>"
@@ -387,7 +400,7 @@ def _page(report: dict[str, Any]) -> str:
     parts = ["<!DOCTYPE html><html><head><meta charset='utf-8'><title>mdfms-ctrl report</title>",
              f"<style>{_STYLE}</style></head><body>",
              "<h1>mdfms-ctrl design report</h1>",
-             f"<p>Generated in {report['elapsed_s']:.1f} s.</p>"]
+             f"<p>Generated in {report['timings']['elapsed_s']:.1f} s.</p>"]
     # summary
     p = report["planner"]
     rigid, free = p["rigid_minimum_time_s"], p["plan_duration_s"]
@@ -460,9 +473,10 @@ def _page(report: dict[str, Any]) -> str:
     rows = []
     for r in report["controllers"]:
         parts_solve = []
-        if "solve_time_median_s" in r:
-            parts_solve.append(f"median {eng(r['solve_time_median_s'], 's')}, p99 "
-                               f"{eng(r['solve_time_p99_s'], 's')} of "
+        timing = report["timings"]["controllers"].get(r["controller"])
+        if timing:
+            parts_solve.append(f"median {eng(timing['solve_time_median_s'], 's')}, p99 "
+                               f"{eng(timing['solve_time_p99_s'], 's')} of "
                                f"{eng(r['sample_time_s'], 's')}")
         if "fallbacks" in r or "rejected_samples" in r:
             parts_solve.append(f"{r.get('fallbacks', 0)} fallbacks, "

@@ -387,7 +387,11 @@ def run_sweep(design: Design, points: Sequence[dict[str, float]], *, controller:
     nominal_map = design_to_mapping(design)
     tasks = [(nominal_map, dict(p), controller, metric, fields, redesign) for p in points]
     result = SweepResult(controller=controller, metric=metric, keys=list(points[0]))
-    result.rows = _run_tasks(tasks, executor, workers, progress)
+    # one BLAS thread in this process for the whole sweep: OpenBLAS's thread count is the
+    # process's, and a limit set only in a worker thread does not hold for the others (a threaded
+    # sweep's products then summed in another order, 2e-13 apart); worker processes set their own
+    with single_threaded_blas():
+        result.rows = _run_tasks(tasks, executor, workers, progress)
     return result
 
 
