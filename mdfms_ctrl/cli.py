@@ -25,7 +25,7 @@ from .checks import check_integer, check_number
 from .console import eng, progress_bar, unit_of_key
 from .control.controllers import CONTROLLERS, MoveSpec, default_sample_time
 from .control.latency import LATENCY_CLOCKS
-from .errors import MdfmsError, ParameterError
+from .errors import MdfmsError, ParameterError, SolverError
 from .model.beam import exact_frequencies_hz, tip_mass_roots
 from .model.closed_loop import Sensors
 from .model.parameters import Design, apply_overrides, design_to_mapping, load_design
@@ -301,6 +301,13 @@ def _finite(value: Any) -> Any:
         return float(value)
     return value
 
+
+EXIT_PARTIAL = 1
+"""A sweep wrote every point, and some of them failed (their errors are in its files)."""
+EXIT_BAD_INPUT = 2
+"""Bad input: a parameter, design file, record, option or output path (one line names it)."""
+EXIT_SOLVER = 3
+"""A solver or numerical method failed on valid input (one line says which)."""
 
 MAX_WORKERS = 64
 """The most local worker processes a command starts (this is a 2-core tool; 64 is already many)."""
@@ -600,7 +607,7 @@ def _cmd_sweep(args: argparse.Namespace, design: Design) -> int:
     if failed:
         print(f"mdfms-ctrl: warning: {failed} of {len(result.rows)} sweep points failed (their "
               "errors are in the CSV and JSON)", file=sys.stderr)
-        return 1
+        return EXIT_PARTIAL
     return 0
 
 
@@ -923,6 +930,11 @@ def _cmd_identify(args: argparse.Namespace, design: Design) -> None:
     from .rig.records import read_record
 
     out = _output_file("--out", args.out)
+    if out is not None:
+        for path in args.data:
+            if Path(path).exists() and out.exists() and os.path.samefile(path, out):
+                raise ParameterError(f"--out {args.out} is the record --data {path}: writing the "
+                                     "calibrated design there would overwrite it; give another file")
     report = _output_folder("--report", args.report)
     records = [read_record(path) for path in args.data]
     result = identify(records, design, free=args.free)
@@ -999,10 +1011,12 @@ _COMMANDS = {"modes": _cmd_modes, "plant": _cmd_plant, "move": _cmd_move, "repor
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the command line; returns the exit status.
 
-    0 on success; 1 when a sweep wrote its results but some points failed; 2 for bad input (one
-    line on standard error naming the key, its value and the allowed range; argparse's errors
-    too); 130 on Ctrl-C. A closed pipe (``mdfms-ctrl ... | head``) ends quietly. Anything else
-    is a bug and ends in a traceback.
+    0 on success; 1 (:data:`EXIT_PARTIAL`) when a sweep wrote its results but some points
+    failed; 2 (:data:`EXIT_BAD_INPUT`) for bad input (one line on standard error naming the key,
+    its value and the allowed range; argparse's errors too) and outputs that cannot be written;
+    3 (:data:`EXIT_SOLVER`) when a solver or a numerical method failed on valid input (one line
+    saying which); 130 on Ctrl-C. A closed pipe (``mdfms-ctrl ... | head``) ends quietly. Anything
+    else is a bug and ends in a traceback.
     """
     try:
         args = _parser().parse_args(argv)
@@ -1015,15 +1029,18 @@ def main(argv: Sequence[str] | None = None) -> int:
         with single_threaded_blas():
             status = _COMMANDS[args.command](args, design)
         sys.stdout.flush()
+    except SolverError as exc:  # a numerical or solver failure: not the input's fault
+        print(f"mdfms-ctrl: error: {exc}", file=sys.stderr)
+        return EXIT_SOLVER
     except MdfmsError as exc:
         print(f"mdfms-ctrl: error: {exc}", file=sys.stderr)
-        return 2
+        return EXIT_BAD_INPUT
     except OSError as exc:  # writing an output failed after the checks (disk full, ...)
         if isinstance(exc, BrokenPipeError):
             return _closed_pipe()
         where = f"{exc.filename}: " if exc.filename else ""
         print(f"mdfms-ctrl: error: {where}{exc.strerror or exc}", file=sys.stderr)
-        return 2
+        return EXIT_BAD_INPUT
     except KeyboardInterrupt:
         print("mdfms-ctrl: interrupted", file=sys.stderr)
         return 130

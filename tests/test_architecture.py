@@ -26,7 +26,7 @@ LAYERS = {
     "control": ["moves", "shaping", "lqg", "interior_point", "mpc", "mpc_reference",
                 "plan_cache", "band_planner", "planner", "adaptive", "estimation", "latency", "rebase",
                 "replanning", "controllers"],
-    "rig": ["records", "excitation", "identification"],
+    "rig": ["records", "excitation", "response", "information", "drive_fit", "identification"],
     "deploy": ["codegen", "export"],
     "studies": ["paper", "plotting", "sweep", "report", "bench"],
 }

@@ -235,7 +235,7 @@ def test_numpy_scalars_are_numbers_wherever_a_number_is(seed):
     spec = mc.MoveSpec(distance=np.float64(0.2), dt=np.float64(0.01), design_modes=np.int64(2))
     mc.trapezoidal_move(np.float64(0.2), np.float32(0.15), np.int64(2))
     mc.Sensors(seed=np.int64(3), encoder_counts=np.int32(1024))
-    MPCSettings(horizon=np.int64(20))
+    MPCSettings(horizon_samples=np.int64(20))
     assert spec.distance == 0.2 and isinstance(spec.distance, float)
 
 
@@ -292,7 +292,7 @@ API_CASES = [
         zv, d, mc.MoveSpec(), load_torque=lambda t: 50.0 * t), "stalls"),
     ("MPCSettings nan", lambda d, m, zv: MPCSettings(soft_penalty=math.nan), "soft_penalty"),
     ("MPCSettings max_iter 0", lambda d, m, zv: MPCSettings(max_iter=0), "max_iter"),
-    ("MPCSettings float horizon", lambda d, m, zv: MPCSettings(horizon=10.5), "horizon"),
+    ("MPCSettings float horizon", lambda d, m, zv: MPCSettings(horizon_samples=10.5), "horizon"),
     ("MPCSettings polish text", lambda d, m, zv: MPCSettings(polish="yes"), "polish"),
     ("MPCLimits negative stroke", lambda d, m, zv: MPCLimits(**{**LIMITS, "stroke": -1.0}),
      "stroke"),

@@ -76,7 +76,7 @@ def test_controllers_run_the_law_of_their_state_space(delay, roll_off):
     # 1e-9, not 1e-10: at 1e-10 one sample of the (1, 0.0) case ran OSQP to its 200000
     # iterations after the QP's matrices changed by 1e-15 (relative), and took the fallback
     mpc = MPCController(lqg, reference, loose,
-                        MPCSettings(horizon=25, eps_abs=1e-9, eps_rel=1e-9, max_iter=200000,
+                        MPCSettings(horizon_samples=25, eps_abs=1e-9, eps_rel=1e-9, max_iter=200000,
                                     polish=True),
                         pole_pairs=model.drive.pole_pairs, ratio=model.ratio)
     got_lqg, got_mpc = [], []

@@ -61,7 +61,8 @@ def _random_case(rng, ctrl, nx):
 
 def test_condensed_textbook_and_cvxpy_agree(single):
     ctrl = single.controller
-    qp = CondensedMPC(single.lqg, ctrl.limits, MPCSettings(horizon=30, rate_weight=1e-3, **TIGHT),
+    qp = CondensedMPC(single.lqg, ctrl.limits,
+                      MPCSettings(horizon_samples=30, rate_weight=1e-3, **TIGHT),
                       pole_pairs=2, ratio=0.005)
     textbook, readable = TextbookSparseMPC(qp), CvxpyMPC(qp, solver="CLARABEL")
     rng = np.random.default_rng(7)
@@ -85,7 +86,7 @@ def test_the_mpcs_first_solve_is_primed_at_the_qps_optimum(single, seed):
     cold OSQP start stopped 0.017 Hz off, the size of the answer, after 1,500 iterations)."""
     for ctrl in (single.controller, MPCController(
             single.lqg, single.controller.reference, single.controller.limits,
-            MPCSettings(horizon=40), pole_pairs=2, ratio=0.005)):
+            MPCSettings(horizon_samples=40), pole_pairs=2, ratio=0.005)):
         k = ctrl.delay
         u = ctrl.feedforward(k - 1) if k > 0 else 0.0
         x0 = np.zeros(ctrl.qp.nx)
@@ -103,7 +104,7 @@ def test_the_mpcs_first_solve_is_primed_at_the_qps_optimum(single, seed):
 def test_unconstrained_mpc_with_riccati_terminal_is_the_lqr(single):
     lqg = single.lqg
     loose = MPCLimits(max_frequency=1e6, max_rate=1e9, stroke=1e6, tip_bound=1e6, slip_limit=1e6)
-    qp = CondensedMPC(lqg, loose, MPCSettings(horizon=25, rate_weight=0.0, **TIGHT),
+    qp = CondensedMPC(lqg, loose, MPCSettings(horizon_samples=25, rate_weight=0.0, **TIGHT),
                       pole_pairs=2, ratio=0.005)
     rng = np.random.default_rng(3)
     for _ in range(3):
@@ -223,9 +224,9 @@ def test_forced_solver_failure_falls_back_to_the_shifted_plan(single):
 
 def test_bad_settings_are_refused():
     with pytest.raises(ParameterError, match="horizon"):
-        MPCSettings(horizon=1)
+        MPCSettings(horizon_samples=1)
     with pytest.raises(ParameterError, match="constraint_stride"):
-        MPCSettings(horizon=10, constraint_stride=20)
+        MPCSettings(horizon_samples=10, constraint_stride=20)
 
 
 def test_planner_minimum_time_and_gap_to_rigid(seed, zv_settling):

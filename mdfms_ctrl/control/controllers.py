@@ -709,8 +709,8 @@ def _single_mpc(design: Design, spec: MoveSpec, weights: LQGWeights | None, *,
     lqg, reference_model = _deviation_design(design, spec, weights, margins=margins)
     if planned is None:
         planned = delayed_start(plan_for_move(model, spec, guess), spec.compute_delay)
-    settings = MPCSettings(horizon=round(spec.mpc_horizon / spec.dt))
-    padding = round((spec.settle_time + 1.0) / spec.dt) + settings.horizon
+    settings = MPCSettings(horizon_samples=round(spec.mpc_horizon / spec.dt))
+    padding = round((spec.settle_time + 1.0) / spec.dt) + settings.horizon_samples
     reference = build_reference(lqg, reference_model, drive_command(planned, model),
                                 ratio=model.ratio, pole_pairs=model.drive.pole_pairs, dt=spec.dt,
                                 padding=padding, model_command=planned.command)

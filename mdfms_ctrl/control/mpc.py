@@ -86,8 +86,9 @@ class MPCSettings:
 
     Attributes
     ----------
-    horizon
-        Prediction horizon ``N`` in samples.
+    horizon_samples
+        Prediction horizon ``N`` in samples (``MoveSpec.mpc_horizon`` and ``--horizon`` state it
+        in seconds).
     rate_weight
         ``R_d``, weight on the change of the correction, per Hz^2 (0: the MPC is the LQR when no
         constraint is active).
@@ -109,7 +110,7 @@ class MPCSettings:
         iteration count, not by time). The C export's generated solver adapts it the same way.
     """
 
-    horizon: int = 50
+    horizon_samples: int = 50
     rate_weight: float = 0.0
     soft_penalty: float = 1e4
     constraint_stride: int = 5
@@ -125,9 +126,10 @@ class MPCSettings:
     adaptive_rho: bool = True
 
     def __post_init__(self) -> None:
-        check_integer("MPC setting horizon", self.horizon, low=2, high=1000, unit="samples")
+        check_integer("MPC setting horizon_samples", self.horizon_samples, low=2, high=1000,
+                      unit="samples")
         check_integer("MPC setting constraint_stride", self.constraint_stride, low=1,
-                      high=self.horizon, unit="samples")
+                      high=self.horizon_samples, unit="samples")
         check_integer("MPC setting max_iter", self.max_iter, low=1, high=10**7)
         check_integer("MPC setting check_termination", self.check_termination, low=0)
         check_integer("MPC setting scaling", self.scaling, low=0, high=100)
@@ -228,7 +230,7 @@ class CondensedMPC:
                  pole_pairs: int, ratio: float) -> None:
         self.design, self.limits, self.settings = design, limits, settings
         a, b = design.augmented_a, design.augmented_b
-        n, big_n = a.shape[0], settings.horizon
+        n, big_n = a.shape[0], settings.horizon_samples
         self.nx, self.n = n, big_n
         # stacked predictions X~ = [x_0; ...; x_N] = sx x0 + su dU
         powers = [np.eye(n)]

@@ -2,5 +2,8 @@
 
 ``records``        records of a rig's measurements: the CSV format, read, written, checked
 ``excitation``     excitation tests a rig can safely run, for identification
+``response``       the arm's response to a record's measured motion: the model the fit compares
+``information``    what a record can tell: travel, strain level, noise, modes excited, Fisher rank
+``drive_fit``      the drive's stage: the command to the measured slider position
 ``identification`` grey-box identification of the arm from records: a calibrated design
 """

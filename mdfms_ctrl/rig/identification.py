@@ -43,8 +43,29 @@ from scipy import optimize, signal
 from ..errors import ParameterError, SolverError
 from ..model.parameters import Design
 from ..model.plant import CoupledModel, build_model, coupled_modes
-from ..model.simulate import slewed_step
+from .drive_fit import DRIVE_KEYS, fit_drive
+from .information import (
+    MIN_SNR,
+    MIN_START_VAF,
+    NOT_SEPARABLE,
+    RESIDUAL_NOISE_RATIO,
+    RecordInformation,
+    explained_variance,
+    fisher_information,
+    record_information,
+    refuse_uninformative,
+)
 from .records import Record, first_mode_period_check
+from .response import (
+    PLANT_MODES,
+    Channels,
+    ModeResponses,
+    autocorrelation_time,
+    measured_channels,
+    predict,
+    prepare,
+    quantum,
+)
 
 __all__ = ["DEFAULT_FREE", "DRIVE_KEYS", "FREE_KEYS", "IdentificationResult", "identify"]
 
@@ -61,29 +82,12 @@ DEFAULT_FREE = ("arm.youngs_modulus", "arm.tip_mass", "model.mode_damping[0]",
 the records cannot tell are held, :data:`VAGUE_DAMPING`), the gauge (dropped when no record has a
 strain channel)."""
 
-DRIVE_KEYS = ("slider.friction", "motor.rotor_inertia", "motor.overload_factor")
-"""The drive's parameters ``--free`` can add: fitted from the command to the measured slider motion
-(the friction torque, the shaft's inertia and the torque curve's slope set how the slider lags the
-drive's synchronous speed). On the seed rig the friction's slip moves the slider by less than an
-encoder count, and the inertia and the overload factor act through their ratio: the fit says so
-(``held``, ``not_separable``)."""
-
-VAGUE_DRIVE = 0.5
-"""Relative 95 % half-width beyond which a drive parameter is held at the design's value."""
-
-NOT_SEPARABLE = 0.95
-"""Correlation above which two estimates may be not separable by the records: they are reported so
-when one of them is also vague (its 95 % interval wider than :data:`VAGUE` of its value)."""
-
 VAGUE = 0.05
 """Relative 95 % half-width beyond which a correlated estimate counts as not determined."""
 
 VAGUE_DAMPING = 0.5
 """Relative 95 % half-width beyond which a damping ratio of the second or a higher mode is held at
 the design's value (the records do not tell it)."""
-
-PLANT_MODES = 6
-"""Modes of the fitted model: the simulated plant's (MoveSpec.plant_modes)."""
 
 SYSTEMATIC = {"arm.youngs_modulus": 3e-4, "arm.tip_mass": 5e-3, "model.mode_damping[0]": 4e-3,
               "model.mode_damping[1]": 4e-3, "model.mode_damping[2]": 8e-3, GAUGE: 3.5e-3}
@@ -95,6 +99,17 @@ rigs of tests/test_identification.py are others."""
 
 BOOTSTRAP_SAMPLES = 10
 """Refits of the moving-block residual bootstrap that checks the Jacobian's intervals."""
+
+MAX_EVALUATIONS = 400
+"""Residual evaluations the fit may take before it counts as not converged."""
+
+REFIT_EVALUATIONS = 60
+"""Residual evaluations of each refit of the intervals (the bootstrap's and the model-form
+variants', from the optimum): one that stops at the limit is counted in the result's warnings."""
+
+BARRIER = 1e3
+"""The residual of a trial point where the model cannot be evaluated (the fit steps back from it;
+a fit that ends there is a :class:`~mdfms_ctrl.errors.SolverError`)."""
 
 
 @dataclass(frozen=True)
@@ -129,6 +144,15 @@ class IdentificationResult:
         (Welch cross-spectra, complex), its ``coherence``, and the fitted model's ``model``.
     records
         The records' sources.
+    information
+        What each record can tell (:class:`~mdfms_ctrl.rig.information.RecordInformation`: the
+        slider's travel, the strain's level, the gauge's noise, each mode's signal-to-noise).
+    fisher_rank
+        The rank of the Fisher information of the fitted parameters at the fit's start (as many
+        as the parameters fitted: each is determined by the records).
+    warnings
+        What the user should know of this calibration, one sentence each (a fit's residual well
+        over the gauge's noise, refits of the intervals that stopped at their limit).
     """
 
     design: Design
@@ -145,6 +169,9 @@ class IdentificationResult:
     predictions: list[dict[str, NDArray]] = field(default_factory=list, repr=False)
     measured: list[dict[str, NDArray]] = field(default_factory=list, repr=False)
     """Per record, ``t`` and the measured channels as the fit compared them (filtered)."""
+    information: list[RecordInformation] = field(default_factory=list)
+    fisher_rank: int = 0
+    warnings: list[str] = field(default_factory=list)
 
     def as_json(self) -> dict[str, Any]:
         """The result as plain JSON values (the ``identify --json`` payload)."""
@@ -159,163 +186,10 @@ class IdentificationResult:
             "held": self.held,
             "fit": self.fit,
             "modes": self.modes,
+            "information": [info.as_json() for info in self.information],
+            "fisher_rank": self.fisher_rank,
+            "warnings": self.warnings,
         }
-
-
-# --------------------------------------------------------------------------------------------
-# The model of one record.
-# --------------------------------------------------------------------------------------------
-
-
-def _foh(num: Sequence[float], den: Sequence[float], dt: float) -> tuple[NDArray, NDArray]:
-    """A continuous transfer function discretised with a first-order hold of its input."""
-    b, a, _ = signal.cont2discrete((np.asarray(num, float), np.asarray(den, float)), dt,
-                                   method="foh")
-    return np.atleast_1d(np.squeeze(b)), np.asarray(a, float)
-
-
-@dataclass
-class _Channels:
-    """One record prepared for the fit."""
-
-    record: Record
-    y: NDArray
-    strain: NDArray | None
-    accel_filtered: NDArray | None
-    drive: NDArray | None = None  # s^2 L(s) y, the filtered slider acceleration
-    step: int = 1  # every step-th sample of the record (a decimated copy for the grid search)
-
-    @property
-    def dt(self) -> float:
-        return self.record.dt * self.step
-
-    def decimated(self, step: int) -> _Channels:
-        """Every ``step``-th sample (the channels are low-passed already)."""
-        def cut(x: NDArray | None) -> NDArray | None:
-            return None if x is None else x[::step]
-
-        return _Channels(record=self.record, y=self.y[::step], strain=cut(self.strain),
-                         accel_filtered=cut(self.accel_filtered), drive=cut(self.drive),
-                         step=self.step * step)
-
-
-def _prepare(record: Record, cutoff_hz: float, integrate_hz: float) -> _Channels:
-    """The channels as the fit compares them (state-variable filters, the same on both sides).
-
-    The strain and the position go through one 4th-order Butterworth low-pass ``L(s)`` above the
-    fitted band: for the linear arm ``L strain = G (L y)`` still holds, and the encoder's
-    quantisation steps above the band no longer drive the model (an error in the input that biased
-    the gauge's gain and the damping low by 7 % on a stiff, well-damped rig). The accelerometer is
-    integrated twice with a high-pass, ``H(s) = 1 / (s + w0)^2`` (``w0`` below the band), and
-    compared with the model driven by ``s^2 H(s) y``: a filter of the position with unit gain at
-    high frequency (``s^2 L(s) y`` amplified the 7.7 um encoder steps to metres per second
-    squared).
-    """
-    dt = record.dt
-    wc = 2 * math.pi * min(cutoff_hz, 0.2 / dt)
-    num, den = signal.butter(4, wc, analog=True)
-    lowpass = _foh(num, den, dt)
-    y = signal.lfilter(*lowpass, _hold_compensated(record.slider_pos))
-    strain = None if record.root_strain is None else signal.lfilter(*lowpass, record.root_strain)
-    accel = None
-    drive = None
-    if record.tip_accel is not None:
-        w0 = 2 * math.pi * integrate_hz
-        den2 = [1.0, 2 * w0, w0 * w0]
-        accel = signal.lfilter(*_foh([1.0], den2, dt), _hold_compensated(record.tip_accel))
-        drive = signal.lfilter(*_foh([1.0, 0.0, 0.0], den2, dt),
-                               _hold_compensated(record.slider_pos))
-    return _Channels(record=record, y=y, strain=strain, accel_filtered=accel, drive=drive)
-
-
-def _mode_filter(w: float, zeta: float, dt: float) -> tuple[NDArray, NDArray]:
-    """``s^2 / (s^2 + 2 zeta w s + w^2)`` discretised with a first-order hold of its input.
-
-    The FOH equivalent of ``x' = A x + B u, y = C x + D u`` (Franklin, Powell and Workman, Digital
-    Control, section 6.3.2): with ``Phi = exp(A T)``, ``M = A^-1 (Phi - I)``, ``G1 = M B`` and
-    ``G2 = A^-1 (M - T I) B / T``, the state ``xi = x - G2 u`` obeys ``xi+ = Phi xi + (G1 + (Phi -
-    I) G2) u`` and ``y = C xi + (D + C G2) u``; ``Phi`` of the damped oscillator is written out
-    (``exp`` of a 2x2 matrix), and so is the 2x2 transfer function. Equal to
-    ``scipy.signal.cont2discrete(..., method="foh")`` to 1e-15, at a hundredth of its cost. Its
-    input is compensated for the hold first (:func:`_hold_compensated`).
-    """
-    wd = w * math.sqrt(1.0 - zeta * zeta)
-    decay = math.exp(-zeta * w * dt)
-    cos, sin = math.cos(wd * dt), math.sin(wd * dt)
-    phi = decay * np.array([[cos + zeta * w / wd * sin, sin / wd],
-                            [-w * w / wd * sin, cos - zeta * w / wd * sin]])
-    inverse = np.array([[-2 * zeta / w, -1.0 / (w * w)], [1.0, 0.0]])  # A^-1
-    b = np.array([0.0, 1.0])
-    c = np.array([-w * w, -2 * zeta * w])  # s^2 / D = 1 - (2 zeta w s + w^2) / D
-    m = inverse @ (phi - np.eye(2))
-    g1 = m @ b
-    g2 = inverse @ (m - dt * np.eye(2)) @ b / dt
-    bt = g1 + (phi - np.eye(2)) @ g2
-    d = 1.0 + c @ g2
-    a1, a2 = -(phi[0, 0] + phi[1, 1]), phi[0, 0] * phi[1, 1] - phi[0, 1] * phi[1, 0]
-    adj = np.array([[-phi[1, 1], phi[0, 1]], [phi[1, 0], -phi[0, 0]]])
-    num = d * np.array([1.0, a1, a2]) + np.array([0.0, c @ bt, c @ adj @ bt])
-    return num, np.array([1.0, a1, a2])
-
-
-def _hold_compensated(x: NDArray) -> NDArray:
-    """Samples of a smooth signal made fit for a first-order hold.
-
-    Linear interpolation between samples attenuates a component at ``f`` by ``sinc^2(f T) ~ 1 -
-    (2 pi f T)^2 / 12`` (0.8 % at 50 Hz and 1 kHz: enough to bias the gauge's gain by 0.26 %); the
-    centred filter ``[-1/12, 7/6, -1/12]``, whose gain is ``1 + (2 pi f T)^2 / 12 + ...``, cancels
-    it to fourth order (measured: the exact parameters' best-fitting gain 1.0026 -> 1.0006).
-    """
-    out = np.array(x, dtype=float)
-    out[1:-1] = (7.0 / 6.0) * x[1:-1] - (x[:-2] + x[2:]) / 12.0
-    return out
-
-
-class _ModeResponses:
-    """Each mode's response ``s^2 / D_i(s)`` to a record's input, cached by ``(w_i, zeta_i)``: a
-    change of one damping ratio (a Jacobian column) refilters one mode, not six."""
-
-    def __init__(self, size: int = 96) -> None:
-        self._cache: dict[tuple, NDArray] = {}
-        self._size = size
-
-    def __call__(self, key: int, signal_in: NDArray, w: float, zeta: float, dt: float) -> NDArray:
-        index = (key, w, zeta)
-        out = self._cache.get(index)
-        if out is None:
-            if len(self._cache) >= self._size:
-                self._cache.pop(next(iter(self._cache)))
-            out = self._cache[index] = signal.lfilter(*_mode_filter(w, zeta, dt), signal_in)
-        return out
-
-
-def _predict(model: CoupledModel, channels: _Channels, gauge: float, responses: _ModeResponses,
-             index: int) -> dict[str, NDArray]:
-    """The model's strain (with gain ``gauge``) and filtered tip acceleration for one record."""
-    zeta = model.design.model.damping(model.modes)
-    out: dict[str, NDArray] = {}
-    modes = list(zip(model.arm_frequencies, zeta, model.modal_coupling, strict=True))
-    if channels.strain is not None:
-        strain = np.zeros_like(channels.y)
-        for (w, z, g), s in zip(modes, model.strain_gain, strict=True):
-            strain -= (g * s) * responses(2 * index, channels.y, float(w), z, channels.dt)
-        out["root_strain"] = gauge * strain
-    if channels.accel_filtered is not None:
-        assert channels.drive is not None
-        accel = channels.drive.copy()
-        for (w, z, g), t in zip(modes, model.tip_gain, strict=True):
-            accel -= (g * t) * responses(2 * index + 1, channels.drive, float(w), z, channels.dt)
-        out["tip_accel"] = accel
-    return out
-
-
-def _measured(channels: _Channels) -> dict[str, NDArray]:
-    out = {}
-    if channels.strain is not None:
-        out["root_strain"] = channels.strain
-    if channels.accel_filtered is not None:
-        out["tip_accel"] = channels.accel_filtered
-    return out
 
 
 # --------------------------------------------------------------------------------------------
@@ -400,14 +274,15 @@ class _Parameters:
 
 
 class _Problem:
-    def __init__(self, design: Design, channels: list[_Channels], params: _Parameters) -> None:
+    def __init__(self, design: Design, channels: list[Channels], params: _Parameters) -> None:
         self.design, self.channels, self.params = design, channels, params
         self.fixed_gauge = 1.0
-        self.responses = _ModeResponses()
+        self.unconverged_refits = 0
+        self.responses = ModeResponses()
         self._arms: dict[tuple[float, float], CoupledModel] = {}
         self.scale: dict[tuple[int, str], float] = {}
         for i, ch in enumerate(channels):
-            for name, values in _measured(ch).items():
+            for name, values in measured_channels(ch).items():
                 self.scale[(i, name)] = float(np.std(values)) or 1.0
 
     def model(self, values: dict[str, float]) -> CoupledModel:
@@ -425,7 +300,7 @@ class _Problem:
     def predictions(self, values: dict[str, float]) -> list[dict[str, NDArray]]:
         model = self.model(values)
         gauge = values.get(GAUGE, self.fixed_gauge)
-        return [_predict(model, ch, gauge, self.responses, i)
+        return [predict(model, ch, gauge, self.responses, i)
                 for i, ch in enumerate(self.channels)]
 
     def residuals(self, theta: NDArray) -> NDArray:
@@ -433,26 +308,27 @@ class _Problem:
         try:
             predictions = self.predictions(values)
         except (ParameterError, np.linalg.LinAlgError, ValueError):
-            return np.full(self.size, 1e3)
+            return np.full(self.size, BARRIER)
         parts = []
         for i, (ch, pred) in enumerate(zip(self.channels, predictions, strict=True)):
-            for name, measured in _measured(ch).items():
+            for name, measured in measured_channels(ch).items():
                 parts.append((pred[name] - measured) / self.scale[(i, name)])
         r = np.concatenate(parts)
-        return r if np.all(np.isfinite(r)) else np.full(self.size, 1e3)
+        return r if np.all(np.isfinite(r)) else np.full(self.size, BARRIER)
 
     @property
     def size(self) -> int:
-        return sum(len(v) for ch in self.channels for v in _measured(ch).values())
+        return sum(len(v) for ch in self.channels for v in measured_channels(ch).values())
 
 
 def _grid_start(problem: _Problem, params: _Parameters, cutoff_hz: float) -> dict[str, float]:
     """The best (first-mode frequency factor, tip mass) of a grid, the gauge solved linearly; the
     costs are evaluated on the channels decimated to 2.4 times the low-pass cutoff (they are
     low-passed already: a quarter of the work at 1 kHz, the same grid point chosen)."""
-    step = max(1, math.floor(1.0 / (problem.channels[0].dt * 2.4 * cutoff_hz)))
-    if step > 1:
-        coarse_problem = _Problem(problem.design, [ch.decimated(step) for ch in problem.channels],
+    steps = [max(1, math.floor(1.0 / (ch.dt * 2.4 * cutoff_hz))) for ch in problem.channels]
+    if max(steps) > 1:  # each record to its own rate (records may be sampled differently)
+        coarse_problem = _Problem(problem.design, [ch.decimated(step) for ch, step in
+                                                   zip(problem.channels, steps, strict=True)],
                                   params)
         coarse_problem.fixed_gauge = problem.fixed_gauge
         problem = coarse_problem
@@ -503,26 +379,12 @@ def _grid_best(problem: _Problem, params: _Parameters, start: dict[str, float],
             gauge = float(np.clip(num / den, -9.9, 9.9)) if den > 0 else 1.0
         cost = 0.0
         for i, (ch, pred) in enumerate(zip(problem.channels, predictions, strict=True)):
-            for name, measured in _measured(ch).items():
+            for name, measured in measured_channels(ch).items():
                 model = gauge * pred[name] if name == "root_strain" else pred[name]
                 cost += float(np.sum((model - measured) ** 2)) / problem.scale[(i, name)] ** 2
         if cost < best_cost:
             best_cost, best = cost, {**values, GAUGE: gauge}
     return {k: best[k] for k in params.keys}
-
-
-def _autocorrelation_time(r: NDArray, max_lag: int = 2000) -> float:
-    """``1 + 2 sum rho_k`` of a residual, summed until the autocorrelation first drops below 0."""
-    r = r - r.mean()
-    n = len(r)
-    spectrum = np.fft.rfft(r, 2 * n)
-    acf = np.fft.irfft(spectrum * np.conj(spectrum))[: min(max_lag, n)]
-    if acf[0] <= 0:
-        return 1.0
-    rho = acf / acf[0]
-    below = np.flatnonzero(rho[1:] <= 0)
-    stop = int(below[0]) + 1 if len(below) else len(rho)
-    return float(max(1.0, 1 + 2 * np.sum(rho[1:stop])))
 
 
 def _fit(problem: _Problem, start: dict[str, float]) -> optimize.OptimizeResult:
@@ -531,17 +393,55 @@ def _fit(problem: _Problem, start: dict[str, float]) -> optimize.OptimizeResult:
     theta0 = np.clip(params.to_theta(start), low + 1e-9, high - 1e-9)
     result = optimize.least_squares(problem.residuals, theta0, bounds=(low, high),
                                     x_scale="jac", method="trf", xtol=1e-10, ftol=1e-10,
-                                    max_nfev=400)
-    if not np.all(np.isfinite(result.x)):
-        raise SolverError("the identification's least-squares fit did not converge")
+                                    max_nfev=MAX_EVALUATIONS)
+    if result.status <= 0 or not np.all(np.isfinite(result.x)):
+        raise SolverError(f"the identification's least-squares fit did not converge in "
+                          f"{result.nfev} evaluations ({result.message})")
+    values = params.to_values(result.x)
+    if np.any(result.fun == BARRIER):
+        where = ", ".join(f"{k} = {v:.4g}" for k, v in values.items())
+        raise SolverError(f"the identification's fit ended where the model cannot be evaluated "
+                          f"({where})")
+    at_bound = [key for key, x, lo, hi in zip(params.keys, result.x, low, high, strict=True)
+                if min(x - lo, hi - x) <= 1e-6 * max(1.0, abs(hi - lo))]
+    if at_bound:
+        raise ParameterError(
+            "the fit ended at the bound of " + ", ".join(f"{k} ({values[k]:.4g})" for k in at_bound)
+            + ": the records are not of this design's arm (another rig, or a design far from it)")
     return result
+
+
+def _check_start_explains(problem: _Problem, start: dict[str, float]) -> None:
+    """Refuse records whose strain the best arm of the first search does not explain
+    (:data:`~mdfms_ctrl.rig.information.MIN_START_VAF`): noise, or another rig's record."""
+    for ch, pred in zip(problem.channels, problem.predictions(start), strict=True):
+        if ch.strain is None:
+            continue
+        vaf = explained_variance(ch.strain, pred["root_strain"])
+        if vaf < MIN_START_VAF:
+            raise ParameterError(
+                f"{ch.record.source}: the strain does not follow the slider's motion on any arm "
+                f"this design can be calibrated to (the best explains {max(vaf, 0.0):.0f} % of "
+                f"its variance, at least {MIN_START_VAF:g} % needed): a record of noise, or of "
+                "another rig")
+
+
+def _jacobian(problem: _Problem, theta: NDArray, step: float = 1e-6) -> NDArray:
+    """Forward differences of the weighted residuals in the fitted coordinates."""
+    base = problem.residuals(theta)
+    columns = []
+    for i in range(len(theta)):
+        shifted = np.array(theta, dtype=float)
+        shifted[i] += step * max(1.0, abs(shifted[i]))
+        columns.append((problem.residuals(shifted) - base) / (shifted[i] - theta[i]))
+    return np.column_stack(columns)
 
 
 def _reweight(problem: _Problem, values: dict[str, float]) -> None:
     """Weight each channel by its residual's standard deviation at ``values``."""
     for i, (ch, pred) in enumerate(zip(problem.channels, problem.predictions(values),
                                        strict=True)):
-        for name, measured in _measured(ch).items():
+        for name, measured in measured_channels(ch).items():
             rms = float(np.std(pred[name] - measured))
             if rms > 0:
                 problem.scale[(i, name)] = rms
@@ -572,8 +472,12 @@ def identify(records: Record | Sequence[Record], design: Design, *,
     Raises
     ------
     ParameterError
-        On an unknown free key, a record shorter than one first-mode period, or a gauge asked for
-        without any strain channel.
+        On an unknown free key, a record shorter than one first-mode period, a gauge asked for
+        without any strain channel, or a record that tells nothing about the arm
+        (:mod:`~mdfms_ctrl.rig.information`: the slider did not move, the strain is constant, of a
+        level the gauge cannot explain, noise, or another rig's), or a fit that ends at a bound.
+    SolverError
+        When a fit does not converge.
     """
     records = [records] if isinstance(records, Record) else list(records)
     if not records:
@@ -593,7 +497,15 @@ def identify(records: Record | Sequence[Record], design: Design, *,
         raise ParameterError("--free needs at least one of the arm's parameters ("
                              + ", ".join(FREE_KEYS) + "): the drive is fitted with the arm known")
     result = _identify_arm(records, design, free=arm, bootstrap=bootstrap, seed=seed)
-    return _with_drive(result, records, drive) if drive else result
+    if not drive:
+        return result
+    stage = fit_drive(result.design, records, drive)
+    return dataclasses.replace(
+        result, design=stage.design, estimates={**result.estimates, **stage.estimates},
+        intervals={**result.intervals, **stage.intervals},
+        standard_errors={**result.standard_errors, **stage.errors},
+        held={**result.held, **stage.held}, fit=[*result.fit, *stage.fit],
+        not_separable=[*result.not_separable, *stage.not_separable])
 
 
 def _identify_arm(records: list[Record], design: Design, *, free: list[str], bootstrap: int,
@@ -613,10 +525,33 @@ def _identify_arm(records: list[Record], design: Design, *, free: list[str], boo
     highest = modes[min(2, len(modes) - 1)][0] if any(
         k.endswith("[2]") for k in free) else modes[min(1, len(modes) - 1)][0]
     cutoff_hz, integrate_hz = max(2.5 * highest, 30.0), 0.2 * modes[0][0]
-    channels = [_prepare(r, cutoff_hz=cutoff_hz, integrate_hz=integrate_hz) for r in records]
+    channels = [prepare(r, cutoff_hz=cutoff_hz, integrate_hz=integrate_hz) for r in records]
+    information = [record_information(ch, nominal, modes=3, cutoff_hz=cutoff_hz)
+                   for ch in channels]
+    refuse_uninformative(information)
+    for i in range(1, 3):  # the second and third modes' damping need those modes excited
+        key = f"model.mode_damping[{i}]"
+        snrs = [info.mode_snr[i] for info in information if len(info.mode_snr) > i]
+        if key in free and snrs and max(snrs) < MIN_SNR:
+            free.remove(key)
+            held[key] = (f"mode {i + 1} is not excited above the gauge's noise (signal-to-noise "
+                         f"{max(snrs):.2g}, at least {MIN_SNR:g} needed): held at the design's "
+                         "value")
     params = _Parameters(design, free)
     problem = _Problem(design, channels, params)
     start = _grid_start(problem, params, cutoff_hz)
+    _check_start_explains(problem, start)
+    rank, relative = fisher_information(_jacobian(problem, params.to_theta(start)))
+    blind = [key for key, norm in zip(params.keys, relative, strict=True) if norm < 1e-6]
+    if blind and len(blind) < len(free):
+        for key in blind:
+            held[key] = ("the records have no sensitivity to it (a zero column of the Fisher "
+                         "information): held at the design's value")
+        return _refit_without(records, design, [k for k in free if k not in blind], held, [],
+                              bootstrap, seed)
+    if rank == 0:
+        raise ParameterError("the records tell nothing about the arm's parameters (the Fisher "
+                             "information is zero)")
     result = _fit(problem, start)
     _reweight(problem, params.to_values(result.x))
     result = _fit(problem, params.to_values(result.x))
@@ -645,8 +580,9 @@ def _identify_arm(records: list[Record], design: Design, *, free: list[str], boo
                          "held at the design's value")
         return _refit_without(records, design, [k for k in free if k not in vague], held,
                               not_separable, bootstrap, seed)
-    return _result(problem, result, covariance, tau, not_separable, correlation, held,
-                   bootstrap, seed)
+    return dataclasses.replace(
+        _result(problem, result, covariance, tau, not_separable, correlation, held, bootstrap,
+                seed, information), fisher_rank=rank)
 
 
 def _relative_widths(params: _Parameters, theta: NDArray, covariance: NDArray) -> dict[str, float]:
@@ -656,15 +592,13 @@ def _relative_widths(params: _Parameters, theta: NDArray, covariance: NDArray) -
     return {k: float(1.96 * sd[i] / max(abs(values[k]), 1e-12)) for i, k in enumerate(params.keys)}
 
 
-def _refit_without(records, design, free, held, not_separable, bootstrap, seed
-                   ) -> IdentificationResult:
+def _refit_without(records: list[Record], design: Design, free: list[str],
+                   held: dict[str, str], not_separable: list[str], bootstrap: int,
+                   seed: int) -> IdentificationResult:
+    """The arm's stage again with fewer free keys, what was held and found so far kept."""
     inner = _identify_arm(records, design, free=free, bootstrap=bootstrap, seed=seed)
-    return IdentificationResult(
-        design=inner.design, estimates=inner.estimates, intervals=inner.intervals,
-        standard_errors=inner.standard_errors, correlation=inner.correlation,
-        not_separable=not_separable + inner.not_separable, held={**held, **inner.held},
-        fit=inner.fit, modes=inner.modes, frequency_response=inner.frequency_response,
-        records=inner.records, predictions=inner.predictions, measured=inner.measured)
+    return dataclasses.replace(inner, not_separable=not_separable + inner.not_separable,
+                               held={**held, **inner.held})
 
 
 def _covariance(problem: _Problem, result: optimize.OptimizeResult) -> tuple[NDArray, float]:
@@ -680,18 +614,15 @@ def _covariance(problem: _Problem, result: optimize.OptimizeResult) -> tuple[NDA
     offset = 0
     p = len(result.x)
     for ch in problem.channels:
-        for values in _measured(ch).values():
+        for values in measured_channels(ch).values():
             rows = slice(offset, offset + len(values))
             block = r[rows]
-            tau = _autocorrelation_time(block)
+            tau = autocorrelation_time(block)
             largest = max(largest, tau)
             variance = float(block @ block) / max(1, len(block) - p)
             b += variance * tau * (jac[rows].T @ jac[rows])
             offset += len(values)
-    try:
-        inverse = np.linalg.pinv(a)
-    except np.linalg.LinAlgError:
-        raise SolverError("the identification's Jacobian is singular") from None
+    inverse = np.linalg.pinv(a)  # a rank-deficient J'J: its null directions get no variance
     return inverse @ b @ inverse, largest
 
 
@@ -706,26 +637,21 @@ def _model_form_spread(problem: _Problem, result: optimize.OptimizeResult,
     shifts = []
     for variant in ("filters", "encoder"):
         if variant == "filters":
-            channels = [_prepare(r, cutoff_hz=0.7 * cutoff_hz, integrate_hz=1.5 * integrate_hz)
+            channels = [prepare(r, cutoff_hz=0.7 * cutoff_hz, integrate_hz=1.5 * integrate_hz)
                         for r in records]
         else:  # a second quantisation of the position: the error the encoder's steps make
-            channels = [_prepare(dataclasses.replace(r, slider_pos=r.slider_pos + _quantum(
+            channels = [prepare(dataclasses.replace(r, slider_pos=r.slider_pos + quantum(
                 r.slider_pos) * rng.uniform(-0.5, 0.5, len(r.slider_pos))),
                 cutoff_hz=cutoff_hz, integrate_hz=integrate_hz) for r in records]
         other = _Problem(problem.design, channels, problem.params)
         other.fixed_gauge = problem.fixed_gauge
         _reweight(other, problem.params.to_values(result.x))
         refit = optimize.least_squares(other.residuals, result.x, bounds=(low, high),
-                                       x_scale="jac", method="trf", max_nfev=60)
+                                       x_scale="jac", method="trf", max_nfev=REFIT_EVALUATIONS)
+        if refit.status <= 0:
+            problem.unconverged_refits += 1
         shifts.append(refit.x - result.x)
     return np.sqrt(np.sum(np.square(shifts), axis=0))
-
-
-def _quantum(position: NDArray) -> float:
-    """The encoder's step, read off the record (the smallest change that recurs), m."""
-    steps = np.abs(np.diff(position))
-    steps = steps[steps > 0]
-    return float(np.percentile(steps, 5)) if len(steps) else 0.0
 
 
 def _separability(keys: list[str], covariance: NDArray, widths: dict[str, float]
@@ -760,7 +686,7 @@ def _bootstrap(problem: _Problem, result: optimize.OptimizeResult, samples: int,
     try:
         for _ in range(samples):
             for ch, pred in zip(problem.channels, predictions, strict=True):
-                for name in _measured(ch):
+                for name in measured_channels(ch):
                     measured = ch.strain if name == "root_strain" else ch.accel_filtered
                     residual = measured - pred[name]
                     synthetic = pred[name] + _resample_blocks(residual, block, rng)
@@ -769,7 +695,10 @@ def _bootstrap(problem: _Problem, result: optimize.OptimizeResult, samples: int,
                     else:
                         ch.accel_filtered = synthetic
             refit = optimize.least_squares(problem.residuals, result.x, bounds=(low, high),
-                                           x_scale="jac", method="trf", max_nfev=40)
+                                           x_scale="jac", method="trf",
+                                           max_nfev=REFIT_EVALUATIONS)
+            if refit.status <= 0:
+                problem.unconverged_refits += 1
             estimates.append(refit.x)
             for ch, (strain, accel) in zip(problem.channels, originals, strict=True):
                 ch.strain, ch.accel_filtered = strain, accel
@@ -788,36 +717,50 @@ def _resample_blocks(residual: NDArray, block: int, rng: np.random.Generator) ->
 
 def _result(problem: _Problem, result: optimize.OptimizeResult, covariance: NDArray, tau: float,
             not_separable: list[str], correlation: dict[str, float], held: dict[str, str],
-            bootstrap: int, seed: int) -> IdentificationResult:
+            bootstrap: int, seed: int, information: Sequence[RecordInformation]
+            ) -> IdentificationResult:
     params = problem.params
     theta = result.x
     values = params.to_values(theta)
     derivative = params.jacobian_to_values(theta)
     sd_theta = np.sqrt(np.maximum(np.diag(covariance), 0.0))
-    first_record = problem.channels[0].record
-    block = max(round(tau), round(0.5 / first_record.dt))
+    # blocks of half a second of the most finely sampled record, or the residuals' correlation
+    block = max(round(tau), round(0.5 / min(ch.record.dt for ch in problem.channels)))
     sd_boot = _bootstrap(problem, result, bootstrap, seed, block)
     intervals, errors = {}, {}
     for i, key in enumerate(params.keys):
         kind = params.kinds[i]
         width = max(sd_theta[i], 0.0 if not np.isfinite(sd_boot[i]) else sd_boot[i])
-        if kind == "log":
-            intervals[key] = (float(math.exp(theta[i] - 1.96 * width)),
-                              float(math.exp(theta[i] + 1.96 * width)))
+        if kind == "log":  # (an exponent past a double's range: that side is unbounded)
+            intervals[key] = (float(math.exp(max(theta[i] - 1.96 * width, -700.0))),
+                              float(math.exp(min(theta[i] + 1.96 * width, 700.0))))
         else:
             intervals[key] = (float(theta[i] - 1.96 * width), float(theta[i] + 1.96 * width))
         errors[key] = (float(sd_theta[i] * derivative[i]),
                        float(sd_boot[i] * derivative[i]) if np.isfinite(sd_boot[i]) else math.nan)
     calibrated = _design_with(problem.design, values)
     predictions = problem.predictions(values)
-    fit = []
+    fit, warnings = [], []
     for ch, pred in zip(problem.channels, predictions, strict=True):
-        for name, measured in _measured(ch).items():
+        for name, measured in measured_channels(ch).items():
             residual = pred[name] - measured
             spread = float(np.std(measured))
             fit.append({"record": ch.record.source, "channel": name,
                         "nrmse": float(np.sqrt(np.mean(residual**2))) / spread,
-                        "vaf_pct": 100 * (1 - float(np.var(residual)) / spread**2)})
+                        "vaf_pct": explained_variance(measured, pred[name])})
+    for ch, pred, info in zip(problem.channels, predictions, information, strict=True):
+        if ch.strain is None or not info.noise_rms:
+            continue
+        left = float(np.std(ch.strain - pred["root_strain"]))
+        if left > RESIDUAL_NOISE_RATIO * info.noise_rms:
+            warnings.append(f"{ch.record.source}: the fit leaves a strain residual "
+                            f"{left / info.noise_rms:.1f} times the gauge's noise: something the "
+                            "model does not hold (a nonlinearity, a loose clamp, a record of "
+                            "another rig's arm)")
+    if problem.unconverged_refits:
+        warnings.append(f"{problem.unconverged_refits} refits of the intervals stopped at their "
+                        f"limit of {REFIT_EVALUATIONS} evaluations: the intervals may be narrower "
+                        "than the records allow")
     modes = _modes_table(problem, result, covariance, calibrated)
     responses = [_frequency_response(ch, problem.model(values), values.get(
         GAUGE, problem.fixed_gauge)) for ch in problem.channels]
@@ -826,7 +769,8 @@ def _result(problem: _Problem, result: optimize.OptimizeResult, covariance: NDAr
         correlation=correlation, not_separable=not_separable, held=held, fit=fit, modes=modes,
         frequency_response=responses, records=[ch.record.source for ch in problem.channels],
         predictions=predictions,
-        measured=[{"t": ch.record.t, **_measured(ch)} for ch in problem.channels])
+        measured=[{"t": ch.record.t, **measured_channels(ch)} for ch in problem.channels],
+        information=list(information), warnings=warnings)
 
 
 def _modes_table(problem: _Problem, result: optimize.OptimizeResult, covariance: NDArray,
@@ -857,7 +801,7 @@ def _modes_table(problem: _Problem, result: optimize.OptimizeResult, covariance:
     return rows
 
 
-def _frequency_response(channels: _Channels, model: CoupledModel, gauge: float
+def _frequency_response(channels: Channels, model: CoupledModel, gauge: float
                         ) -> dict[str, NDArray]:
     """Empirical slider position -> strain (Welch cross-spectra) and the fitted model's."""
     record = channels.record
@@ -881,150 +825,3 @@ def _frequency_response(channels: _Channels, model: CoupledModel, gauge: float
             "coherence": coherence[keep], "model": gauge * response}
 
 
-# --------------------------------------------------------------------------------------------
-# The drive's stage: command -> slider position on the nonlinear plant.
-# --------------------------------------------------------------------------------------------
-
-
-def _applied_frequency(record: Record, design: Design) -> NDArray:
-    """The supply frequency the drive applies for the recorded command (range, then rate) as
-    each sample interval's mean, as :func:`~mdfms_ctrl.model.closed_loop.run_closed_loop`'s integrator
-    applies it: the drive slews linearly at its rate limit towards the command, reaching it in
-    ``|d| / (rate dt)`` of the interval on a step ``d`` (mean ``command - d |d| / (2 rate dt)``),
-    or slews the whole interval (mean half-way)."""
-    limit, step = design.drive.max_frequency, design.drive.max_frequency_rate * record.dt
-    command = np.clip(record.supply_freq, -limit, limit)
-    applied = np.empty(len(command))
-    value = 0.0
-    for k in range(len(command) - 1):
-        value, applied[k] = slewed_step(value, float(command[k + 1]), step)
-    applied[-1] = value
-    return applied
-
-
-class _DriveProblem:
-    def __init__(self, design: Design, records: list[Record], keys: list[str]) -> None:
-        self.design, self.records, self.keys = design, records, keys
-        self.applied = [_applied_frequency(r, design) for r in records]
-        self.scale = [max(_quantum(r.slider_pos) / math.sqrt(12), 1e-9) for r in records]
-        self.start = np.array([math.log(_value(design, k)) for k in keys])
-
-    def design_at(self, theta: NDArray) -> Design:
-        return self.design.replace(**{k: float(math.exp(t)) for k, t in
-                                      zip(self.keys, theta, strict=True)})
-
-    def positions(self, theta: NDArray) -> list[NDArray]:
-        from ..model.simulate import simulate
-
-        model = build_model(self.design_at(theta), modes=PLANT_MODES, coupling="two-way",
-                            torque_law="kloss")
-        return [simulate(model, r.t - r.t[0], f).outputs[0] for r, f in
-                zip(self.records, self.applied, strict=True)]
-
-    def residuals(self, theta: NDArray) -> NDArray:
-        try:
-            simulated = self.positions(theta)
-        except (ParameterError, SolverError, np.linalg.LinAlgError, ValueError):
-            return np.full(sum(len(r.t) for r in self.records), 1e3)
-        return np.concatenate([(y - r.slider_pos) / scale for y, r, scale in
-                               zip(simulated, self.records, self.scale, strict=True)])
-
-
-def _value(design: Design, key: str) -> float:
-    section, name = key.split(".")
-    return float(getattr(getattr(design, section), name))
-
-
-def _with_drive(result: IdentificationResult, records: list[Record], keys: list[str]
-                ) -> IdentificationResult:
-    """Fit the drive's ``keys`` with the identified arm and merge them into ``result``.
-
-    The keys are screened first with the Jacobian at the design's values: a key the records cannot
-    tell even with white residuals (95 % half-width over :data:`VAGUE_DRIVE`) is held, and of two
-    keys whose columns correlate over :data:`NOT_SEPARABLE` the weaker is held (the pair is
-    reported not separable): an unidentifiable parameter would only stall the fit."""
-    held = dict(result.held)
-    not_separable = list(result.not_separable)
-    problem = _DriveProblem(result.design, records, list(keys))
-    jac = _drive_jacobian(problem, problem.start)
-    norms = np.sqrt(np.sum(jac**2, axis=0))
-    kept = []
-    for i, key in enumerate(problem.keys):
-        width = 1.96 / max(norms[i], 1e-300)
-        if width > VAGUE_DRIVE:
-            held[key] = (f"the records do not tell it (+/-{100 * width:.0f} % at 95 % even with "
-                         "white residuals): held at the design's value")
-        else:
-            kept.append(i)
-    for a in list(kept):
-        for b in list(kept):
-            if a < b and a in kept and b in kept:
-                corr = float(jac[:, a] @ jac[:, b] / (norms[a] * norms[b]))
-                if abs(corr) > NOT_SEPARABLE:
-                    weak = a if norms[a] < norms[b] else b
-                    kept.remove(weak)
-                    other = b if weak == a else a
-                    not_separable.append(
-                        f"{problem.keys[a]} and {problem.keys[b]} are not separable by these "
-                        f"records (correlation {corr:+.3f})")
-                    held[problem.keys[weak]] = (f"not separable from {problem.keys[other]}: held "
-                                                "at the design's value")
-    estimates, intervals, errors = dict(result.estimates), dict(result.intervals), dict(
-        result.standard_errors)
-    design = result.design
-    rows = list(result.fit)
-    if kept:
-        problem = _DriveProblem(result.design, records, [problem.keys[i] for i in kept])
-        fit = optimize.least_squares(problem.residuals, problem.start, method="trf",
-                                     diff_step=1e-2, max_nfev=30)
-        # the encoder's steps are an error in the measured position that least squares does not
-        # see as noise: refit on the position quantised once more, and count the shift
-        rng = np.random.default_rng(2)
-        requantised = _DriveProblem(result.design, [dataclasses.replace(
-            r, slider_pos=r.slider_pos + _quantum(r.slider_pos) * rng.uniform(
-                -0.5, 0.5, len(r.t))) for r in records], problem.keys)
-        shifted = optimize.least_squares(requantised.residuals, fit.x, method="trf",
-                                         diff_step=1e-2, max_nfev=15)
-        sd = np.sqrt(_drive_errors(problem, fit) ** 2 + (shifted.x - fit.x) ** 2)
-        for i, key in enumerate(problem.keys):
-            value = float(math.exp(fit.x[i]))
-            estimates[key] = value
-            intervals[key] = (float(math.exp(fit.x[i] - 1.96 * sd[i])),
-                              float(math.exp(fit.x[i] + 1.96 * sd[i])))
-            errors[key] = (float(sd[i] * value), math.nan)
-            design = design.replace(**{key: value})
-        theta = fit.x
-    else:
-        theta = problem.start
-    for record, y in zip(records, problem.positions(theta), strict=True):
-        residual = y - record.slider_pos
-        spread = float(np.std(record.slider_pos))
-        rows.append({"record": record.source, "channel": "slider_pos",
-                     "nrmse": float(np.sqrt(np.mean(residual**2))) / spread,
-                     "vaf_pct": 100 * (1 - float(np.var(residual)) / spread**2)})
-    return dataclasses.replace(result, design=design, estimates=estimates, intervals=intervals,
-                               standard_errors=errors, held=held, fit=rows,
-                               not_separable=not_separable)
-
-
-def _drive_jacobian(problem: _DriveProblem, theta: NDArray, step: float = 0.02) -> NDArray:
-    """Forward differences of the normalised position residual in the log-parameters."""
-    base = problem.residuals(theta)
-    columns = []
-    for i in range(len(theta)):
-        shifted = theta.copy()
-        shifted[i] += step
-        columns.append((problem.residuals(shifted) - base) / step)
-    return np.column_stack(columns)
-
-
-def _drive_errors(problem: _DriveProblem, fit: optimize.OptimizeResult) -> NDArray:
-    """Standard errors of the drive's log-parameters: the sandwich covariance with the position
-    residual's autocorrelation time (the residual of a position is smooth: few independent
-    samples)."""
-    r, jac = fit.fun, fit.jac
-    a = jac.T @ jac
-    tau = _autocorrelation_time(r, max_lag=round(1.0 / problem.records[0].dt))
-    variance = float(r @ r) / max(1, len(r) - len(fit.x))
-    covariance = np.linalg.pinv(a) * variance * tau
-    return np.sqrt(np.maximum(np.diag(covariance), 0.0))

@@ -39,6 +39,10 @@ RATE_RANGE_HZ = (200.0, 10_000.0)
 MAX_RECORD_SAMPLES = 2_000_000
 """The most rows a record may hold (an hour at 500 Hz, 200 s at 10 kHz)."""
 
+MAX_RECORD_BYTES = 400_000_000
+"""The largest record file, bytes: the most rows at 200 characters each (``/dev/zero`` is not
+read to the end of memory)."""
+
 COLUMNS = {"t": "t_s", "supply_freq": "supply_freq_hz", "slider_pos": "slider_pos_m",
            "root_strain": "root_strain", "tip_accel": "tip_accel_m_s2"}
 
@@ -146,15 +150,32 @@ def _check_record(record: Record) -> None:
                              "at least one first-mode period")
 
 
+def _read_record_text(source: str) -> str:
+    """The text of a record file: at most :data:`MAX_RECORD_BYTES` of UTF-8 text."""
+    try:
+        with open(source, "rb") as handle:
+            data = handle.read(65536)  # a binary file (/dev/zero) is known by its first bytes
+            if b"\0" in data:
+                raise ParameterError(f"--data {source}: a binary file, not a CSV record")
+            data += handle.read(MAX_RECORD_BYTES + 1 - len(data))
+    except OSError as exc:
+        raise ParameterError(f"--data {source}: cannot read the file ({exc.strerror})") from None
+    if len(data) > MAX_RECORD_BYTES:
+        raise ParameterError(f"--data {source}: larger than {MAX_RECORD_BYTES} bytes, more than "
+                             f"a record's {MAX_RECORD_SAMPLES} rows (docs/identification.md)")
+    if b"\0" in data:
+        raise ParameterError(f"--data {source}: a binary file, not a CSV record")
+    try:
+        return data.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        raise ParameterError(f"--data {source}: not UTF-8 text (byte {exc.start} is "
+                             f"0x{data[exc.start]:02x}; a record is a CSV file)") from None
+
+
 def read_record(path: str | Path) -> Record:
     """Read a record file (module docstring), checking it; ``ParameterError`` names the problem."""
     source = str(path)
-    try:
-        text = Path(path).read_text(encoding="utf-8-sig")
-    except OSError as exc:
-        raise ParameterError(f"--data {source}: cannot read the file ({exc.strerror})") from None
-    except UnicodeDecodeError:
-        raise ParameterError(f"{source}: not UTF-8 text (a record is a CSV file)") from None
+    text = _read_record_text(source)
     comments: list[str] = []
     lines = iter(text.splitlines())
     header_line = None
@@ -166,13 +187,22 @@ def read_record(path: str | Path) -> Record:
             break
     if header_line is None:
         raise ParameterError(f"{source}: no header line (t_s,supply_freq_hz,...)")
+    if '"' in text:
+        line = 1 + text[:text.index('"')].count("\n")
+        raise ParameterError(f"{source}: line {line} holds a quote: a record's values are plain "
+                             "numbers separated by commas")
     header = [h.strip() for h in next(csv.reader([header_line]))]
     missing = [c for c in ("t_s", "supply_freq_hz", "slider_pos_m") if c not in header]
     if missing:
         raise ParameterError(f"{source}: missing required column(s) {', '.join(missing)} "
                              f"(header: {', '.join(header)}; docs/identification.md)")
     rows = []
-    for number, row in enumerate(csv.reader(lines), start=len(comments) + 2):
+    try:
+        numbered = list(enumerate(csv.reader(lines), start=len(comments) + 2))
+    except csv.Error as exc:  # a field over the csv module's limit (128 kB)
+        raise ParameterError(f"{source}: not a record's CSV ({exc}): its values are plain "
+                             "numbers separated by commas") from None
+    for number, row in numbered:
         if not row or (len(row) == 1 and not row[0].strip()):
             continue
         if len(rows) >= MAX_RECORD_SAMPLES:

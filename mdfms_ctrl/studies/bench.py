@@ -140,7 +140,7 @@ def mpc_benchmark(design: Design | None = None, *, steps: int = 200) -> dict[str
     model = build_model(design, modes=2, coupling="two-way", torque_law="vf")
     lqg = design_lqg(model, spec.dt, LQGWeights())
     plan = plan_for_move(model, spec)
-    settings = MPCSettings(horizon=50)
+    settings = MPCSettings(horizon_samples=50)
     reference = build_reference(lqg, linear_model(model, supply_freq=0.0, dt=spec.dt)[:, "supply_freq"],
                                 plan.command, ratio=model.ratio, pole_pairs=model.drive.pole_pairs,
                                 dt=spec.dt, padding=400)
@@ -174,7 +174,7 @@ def mpc_benchmark(design: Design | None = None, *, steps: int = 200) -> dict[str
     with warnings.catch_warnings():  # cvxpy warns of OSQP's "inaccurate" at the same tolerances
         warnings.simplefilter("ignore", UserWarning)
         cvxpy_times = replay(cvx)
-    out: dict[str, Any] = {"name": "mpc_step_benchmark", "horizon": settings.horizon,
+    out: dict[str, Any] = {"name": "mpc_step_benchmark", "horizon": settings.horizon_samples,
                            "sample_time_s": spec.dt, "steps": len(ours),
                            "variables": controller.qp.n_vars, "constraints": controller.qp.n_rows}
     for key, values in (("mpc", ours), ("textbook_sparse", sparse_times), ("cvxpy", cvxpy_times)):
