@@ -15,7 +15,7 @@ import sys
 import time
 
 import mdfms_ctrl as mc
-from mdfms_ctrl.control.controllers import MoveSpec
+from mdfms_ctrl.control.spec import MoveSpec
 from mdfms_ctrl.model.parameters import design_to_mapping
 from mdfms_ctrl.studies.sweep import evaluate_point, grid_points, parse_axis, run_sweep
 

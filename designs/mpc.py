@@ -21,7 +21,7 @@ import numpy as np
 import mdfms_ctrl as mc
 from mdfms_ctrl.console import progress_bar
 from mdfms_ctrl.control.adaptive import AdaptiveMPC
-from mdfms_ctrl.control.controllers import MODEL_BANK
+from mdfms_ctrl.control.spec import MODEL_BANK
 
 DESIGN = mc.load_design()
 SPEC = mc.MoveSpec(dt=mc.default_sample_time("mpc-bank"))  # 0.2 m, 0.15 m/s, 2 m/s^2, 5 ms

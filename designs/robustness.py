@@ -42,8 +42,8 @@ import numpy as np
 
 import mdfms_ctrl as mc
 from mdfms_ctrl.console import progress_bar
-from mdfms_ctrl.control.controllers import MODEL_BANK, design_model
 from mdfms_ctrl.control.planner import minimum_time_plan
+from mdfms_ctrl.control.spec import MODEL_BANK, design_model
 from mdfms_ctrl.model.simulate import load_compiled_loop
 from mdfms_ctrl.threads import single_threaded_blas
 

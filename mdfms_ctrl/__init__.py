@@ -16,18 +16,12 @@ from __future__ import annotations
 
 import logging
 
-from .control.controllers import (
-    CONTROLLERS,
-    MoveSpec,
-    default_sample_time,
-    make_controller,
-    scale_first_mode,
-    settling_band,
-    simulate_move,
-)
+from .control.bands import settling_band
+from .control.controllers import make_controller, simulate_move
 from .control.lqg import LQGController, LQGDesign, LQGWeights, bryson_weights, design_lqg
 from .control.moves import FeedforwardController, Move, frequency_command, s_curve_move, trapezoidal_move
 from .control.shaping import Shaper, design_shaper, residual_vibration, shape_move, single_mode_shaper
+from .control.spec import CONTROLLERS, MoveSpec, default_sample_time, scale_first_mode
 from .errors import MdfmsError, ParameterError, SolverError
 from .model.beam import clamped_free_roots, exact_frequencies_hz, rayleigh_ritz, tip_mass_roots
 from .model.closed_loop import ClosedLoopResult, Controller, Measurement, Sensors, run_closed_loop

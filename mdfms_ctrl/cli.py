@@ -23,8 +23,8 @@ import numpy as np
 from . import __version__
 from .checks import check_integer, check_number
 from .console import eng, progress_bar, unit_of_key
-from .control.controllers import CONTROLLERS, MoveSpec, default_sample_time
 from .control.latency import LATENCY_CLOCKS
+from .control.spec import CONTROLLERS, MoveSpec, default_sample_time
 from .errors import MdfmsError, ParameterError, SolverError
 from .model.beam import exact_frequencies_hz, tip_mass_roots
 from .model.closed_loop import Sensors
@@ -692,14 +692,9 @@ def _model_bank(text: str) -> tuple[float, ...]:
 
 
 def _cmd_move(args: argparse.Namespace, design: Design) -> None:
-    from .control.controllers import (
-        MoveSpec,
-        check_load_torque,
-        default_sample_time,
-        make_controller,
-        settling_band,
-        simulate_move,
-    )
+    from .control.bands import settling_band
+    from .control.controllers import check_load_torque, make_controller, simulate_move
+    from .control.spec import MoveSpec, default_sample_time
     from .model.closed_loop import MAX_SIMULATION_STEPS
 
     if args.ts is None:
@@ -901,7 +896,8 @@ def _cmd_excite(args: argparse.Namespace, design: Design) -> None:
 
 
 def _cmd_export(args: argparse.Namespace, design: Design) -> None:
-    from .control.controllers import MoveSpec, default_sample_time, make_controller
+    from .control.controllers import make_controller
+    from .control.spec import MoveSpec, default_sample_time
     from .deploy.export import export_controller, refusal
 
     check_integer("--delay", args.delay, low=0, high=100, unit="samples")

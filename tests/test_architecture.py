@@ -25,7 +25,7 @@ LAYERS = {
               "analysis", "metrics", "closed_loop"],
     "control": ["moves", "shaping", "lqg", "interior_point", "mpc", "mpc_reference",
                 "plan_cache", "band_planner", "planner", "adaptive", "estimation", "latency", "rebase",
-                "replanning", "controllers"],
+                "replanning", "spec", "planned", "controllers", "bands"],
     "rig": ["records", "excitation", "response", "information", "drive_fit", "identification"],
     "deploy": ["codegen", "export"],
     "studies": ["paper", "plotting", "sweep", "report", "bench"],

@@ -12,7 +12,7 @@ import pytest
 import mdfms_ctrl.control.band_planner as band_planner
 import mdfms_ctrl.control.planner as planner
 from mdfms_ctrl.control.band_planner import BandProblem, solve_band_qp
-from mdfms_ctrl.control.controllers import scale_first_mode
+from mdfms_ctrl.control.spec import scale_first_mode
 from mdfms_ctrl.model.plant import build_model, linear_model
 
 # the method silences NumPy's warnings of an iterate that overflows (it then stops): none leaks

@@ -243,7 +243,7 @@ def test_band_defaults_to_the_designs_stated_uncertainty(seed):
     """The move's band (robust-plan's and the re-planner's; ``--band``, ``MoveSpec.robust_band``):
     as given, else the design's ``model.first_mode_uncertainty`` when above 0, else +/-30 %, the
     same from the command line and the API."""
-    from mdfms_ctrl.control.controllers import move_band
+    from mdfms_ctrl.control.spec import move_band
 
     assert seed.model.first_mode_uncertainty == 0.3
     narrow = seed.replace(**{"model.first_mode_uncertainty": 0.12})

@@ -8,7 +8,6 @@ import pytest
 import scipy.signal as sg
 
 import mdfms_ctrl as mc
-from mdfms_ctrl.control.controllers import _deviation_design, design_model
 from mdfms_ctrl.control.lqg import (
     ROLL_OFF_ORDER,
     LQGController,
@@ -16,7 +15,9 @@ from mdfms_ctrl.control.lqg import (
     roll_off_filter,
 )
 from mdfms_ctrl.control.mpc import MPCController, MPCLimits, MPCSettings, build_reference
+from mdfms_ctrl.control.planned import deviation_design
 from mdfms_ctrl.control.replanning import ReplanSettings
+from mdfms_ctrl.control.spec import design_model
 from mdfms_ctrl.model.closed_loop import Measurement
 
 DESIGN = mc.seed_design()
@@ -61,7 +62,7 @@ def test_controllers_run_the_law_of_their_state_space(delay, roll_off):
     zero plan, give the commands of the design's controller as a python-control StateSpace (the
     law written as matrices: filter, roll-off, prediction across the delay, gains)."""
     spec = mc.MoveSpec(dt=DT, compute_delay=delay, strain_roll_off=roll_off)
-    lqg, reference_model = _deviation_design(DESIGN, spec, None, margins=False)
+    lqg, reference_model = deviation_design(DESIGN, spec, None, margins=False)
     assert lqg.delay == delay and lqg.strain_roll_off == spec.roll_off
     samples = 120
     y = _inputs(samples)
@@ -97,15 +98,15 @@ def test_the_roll_off_makes_the_delayed_loop_stable_at_low_damping():
     mode, 10-19 Hz over the band, is in the strain and not in the one-mode filter)."""
     plants = [mc.scale_first_mode(DESIGN, e).replace(**{"model.damping_ratio": 0.005})
               for e in (-0.3, -0.2, -0.1, 0.0, 0.1, 0.2, 0.3)]
-    rolled, _ = _deviation_design(DESIGN, mc.MoveSpec(dt=DT, compute_delay=1), None,
+    rolled, _ = deviation_design(DESIGN, mc.MoveSpec(dt=DT, compute_delay=1), None,
                                   margins=False)
-    bare, _ = _deviation_design(DESIGN, mc.MoveSpec(dt=DT, compute_delay=1, strain_roll_off=0),
+    bare, _ = deviation_design(DESIGN, mc.MoveSpec(dt=DT, compute_delay=1, strain_roll_off=0),
                                 None, margins=False)
-    assert rolled.strain_roll_off == mc.control.controllers.DELAY_ROLL_OFF and bare.roll_off is None
+    assert rolled.strain_roll_off == mc.control.spec.DELAY_ROLL_OFF and bare.roll_off is None
     assert max(closed_loop_spectral_radius(rolled, p) for p in plants) < 1.0
     assert max(closed_loop_spectral_radius(bare, p) for p in plants) > 1.0
     # a controller that does not know of the delay is unstable there, too
-    untold, _ = _deviation_design(DESIGN, mc.MoveSpec(dt=DT), None, margins=False)
+    untold, _ = deviation_design(DESIGN, mc.MoveSpec(dt=DT), None, margins=False)
     assert closed_loop_spectral_radius(untold, plants[3], delay_samples=1) > 1.0
 
 

@@ -21,7 +21,7 @@ from mdfms_ctrl import (
     scale_first_mode,
     simulate_move,
 )
-from mdfms_ctrl.control.controllers import default_sample_time
+from mdfms_ctrl.control.spec import default_sample_time
 
 DT = default_sample_time("lqg")
 

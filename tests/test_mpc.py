@@ -14,10 +14,11 @@ import pytest
 
 from mdfms_ctrl import Measurement, MoveSpec, ParameterError, Sensors, SolverError, build_model
 from mdfms_ctrl.control.adaptive import AdaptiveMPC, SupervisorSettings
-from mdfms_ctrl.control.controllers import MODEL_BANK, make_controller, scale_first_mode, simulate_move
+from mdfms_ctrl.control.controllers import make_controller, simulate_move
 from mdfms_ctrl.control.mpc import CondensedMPC, MPCController, MPCLimits, MPCSettings
 from mdfms_ctrl.control.mpc_reference import CvxpyMPC, TextbookSparseMPC
 from mdfms_ctrl.control.planner import minimum_time_plan, plan_fixed_duration, rigid_minimum_time
+from mdfms_ctrl.control.spec import MODEL_BANK, scale_first_mode
 from mdfms_ctrl.model.plant import linear_model
 
 DT = 0.005
@@ -389,7 +390,8 @@ def test_a_bank_model_without_a_plan_is_named(seed):
 def test_s_curve_plan_holds_the_jerk_limit(seed):
     # the plan's command run through the design model: slider acceleration and its rate stay within
     # a_max and j_max (the trapezoid's plan jumps its acceleration within one sample)
-    from mdfms_ctrl.control.controllers import design_model, plan_for_move
+    from mdfms_ctrl.control.planned import plan_for_move
+    from mdfms_ctrl.control.spec import design_model
     from mdfms_ctrl.model.plant import linear_model
 
     for profile, j_max, jerk_bound in (("trapezoid", 40.0, None), ("s-curve", 10.0, 10.0)):
@@ -419,7 +421,7 @@ def test_a_limit_left_out_of_the_first_solve_holds_when_the_plan_reaches_it(seed
     a 1.6 s plan uses (1.67 rad/s of slip, 0.52 Hz per sample), the plan is solved again with them
     and holds them, checked on python-control's simulation of the plan; the plan without the
     tightened limit breaks it (the check can fail)."""
-    from mdfms_ctrl.control.controllers import design_model
+    from mdfms_ctrl.control.spec import design_model
 
     design = seed
     kwargs: dict = {}
@@ -481,7 +483,7 @@ def test_robust_plan_settles_arms_between_its_samples_open_loop(seed):
     band's edges and midway between samples, on the 6-mode nonlinear Kloss plant, every move
     settles by the plan's end, open loop; the plan is shorter than the adaptive bank's worst case
     (2.41 s)."""
-    from mdfms_ctrl.control.controllers import ROBUST_EDGE, ROBUST_SPACING
+    from mdfms_ctrl.control.planned import ROBUST_EDGE, ROBUST_SPACING
 
     spec = MoveSpec(dt=0.005)
     setup = make_controller("robust-plan", seed, spec)

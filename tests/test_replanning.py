@@ -15,18 +15,12 @@ import numpy as np
 import pytest
 
 import mdfms_ctrl as mc
-from mdfms_ctrl.control.controllers import (
-    PLAN_MARGIN,
-    REPLAN_WEIGHTS,
-    _single_mpc,
-    design_model,
-    plan_for_move,
-    plant_for,
-)
 from mdfms_ctrl.control.moves import FeedforwardController
 from mdfms_ctrl.control.mpc import build_reference
+from mdfms_ctrl.control.planned import PLAN_MARGIN, REPLAN_WEIGHTS, plan_for_move, single_mpc
 from mdfms_ctrl.control.planner import drive_command, plan_fixed_duration
 from mdfms_ctrl.control.replanning import Arm, ReplanSettings
+from mdfms_ctrl.control.spec import design_model, plant_for
 from mdfms_ctrl.errors import ParameterError
 from mdfms_ctrl.model.closed_loop import Measurement, run_closed_loop
 from mdfms_ctrl.model.plant import build_model, linear_model
@@ -36,8 +30,8 @@ SPEC = mc.MoveSpec(dt=0.005)
 STUDY = ReplanSettings()  # re-plans on the model clock: results that do not depend on the machine
 
 
-def _replanning_mpc(design: mc.Design, spec: mc.MoveSpec, weights: mc.LQGWeights | None,
-                    settings: ReplanSettings) -> mc.control.controllers.ControllerSetup:
+def replanning_mpc(design: mc.Design, spec: mc.MoveSpec, weights: mc.LQGWeights | None,
+                    settings: ReplanSettings) -> mc.control.spec.ControllerSetup:
     """``mpc-replan`` as make_controller designs it (on one BLAS thread, as every controller:
     the comparisons with make_controller's other controllers are to the bit)."""
     return mc.make_controller("mpc-replan", design, spec, lqg_weights=weights,
@@ -51,7 +45,7 @@ def nominal_plan():
 
 @pytest.fixture(scope="module")
 def replanning():
-    return _replanning_mpc(DESIGN, SPEC, None, STUDY)
+    return replanning_mpc(DESIGN, SPEC, None, STUDY)
 
 
 def _simulate_plan(model, command):
@@ -205,7 +199,7 @@ def test_retarget_gives_the_filter_that_tracked_the_new_plan_from_the_start(nomi
     """The MPC follows the nominal plan for 30 samples and is retargeted to another; the Kalman
     recursion written out here from the LQG design's matrices, run on the same measurements and
     commands against the other plan from the start, gives the same deviation and integral."""
-    mpc, lqg, _, reference_model = _single_mpc(DESIGN, SPEC, None)
+    mpc, lqg, _, reference_model = single_mpc(DESIGN, SPEC, None)
     model = design_model(DESIGN, SPEC)
     other = 0.97 * np.array(nominal_plan.command)  # another plan from the first sample on
     reference = build_reference(lqg, reference_model, other, ratio=model.ratio,
@@ -253,7 +247,7 @@ def test_the_estimators_strain_model_has_the_drives_slew_exactly():
     up to the drive's largest step (a 5 ms slew: the fast modes see it whole). Agrees to 1e-6 of
     the peak (measured 1.3e-7); the held commands alone are 6 % off, the slew's area alone as
     an impulse at each sample's start 2.6 %."""
-    setup = _replanning_mpc(DESIGN, SPEC, None, ReplanSettings(first=5.0, last=5.0))
+    setup = replanning_mpc(DESIGN, SPEC, None, ReplanSettings(first=5.0, last=5.0))
     controller = setup.controller
     rate, sub, n = DESIGN.drive.max_frequency_rate, 500, 80
     rng = np.random.default_rng(1)
@@ -274,7 +268,7 @@ def test_the_estimators_held_response_is_python_controls_zoh_model(arm):
     (for every arm its fit tries) against python-control's ZOH-discrete model of the same arm
     (``sample(dt, "zoh")``), stepped: soft and heavy, lightly damped; stiff and light, well
     damped. Agrees to 1e-9 of the peak (measured 2e-12)."""
-    controller = _replanning_mpc(DESIGN, SPEC, None, ReplanSettings(first=5.0, last=0.8)
+    controller = replanning_mpc(DESIGN, SPEC, None, ReplanSettings(first=5.0, last=0.8)
                                  ).controller
     arm = Arm(*arm)
     held = controller.estimator.held_response(arm).held
@@ -374,7 +368,7 @@ def test_the_estimate_finds_the_arm_of_the_plant(error, damping):
     """The strain of a move on the 6-mode Kloss plant of a known arm (no re-plan: ``first`` past
     the move) is fitted by the V/f reference model: first mode within 0.3 % and damping within
     15 % after 0.3 s."""
-    setup = _replanning_mpc(DESIGN, SPEC, None, ReplanSettings(first=5.0, last=5.0))
+    setup = replanning_mpc(DESIGN, SPEC, None, ReplanSettings(first=5.0, last=5.0))
     plant = mc.scale_first_mode(DESIGN, error).replace(**{"model.damping_ratio": damping})
     mc.simulate_move(setup, plant, SPEC)
     controller = setup.controller
@@ -448,7 +442,7 @@ def test_retuned_filter_and_qp_take_over_the_move():
     third re-plan takes over needs OSQP's whole 1000 iterations (measured: it stopped "inaccurate"
     at the limit, or reaches it and the step falls back to the shifted plan, with estimates a
     fifth digit apart): at most that one fallback."""
-    setup = _replanning_mpc(DESIGN, SPEC, None, ReplanSettings(late="on-time", retune=0.0))
+    setup = replanning_mpc(DESIGN, SPEC, None, ReplanSettings(late="on-time", retune=0.0))
     result = mc.simulate_move(setup, mc.scale_first_mode(DESIGN, -0.0863), SPEC)
     stats = result.controller_stats
     assert setup.controller.replans_applied >= 1
@@ -474,7 +468,7 @@ def test_a_replan_that_comes_too_late_is_dropped_and_counted():
     """On the wall clock, with a latency of one sample, no re-plan can be ready (one takes tens of
     milliseconds on any computer): each is dropped, and the loop is the nominal MPC's, sample for
     sample."""
-    slow = _replanning_mpc(DESIGN, mc.MoveSpec(dt=SPEC.dt, latency="wall"), None, ReplanSettings(
+    slow = replanning_mpc(DESIGN, mc.MoveSpec(dt=SPEC.dt, latency="wall"), None, ReplanSettings(
         latency=SPEC.dt, max_latency=SPEC.dt, late="drop"))
     plant = mc.scale_first_mode(DESIGN, -0.1121)
     result = mc.simulate_move(slow, plant, SPEC)
@@ -492,7 +486,7 @@ def test_after_a_late_replan_the_next_gets_twice_the_time():
     """A budget of 20 ms (too short for a planning solve of about 0.1 s) doubles after each late
     re-plan, to 40, 80, 160 ms (``late="drop"``): one of them is then applied (each takes 0.1 s
     here)."""
-    slow = _replanning_mpc(DESIGN, SPEC, None, ReplanSettings(latency=0.02, late="drop"))
+    slow = replanning_mpc(DESIGN, SPEC, None, ReplanSettings(latency=0.02, late="drop"))
     slow.controller.latency.clock = SlowComputer(0.1)
     slow.controller.latency.rebase_clock = lambda: 0.0
     result = mc.simulate_move(slow, mc.scale_first_mode(DESIGN, -0.1121), SPEC)
@@ -511,7 +505,7 @@ def test_a_late_replan_is_applied_when_it_is_ready():
     first re-plan applied is at 0.36 s for 0.15 s, and settles in 1.635 s. Without the rebase
     (``rebase=inf``), whose re-solves would move the take-over further (the test of the rebase
     is below)."""
-    slow = _replanning_mpc(DESIGN, SPEC, None, ReplanSettings(latency=0.02, rebase=math.inf))
+    slow = replanning_mpc(DESIGN, SPEC, None, ReplanSettings(latency=0.02, rebase=math.inf))
     slow.controller.latency.clock = SlowComputer(0.1)
     slow.controller.latency.rebase_clock = lambda: 0.0  # every rebase within its lead
     result = mc.simulate_move(slow, mc.scale_first_mode(DESIGN, -0.1121), SPEC)
@@ -525,7 +519,7 @@ def test_a_late_replan_is_applied_when_it_is_ready():
     assert slow.controller.latency.budget >= math.ceil(1.25 * late[0]["wall_time_s"] / SPEC.dt)
     assert result.metrics.settling_time <= 1.9
     # the same computer, the late ones dropped: the first re-plan that fits comes later
-    dropping = _replanning_mpc(DESIGN, SPEC, None, ReplanSettings(latency=0.02, late="drop",
+    dropping = replanning_mpc(DESIGN, SPEC, None, ReplanSettings(latency=0.02, late="drop",
                                                                   rebase=math.inf))
     dropping.controller.latency.clock = SlowComputer(0.1)
     dropping.controller.latency.rebase_clock = lambda: 0.0
@@ -564,7 +558,7 @@ def test_a_late_replan_is_rebased_on_the_commands_sent_meanwhile(late_by):
     plant = mc.scale_first_mode(DESIGN, -0.2923)
     settled = {}
     for rebase in (ReplanSettings().rebase, math.inf):
-        setup = _replanning_mpc(DESIGN, SPEC, None, ReplanSettings(rebase=rebase))
+        setup = replanning_mpc(DESIGN, SPEC, None, ReplanSettings(rebase=rebase))
         setup.controller.latency.clock = FirstLate(0.15 + late_by, 0.1)
         setup.controller.latency.rebase_clock = lambda: 0.0  # every rebase within its lead
         result = mc.simulate_move(setup, plant, SPEC, duration=4.0)
@@ -584,7 +578,7 @@ def test_a_late_replan_is_rebased_on_the_commands_sent_meanwhile(late_by):
 def test_a_rebase_slower_than_its_lead_moves_the_take_over():
     """A computer on which every rebase takes 40 ms (its lead is 25 ms): each is counted late
     and its plan takes over at the first sample after it was done, not before."""
-    setup = _replanning_mpc(DESIGN, SPEC, None, ReplanSettings())
+    setup = replanning_mpc(DESIGN, SPEC, None, ReplanSettings())
     setup.controller.latency.clock = SlowComputer(0.1)
     setup.controller.latency.rebase_clock = SlowComputer(0.04)  # two readings per rebase
     result = mc.simulate_move(setup, mc.scale_first_mode(DESIGN, -0.1121), SPEC)
@@ -606,7 +600,7 @@ def test_a_replan_the_drive_cannot_follow_is_a_failed_replan(monkeypatch):
     later re-plan did, before the rebase checked the slip: docs/controllers.md, section 16)."""
     import mdfms_ctrl.control.replanning as replanning
 
-    setup = _replanning_mpc(DESIGN, SPEC, None, STUDY)
+    setup = replanning_mpc(DESIGN, SPEC, None, STUDY)
 
     def refused(plan, model):
         raise ParameterError("the move needs 31.8 N m, beyond the breakdown torque 26.4 N m")
@@ -636,7 +630,7 @@ def test_a_soft_arm_with_a_heavy_end_effector_is_retuned_and_replanned():
     by a first-mode period with the estimate's fourth digit). With the integral kept across
     re-plans it had been 2.90 s: the slider held 0.11-0.13 mm past the target by what it wound
     up while lagging the first plans by 1.8 mm."""
-    result = mc.simulate_move(_replanning_mpc(DESIGN, SPEC, None, STUDY), _soft_heavy_plant(),
+    result = mc.simulate_move(replanning_mpc(DESIGN, SPEC, None, STUDY), _soft_heavy_plant(),
                               SPEC, duration=6.0)
     replans = result.controller_stats["replans"]
     assert any(r["retuned"] for r in replans)
@@ -699,7 +693,7 @@ def test_its_filter_is_stable_on_lightly_damped_arms_across_the_band(replanning)
             arm = mc.scale_first_mode(DESIGN, float(error)).replace(
                 **{"model.damping_ratio": damping})
             assert closed_loop_spectral_radius(lqg, arm) < 1.0, (error, damping)
-    _, default, _, _ = _single_mpc(DESIGN, SPEC, LQGWeights())
+    _, default, _, _ = single_mpc(DESIGN, SPEC, LQGWeights())
     soft = mc.scale_first_mode(DESIGN, -0.189).replace(**{"model.damping_ratio": 0.005})
     assert closed_loop_spectral_radius(default, soft) > 1.0
 

@@ -12,14 +12,9 @@ import numpy as np
 import pytest
 
 import mdfms_ctrl as mc
-from mdfms_ctrl.control.controllers import (
-    PLAN_MARGIN,
-    design_model,
-    move_band,
-    plan_for_move,
-)
 from mdfms_ctrl.control.estimation import MAX_KEPT_RESPONSES, Arm, ArmEstimator
 from mdfms_ctrl.control.latency import ReplanLatency, Schedule, model_clock
+from mdfms_ctrl.control.planned import PLAN_MARGIN, plan_for_move
 from mdfms_ctrl.control.planner import END_MODES
 from mdfms_ctrl.control.rebase import (
     ArmModels,
@@ -29,6 +24,7 @@ from mdfms_ctrl.control.rebase import (
     within_move_limits,
 )
 from mdfms_ctrl.control.replanning import ReplanSettings, estimator_band
+from mdfms_ctrl.control.spec import design_model, move_band
 from mdfms_ctrl.model.plant import linear_model
 
 DESIGN = mc.seed_design()

@@ -80,7 +80,8 @@ def test_sweep_runs_the_controllers_default_sample_time(seed):
     # does not (docs/controllers.md, section 5)
     from concurrent.futures import ThreadPoolExecutor
 
-    from mdfms_ctrl.control.controllers import MoveSpec, make_controller, simulate_move
+    from mdfms_ctrl.control.controllers import make_controller, simulate_move
+    from mdfms_ctrl.control.spec import MoveSpec
 
     with ThreadPoolExecutor(max_workers=1) as pool:
         result = run_sweep(seed, [{"arm.youngs_modulus": 197e9 * 0.8**2}], controller="lqg",

@@ -16,5 +16,8 @@ Modules in the order of their dependencies (each imports only those above it and
 ``latency``        how long the re-planner's work takes (a model or the wall clock), late work
 ``rebase``         a move under way: committed commands, re-plans of its rest, rebases, limits
 ``replanning``     the MPC that estimates the arm from the strain during the move and re-plans
-``controllers``    named controllers on a design, simulated moves, settling bands
+``spec``           the move a controller is made for, and the defaults taken from the design
+``planned``        the controllers built on minimum-time plans: mpc-plan, robust-plan, the bank, mpc
+``controllers``    named controllers on a design, and a move simulated under one
+``bands``          robustness bands: the first-mode errors over which a controller does its job
 """

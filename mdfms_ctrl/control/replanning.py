@@ -151,7 +151,7 @@ class ReplanSettings:
         longer each one is than the last, s.
     pad
         Added to the first re-plan's duration interpolated from the design's curve
-        (:data:`~mdfms_ctrl.control.controllers.REPLAN_CURVE`), s: room for the estimate's error and a
+        (:data:`~mdfms_ctrl.control.planned.REPLAN_CURVE`), s: room for the estimate's error and a
         late re-plan. 5 ms settled the Monte Carlo study's first-mode points a little sooner with
         the re-plans on time (p95 1.710 s for 1.720 s) but an arm whose re-plans all come 80 ms
         late in 2.04 s for 1.71 s (tests/test_replanning.py), and a soft arm's feedback fell back

@@ -39,10 +39,11 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..control.adaptive import AdaptiveMPC
-from ..control.controllers import ControllerSetup, FullStateLQR, MoveSpec, simulate_move
+from ..control.controllers import FullStateLQR, simulate_move
 from ..control.lqg import LQGController, LQGDesign
 from ..control.moves import FeedforwardController
 from ..control.mpc import SOFT_KINDS, MPCController
+from ..control.spec import ControllerSetup, MoveSpec
 from ..errors import ParameterError
 from ..model.parameters import Design, design_to_toml
 from .codegen import ROLL_OFF_STEP, roll_off_tables, write_mpc_c
@@ -80,6 +81,8 @@ def export_controller(setup: ControllerSetup, design: Design, spec: MoveSpec, *,
         CSV), ``lqr`` and ``mpc-bank``; for ``mpc-replan`` and ``mpc`` on a design that states an
         uncertain arm (which re-plans on line).
     """
+    # the spec the controller was made from, every default taken (a setup made by hand has none)
+    spec = setup.spec if setup.spec is not None else spec.for_controller(setup.name, design)
     reason = refusal(setup.name, fmt, design, spec.compute_delay)
     if reason:
         raise ParameterError(reason)

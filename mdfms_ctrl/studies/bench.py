@@ -92,7 +92,8 @@ def design_benchmark(design: Design | None = None, *, quick: bool = False,
     import os
     import tempfile
 
-    from ..control.controllers import MODEL_BANK, MoveSpec, make_controller
+    from ..control.controllers import make_controller
+    from ..control.spec import MODEL_BANK, MoveSpec
 
     design = seed_design() if design is None else design
     spec = MoveSpec(dt=0.005, model_bank=(-0.1, 0.0, 0.1) if quick else MODEL_BANK,
@@ -128,10 +129,11 @@ def mpc_benchmark(design: Design | None = None, *, steps: int = 200) -> dict[str
     hundreds of OSQP iterations, and the median was 0.16 ms, the 99th percentile 3-4 ms.)
     Returns medians and 99th percentiles (s) and the ratios.
     """
-    from ..control.controllers import MoveSpec, mpc_limits, plan_for_move
     from ..control.lqg import LQGWeights, design_lqg
     from ..control.mpc import MPCController, MPCSettings, build_reference
     from ..control.mpc_reference import CvxpyMPC, TextbookSparseMPC
+    from ..control.planned import mpc_limits, plan_for_move
+    from ..control.spec import MoveSpec
     from ..model.closed_loop import run_closed_loop
     from ..model.plant import build_model, linear_model
 
@@ -195,7 +197,8 @@ def _closed_loop_benchmark(design: Design, *, repeat: int) -> dict[str, Any]:
 
     Target: 500 times faster than real time, i.e. 10 ms for the 5 s run.
     """
-    from ..control.controllers import MoveSpec, make_controller, simulate_move
+    from ..control.controllers import make_controller, simulate_move
+    from ..control.spec import MoveSpec
 
     spec = MoveSpec()
     setup = make_controller("zv", design, spec)

@@ -21,16 +21,11 @@ from typing import Any
 import numpy as np
 
 from ..console import eng
-from ..control.controllers import (
-    CONTROLLERS,
-    MoveSpec,
-    band_edge,
-    default_sample_time,
-    make_controller,
-    simulate_move,
-)
+from ..control.bands import band_edge
+from ..control.controllers import make_controller, simulate_move
 from ..control.planner import rigid_minimum_time
 from ..control.shaping import SHAPER_KINDS, single_mode_shaper
+from ..control.spec import CONTROLLERS, MoveSpec, default_sample_time
 from ..model.analysis import bode_summary, modal_table
 from ..model.drive import drive_constants
 from ..model.parameters import Design, describe_keys, design_from_mapping, design_to_mapping
@@ -136,7 +131,7 @@ def write_report(design: Design, out_dir: str | Path, *, workers: int = 2,
 
     ``report.json`` holds what the design and the controllers give: the same on every machine,
     load and number of ``workers`` (the re-planner's latency is ``latency``'s,
-    :class:`~mdfms_ctrl.control.controllers.MoveSpec`: the model's by default). What was measured
+    :class:`~mdfms_ctrl.control.spec.MoveSpec`: the model's by default). What was measured
     on this computer (the solvers' step times, the report's time) is in ``timings.json`` (and
     the returned data's ``timings``).
 

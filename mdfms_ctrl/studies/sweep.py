@@ -30,14 +30,8 @@ from typing import Any
 
 import numpy as np
 
-from ..control.controllers import (
-    CONTROLLERS,
-    ControllerSetup,
-    MoveSpec,
-    default_sample_time,
-    make_controller,
-    simulate_move,
-)
+from ..control.controllers import make_controller, simulate_move
+from ..control.spec import CONTROLLERS, ControllerSetup, MoveSpec, default_sample_time
 from ..errors import MdfmsError, ParameterError
 from ..model.parameters import Design, apply_overrides, design_from_mapping, design_to_mapping
 from ..model.simulate import load_compiled_loop

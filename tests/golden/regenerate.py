@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 
 import mdfms_ctrl as mc
-from mdfms_ctrl.control.controllers import default_sample_time
+from mdfms_ctrl.control.spec import default_sample_time
 
 GOLDEN = Path(__file__).with_name("controllers.json")
 TOLERANCES = {
