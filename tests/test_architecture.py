@@ -31,8 +31,12 @@ LAYERS = {
     "studies": ["paper", "plotting", "sweep", "report", "bench"],
 }
 #: the package's own top-level modules (the shared ones, the command line and the package files)
-TOP_LEVEL = {*SHARED, "cli", "__init__", "__main__"}
+TOP_LEVEL = {*SHARED, "__init__", "__main__"}
+#: the command line: a package on top of every layer (it may import any of them)
+CLI_MODULES = ["options", "parser", "design_commands", "move_commands", "rig_commands"]
 MAX_TOP_LEVEL_MODULES = 10
+
+PACKAGES = {*LAYERS, "cli"}
 
 MODULES = [(layer, module) for layer, modules in LAYERS.items() for module in modules]
 
@@ -46,9 +50,9 @@ def _imported(path: Path, layer: str) -> set[tuple[str, str]]:
         base = [layer] if layer and node.level == 1 else []
         parts = [*base, *(node.module or "").split(".")] if node.module else base
         names = [alias.name for alias in node.names]
-        if len(parts) == 1 and parts[0] in LAYERS:  # from ..control import planner
+        if len(parts) == 1 and parts[0] in PACKAGES:  # from ..control import planner
             found |= {(parts[0], name) for name in names}
-        elif len(parts) >= 2 and parts[0] in LAYERS:
+        elif len(parts) >= 2 and parts[0] in PACKAGES:
             found.add((parts[0], parts[1]))
         elif parts:
             found.add(("", parts[0]))
@@ -71,6 +75,14 @@ def test_module_imports_only_layers_above_it_and_modules_before_it(layer, module
         f"{layer}.{module} imports {sorted(imported - _allowed(layer, module))}")
 
 
+@pytest.mark.parametrize("module", CLI_MODULES)
+def test_the_command_lines_modules_import_no_module_of_its_after_them(module):
+    """The command line imports any layer; within it, each part only those listed before it."""
+    imported = _imported(PACKAGE / "cli" / f"{module}.py", "cli")
+    own = {m for layer, m in imported if layer == "cli"}
+    assert own <= set(CLI_MODULES[: CLI_MODULES.index(module)]), module
+
+
 @pytest.mark.parametrize("module", SHARED)
 def test_shared_modules_import_only_those_before_them(module):
     imported = _imported(PACKAGE / f"{module}.py", "")
@@ -78,8 +90,9 @@ def test_shared_modules_import_only_those_before_them(module):
 
 
 def test_every_module_is_in_a_layer_and_the_top_level_is_small():
-    layers = {p.name for p in PACKAGE.iterdir() if (p / "__init__.py").is_file()}
-    assert layers == set(LAYERS)
+    packages = {p.name for p in PACKAGE.iterdir() if (p / "__init__.py").is_file()}
+    assert packages == {*LAYERS, "cli"}
+    assert {p.stem for p in (PACKAGE / "cli").glob("*.py")} == {"__init__", *CLI_MODULES}
     for layer, modules in LAYERS.items():
         found = {p.stem for p in (PACKAGE / layer).glob("*.py")} - {"__init__"}
         assert found == set(modules), layer

@@ -67,6 +67,65 @@ DESIGN_FILES: dict[str, bytes] = {
 }
 
 
+def _record_files(folder: Path) -> None:
+    """A good record (a simulated excitation test of the seed rig) and its bad variants: damaged
+    files, values no rig gives, and records that tell nothing about the arm."""
+    from mdfms_ctrl.rig.excitation import excitation_test, run_test
+    from mdfms_ctrl.rig.records import record_from_result, write_record
+
+    design = mc.seed_design()
+    test = excitation_test(design, duration=15.0)
+    good = record_from_result(run_test(design, test.command, test.dt))
+    write_record(folder / "good.csv", good)
+    text = (folder / "good.csv").read_text().splitlines()
+    header = next(i for i, line in enumerate(text) if not line.startswith("#"))
+    rows = [line.split(",") for line in text[header + 1:]]
+
+    def table(name: str, change, head: str = text[header]) -> None:
+        lines = [head] + [",".join(change(i, list(row))) for i, row in enumerate(rows)]
+        (folder / name).write_text("\n".join(lines) + "\n")
+
+    def column(j: int, value):
+        def change(i: int, row: list[str]) -> list[str]:
+            row[j] = value(i, float(row[j]))
+            return row
+        return change
+
+    rng = np.random.default_rng(3)
+    spread = float(np.std(good.root_strain))
+    table("zero_strain.csv", column(3, lambda i, v: "0"))
+    table("constant_strain.csv", column(3, lambda i, v: "1e-4"))
+    table("microstrain.csv", column(3, lambda i, v: f"{1e6 * v:.9g}"))
+    table("millistrain.csv", column(3, lambda i, v: f"{1e3 * v:.9g}"))
+    table("tiny_strain.csv", column(3, lambda i, v: f"{1e-30 * v:.9g}"))
+    table("still_slider.csv", column(2, lambda i, v: "0.05"))
+    table("zero_slider.csv", column(2, lambda i, v: "0"))
+    table("noise_strain.csv", column(3, lambda i, v: f"{rng.normal(0, spread):.9g}"))
+    table("nan_value.csv", column(3, lambda i, v: "nan" if i == 50 else f"{v:.12g}"))
+    table("inf_value.csv", column(2, lambda i, v: "inf" if i == 7 else f"{v:.12g}"))
+    table("text_value.csv", column(1, lambda i, v: "fast" if i == 9 else f"{v:.12g}"))
+    table("backwards_time.csv", column(0, lambda i, v: "0.5" if i == 600 else f"{v:.12g}"))
+    table("uneven_time.csv", column(0, lambda i, v: f"{v * 1.5 if i > 300 else v:.12g}"))
+    table("slow_rate.csv", column(0, lambda i, v: f"{i * 0.02:.12g}"))
+    table("fast_rate.csv", column(0, lambda i, v: f"{i * 2e-5:.12g}"))
+    table("no_output.csv", lambda i, row: row[:3], head="t_s,supply_freq_hz,slider_pos_m")
+    table("no_position.csv", lambda i, row: [row[0], row[1], row[3]],
+          head="t_s,supply_freq_hz,root_strain")
+    (folder / "short.csv").write_text("\n".join(text[: header + 1 + 60]) + "\n")
+    (folder / "quarter_period.csv").write_text("\n".join(text[: header + 1 + 150]) + "\n")
+    (folder / "few_values.csv").write_text("\n".join(text[: header + 3]) + "\n0.002,1.0\n")
+    (folder / "header_only.csv").write_text(text[header] + "\n")
+    (folder / "empty.csv").write_text("")
+    (folder / "quoted.csv").write_text(text[header] + '\n0,0,0,"1\n0.001,0,0,1\n')
+    (folder / "big_field.csv").write_text(text[header] + "\n0,0,0," + "1" * 200_000 + "\n")
+    (folder / "binary.csv").write_bytes(b"\x89PNG\r\n\x1a\n" + bytes(range(256)) * 8)
+    (folder / "latin1.csv").write_bytes(("# Prüfstand\n" + "\n".join(text[header:])).encode(
+        "latin-1"))
+    stiff = design.replace(**{"arm.youngs_modulus": 900e9})
+    write_record(folder / "stiff_rig.csv", record_from_result(run_test(stiff, test.command,
+                                                                      test.dt)))
+
+
 @pytest.fixture(scope="module")
 def files(tmp_path_factory):
     folder = tmp_path_factory.mktemp("designs")
@@ -74,6 +133,8 @@ def files(tmp_path_factory):
         (folder / name).write_bytes(data)
     (folder / "bom.toml").write_bytes(b"\xef\xbb\xbf" + SEED_TEXT.encode())
     (folder / "a_folder").mkdir()
+    (folder / "a_folder" / "notes.txt").write_text("a user's file")
+    _record_files(folder)
     return folder
 
 
@@ -83,6 +144,14 @@ def _move(*extra: str) -> list[str]:
 
 def _sweep(*extra: str, out: str = "{tmp}/sweep") -> list[str]:
     return ["sweep", "--controller", "zv", *extra, "--out", out]
+
+
+def _identify(record: str, *extra: str) -> list[str]:
+    return ["identify", "--data", f"{{d}}/{record}", *extra]
+
+
+def _export(controller: str, fmt: str, *extra: str, out: str = "{tmp}/export") -> list[str]:
+    return ["export", "--controller", controller, "--format", fmt, *extra, "--out", out]
 
 
 #: (arguments, fragments the one line must hold); {d} is the folder of design files, {tmp} a
@@ -195,6 +264,100 @@ CLI_CASES: list[tuple[list[str], list[str]]] = [
     (_sweep("--param", "arm.tip_mass=0.01:0.1:2", "--metric", "speed"), ["--metric",
                                                                          "invalid choice"]),
     (_sweep(), ["--param"]),
+    # records that cannot be read, or are not a rig's record
+    (_identify("binary.csv"), ["binary"]),
+    (_identify("latin1.csv"), ["not UTF-8"]),
+    (_identify("quoted.csv"), ["line 2", "quote"]),
+    (_identify("big_field.csv"), ["not a record's CSV", "field"]),
+    (["identify", "--data", "/dev/zero"], ["binary"]),
+    (_identify("a_folder"), ["--data", "cannot read"]),
+    (_identify("no_such.csv"), ["--data", "cannot read"]),
+    (_identify("empty.csv"), ["no header line"]),
+    (_identify("header_only.csv"), ["no data rows"]),
+    (_identify("few_values.csv"), ["line 5 has 2 values", "the header 4"]),
+    (_identify("no_position.csv"), ["slider_pos_m"]),
+    (_identify("no_output.csv"), ["root_strain", "tip_accel_m_s2"]),
+    (_identify("nan_value.csv"), ["root_strain", "not finite", "sample 50"]),
+    (_identify("inf_value.csv"), ["slider_pos_m", "not finite"]),
+    (_identify("text_value.csv"), ["not a number"]),
+    (_identify("backwards_time.csv"), ["t_s", "not increasing"]),
+    (_identify("uneven_time.csv"), ["t_s", "not uniform"]),
+    (_identify("slow_rate.csv"), ["50 Hz", "200"]),
+    (_identify("fast_rate.csv"), ["50000 Hz", "10000"]),
+    (_identify("short.csv"), ["long", "at least one first-mode period"]),
+    (_identify("quarter_period.csv"), ["shorter than one first-mode period"]),
+    # records that tell nothing about the arm: refused, never a calibration
+    (_identify("zero_strain.csv"), ["root_strain is constant"]),
+    (_identify("constant_strain.csv"), ["root_strain is constant"]),
+    (_identify("microstrain.csv"), ["microstrain"]),
+    (_identify("millistrain.csv"), ["millistrain"]),
+    (_identify("tiny_strain.csv"), ["1e-30 times", "gauge's range"]),
+    (_identify("still_slider.csv"), ["slider did not move"]),
+    (_identify("zero_slider.csv"), ["slider did not move"]),
+    (_identify("noise_strain.csv"), ["noise"]),
+    (_identify("stiff_rig.csv"), ["another rig"]),
+    # identify's own options and outputs
+    (_identify("good.csv", "--out", "{d}/good.csv"), ["--out", "overwrite", "--data"]),
+    (_identify("good.csv", "--free", "arm.colour"), ["--free arm.colour", "cannot be identified"]),
+    (_identify("good.csv", "--free", "arm.tip_mass", "arm.tip_mass"), ["--free", "twice"]),
+    (_identify("good.csv", "--free", "slider.friction"), ["--free", "arm's parameters"]),
+    (_identify("good.csv", "--out", "{d}/a_folder"), ["--out", "is a folder"]),
+    (_identify("good.csv", "--report", "/proc/mdfms"), ["--report", "cannot make the folder"]),
+    (_identify("good.csv", "--report", "{d}/empty.toml"), ["--report", "is a file"]),
+    # options a controller does not use: refused, not silently ignored
+    (_move("--horizon", "0.5"), ["--horizon", "no effect", "zv", "the MPCs"]),
+    (_move("--payload-bank", "0.1"), ["--payload-bank", "no effect", "MPC bank"]),
+    (_move("--model-bank", "0"), ["--model-bank", "no effect"]),
+    (_move("--roll-off", "5"), ["--roll-off", "no effect", "feedback"]),
+    (_move("--tip-bound", "0.01"), ["--tip-bound", "no effect", "planners"]),
+    (_move("--band", "0.2"), ["--band", "no effect", "robust-plan"]),
+    (_move("--latency", "wall"), ["--latency", "no effect", "re-planner"]),
+    (["move", "--controller", "lqg", "--tip-tol", "1e-4"], ["--tip-tol", "no effect", "EI"]),
+    (["move", "--controller", "mpc-bank", "--band", "0.2"], ["--band", "no effect"]),
+    (["move", "--controller", "mpc", "--model-bank", "0"], ["--model-bank", "no effect"]),
+    (_move("--set", "model.modes=3"), ["--set model.modes", "no effect on a move"]),
+    (_move("--plant-set", "model.torque_law=vf"), ["--plant-set model.torque_law",
+                                                   "no effect"]),
+    (_move("--set", "model.coupling=one-way"), ["model.coupling", "no effect"]),
+    # option values a controller cannot take
+    (["move", "--controller", "mpc-bank", "--horizon", "0.01"],
+     ["mpc_horizon = 0.01 s", "2 samples", "--horizon"]),
+    (["move", "--controller", "mpc-bank", "--horizon", "5"], ["1000 samples", "allowed 5 to 400"]),
+    (["move", "--controller", "mpc-bank", "--horizon", "-1"], ["--horizon", "outside"]),
+    (["move", "--controller", "lqg", "--roll-off", "150"], ["strain_roll_off", "Nyquist"]),
+    (["move", "--controller", "lqg", "--roll-off", "-5"], ["--roll-off", "outside"]),
+    (["move", "--controller", "robust-plan", "--band", "0.9"], ["--band", "outside"]),
+    (["move", "--controller", "mpc-plan", "--tip-bound", "nan"], ["--tip-bound", "not finite"]),
+    (["move", "--controller", "mpc-plan", "--tip-bound", "0"], ["--tip-bound", "outside"]),
+    (["move", "--controller", "mpc-bank", "--payload-bank", "0.1,-3"],
+     ["--payload-bank entry", "outside"]),
+    (_move("--payload-change", "0:50"), ["--payload-change mass", "arm.tip_mass"]),
+    (_move("--payload-change", "x:0.1"), ["--payload-change", "T:MASS"]),
+    (_move("--ts", "0"), ["--ts", "outside"]),
+    # outputs that would lose one another, or land on an input
+    (_move("--csv", "{tmp}/run.txt", "--record", "{tmp}/run.txt"),
+     ["--csv and --record", "same file"]),
+    (_move("--csv", "{tmp}/run.png", "--plot", "{tmp}/run.png"), ["--csv and --plot"]),
+    (["excite", "--out", "{tmp}/t.csv", "--record", "{tmp}/t.csv"],
+     ["--out and --record", "same file"]),
+    # exports: the move's options, checked the same, and their folder
+    (_export("zv", "csv", "--horizon", "0.5"), ["--horizon", "no effect"]),
+    (_export("lqg", "c", "--model-bank", "0"), ["--model-bank", "no effect"]),
+    (_export("zv", "csv", "--float32"), ["--float32", "--format c"]),
+    (_export("mpc-bank", "c", "--horizon", "5"), ["1000 samples", "400"]),
+    (_export("mpc-bank", "c", "--horizon", "0.01"), ["mpc_horizon", "--horizon"]),
+    (_export("zv", "csv", "--set", "model.modes=2"), ["model.modes", "no effect"]),
+    (_export("zv", "csv", "--delay", "-1"), ["--delay", "outside"]),
+    (_export("zv", "c"), ["command table", "csv or json"]),
+    (_export("lqg", "csv"), ["feedback controller", "json or c"]),
+    (_export("mpc-replan", "json"), ["plans on line"]),
+    (_export("zv", "csv", out="{d}/a_folder"), ["--out", "not an mdfms-ctrl export",
+                                                  "notes.txt"]),
+    (_export("zv", "csv", out="{d}/empty.toml"), ["--out", "is a file"]),
+    (_export("zv", "csv", out="/proc/mdfms"), ["--out", "cannot make the folder"]),
+    (_export("zv", "csv", "--distance", "5"), ["distance", "screw.length"]),
+    (_export("zv", "csv", "--vmax", "0"), ["--vmax", "outside"]),
+    (["report", "--out", "{tmp}/new/report", "--workers", "0"], ["--workers", "outside"]),
 ]
 
 
@@ -206,12 +369,15 @@ def _fill(argv: list[str], files: Path, tmp: Path) -> list[str]:
                          ids=[" ".join(a)[:60] for a, _ in CLI_CASES])
 def test_cli_refuses_with_one_line_naming_the_key(argv, fragments, files, tmp_path, capsys,
                                                   monkeypatch):
+    import mdfms_ctrl.control.controllers as controllers
     import mdfms_ctrl.studies.sweep as sweep
 
     def no_work(*args, **kwargs):
-        raise AssertionError("the sweep ran before its input was checked")
+        raise AssertionError("the work began before its input was checked")
 
     monkeypatch.setattr(sweep, "run_sweep", no_work)
+    monkeypatch.setattr(controllers, "make_controller", no_work)
+    before = {p: p.read_bytes() for p in files.rglob("*") if p.is_file()}
     status = main(_fill(argv, files, tmp_path))
     captured = capsys.readouterr()
     lines = captured.err.strip().splitlines()
@@ -221,7 +387,8 @@ def test_cli_refuses_with_one_line_naming_the_key(argv, fragments, files, tmp_pa
     assert "Traceback" not in captured.err and captured.out == ""
     for fragment in fragments:
         assert fragment in lines[0], lines[0]
-    assert not list(tmp_path.iterdir())  # nothing written
+    assert not list(tmp_path.iterdir())  # nothing written, no folder made
+    assert {p: p.read_bytes() for p in files.rglob("*") if p.is_file()} == before  # or changed
 
 
 def test_a_design_file_with_a_byte_order_mark_is_accepted(files, capsys):
@@ -356,8 +523,8 @@ def test_api_raises_parameter_error_naming_the_argument(seed, zv, name, call, fr
     assert "\n" not in message
 
 
-def test_the_catalogue_covers_sixty_inputs():
-    assert len(CLI_CASES) + len(API_CASES) >= 60 and len(CLI_CASES) >= 60
+def test_the_catalogue_covers_sixty_inputs_and_sixty_more():
+    assert len(CLI_CASES) + len(API_CASES) >= 200 and len(CLI_CASES) >= 140
 
 
 def test_console_entry_refuses_in_seconds_without_traceback(files):

@@ -8,6 +8,7 @@ import json
 import math
 import shutil
 import subprocess
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -31,16 +32,18 @@ def _read_table(path):
 def test_command_tables_replay_the_move(seed, tmp_path, name):
     spec = mc.MoveSpec(dt=mc.default_sample_time(name))
     setup = mc.make_controller(name, seed, spec)
-    csv_path, = export_controller(setup, seed, spec, fmt="csv", out_dir=tmp_path)
-    json_path, = export_controller(setup, seed, spec, fmt="json", out_dir=tmp_path)
+    csv_path, = export_controller(setup, seed, spec, fmt="csv", out_dir=tmp_path / "csv")
+    json_path, = export_controller(setup, seed, spec, fmt="json", out_dir=tmp_path / "json")
     table = _read_table(csv_path)
     data = json.loads(json_path.read_text())
     np.testing.assert_array_equal(table[:, 1], data["supply_freq_hz"])
     original = mc.simulate_move(setup, seed, spec)
+    # the table read back from the file, replayed: the move the controller made, and the one
+    # the export says the table makes
     replay = dataclass_replace(setup, FeedforwardController(table[:, 1], spec.dt))
     replayed = mc.simulate_move(replay, seed, spec)
     assert replayed.metrics == original.metrics
-    assert data["expected_settling_time_s"] == original.metrics.settling_time
+    assert data["expected_settling_time_s"] == replayed.metrics.settling_time
     assert len(data["design_sha256"]) == 64 and data["limits"]["max_frequency_hz"] == 100.0
     if name in ("zvd", "ei"):
         assert sum(data["shaper"]["amplitudes"]) == pytest.approx(1.0)
@@ -408,3 +411,30 @@ def test_short_horizon_mpc_in_c_equals_python(seed, tmp_path):
     CController(library, spec.dt).reset()
     commands = [library.mdfms_step(t, pos, strain) for t, pos, strain in recorder.seen]
     np.testing.assert_allclose(commands, recorder.commands, rtol=0, atol=1e-6)
+
+
+def test_an_export_replaces_an_earlier_one_and_leaves_none_of_its_files(tmp_path, capsys):
+    """Twice into one folder: the second replaces the first (it failed on OSQP's generated file
+    before); another controller over it: none of the earlier export's files left behind (the
+    LQG's C beside OSQP's sources, before); a user's file beside an export: refused."""
+    out = tmp_path / "machine"
+    mpc = ["export", "--controller", "mpc-bank", "--model-bank", "0", "--format", "c", "--out",
+           str(out), "--json"]
+    assert main(mpc) == 0
+    first = json.loads(capsys.readouterr().out)["files"]
+    assert main(mpc) == 0
+    assert sorted(json.loads(capsys.readouterr().out)["files"]) == sorted(first)
+    assert main(["export", "--controller", "lqg", "--format", "c", "--out", str(out),
+                 "--json"]) == 0
+    lqg = {Path(f).name for f in json.loads(capsys.readouterr().out)["files"]}
+    assert {p.name for p in out.iterdir()} == lqg | {"mdfms-export.json"}
+    assert not any(name.startswith("osqp") for name in lqg)
+    (out / "wiring.txt").write_text("a user's note")
+    assert main(["export", "--controller", "zv", "--format", "csv", "--out", str(out)]) == 2
+    assert "wiring.txt" in capsys.readouterr().err and (out / "wiring.txt").exists()
+
+
+def test_a_payload_change_after_the_run_ends_is_refused(capsys):
+    assert main(["move", "--controller", "zv", "--payload-change", "30:0.1"]) == 2
+    err = capsys.readouterr().err
+    assert "after the run's end" in err and len(err.strip().splitlines()) == 1

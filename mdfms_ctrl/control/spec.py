@@ -30,8 +30,11 @@ __all__ = [
     "CONTROLLERS",
     "DEFAULT_BAND",
     "DELAY_ROLL_OFF",
+    "IGNORED_BY_MOVES",
+    "MAX_HORIZON_SAMPLES",
     "MIN_SAMPLE_TIME",
     "MODEL_BANK",
+    "MPC_STRIDE_SAMPLES",
     "ControllerSetup",
     "MoveSpec",
     "default_sample_time",
@@ -65,6 +68,15 @@ def default_sample_time(name: str) -> float:
     return 0.005 if name in ("lqr", "lqg", "mpc", "mpc-bank", "mpc-plan", "robust-plan",
                              "mpc-replan") else 0.01
 
+
+IGNORED_BY_MOVES = {
+    "model.modes": "the simulated plant has MoveSpec.plant_modes (6) modes and the controllers "
+                   "their own model sizes",
+    "model.coupling": "the simulated plant is always the two-way coupled one",
+    "model.torque_law": "the simulated plant always runs on the Kloss law",
+}
+"""Design keys that change nothing a simulated move uses, and why (``move``, ``export`` and
+``sweep`` refuse them)."""
 
 MPC_STRIDE_SAMPLES = 5
 """The MPC's state constraints are imposed every this many samples (``MPCSettings.constraint_stride``):

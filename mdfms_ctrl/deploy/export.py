@@ -48,7 +48,8 @@ from ..errors import ParameterError
 from ..model.parameters import Design, design_to_toml
 from .codegen import ROLL_OFF_STEP, roll_off_tables, write_mpc_c
 
-__all__ = ["EXPORT_FORMATS", "export_controller", "mpc_tables", "refusal"]
+__all__ = ["EXPORT_FORMATS", "MANIFEST", "check_export_folder", "export_controller",
+           "mpc_tables", "refusal"]
 
 EXPORT_FORMATS = ("csv", "json", "c")
 
@@ -72,7 +73,9 @@ def _header(setup: ControllerSetup, design: Design, spec: MoveSpec) -> dict[str,
 def export_controller(setup: ControllerSetup, design: Design, spec: MoveSpec, *, fmt: str,
                       out_dir: str | Path, float32: bool = False) -> list[Path]:
     """Write the controller ``setup`` (made from ``design`` and ``spec``) in format ``fmt``
-    (``csv``, ``json`` or ``c``) into ``out_dir``; returns the files written.
+    (``csv``, ``json`` or ``c``) into ``out_dir``; returns the files written (and lists them in
+    :data:`MANIFEST` beside them). The folder must be empty or hold an earlier export, whose files
+    this one replaces (:func:`check_export_folder`).
 
     Raises
     ------
@@ -97,10 +100,22 @@ def export_controller(setup: ControllerSetup, design: Design, spec: MoveSpec, *,
             "across the delay and the roll-off for the LQG and the MPC only; export this "
             "controller designed with compute_delay = 0 and strain_roll_off = 0 "
             "(docs/controllers.md, section 14)")
-    controller = setup.controller
     out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    check_export_folder(out)
     header = _header(setup, design, spec)
+    _remove_earlier_export(out)
+    out.mkdir(parents=True, exist_ok=True)
+    files = _write_export(setup, design, spec, header, out, fmt=fmt, float32=float32)
+    manifest = {"controller": setup.name, "format": fmt, "design_sha256": header["design_sha256"],
+                "files": [f.name for f in files]}
+    (out / MANIFEST).write_text(json.dumps(manifest, indent=2))
+    return files
+
+
+def _write_export(setup: ControllerSetup, design: Design, spec: MoveSpec,
+                  header: dict[str, Any], out: Path, *, fmt: str, float32: bool) -> list[Path]:
+    """:func:`export_controller`'s files, written into ``out``."""
+    controller = setup.controller
     if isinstance(controller, FeedforwardController):
         return [_write_table(setup, controller, header, out, fmt)]
     if isinstance(controller, FullStateLQR):
@@ -127,6 +142,43 @@ def export_controller(setup: ControllerSetup, design: Design, spec: MoveSpec, *,
         return [*write_mpc_c(member, header, out, header_text=HEADER_TEXT,
                              cmake_text=CMAKE_TEXT, float32=float32), path]
     raise ParameterError(f"--controller {setup.name} cannot be exported")
+
+
+MANIFEST = "mdfms-export.json"
+"""The file every export writes beside its own, listing them: the next export into the folder
+replaces exactly those."""
+
+
+def check_export_folder(out: Path) -> None:
+    """Refuse, before any work, a folder holding files that no earlier export wrote (an export
+    replaces an earlier export's files, listed in its :data:`MANIFEST`, and nothing else)."""
+    if not out.is_dir():
+        return
+    present = {p.name for p in out.iterdir()}
+    earlier = set(_earlier_files(out))
+    foreign = sorted(present - earlier - {MANIFEST})
+    if foreign:
+        shown = ", ".join(foreign[:4]) + (", ..." if len(foreign) > 4 else "")
+        what = ("files that are not the earlier export's" if MANIFEST in present
+                else "files that are not an mdfms-ctrl export")
+        raise ParameterError(f"--out {out} holds {what} ({shown}): give an empty folder (an "
+                             "export replaces only an earlier export's files)")
+
+
+def _earlier_files(out: Path) -> list[str]:
+    """The files the export in ``out`` wrote (its manifest's list; none without one)."""
+    try:
+        listed = json.loads((out / MANIFEST).read_text())["files"]
+    except (OSError, ValueError, KeyError, TypeError):
+        return []
+    return [name for name in listed if isinstance(name, str) and "/" not in name
+            and name not in ("", ".", "..")]
+
+
+def _remove_earlier_export(out: Path) -> None:
+    for name in _earlier_files(out):
+        (out / name).unlink(missing_ok=True)
+    (out / MANIFEST).unlink(missing_ok=True)
 
 
 def mpc_tables(controller: AdaptiveMPC | MPCController) -> dict[str, Any]:

@@ -31,7 +31,7 @@ from typing import Any
 import numpy as np
 
 from ..control.controllers import make_controller, simulate_move
-from ..control.spec import CONTROLLERS, ControllerSetup, MoveSpec, default_sample_time
+from ..control.spec import CONTROLLERS, IGNORED_BY_MOVES, ControllerSetup, MoveSpec, default_sample_time
 from ..errors import MdfmsError, ParameterError
 from ..model.parameters import Design, apply_overrides, design_from_mapping, design_to_mapping
 from ..model.simulate import load_compiled_loop
@@ -74,13 +74,6 @@ MAX_SWEEP_POINTS = 100_000
 """The most points one sweep may hold (a grid's product of counts, or Monte Carlo samples): at about
 ten moves a second per core, already more than a day."""
 
-INEFFECTIVE_KEYS = {
-    "model.modes": "the simulated plant has MoveSpec.plant_modes (6) modes and the controllers "
-                   "their own model sizes",
-    "model.coupling": "the simulated plant is always the two-way coupled one",
-    "model.torque_law": "the simulated plant always runs on the Kloss law",
-}
-"""Design keys that change nothing a sweep simulates, and why (sweeping them is refused)."""
 
 
 def parse_axis(text: str, *, need_count: bool = True) -> SweepAxis:
@@ -119,9 +112,9 @@ def check_sweep_axes(design: Design, axes: Sequence[SweepAxis], *, monte_carlo: 
         if axis.key in seen:
             raise ParameterError(f"--param {axis.key} is given twice: give each key once")
         seen.add(axis.key)
-        if axis.key in INEFFECTIVE_KEYS:
+        if axis.key in IGNORED_BY_MOVES:
             raise ParameterError(f"--param {axis.key} has no effect on a sweep: "
-                                 f"{INEFFECTIVE_KEYS[axis.key]}")
+                                 f"{IGNORED_BY_MOVES[axis.key]}")
         for end in (axis.start, axis.stop):
             apply_overrides(design, [(axis.key, end)])
     if not monte_carlo:

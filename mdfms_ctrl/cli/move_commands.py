@@ -1,0 +1,311 @@
+"""``move``, ``sweep`` and ``export``: a controller on a move, over many plants, or for the machine.
+
+Every option is checked before any design work: its value, whether the controller uses it
+(:func:`~mdfms_ctrl.cli.options.check_applicable`), the outputs that will be written.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..checks import check_integer, check_number
+from ..console import eng, progress_bar, unit_of_key
+from ..errors import ParameterError
+from ..model.closed_loop import Sensors
+from ..model.parameters import Design, apply_overrides
+from .options import (
+    check_applicable,
+    check_move_overrides,
+    distinct_outputs,
+    emit,
+    move_spec,
+    output_file,
+    output_folder,
+    payload_change,
+    workers,
+)
+
+__all__ = ["cmd_export", "cmd_move", "cmd_sweep"]
+
+
+def _payload(text: str | None, design: Design) -> tuple[float, float] | None:
+    """``--payload-change``, its mass checked as the design's ``arm.tip_mass`` is."""
+    if text is None:
+        return None
+    change = payload_change(text)
+    try:
+        design.replace(**{"arm.tip_mass": change[1]})
+    except ParameterError as exc:
+        raise ParameterError(f"--payload-change mass: {exc}") from None
+    return change
+
+
+def cmd_move(args: argparse.Namespace, design: Design) -> None:
+    """``move``: one move on the nonlinear plant."""
+    from ..control.bands import settling_band
+    from ..control.controllers import check_load_torque, make_controller, simulate_move
+    from ..model.closed_loop import MAX_SIMULATION_STEPS
+
+    check_integer("--delay", args.delay, low=0, high=100, unit="samples")
+    spec = move_spec(args, compute_delay=0 if args.delay_untold else args.delay)
+    check_applicable(args, design)
+    check_move_overrides(args.overrides, "--set")
+    check_move_overrides(args.plant_overrides, "--plant-set")
+    if args.duration is not None:
+        check_number("--duration", args.duration, "s", low=0, low_open=True)
+    check_number("--load-torque", args.load_torque, "N m")
+    sensors = Sensors(seed=check_integer("--seed", args.seed, low=0, high=2**63 - 1))
+    plant_design = apply_overrides(design, args.plant_overrides)
+    payload = _payload(args.payload_change, plant_design)
+    csv_path = output_file("--csv", args.csv)
+    plot_path = output_file("--plot", args.plot)
+    record_path = output_file("--record", args.record)
+    distinct_outputs(("--csv", csv_path), ("--plot", plot_path), ("--record", record_path))
+    spec = spec.for_controller(args.controller, design)
+    spec.check_stroke(plant_design)
+    check_load_torque(plant_design, spec, args.load_torque)
+    dt = spec.sample_time
+    if args.duration is not None:
+        steps = args.duration / dt * max(1, math.ceil(dt / 1e-3 - 1e-9))
+        if steps > MAX_SIMULATION_STEPS:
+            raise ParameterError(
+                f"--duration {args.duration:g} s at --ts {dt:g} s needs {steps:.3g} "
+                f"integration steps (of at most 1 ms): at most {MAX_SIMULATION_STEPS:.3g} "
+                "allowed; shorten --duration")
+    setup = make_controller(args.controller, design, spec,
+                            progress=progress_bar("designing the MPC bank", enabled=not args.json))
+    run_for = (setup.planned_duration + spec.settle_time if args.duration is None
+               else args.duration)
+    if payload is not None and payload[0] >= run_for:
+        raise ParameterError(f"--payload-change at {payload[0]:g} s is after the run's end "
+                             f"({run_for:g} s): it would change nothing; give an earlier time or "
+                             "a longer --duration")
+    result = simulate_move(setup, plant_design, spec, sensors=sensors, duration=run_for,
+                           load_torque=args.load_torque, delay_samples=args.delay,
+                           payload_change=payload)
+    out = _move_payload(setup, result, spec)
+    if args.settling_band:
+        band = settling_band(setup, design, spec, progress=progress_bar(
+            "settling band", enabled=not args.json))
+        out["settling_band"] = None if band is None else {
+            "first_mode_error_low": band[0], "first_mode_error_high": band[1]}
+    if csv_path is not None:
+        _write_csv(str(csv_path), result.sampled)
+    if plot_path is not None:
+        from ..studies.plotting import plot_result
+
+        plot_result(result).savefig(plot_path, dpi=110)
+    if record_path is not None:
+        from ..rig.records import record_from_result, write_record
+
+        write_record(record_path, record_from_result(
+            result, comments=(f"move --controller {args.controller}, distance {args.distance} m",
+                              *plant_comment(args.plant_overrides))))
+    for warning in out["warnings"]:
+        print(f"mdfms-ctrl: warning: {warning}", file=sys.stderr)
+    if args.json:
+        emit(out)
+        return
+    _print_move(args.controller, setup, out)
+
+
+def _move_payload(setup: Any, result: Any, spec: Any) -> dict[str, Any]:
+    """``move --json``'s object (docs/cli.md)."""
+    out = result.as_json()
+    out["planned_duration_s"] = setup.planned_duration
+    if setup.shaper is not None:
+        out["shaper"] = {"name": setup.shaper.name, "amplitudes": setup.shaper.amplitudes,
+                         "times_s": setup.shaper.times, "duration_s": setup.shaper.duration}
+    if setup.ei_tolerance is not None:
+        out["ei_tolerance"] = setup.ei_tolerance
+    if setup.lqg is not None:
+        lqg = setup.lqg
+
+        def margin(value: float) -> float | None:  # null where the margin is infinite
+            return value if math.isfinite(value) else None
+
+        out["lqg"] = {
+            "gain": lqg.gain, "gain_margin": margin(lqg.gain_margin),
+            "phase_margin_deg": margin(lqg.phase_margin_deg),
+            "crossover_hz": margin(lqg.crossover_hz),
+            "regulator_poles": [[p.real, p.imag] for p in lqg.regulator_poles],
+            "estimator_poles": [[p.real, p.imag] for p in lqg.estimator_poles],
+        }
+    if setup.plan is not None:
+        from ..control.planner import rigid_minimum_time
+
+        rigid = rigid_minimum_time(spec.distance, spec.v_max, spec.a_max)
+        out["plan"] = {"duration_s": setup.plan.duration,
+                       "predicted_residual_m": setup.plan.residual,
+                       "rigid_minimum_time_s": rigid,
+                       "gap_to_rigid_s": setup.plan.duration - rigid}
+    return out
+
+
+def _print_move(controller: str, setup: Any, out: dict[str, Any]) -> None:
+    """``move``'s text output."""
+    print(f"controller {controller}: planned move {setup.planned_duration:.3f} s")
+    for key, value in out["metrics"].items():
+        print(f"  {key:<28} {eng(value, unit_of_key(key))}")
+    if "settling_band" in out:
+        band = out["settling_band"]
+        text = "none (the nominal move does not settle)" if band is None else (
+            f"{100 * band['first_mode_error_low']:+.1f} % to "
+            f"{100 * band['first_mode_error_high']:+.1f} % first-mode frequency error")
+        print(f"  settling band (0.1 mm)       {text}")
+    stats = out.get("controller_stats", {})
+    if "fallbacks" in stats or "rejected_samples" in stats:
+        outcomes = ", ".join(f"{k} {v}" for k, v in stats.get("solver_outcomes", {}).items())
+        print(f"  solver fallbacks             {stats.get('fallbacks', 0)}"
+              + (f" (outcomes: {outcomes})" if outcomes else ""))
+        print(f"  rejected sensor samples      {stats.get('rejected_samples', 0)}")
+    if "model_bank" in stats:
+        print(f"  identified model             first-mode error "
+              f"{100 * stats['identified_frequency_error']:+.1f} % of a bank of "
+              f"{len(stats['model_bank'])} (hand-overs: {len(stats['switches'])})")
+    if "identified_arm" in stats:
+        arm = stats["identified_arm"]
+        applied = sum(1 for r in stats["replans"] if not r.get("dropped"))
+        dropped = len(stats["replans"]) - applied
+        walls = [r["wall_time_s"] for r in stats["replans"]]
+        clock = stats.get("latency_clock", "model")
+        print(f"  identified arm               first-mode error "
+              f"{100 * stats['identified_frequency_error']:+.1f} %, damping "
+              f"{100 * arm['zeta']:.2f} %, end effector {arm['mass']:.3f} kg")
+        print(f"  re-plans                     {applied} applied ({stats['late_replans']} late), "
+              f"{dropped} dropped, {stats['failed_replans']} without a plan"
+              + (f"; wall time {eng(min(walls), 's')} - {eng(max(walls), 's')}"
+                 if walls and clock == "wall" else ""))
+
+
+def _write_csv(path: str, series: dict[str, np.ndarray]) -> None:
+    keys = ["t", "command", "supply_freq", "motor_speed", "slider_pos", "slider_vel",
+            "tip_deflection", "root_strain", "motor_torque", "slip_speed", "load_torque",
+            "meas_slider_pos", "meas_root_strain"]
+    if "meas_tip_accel" in series:
+        keys.append("meas_tip_accel")
+    # the meas_* columns are what the controller saw at each sample: a run can be replayed
+    units = {"t": "s", "command": "hz", "supply_freq": "hz", "motor_speed": "rad_s",
+             "slider_pos": "m", "slider_vel": "m_s", "tip_deflection": "m", "root_strain": "1",
+             "motor_torque": "n_m", "slip_speed": "rad_s", "load_torque": "n_m",
+             "meas_slider_pos": "m", "meas_root_strain": "1", "meas_tip_accel": "m_s2"}
+    data = np.column_stack([series[k] for k in keys])
+    try:
+        np.savetxt(path, data, delimiter=",", header=",".join(f"{k}_{units[k]}" for k in keys),
+                   comments="")
+    except OSError as exc:
+        raise ParameterError(f"--csv {path}: cannot write the file ({exc.strerror})") from None
+
+
+def plant_comment(overrides: Sequence[str]) -> list[str]:
+    """The comment line a record of a simulated rig carries."""
+    return [f"simulated rig: {', '.join(overrides)}"] if overrides else []
+
+
+def cmd_sweep(args: argparse.Namespace, design: Design) -> int:
+    """``sweep``: a metric over plants; returns the exit status (1 when points failed)."""
+    from ..control.spec import MoveSpec, default_sample_time
+    from ..studies.sweep import (
+        MAX_SWEEP_POINTS,
+        METRIC_UNITS,
+        check_sweep_axes,
+        dask_executor,
+        grid_points,
+        parse_axis,
+        parse_scheduler,
+        run_sweep,
+        sample_points,
+        text_progress,
+    )
+
+    if not args.param:
+        raise ParameterError("sweep needs at least one --param section.key=START:STOP:COUNT")
+    monte_carlo = args.samples is not None
+    axes = [parse_axis(p, need_count=not monte_carlo) for p in args.param]
+    check_sweep_axes(design, axes, monte_carlo=monte_carlo)
+    if monte_carlo:
+        samples = check_integer("--samples", args.samples, low=1, high=MAX_SWEEP_POINTS,
+                                unit="points")
+        seed = check_integer("--seed", args.seed, low=0)
+        points = sample_points(axes, samples, seed)
+    else:
+        points = grid_points(axes)
+    workers(args.workers)
+    scheduler = None if args.scheduler is None else parse_scheduler(args.scheduler)
+    out = _sweep_output(args.out)
+    executor, client = (None, None) if scheduler is None else dask_executor(scheduler)
+    try:
+        spec = MoveSpec(dt=default_sample_time(args.controller), latency=args.latency)
+        result = run_sweep(design, points, controller=args.controller, metric=args.metric,
+                           spec=spec, executor=executor, workers=args.workers,
+                           redesign=args.redesign,
+                           progress=None if args.json else text_progress("sweep"))
+    finally:
+        if client is not None:
+            client.close()
+    files = result.write(out)
+    failed = sum(1 for row in result.rows if "error" in row)
+    if args.json:
+        emit({"controller": result.controller, "metric": result.metric, "keys": result.keys,
+              "points": len(result.rows), "failed": failed, "files": files,
+              "rows": result.rows})
+    else:
+        values = [v for v in result.values() if v is not None]
+        unit = {"N_m": "N m", "rad_s": "rad/s"}.get(METRIC_UNITS[args.metric],
+                                                    METRIC_UNITS[args.metric])
+        summary = (f"min {eng(min(values), unit)}, median {eng(float(np.median(values)), unit)}, "
+                   f"max {eng(max(values), unit)}" if values else "no value")
+        never = sum(1 for row in result.rows if "reason" in row)
+        print(f"{len(result.rows)} points, {failed} failed, {never} without a value; "
+              f"{args.metric}: {summary}")
+        print("wrote " + ", ".join(files))
+    if failed:
+        print(f"mdfms-ctrl: warning: {failed} of {len(result.rows)} sweep points failed (their "
+              "errors are in the CSV and JSON)", file=sys.stderr)
+        return 1
+    return 0
+
+
+def _sweep_output(path: str) -> Path:
+    """The sweep's FILE (it writes FILE.csv, FILE.json and FILE.png): checked before any work."""
+    base = output_file("--out", path)
+    assert base is not None
+    for suffix in (".csv", ".json", ".png"):
+        output_file("--out", str(base.with_suffix(suffix)))
+    return base
+
+
+def cmd_export(args: argparse.Namespace, design: Design) -> None:
+    """``export``: the controller ``move`` would run, for the machine."""
+    from ..control.controllers import make_controller
+    from ..deploy.export import check_export_folder, export_controller, refusal
+
+    check_integer("--delay", args.delay, low=0, high=100, unit="samples")
+    spec = move_spec(args, compute_delay=args.delay)
+    check_applicable(args, design)
+    check_move_overrides(args.overrides, "--set")
+    if args.float32 and args.format != "c":
+        raise ParameterError(f"--float32 applies to --format c (the C export's arithmetic), not "
+                             f"to --format {args.format}")
+    reason = refusal(args.controller, args.format, design, args.delay)
+    if reason:  # before any design work
+        raise ParameterError(reason)
+    out = output_folder("--out", args.out)
+    assert out is not None
+    check_export_folder(out)
+    spec = spec.for_controller(args.controller, design)
+    setup = make_controller(args.controller, design, spec)
+    files = export_controller(setup, design, spec, fmt=args.format, out_dir=out,
+                              float32=args.float32)
+    if args.json:
+        emit({"controller": args.controller, "format": args.format,
+              "files": [str(f) for f in files]})
+        return
+    print("wrote " + ", ".join(str(f) for f in files))
