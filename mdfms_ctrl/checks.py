@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 import numbers
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -17,7 +18,7 @@ from numpy.typing import NDArray
 
 from .errors import ParameterError
 
-__all__ = ["check_array", "check_integer", "check_number", "range_text"]
+__all__ = ["check_array", "check_integer", "check_number", "range_text", "read_user_text"]
 
 
 def range_text(low: float | None, high: float | None, unit: str = "", *, low_open: bool = False,
@@ -89,3 +90,30 @@ def check_array(name: str, value: Any, unit: str = "", *, max_size: int | None =
         bad = int(np.flatnonzero(~np.isfinite(array))[0])
         raise ParameterError(f"{name}[{bad}] = {array[bad]} is not finite ({unit or '-'})")
     return array
+
+
+def read_user_text(path: str | Path, *, option: str, max_bytes: int, kind: str,
+                   too_large: str = "") -> str:
+    """The UTF-8 text of a file a user gave with ``option`` (a byte-order mark accepted): at most
+    ``max_bytes``, no NUL byte (a binary file, ``/dev/zero``, is known by its first 64 kB, before
+    the rest is read); ``kind`` names what the file should be (``"a CSV record"``), ``too_large``
+    adds why a larger one is not one. :class:`~mdfms_ctrl.errors.ParameterError` names the file
+    and the problem."""
+    try:
+        with open(path, "rb") as handle:
+            data = handle.read(min(65536, max_bytes + 1))
+            if b"\0" in data:
+                raise ParameterError(f"{option} {path}: a binary file, not {kind}")
+            data += handle.read(max_bytes + 1 - len(data))
+    except OSError as exc:
+        raise ParameterError(f"{option} {path}: cannot read the file ({exc.strerror})") from None
+    if len(data) > max_bytes:
+        raise ParameterError(f"{option} {path}: larger than {max_bytes} bytes, not {kind}"
+                             + (f" ({too_large})" if too_large else ""))
+    if b"\0" in data:
+        raise ParameterError(f"{option} {path}: a binary file, not {kind}")
+    try:
+        return data.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        raise ParameterError(f"{option} {path}: not UTF-8 text (byte {exc.start} is "
+                             f"0x{data[exc.start]:02x}; save the file as UTF-8)") from None

@@ -26,7 +26,8 @@ LAYERS = {
     "control": ["moves", "shaping", "lqg", "interior_point", "mpc", "mpc_reference",
                 "plan_cache", "band_planner", "planner", "adaptive", "estimation", "latency", "rebase",
                 "replanning", "spec", "planned", "controllers", "bands"],
-    "rig": ["records", "excitation", "response", "information", "drive_fit", "identification"],
+    "rig": ["records", "excitation", "response", "information", "result", "drive_fit",
+            "identification"],
     "deploy": ["codegen", "export"],
     "studies": ["paper", "plotting", "sweep", "report", "bench"],
 }

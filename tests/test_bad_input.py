@@ -163,7 +163,7 @@ CLI_CASES: list[tuple[list[str], list[str]]] = [
     (["modes", "--design", "{d}/nested.toml"], ["nested too deeply"]),
     (["modes", "--design", "{d}/bigint.toml"], ["arm.youngs_modulus", "too large", "Pa"]),
     (["modes", "--design", "{d}/bigint_modes.toml"], ["too long to read"]),
-    (["modes", "--design", "/dev/zero"], ["larger than"]),
+    (["modes", "--design", "/dev/zero"], ["binary"]),
     (["modes", "--design", "{d}/a_folder"], ["--design", "cannot read"]),
     (["modes", "--design", "{d}/no_such_file.toml"], ["--design", "cannot read"]),
     (["modes", "--design", "{d}/empty.toml"], ["[arm] is missing"]),

@@ -136,9 +136,10 @@ def test_a_drive_simulation_that_fails_is_a_solver_error_not_a_held_key(seed, go
     def fails(self, theta):
         raise SolverError("injected: the integrator blew up")
 
+    arm = identification.identify(good, seed, bootstrap=0)
     monkeypatch.setattr(drive_fit._DriveProblem, "positions", fails)
     with pytest.raises(SolverError, match="drive's simulation failed"):
-        drive_fit.fit_drive(seed, [good], ["slider.friction"])
+        drive_fit.fit_drive(arm, [good], ["slider.friction"])
 
 
 @pytest.mark.parametrize("case", ["microstrain", "position constant", "pure noise"])

@@ -26,6 +26,7 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
+from ..checks import read_user_text
 from ..errors import ParameterError
 
 __all__ = [
@@ -528,21 +529,8 @@ def _read_toml(text: str, source: str) -> dict[str, Any]:
 
 def _read_design_text(path: str | Path) -> str:
     """The text of a design file: at most a megabyte of UTF-8 (a byte-order mark is accepted)."""
-    try:
-        with open(path, "rb") as handle:
-            data = handle.read(MAX_DESIGN_FILE_BYTES + 1)
-    except OSError as exc:
-        raise ParameterError(f"--design {path}: cannot read the file ({exc.strerror})") from None
-    if len(data) > MAX_DESIGN_FILE_BYTES:
-        raise ParameterError(f"--design {path}: larger than {MAX_DESIGN_FILE_BYTES} bytes, not a "
-                             "design file (docs/design-files.md)")
-    if b"\0" in data:
-        raise ParameterError(f"--design {path}: a binary file, not a TOML design file")
-    try:
-        return data.decode("utf-8-sig")
-    except UnicodeDecodeError as exc:
-        raise ParameterError(f"--design {path}: not UTF-8 text (byte {exc.start} is "
-                             f"0x{data[exc.start]:02x}; save the file as UTF-8)") from None
+    return read_user_text(path, option="--design", max_bytes=MAX_DESIGN_FILE_BYTES,
+                          kind="a TOML design file", too_large="docs/design-files.md")
 
 
 def seed_design() -> Design:

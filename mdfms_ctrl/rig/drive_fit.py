@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from typing import Any, NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
@@ -19,8 +18,9 @@ from ..model.simulate import slewed_step
 from .information import NOT_SEPARABLE
 from .records import Record
 from .response import PLANT_MODES, autocorrelation_time, quantum
+from .result import IdentificationResult
 
-__all__ = ["DRIVE_KEYS", "VAGUE_DRIVE", "DriveFit", "fit_drive"]
+__all__ = ["DRIVE_KEYS", "VAGUE_DRIVE", "fit_drive"]
 
 DRIVE_KEYS = ("slider.friction", "motor.rotor_inertia", "motor.overload_factor")
 """The drive's parameters ``--free`` can add: fitted from the command to the measured slider motion
@@ -95,23 +95,10 @@ def _value(design: Design, key: str) -> float:
     return float(getattr(getattr(design, section), name))
 
 
-class DriveFit(NamedTuple):
-    """The drive stage's outcome (:func:`fit_drive`): the design with the fitted drive keys, their
-    estimates, 95 % intervals and standard errors, the keys held (with the reason), the pairs not
-    separable, and the fit of each record's slider position."""
-
-    design: Design
-    estimates: dict[str, float]
-    intervals: dict[str, tuple[float, float]]
-    errors: dict[str, tuple[float, float]]
-    held: dict[str, str]
-    not_separable: list[str]
-    fit: list[dict[str, Any]]
-
-
-def fit_drive(design: Design, records: list[Record], keys: list[str]) -> DriveFit:
-    """Fit the drive's ``keys`` (:data:`DRIVE_KEYS`) to the command and the measured slider
-    position, on the nonlinear plant of ``design`` (the arm identified already).
+def fit_drive(result: IdentificationResult, records: list[Record], keys: list[str]
+              ) -> IdentificationResult:
+    """``result`` (the arm identified) with the drive's ``keys`` (:data:`DRIVE_KEYS`) fitted to
+    the command and the measured slider position, on the nonlinear plant of its design.
 
     The keys are screened first with the Jacobian at the design's values: a key the records cannot
     tell even with white residuals (95 % half-width over :data:`VAGUE_DRIVE`) is held, and of two
@@ -119,9 +106,9 @@ def fit_drive(design: Design, records: list[Record], keys: list[str]) -> DriveFi
     is held (the pair is reported not separable): an unidentifiable parameter would only stall the
     fit. A simulation that fails at the design's values is a :class:`~mdfms_ctrl.errors.SolverError`
     (not a flat residual the screening would read as "the records do not tell it")."""
-    held: dict[str, str] = {}
-    not_separable: list[str] = []
-    problem = _DriveProblem(design, records, list(keys))
+    held = dict(result.held)
+    not_separable = list(result.not_separable)
+    problem = _DriveProblem(result.design, records, list(keys))
     jac = _drive_jacobian(problem, problem.start)
     norms = np.sqrt(np.sum(jac**2, axis=0))
     kept = []
@@ -145,11 +132,10 @@ def fit_drive(design: Design, records: list[Record], keys: list[str]) -> DriveFi
                         f"records (correlation {corr:+.3f})")
                     held[problem.keys[weak]] = (f"not separable from {problem.keys[other]}: held "
                                                 "at the design's value")
-    estimates: dict[str, float] = {}
-    intervals: dict[str, tuple[float, float]] = {}
-    errors: dict[str, tuple[float, float]] = {}
-    base = design
-    rows = []
+    estimates, intervals = dict(result.estimates), dict(result.intervals)
+    errors = dict(result.standard_errors)
+    base = design = result.design
+    rows = list(result.fit)
     if kept:
         problem = _DriveProblem(base, records, [problem.keys[i] for i in kept])
         fit = optimize.least_squares(problem.residuals, problem.start, method="trf",
@@ -182,7 +168,9 @@ def fit_drive(design: Design, records: list[Record], keys: list[str]) -> DriveFi
         rows.append({"record": record.source, "channel": "slider_pos",
                      "nrmse": float(np.sqrt(np.mean(residual**2))) / spread,
                      "vaf_pct": 100 * (1 - float(np.var(residual)) / spread**2)})
-    return DriveFit(design, estimates, intervals, errors, held, not_separable, rows)
+    return dataclasses.replace(result, design=design, estimates=estimates, intervals=intervals,
+                               standard_errors=errors, held=held, fit=rows,
+                               not_separable=not_separable)
 
 
 def _drive_jacobian(problem: _DriveProblem, theta: NDArray, step: float = 0.02) -> NDArray:

@@ -28,6 +28,7 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
+from ..checks import read_user_text
 from ..errors import ParameterError
 from ..model.closed_loop import ClosedLoopResult
 
@@ -150,32 +151,12 @@ def _check_record(record: Record) -> None:
                              "at least one first-mode period")
 
 
-def _read_record_text(source: str) -> str:
-    """The text of a record file: at most :data:`MAX_RECORD_BYTES` of UTF-8 text."""
-    try:
-        with open(source, "rb") as handle:
-            data = handle.read(65536)  # a binary file (/dev/zero) is known by its first bytes
-            if b"\0" in data:
-                raise ParameterError(f"--data {source}: a binary file, not a CSV record")
-            data += handle.read(MAX_RECORD_BYTES + 1 - len(data))
-    except OSError as exc:
-        raise ParameterError(f"--data {source}: cannot read the file ({exc.strerror})") from None
-    if len(data) > MAX_RECORD_BYTES:
-        raise ParameterError(f"--data {source}: larger than {MAX_RECORD_BYTES} bytes, more than "
-                             f"a record's {MAX_RECORD_SAMPLES} rows (docs/identification.md)")
-    if b"\0" in data:
-        raise ParameterError(f"--data {source}: a binary file, not a CSV record")
-    try:
-        return data.decode("utf-8-sig")
-    except UnicodeDecodeError as exc:
-        raise ParameterError(f"--data {source}: not UTF-8 text (byte {exc.start} is "
-                             f"0x{data[exc.start]:02x}; a record is a CSV file)") from None
-
-
 def read_record(path: str | Path) -> Record:
     """Read a record file (module docstring), checking it; ``ParameterError`` names the problem."""
     source = str(path)
-    text = _read_record_text(source)
+    text = read_user_text(source, option="--data", max_bytes=MAX_RECORD_BYTES,
+                          kind="a CSV record",
+                          too_large=f"a record has at most {MAX_RECORD_SAMPLES} rows")
     comments: list[str] = []
     lines = iter(text.splitlines())
     header_line = None

@@ -19,7 +19,7 @@ from ..model.analysis import PATHS, path_system
 from ..model.closed_loop import ClosedLoopResult
 from ..model.parameters import Design
 from ..model.plant import build_model
-from ..rig.identification import IdentificationResult
+from ..rig.result import IdentificationResult
 
 __all__ = ["FAMILIES", "bode_modes_figure", "bode_paths_figure", "identification_figures",
            "plot_families", "plot_overlay", "plot_result", "plot_robustness", "plot_sensitivity",

@@ -30,7 +30,7 @@ from ..model.analysis import bode_summary, modal_table
 from ..model.drive import drive_constants
 from ..model.parameters import Design, describe_keys, design_from_mapping, design_to_mapping
 from ..model.plant import build_model
-from ..rig.identification import IdentificationResult
+from ..rig.result import IdentificationResult
 from ..threads import single_threaded_blas
 from .paper import write_paper
 from .plotting import (
