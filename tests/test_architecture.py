@@ -28,7 +28,7 @@ LAYERS = {
                 "replanning", "spec", "planned", "controllers", "bands"],
     "rig": ["records", "excitation", "response", "information", "result", "drive_fit",
             "identification"],
-    "deploy": ["codegen", "export"],
+    "deploy": ["c_source", "codegen", "export"],
     "studies": ["paper", "plotting", "sweep", "report", "bench"],
 }
 #: the package's own top-level modules (the shared ones, the command line and the package files)

@@ -50,6 +50,11 @@ DESCRIPTIONS = {
 }
 
 
+def _plant_set(parser: argparse.ArgumentParser, text: str) -> None:
+    parser.add_argument("--plant-set", metavar="SECTION.KEY=VALUE", action="append", default=[],
+                        dest="plant_overrides", help=text)
+
+
 def _add_move(sub: argparse._SubParsersAction, common: argparse.ArgumentParser) -> None:
     move = sub.add_parser("move", parents=[common], description=DESCRIPTIONS["move"],
                           help="simulate a rest-to-rest move under a controller")
@@ -58,9 +63,7 @@ def _add_move(sub: argparse._SubParsersAction, common: argparse.ArgumentParser) 
     add_move_options(move)
     move.add_argument("--duration", type=float, default=None,
                       help="simulated time, s (default: planned move + 3.5 s)")
-    move.add_argument("--plant-set", metavar="SECTION.KEY=VALUE", action="append", default=[],
-                      dest="plant_overrides",
-                      help="change only the simulated plant (repeatable): the robustness check")
+    _plant_set(move, "change only the simulated plant (repeatable): the robustness check")
     move.add_argument("--load-torque", type=float, default=0.0,
                       help="load disturbance at the shaft, N m (default 0)")
     move.add_argument("--seed", type=int, default=0, help="sensor-noise seed, >= 0 (default 0)")
@@ -113,9 +116,7 @@ def _add_rig(sub: argparse._SubParsersAction, common: argparse.ArgumentParser) -
                         help="the test command, CSV: t_s, supply_freq_hz")
     excite.add_argument("--record", metavar="FILE", default=None,
                         help="also run the test on the simulated rig and write its record")
-    excite.add_argument("--plant-set", metavar="SECTION.KEY=VALUE", action="append", default=[],
-                        dest="plant_overrides",
-                        help="the simulated rig's differences from the design (repeatable)")
+    _plant_set(excite, "the simulated rig's differences from the design (repeatable)")
     excite.add_argument("--gauge-gain", type=float, default=1.0,
                         help="the simulated rig's strain-gauge gain and sign (default 1)")
     excite.add_argument("--accelerometer", action="store_true",

@@ -36,6 +36,7 @@ from typing import Any
 
 import control as ct
 import numpy as np
+from numpy.typing import NDArray
 
 from ..errors import ParameterError
 from ..model.closed_loop import Measurement
@@ -104,18 +105,24 @@ class AdaptiveMPC:
         self.frequency_errors = errors
         self.settings = settings or SupervisorSettings()
         self.dt = members[0].dt
-        self._nominal = errors.index(0.0)
+        self.nominal_index = errors.index(0.0)
+        """The member the bank starts with (the nominal model's)."""
         self._window = round(self.settings.window / self.dt)
         self._a = [p.A for p in predictors]
         self._b = [p.B[:, 0] for p in predictors]
         self._c = [p.C[p.output_labels.index("root_strain")] for p in predictors]
         self.reset()
 
+    def predictor(self, i: int) -> tuple[NDArray, NDArray, NDArray]:
+        """Member ``i``'s strain predictor ``(a, b, c)``: ``x+ = a x + b du``, the strain's
+        deviation ``c x`` the supervisor compares with the gauge's."""
+        return self._a[i], self._b[i], self._c[i]
+
     def reset(self) -> None:
         """Every member back to the start, the nominal one active, the evidence at zero."""
         for member in self.members:
             member.reset()
-        self.active = self._nominal
+        self.active = self.nominal_index
         self.evidence = np.zeros(len(self.members))
         self._x = [np.zeros(len(b)) for b in self._b]
         self._k = 0

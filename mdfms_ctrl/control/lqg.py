@@ -21,7 +21,7 @@ from __future__ import annotations
 import functools
 import math
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, NamedTuple
 
 import control as ct
 import numpy as np
@@ -30,7 +30,7 @@ from scipy import signal
 
 from ..checks import check_array, check_integer, check_number
 from ..errors import ParameterError
-from ..model.closed_loop import Measurement
+from ..model.closed_loop import Measurement, reachable_command
 from ..model.parameters import Design
 from ..model.plant import CoupledModel, build_model, linear_model, state_projection, zoh_states
 
@@ -207,9 +207,32 @@ class LQGDesign:
         return None if self.roll_off is None else RollOff(self.roll_off)
 
     @property
+    def filter_matrices(self) -> FilterMatrices:
+        """The Kalman filter's discrete matrices (what an export writes)."""
+        return FilterMatrices(self.plant.A, self.plant.B[:, 0], self.measurement_rows,
+                              self.kalman_gain)
+
+    @property
+    def regulator_gains(self) -> tuple[NDArray[np.float64], float]:
+        """``(kx, kz)``: the regulator's gain on the deviation state and on the integral of the
+        slider's deviation (``u = u_ff - kx x - kz z``)."""
+        n = self.plant.nstates
+        return self.gain[0, :n], float(self.gain[0, n])
+
+    @property
     def dt(self) -> float:
         """Sample time, s."""
         return float(self.plant.dt)
+
+
+class FilterMatrices(NamedTuple):
+    """A Kalman filter of the deviation from a plan: ``x+ = a x + b du``, the measured outputs
+    ``c x`` (slider position, root strain), the measurement update ``x + m (y - c x)``."""
+
+    a: NDArray[np.float64]
+    b: NDArray[np.float64]
+    c: NDArray[np.float64]
+    m: NDArray[np.float64]
 
 
 def _output_rows(sys: ct.StateSpace, names: list[str]) -> NDArray[np.float64]:
@@ -541,12 +564,9 @@ class LQGController:
                 f"reference model sample time {reference.dt} s differs from the design's {self.dt} s"
             )
         self.reference_states, self.reference = run_reference(reference, driven)
-        n = design.plant.nstates
-        self._a, self._b = design.plant.A, design.plant.B[:, 0]
-        self._c = design.measurement_rows
+        self._a, self._b, self._c, self._m = design.filter_matrices
         self._pos = self._c[0]
-        self._kx, self._kz = design.gain[0, :n], float(design.gain[0, n])
-        self._m = design.kalman_gain
+        self._kx, self._kz = design.regulator_gains
         self.reset()
 
     def reset(self) -> None:
@@ -574,19 +594,14 @@ class LQGController:
             self.rejected_samples += 1
         return measurement_update(self.design, self._x, measured - y_ref, self._roll_off)
 
-    def _applied(self, u: float) -> float:
-        """``u`` clipped as the drive will apply it (range, then rate from the last command)."""
-        step = self.max_rate * self.dt
-        return min(max(u, self._u_prev - step, -self.max_frequency),
-                   self._u_prev + step, self.max_frequency)
-
     def _finish(self, x_post: NDArray[np.float64], position_error: float) -> float:
         """Feed back the deviation ``x_post`` (predicted across the delay), apply the limits, hold
         the integral while clipped, predict with the command the drive applies now."""
         x, z, k = self._ahead(x_post)
         correction = -float(self._kx @ x) - self._kz * z
         requested = self._ref(k)[1] + correction
-        u = self._applied(requested)
+        u = reachable_command(requested, self._u_prev, self.max_frequency,
+                              self.max_rate * self.dt)
         if u != requested:
             self.clipped_commands += 1
         else:

@@ -39,7 +39,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 import osqp
@@ -48,7 +48,7 @@ from numpy.typing import NDArray
 
 from ..checks import check_integer, check_number
 from ..errors import ParameterError
-from ..model.closed_loop import Measurement
+from ..model.closed_loop import Measurement, reachable_command
 from .interior_point import solve_qp
 from .lqg import LQGDesign, ModalProjector, RollOff, measurement_update, run_reference
 
@@ -61,6 +61,7 @@ __all__ = [
     "MPCLimits",
     "MPCReference",
     "MPCSettings",
+    "QPTables",
     "build_reference",
 ]
 
@@ -84,36 +85,21 @@ garbage (a slider 0.5 m off its plan legitimately needs a slip slack of about 40
 class MPCSettings:
     """Horizon, weights and OSQP settings (docs/controllers.md, section 6, for how they were chosen).
 
-    Attributes
-    ----------
-    horizon_samples
-        Prediction horizon ``N`` in samples (``MoveSpec.mpc_horizon`` and ``--horizon`` state it
-        in seconds).
-    rate_weight
-        ``R_d``, weight on the change of the correction, per Hz^2 (0: the MPC is the LQR when no
-        constraint is active).
-    soft_penalty
-        ``rho``, cost per unit of relative constraint violation (exact penalty when large enough).
-    constraint_stride
-        State constraints are imposed at every ``constraint_stride``-th predicted sample.
-    eps_abs, eps_rel, max_iter, rho_admm, polish, check_termination, scaling,
-    adaptive_rho_interval
-        OSQP settings. ``adaptive_rho_interval = 0`` is OSQP's automatic choice; 25 measured 165 us
-        median against 269 us on the benchmark move (then run on the 6-mode plant), but on the
-        plant 30 % off the single-model MPC then settled at 4.0 s instead of 3.2 s, so the
-        automatic choice is kept (docs/controllers.md, section 6).
-    cost_scale
-        Divide the cost by the largest diagonal entry of its Hessian (the solution is the same;
-        OSQP converges in fewer iterations).
-    adaptive_rho
-        OSQP's step-size adaptation every few iterations (on by default; deterministic: by
-        iteration count, not by time). The C export's generated solver adapts it the same way.
+    OSQP's settings (``eps_abs`` .. ``adaptive_rho``) are its own; ``adaptive_rho_interval = 0`` is
+    OSQP's automatic choice: 25 measured 165 us median against 269 us on the benchmark move, but on
+    the plant 30 % off the single-model MPC then settled at 4.0 s instead of 3.2 s.
     """
 
     horizon_samples: int = 50
+    """Prediction horizon ``N``, samples (``MoveSpec.mpc_horizon`` and ``--horizon`` state it in
+    seconds)."""
     rate_weight: float = 0.0
+    """``R_d``, weight on the change of the correction, per Hz^2 (0: the MPC is the LQR when no
+    constraint is active)."""
     soft_penalty: float = 1e4
+    """``rho``, cost per unit of relative constraint violation (exact when large enough)."""
     constraint_stride: int = 5
+    """State constraints are imposed at every ``constraint_stride``-th predicted sample."""
     eps_abs: float = 1e-4
     eps_rel: float = 1e-4
     max_iter: int = 1000
@@ -123,7 +109,11 @@ class MPCSettings:
     scaling: int = 10
     adaptive_rho_interval: int = 0
     cost_scale: bool = True
+    """Divide the cost by the largest diagonal entry of its Hessian (the same solution; OSQP
+    converges in fewer iterations)."""
     adaptive_rho: bool = True
+    """OSQP's step-size adaptation every few iterations (deterministic: by iteration count, not by
+    time); the C export's generated solver adapts it the same way."""
 
     def __post_init__(self) -> None:
         check_integer("MPC setting horizon_samples", self.horizon_samples, low=2, high=1000,
@@ -190,13 +180,21 @@ class MPCReference:
     """
 
     feedforward: NDArray[np.float64]
+    """The supply-frequency command the drive is sent, Hz."""
     slider_pos: NDArray[np.float64]
+    """The reference model's slider position, m."""
     slider_vel: NDArray[np.float64]
+    """Its slider speed, m/s."""
     slider_accel: NDArray[np.float64]
+    """Its slider acceleration, m/s^2."""
     tip: NDArray[np.float64]
+    """Its tip deflection, m."""
     slip: NDArray[np.float64]
+    """Its slip speed ``2 pi f / p - omega``, rad/s."""
     measured: NDArray[np.float64]
+    """What the sensors would read on it: slider position and root strain, shape ``(2, L)``."""
     states: NDArray[np.float64]
+    """Its states, shape ``(n, L)``."""
 
     @property
     def soft_table(self) -> NDArray[np.float64]:
@@ -206,6 +204,29 @@ class MPCReference:
             table = np.vstack([self.tip, self.slider_pos, self.slip])
             object.__setattr__(self, "_soft_table", table)
         return table
+
+
+class QPTables(NamedTuple):
+    """The condensed QP's fixed data (:attr:`CondensedMPC.tables`): what an export writes, from
+    which each sample's ``q``, ``l`` and ``u`` follow (:meth:`CondensedMPC.qp_vectors`)."""
+
+    p: sp.csc_matrix
+    """The cost's Hessian, its upper triangle (scaled by ``cost_factor``)."""
+    a: sp.csc_matrix
+    """The constraint matrix: box, rate, soft upper, soft lower, slacks."""
+    q_setup: NDArray
+    """The linear cost OSQP is set up with."""
+    q_constant: NDArray
+    """The slacks' linear cost."""
+    linear_x: NDArray
+    """``q[:N] = 2 linear_x x0`` from the state deviation."""
+    soft_gx: NDArray
+    soft_kind: NDArray
+    soft_step: NDArray
+    soft_lower: NDArray
+    soft_upper: NDArray
+    rows: tuple[slice, slice, slice, slice]
+    """The rows of the box, the rate, the soft upper and the soft lower bounds."""
 
 
 class CondensedMPC:
@@ -337,6 +358,15 @@ class CondensedMPC:
         self.hessian = hessian  # (scaled) cost Hessian in dU, for the reference layouts
         self.soft_lower, self.soft_upper, self.soft_scale = (self._soft_lower, self._soft_upper,
                                                              scale)
+
+    @property
+    def tables(self) -> QPTables:
+        """The QP's fixed data, as an export writes it (module docstring)."""
+        return QPTables(p=self._p, a=self._a, q_setup=self.q_setup,
+                        q_constant=self._q[self.n:].copy(), linear_x=self._linear_x,
+                        soft_gx=self._soft_gx, soft_kind=self._soft_kind,
+                        soft_step=self._soft_step, soft_lower=self._soft_lower,
+                        soft_upper=self._soft_upper, rows=self._slices)
 
     # ------------------------------------------------------------------
     def _setup_solver(self) -> None:
@@ -542,9 +572,7 @@ class MPCController:
         self.full_state = full_state
         self._projector: ModalProjector | None = None
         n = design.plant.nstates
-        self._a, self._b = design.plant.A, design.plant.B[:, 0]
-        self._c = design.measurement_rows
-        self._m = design.kalman_gain
+        self._a, self._b, self._c, self._m = design.filter_matrices
         self._n = n
         self._primed = self._prime() if prime else None
         if not prime:
@@ -659,7 +687,9 @@ class MPCController:
         else:
             self.fallbacks += 1
             du = self._shifted_plan()
-        return self._within_limits(self.feedforward(k) + du, u_prev)
+        lim = self.limits
+        return reachable_command(self.feedforward(k) + du, u_prev, lim.max_frequency,
+                                 lim.max_rate * self.dt)
 
     def feedforward(self, k: int) -> float:
         """The plan's command at sample ``k`` (its last value past the end)."""
@@ -686,6 +716,14 @@ class MPCController:
     def sent(self) -> NDArray[np.float64]:
         """The commands the drive applied so far, one per sample (Hz; a copy)."""
         return np.array(self._sent, dtype=float)
+
+    @property
+    def primed_start(self) -> tuple[NDArray, NDArray] | None:
+        """The first sample's QP solution and duals this MPC starts from (what an export's solver
+        is warm-started with), or None when that QP had no solution."""
+        if self._primed is None or self._primed_duals is None:
+            return None
+        return self._primed, self._primed_duals
 
     @property
     def last_solution(self) -> NDArray | None:
@@ -765,12 +803,6 @@ class MPCController:
             return 0.0
         self._plan = np.append(self._plan[1:], 0.0)
         return float(self._plan[0])
-
-    def _within_limits(self, u: float, u_prev: float) -> float:
-        lim = self.limits
-        step = lim.max_rate * self.dt
-        u = min(max(u, u_prev - step), u_prev + step)
-        return min(max(u, -lim.max_frequency), lim.max_frequency)
 
     def stats(self) -> dict[str, Any]:
         """Solve-time percentiles, iterations, fallbacks, inaccurate solves, rejected sensor

@@ -99,7 +99,7 @@ def mpc_limits(design: Design, spec: MoveSpec, model: CoupledModel) -> MPCLimits
     c = model.drive
     return MPCLimits(max_frequency=design.drive.max_frequency,
                      max_rate=design.drive.max_frequency_rate, stroke=design.screw.length,
-                     tip_bound=spec.tip_bound, slip_limit=c.rated_torque / c.vf_gradient,
+                     tip_bound=spec.tip_bound, slip_limit=c.rated_slip_speed,
                      direction=1 if spec.distance > 0 else -1)
 
 PLAN_MARGIN = 0.6

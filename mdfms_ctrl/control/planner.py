@@ -150,7 +150,7 @@ def plan_fixed_duration(model: CoupledModel, *, distance: float, samples: int, d
     nx = a.shape[0]
     r = model.ratio
     c = model.drive
-    slip_limit = c.rated_torque / c.vf_gradient if slip_limit is None else slip_limit
+    slip_limit = c.rated_slip_speed if slip_limit is None else slip_limit
     # the prefix's commands are not variables: the QP is the rest of the move, ``m`` samples from
     # the state the prefix leaves on the model (exactly the QP with the prefix as equalities, the
     # past's limits lifted as they were: a re-plan 0.2 s into the move solves 12 % fewer rows)
@@ -304,7 +304,7 @@ def plan_band_condensed(problem: BandProblem, *, distance: float, samples: int, 
         raise ParameterError(f"a condensed plan needs 2..{problem.longest} samples, not {m}")
     design = model.design
     c = model.drive
-    slip_limit = c.rated_torque / c.vf_gradient if slip_limit is None else slip_limit
+    slip_limit = c.rated_slip_speed if slip_limit is None else slip_limit
     inverse = problem.inverse_drive(m) * a_max  # u = inverse @ (scaled accelerations)
     end = problem.end_response(m) @ inverse  # the nominal end state per scaled acceleration
     changes = np.diff(inverse, axis=0, prepend=0.0)  # u_j - u_{j-1} from u_{-1} = 0

@@ -162,7 +162,7 @@ def within_move_limits(kept: ArmModel, command: NDArray, at: int, *, move: MoveB
     return bool(np.max(np.abs(speed[1:]), initial=0.0) <= move.v_max * (1 + LIMIT_SLACK)
                 and np.max(np.abs(acceleration), initial=0.0) <= move.a_max * (1 + LIMIT_SLACK)
                 and np.max(np.abs(slip), initial=0.0)
-                <= drive.rated_torque / drive.vf_gradient * (1 + LIMIT_SLACK)
+                <= drive.rated_slip_speed * (1 + LIMIT_SLACK)
                 and np.max(np.abs(tip), initial=0.0) <= move.relaxed_tip_bound)
 
 

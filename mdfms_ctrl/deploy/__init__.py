@@ -1,5 +1,6 @@
 """Exports for the machine: command tables and controllers as portable C.
 
+``c_source``  C source text the exports share: constant arrays
 ``codegen``  the MPC as C: OSQP's generated embedded solver and the loop around it
 ``export``   command tables, the LQG and the MPC as C, for a drive, a PLC or a microcontroller
 """

@@ -39,6 +39,7 @@ import osqp
 
 from ..control.mpc import MAX_PLAUSIBLE_SLACK, MPCController
 from ..errors import ParameterError
+from .c_source import c_array
 
 __all__ = ["OSQP_WARNINGS", "ROLL_OFF_STEP", "roll_off_tables", "write_mpc_c"]
 
@@ -49,29 +50,15 @@ OSQP_WARNINGS = ("-Wempty-body", "-Wmissing-field-initializers", "-Wparentheses"
 _PYTHON_BINDING_FILES = ("emosqp.c", "bindings.cpp", "setup.py", "Makefile", "CMakeLists.txt")
 
 
-def _c_values(flat: np.ndarray, fmt: str = "{:.17g}") -> str:
-    return ",\n    ".join(", ".join(fmt.format(v) for v in flat[i:i + 6])
-                          for i in range(0, len(flat), 6))
-
-
-def _array(name: str, values: Any, ctype: str) -> str:
-    """A ``static const`` array, flattened (index it by hand: one level of braces)."""
-    array = np.asarray(values)
-    flat = array.ravel()
-    body = (_c_values(flat.astype(np.int64), "{:d}") if ctype == "int"
-            else _c_values(flat.astype(float)))
-    return f"static const {ctype} {name}[{max(1, len(flat))}] = {{\n    {body or '0'}\n}};\n"
-
-
 def roll_off_tables(roll_off: tuple[np.ndarray, ...], raw_strain_row: np.ndarray) -> list[str]:
     """The C tables :data:`ROLL_OFF_STEP` reads: the roll-off's matrices ``(a, b, c, d)``
     (:func:`~mdfms_ctrl.control.lqg.roll_off_filter`) as ``RO_A`` (flat, ``NF x NF``), ``RO_B``,
     ``RO_C``,
     ``RO_D`` and the model's unfiltered strain row ``RAW``; the file defines ``NF``, ``NX``."""
     a, b, c, d = roll_off
-    return [_array("RO_A", a, "real"), _array("RO_B", b[:, 0], "real"),
-            _array("RO_C", c[0], "real"), f"static const real RO_D = {float(d[0, 0]):.17g};",
-            _array("RAW", raw_strain_row, "real")]
+    return [c_array("RO_A", a, "real"), c_array("RO_B", b[:, 0], "real"),
+            c_array("RO_C", c[0], "real"), f"static const real RO_D = {float(d[0, 0]):.17g};",
+            c_array("RAW", raw_strain_row, "real")]
 
 
 ROLL_OFF_STEP = """\
@@ -106,7 +93,9 @@ def _vendor_osqp(member: MPCController, out: Path, *, float32: bool) -> None:
     st = qp.settings
     # set up as the controller's own solver is (OSQP's cost scaling depends on q)
     solver = osqp.OSQP()
-    solver.setup(qp._p, qp.q_setup, qp._a, -np.ones(qp.n_rows), np.ones(qp.n_rows), verbose=False,
+    tables = qp.tables
+    solver.setup(tables.p, tables.q_setup, tables.a, -np.ones(qp.n_rows), np.ones(qp.n_rows),
+                 verbose=False,
                  eps_abs=st.eps_abs, eps_rel=st.eps_rel, max_iter=st.max_iter, rho=st.rho_admm,
                  polishing=st.polish, check_termination=st.check_termination,
                  warm_starting=True, scaling=st.scaling, adaptive_rho=st.adaptive_rho,
@@ -149,28 +138,29 @@ def write_mpc_c(member: MPCController, header: dict[str, Any], out: Path, *,
     out.mkdir(parents=True, exist_ok=True)
     before = {p.name for p in out.iterdir()}
     _vendor_osqp(member, out, float32=float32)
-    if member._primed is None or member._primed_duals is None:
+    primed = member.primed_start
+    if primed is None:
         raise ParameterError("the MPC's first QP had no solution: nothing to start the C from")
     real = "float" if float32 else "double"
     nx, big_n = qp.nx - 1, qp.n  # the filter's states; the QP's state adds the integrator
-    box, rate, upper, lower = qp._slices
-    a_csc = qp._a.tocsc()
+    qt = qp.tables
+    box, rate, upper, lower = qt.rows
+    a_csc = qt.a.tocsc()
     lim = member.limits
     length = len(ref.feedforward)
-    soft_steps = qp._soft_step
+    est = member.design.filter_matrices
     tables = [
-        _array("FF", ref.feedforward, "real"), _array("MEAS", ref.measured, "real"),
-        _array("SOFT", ref.soft_table, "real"),
-        _array("EST_A", member._a, "real"), _array("EST_B", member._b, "real"),
-        _array("EST_C", member._c, "real"), _array("EST_M", member._m, "real"),
-        _array("LIN_X", qp._linear_x, "real"), _array("SOFT_GX", qp._soft_gx, "real"),
-        _array("SOFT_KIND", qp._soft_kind, "int"), _array("SOFT_STEP", soft_steps, "int"),
-        _array("SOFT_LO", qp._soft_lower, "real"), _array("SOFT_HI", qp._soft_upper, "real"),
-        _array("Q_CONST", qp._q[big_n:], "real"),
-        _array("PRIMED_X", member._primed, "real"), _array("PRIMED_Y", member._primed_duals,
-                                                          "real"),
-        _array("A_DATA", a_csc.data, "real"), _array("A_ROW", a_csc.indices, "int"),
-        _array("A_COL", a_csc.indptr, "int"),
+        c_array("FF", ref.feedforward, "real"), c_array("MEAS", ref.measured, "real"),
+        c_array("SOFT", ref.soft_table, "real"),
+        c_array("EST_A", est.a, "real"), c_array("EST_B", est.b, "real"),
+        c_array("EST_C", est.c, "real"), c_array("EST_M", est.m, "real"),
+        c_array("LIN_X", qt.linear_x, "real"), c_array("SOFT_GX", qt.soft_gx, "real"),
+        c_array("SOFT_KIND", qt.soft_kind, "int"), c_array("SOFT_STEP", qt.soft_step, "int"),
+        c_array("SOFT_LO", qt.soft_lower, "real"), c_array("SOFT_HI", qt.soft_upper, "real"),
+        c_array("Q_CONST", qt.q_constant, "real"),
+        c_array("PRIMED_X", primed[0], "real"), c_array("PRIMED_Y", primed[1], "real"),
+        c_array("A_DATA", a_csc.data, "real"), c_array("A_ROW", a_csc.indices, "int"),
+        c_array("A_COL", a_csc.indptr, "int"),
     ]
     # without a roll-off, a one-state filter that passes the strain's deviation unchanged: the
     # same loop, and the same arithmetic (times 1, plus 0) as the Python controller's
@@ -179,7 +169,7 @@ def write_mpc_c(member: MPCController, header: dict[str, Any], out: Path, *,
     tables += roll_off_tables(roll_off, member.design.raw_strain_row
                               if member.design.roll_off is not None else np.zeros(nx))
     defines = {"NX": nx, "NQ": nx + 1, "N": big_n, "NV": qp.n_vars, "NR": qp.n_rows,
-               "NS": len(qp._soft_kind), "L": length, "BOX0": box.start, "RATE0": rate.start,
+               "NS": len(qt.soft_kind), "L": length, "BOX0": box.start, "RATE0": rate.start,
                "UP0": upper.start, "LO0": lower.start, "SLACK0": lower.stop, "NF": roll_off[0].shape[0],
                "ND": member.delay}
     scalars = {"DT": member.dt, "MAX_F": lim.max_frequency, "MAX_STEP": lim.max_rate * member.dt,

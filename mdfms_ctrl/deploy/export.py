@@ -46,6 +46,7 @@ from ..control.mpc import SOFT_KINDS, MPCController
 from ..control.spec import ControllerSetup, MoveSpec
 from ..errors import ParameterError
 from ..model.parameters import Design, design_to_toml
+from .c_source import c_array
 from .codegen import ROLL_OFF_STEP, roll_off_tables, write_mpc_c
 
 __all__ = ["EXPORT_FORMATS", "MANIFEST", "check_export_folder", "export_controller",
@@ -137,8 +138,8 @@ def _write_export(setup: ControllerSetup, design: Design, spec: MoveSpec,
             return [path]
         # C: the loop of the member the bank starts with (the nominal model); the bank's other
         # members are in mpc.json (the supervisor is not in C yet)
-        member = (controller.members[controller._nominal] if isinstance(controller, AdaptiveMPC)
-                  else controller)
+        member = (controller.members[controller.nominal_index]
+                  if isinstance(controller, AdaptiveMPC) else controller)
         return [*write_mpc_c(member, header, out, header_text=HEADER_TEXT,
                              cmake_text=CMAKE_TEXT, float32=float32), path]
     raise ParameterError(f"--controller {setup.name} cannot be exported")
@@ -203,40 +204,41 @@ def mpc_tables(controller: AdaptiveMPC | MPCController) -> dict[str, Any]:
     out: dict[str, Any] = {"soft_kinds": list(SOFT_KINDS), "members": []}
     for i, (member, error) in enumerate(zip(members, errors, strict=True)):
         qp, ref = member.qp, member.reference
-        box, rate, upper, lower = qp._slices
+        qt = qp.tables
+        box, rate, upper, lower = qt.rows
         table = {
             "first_mode_error": error,
             "dt": member.dt,
             "delay": member.delay,
-            "estimator": _listed({"a": member._a, "b": member._b, "c": member._c,
-                                  "m": member._m, **_roll_off_data(member.design)}),
+            "estimator": _listed({**member.design.filter_matrices._asdict(),
+                                  **_roll_off_data(member.design)}),
             "reference": {"feedforward": ref.feedforward.tolist(),
                           "measured": ref.measured.tolist(), "soft": ref.soft_table.tolist()},
             "limits": {"max_frequency_hz": member.limits.max_frequency,
                        "max_rate_hz_s": member.limits.max_rate},
             "qp": {"horizon": qp.n, "n_vars": qp.n_vars, "n_rows": qp.n_rows,
-                   "P": _csc(qp._p), "A": _csc(qp._a), "q_constant": qp._q[qp.n:].tolist(),
-                   "linear_x": qp._linear_x.tolist(),
+                   "P": _csc(qt.p), "A": _csc(qt.a), "q_constant": qt.q_constant.tolist(),
+                   "linear_x": qt.linear_x.tolist(),
                    "rate_q": qp.settings.rate_weight * qp.cost_factor,
                    "rows": {"box": [box.start, box.stop], "rate": [rate.start, rate.stop],
                             "soft_upper": [upper.start, upper.stop],
                             "soft_lower": [lower.start, lower.stop],
                             "slacks": [lower.stop, qp.n_rows]},
-                   "soft_gx": qp._soft_gx.tolist(), "soft_kind": qp._soft_kind.tolist(),
-                   "soft_step": qp._soft_step.tolist(), "soft_lower": qp._soft_lower.tolist(),
-                   "soft_upper": qp._soft_upper.tolist(),
+                   "soft_gx": qt.soft_gx.tolist(), "soft_kind": qt.soft_kind.tolist(),
+                   "soft_step": qt.soft_step.tolist(), "soft_lower": qt.soft_lower.tolist(),
+                   "soft_upper": qt.soft_upper.tolist(),
                    "osqp": {k: getattr(qp.settings, k) for k in (
                        "eps_abs", "eps_rel", "max_iter", "rho_admm", "polish",
                        "check_termination", "scaling", "adaptive_rho_interval")}},
         }
         if bank:
-            table["predictor"] = _listed({"a": bank._a[i], "b": bank._b[i], "c": bank._c[i]})
+            table["predictor"] = _listed(dict(zip("abc", bank.predictor(i), strict=True)))
         out["members"].append(table)
     if bank:
         st = bank.settings
         out["supervisor"] = {"window_s": st.window, "threshold": st.threshold,
                              "strain_scale": st.strain_scale,
-                             "starts_with_member": bank._nominal}
+                             "starts_with_member": bank.nominal_index}
     return out
 
 
@@ -303,10 +305,11 @@ def _lqg_data(controller: LQGController) -> dict[str, NDArray | float | None]:
     (the model's unfiltered strain, fed to the roll-off through a sample that is not finite)."""
     design = controller.design
     n = design.plant.nstates
+    kx, kz = design.regulator_gains
+    est = design.filter_matrices
     data: dict[str, NDArray | float | None] = {
-        "dt": controller.dt, "a": controller._a, "b": controller._b, "c": controller._c,
-        "m": controller._m, "kx": controller._kx, "kz": controller._kz,
-        "position_row": controller._pos, "feedforward": controller.feedforward,
+        "dt": controller.dt, **est._asdict(), "kx": kx, "kz": kz,
+        "position_row": est.c[0], "feedforward": controller.feedforward,
         "reference": controller.reference, "max_frequency": controller.max_frequency,
         "max_rate": controller.max_rate, "states": float(n), "delay": float(design.delay)}
     return {**data, **_roll_off_data(design)}
@@ -337,8 +340,10 @@ def _lqr_data(controller: FullStateLQR, design: Design, plant_modes: int) -> dic
                         torque_law=target.torque_law)
     reference = build_model(design, modes=(controller.reference_states.shape[0] - 2) // 2,
                             coupling=target.coupling, torque_law=target.torque_law)
-    return _listed({"dt": controller.dt, "kx": controller._kx, "kz": controller._kz,
-                    "position_row": controller._pos, "feedforward": controller.feedforward,
+    kx, kz = controller.design.regulator_gains
+    return _listed({"dt": controller.dt, "kx": kx, "kz": kz,
+                    "position_row": controller.design.filter_matrices.c[0],
+                    "feedforward": controller.feedforward,
                     "reference_states": controller.reference_states,
                     "plant_modes": plant_modes,
                     "plant_projection": state_projection(plant, target),
@@ -350,22 +355,6 @@ def _lqr_data(controller: FullStateLQR, design: Design, plant_modes: int) -> dic
 
 def _listed(data: dict[str, Any]) -> dict[str, Any]:
     return {k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in data.items()}
-
-
-def _c_values(flat: NDArray) -> str:
-    return ",\n    ".join(", ".join(f"{v:.17g}" for v in flat[i:i + 4])
-                          for i in range(0, len(flat), 4))
-
-
-def _c_array(name: str, values: NDArray, real: str) -> str:
-    """A ``static const`` C array (one level of braces per dimension, as -Wextra asks)."""
-    array = np.asarray(values, dtype=float)
-    shape = "".join(f"[{d}]" for d in array.shape)
-    if array.ndim == 1:
-        body = _c_values(array)
-    else:
-        body = ",\n    ".join("{" + _c_values(row) + "}" for row in array)
-    return f"static const {real} {name}{shape} = {{\n    {body}\n}};\n"
 
 
 HEADER_TEXT = """/* mdfms_controller.h: a controller exported by mdfms-ctrl (docs/deploy.md).
@@ -417,10 +406,9 @@ def _write_c(data: dict[str, Any], header: dict[str, Any], out: Path, *, float32
     ref = np.asarray(data["reference"])
     limit = data["max_frequency"]
     rate = data["max_rate"] * data["dt"]
-    tables = [_c_array("A", data["a"], "real"), _c_array("B", data["b"], "real"),
-              _c_array("C", data["c"], "real"), _c_array("M", data["m"], "real"),
-              _c_array("KX", data["kx"], "real"), _c_array("POS", data["position_row"], "real"),
-              _c_array("FF", ff, "real"), _c_array("REF", ref, "real")]
+    tables = [c_array(name, values, "real", nested=True) for name, values in (
+        ("A", data["a"]), ("B", data["b"]), ("C", data["c"]), ("M", data["m"]),
+        ("KX", data["kx"]), ("POS", data["position_row"]), ("FF", ff), ("REF", ref))]
     state = ["static real x[NX];", "static real z;", "static real u_prev;", "static long k;",
              "static int rejected;"]
     reset = ["    for (i = 0; i < NX; ++i) x[i] = 0;", "    z = 0; u_prev = 0; k = 0; rejected = 0;"]

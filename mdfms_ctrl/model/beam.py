@@ -179,34 +179,23 @@ def seed_mode_shape(beta_l: ArrayLike, xi: ArrayLike, derivative: int = 0) -> ND
 
 @dataclass(frozen=True)
 class ArmMatrices:
-    """Rayleigh-Ritz matrices of the arm in the seed's assumed modes (corrected Eqs. 8, 9, 17).
-
-    Attributes
-    ----------
-    beta_l
-        ``k_i L`` of the assumed modes (seed Eq. 3), shape ``(n,)``.
-    mass
-        ``M_ij = rho A int W_i W_j dx + m_t W_i(L) W_j(L)`` in kg (corrected Eq. 8).
-    stiffness
-        ``K_ij = E I int W_i'' W_j'' dx`` in N/m (Eq. 9; diagonal by orthogonality).
-    coupling
-        ``c_i = rho A int W_i dx + m_t W_i(L)`` in kg: the arm is driven by ``-c y''``
-        (corrected Eqs. 14 and 17).
-    tip_shape
-        ``W_i(L)``, dimensionless.
-    root_curvature
-        ``W_i''(0)`` in 1/m^2.
-    length
-        Arm length L in m, to evaluate shapes at physical positions.
-    """
+    """Rayleigh-Ritz matrices of the arm in the seed's assumed modes (corrected Eqs. 8, 9, 17)."""
 
     beta_l: NDArray[np.float64]
+    """``k_i L`` of the assumed modes (seed Eq. 3), shape ``(n,)``."""
     mass: NDArray[np.float64]
+    """``M_ij = rho A int W_i W_j dx + m_t W_i(L) W_j(L)`` in kg (corrected Eq. 8)."""
     stiffness: NDArray[np.float64]
+    """``K_ij = E I int W_i'' W_j'' dx`` in N/m (Eq. 9; diagonal by orthogonality)."""
     coupling: NDArray[np.float64]
+    """``c_i = rho A int W_i dx + m_t W_i(L)`` in kg: the arm is driven by ``-c y''`` (corrected
+    Eqs. 14 and 17)."""
     tip_shape: NDArray[np.float64]
+    """``W_i(L)``, dimensionless."""
     root_curvature: NDArray[np.float64]
+    """``W_i''(0)`` in 1/m^2."""
     length: float
+    """Arm length L in m, to evaluate shapes at physical positions."""
 
     @property
     def modes(self) -> int:

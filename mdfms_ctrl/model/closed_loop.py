@@ -39,8 +39,17 @@ __all__ = [
     "Measurement",
     "Sensors",
     "check_load",
+    "reachable_command",
     "run_closed_loop",
 ]
+
+
+def reachable_command(u: float, u_prev: float, max_frequency: float, max_step: float) -> float:
+    """The command ``u`` (Hz) as the drive can reach it within one sample from ``u_prev``: within
+    its range ``+/- max_frequency`` and within ``max_step`` (Hz, its slew rate times the sample
+    time) of ``u_prev``. The feedback controllers send what this returns, so that their filters
+    predict with the command the drive applies (``u_prev`` is one such, inside the range)."""
+    return min(max(u, u_prev - max_step, -max_frequency), u_prev + max_step, max_frequency)
 
 
 MAX_SIMULATION_STEPS = 2_000_000

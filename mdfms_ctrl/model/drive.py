@@ -109,6 +109,12 @@ class DriveConstants:
     load_torque: float
     drive_time_constant: float
 
+    @property
+    def rated_slip_speed(self) -> float:
+        """``M_N / k_vf``, rad/s: the slip speed of the rated torque on the V/f line, the torque
+        limit the planner and the MPC hold the drive to."""
+        return self.rated_torque / self.vf_gradient
+
 
 def drive_constants(design: Design, coupling: str | None = None) -> DriveConstants:
     """Derive the drive train's constants from a design (seed Eqs. 22-25, 34, 35-38)."""
