@@ -26,6 +26,7 @@ from mdfms_ctrl.control.rebase import (
 from mdfms_ctrl.control.replanning import ReplanSettings, estimator_band
 from mdfms_ctrl.control.spec import design_model, move_band
 from mdfms_ctrl.model.plant import linear_model
+from mdfms_ctrl.model.simulate import slewed_step
 
 DESIGN = mc.seed_design()
 SPEC = mc.MoveSpec(dt=0.005)
@@ -97,22 +98,24 @@ def nominal_plan():
     return plan_for_move(design_model(DESIGN, SPEC), SPEC)
 
 
-def test_committed_commands_have_the_slewing_drives_area(nominal_plan):
-    """Each applied sample in the model's terms is the mean of the slewing drive's frequency
-    over the sample (integrated on a fine grid): its held level less ``d tau / (2 dt)``."""
+def test_the_slewing_drives_mean_is_its_area_and_the_plan_follows_the_applied(nominal_plan):
+    """slewed_step's mean (the level a re-plan takes for each sample applied) against the slewing
+    drive's frequency integrated on a fine grid; committed_commands continues with the plan."""
     rate, sub = DESIGN.drive.max_frequency_rate, 2000
+    full = rate * DT
     rng = np.random.default_rng(5)
     commands = np.cumsum(rng.uniform(-2.0, 2.0, 30))
-    f, inputs, means = 0.0, [], []
+    f, levels, areas = 0.0, [], []
     t = (np.arange(sub) + 0.5) * DT / sub
     for command in commands:
-        step = float(np.clip(command - f, -rate * DT, rate * DT))
-        tau = abs(step) / rate
-        means.append(np.mean(np.where(t < tau, f + np.sign(step) * rate * t, f + step)))
-        f += step
-        inputs.append((f, step, tau))
-    got = committed_commands(np.array(inputs), nominal_plan.command, 40, DT)
-    np.testing.assert_allclose(got[:30], means, atol=1e-6 * np.abs(means).max())
+        step = float(np.clip(command - f, -full, full))
+        areas.append(np.mean(np.where(t < abs(step) / rate, f + np.sign(step) * rate * t,
+                                      f + step)))
+        f, mean = slewed_step(f, float(command), full)
+        levels.append(mean)
+    np.testing.assert_allclose(levels, areas, atol=1e-6 * np.abs(areas).max())
+    got = committed_commands(np.array(levels), nominal_plan.command, 40)
+    np.testing.assert_array_equal(got[:30], levels)
     np.testing.assert_array_equal(got[30:], nominal_plan.command[30:40])
 
 

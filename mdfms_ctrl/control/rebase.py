@@ -91,18 +91,17 @@ class ArmModels:
         return kept
 
 
-def committed_commands(inputs: NDArray, plan_command: NDArray, at: int, dt: float) -> NDArray:
-    """The first ``at`` commands of the move in the model's terms: the held level of each sample
-    applied so far (``inputs``: rows of held level, slew step and slew time, the estimator's
-    record) less the area its slew did not give, ``d tau / 2`` (the ZOH planning model's input of
-    the same frequency-time area), then the current plan's up to ``at``.
+def committed_commands(applied: NDArray, plan_command: NDArray, at: int) -> NDArray:
+    """The first ``at`` commands of the move in the model's terms: ``applied``, the level of each
+    sample applied so far whose hold gives the drive's frequency-time area over it (the ZOH
+    planning model's input; :func:`~mdfms_ctrl.model.simulate.slewed_step`'s mean), then the
+    current plan's up to ``at``.
 
     A re-plan starts from where the arm is, not from where the plan would have put it: the
     feedback's corrections before a re-plan (an arm far from the plan's) were not in the plan's
     commands (the -29 % arm's slider ended the re-plan 0.11 mm past the target, its tip settled,
     before this)."""
-    inputs = np.asarray(inputs, dtype=float).reshape(-1, 3)[:at]
-    past = inputs[:, 0] - inputs[:, 1] * inputs[:, 2] / (2 * dt)
+    past = np.asarray(applied, dtype=float)[:at]
     return np.concatenate([past, plan_command[len(past):at]])
 
 

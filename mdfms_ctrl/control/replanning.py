@@ -57,6 +57,7 @@ from ..errors import ParameterError
 from ..model.closed_loop import Measurement
 from ..model.parameters import Design
 from ..model.plant import build_model, linear_model
+from ..model.simulate import slewed_step
 from .estimation import Arm, ArmEstimator
 from .latency import LATE_CHOICES, ReplanLatency
 from .mpc import MPCController, MPCReference, build_reference
@@ -334,6 +335,7 @@ class ReplanningMPC:
         self._pending: _Pending | None = None
         self._k = 0
         self._reached = 0.0  # the drive's frequency at the sample's start (Hz)
+        self._applied_levels: list[float] = []  # each sample's level of equal area, model terms
 
     def step(self, t: float, measurement: Measurement) -> float:
         """One sample: a re-plan that is due takes effect, the MPC's step, then maybe a pending
@@ -362,11 +364,11 @@ class ReplanningMPC:
     def _model_input(self, k: int) -> tuple[float, float, float]:
         """Sample ``k``'s input to the reference model: the held command ``v_k`` in the model's
         terms, and the step ``d`` (Hz) the drive slews through at its start and the time ``tau``
-        (s) it takes.
+        (s) it takes; also keeps the level of equal frequency-time area (:meth:`_committed`).
 
         The drive slews from the frequency it reached, ``f``, to the applied command ``u`` at
-        ``rate`` and holds it (:class:`~mdfms_ctrl.model.simulate.FixedStepIntegrator`): against
-        ``u`` held, the sample loses the ramp ``d (1 - t / tau)`` for ``t < tau``, ``d = u - f``,
+        ``rate`` and holds it (:func:`~mdfms_ctrl.model.simulate.slewed_step`): against ``u``
+        held, the sample loses the ramp ``d (1 - t / tau)`` for ``t < tau``, ``d = u - f``,
         ``tau = |d| / rate`` (the estimator's strain prediction). The plan's feedforward ``u_ff``
         slews too; the level whose hold gives its area over the sample
         (:meth:`~mdfms_ctrl.control.planner.SlewedDrive.held_level` with the pole at 0,
@@ -376,18 +378,21 @@ class ReplanningMPC:
         ff = self.mpc.reference.feedforward
         feedforward = float(ff[min(k, len(ff) - 1)])
         ff_before = float(ff[min(k - 1, len(ff) - 1)]) if k > 0 else 0.0
-        step = float(np.clip(self.mpc.applied - self._reached, -full, full))
-        self._reached += step
+        before = self._reached
+        self._reached, mean = slewed_step(before, self.mpc.applied, full)
+        step = self._reached - before
         command = self.plan.command
         model_command = float(command[k]) if k < len(command) else 0.0
-        held = model_command + self._reached - self._drive.held_level(feedforward, ff_before)
+        level = self._drive.held_level(feedforward, ff_before)
+        self._applied_levels.append(model_command + mean - level)
+        held = model_command + self._reached - level
         return held, step, abs(step) / full * self.dt
 
     # -- the parts' inputs ----------------------------------------------------------------------
 
     def _committed(self, at: int) -> np.ndarray:
         """The first ``at`` commands of the move in the model's terms (applied, then planned)."""
-        return committed_commands(self.estimator.inputs, self.plan.command, at, self.dt)
+        return committed_commands(self._applied_levels, self.plan.command, at)
 
     def _reference(self, arm: Arm, plan: MovePlan, at: int) -> MPCReference | None:
         """The MPC's reference for ``plan`` taking over at ``at``, or None when its commands would
