@@ -3,7 +3,7 @@ the default adaptive MPC on the seed move (its bank's build time, its step in th
 
 Run ``python benchmarks/bench_mpc.py`` (the first part is also in ``mdfms-ctrl bench``). Required:
 median at most half the textbook layout's and at most 1/30 of cvxpy's; aim: 150 us. The adaptive
-MPC has no target; it is measured so that its cost is known (docs/controllers.md, section 8).
+MPC has no target; it is measured so that its cost is known (docs/notes, note 8).
 """
 
 from __future__ import annotations

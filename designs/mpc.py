@@ -1,7 +1,7 @@
 """MPC robustness: the adaptive bank, the single-model MPC and the LQG over first-mode errors.
 
 Settling time of the seed move against the first-mode frequency error of the simulated plant, on a
-grid over -30 % .. +30 % (the issue's band), with the 2.8 s line; the responses at -30 %; the bank's
+grid over -30 % .. +30 % (the seed design's band), with the 2.8 s line; the responses at -30 %; the bank's
 plans and which member the supervisor picked at every error.
 
 Run: python designs/mpc.py OUT_DIR [--step 0.0125]   (copy and edit: design, move, bank at the top)
@@ -26,7 +26,7 @@ from mdfms_ctrl.control.spec import MODEL_BANK
 DESIGN = mc.load_design()
 SPEC = mc.MoveSpec(dt=mc.default_sample_time("mpc-bank"))  # 0.2 m, 0.15 m/s, 2 m/s^2, 5 ms
 BANK = MODEL_BANK  # first-mode frequency errors of the adaptive MPC's models
-LIMIT = 2.8  # the issue's settling limit over +/-30 %, s
+LIMIT = 2.8  # the settling limit the bank is held to over +/-30 %, s
 RUN = 8.0  # simulated seconds per plant (a settling time needs 2 s of run after it)
 CONTROLLERS = {
     "mpc (adaptive bank)": ("mpc-bank", dataclasses.replace(SPEC, model_bank=BANK)),

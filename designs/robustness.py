@@ -9,9 +9,9 @@ other point also has a one-sample computation delay in the loop (column ``delay`
 are designed on the nominal design and run on the seed move (0.2 m, 0.15 m/s, 2 m/s^2) at their own
 sample time; on the points with the delay they are designed for it (``MoveSpec.compute_delay``: a
 computer's delay is known; the feedback designs predict across it and see the strain through the
-roll-off, docs/controllers.md, section 14), and the move starts when the first command arrives.
+roll-off, docs/notes, note 14), and the move starts when the first command arrives.
 Beside each point: the arm's own vibration-free minimum time, the planner's minimum-time plan on
-that arm's model under the same limits (the LP limit of issue 12).
+that arm's model under the same limits (its LP limit).
 
 Writes ``robustness.csv`` (one row per point and controller), ``robustness.json``, ``robustness.md``
 (median, 95th percentile and worst settling time per controller, with and without the delay, and the

@@ -159,7 +159,7 @@ def test_adaptive_mpc_settles_within_2_8_s_over_30_percent(seed, setup, error):
 
 
 def test_single_model_mpc_alone_is_slower_30_percent_off(seed, single):
-    # why the bank exists (docs/controllers.md, section 8): measured 6.75 s at -30 % with the
+    # why the bank exists (docs/notes, note 8): measured 6.75 s at -30 % with the
     # bank's strain roll-off (BANK_ROLL_OFF, 5 Hz), 3.22 s without it; the bank 1.99 s
     spec = MoveSpec(dt=DT)
     result = simulate_move(single, scale_first_mode(seed, -0.3), spec, duration=9.0)
@@ -310,7 +310,7 @@ def test_a_planning_solve_that_fails_without_refinement_is_solved_with_it(seed, 
     "NumericalError") is solved again with refinement and more equilibration passes: the plan is
     then that solve's, to the bit. Without the failure, one first solve, within solver accuracy
     of the second's plan (the residual to 0.01 um; the commands differ in the cost's flat
-    directions, within 5 % of the peak command: docs/controllers.md 17)."""
+    directions, within 5 % of the peak command: docs/notes, note 17)."""
     import clarabel
 
     import mdfms_ctrl.control.interior_point as interior_point
@@ -466,7 +466,7 @@ def test_every_bank_member_is_linearly_stable_around_its_own_arm(seed, setup):
     # and gain in closed loop with the linear 6-mode plant, on plants within 25 % of the member's
     # own first-mode error, at errors off every bank member and grid node (a 2.5 % grid shifted by
     # 0.9 %). (Far from its arm a member can be unstable in narrow windows: the +30 % member on a
-    # plant at -19.2..-19.0 %, spectral radius 1.00005; docs/controllers.md, section 10.)
+    # plant at -19.2..-19.0 %, spectral radius 1.00005; docs/notes, note 10.)
     from mdfms_ctrl.control.lqg import closed_loop_spectral_radius
 
     errors = np.arange(-0.45, 0.451, 0.025) + 0.009

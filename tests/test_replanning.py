@@ -401,7 +401,7 @@ def test_off_nominal_arms_settle_near_their_own_limit(replanning, error, damping
                                                       allowed):
     """Each arm settles near its own minimum time (its re-plan: 1.57-1.69 s; the bank took up to
     2.4 s, robust-plan 2.065 s), on a plan made for it during the move. Below -20 % the plan's
-    residual on the plant is marginal (70 um of the 100 um band; docs/controllers.md, 13): up to
+    residual on the plant is marginal (70 um of the 100 um band; docs/notes, note 13): up to
     1.86 s measured, hence 1.9 s there (the issue asks 1.75 s: not met on the soft side)."""
     plant = mc.scale_first_mode(DESIGN, error).replace(**{
         "model.damping_ratio": damping, "slider.friction": DESIGN.slider.friction * friction})
@@ -554,7 +554,7 @@ def test_a_late_replan_is_rebased_on_the_commands_sent_meanwhile(late_by):
     s) and the plant's slider peaks at 0.151 / 0.160 m/s (the rebase without the limits' check:
     0.195 m/s). Without (``rebase=inf``) the MPC corrects the difference as a deviation and the
     arm rings in its second mode at the plan's end: not settled within 4 s either way (2.43 s in
-    5 s at 35 ms; docs/controllers.md, sections 15 and 16)."""
+    5 s at 35 ms; docs/notes, notes 15 and 16)."""
     plant = mc.scale_first_mode(DESIGN, -0.2923)
     settled = {}
     for rebase in (ReplanSettings().rebase, math.inf):
@@ -597,7 +597,7 @@ def test_a_replan_the_drive_cannot_follow_is_a_failed_replan(monkeypatch):
     """A re-plan whose commands the drive cannot make (``drive_command`` refuses them: more than
     the breakdown torque on the Kloss curve) is counted as failed and the move goes on on the
     plan it has, instead of ending in the exception in the middle of the move (a rebased plan's
-    later re-plan did, before the rebase checked the slip: docs/controllers.md, section 16)."""
+    later re-plan did, before the rebase checked the slip: docs/notes, note 16)."""
     import mdfms_ctrl.control.replanning as replanning
 
     setup = replanning_mpc(DESIGN, SPEC, None, STUDY)

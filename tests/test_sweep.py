@@ -77,7 +77,7 @@ def test_sweep_bad_input_exits_2(capsys, tmp_path):
 
 def test_sweep_runs_the_controllers_default_sample_time(seed):
     # the LQG at 5 ms, as `move` runs it: on an arm 20 % low it settles (2.58 s); at 10 ms it
-    # does not (docs/controllers.md, section 5)
+    # does not (docs/notes, note 5)
     from concurrent.futures import ThreadPoolExecutor
 
     from mdfms_ctrl.control.controllers import make_controller, simulate_move

@@ -1,7 +1,7 @@
 """Multiple-model adaptive MPC: a bank of plans and MPCs, and a supervisor that picks one.
 
 One MPC on the nominal model settles the nominal move at the minimum time, but on an arm whose first
-mode is 30 % low it takes 3.2 s (docs/controllers.md, section 6): the minimum-time plan is made for
+mode is 30 % low it takes 3.2 s (docs/notes, note 6): the minimum-time plan is made for
 one arm, and a softer arm deflects twice as far under the same deceleration and is left ringing.
 The bank holds, for each of several first-mode frequency errors ``e_i``, the minimum-time plan of
 the arm with that error and an MPC with its own Kalman filter on that model
@@ -21,7 +21,7 @@ only during the first ``window`` seconds; afterwards the model is kept (identify
 Every member's filter runs during the window, with the applied command, so a member taking over
 starts from a current estimate of its own deviation; after it, only the active member runs.
 
-Measured on the seed move (docs/controllers.md, section 8): the start of the move identifies the
+Measured on the seed move (docs/notes, note 8): the start of the move identifies the
 nearest member within 10-75 ms; a switch later in the move (when two members fit about equally)
 disturbed the move more than the mismatch it fixed, hence the window.
 """
@@ -47,7 +47,7 @@ __all__ = ["AdaptiveMPC", "SupervisorSettings"]
 
 @dataclass(frozen=True)
 class SupervisorSettings:
-    """How the supervisor identifies the arm (docs/controllers.md, section 8).
+    """How the supervisor identifies the arm (docs/notes, note 8).
 
     Attributes
     ----------

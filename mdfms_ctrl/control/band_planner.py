@@ -3,8 +3,8 @@
 :func:`~mdfms_ctrl.control.planner.plan_fixed_duration` with a band of arms states the robust plan in the
 sparse layout (every state a variable) and hands it to Clarabel; its cones, one per arm and mode
 and each dense in the commands, made every iteration cost 40 ms and a cold ``robust-plan`` design
-12-26 s (docs/controllers.md, section 19). This module states the same problem in the condensed
-form and in the variables that make the drive's limits simple (docs/controllers.md, 19, derives it):
+12-26 s (docs/notes, note 19). This module states the same problem in the condensed
+form and in the variables that make the drive's limits simple (docs/notes, note 19, derives it):
 
 - the variables are the slider's accelerations ``a_j = r (omega_{j+1} - omega_j) / dt`` (from rest,
   ``a = T u`` with ``T`` the drive's lower-triangular Toeplitz matrix from the command ``u``;
@@ -255,7 +255,7 @@ def _solve(p: NDArray, speed_gain: float, equalities: NDArray, targets: NDArray,
 
     def factor(d_lp: NDArray, v_cone: NDArray):
         """The reduced KKT matrix's factorisation for the LP weights ``d_lp = z/s`` and the
-        cones' ``W^-2`` (docs/controllers.md 19), and a solver of the full KKT system."""
+        cones' ``W^-2`` (docs/notes, note 19), and a solver of the full KKT system."""
         i = 0
         d_box = d_lp[i:i + m] + d_lp[i + m:i + 2 * m]
         i += 2 * m
@@ -315,7 +315,7 @@ def _solve(p: NDArray, speed_gain: float, equalities: NDArray, targets: NDArray,
             ga, gt, gw = g_transpose(vz)
             ra, rt, rw = bx_a + ga, bx_t + gt, bx_w + gw
             # eliminate t: per arm, T_tt = diag(v_tt) + d_k 11', coupled to a by c_at and to w
-            # by -d_k (docs/controllers.md 19)
+            # by -d_k (docs/notes, note 19)
             rt_scaled = rt * inv_tt
             rt_arm = np.add.reduceat(rt_scaled, arm_start) if arms else np.zeros(0)
             rhs = np.empty(m + 1)

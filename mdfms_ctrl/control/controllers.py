@@ -92,7 +92,7 @@ def make_controller(name: str, design: Design, spec: MoveSpec, *,
     spec = spec.for_controller(name, design)
     # the designs' threads (the bank's chains, the re-planner's curve) share the cores: BLAS
     # threads of their own only contend (the bank from Python: 2.7 s with OpenBLAS's two, 1.8 s
-    # with one; docs/controllers.md 17)
+    # with one; docs/notes, note 17)
     with single_threaded_blas():
         setup = _design_controller(name, design, spec, lqg_weights=lqg_weights,
                                    progress=progress, replan_settings=replan_settings)
@@ -146,7 +146,7 @@ def _design_controller(name: str, design: Design, spec: MoveSpec, *,
     samples = math.ceil(move.duration / spec.dt) + 1
     feedforward = frequency_command(drive_model, move, spec.dt, samples)
     # the reference model (V/f, linear, no friction) is driven by the V/f command of the same
-    # motion, as the MPC's is by its V/f plan: one consistent reference (docs/controllers.md, 5)
+    # motion, as the MPC's is by its V/f plan: one consistent reference (docs/notes, note 5)
     model_command = frequency_command(model, move, spec.dt, samples, friction=False)
     rest = np.zeros(spec.compute_delay)  # the move starts when the first command arrives
     feedforward, model_command = (np.concatenate([rest, feedforward]),

@@ -4,7 +4,7 @@ An :class:`Arm` is the nominal arm with its stiffness, damping and end effector 
 first-mode frequency error ``e`` of its stiffness (Young's modulus scaled by ``(1 + e)^2``), the
 damping ratio ``zeta`` of every mode and the end-effector mass ``m``. :class:`ArmEstimator` keeps the
 record of the move (the commands the loop sent, in the reference model's terms, and the strain
-gauge's samples) and fits the arm to it by output error (docs/controllers.md, section 13)::
+gauge's samples) and fits the arm to it by output error (docs/notes, note 13)::
 
     arm_hat = argmin sum_j (strain_j - strain_j(arm))^2 + priors on zeta and m
 

@@ -2,9 +2,9 @@
 
 Two kinds of problem are solved here: the planner's long-horizon QPs (one whole move, solved once,
 where an interior-point method converges in tens of iterations and ADMM, OSQP, needs hundreds of
-thousands: docs/controllers.md 7), and the first QP of each MPC, whose exact optimum and duals
+thousands: docs/notes, note 7), and the first QP of each MPC, whose exact optimum and duals
 warm-start OSQP (a cold OSQP solve of it took 1,500 iterations and stopped at the size of the
-answer away from it: docs/controllers.md 17).
+answer away from it: docs/notes, note 17).
 
 The problem is OSQP's form, ``min 1/2 x'Px + q'x`` subject to ``lower <= A x <= upper``, plus
 optional second-order cones; the duals come back in OSQP's convention (``P x + q + A' y = 0``,
@@ -77,17 +77,17 @@ def solve_qp(p: sp.spmatrix, q: NDArray, a: sp.spmatrix, lower: NDArray, upper: 
     settings = clarabel.DefaultSettings()
     settings.verbose = False
     # the default 10 equilibration passes first (50 took 6 of a planning QP's 13 ms of set-up,
-    # which holds the GIL: docs/controllers.md 21); with a lead screw the rows' scales differ by
+    # which holds the GIL: docs/notes, note 21); with a lead screw the rows' scales differ by
     # orders of magnitude and 10 may stop with a numerical error: the second attempt below
     # takes 50 (measured)
     # one thread: with Clarabel's default (all cores) a robust plan's solve took 3 times as long on
-    # 2 cores (measured, docs/controllers.md 11); shorter steps than the default 0.99 keep the
+    # 2 cores (measured, docs/notes, note 11); shorter steps than the default 0.99 keep the
     # cones' solves from stopping "almost solved" short of the answer (measured)
     settings.max_threads = 1
     if cones:
         settings.max_step_fraction = 0.95
     # first without iterative refinement of the KKT solves (half the time on a planning QP, the
-    # same plans to the solver's accuracy: docs/controllers.md 17); Clarabel's termination tests
+    # same plans to the solver's accuracy: docs/notes, note 17); Clarabel's termination tests
     # the iterate's own residuals, so a "Solved" or an infeasibility certificate holds without
     # it, and any other outcome is solved again with the refinement (the default)
     settings.iterative_refinement_enable = False

@@ -13,7 +13,7 @@ with Bryson's rule ``W = diag(1 / max^2)`` (:func:`bryson_weights`). A steady-st
 (``control.dlqe``) estimates the state from the motor encoder and the root strain gauge; the
 controller uses the filtered (current) estimate. The reference is the planned move run through the
 design model, so in the nominal case the feedback only corrects what the model did not foresee;
-the feedforward command is the planned move's (docs/controllers.md, section 5).
+the feedforward command is the planned move's (docs/notes, note 5).
 """
 
 from __future__ import annotations
@@ -319,8 +319,7 @@ def design_lqg(model: CoupledModel, dt: float, weights: LQGWeights | None = None
 
     ``strain_roll_off`` (Hz): the filter sees the root strain through a Butterworth low-pass
     (:func:`roll_off_filter`) whose states are part of its model, so the first mode's phase through
-    it is known while the higher modes the model leaves out are not fed back (docs/controllers.md,
-    section 14). ``delay`` (samples): the loop's computation delay the controller predicts across.
+    it is known while the higher modes the model leaves out are not fed back (docs/notes, note 14). ``delay`` (samples): the loop's computation delay the controller predicts across.
 
     Returns the gains, the poles of regulator and estimator, the controller as a StateSpace and the
     loop broken at the plant input, whose stability margins are computed when first asked for
@@ -507,7 +506,7 @@ class LQGController:
     nominal plant with possibly more modes than the filter's design model) are known in advance;
     the model command run through the reference model predicts the encoder and strain signals, the
     Kalman filter estimates the *deviation* of the plant from that prediction, and the regulator
-    drives it to zero. The MPC uses the same reference (docs/controllers.md, section 5). On the
+    drives it to zero. The MPC uses the same reference (docs/notes, note 5). On the
     nominal plant the deviation stays near zero and the move is the planned one; off nominal, the
     filter sees the difference and the feedback damps it.
 
@@ -537,7 +536,7 @@ class LQGController:
     ``k``'s measurement reaches the drive at ``k + d``) is predicted across: the regulator acts on
     the estimate carried through the commands in flight, with the feedforward of the sample its
     command reaches. With a strain roll-off the strain's deviation from the reference passes the
-    roll-off filter before the filter sees it (docs/controllers.md, section 14).
+    roll-off filter before the filter sees it (docs/notes, note 14).
     """
 
     def __init__(self, design: LQGDesign, feedforward: NDArray[np.float64],

@@ -8,7 +8,7 @@ A :class:`Move` is a position profile ``y(t)`` (with ``y'`` and ``y''``) from 0 
   jerk to ``j_max`` and keeps ``v_max`` and ``a_max``; it is ``t_j`` longer.
 
 :func:`frequency_command` turns a move into supply-frequency samples through the drive model, with
-slip compensation (docs/controllers.md, section 3): over sample ``k`` the shaft must turn at the mean
+slip compensation (docs/notes, note 3): over sample ``k`` the shaft must turn at the mean
 speed ``omega_k = (y(t_k+1) - y(t_k)) / (r dt)`` and deliver the torque
 ``M_k = J_M (omega'_k) + M_fz sign(omega_k)``, so the drive is commanded the synchronous speed
 ``omega_k + omega_sl(M_k)``, where ``omega_sl`` inverts the torque law (``M / k_vf`` for ``vf``, the

@@ -1,6 +1,6 @@
 """Model-predictive control on OSQP: a condensed QP built once, vectors updated every step.
 
-The MPC works, like the LQG, on deviations from a planned move (docs/controllers.md, section 6): the
+The MPC works, like the LQG, on deviations from a planned move (docs/notes, note 6): the
 plan's feedforward ``u_ff`` and the nominal model's prediction of it (slider position and speed,
 tip deflection, slip) are known in advance; the MPC chooses the corrections ``du`` over a horizon of
 ``N`` samples on the augmented design model ``x+ = A x + B du`` (states: the deviation and the
@@ -83,7 +83,7 @@ garbage (a slider 0.5 m off its plan legitimately needs a slip slack of about 40
 
 @dataclass(frozen=True)
 class MPCSettings:
-    """Horizon, weights and OSQP settings (docs/controllers.md, section 6, for how they were chosen).
+    """Horizon, weights and OSQP settings (docs/notes, note 6, for how they were chosen).
 
     OSQP's settings (``eps_abs`` .. ``adaptive_rho``) are its own; ``adaptive_rho_interval = 0`` is
     OSQP's automatic choice: 25 measured 165 us median against 269 us on the benchmark move, but on
@@ -556,8 +556,7 @@ class MPCController:
     ``k``'s measurement reaches the drive at sample ``k + d``; the commands in flight meanwhile are
     known) is predicted across: the QP plans from sample ``k + d`` on, from the filter's estimate
     carried through them. With a strain roll-off (``design.roll_off``) the strain's deviation from
-    the plan passes the roll-off filter before the Kalman filter sees it (docs/controllers.md,
-    section 14).
+    the plan passes the roll-off filter before the Kalman filter sees it (docs/notes, note 14).
     """
 
     def __init__(self, design: LQGDesign, reference: MPCReference, limits: MPCLimits,

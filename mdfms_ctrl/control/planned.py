@@ -65,12 +65,12 @@ ROBUST_MODES = 4
 """Modes of ``robust-plan``'s arm models: with 2 the plan left up to 0.06 mm more on the 6-mode
 plant's stiff arms than it predicted (settling 2.18 s); with 3 the model's error took 0.015-0.02 mm
 of the tolerance (the bound 0.08 mm: 2.065 s); with 4 the bound can be 0.093 mm (2.050 s), with 5
-no better (2.048 s at 0.095 mm; docs/controllers.md, 11)."""
+no better (2.048 s at 0.095 mm; docs/notes, note 11)."""
 
 ROBUST_SPACING = 0.00625
 """First-mode error between ``robust-plan``'s sampled arms: at 2.5 % the residual between samples
 of the soft arms reached 0.11 mm, at 1.25 % 0.104 mm (settling 2.19 s between samples); at
-0.625 % every arm checked between samples settles by the plan's end (docs/controllers.md, 11)."""
+0.625 % every arm checked between samples settles by the plan's end (docs/notes, note 11)."""
 
 ROBUST_EDGE = 0.01
 """``robust-plan`` samples arms this far (first-mode error) beyond its band on each side: sampled
@@ -81,7 +81,7 @@ ROBUST_TOLERANCE = 0.93e-4
 """The residual ``robust-plan`` leaves on every sampled arm, m: 0.93 of the 0.1 mm settling
 tolerance, the rest for what the plan's linear 4-mode V/f model leaves out (the Kloss drive, the
 higher modes; the drive's slew the commands pre-compensate, planner.slew_compensated). Measured on
-the 63 checks of docs/controllers.md, 11 (worst tip after the plan): 4 modes 0.09 mm 2.055 s (0.089
+the 63 checks of docs/notes, note 11 (worst tip after the plan): 4 modes 0.09 mm 2.055 s (0.089
 mm), 0.093 mm 2.050 s (0.0915 mm), 0.095 mm 2.050 or 2.045 s (with one BLAS thread or two: a
 duration at the solver's edge), 0.1 mm 2.040 s (one arm 0.1001 mm); 3 modes 0.08 mm 2.065 s (0.088
 mm), 0.085 mm 2.055 s (0.0996 mm)."""
@@ -141,7 +141,7 @@ def robust_plan(design: Design, spec: MoveSpec) -> ControllerSetup:
     # the search starts short of where the seed design's robust plans end over the rigid minimum
     # (0.51, 0.93 and 1.48 first-mode periods for bands of +/-5, 15 and 30 %: about 0.33 + 3.85
     # band), so that its first plans fail and their worst residuals give the secant
-    # (docs/controllers.md 19); from there the search widens, for any design
+    # (docs/notes, note 19); from there the search widens, for any design
     period = 2 * math.pi / float(model.arm_frequencies[0])
     guess = (rigid_minimum_time(spec.distance, spec.v_max, spec.a_max)
              + (0.3 + 3.6 * spec.robust_band) * period)
@@ -159,7 +159,7 @@ noise 1e-5 for 5e-6, modal noise 0.4 for 0.5): with the defaults the arm's third
 the strain but not in the 1-mode filter, was fed back and went unstable on arms damped below 0.75 %
 (spectral radius 1.0003-1.002 at 0.54 %), and kept a 34 Hz ripple of 1.5 mm/s in the slider of the
 soft arms; with these the loop is stable at 0.5 % damping over -30..+30 % (largest radius 0.9998)
-and most soft arms settle 0.1-0.3 s sooner (docs/controllers.md, 13). With a strain roll-off
+and most soft arms settle 0.1-0.3 s sooner (docs/notes, note 13). With a strain roll-off
 (:attr:`MoveSpec.roll_off`) the shared weights are used instead."""
 
 REPLAN_CURVE = (-1.0, -5 / 6, -2 / 3, -1 / 2, -1 / 3, -1 / 6, 1 / 6, 1 / 3, 2 / 3, 1.0)
@@ -167,7 +167,7 @@ REPLAN_CURVE = (-1.0, -5 / 6, -2 / 3, -1 / 2, -1 / 3, -1 / 6, 1 / 6, 1 / 3, 2 / 
 default: -30, -25, ..., -5, +5, +10, +20, +30 %). With -15 and -30 % alone the interpolated
 duration was 5-30 ms over the arm's shortest on the soft side, and on the stiff side the nominal
 length 5-40 ms over it, or short of it by a sample, so that the re-plan took a second solve at
-40 ms more (docs/controllers.md, section 13)."""
+40 ms more (docs/notes, note 13)."""
 
 def _extrapolated_duration(done: Sequence[tuple[float, float]], error: float,
                            rigid: float) -> float:
@@ -192,7 +192,7 @@ def replanning_mpc(design: Design, spec: MoveSpec, weights: LQGWeights | None,
     the planner's bound on the tip), whose durations the first re-plan interpolates between."""
     settings = settings or ReplanSettings()
     # with the roll-off the higher modes are out of the loop already: the shared weights then
-    # settle the soft arms sooner (docs/controllers.md, section 14)
+    # settle the soft arms sooner (docs/notes, note 14)
     weights = weights or (LQGWeights() if spec.roll_off else REPLAN_WEIGHTS)
     nominal = design_model(design, spec)
     planned = delayed_start(plan_for_move(nominal, spec), spec.compute_delay)
@@ -225,7 +225,7 @@ def replanning_mpc(design: Design, spec: MoveSpec, weights: LQGWeights | None,
 
     # the curve is planned in two chains on threads, the soft side and the stiff side (the
     # interior-point solves release the GIL), while this thread designs the filter, the QP and
-    # the estimator (docs/controllers.md, section 13)
+    # the estimator (docs/notes, note 13)
     errors = sorted({float(spec.robust_band * f) for f in REPLAN_CURVE} - {0.0})
     if len(prefix) >= len(planned.command) - 1:  # the first re-plan comes after the plan's end
         errors = []
@@ -321,7 +321,7 @@ def mpc_bank(design: Design, spec: MoveSpec, weights: LQGWeights | None,
 
     # three chains on threads: the planner's interior-point solves release the GIL, so on two
     # cores the chains overlap; the soft side is split, its far half built inward from its end
-    # (from the nominal duration, then interpolated) (docs/controllers.md, section 8)
+    # (from the nominal duration, then interpolated) (docs/notes, note 8)
     soft = sorted((e for e in spec.model_bank if e < 0), reverse=True)
     half = (len(soft) + 1) // 2
     chains = (soft[:half], soft[half:][::-1], sorted(e for e in spec.model_bank if e > 0))

@@ -2,7 +2,7 @@
 
 For a move of ``M`` samples of ``dt`` the QP chooses the supply-frequency samples ``u_0..u_{M-1}`` of
 the design model (``vf`` law, two-way, at rest at ``t = 0``), in the sparse layout (states and inputs
-as variables, the dynamics as equalities; docs/controllers.md, section 7):
+as variables, the dynamics as equalities; docs/notes, note 7):
 
 - arrive: slider position ``y_M = distance`` and shaft speed ``omega_M = 0`` (equalities);
 - an optional tip bound ``|w(L)| <= tip_bound``;
@@ -52,7 +52,7 @@ __all__ = [
 END_MODES = 3
 """The end model's modes whose residual a plan with ``end_model`` minimises (the rest, 73 Hz
 and up on the seed arm, are left within 0.1 um by those plans; with all six each solve took
-up to 30 % longer: measured, docs/controllers.md 15)."""
+up to 30 % longer: measured, docs/notes, note 15)."""
 
 END_WEIGHT = 1e5
 """Cost per m^2 of the end model's squared modal tip amplitudes (a 3 mm residual costs about
@@ -119,7 +119,7 @@ def plan_fixed_duration(model: CoupledModel, *, distance: float, samples: int, d
     ``band``: other arms' models (the same drive; say, first-mode errors across a band, in order),
     each of whose predicted residual tip vibration at the end, ``sum_i |W_i(L) Phi_i|
     sqrt(eta_i^2 + (eta_i'/omega_i)^2)``, must stay within ``band_tolerance`` (m): the robust plan
-    (docs/controllers.md, section 11). Each arm's end state is linear in the commands, and each
+    (docs/notes, note 11). Each arm's end state is linear in the commands, and each
     mode's amplitude is bounded by a second-order cone (the QP becomes an SOCP, which Clarabel
     solves as it solves the QP).
 
@@ -135,7 +135,7 @@ def plan_fixed_duration(model: CoupledModel, *, distance: float, samples: int, d
     over all of its modes; the dynamics, limits and tip bound stay ``model``'s. ``model``'s
     truncated coupling puts the modes a little off the converged arm's (0.7 % on the second
     mode with a 0.14 kg end effector), enough for a plan that stops them exactly on ``model``
-    to leave 36 um on the six-mode arm (docs/controllers.md, section 15)."""
+    to leave 36 um on the six-mode arm (docs/notes, note 15)."""
     if samples < 2:
         raise ParameterError(f"a plan needs at least 2 samples, not {samples}")
     if end_model is not None and band:
@@ -291,7 +291,7 @@ def plan_band_condensed(problem: BandProblem, *, distance: float, samples: int, 
                         j_max: float | None = None) -> MovePlan | None:
     """:func:`plan_fixed_duration`'s robust plan (a band, no prefix) in the condensed form of
     :mod:`mdfms_ctrl.control.band_planner`: the same QP, the accelerations the variables, with the band's
-    worst residual an exact penalty (docs/controllers.md, section 19). None when its solve fails
+    worst residual an exact penalty (docs/notes, note 19). None when its solve fails
     or its solution breaks a limit left out of it (the command's range and rate, the slip, the
     stroke, the tip bound: the caller then solves the sparse form).
 
@@ -561,7 +561,7 @@ def _solve_lazily(solve: Callable[[NDArray, NDArray], tuple[NDArray | None, bool
     rate, the slip, the stroke: on the seed's moves at most 10, 30, 35 and 25 % of theirs): the
     optimum without them that meets them is the optimum with them, and the interior-point
     solver, which carries every inequality through every iteration, solves the QP without them
-    in 25 % less time (measured, docs/controllers.md 15). A design whose plans reach one of them
+    in 25 % less time (measured, docs/notes, note 15). A design whose plans reach one of them
     pays a second solve."""
     z, feasible = solve(np.where(checked, -np.inf, lower), np.where(checked, np.inf, upper))
     if z is None:  # no solution without them: none with them
@@ -593,8 +593,7 @@ def drive_command(plan: MovePlan, model: CoupledModel) -> NDArray[np.float64]:
     per cent near the rated torque). The drive then slews to each target at ``max_frequency_rate``
     and loses ``d |d| / (2 rate)`` of the sample's frequency-time area on a step ``d``;
     :func:`slew_compensated` steps a little further so that each sample's area is the target's,
-    and its last two commands stop the motor where the plan stops (docs/controllers.md, section
-    11: the robust plan's 63 checks all settle by its end, within 0.087 mm).
+    and its last two commands stop the motor where the plan stops (docs/notes, note 11: the robust plan's 63 checks all settle by its end, within 0.087 mm).
     """
     from ..model.plant import build_model
     from .moves import slip_speed_for_torque
@@ -707,7 +706,7 @@ def slew_compensated(targets: NDArray, drive: SlewedDrive) -> NDArray[np.float64
     each sample's end is then off by the lag's share of each slew, which matters only where the
     plan stops: the last two commands are chosen so that the whole table's area, the drive's slew
     back to 0 after it included, is the held targets', and the lag (``drive.pole``) is at rest as
-    they leave it (the slider at rest when the plan says so; docs/controllers.md, section 11)."""
+    they leave it (the slider at rest when the plan says so; docs/notes, note 11)."""
     area = drive._replace(pole=0.0)
     n = len(targets)
     commands = np.empty(n)
@@ -865,7 +864,7 @@ def _search_minimum_time(model: CoupledModel, *, distance: float, dt: float, v_m
     cache: dict[int, MovePlan] = {}
     lo = max(2, math.floor(rigid / dt), 0 if prefix is None else len(prefix) + 1)
     hi = math.ceil(longest / dt)
-    # a robust plan from rest is solved in the condensed form (docs/controllers.md 19), the
+    # a robust plan from rest is solved in the condensed form (docs/notes, note 19), the
     # sparse form the fallback when its solve fails or breaks a limit it leaves out
     condensed = (BandProblem(model, band, longest=hi, dt=dt)
                  if _condensed_band(band, prefix, end_model) and hi >= 2 else None)
@@ -925,8 +924,7 @@ def _fewest_good_samples(solve: Callable[[int], MovePlan], tolerance: float, lo:
     pass (None when ``hi`` fails); the first plan tried has ``start`` samples.
 
     Too short a plan's residual falls almost linearly with its length, to the tolerance at the
-    answer (the seed bank's arms: 300-1000 um per sample, 20 um at the answer; docs/controllers.md,
-    section 17), so the next length tried is where the secant through the two longest plans that
+    answer (the seed bank's arms: 300-1000 um per sample, 20 um at the answer; docs/notes, note 17), so the next length tried is where the secant through the two longest plans that
     failed with a finite residual reaches the tolerance: the regula falsi of a root from one side.
     Without two such plans the search widens from the last failure in steps of 1, 2, 4... samples
     (downward from a ``start`` below ``hi`` that passed), and bisects once both sides are known. A

@@ -1,7 +1,7 @@
 """On-line identification and re-planning: the MPC that finds the arm during the move.
 
 A plan made for the wrong arm leaves it ringing, and the MPC's feedback then spends half a second
-damping what the plan excited (docs/controllers.md, sections 8 and 13). :class:`ReplanningMPC`
+damping what the plan excited (docs/notes, notes 8 and 13). :class:`ReplanningMPC`
 keeps one MPC (:class:`~mdfms_ctrl.control.mpc.MPCController`, designed on the nominal arm) and
 changes what it tracks, from four parts that each stand alone:
 
@@ -31,7 +31,7 @@ changes what it tracks, from four parts that each stand alone:
    move's limits (:func:`~mdfms_ctrl.control.rebase.within_move_limits`) solves the plan again from
    the commands committed ``resolve`` ahead, then rebases that. Without it the commands sent
    meanwhile were a deviation the MPC corrected without regard to the move's end (a soft arm whose
-   first re-plan came 35 ms late settled 0.7 s later; docs/controllers.md, sections 15 and 16).
+   first re-plan came 35 ms late settled 0.7 s later; docs/notes, notes 15 and 16).
 
 The MPC then tracks the new plan (with ``retune``, on a filter and QP designed on the estimated
 arm, ``mpc_for``): its Kalman filter is run again from the start against the new reference, its
@@ -106,7 +106,7 @@ class ReplanSettings:
         earlier estimate (0.03 s, 0.17 s for the re-plan) misjudges a heavy end effector (0.052
         kg for 0.137 kg) but, the re-plans starting from the applied commands, settles the study
         within 0.01 s of this on time; with the wall clock the comparison was not conclusive
-        (docs/controllers.md, sections 13 and 15).
+        (docs/notes, notes 13 and 15).
     change, refine, confidence, worth
         Leave the nominal plan when the estimated first-mode error is more than ``change``
         (fraction; the estimator's bias on the nominal arm at 0.1 s is 0.3 %) and ``confidence``
@@ -146,7 +146,7 @@ class ReplanSettings:
         did not settle the arms within 30 % sooner (-29 %: 1.94 s for 1.85 s), but beyond, the
         nominal filter and QP are what holds the move up: on the 20 slowest points of the Monte
         Carlo study (soft arms with heavy end effectors, first mode 18-38 % low) the worst went
-        from 4.96 s to 2.43 s (docs/controllers.md, 13).
+        from 4.96 s to 2.43 s (docs/notes, note 13).
     max_solves, stretch
         Planning solves per re-plan (each about 0.1 s on this machine's core), and how much
         longer each one is than the last, s.
@@ -589,7 +589,7 @@ class ReplanningMPC:
             self.mpc = pending.mpc
         # the integral restarts with the plan: the deviation it wound up tracking a plan made for
         # another arm (a soft, heavy arm lagging the first plans by 1.8 mm for 0.7 s) would hold
-        # the slider 0.1 mm past the target at the end (docs/controllers.md, section 13)
+        # the slider 0.1 mm past the target at the end (docs/notes, note 13)
         self.mpc.restart_integral()
         self.plan = pending.plan
         self.planned = pending.arm

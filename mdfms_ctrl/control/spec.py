@@ -56,7 +56,7 @@ MODEL_BANK = (-0.3, -0.275, -0.25, -0.225, -0.2, -0.175, -0.15, -0.125, -0.1, -0
               0.3)
 """The adaptive MPC's first-mode frequency errors over the +/-30 % it is asked to cover: 2.5 %
 apart where the arm is soft (a 2.5 % mismatch there costs about 0.5 s of settling), 10 % where it
-is stiff (docs/controllers.md, section 8)."""
+is stiff (docs/notes, note 8)."""
 
 def default_sample_time(name: str) -> float:
     """The controller's default sample time: 10 ms for the open-loop commands, 5 ms for LQR/LQG.
@@ -116,12 +116,12 @@ class MoveSpec:
     tip_bound
         The MPC's and the planner's bound on the tip deflection, m.
     model_bank
-        First-mode frequency errors of the adaptive MPC's models (docs/controllers.md, section 8);
+        First-mode frequency errors of the adaptive MPC's models (docs/notes, note 8);
         it must hold 0 (the nominal model); ``(0.0,)`` is the single-model MPC.
     robust_band
         The first-mode frequency error (a fraction, 0.3 for +/-30 %) the move must cover:
         ``robust-plan``'s residual vibration stays within the tolerance over it
-        (docs/controllers.md, section 11), and ``mpc-replan`` estimates the arm over
+        (docs/notes, note 11), and ``mpc-replan`` estimates the arm over
         :func:`~mdfms_ctrl.control.replanning.estimator_band` of it. ``None`` (the default): the
         design's ``model.first_mode_uncertainty``, else :data:`DEFAULT_BAND` (:func:`move_band`).
     mpc_horizon
@@ -130,11 +130,11 @@ class MoveSpec:
     payload_bank
         End-effector masses (kg) the adaptive MPC adds models for, each with its own plan: the
         parts a pick-and-place cell may pick (the controller is not told which, or when;
-        docs/controllers.md, section 12). Empty by default.
+        docs/notes, note 12). Empty by default.
     compute_delay
         The loop's computation delay the LQR, LQG and MPCs are designed for, samples: each command
         reaches the drive this many samples after the measurement it answers, and the
-        controller predicts across it (docs/controllers.md, section 14). It is the controller's
+        controller predicts across it (docs/notes, note 14). It is the controller's
         knowledge; the simulated loop's own delay is ``delay_samples`` of
         :func:`simulate_move`. 0 by default.
     latency
@@ -148,7 +148,7 @@ class MoveSpec:
         ``None`` (the default): :data:`BANK_ROLL_OFF` for the MPC bank (``mpc-bank``),
         :data:`DELAY_ROLL_OFF` for the others with a computation delay, none without.
         It keeps the arm's higher modes, which the one-mode filter leaves out, from being fed
-        back across the delay (docs/controllers.md, section 14).
+        back across the delay (docs/notes, note 14).
     """
 
     distance: float = 0.2
@@ -289,7 +289,7 @@ def move_band(design: Design, spec: MoveSpec) -> float:
 DELAY_ROLL_OFF = 6.0
 """The strain roll-off's cutoff (Hz) with a computation delay: the one-sample-delayed loop of the
 seed arm is linearly stable at 0.5 % damping over -30..+30 % with it (5 and 6 Hz), not at 8 Hz or
-without; 6 Hz delays the first mode's estimate least (docs/controllers.md, section 14)."""
+without; 6 Hz delays the first mode's estimate least (docs/notes, note 14)."""
 
 BANK_ROLL_OFF = 5.0
 """The strain roll-off's cutoff (Hz) of the MPC bank (``mpc-bank``), with a delay or without. Without
@@ -297,7 +297,7 @@ it the bank's members are linearly unstable on arms damped 0.5 % (spectral radiu
 the arm's higher modes fed back); at 6 Hz a member is unstable on arms 24 % softer than its own
 (the -20 % member on a -44 % arm: 1.020); at 5 Hz every member is stable within 25 % of its own
 arm at 0.5, 1 and 3 % damping (0.9995, the integrator), at 10 and 15 Hz not even near it
-(docs/controllers.md, section 14). Not the LQG's: it slows the soft arms there."""
+(docs/notes, note 14). Not the LQG's: it slows the soft arms there."""
 
 def plan_move(spec: MoveSpec) -> Move:
     """The unshaped reference move of a spec."""

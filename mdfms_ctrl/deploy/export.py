@@ -100,7 +100,7 @@ def export_controller(setup: ControllerSetup, design: Design, spec: MoveSpec, *,
             f"{lqg.strain_roll_off} Hz (strain_roll_off): the exports write the prediction "
             "across the delay and the roll-off for the LQG and the MPC only; export this "
             "controller designed with compute_delay = 0 and strain_roll_off = 0 "
-            "(docs/controllers.md, section 14)")
+            "(docs/notes, note 14)")
     out = Path(out_dir)
     check_export_folder(out)
     header = _header(setup, design, spec)

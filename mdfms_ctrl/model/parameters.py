@@ -226,7 +226,7 @@ class ModelSettings:
     first_mode_uncertainty: float | None = _optional_key(
         float, "-", "how far the arm's first-mode frequency may be from the model's, a fraction "
         "(0.3: +/-30 %); above 0, `mpc` estimates the arm during the move and re-plans "
-        "(mpc-replan, docs/controllers.md, section 13)", low=0, high=0.6)
+        "(mpc-replan, docs/notes, note 13)", low=0, high=0.6)
 
     def damping(self, modes: int) -> tuple[float, ...]:
         """The damping ratio of each of the lowest ``modes`` arm modes."""

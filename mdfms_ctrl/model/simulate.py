@@ -210,7 +210,7 @@ class FixedStepIntegrator:
         ``|c - f| / max_rate_step`` of the step, then held) and the step's load torque
         ``loads[i]`` (N m). Holding the end value instead made the drive lead its slew by up to
         half a step: at 1 ms the tip's motion was 0.44 % of its peak off a 0.05 ms step on a
-        ragged move, with the mean 0.003 % (tests/test_simulate.py; docs/controllers.md, 11).
+        ragged move, with the mean 0.003 % (tests/test_simulate.py; docs/notes, note 11).
         Compiled for the ``vf`` and ``kloss`` laws on long runs (:attr:`compiled`).
 
         Parameters

@@ -1,7 +1,7 @@
 """Speed benchmarks of the plant model, shared by ``mdfms-ctrl bench`` and ``benchmarks/``.
 
 Each benchmark returns its median and 90th-percentile wall time with its target, so the numbers
-in the issues come from one place. Tests never assert on these times.
+come from one place. Tests never assert on these times.
 """
 
 from __future__ import annotations
@@ -35,14 +35,14 @@ def time_call(fn: Callable[[], object], *, repeat: int, warmup: int = 1) -> dict
 
 
 def run_benchmarks(design: Design | None = None, *, quick: bool = False) -> list[dict[str, Any]]:
-    """Time the plant benchmarks of issue 2 on ``design`` (default: the seed plant).
+    """Time the plant benchmarks on ``design`` (default: the seed plant).
 
     - ``build_model_10_modes``: :func:`build_model` and :func:`linear_model` with 10 modes
       (target 50 ms);
     - ``simulate_1s_1khz_6_modes``: one second of the nonlinear plant (Kloss law, two-way
       coupling) on a 1 kHz grid with 6 modes, from standstill on a 10 Hz supply (target 0.2 s);
     - ``closed_loop_zv_5s_6_modes``: 5 s of a ZV-shaped move in closed loop (target: 500 times
-      faster than real time, issue 13; 100 times before the compiled inner loop);
+      faster than real time; 100 times before the compiled inner loop);
     - ``design_mpc_bank``, ``design_mpc_replan``, ``design_robust_plan``: :func:`design_benchmark`;
     - ``mpc_step_median``: :func:`mpc_benchmark`.
     """
@@ -76,7 +76,7 @@ def run_benchmarks(design: Design | None = None, *, quick: bool = False) -> list
                     "repeat": mpc["steps"], "details": mpc})
     for row in results:
         row["meets_target"] = row["median_s"] <= row["target_s"]
-        if "cold_s" in row:  # the designs: the target is the issue's for a design from scratch too
+        if "cold_s" in row:  # the designs: the target holds for a design from scratch too
             row["meets_target_cold"] = row["cold_s"] <= row["target_s"]
     results[-1]["meets_ratio_targets"] = results[-1]["details"]["meets_target"]
     return results
@@ -88,7 +88,7 @@ def design_benchmark(design: Design | None = None, *, quick: bool = False,
     nominal plan and the two plans of its duration curve) or ``robust-plan`` (its plan for the
     +/-30 % band; +/-5 % with ``quick``) at 5 ms, from an empty plan cache (``cold_s``: every
     minimum-time plan solved) and again with the plans on disk (``warm_s``, the ``median_s``;
-    target 2 s, issue 12). The cache is a temporary folder."""
+    target 2 s). The cache is a temporary folder."""
     import os
     import tempfile
 
@@ -119,13 +119,13 @@ def design_benchmark(design: Design | None = None, *, quick: bool = False,
 
 
 def mpc_benchmark(design: Design | None = None, *, steps: int = 200) -> dict[str, Any]:
-    """The MPC step on the benchmark problem (issue 5) in three layouts, measured in one run.
+    """The MPC step on the benchmark problem in three layouts, measured in one run.
 
     Seed plant, 2 modes, two-way coupling, ``vf`` law, 10 ms, horizon 50, the MPC's constraints.
     The MPC runs a nominal closed-loop move on that plant; each step's state is recorded and
     replayed through the textbook sparse OSQP layout and through cvxpy (Parameters, OSQP with the
     same settings). (Until this was written the move ran on the 6-mode Kloss plant, on which this
-    2-mode, 10 ms loop rings after the move, docs/controllers.md section 5: its late steps took
+    2-mode, 10 ms loop rings after the move, docs/notes, note 5: its late steps took
     hundreds of OSQP iterations, and the median was 0.16 ms, the 99th percentile 3-4 ms.)
     Returns medians and 99th percentiles (s) and the ratios.
     """
@@ -193,7 +193,7 @@ def mpc_benchmark(design: Design | None = None, *, steps: int = 200) -> dict[str
 
 
 def _closed_loop_benchmark(design: Design, *, repeat: int) -> dict[str, Any]:
-    """A ZV-shaped 0.2 m move on the 6-mode nonlinear plant, simulated for 5 s (issues 4, 13).
+    """A ZV-shaped 0.2 m move on the 6-mode nonlinear plant, simulated for 5 s.
 
     Target: 500 times faster than real time, i.e. 10 ms for the 5 s run.
     """

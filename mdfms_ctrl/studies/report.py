@@ -54,7 +54,7 @@ REPORTED = tuple(n for n in CONTROLLERS if n not in ("mpc", "robust-plan", "mpc-
 before its band search) and ``mpc-replan`` (re-plans on line, its times the computer's), and
 ``mpc``, which on the seed design is ``mpc-replan`` (on a design that states no uncertainty, the
 bank, ``mpc-bank``, which is on the page);
-``mdfms-ctrl move --controller robust-plan`` runs it, and docs/controllers.md, sections 11 and 13,
+``mdfms-ctrl move --controller robust-plan`` runs it, and docs/notes, notes 11 and 13,
 have their numbers."""
 BAND_RESOLUTION = 0.01
 """The band search's resolution (a fraction): bands are printed to it."""
@@ -497,7 +497,7 @@ def _page(report: dict[str, Any]) -> str:
                  f"rigid-body minimum time {p['rigid_minimum_time_s']:.3f} s (gap "
                  f"{p['gap_to_rigid_s']:.3f} s); the ZV- and ZVD-shaped moves last "
                  f"{p['zv_duration_s']:.3f} s and {p['zvd_duration_s']:.3f} s. <code>mpc-bank</code> "
-                 "is the adaptive bank (docs/controllers.md, section 8; <code>mpc</code> is the "
+                 "is the adaptive bank (docs/notes, note 8; <code>mpc</code> is the "
                  "bank on a design that states no uncertainty, and re-plans on line on one that "
                  "does, as the seed design does: section 13); its step time is the estimator "
                  "and the QP together, per sample.</p>")

@@ -273,7 +273,7 @@ def _evaluate(nominal_map: dict, point: dict, controller: str, metric: str, spec
 NO_VALUE = {
     "settling_time": "never settled: slider and tip not within 0.1 mm by the end of the run",
     "move_time": "never arrived: the slider not within 0.1 mm of the target by the end of the run",
-    "residual_vibration": "the run ended before the residual window (docs/controllers.md, 2)",
+    "residual_vibration": "the run ended before the residual window (docs/controllers.md, its metrics)",
 }
 """Why a metric has no value at a point (recorded beside it, and ``never`` in the CSV)."""
 
