@@ -1,7 +1,8 @@
 """MPC robustness: the adaptive bank, the single-model MPC and the LQG over first-mode errors.
 
 Settling time of the seed move against the first-mode frequency error of the simulated plant, on a
-grid over -30 % .. +30 % (the seed design's band), with the 2.8 s line; the responses at -30 %; the bank's
+grid over -30 % .. +30 % (the seed design's band), with the 2.8 s line; the responses at -30 %; the
+bank's
 plans and which member the supervisor picked at every error.
 
 Run: python designs/mpc.py OUT_DIR [--step 0.0125]   (copy and edit: design, move, bank at the top)

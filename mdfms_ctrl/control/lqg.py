@@ -319,7 +319,8 @@ def design_lqg(model: CoupledModel, dt: float, weights: LQGWeights | None = None
 
     ``strain_roll_off`` (Hz): the filter sees the root strain through a Butterworth low-pass
     (:func:`roll_off_filter`) whose states are part of its model, so the first mode's phase through
-    it is known while the higher modes the model leaves out are not fed back (docs/notes, note 14). ``delay`` (samples): the loop's computation delay the controller predicts across.
+    it is known while the higher modes the model leaves out are not fed back (docs/notes, note 14).
+    ``delay`` (samples): the loop's computation delay the controller predicts across.
 
     Returns the gains, the poles of regulator and estimator, the controller as a StateSpace and the
     loop broken at the plant input, whose stability margins are computed when first asked for

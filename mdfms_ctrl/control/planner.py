@@ -593,7 +593,8 @@ def drive_command(plan: MovePlan, model: CoupledModel) -> NDArray[np.float64]:
     per cent near the rated torque). The drive then slews to each target at ``max_frequency_rate``
     and loses ``d |d| / (2 rate)`` of the sample's frequency-time area on a step ``d``;
     :func:`slew_compensated` steps a little further so that each sample's area is the target's,
-    and its last two commands stop the motor where the plan stops (docs/notes, note 11: the robust plan's 63 checks all settle by its end, within 0.087 mm).
+    and its last two commands stop the motor where the plan stops (docs/notes, note 11: the robust
+    plan's 63 checks all settle by its end, within 0.087 mm).
     """
     from ..model.plant import build_model
     from .moves import slip_speed_for_torque
@@ -924,7 +925,8 @@ def _fewest_good_samples(solve: Callable[[int], MovePlan], tolerance: float, lo:
     pass (None when ``hi`` fails); the first plan tried has ``start`` samples.
 
     Too short a plan's residual falls almost linearly with its length, to the tolerance at the
-    answer (the seed bank's arms: 300-1000 um per sample, 20 um at the answer; docs/notes, note 17), so the next length tried is where the secant through the two longest plans that
+    answer (the seed bank's arms: 300-1000 um per sample, 20 um at the answer; docs/notes, note 17), so
+    the next length tried is where the secant through the two longest plans that
     failed with a finite residual reaches the tolerance: the regula falsi of a root from one side.
     Without two such plans the search widens from the last failure in steps of 1, 2, 4... samples
     (downward from a ``start`` below ``hi`` that passed), and bisects once both sides are known. A
