@@ -142,6 +142,7 @@ def test_report_json_holds_the_comparison(report_dir):
     assert "elapsed_s" not in report and timings["elapsed_s"] > 0
 
 
+@pytest.mark.slow
 def test_the_same_report_twice_on_other_workers_gives_the_same_json(report_dir, tmp_path):
     """report.json is what the design gives: the same on one worker process as on two (the
     re-planner on the model clock, every worker on one BLAS thread); measured times are apart, in

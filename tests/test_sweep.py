@@ -111,6 +111,7 @@ def test_points_run_concurrently_in_threads_give_the_sequential_numbers(seed):
     assert threaded == sequential
 
 
+@pytest.mark.slow
 def test_the_re_planning_mpc_gives_the_same_files_on_every_executor(seed, tmp_path):
     """The default ``mpc`` (estimating and re-planning during the move, on the model clock) over
     arms that make it re-plan: the same CSV and JSON, byte for byte, on one thread, two threads,
