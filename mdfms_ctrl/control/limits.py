@@ -203,7 +203,9 @@ def _solve(arms: list[_Arm], n: int, dt: float, *, distance: float, v_max: float
         return k * per + q
 
     # each mode's states in units of its quasi-static deflection under a_max (and that times w):
-    # of order one, whatever the mode (the program is badly scaled in eta's own units)
+    # of order one, whatever the mode (the program is badly scaled in eta's own units); the band's
+    # end states likewise, their amplitudes' budget and the worst residual in tolerances (in
+    # metres, the worst's 1e-6 are below HiGHS' feasibility tolerance, and its methods stalled)
     size = np.array([max(abs(float(g)) * a_max / float(w) ** 2, 1e-300)
                      for g, w in zip(nominal.g, nominal.w, strict=True)])
     scaled = []
@@ -233,7 +235,7 @@ def _solve(arms: list[_Arm], n: int, dt: float, *, distance: float, v_max: float
             for i in range(resting):
                 e = start_end + 2 * (b * resting + i)
                 end = arm.end_rows(i, n)
-                for m, scale in ((0, 1.0), (1, 1.0 / arm.w[i])):
+                for m, scale in ((0, 1.0 / size[i]), (1, 1.0 / (arm.w[i] * size[i]))):
                     row([(e + m, -1.0), *((var(k, 0), scale * end[m, k]) for k in range(n))],
                         0.0, 0.0)
                 s = start_amp + b * resting + i
@@ -241,7 +243,7 @@ def _solve(arms: list[_Arm], n: int, dt: float, *, distance: float, v_max: float
                     face = [(e, math.cos(theta)), (e + 1, math.sin(theta))]
                     row([*face, (s, -1.0)], -np.inf, 0.0)
                     row([(c, -v) for c, v in face] + [(s, -1.0)], -np.inf, 0.0)
-                budget.append((s, abs(arm.tip[i])))
+                budget.append((s, abs(arm.tip[i]) * size[i] / tolerance))
             row(budget, -np.inf, 0.0)  # the arm's residual within the worst
     bounds_low = np.full(width, -np.inf)
     bounds_high = np.full(width, np.inf)
@@ -281,7 +283,7 @@ def _solve(arms: list[_Arm], n: int, dt: float, *, distance: float, v_max: float
         raise SolverError(f"the limits' linear program failed at {n * dt:.4g} s: "
                           f"{result.message}")
     result_x = result.x
-    if band and result_x[-1] > tolerance:
+    if band and result_x[-1] > 1.0:
         return None
     return np.asarray(result_x[0:n * per:per])
 
