@@ -63,7 +63,7 @@ def test_controllers_run_the_law_of_their_state_space(delay, roll_off):
     law written as matrices: filter, roll-off, prediction across the delay, gains)."""
     spec = mc.MoveSpec(dt=DT, compute_delay=delay, strain_roll_off=roll_off)
     lqg, reference_model = deviation_design(DESIGN, spec, None, margins=False)
-    assert lqg.delay == delay and lqg.strain_roll_off == spec.roll_off
+    assert lqg.delay == delay and lqg.strain_roll_off == spec.for_controller("lqg", DESIGN).roll_off
     samples = 120
     y = _inputs(samples)
     expected = ct.forced_response(lqg.controller, np.arange(samples) * DT, y).outputs[0]
@@ -102,7 +102,7 @@ def test_the_roll_off_makes_the_delayed_loop_stable_at_low_damping():
                                   margins=False)
     bare, _ = deviation_design(DESIGN, mc.MoveSpec(dt=DT, compute_delay=1, strain_roll_off=0),
                                 None, margins=False)
-    assert rolled.strain_roll_off == mc.control.spec.DELAY_ROLL_OFF and bare.roll_off is None
+    assert rolled.strain_roll_off == 6.0 and bare.roll_off is None  # the seed's corner, by its rule
     assert max(closed_loop_spectral_radius(rolled, p) for p in plants) < 1.0
     assert max(closed_loop_spectral_radius(bare, p) for p in plants) > 1.0
     # a controller that does not know of the delay is unstable there, too

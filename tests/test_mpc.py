@@ -117,7 +117,7 @@ def test_unconstrained_mpc_with_riccati_terminal_is_the_lqr(single):
 
 
 def test_nominal_move_beats_zv_within_the_tip_bound(seed, setup, zv_settling):
-    spec = MoveSpec(dt=DT)
+    spec = MoveSpec(dt=DT).for_controller("mpc-bank", seed)
     result = simulate_move(setup, seed, spec)
     m = result.metrics
     assert m.settling_time <= zv_settling

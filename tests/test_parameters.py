@@ -148,7 +148,7 @@ def test_any_override_loads_or_fails_with_one_line_naming_the_key(key, value):
         message = str(exc)
         assert "\n" not in message
         # it names a key (the one set, or the one it contradicts, as rated speed and pole pairs)
-        assert re.search(r"\b(arm|slider|screw|motor|drive|model)\.[a-z_]+", message), message
+        assert re.search(r"\b(arm|slider|screw|motor|drive|model|move)\.[a-z_]+", message), message
     else:
         section, name = key.split(".")
         assert getattr(getattr(design, section), name) == value

@@ -26,7 +26,7 @@ from mdfms_ctrl.model.closed_loop import Measurement, run_closed_loop
 from mdfms_ctrl.model.plant import build_model, linear_model
 
 DESIGN = mc.seed_design()
-SPEC = mc.MoveSpec(dt=0.005)
+SPEC = mc.MoveSpec(dt=0.005).for_controller("mpc-replan", mc.seed_design())  # the seed's defaults
 STUDY = ReplanSettings()  # re-plans on the model clock: results that do not depend on the machine
 
 

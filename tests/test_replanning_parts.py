@@ -29,7 +29,7 @@ from mdfms_ctrl.model.plant import linear_model
 from mdfms_ctrl.model.simulate import slewed_step
 
 DESIGN = mc.seed_design()
-SPEC = mc.MoveSpec(dt=0.005)
+SPEC = mc.MoveSpec(dt=0.005).for_controller("mpc-replan", mc.seed_design())  # the seed's defaults
 DT = SPEC.dt
 
 

@@ -28,6 +28,7 @@ from .design_commands import (
     cmd_bench,
     cmd_bode,
     cmd_cache,
+    cmd_limits,
     cmd_modes,
     cmd_paper,
     cmd_plant,
@@ -47,7 +48,8 @@ EXIT_SOLVER = 3
 """A solver or numerical method failed on valid input (one line says which)."""
 
 COMMANDS: dict[str, Callable[[argparse.Namespace, Design], int | None]] = {
-    "modes": cmd_modes, "plant": cmd_plant, "move": cmd_move, "report": cmd_report,
+    "modes": cmd_modes, "plant": cmd_plant, "limits": cmd_limits, "move": cmd_move,
+    "report": cmd_report,
     "paper": cmd_paper, "bode": cmd_bode, "sweep": cmd_sweep, "bench": cmd_bench,
     "excite": cmd_excite, "identify": cmd_identify, "export": cmd_export, "cache": cmd_cache}
 """Each subcommand's function: ``(arguments, design) -> exit status (None: 0)``."""

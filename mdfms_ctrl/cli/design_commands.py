@@ -1,5 +1,5 @@
-"""The commands about the design itself: ``modes``, ``plant``, ``bode``, ``paper``, ``report``,
-``bench`` and ``cache``."""
+"""The commands about the design itself: ``modes``, ``plant``, ``limits``, ``bode``, ``paper``,
+``report``, ``bench`` and ``cache``."""
 
 from __future__ import annotations
 
@@ -16,8 +16,8 @@ from ..model.parameters import Design, design_to_mapping
 from ..model.plant import build_model, coupled_modes, linear_model, operating_point
 from .options import emit, finite, output_folder, workers
 
-__all__ = ["cmd_bench", "cmd_bode", "cmd_cache", "cmd_modes", "cmd_paper", "cmd_plant",
-           "cmd_report"]
+__all__ = ["cmd_bench", "cmd_bode", "cmd_cache", "cmd_limits", "cmd_modes", "cmd_paper",
+           "cmd_plant", "cmd_report"]
 
 
 def _modes_payload(design: Design, n: int | None) -> dict[str, Any]:
@@ -130,6 +130,41 @@ def cmd_plant(args: argparse.Namespace, design: Design) -> None:
     _print_matrix("B", ss["B"], ss["states"], ss["inputs"])
     _print_matrix("C", ss["C"], ss["outputs"], ss["states"])
     _print_matrix("D", ss["D"], ss["outputs"], ss["inputs"])
+
+def cmd_limits(args: argparse.Namespace, design: Design) -> None:
+    """``limits``: the machine's own minimum times of a move, whatever the controller."""
+    from ..checks import check_number
+    from ..control.controllers import move_limits
+    from ..control.spec import MoveSpec
+    from ..control.tuning import tip_bound
+
+    given: dict[str, Any] = {}
+    for option, dest, field, unit, bounds in (
+            ("--distance", "distance", "distance", "m", {}),
+            ("--vmax", "vmax", "v_max", "m/s", {"low": 0, "low_open": True}),
+            ("--amax", "amax", "a_max", "m/s^2", {"low": 0, "low_open": True}),
+            ("--tip-bound", "tip_bound", "tip_bound", "m", {"low": 0, "low_open": True}),
+            ("--band", "band", "robust_band", "(fraction)", {"low": 0, "high": 0.6})):
+        value = getattr(args, dest)
+        if value is not None:
+            given[field] = check_number(option, value, unit, **bounds)
+    spec = MoveSpec.for_design(design, **given).for_controller("mpc-plan", design)
+    limits = move_limits(design, spec)
+    bound = (f"tip bound {1e3 * spec.tip_bound:.3g} mm (--tip-bound)" if args.tip_bound
+             is not None else tip_bound(design).describe())
+    out = {"distance_m": spec.distance, "v_max_m_s": spec.v_max, "a_max_m_s2": spec.a_max,
+           **limits.as_json(), "tip_bound_source": bound}
+    if args.json:
+        emit(out)
+        return
+    print(f"move {spec.distance:g} m at {spec.v_max:g} m/s, {spec.a_max:g} m/s^2; {bound}")
+    for label, value in (("rigid minimum", limits.rigid_s),
+                         ("vibration-free minimum", limits.vibration_free_s),
+                         (f"robust minimum (+/-{100 * limits.band:.0f} %)", limits.robust_s)):
+        text = "none within the search" if value is None else f"{value:.3f} s"
+        print(f"  {label:<28} {text}")
+    print(f"  {limits.resting_modes} modes left at rest; grid {1e3 * limits.grid_s:.3g} ms")
+
 
 def cmd_report(args: argparse.Namespace, design: Design) -> None:
     from ..studies.report import write_report

@@ -50,11 +50,17 @@ def _payload(text: str | None, design: Design) -> tuple[float, float] | None:
 def cmd_move(args: argparse.Namespace, design: Design) -> None:
     """``move``: one move on the nonlinear plant."""
     from ..control.bands import settling_band
-    from ..control.controllers import check_load_torque, make_controller, simulate_move
+    from ..control.controllers import (
+        check_load_torque,
+        limits_of_run,
+        make_controller,
+        move_limits,
+        simulate_move,
+    )
     from ..model.closed_loop import MAX_SIMULATION_STEPS
 
     check_integer("--delay", args.delay, low=0, high=100, unit="samples")
-    spec = move_spec(args, compute_delay=0 if args.delay_untold else args.delay)
+    spec = move_spec(args, design, compute_delay=0 if args.delay_untold else args.delay)
     check_applicable(args, design)
     check_move_overrides(args.overrides, "--set")
     check_move_overrides(args.plant_overrides, "--plant-set")
@@ -91,6 +97,11 @@ def cmd_move(args: argparse.Namespace, design: Design) -> None:
                            load_torque=args.load_torque, delay_samples=args.delay,
                            payload_change=payload)
     out = _move_payload(setup, result, spec)
+    # the machine's own limits, the robust one for the controller made for the band
+    out.update(limits_of_run(move_limits(design, spec, robust=args.controller == "robust-plan"),
+                             result, spec))
+    out["warnings"] = [*out["warnings"], *(f"broke a limit it was given: {line}"
+                                           for line in out["broken_limits"])]
     if args.settling_band:
         band = settling_band(setup, design, spec, progress=progress_bar(
             "settling band", enabled=not args.json))
@@ -106,7 +117,7 @@ def cmd_move(args: argparse.Namespace, design: Design) -> None:
         from ..rig.records import record_from_result, write_record
 
         write_record(record_path, record_from_result(
-            result, comments=(f"move --controller {args.controller}, distance {args.distance} m",
+            result, comments=(f"move --controller {args.controller}, distance {spec.distance:g} m",
                               *plant_comment(args.plant_overrides))))
     for warning in out["warnings"]:
         print(f"mdfms-ctrl: warning: {warning}", file=sys.stderr)
@@ -154,6 +165,13 @@ def _print_move(controller: str, setup: Any, out: dict[str, Any]) -> None:
     print(f"controller {controller}: planned move {setup.planned_duration:.3f} s")
     for key, value in out["metrics"].items():
         print(f"  {key:<28} {eng(value, unit_of_key(key))}")
+    limits, distance = out["limits"], out["distance_to_limits"]
+    for key, label in (("vibration_free", "vibration-free"), ("robust", "robust")):
+        limit = limits[f"{key}_minimum_s"]
+        if limit is not None:
+            pct = distance[f"{key}_pct"]
+            print(f"  {label + ' limit':<28} {limit:.3f} s"
+                  + ("" if pct is None else f" (settling {pct:+.1f} % from it)"))
     if "settling_band" in out:
         band = out["settling_band"]
         text = "none (the nominal move does not settle)" if band is None else (
@@ -242,7 +260,7 @@ def cmd_sweep(args: argparse.Namespace, design: Design) -> int:
     out = _sweep_output(args.out)
     executor, client = (None, None) if scheduler is None else dask_executor(scheduler)
     try:
-        spec = MoveSpec(dt=default_sample_time(args.controller), latency=args.latency)
+        spec = MoveSpec(dt=default_sample_time(args.controller, design), latency=args.latency)
         result = run_sweep(design, points, controller=args.controller, metric=args.metric,
                            spec=spec, executor=executor, workers=args.workers,
                            redesign=args.redesign,
@@ -288,7 +306,7 @@ def cmd_export(args: argparse.Namespace, design: Design) -> None:
     from ..deploy.export import check_export_folder, export_controller, refusal
 
     check_integer("--delay", args.delay, low=0, high=100, unit="samples")
-    spec = move_spec(args, compute_delay=args.delay)
+    spec = move_spec(args, design, compute_delay=args.delay)
     check_applicable(args, design)
     check_move_overrides(args.overrides, "--set")
     if args.float32 and args.format != "c":

@@ -68,21 +68,26 @@ LATENCY_HELP = ("what mpc's re-plans are timed by: model (each done within the l
 
 def add_move_options(parser: argparse.ArgumentParser) -> None:
     """The move and the controller's options, shared by ``move`` and ``export``."""
-    parser.add_argument("--distance", type=float, default=0.2, help="travel, m (default 0.2)")
-    parser.add_argument("--vmax", type=float, default=0.15, help="speed limit, m/s (default 0.15)")
-    parser.add_argument("--amax", type=float, default=2.0, help="acceleration limit, m/s^2")
+    parser.add_argument("--distance", type=float, default=None,
+                        help="travel, m (default: the design's move.distance, else 0.2)")
+    parser.add_argument("--vmax", type=float, default=None,
+                        help="speed limit, m/s (default: the design's move.v_max, else 0.15)")
+    parser.add_argument("--amax", type=float, default=None,
+                        help="acceleration limit, m/s^2 (default: the design's move.a_max, else 2)")
     parser.add_argument("--profile", choices=("trapezoid", "s-curve"), default="trapezoid",
                         help="the reference move's profile")
     parser.add_argument("--jmax", type=float, default=40.0, help="jerk limit of s-curve, m/s^3")
     parser.add_argument("--ts", type=float, default=None,
-                        help="controller sample time, s (default 0.01 for the open-loop "
-                             "commands; 0.005 for lqr, lqg, robust-plan and the mpc controllers)")
+                        help="controller sample time, s (default: the first-mode period over "
+                             "40 for the open-loop commands, over 80 for lqr, lqg, the planners "
+                             "and the mpc controllers, rounded down: 0.01 and 0.005 on the seed)")
     parser.add_argument("--tip-tol", type=float, default=None, metavar="M",
                         help="ei, ei2, ei3: settling tolerance of the tip (m) from which the "
                              "shaper chooses V")
     parser.add_argument("--tip-bound", type=float, default=None, metavar="M",
                         help="the planners and MPCs: soft bound on the tip deflection, m (the "
-                             "plan keeps 60 %% of it; default 0.01)")
+                             "plan keeps 60 %% of it; default: the design's "
+                             "arm.max_tip_deflection, else the arm's strength)")
     parser.add_argument("--model-bank", default=None, metavar="E1,E2,...",
                         help="mpc-bank: first-mode frequency errors of the adaptive bank's "
                              "models (fractions, must hold 0; '0' is the single-model MPC; "
@@ -95,11 +100,13 @@ def add_move_options(parser: argparse.ArgumentParser) -> None:
                              "(0.3: +/-30 %%; default: the design's model.first_mode_uncertainty, "
                              "else 0.3)")
     parser.add_argument("--horizon", type=float, default=None, metavar="S",
-                        help="mpc, mpc-bank, mpc-replan: prediction horizon, s (default 0.5)")
+                        help="mpc, mpc-bank, mpc-replan: prediction horizon, s (default 1.155 "
+                             "first-mode periods: 0.5 on the seed)")
     parser.add_argument("--roll-off", type=float, default=None, metavar="HZ",
                         help="lqr, lqg, the MPCs: cutoff of the low-pass the filters see the "
-                             "strain through; 0: none; default: 5 Hz for the MPC bank, 6 Hz for "
-                             "the others with a delay they are told of, none otherwise")
+                             "strain through; 0: none; default: 0.86 sqrt(f1 f2) for the MPC "
+                             "bank, 1.03 sqrt(f1 f2) for the others with a delay they are told "
+                             "of, none otherwise (5 and 6 Hz on the seed)")
     parser.add_argument("--delay", type=int, default=0, metavar="N",
                         help="computation delay: each command reaches the drive N samples late; "
                              "the feedback controllers are designed for it (predicting across it)")
@@ -118,14 +125,19 @@ def _number_list(option: str, text: str, what: str, unit: str, **bounds: Any
     return values
 
 
-def move_spec(args: argparse.Namespace, *, compute_delay: int) -> MoveSpec:
+def move_spec(args: argparse.Namespace, design: Design, *, compute_delay: int) -> MoveSpec:
     """The :class:`~mdfms_ctrl.control.spec.MoveSpec` of :func:`add_move_options`' values (the
-    spec's own defaults where an option is not given, as the API takes them)."""
-    for name, value, unit in (("--distance", args.distance, "m"), ("--vmax", args.vmax, "m/s"),
-                              ("--amax", args.amax, "m/s^2"), ("--jmax", args.jmax, "m/s^3")):
-        check_number(name, value, unit, low=None if name == "--distance" else 0,
-                     low_open=name != "--distance")
+    design's move and the spec's own defaults where an option is not given, as the API takes
+    them: :meth:`~mdfms_ctrl.control.spec.MoveSpec.for_design`)."""
     given: dict[str, Any] = {}
+    for name, dest, field, unit in (("--distance", "distance", "distance", "m"),
+                                    ("--vmax", "vmax", "v_max", "m/s"),
+                                    ("--amax", "amax", "a_max", "m/s^2"),
+                                    ("--jmax", "jmax", "j_max", "m/s^3")):
+        value = getattr(args, dest)
+        if value is not None:
+            given[field] = check_number(name, value, unit, low=None if name == "--distance"
+                                        else 0, low_open=name != "--distance")
     for dest, field, unit, bounds in (
             ("ts", "dt", "s", {"low": 0, "low_open": True}),
             ("tip_tol", "tip_tolerance", "m", {"low": 0, "low_open": True}),
@@ -145,9 +157,8 @@ def move_spec(args: argparse.Namespace, *, compute_delay: int) -> MoveSpec:
         given["payload_bank"] = _number_list("--payload-bank", args.payload_bank,
                                              "masses in kg (e.g. 0.1,0.15)", "kg", low=0)
     latency = getattr(args, "latency", None)
-    return MoveSpec(distance=args.distance, v_max=args.vmax, a_max=args.amax,
-                    profile=args.profile, j_max=args.jmax, compute_delay=compute_delay,
-                    latency=latency or "model", **given)
+    return MoveSpec.for_design(design, profile=args.profile, compute_delay=compute_delay,
+                               latency=latency or "model", **given)
 
 
 #: option -> (its dest, the controllers it applies to, said in words)

@@ -23,6 +23,11 @@ DESCRIPTIONS = {
              "linear coupled plant's modes (frequency and damping).",
     "plant": "The drive train's derived constants and the linear plant's A, B, C, D with the names "
              "of its signals.",
+    "limits": "The machine's own limits of a move, whatever the controller, each by a linear "
+              "program: the rigid-body minimum time, the vibration-free minimum (an ideal slider "
+              "that leaves the lowest modes at rest within the tip bound) and the robust minimum "
+              "over the first-mode band. The move is the design's [move], else --distance, "
+              "--vmax, --amax.",
     "move": "Simulate a rest-to-rest move under a controller on the 6-mode nonlinear plant (two-way "
             "coupling, Kloss law): metrics, the controller's statistics and, with --settling-band, "
             "the settling band over first-mode error. Controllers run at their own default sample "
@@ -200,6 +205,20 @@ def build_parser() -> argparse.ArgumentParser:
                        help="number of modes (default: model.modes of the design)")
     sub.add_parser("plant", parents=[common], description=DESCRIPTIONS["plant"],
                    help="derived constants and the linear state-space matrices")
+    limits = sub.add_parser("limits", parents=[common], description=DESCRIPTIONS["limits"],
+                            help="the machine's own minimum times of a move")
+    limits.add_argument("--distance", type=float, default=None,
+                        help="travel, m (default: the design's move.distance, else 0.2)")
+    limits.add_argument("--vmax", type=float, default=None,
+                        help="speed limit, m/s (default: the design's move.v_max, else 0.15)")
+    limits.add_argument("--amax", type=float, default=None,
+                        help="acceleration limit, m/s^2 (default: the design's move.a_max, else 2)")
+    limits.add_argument("--tip-bound", type=float, default=None, metavar="M",
+                        help="bound on the tip deflection, m (default: the design's "
+                             "arm.max_tip_deflection, else the arm's strength)")
+    limits.add_argument("--band", type=float, default=None, metavar="FRACTION",
+                        help="the robust limit's first-mode error, +/- (default: the design's "
+                             "model.first_mode_uncertainty, else 0.3; 0: none)")
     _add_move(sub, common)
     _add_export(sub, common)
     _add_rig(sub, common)

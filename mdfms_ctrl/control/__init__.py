@@ -4,6 +4,7 @@ Modules in the order of their dependencies (each imports only those above it and
 
 ``moves``          rest-to-rest reference moves and their supply-frequency commands
 ``shaping``        input shapers (ZV ... three-hump EI), multi-mode and sample-aligned
+``tuning``         the rules of every default: sample times, horizons, roll-offs, tip bound, EI's V
 ``lqg``            LQR/LQG with integral action and a Kalman filter
 ``interior_point`` QPs (and cones) to high accuracy with Clarabel, duals in OSQP's convention
 ``mpc``            model-predictive control on OSQP (condensed QP, safe fallback)

@@ -18,6 +18,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import replace
+from typing import Any
 
 import numpy as np
 
@@ -31,9 +32,11 @@ from ..model.closed_loop import (
     check_load,
     run_closed_loop,
 )
+from ..model.metrics import Tolerances
 from ..model.parameters import Design
 from ..model.plant import CoupledModel, build_model, coupled_modes
 from ..threads import single_threaded_blas
+from .limits import MachineLimits, machine_limits
 from .lqg import LQGController, LQGWeights, ModalProjector
 from .moves import FeedforwardController, Move, frequency_command
 from .planned import (
@@ -46,9 +49,8 @@ from .planned import (
 )
 from .planner import drive_command
 from .replanning import ReplanSettings
-from .shaping import SHAPER_KINDS, design_shaper, shape_move, tolerance_for_settling
+from .shaping import SHAPER_KINDS, design_shaper, shape_move
 from .spec import (
-    BANK_ROLL_OFF,
     CONTROLLERS,
     ControllerSetup,
     MoveSpec,
@@ -56,13 +58,22 @@ from .spec import (
     plan_move,
     plant_for,
 )
+from .tuning import EI_STANDARD_TOLERANCE, ei_tolerance
 
 __all__ = [
     "FullStateLQR",
     "check_load_torque",
+    "limits_of_run",
     "make_controller",
+    "move_limits",
     "simulate_move",
 ]
+
+def _ei_tolerance(spec: MoveSpec, unshaped_residual: float) -> float:
+    """The EI family's ``V`` for the spec's settling tolerance (``tip_tolerance``, else the settling
+    metric's): :func:`~mdfms_ctrl.control.tuning.ei_tolerance`."""
+    tolerance = spec.tip_tolerance if spec.tip_tolerance is not None else Tolerances().tip
+    return ei_tolerance(tolerance, unshaped_residual)
 
 def _unshaped_residual(plant: CoupledModel, spec: MoveSpec, move: Move) -> float:
     """Residual tip vibration of the unshaped move on the nominal design plant (for EI's V)."""
@@ -114,10 +125,9 @@ def _design_controller(name: str, design: Design, spec: MoveSpec, *,
         move = base
         tolerance = None
         if name != "unshaped":
-            tolerance = 0.05
-            if name.startswith("ei") and spec.tip_tolerance is not None:
-                tolerance = tolerance_for_settling(spec.tip_tolerance,
-                                                   _unshaped_residual(drive_model, spec, base))
+            tolerance = EI_STANDARD_TOLERANCE
+            if name.startswith("ei"):
+                tolerance = _ei_tolerance(spec, _unshaped_residual(drive_model, spec, base))
             shaper = design_shaper(name, modes, tolerance=tolerance, dt=spec.dt)
             move = shape_move(base, shaper)
         samples = math.ceil(move.duration / spec.dt) + 1
@@ -128,8 +138,6 @@ def _design_controller(name: str, design: Design, spec: MoveSpec, *,
     if name == "mpc" and design.model.first_mode_uncertainty:  # its arm is not known well
         return replace(replanning_mpc(design, spec, lqg_weights, replan_settings), name="mpc")
     if name in ("mpc", "mpc-bank"):
-        if spec.strain_roll_off is None:
-            spec = replace(spec, strain_roll_off=BANK_ROLL_OFF)
         return replace(mpc_bank(design, spec, lqg_weights, progress), name=name)
     if name == "robust-plan":
         return robust_plan(design, spec)
@@ -203,7 +211,48 @@ def simulate_move(setup: ControllerSetup, plant_design: Design, spec: MoveSpec, 
     sensors = sensors or Sensors()
     spec.check_stroke(plant_design)
     plant = plant_for(plant_design, spec)
-    run_for = setup.planned_duration + spec.settle_time if duration is None else duration
+    settle = (setup.spec or spec.for_controller(setup.name, plant_design)).settle_time
+    assert settle is not None  # a spec for a controller has it
+    run_for = setup.planned_duration + settle if duration is None else duration
     return run_closed_loop(plant, setup.controller, target=spec.distance, duration=run_for,
                            sensors=sensors, load_torque=load_torque, name=setup.name,
                            delay_samples=delay_samples, payload_change=payload_change)
+
+def move_limits(design: Design, spec: MoveSpec, *, robust: bool = True) -> MachineLimits:
+    """The machine's own limits of the spec's move (:mod:`~mdfms_ctrl.control.limits`): on the
+    design's ``plant_modes``-mode arm, under the spec's speed and acceleration limits, its tip
+    bound and band (the design's when the spec states none:
+    :meth:`~mdfms_ctrl.control.spec.MoveSpec.for_controller`) and the screw's stroke; the robust
+    limit only with ``robust``."""
+    spec = spec.for_controller("mpc-plan", design)
+    assert spec.tip_bound is not None and spec.robust_band is not None  # for_controller's
+    model = build_model(design, modes=spec.plant_modes, coupling="two-way", torque_law="vf")
+    return machine_limits(model, distance=spec.distance, v_max=spec.v_max, a_max=spec.a_max,
+                          tip_bound=spec.tip_bound, stroke=design.screw.length,
+                          band=spec.robust_band if robust else 0.0)
+
+LIMIT_GRACE = 0.01
+"""A run breaks a limit it was given when it passes it by more than this share (a feedback's
+correction may graze a bound the plan keeps)."""
+
+def limits_of_run(limits: MachineLimits, result: ClosedLoopResult, spec: MoveSpec
+                  ) -> dict[str, Any]:
+    """How far a run settles from the machine's limits (``distance_pct``: per cent over each
+    limit; ``None`` where it does not settle or there is no limit) and the limits it broke (one
+    line each: the tip bound and the speed limit, past :data:`LIMIT_GRACE`)."""
+    settling = result.metrics.settling_time
+    distance = {f"{key}_pct": (None if settling is None or limit is None
+                               else 100.0 * (settling / limit - 1.0))
+                for key, limit in (("rigid", limits.rigid_s),
+                                   ("vibration_free", limits.vibration_free_s),
+                                   ("robust", limits.robust_s))}
+    broken = []
+    peak_tip = result.metrics.peak_tip_deflection
+    if peak_tip > (1 + LIMIT_GRACE) * limits.tip_bound_m:
+        broken.append(f"tip: the arm bends {1e3 * peak_tip:.3g} mm, past the tip bound "
+                      f"{1e3 * limits.tip_bound_m:.3g} mm the limits hold")
+    speed = float(np.max(np.abs(result.series["slider_vel"])))
+    if speed > (1 + LIMIT_GRACE) * spec.v_max:
+        broken.append(f"speed: the slider reaches {speed:.3g} m/s, past v_max = "
+                      f"{spec.v_max:g} m/s")
+    return {"limits": limits.as_json(), "distance_to_limits": distance, "broken_limits": broken}

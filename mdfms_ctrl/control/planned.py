@@ -32,7 +32,14 @@ from .moves import FeedforwardController, Move, trapezoidal_move
 from .mpc import MPCController, MPCLimits, MPCReference, MPCSettings, build_reference
 from .planner import MovePlan, drive_command, minimum_time_plan, rigid_minimum_time
 from .rebase import MoveBounds
-from .replanning import Arm, ReplanningMPC, ReplanSettings, first_prefix, tip_grace_samples
+from .replanning import (
+    Arm,
+    ReplanningMPC,
+    ReplanSettings,
+    first_prefix,
+    replan_settings,
+    tip_grace_samples,
+)
 from .spec import (
     ControllerSetup,
     MoveSpec,
@@ -96,6 +103,7 @@ def delayed_start(plan: MovePlan, samples: int) -> MovePlan:
 
 def mpc_limits(design: Design, spec: MoveSpec, model: CoupledModel) -> MPCLimits:
     """The MPC's constraints: the drive's, the screw's stroke, the rated torque and a tip bound."""
+    spec = spec.for_controller("mpc-bank", design)
     c = model.drive
     return MPCLimits(max_frequency=design.drive.max_frequency,
                      max_rate=design.drive.max_frequency_rate, stroke=design.screw.length,
@@ -120,6 +128,7 @@ def plan_for_move(model: CoupledModel, spec: MoveSpec, guess: float | None = Non
     """The minimum-time plan of a spec's move, its tip within ``PLAN_MARGIN`` of the bound, its
     jerk within ``j_max`` for an s-curve spec (``guess``: a duration to start the search from, s;
     by default :data:`PLAN_GUESS_PERIODS` first-mode periods over the rigid minimum)."""
+    spec = spec.for_controller("mpc-plan", model.design)
     if guess is None:
         period = 2 * math.pi / float(model.arm_frequencies[0])
         guess = (rigid_minimum_time(spec.distance, spec.v_max, spec.a_max)
@@ -132,6 +141,7 @@ def robust_plan(design: Design, spec: MoveSpec) -> ControllerSetup:
     """The robust open-loop plan: the shortest move whose predicted residual tip vibration stays
     within :data:`ROBUST_TOLERANCE` on every arm of first-mode error ``-robust_band ..
     +robust_band`` (sampled every :data:`ROBUST_SPACING`), played as a Kloss-compensated table."""
+    spec = spec.for_controller("robust-plan", design)
     model = build_model(design, modes=ROBUST_MODES, coupling="two-way", torque_law="vf")
     reach = spec.robust_band + ROBUST_EDGE
     count = max(3, round(2 * reach / ROBUST_SPACING) + 1)
@@ -190,7 +200,8 @@ def replanning_mpc(design: Design, spec: MoveSpec, weights: LQGWeights | None,
     roll-off) unless ``weights`` are given. Its design also plans the shortest first re-plan of
     the arms at :data:`REPLAN_CURVE` (times ``robust_band``; the nominal plan's first samples kept,
     the planner's bound on the tip), whose durations the first re-plan interpolates between."""
-    settings = settings or ReplanSettings()
+    spec = spec.for_controller("mpc-replan", design)
+    settings = settings or replan_settings(design)
     # with the roll-off the higher modes are out of the loop already: the shared weights then
     # settle the soft arms sooner (docs/notes, note 14)
     weights = weights or (LQGWeights() if spec.roll_off else REPLAN_WEIGHTS)
@@ -269,6 +280,7 @@ def deviation_design(design: Design, spec: MoveSpec, weights: LQGWeights | None,
                       margins: bool = True) -> tuple[LQGDesign, ct.StateSpace]:
     """The LQG of the deviation from a plan (``lqg_modes`` modes) and the nominal reference model
     (``reference_modes`` modes) that predicts the plan: shared by the LQR, LQG and MPC."""
+    spec = spec.for_controller("lqg", design)
     reference_model = build_model(design, modes=spec.reference_modes, coupling="two-way",
                                   torque_law="vf")
     return (filter_design(design, spec, weights, margins=margins),
@@ -278,6 +290,7 @@ def filter_design(design: Design, spec: MoveSpec, weights: LQGWeights | None, *,
                    margins: bool = True) -> LQGDesign:
     """The LQG of the deviation from a plan on ``design``'s arm (``lqg_modes`` modes, the spec's
     roll-off and delay)."""
+    spec = spec.for_controller("lqg", design)
     filter_model = build_model(design, modes=spec.lqg_modes, coupling="two-way", torque_law="vf")
     return design_lqg(filter_model, spec.dt, weights or LQGWeights(), margins=margins,
                       strain_roll_off=spec.roll_off, delay=spec.compute_delay)
@@ -293,6 +306,7 @@ def mpc_bank(design: Design, spec: MoveSpec, weights: LQGWeights | None,
     from no guess). Three chains are built on threads, from the nominal plan: the soft side's
     inner half outward, its outer half inward from its end, and the stiff side; the nominal
     member's filter, reference and QP are built meanwhile."""
+    spec = spec.for_controller("mpc-bank", design)
     planned = delayed_start(plan_for_move(design_model(design, spec), spec), spec.compute_delay)
     durations = {0.0: planned.duration}  # each member's plan's, for the next one's guess
     members: dict[float, tuple[MPCController, LQGDesign, MovePlan, ct.StateSpace]] = {}
@@ -361,6 +375,7 @@ def single_mpc(design: Design, spec: MoveSpec, weights: LQGWeights | None, *,
                 ) -> tuple[MPCController, LQGDesign, MovePlan, ct.StateSpace]:
     """The MPC of one model: its minimum-time plan (or ``planned``, that plan already made, its
     start delayed), its filter, its QP and its reference model."""
+    spec = spec.for_controller("mpc-bank", design)
     model = design_model(design, spec)
     lqg, reference_model = deviation_design(design, spec, weights, margins=margins)
     if planned is None:

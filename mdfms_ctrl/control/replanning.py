@@ -71,8 +71,9 @@ from .rebase import (
     replan_rest,
     within_move_limits,
 )
+from .tuning import replan_times
 
-__all__ = ["Arm", "ReplanSettings", "ReplanningMPC", "estimator_band"]
+__all__ = ["Arm", "ReplanSettings", "ReplanningMPC", "estimator_band", "replan_settings"]
 
 ESTIMATOR_REACH = 4 / 3
 """The estimator searches this multiple of the move's stated band of first-mode error (+/-40 %
@@ -200,6 +201,13 @@ class ReplanSettings:
                                  + ", ".join(f'"{c}"' for c in LATE_CHOICES))
 
 
+def replan_settings(design: Design, **changes: Any) -> ReplanSettings:
+    """The re-planner's settings on ``design``: its times in first-mode periods
+    (:func:`~mdfms_ctrl.control.tuning.replan_times`; the seed's are the class's defaults),
+    ``changes`` over them."""
+    return ReplanSettings(**{**replan_times(design), **changes})
+
+
 def first_prefix(settings: ReplanSettings, dt: float, delay: int) -> int:
     """Samples of the nominal plan the first re-plan keeps: its estimate's time, the latency
     and the MPC's computation delay of ``delay`` samples (for a design that plans the first
@@ -275,7 +283,8 @@ class ReplanningMPC:
         self.dt = mpc.dt
         if abs(plan.dt - self.dt) > 1e-12:
             raise ParameterError(f"the plan's sample time {plan.dt} s is not the MPC's {self.dt} s")
-        self.settings = s = settings or ReplanSettings()
+        # without settings, the nominal arm's (its design is the one the arm is estimated from)
+        self.settings = s = settings or replan_settings(arm_at(Arm(0.0, math.nan, math.nan)))
         self._nominal_plan = plan
         self._nominal_reference = mpc.reference
         self._move = move

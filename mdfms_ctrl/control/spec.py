@@ -22,14 +22,25 @@ from ..model.plant import CoupledModel, build_model
 from .latency import LATENCY_CLOCKS
 from .lqg import LQGDesign
 from .moves import Move, s_curve_move, trapezoidal_move
-from .planner import MovePlan
+from .planner import MovePlan, rigid_minimum_time
 from .shaping import SHAPER_KINDS, Shaper
+from .tuning import (
+    BANK_ROLL_OFF_RATIO,
+    DELAY_ROLL_OFF_RATIO,
+    HORIZON_PERIODS,
+    arm_scales,
+    lightly_damped,
+    robust_plan_sample_time,
+    roll_off_corner,
+    sample_time,
+    settle_time,
+    tip_bound,
+)
 
 __all__ = [
-    "BANK_ROLL_OFF",
     "CONTROLLERS",
     "DEFAULT_BAND",
-    "DELAY_ROLL_OFF",
+    "FEEDBACK_CONTROLLERS",
     "IGNORED_BY_MOVES",
     "MAX_HORIZON_SAMPLES",
     "MIN_SAMPLE_TIME",
@@ -58,15 +69,25 @@ MODEL_BANK = (-0.3, -0.275, -0.25, -0.225, -0.2, -0.175, -0.15, -0.125, -0.1, -0
 apart where the arm is soft (a 2.5 % mismatch there costs about 0.5 s of settling), 10 % where it
 is stiff (docs/notes, note 8)."""
 
-def default_sample_time(name: str) -> float:
-    """The controller's default sample time: 10 ms for the open-loop commands, 5 ms for LQR/LQG.
+FEEDBACK_CONTROLLERS = ("lqr", "lqg", "mpc", "mpc-bank", "mpc-plan", "robust-plan", "mpc-replan")
+"""The controllers sampled at the feedback rate (the planners with them: their plans are the MPCs')."""
 
-    At 10 ms the arm's third and fourth modes alias onto the feedback's band on plants whose
-    frequencies are 20 % off, and the LQG loses stability there; at 5 ms it stays stable over
-    +/-36 % (tests/test_lqg.py; docs/controllers.md).
+def default_sample_time(name: str, design: Design | None = None, *, plant_modes: int = 6
+                        ) -> float:
+    """The controller's default sample time on ``design`` (``None``: the seed design, as the
+    command line takes it without ``--design``): the first-mode period over 80 for the feedback
+    designs and the planners, over 40 for the open-loop commands, rounded down to 1, 2, 2.5 or 5
+    times a power of ten (:func:`~mdfms_ctrl.control.tuning.sample_time`; the seed: 5 and 10 ms).
+
+    At 40 samples per period the arm's third and fourth modes alias onto the feedback's band on
+    plants whose frequencies are 20 % off, and the seed's LQG loses stability there; at 80 it stays
+    stable over +/-36 % (tests/test_lqg.py; docs/controllers.md).
     """
-    return 0.005 if name in ("lqr", "lqg", "mpc", "mpc-bank", "mpc-plan", "robust-plan",
-                             "mpc-replan") else 0.01
+    if design is None:
+        from ..model.parameters import seed_design
+        design = seed_design()
+    return sample_time(name in FEEDBACK_CONTROLLERS, design, shortest=MIN_SAMPLE_TIME,
+                       plant_modes=plant_modes)
 
 
 IGNORED_BY_MOVES = {
@@ -110,11 +131,15 @@ class MoveSpec:
         Modes of the nominal model that predicts the planned move's sensor signals, from which the
         LQG's filter estimates the deviation.
     tip_tolerance
-        If given (m), the EI family's tolerance V is chosen from it (docs/controllers.md).
+        The settling tolerance on the tip the EI family's ``V`` is chosen for, m (``None``: the
+        settling metric's, 0.1 mm; :func:`~mdfms_ctrl.control.tuning.ei_tolerance`).
     settle_time
-        Seconds simulated after the planned move ends.
+        Seconds simulated after the planned move ends (``None``: eight first-mode periods, at
+        least 3.5 s; :func:`~mdfms_ctrl.control.tuning.settle_time`).
     tip_bound
-        The MPC's and the planner's bound on the tip deflection, m.
+        The MPC's and the planner's bound on the tip deflection, m (``None``: the design's
+        ``arm.max_tip_deflection``, else the arm's strength;
+        :func:`~mdfms_ctrl.control.tuning.tip_bound`).
     model_bank
         First-mode frequency errors of the adaptive MPC's models (docs/notes, note 8);
         it must hold 0 (the nominal model); ``(0.0,)`` is the single-model MPC.
@@ -125,8 +150,9 @@ class MoveSpec:
         :func:`~mdfms_ctrl.control.replanning.estimator_band` of it. ``None`` (the default): the
         design's ``model.first_mode_uncertainty``, else :data:`DEFAULT_BAND` (:func:`move_band`).
     mpc_horizon
-        The MPC's prediction horizon, s (0.5 s by default; 0.15 s settles the measured moves the
-        same and halves the step: docs/deploy.md).
+        The MPC's prediction horizon, s (``None``: 1.155 first-mode periods, whole samples, 0.5 s
+        on the seed; a third of that settles the measured moves the same and halves the step:
+        docs/deploy.md).
     payload_bank
         End-effector masses (kg) the adaptive MPC adds models for, each with its own plan: the
         parts a pick-and-place cell may pick (the controller is not told which, or when;
@@ -145,8 +171,8 @@ class MoveSpec:
     strain_roll_off
         Cutoff (Hz) of the low-pass the LQR, LQG and MPC filters see the root strain through
         (:func:`~mdfms_ctrl.control.lqg.roll_off_filter`, its states in the filter's model); 0 for none;
-        ``None`` (the default): :data:`BANK_ROLL_OFF` for the MPC bank (``mpc-bank``),
-        :data:`DELAY_ROLL_OFF` for the others with a computation delay, none without.
+        ``None`` (the default): :func:`default_roll_off`, from the arm's two lowest modes for the
+        MPC bank and for the others with a computation delay, none without.
         It keeps the arm's higher modes, which the one-mode filter leaves out, from being fed
         back across the delay (docs/notes, note 14).
     """
@@ -162,12 +188,12 @@ class MoveSpec:
     lqg_modes: int = 1
     reference_modes: int = 6
     tip_tolerance: float | None = None
-    settle_time: float = 3.5
-    tip_bound: float = 10e-3
+    settle_time: float | None = None
+    tip_bound: float | None = None
     model_bank: tuple[float, ...] = MODEL_BANK
     robust_band: float | None = None
     payload_bank: tuple[float, ...] = ()
-    mpc_horizon: float = 0.5
+    mpc_horizon: float | None = None
     compute_delay: int = 0
     strain_roll_off: float | None = None
     latency: str = "model"
@@ -192,11 +218,14 @@ class MoveSpec:
         for name in ("design_modes", "plant_modes", "lqg_modes", "reference_modes"):
             object.__setattr__(self, name, check_integer(name, getattr(self, name), low=1,
                                                          high=30))
-        number("tip_bound", "m", low=0, low_open=True)
-        number("settle_time", "s", low=0, high=600)
+        if self.tip_bound is not None:
+            number("tip_bound", "m", low=0, low_open=True)
+        if self.settle_time is not None:
+            number("settle_time", "s", low=0, high=600)
         if self.robust_band is not None:
             number("robust_band", "(fraction)", low=0, high=0.6)
-        number("mpc_horizon", "s", low=0, low_open=True, high=5.0)
+        if self.mpc_horizon is not None:
+            number("mpc_horizon", "s", low=0, low_open=True, high=5.0)
         object.__setattr__(self, "compute_delay", check_integer(
             "compute_delay", self.compute_delay, low=0, high=100, unit="samples"))
         if self.strain_roll_off is not None:
@@ -223,11 +252,21 @@ class MoveSpec:
                 f"model_bank = {list(bank)} must hold 0 and distinct first-mode frequency errors "
                 "in (-0.9, 3) (fractions: -0.3 is 30 % low)")
 
+    @classmethod
+    def for_design(cls, design: Design, **fields: Any) -> MoveSpec:
+        """A spec of the design's own move: its ``[move]`` section's ``distance``, ``v_max`` and
+        ``a_max`` where it states them (the spec's defaults otherwise), ``fields`` over them."""
+        move = design.move
+        stated = {name: value for name, value in (("distance", move.distance),
+                                                  ("v_max", move.v_max), ("a_max", move.a_max))
+                  if value is not None}
+        return cls(**{**stated, **fields})
+
     def _check_sampled(self) -> None:
         """The checks that need the sample time: the MPC's horizon in samples, the roll-off below
         the Nyquist frequency."""
         assert self.dt is not None
-        samples = round(self.mpc_horizon / self.dt)
+        samples = MPC_STRIDE_SAMPLES if self.mpc_horizon is None else round(self.mpc_horizon / self.dt)
         if not MPC_STRIDE_SAMPLES <= samples <= MAX_HORIZON_SAMPLES:
             raise ParameterError(
                 f"mpc_horizon = {self.mpc_horizon:g} s is {samples} samples at dt = {self.dt:g} s: "
@@ -241,15 +280,36 @@ class MoveSpec:
                 f"{0.5 / self.dt:g} Hz (--roll-off)")
 
     def for_controller(self, name: str, design: Design) -> MoveSpec:
-        """This spec with the fields left ``None`` taken from ``design`` and controller ``name``:
-        the sample time (:func:`default_sample_time`) and the band (:func:`move_band`); every
-        controller is designed from the spec this returns (:func:`~mdfms_ctrl.control.controllers
-        .make_controller`), and its :class:`ControllerSetup` keeps it."""
+        """This spec with the fields left ``None`` taken from ``design`` and controller ``name``,
+        each by its rule (:mod:`~mdfms_ctrl.control.tuning`, docs/controllers.md): the sample time
+        (:func:`default_sample_time`), the band (:func:`move_band`), the tip bound
+        (:func:`~mdfms_ctrl.control.tuning.tip_bound`), the MPC's horizon
+        (:data:`~mdfms_ctrl.control.tuning.HORIZON_PERIODS` first-mode periods), the strain roll-off
+        (:func:`default_roll_off`) and the simulated time after the move
+        (:func:`~mdfms_ctrl.control.tuning.settle_time`). Every controller is designed from the spec
+        this returns (:func:`~mdfms_ctrl.control.controllers.make_controller`), and its
+        :class:`ControllerSetup` keeps it."""
         spec = self
+        if spec.dt is None and name == "robust-plan":
+            rigid = rigid_minimum_time(spec.distance, spec.v_max, spec.a_max)
+            spec = replace(spec, dt=robust_plan_sample_time(design, rigid,
+                                                            shortest=MIN_SAMPLE_TIME))
         if spec.dt is None:
-            spec = replace(spec, dt=default_sample_time(name))
+            spec = replace(spec, dt=default_sample_time(name, design,
+                                                        plant_modes=spec.plant_modes))
         if spec.robust_band is None:
             spec = replace(spec, robust_band=move_band(design, spec))
+        if spec.tip_bound is None:
+            spec = replace(spec, tip_bound=tip_bound(design).value)
+        if spec.settle_time is None:
+            spec = replace(spec, settle_time=settle_time(design))
+        if spec.mpc_horizon is None:
+            samples = round(HORIZON_PERIODS * arm_scales(design).period / spec.sample_time)
+            samples = min(MAX_HORIZON_SAMPLES, max(MPC_STRIDE_SAMPLES, samples))
+            spec = replace(spec, mpc_horizon=round(samples * spec.sample_time, 12))
+        if spec.strain_roll_off is None:
+            spec = replace(spec, strain_roll_off=default_roll_off(name, design, spec))
+        spec._check_sampled()
         spec.check_stroke(design)
         return spec
 
@@ -263,9 +323,8 @@ class MoveSpec:
 
     @property
     def roll_off(self) -> float | None:
-        """The strain roll-off's cutoff the feedback designs use, Hz (``None``: none)."""
-        if self.strain_roll_off is None:
-            return DELAY_ROLL_OFF if self.compute_delay else None
+        """The strain roll-off's cutoff the feedback designs use, Hz (``None``: none; a spec for a
+        controller has it from :meth:`for_controller`)."""
         return self.strain_roll_off or None
 
     def check_stroke(self, design: Design) -> None:
@@ -286,18 +345,31 @@ def move_band(design: Design, spec: MoveSpec) -> float:
         return spec.robust_band
     return design.model.first_mode_uncertainty or DEFAULT_BAND
 
-DELAY_ROLL_OFF = 6.0
-"""The strain roll-off's cutoff (Hz) with a computation delay: the one-sample-delayed loop of the
-seed arm is linearly stable at 0.5 % damping over -30..+30 % with it (5 and 6 Hz), not at 8 Hz or
-without; 6 Hz delays the first mode's estimate least (docs/notes, note 14)."""
+def default_roll_off(name: str, design: Design, spec: MoveSpec) -> float:
+    """The strain roll-off's cutoff (Hz; 0 for none) a controller takes when the spec states none.
 
-BANK_ROLL_OFF = 5.0
-"""The strain roll-off's cutoff (Hz) of the MPC bank (``mpc-bank``), with a delay or without. Without
-it the bank's members are linearly unstable on arms damped 0.5 % (spectral radius up to 1.0046,
-the arm's higher modes fed back); at 6 Hz a member is unstable on arms 24 % softer than its own
-(the -20 % member on a -44 % arm: 1.020); at 5 Hz every member is stable within 25 % of its own
-arm at 0.5, 1 and 3 % damping (0.9995, the integrator), at 10 and 15 Hz not even near it
-(docs/notes, note 14). Not the LQG's: it slows the soft arms there."""
+    The MPC bank (``mpc-bank``, and ``mpc`` when it is the bank), with a delay or without:
+    :data:`~mdfms_ctrl.control.tuning.BANK_ROLL_OFF_RATIO` times ``sqrt(f1 f2)`` (the seed: 5 Hz).
+    Without it the bank's members are linearly unstable on arms damped 0.5 % (spectral radius up
+    to 1.0046, the arm's higher modes fed back); at 6 Hz a member is unstable on arms 24 % softer
+    than its own; at 5 Hz every member is stable within 25 % of its own arm at 0.5, 1 and 3 %
+    damping (docs/notes, note 14). Not the LQG's: it slows the soft arms there.
+
+    Every feedback design on a lightly damped arm
+    (:func:`~mdfms_ctrl.control.tuning.lightly_damped`, damping 0.5 % or less): the bank's corner,
+    the arm's higher modes barely decaying by themselves (the undamped seed: 5 Hz).
+
+    The other feedback designs with a computation delay:
+    :data:`~mdfms_ctrl.control.tuning.DELAY_ROLL_OFF_RATIO` times ``sqrt(f1 f2)`` (the seed: 6 Hz,
+    where the one-sample-delayed loop is linearly stable at 0.5 % damping over -30..+30 %, not at
+    8 Hz or without). None otherwise.
+    """
+    bank = name == "mpc-bank" or (name == "mpc" and not design.model.first_mode_uncertainty)
+    if bank or (name in FEEDBACK_CONTROLLERS and lightly_damped(design)):
+        return roll_off_corner(design, BANK_ROLL_OFF_RATIO)
+    if spec.compute_delay and name in FEEDBACK_CONTROLLERS:
+        return roll_off_corner(design, DELAY_ROLL_OFF_RATIO)
+    return 0.0
 
 def plan_move(spec: MoveSpec) -> Move:
     """The unshaped reference move of a spec."""

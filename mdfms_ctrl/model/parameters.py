@@ -30,11 +30,13 @@ from ..checks import read_user_text
 from ..errors import ParameterError
 
 __all__ = [
+    "OPTIONAL_SECTIONS",
     "ArmParameters",
     "Design",
     "DriveParameters",
     "ModelSettings",
     "MotorParameters",
+    "MoveParameters",
     "ScrewParameters",
     "SliderParameters",
     "apply_overrides",
@@ -125,6 +127,10 @@ class ArmParameters:
                           below_hint=_GCC)
     tip_mass: float = _key(float, "kg", "end-effector point mass at the tip (seed m_t)", low=0,
                            high=100, above_hint=_G)
+    max_tip_deflection: float | None = _optional_key(
+        float, "m", "the largest tip deflection the planners and MPCs may plan (a clearance or a "
+        "strength the user knows); absent: the arm's strength (docs/controllers.md)", low=0,
+        high=5, low_open=True, above_hint=_MM)
 
     @property
     def area(self) -> float:
@@ -235,8 +241,22 @@ class ModelSettings:
 
 
 @dataclass(frozen=True)
+class MoveParameters:
+    """The move the machine is made for (an optional section: the commands' defaults for
+    ``--distance``, ``--vmax`` and ``--amax``, the report's move)."""
+
+    distance: float | None = _optional_key(float, "m", "the machine's move, its travel", low=-20,
+                                           high=20, above_hint=_MM)
+    v_max: float | None = _optional_key(float, "m/s", "the move's speed limit", low=0, high=20,
+                                        low_open=True)
+    a_max: float | None = _optional_key(float, "m/s^2", "the move's acceleration limit", low=0,
+                                        high=1000, low_open=True)
+
+
+@dataclass(frozen=True)
 class Design:
-    """A complete plant design: the physical parameters and the model settings."""
+    """A complete plant design: the physical parameters, the model settings and (optional) the
+    move the machine is made for."""
 
     arm: ArmParameters
     slider: SliderParameters
@@ -244,6 +264,7 @@ class Design:
     motor: MotorParameters
     drive: DriveParameters
     model: ModelSettings
+    move: MoveParameters = MoveParameters()
 
     def replace(self, **changes: Any) -> Design:
         """A copy with ``"section.key": value`` changes applied and validated."""
@@ -257,7 +278,10 @@ _SECTIONS: dict[str, type] = {
     "motor": MotorParameters,
     "drive": DriveParameters,
     "model": ModelSettings,
+    "move": MoveParameters,
 }
+OPTIONAL_SECTIONS = ("move",)
+"""Sections a design may leave out (all their keys optional)."""
 
 
 def describe_keys() -> list[tuple[str, KeySpec]]:
@@ -419,6 +443,11 @@ def _check_arm(arm: ArmParameters) -> None:
 def _check_relations(design: Design) -> None:
     """Checks that involve more than one key."""
     screw, motor, arm = design.screw, design.motor, design.arm
+    move = design.move
+    if move.distance is not None and not 0 < abs(move.distance) <= screw.length:
+        raise ParameterError(
+            f"move.distance = {move.distance:g} m is not a move within the screw's stroke: allowed "
+            f"0 < |distance| <= screw.length = {screw.length:g} m")
     if screw.transmission == "lead" and screw.lead is None:
         raise ParameterError(
             'screw.lead is missing: transmission = "lead" needs lead in m per revolution, '
@@ -492,11 +521,11 @@ def design_from_mapping(data: Mapping[str, Any]) -> Design:
         if not isinstance(data[section], Mapping):
             raise ParameterError(f"{section} must be a table [{section}], not {data[section]!r}")
     for section in _SECTIONS:
-        if section not in data:
+        if section not in data and section not in OPTIONAL_SECTIONS:
             raise ParameterError(
                 f"[{section}] is missing; a design has the sections " + ", ".join(_SECTIONS)
-            )
-    design = Design(**{s: _build_section(s, data[s]) for s in _SECTIONS})
+                + " (" + ", ".join(OPTIONAL_SECTIONS) + " optional)")
+    design = Design(**{s: _build_section(s, data.get(s, {})) for s in _SECTIONS})
     _check_relations(design)
     return design
 
@@ -506,7 +535,9 @@ def design_to_mapping(design: Design) -> dict[str, dict[str, Any]]:
     out: dict[str, dict[str, Any]] = {}
     for section in _SECTIONS:
         values = dataclasses.asdict(getattr(design, section))
-        out[section] = {k: v for k, v in values.items() if v is not None}
+        stated = {k: v for k, v in values.items() if v is not None}
+        if stated or section not in OPTIONAL_SECTIONS:
+            out[section] = stated
     return out
 
 

@@ -82,7 +82,7 @@ def _controller_row_work(design_map: dict, name: str, unshaped_residual: float,
     design = design_from_mapping(design_map)
     # the EI family's V from the settling tolerance, as docs/controllers.md designs them (with V at
     # the band's own 5 % they never settled)
-    spec = MoveSpec(dt=default_sample_time(name), tip_tolerance=SETTLING_TOLERANCE, latency=latency)
+    spec = MoveSpec(tip_tolerance=SETTLING_TOLERANCE, latency=latency)  # the rest: the design's
     setup = make_controller(name, design, spec)
     if part == "design":
         return {}
@@ -197,7 +197,7 @@ def write_report(design: Design, out_dir: str | Path, *, workers: int = 2,
         mpc_high = pool.submit(_controller_row,
                                (design_map, "mpc-bank", residual, "high", latency))
         sweep = run_sweep(design, points, controller="ei", metric="residual_vibration",
-                          executor=pool, spec=MoveSpec(dt=default_sample_time("ei"),
+                          executor=pool, spec=MoveSpec(dt=default_sample_time("ei", design),
                                                        tip_tolerance=SETTLING_TOLERANCE))
         done = {n: f.result() for n, f in futures.items()}
         done["mpc-bank"] = mpc_low.result()

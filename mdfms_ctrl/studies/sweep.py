@@ -31,7 +31,7 @@ from typing import Any
 import numpy as np
 
 from ..control.controllers import make_controller, simulate_move
-from ..control.spec import CONTROLLERS, IGNORED_BY_MOVES, ControllerSetup, MoveSpec, default_sample_time
+from ..control.spec import CONTROLLERS, IGNORED_BY_MOVES, ControllerSetup, MoveSpec
 from ..errors import MdfmsError, ParameterError
 from ..model.parameters import Design, apply_overrides, design_from_mapping, design_to_mapping
 from ..model.simulate import load_compiled_loop
@@ -369,7 +369,8 @@ def run_sweep(design: Design, points: Sequence[dict[str, float]], *, controller:
         raise ParameterError("a sweep needs at least one point")
     for key in points[0]:  # validate the keys (and the first point's values) before any work
         apply_overrides(design, [(key, points[0][key])])
-    spec = spec or MoveSpec(dt=default_sample_time(controller))  # as `move` runs it
+    # every default from the nominal design, as `move` takes them: the points share one spec
+    spec = (spec or MoveSpec()).for_controller(controller, design)
     fields = {f.name: getattr(spec, f.name) for f in spec.__dataclass_fields__.values()}
     nominal_map = design_to_mapping(design)
     tasks = [(nominal_map, dict(p), controller, metric, fields, redesign) for p in points]

@@ -1,0 +1,285 @@
+"""The rules the controllers' defaults follow: each from the design and the move, none from one rig.
+
+A default that only one machine justifies (a sample time in milliseconds, a roll-off corner in Hz,
+a tip bound in millimetres) is wrong on the next machine. Every default a controller takes when the
+move spec leaves it ``None`` (:meth:`~mdfms_ctrl.control.spec.MoveSpec.for_controller`) is one of
+the rules below, stated on the arm's own time and length scales:
+
+- **time**: the first-mode period ``T1 = 1/f1`` of the design model (two modes, two-way coupling,
+  ``vf`` law, at rest) and the second mode ``f2``;
+- **length**: the arm's length ``L`` and thickness ``h``, and its root strain.
+
+Each rule's factor is the one the seed's tuned value had on the seed's scales, so the seed's
+results are those of before (tests/test_golden.py), and the same factor holds on every machine
+of ``designs/machines`` (tests/test_machines.py). docs/controllers.md lists every constant that
+used to be a number and its rule.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+from dataclasses import dataclass
+
+from ..model.parameters import Design
+from ..model.plant import build_model, coupled_modes
+from .shaping import tolerance_for_settling
+
+__all__ = [
+    "ALIAS_CLEARANCE",
+    "ALLOWABLE_ROOT_STRAIN",
+    "BANK_ROLL_OFF_RATIO",
+    "DELAY_ROLL_OFF_RATIO",
+    "EI_SETTLING_SHARE",
+    "EI_STANDARD_TOLERANCE",
+    "FEEDBACK_SAMPLES_PER_PERIOD",
+    "HORIZON_PERIODS",
+    "LIGHT_DAMPING",
+    "MIN_SETTLE_TIME",
+    "OPEN_LOOP_SAMPLES_PER_PERIOD",
+    "REPLAN_PERIODS",
+    "ROBUST_PLAN_SAMPLES",
+    "SETTLE_PERIODS",
+    "ArmScales",
+    "TipBound",
+    "alias",
+    "arm_scales",
+    "ei_tolerance",
+    "lightly_damped",
+    "nice_ceil",
+    "nice_floor",
+    "plant_frequencies",
+    "replan_times",
+    "robust_plan_sample_time",
+    "roll_off_corner",
+    "sample_time",
+    "settle_time",
+    "tip_bound",
+]
+
+OPEN_LOOP_SAMPLES_PER_PERIOD = 40
+"""Samples per first-mode period of the open-loop commands (shapers, ``mpc-plan``,
+``robust-plan``): a shaper's impulse times rounded to the sample are then within 1/80 of a period
+(the seed: 10 ms)."""
+
+FEEDBACK_SAMPLES_PER_PERIOD = 80
+"""Samples per first-mode period of the feedback designs (LQR, LQG, the MPCs): twice the open-loop
+rate, so the arm's third and fourth modes (about 18 and 35 times ``f1`` on a clamped strip) stay
+below the Nyquist frequency with a margin for arms 20 % stiffer (the seed: 5 ms; at 10 ms the LQG
+loses stability on arms 20 % off, docs/controllers.md)."""
+
+HORIZON_PERIODS = 1.155
+"""The MPC's prediction horizon in first-mode periods: long enough to see one whole period of the
+first mode and the end of the move's last ramp (the seed: 0.5 s, 100 samples at 5 ms)."""
+
+BANK_ROLL_OFF_RATIO = 0.86
+"""The MPC bank's strain roll-off corner over ``sqrt(f1 f2)``, the geometric middle between the
+one mode its filters model and the first one they leave out (the seed: 5 Hz; every member stable
+within 25 % of its own arm at 0.5-3 % damping there, not at 6 Hz, docs/notes, note 14)."""
+
+DELAY_ROLL_OFF_RATIO = 1.03
+"""The strain roll-off corner over ``sqrt(f1 f2)`` of the feedback designs with a computation delay
+(the seed: 6 Hz; the one-sample-delayed loop stable over +/-30 % at 0.5 % damping there)."""
+
+SETTLE_PERIODS = 8
+"""Simulated time after the planned move, in first-mode periods (at least :data:`MIN_SETTLE_TIME`):
+the residual window (2 s) and room for a slow arm's last periods to decay."""
+
+MIN_SETTLE_TIME = 3.5
+"""The shortest simulated time after the planned move, s: the 2 s residual window of
+:mod:`~mdfms_ctrl.model.metrics` and 1.5 s for the settling before it."""
+
+ALLOWABLE_ROOT_STRAIN = 5e-4
+"""The root bending strain the arm may see when the design states no tip bound: half the endurance
+strain of structural steel (about 200 MPa / 200 GPa) and a third of aluminium's (95 MPa / 70 GPa),
+a fatigue-safe level for the millions of cycles of a production axis."""
+
+LIGHT_DAMPING = 0.005
+"""At or below this damping ratio (of the design's lowest modes) an arm is lightly damped: its
+modes the feedback's one-mode filter leaves out barely decay by themselves, so every feedback design
+sees the strain through the MPC bank's roll-off (without it the bank's members are linearly unstable
+on arms damped 0.5 %; docs/notes, note 14) and samples fast enough that none of them folds into the
+loop's band (:func:`sample_time`)."""
+
+ALIAS_CLEARANCE = 2.0
+"""On a lightly damped arm no mode of the simulated plant may alias below this many roll-off
+corners: an undamped mode folded onto the first is never damped (the seed's sixth mode, 196 Hz,
+folds to 4 Hz at 5 ms)."""
+
+EI_STANDARD_TOLERANCE = 0.05
+"""The EI family's standard tolerable residual ``V``, a fraction of the unshaped residual
+(Singhose, Seering and Singer 1994)."""
+
+EI_SETTLING_SHARE = 0.5
+"""The share of the settling tolerance the EI shapers' residual may take at the design frequency:
+the other half is for the modes and the drive dynamics the shaper does not model."""
+
+
+REPLAN_PERIODS = {"first": 0.1154, "every": 0.1154, "last": 1.847, "latency": 0.3463,
+                  "max_latency": 1.385, "stretch": 0.09235, "pad": 0.03463, "tip_grace": 0.2309,
+                  "rebase": 0.05772, "resolve": 0.1847}
+"""The re-planner's times (:class:`~mdfms_ctrl.control.replanning.ReplanSettings`) in first-mode
+periods: its estimates see the arm through its first mode, and the move's rest the re-plans change
+lasts a few periods (the seed, 0.433 s: the first estimate at 50 ms, then every 50 ms to 0.8 s, a
+re-plan given 0.15 s, its rebase 25 ms before it takes effect; their reasons in the class's
+docstring). :func:`replan_times` rounds them to three significant digits."""
+
+
+@dataclass(frozen=True)
+class ArmScales:
+    """The arm's time scales on the design model: its two lowest coupled modes, Hz."""
+
+    first_mode: float
+    second_mode: float
+
+    @property
+    def period(self) -> float:
+        """The first-mode period ``T1 = 1/f1``, s."""
+        return 1.0 / self.first_mode
+
+    @property
+    def mode_middle(self) -> float:
+        """``sqrt(f1 f2)``, Hz: the geometric middle between the first and second modes."""
+        return math.sqrt(self.first_mode * self.second_mode)
+
+
+@functools.lru_cache(maxsize=64)
+def arm_scales(design: Design) -> ArmScales:
+    """The design model's two lowest modes at rest (two modes, two-way coupling, ``vf`` law)."""
+    modes = coupled_modes(build_model(design, modes=2, coupling="two-way", torque_law="vf"), 0.0)
+    return ArmScales(first_mode=modes[0][0], second_mode=modes[1][0])
+
+
+def nice_floor(value: float) -> float:
+    """The largest of 1, 2, 2.5 and 5 times a power of ten not above ``value`` (> 0)."""
+    exponent = math.floor(math.log10(value))
+    for step in (5.0, 2.5, 2.0, 1.0):
+        candidate = step * 10.0**exponent
+        if candidate <= value * (1 + 1e-12):
+            return candidate
+    return 10.0**exponent  # pragma: no cover - 1 x 10^exponent is always <= value
+
+
+def nice_ceil(value: float) -> float:
+    """The smallest of 1, 2, 2.5 and 5 times a power of ten not below ``value`` (> 0)."""
+    floor = nice_floor(value)
+    if floor >= value * (1 - 1e-12):
+        return floor
+    exponent = math.floor(math.log10(floor))
+    for step in (1.0, 2.0, 2.5, 5.0, 10.0):
+        candidate = step * 10.0**exponent
+        if candidate > floor * (1 + 1e-12):
+            return candidate
+    return 10.0 ** (exponent + 1)  # pragma: no cover - 10 x 10^exponent is always above
+
+
+ROBUST_PLAN_SAMPLES = 400
+"""The most samples ``robust-plan``'s plan is given over the rigid minimum and one first-mode
+period (its programs hold every arm of the band: their cost grows with the cube of the samples):
+on a stiff arm far faster than its move, its step is the move's over this, not the first mode's
+(the seed: 1.84 s over 400 is 4.6 ms, under the feedback rule's 5 ms)."""
+
+
+def robust_plan_sample_time(design: Design, rigid_minimum: float, *, shortest: float) -> float:
+    """``robust-plan``'s default sample time, s: the feedback rule's (:func:`sample_time`), or the
+    rigid minimum and a first-mode period over :data:`ROBUST_PLAN_SAMPLES` rounded up
+    (:func:`nice_ceil`) where that is longer."""
+    spread = nice_ceil((rigid_minimum + arm_scales(design).period) / ROBUST_PLAN_SAMPLES)
+    return max(sample_time(True, design, shortest=shortest), min(0.1, spread))
+
+
+def lightly_damped(design: Design) -> bool:
+    """Whether the design's lowest arm modes are damped :data:`LIGHT_DAMPING` or less."""
+    return min(design.model.damping(2)) <= LIGHT_DAMPING
+
+
+@functools.lru_cache(maxsize=64)
+def plant_frequencies(design: Design, modes: int) -> tuple[float, ...]:
+    """The simulated plant's arm modes at rest, Hz (``modes`` modes, two-way, ``vf`` law)."""
+    model = build_model(design, modes=modes, coupling="two-way", torque_law="vf")
+    return tuple(f for f, _ in coupled_modes(model, 0.0))
+
+
+def alias(frequency: float, dt: float) -> float:
+    """Where a sampled ``frequency`` (Hz) appears at sample time ``dt``: within ``[0, 1/(2 dt)]``."""
+    rate = 1.0 / dt
+    return abs(frequency - round(frequency / rate) * rate)
+
+
+def sample_time(feedback: bool, design: Design, *, shortest: float, plant_modes: int = 6
+                ) -> float:
+    """The controller's default sample time, s: ``T1`` over :data:`FEEDBACK_SAMPLES_PER_PERIOD`
+    (feedback) or :data:`OPEN_LOOP_SAMPLES_PER_PERIOD` (open loop), rounded down to a nice number
+    (:func:`nice_floor`) and not below ``shortest``. On a lightly damped arm
+    (:func:`lightly_damped`) the feedback's is the next nice one down until no mode of the
+    ``plant_modes``-mode plant aliases below :data:`ALIAS_CLEARANCE` roll-off corners."""
+    per_period = FEEDBACK_SAMPLES_PER_PERIOD if feedback else OPEN_LOOP_SAMPLES_PER_PERIOD
+    dt = max(shortest, min(0.1, nice_floor(arm_scales(design).period / per_period)))
+    if feedback and lightly_damped(design):
+        band = ALIAS_CLEARANCE * roll_off_corner(design, BANK_ROLL_OFF_RATIO)
+        while dt > shortest and any(alias(f, dt) < band
+                                    for f in plant_frequencies(design, plant_modes)[1:]):
+            dt = max(shortest, nice_floor(dt * (1 - 1e-9)))
+    return dt
+
+
+def replan_times(design: Design) -> dict[str, float]:
+    """The re-planner's times on ``design``, s: :data:`REPLAN_PERIODS` first-mode periods each,
+    to three significant digits."""
+    period = arm_scales(design).period
+    return {name: float(f"{share * period:.3g}") for name, share in REPLAN_PERIODS.items()}
+
+
+def roll_off_corner(design: Design, ratio: float) -> float:
+    """A strain roll-off corner, Hz: ``ratio * sqrt(f1 f2)`` to two significant digits."""
+    corner = ratio * arm_scales(design).mode_middle
+    return float(f"{corner:.2g}")
+
+
+def settle_time(design: Design) -> float:
+    """Simulated time after the planned move, s: :data:`SETTLE_PERIODS` first-mode periods, at
+    least :data:`MIN_SETTLE_TIME`."""
+    return max(MIN_SETTLE_TIME, SETTLE_PERIODS * arm_scales(design).period)
+
+
+@dataclass(frozen=True)
+class TipBound:
+    """The tip deflection bound of the planners and MPCs, and where it comes from."""
+
+    value: float
+    source: str
+
+    def describe(self) -> str:
+        """One line: the bound in mm and its source."""
+        return f"tip bound {self.value * 1e3:.3g} mm ({self.source})"
+
+
+def tip_bound(design: Design) -> TipBound:
+    """The tip bound of a design: ``arm.max_tip_deflection`` when the design states one, else the
+    arm's strength.
+
+    The strength rule bounds the root strain at :data:`ALLOWABLE_ROOT_STRAIN`. The move bends the
+    arm by its own inertia, a load spread along it: for a uniform load the root strain is
+    ``2 h delta / L^2`` for a tip deflection ``delta`` (Euler-Bernoulli cantilever; a tip load
+    gives 1.5, so the uniform load is the safer of the two), hence
+    ``delta_max = eps L^2 / (2 h)``, capped at ``L/10`` (small deflections, the beam model's
+    range).
+    """
+    arm = design.arm
+    if arm.max_tip_deflection is not None:
+        return TipBound(arm.max_tip_deflection, "stated by the design: arm.max_tip_deflection")
+    strength = ALLOWABLE_ROOT_STRAIN * arm.length**2 / (2.0 * arm.thickness)
+    if strength > arm.length / 10:
+        return TipBound(arm.length / 10, "a tenth of the arm's length, the small-deflection "
+                        "range of the beam model; the design states no arm.max_tip_deflection")
+    return TipBound(strength, f"the arm's strength: root strain {ALLOWABLE_ROOT_STRAIN:g}; the "
+                    "design states no arm.max_tip_deflection")
+
+
+def ei_tolerance(settling_tolerance: float, unshaped_residual: float) -> float:
+    """The EI family's ``V``: :data:`EI_STANDARD_TOLERANCE`, or less where the standard one would
+    leave more than :data:`EI_SETTLING_SHARE` of the settling tolerance ringing: ``V = share *
+    tolerance / residual`` (the residual of the unshaped move;
+    :func:`~mdfms_ctrl.control.shaping.tolerance_for_settling`, not below 0.005)."""
+    share = tolerance_for_settling(EI_SETTLING_SHARE * settling_tolerance, unshaped_residual)
+    return min(EI_STANDARD_TOLERANCE, share)

@@ -1,0 +1,144 @@
+"""The defaults' rules (mdfms_ctrl.control.tuning) against independent references: the seed's
+tuned values they replace, the cantilever's closed forms, the sampling theorem."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+import mdfms_ctrl as mc
+from mdfms_ctrl.control import tuning
+from mdfms_ctrl.control.replanning import ReplanSettings, replan_settings
+from mdfms_ctrl.model.beam import exact_frequencies_hz
+from mdfms_ctrl.model.parameters import design_from_mapping, design_to_mapping
+
+
+def _without_bound(design: mc.Design) -> mc.Design:
+    data = design_to_mapping(design)
+    data["arm"].pop("max_tip_deflection", None)
+    return design_from_mapping(data)
+
+
+def test_the_seeds_defaults_are_the_values_it_was_tuned_with(seed):
+    """Each rule's factor on the seed's own scales gives back the number the seed was tuned with:
+    5 and 10 ms, a 0.5 s horizon, 5 and 6 Hz roll-offs, 3.5 s after the move, the re-planner's
+    times; the tip bound is the one its design file states."""
+    assert mc.default_sample_time("lqg", seed) == 0.005
+    assert mc.default_sample_time("zvd", seed) == 0.01
+    bank = mc.MoveSpec().for_controller("mpc-bank", seed)
+    assert (bank.dt, bank.mpc_horizon, bank.strain_roll_off, bank.settle_time) == (
+        0.005, 0.5, 5.0, 3.5)
+    assert mc.MoveSpec(compute_delay=1).for_controller("lqg", seed).strain_roll_off == 6.0
+    assert mc.MoveSpec().for_controller("lqg", seed).roll_off is None
+    assert mc.MoveSpec().for_controller("robust-plan", seed).dt == 0.005
+    assert replan_settings(seed) == ReplanSettings()
+    assert bank.tip_bound == 0.010 == seed.arm.max_tip_deflection
+
+
+def test_the_time_scales_are_the_arms_modes(seed):
+    """ArmScales' first two modes are the coupled plant's: within a few per cent of the clamped
+    arm's exact modes (the slider's and drive's coupling lowers them a little), T1 = 1/f1."""
+    scales = tuning.arm_scales(seed)
+    exact = exact_frequencies_hz(seed.arm, 2)
+    assert scales.first_mode == pytest.approx(exact[0], rel=0.1)
+    assert scales.second_mode == pytest.approx(exact[1], rel=0.1)
+    assert scales.period == pytest.approx(1 / scales.first_mode)
+    assert scales.mode_middle == pytest.approx(math.sqrt(exact[0] * exact[1]), rel=0.1)
+
+
+@pytest.mark.parametrize(("value", "down", "up"), [
+    (0.0046, 0.0025, 0.005), (0.005, 0.005, 0.005), (0.00541, 0.005, 0.01),
+    (0.0117, 0.01, 0.02), (0.0203, 0.02, 0.025), (3.7, 2.5, 5.0), (1.0, 1.0, 1.0)])
+def test_nice_numbers_round_to_1_2_2_5_5_per_decade(value, down, up):
+    assert tuning.nice_floor(value) == pytest.approx(down)
+    assert tuning.nice_ceil(value) == pytest.approx(up)
+
+
+def test_sample_times_follow_the_first_mode(seed):
+    """An arm twice as stiff (Young's modulus x4: every arm mode x2, the coupled ones within the
+    drive's small share) is sampled twice as fast, to the nice number below T1/80; an arm's
+    open-loop rate is half its feedback rate."""
+    stiff = seed.replace(**{"arm.youngs_modulus": 4 * seed.arm.youngs_modulus})
+    period = tuning.arm_scales(stiff).period
+    assert period == pytest.approx(tuning.arm_scales(seed).period / 2, rel=1e-4)
+    feedback = mc.default_sample_time("mpc-bank", stiff)
+    assert feedback == tuning.nice_floor(period / 80) == 0.0025
+    assert mc.default_sample_time("zv", stiff) == tuning.nice_floor(period / 40) == 0.005
+
+
+def test_alias_is_the_sampling_theorems_fold():
+    assert tuning.alias(196.0, 0.005) == pytest.approx(4.0)  # 200 Hz sampling
+    assert tuning.alias(131.0, 0.005) == pytest.approx(69.0)
+    assert tuning.alias(40.0, 0.005) == pytest.approx(40.0)
+    assert tuning.alias(300.0, 0.0025) == pytest.approx(100.0)
+    fold = [tuning.alias(f, 0.01) for f in np.linspace(0, 300, 61)]
+    assert max(fold) <= 50.0 + 1e-9 and min(fold) >= 0.0
+
+
+def test_a_lightly_damped_arm_is_sampled_past_its_folded_modes(seed):
+    """The undamped seed's sixth mode (near 196 Hz) folds onto 4 Hz at 5 ms: its feedback is
+    sampled at 2.5 ms, where none of the plant's modes folds below twice the 5 Hz roll-off, and
+    every feedback design sees the strain through the roll-off."""
+    undamped = seed.replace(**{"model.damping_ratio": 0.0})
+    assert tuning.lightly_damped(undamped) and not tuning.lightly_damped(seed)
+    modes = tuning.plant_frequencies(undamped, 6)
+    assert any(tuning.alias(f, 0.005) < 10.0 for f in modes[1:])
+    dt = mc.default_sample_time("lqg", undamped)
+    assert dt == 0.0025
+    assert all(tuning.alias(f, dt) >= 10.0 for f in modes[1:])
+    assert mc.MoveSpec().for_controller("lqg", undamped).strain_roll_off == 5.0
+
+
+def test_the_tip_bound_from_strength_is_the_cantilevers_root_strain(seed):
+    """Without a stated bound: the tip deflection at which a uniformly loaded cantilever's root
+    strain reaches the allowable one. Independently: load q, tip deflection q L^4 / (8 E I), root
+    moment q L^2 / 2, root strain M (h/2) / (E I)."""
+    design = _without_bound(seed).replace(**{"arm.thickness": 0.003})
+    bound = tuning.tip_bound(design)
+    arm = design.arm
+    e_i = arm.youngs_modulus * arm.second_moment
+    q = tuning.ALLOWABLE_ROOT_STRAIN * e_i / (arm.thickness / 2) / (arm.length**2 / 2)
+    assert bound.value == pytest.approx(q * arm.length**4 / (8 * e_i), rel=1e-12)
+    assert "strength" in bound.source and bound.value == pytest.approx(0.0533, rel=1e-3)
+    stated = tuning.tip_bound(seed)
+    assert stated.value == 0.010 and "stated" in stated.source
+    long_thin = design.replace(**{"arm.length": 2.0, "arm.thickness": 0.001})
+    assert tuning.tip_bound(long_thin).value == pytest.approx(0.2)  # L/10 caps it
+    assert "tenth" in tuning.tip_bound(long_thin).source
+
+
+def test_eis_v_leaves_half_the_tolerance_at_most():
+    assert tuning.ei_tolerance(1e-4, 1e-3) == 0.05  # the standard V already leaves 50 um
+    assert tuning.ei_tolerance(1e-4, 6.665e-3) == pytest.approx(0.5e-4 / 6.665e-3)
+    assert tuning.ei_tolerance(1e-4, 1.0) == 0.005
+
+
+def test_eis_settle_on_the_seed_with_the_rule(seed):
+    """With V = 0.05, 5 % of the seed's 6.7 mm unshaped residual (0.33 mm) is past the 0.1 mm
+    tolerance, and EI never settled; with the rule it does."""
+    spec = mc.MoveSpec()
+    setup = mc.make_controller("ei", seed, spec)
+    assert setup.ei_tolerance < 0.01
+    assert mc.simulate_move(setup, seed, spec).metrics.settling_time is not None
+    standard = mc.make_controller("ei", seed, replace(spec, tip_tolerance=2e-3))
+    assert standard.ei_tolerance == 0.05
+
+
+def test_the_replanners_times_scale_with_the_first_mode(seed):
+    stiff = seed.replace(**{"arm.youngs_modulus": 4 * seed.arm.youngs_modulus})
+    settings = replan_settings(stiff)
+    base = ReplanSettings()
+    for name in tuning.REPLAN_PERIODS:
+        assert getattr(settings, name) == pytest.approx(getattr(base, name) / 2, rel=2e-3), name
+
+
+def test_a_designs_move_section_is_the_moves_default(seed):
+    design = seed.replace(**{"move.distance": 0.3, "move.v_max": 0.2})
+    spec = mc.MoveSpec.for_design(design, a_max=1.5)
+    assert (spec.distance, spec.v_max, spec.a_max) == (0.3, 0.2, 1.5)
+    assert mc.MoveSpec.for_design(seed) == mc.MoveSpec()
+    with pytest.raises(mc.ParameterError, match=r"move\.distance = 0\.9 m"):
+        seed.replace(**{"move.distance": 0.9})
