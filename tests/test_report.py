@@ -9,6 +9,7 @@ from html.parser import HTMLParser
 import matplotlib.image as mpimg
 import pytest
 
+import mdfms_ctrl as mc
 from mdfms_ctrl.cli import main
 from mdfms_ctrl.studies.report import SECTIONS
 
@@ -83,22 +84,39 @@ def test_page_has_every_section_and_figure(report_dir):
 
 
 def test_summary_comes_first_with_a_verdict_per_controller(report_dir):
+    """Every controller the command line offers, each with its settling time, its distance to the
+    machine's limits, its worst settling over the design's band, and a verdict."""
     page = _Page()
     page.feed((report_dir / "index.html").read_text(encoding="utf-8"))
     report = json.loads((report_dir / "report.json").read_text())
     summary = page.tables[0]
-    assert summary[0][:2] == ["controller", "settling time"]
-    assert [row[0] for row in summary[1:]] == [r["controller"] for r in report["controllers"]]
-    verdicts = {row[0]: row[-1] for row in summary[1:]}
-    assert verdicts["unshaped"] == "does not settle within the run"
+    assert summary[0] == ["controller", "settling time", "from the vibration-free limit",
+                          "from the robust limit", "worst over the band", "peak tip", "verdict"]
+    names = [row[0].split(" (=")[0] for row in summary[1:]]
+    assert names == [r["controller"] for r in report["controllers"]] == list(mc.CONTROLLERS)
+    verdicts = {name: row[-1] for name, row in zip(names, summary[1:], strict=True)}
+    assert verdicts["unshaped"].startswith("broke a limit it was given: tip")  # 14 mm > 10 mm
     assert verdicts["mpc-bank"].startswith("at the vibration-free limit")
     assert "over the vibration-free limit" in verdicts["zvd"]
+    rows = dict(zip(names, summary[1:], strict=True))
+    assert rows["mpc"][0] == "mpc (= mpc-replan)"  # the seed states an uncertain arm
     for row in summary[1:]:  # engineering notation with units, never raw floats
         assert re.fullmatch(r"(\d+(\.\d+)? (s|ms)|never)", row[1]), row
-        assert re.fullmatch(r"\d+(\.\d+)? (m|mm|um|nm)", row[2]), row
-        # bands at the 1 % resolution they were searched at, or capped at the search's limit
-        for edge in re.findall(r"[-+]\d+(?:\.\d+)? %", row[4]):
-            assert re.fullmatch(r"[-+]\d+ %", edge), row[4]
+        assert re.fullmatch(r"([-+]\d+\.\d %|-)", row[2]) and re.fullmatch(r"([-+]\d+\.\d %|-)", row[3])
+        assert re.fullmatch(r"(\d+(\.\d+)? (s|ms)|never)", row[4]), row
+        assert re.fullmatch(r"\d+(\.\d+)? (m|mm|um|nm)", row[5]), row
+    limits = report["limits"]
+    by_name = {r["controller"]: r for r in report["controllers"]}
+    # the distances are the settling times over the LP's limits, not over a controller's plan
+    assert by_name["mpc-plan"]["distance_to_limits"]["vibration_free_pct"] == pytest.approx(
+        100 * (by_name["mpc-plan"]["settling_time_s"] / limits["vibration_free_minimum_s"] - 1))
+    assert limits["rigid_minimum_s"] < limits["vibration_free_minimum_s"] < limits[
+        "robust_minimum_s"]
+    # the worst over the band is never sooner than the nominal arm's settling
+    for r in report["controllers"]:
+        if r["worst_band_settling_s"] is not None:
+            assert r["worst_band_settling_s"] >= r["settling_time_s"]
+    assert by_name["robust-plan"]["worst_band_settling_s"] is not None  # its band is the design's
     plant = dict(row for row in page.tables[1][1:])
     assert plant["arm.youngs_modulus"] == "197 GPa" and plant["arm.thickness"] == "2 mm"
 

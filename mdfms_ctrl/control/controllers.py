@@ -62,6 +62,7 @@ from .tuning import EI_STANDARD_TOLERANCE, ei_tolerance
 
 __all__ = [
     "FullStateLQR",
+    "broken_limits",
     "check_load_torque",
     "limits_of_run",
     "make_controller",
@@ -246,13 +247,19 @@ def limits_of_run(limits: MachineLimits, result: ClosedLoopResult, spec: MoveSpe
                 for key, limit in (("rigid", limits.rigid_s),
                                    ("vibration_free", limits.vibration_free_s),
                                    ("robust", limits.robust_s))}
+    return {"limits": limits.as_json(), "distance_to_limits": distance,
+            "broken_limits": broken_limits(result, spec, tip_bound=limits.tip_bound_m)}
+
+def broken_limits(result: ClosedLoopResult, spec: MoveSpec, *, tip_bound: float) -> list[str]:
+    """The limits a run broke, one line each: the tip bound and the speed limit, passed by more
+    than :data:`LIMIT_GRACE`."""
     broken = []
     peak_tip = result.metrics.peak_tip_deflection
-    if peak_tip > (1 + LIMIT_GRACE) * limits.tip_bound_m:
+    if peak_tip > (1 + LIMIT_GRACE) * tip_bound:
         broken.append(f"tip: the arm bends {1e3 * peak_tip:.3g} mm, past the tip bound "
-                      f"{1e3 * limits.tip_bound_m:.3g} mm the limits hold")
+                      f"{1e3 * tip_bound:.3g} mm the limits hold")
     speed = float(np.max(np.abs(result.series["slider_vel"])))
     if speed > (1 + LIMIT_GRACE) * spec.v_max:
         broken.append(f"speed: the slider reaches {speed:.3g} m/s, past v_max = "
                       f"{spec.v_max:g} m/s")
-    return {"limits": limits.as_json(), "distance_to_limits": distance, "broken_limits": broken}
+    return broken

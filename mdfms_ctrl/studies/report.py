@@ -1,10 +1,12 @@
 """The main job: one command that tells everything about a manipulator, as an offline HTML page.
 
 :func:`write_report` runs, on a design (the seed plant by default): the modal analysis, the Bode plots,
-the seed's study, every controller on the reference move (0.2 m, 0.15 m/s, 2 m/s^2), each controller's
-band of first-mode frequency error over which its residual vibration stays below 5 % of the unshaped
-move's, and a robustness sweep; it writes ``index.html`` (figures beside it as PNG, so it opens
-offline) and ``report.json``.
+the seed's study, the machine's own limits of its move (the design's ``[move]``, else 0.2 m, 0.15 m/s,
+2 m/s^2; :func:`~mdfms_ctrl.control.controllers.move_limits`), every controller the command line
+offers on that move with its distance to those limits and its worst settling over the design's band
+of first-mode error, each controller's band over which its residual vibration stays below 5 % of
+the unshaped move's, and a robustness sweep; it writes ``index.html`` (figures beside it as PNG, so
+it opens offline) and ``report.json``.
 """
 
 from __future__ import annotations
@@ -22,10 +24,16 @@ import numpy as np
 
 from ..console import eng
 from ..control.bands import band_edge
-from ..control.controllers import make_controller, simulate_move
+from ..control.controllers import broken_limits, make_controller, move_limits, simulate_move
 from ..control.planner import rigid_minimum_time
 from ..control.shaping import SHAPER_KINDS, single_mode_shaper
-from ..control.spec import CONTROLLERS, MoveSpec, default_sample_time
+from ..control.spec import (
+    CONTROLLERS,
+    MoveSpec,
+    default_sample_time,
+    move_band,
+    scale_first_mode,
+)
 from ..model.analysis import bode_summary, modal_table
 from ..model.drive import drive_constants
 from ..model.parameters import Design, describe_keys, design_from_mapping, design_to_mapping
@@ -49,13 +57,17 @@ SECTIONS = ("Summary", "Plant", "Modes", "Frequency responses", "Controllers", "
             "Sensitivity", "Robustness sweep", "Seed claims")
 SETTLING_TOLERANCE = 1e-4
 """The settling tolerance of the tip, m (the metrics' 0.1 mm), from which the EI shapers' V is set."""
-REPORTED = tuple(n for n in CONTROLLERS if n not in ("mpc", "robust-plan", "mpc-replan"))
-"""The controllers on the page: all but ``robust-plan`` (a plan for 100 arms, 15 s the first time,
-before its band search) and ``mpc-replan`` (re-plans on line, its times the computer's), and
-``mpc``, which on the seed design is ``mpc-replan`` (on a design that states no uncertainty, the
-bank, ``mpc-bank``, which is on the page);
-``mdfms-ctrl move --controller robust-plan`` runs it, and docs/notes, notes 11 and 13,
-have their numbers."""
+REPORTED = CONTROLLERS
+"""The controllers on the page: every one the command line offers. ``mpc`` is the row of the
+controller it is on the design (``mpc-replan`` where the design states an uncertain arm, else
+``mpc-bank``), run once."""
+NO_5PCT_BAND = ("mpc", "mpc-replan", "robust-plan")
+"""Controllers without the 5 % band search (a bisection of a dozen runs each: the re-planner's
+runs re-plan, the robust plan's band is its design): their worst settling over the design's band
+is in the summary."""
+BAND_POINTS = (-1.0, -0.5, 0.5, 1.0)
+"""Where in the design's band (fractions of it) the worst settling time is taken, beside the
+nominal arm."""
 BAND_RESOLUTION = 0.01
 """The band search's resolution (a fraction): bands are printed to it."""
 BAND_LEVEL = 0.05
@@ -80,12 +92,16 @@ def _controller_row(task: tuple[dict, str, float, str, str]) -> dict[str, Any]:
 def _controller_row_work(design_map: dict, name: str, unshaped_residual: float,
                          part: str, latency: str) -> dict[str, Any]:
     design = design_from_mapping(design_map)
-    # the EI family's V from the settling tolerance, as docs/controllers.md designs them (with V at
-    # the band's own 5 % they never settled)
-    spec = MoveSpec(tip_tolerance=SETTLING_TOLERANCE, latency=latency)  # the rest: the design's
+    # the design's move; the EI family's V from the settling tolerance, as docs/controllers.md
+    # designs them (with V at the band's own 5 % they never settled)
+    spec = MoveSpec.for_design(design, tip_tolerance=SETTLING_TOLERANCE, latency=latency)
     setup = make_controller(name, design, spec)
+    spec = setup.spec
+    assert spec is not None and spec.tip_bound is not None  # make_controller's
     if part == "design":
         return {}
+    if part == "limits":
+        return move_limits(design, spec).as_json()
     level = BAND_LEVEL * unshaped_residual
 
     def accept(r: Any) -> bool:
@@ -96,7 +112,7 @@ def _controller_row_work(design_map: dict, name: str, unshaped_residual: float,
         return {"band_5pct_high": band_edge(setup, design, spec, accept, 1.0, **search)}
     result = simulate_move(setup, design, spec)
     band: tuple[float, float] | None = None
-    if name != "unshaped" and accept(result):
+    if name not in ("unshaped", *NO_5PCT_BAND) and accept(result):
         low = band_edge(setup, design, spec, accept, -1.0, **search)
         high = band_edge(setup, design, spec, accept, 1.0, **search) if part == "all" else math.nan
         band = (low, high)
@@ -110,6 +126,8 @@ def _controller_row_work(design_map: dict, name: str, unshaped_residual: float,
         "peak_tip_deflection_m": m.peak_tip_deflection, "peak_torque_n_m": m.peak_torque,
         "band_5pct_low": None if band is None else band[0],
         "band_5pct_high": None if band is None else band[1],
+        "broken_limits": broken_limits(result, spec, tip_bound=spec.tip_bound),
+        "worst_band_settling_s": _worst_over_band(setup, design, spec, m.settling_time),
     }
     for key in ("fallbacks", "rejected_samples", "solver_outcomes"):
         if key in stats:
@@ -120,6 +138,20 @@ def _controller_row_work(design_map: dict, name: str, unshaped_residual: float,
               else {})
     return {"row": row, "timing": timing, "series": {k: result.series[k].tolist() for k in
                                    ("t", "slider_pos", "tip_deflection")}}
+
+
+def _worst_over_band(setup: Any, design: Design, spec: MoveSpec, nominal: float | None
+                     ) -> float | None:
+    """The latest settling time over the spec's band of first-mode error (the nominal arm and the
+    :data:`BAND_POINTS` of the band), ``None`` when one of them does not settle."""
+    assert spec.robust_band is not None  # a spec for a controller has it
+    times = [nominal]
+    for share in BAND_POINTS:
+        if times[-1] is None:
+            break
+        plant = scale_first_mode(design, share * spec.robust_band)
+        times.append(simulate_move(setup, plant, spec).metrics.settling_time)
+    return None if any(t is None for t in times) else max(times)  # type: ignore[type-var]
 
 
 def write_report(design: Design, out_dir: str | Path, *, workers: int = 2,
@@ -161,7 +193,9 @@ def write_report(design: Design, out_dir: str | Path, *, workers: int = 2,
     design_map = design_to_mapping(design)
     unshaped = _controller_row((design_map, "unshaped", 1.0, "all", latency))
     residual = unshaped["row"]["residual_vibration_m"] or 1e-3
-    names = [n for n in REPORTED if n not in ("unshaped", "mpc-bank")]
+    # mpc is the re-planner or the bank on this design: its row is theirs
+    mpc_is = "mpc-replan" if design.model.first_mode_uncertainty else "mpc-bank"
+    names = [n for n in REPORTED if n not in ("unshaped", "mpc-bank", "mpc")]
     with ProcessPoolExecutor(max_workers=workers) as pool:
         # the longest chain first: the MPC's bank (its plans go to the plan cache), then its two
         # band edges as two jobs that build the bank again from the cache; the other controllers
@@ -170,6 +204,8 @@ def write_report(design: Design, out_dir: str | Path, *, workers: int = 2,
                                  (design_map, "mpc-bank", residual, "design", latency))
         futures = {n: pool.submit(_controller_row, (design_map, n, residual, "all", latency))
                    for n in names}
+        limits_job = pool.submit(_controller_row,
+                                 (design_map, "mpc-plan", residual, "limits", latency))
         tick(1)
         model = build_model(design)
         constants = drive_constants(design)
@@ -203,9 +239,18 @@ def write_report(design: Design, out_dir: str | Path, *, workers: int = 2,
         done["mpc-bank"] = mpc_low.result()
         if done["mpc-bank"]["row"]["band_5pct_low"] is not None:
             done["mpc-bank"]["row"]["band_5pct_high"] = mpc_high.result()["band_5pct_high"]
+        limits = limits_job.result()
+    done["mpc"] = {**done[mpc_is], "row": {**done[mpc_is]["row"], "controller": "mpc",
+                                            "same_as": mpc_is}}
     rows = [unshaped, *(done[n] for n in REPORTED if n != "unshaped")]
+    for r in rows:
+        r["row"]["distance_to_limits"] = _distances(r["row"]["settling_time_s"], limits)
     report["controllers"] = [r["row"] for r in rows]
-    report["planner"] = _planner_summary(report["controllers"])
+    spec = MoveSpec.for_design(design)
+    report["move"] = {"distance_m": spec.distance, "v_max_m_s": spec.v_max,
+                      "a_max_m_s2": spec.a_max, "band": move_band(design, spec)}
+    report["limits"] = limits
+    report["planner"] = _planner_summary(report["controllers"], spec)
     _time_responses(rows, out / "responses.png")
     tick(5)
     plot_robustness(errors, sweep.values(), controller="ei", levels={
@@ -234,9 +279,15 @@ def write_report(design: Design, out_dir: str | Path, *, workers: int = 2,
     return report
 
 
-def _planner_summary(rows: list[dict[str, Any]]) -> dict[str, float]:
+def _distances(settling: float | None, limits: dict[str, Any]) -> dict[str, float | None]:
+    """Per cent over each of the machine's limits (``None``: no settling, or no limit)."""
+    return {f"{key}_pct": (None if settling is None or limits[f"{key}_minimum_s"] is None
+                           else 100.0 * (settling / limits[f"{key}_minimum_s"] - 1.0))
+            for key in ("rigid", "vibration_free", "robust")}
+
+
+def _planner_summary(rows: list[dict[str, Any]], spec: MoveSpec) -> dict[str, float]:
     """The minimum-time plan beside the rigid-body minimum time and the ZV- and ZVD-shaped moves."""
-    spec = MoveSpec()
     by_name = {r["controller"]: r for r in rows}
     rigid = rigid_minimum_time(spec.distance, spec.v_max, spec.a_max)
     plan = by_name["mpc-plan"]["planned_duration_s"]
@@ -329,6 +380,14 @@ class _Figures:
                 "</figure>")
 
 
+def _pct(value: float | None) -> str:
+    return "-" if value is None else f"{value:+.1f} %"
+
+
+def _fmt_s(value: float | None) -> str:
+    return "none within the search" if value is None else f"{value:.3f} s"
+
+
 def _band(r: dict[str, Any]) -> str:
     if r["band_5pct_low"] is None:
         return "-"
@@ -337,10 +396,13 @@ def _band(r: dict[str, Any]) -> str:
     return f"{_edge(r['band_5pct_low'])} .. {_edge(r['band_5pct_high'])}"
 
 
-def _verdict(settling: float | None, rigid: float, vibration_free: float) -> tuple[str, str]:
+def _verdict(settling: float | None, rigid: float, vibration_free: float | None
+             ) -> tuple[str, str]:
     """A controller's settling time against the rigid-body and vibration-free limits."""
     if settling is None:
         return "bad", "does not settle within the run"
+    if vibration_free is None:
+        return "slow", f"{100 * (settling / rigid - 1):.0f} % over the rigid-body limit"
     over = settling / vibration_free - 1
     if over <= 0.02:
         return "ok", (f"at the vibration-free limit ({100 * over:+.1f} %; rigid-body limit "
@@ -397,24 +459,40 @@ def _page(report: dict[str, Any]) -> str:
              "<h1>mdfms-ctrl design report</h1>",
              f"<p>Generated in {report['timings']['elapsed_s']:.1f} s.</p>"]
     # summary
-    p = report["planner"]
-    rigid, free = p["rigid_minimum_time_s"], p["plan_duration_s"]
+    limits, move = report["limits"], report["move"]
+    rigid, free = limits["rigid_minimum_s"], limits["vibration_free_minimum_s"]
+    robust = limits["robust_minimum_s"]
+    offsets = ", ".join(f"{100 * share * move['band']:+.0f} %" for share in BAND_POINTS)
     parts.append("<h2 id='summary'>Summary</h2>")
     parts.append(f"<p>{html.escape(_plant_line(report))}</p>")
-    parts.append(f"<p>The reference move: 0.2 m at up to 0.15 m/s and 2 m/s<sup>2</sup>. Its "
-                 f"rigid-body minimum time is {rigid:.3f} s; the shortest vibration-free move "
-                 f"under the same limits (the planner's minimum-time plan on the design model) "
-                 f"takes {free:.3f} s. Settled means slider and tip within 0.1 mm.</p>")
+    parts.append(
+        f"<p>The move: {move['distance_m']:g} m at up to {move['v_max_m_s']:g} m/s and "
+        f"{move['a_max_m_s2']:g} m/s<sup>2</sup>. The machine's own limits, each by a linear "
+        f"program that no controller is part of: the rigid-body minimum time {rigid:.3f} s; the "
+        f"vibration-free minimum (an ideal slider that leaves the lowest "
+        f"{limits['resting_modes']} modes at rest, the tip within "
+        f"{eng(limits['tip_bound_m'], 'm')}) {_fmt_s(free)}; the robust minimum (every arm of "
+        f"+/-{100 * move['band']:.0f} % first-mode error within the tolerance) {_fmt_s(robust)}. "
+        "Settled means slider and tip within 0.1 mm; the worst settling is over the nominal arm "
+        f"and arms {offsets} off.</p>")
     rows = []
     for r in report["controllers"]:
         cls, verdict = _verdict(r["settling_time_s"], rigid, free)
-        rows.append([r["controller"], _num(eng(r["settling_time_s"], "s", digits=4)
-                                           if r["settling_time_s"] is not None else "never"),
-                     _num(eng(r["residual_vibration_m"], "m")),
-                     _num(eng(r["peak_tip_deflection_m"], "m")), _band(r),
+        if r["broken_limits"]:
+            cls, verdict = "bad", "broke a limit it was given: " + "; ".join(r["broken_limits"])
+        distance = r["distance_to_limits"]
+        rows.append([r["controller"] + (f" (= {r['same_as']})" if "same_as" in r else ""),
+                     _num(eng(r["settling_time_s"], "s", digits=4)
+                          if r["settling_time_s"] is not None else "never"),
+                     _num(_pct(distance["vibration_free_pct"])),
+                     _num(_pct(distance["robust_pct"])),
+                     _num(eng(r["worst_band_settling_s"], "s", digits=4)
+                          if r["worst_band_settling_s"] is not None else "never"),
+                     _num(eng(r["peak_tip_deflection_m"], "m")),
                      f"<span class='{cls}'>{html.escape(verdict)}</span>"])
-    parts.append(_table(["controller", "settling time", "residual vibration", "peak tip",
-                         "5 % band (first-mode error)", "verdict"], rows))
+    parts.append(_table(["controller", "settling time", "from the vibration-free limit",
+                         "from the robust limit", "worst over the band", "peak tip", "verdict"],
+                        rows))
     parts.append("<nav><strong>Contents</strong><ol>" + "".join(
         f"<li><a href='#{_anchor(name)}'>{name}</a></li>" for name in SECTIONS[1:]) + "</ol></nav>")
     # plant
@@ -493,6 +571,7 @@ def _page(report: dict[str, Any]) -> str:
     if warnings:
         parts.append("<p class='warning'><strong>Warning:</strong> "
                      + "; ".join(html.escape(w) for w in warnings) + ".</p>")
+    p = report["planner"]
     parts.append(f"<p>Planner: the minimum-time plan lasts {p['plan_duration_s']:.3f} s against the "
                  f"rigid-body minimum time {p['rigid_minimum_time_s']:.3f} s (gap "
                  f"{p['gap_to_rigid_s']:.3f} s); the ZV- and ZVD-shaped moves last "
