@@ -77,6 +77,10 @@ program a relaxation, its time a lower bound)."""
 IPM_TIME_LIMIT = 10.0
 """Seconds HiGHS' interior-point method may take on one program before its dual simplex does."""
 
+RETRY_OPTIONS = {"presolve": False, "primal_feasibility_tolerance": 1e-9,
+                 "dual_feasibility_tolerance": 1e-9}
+"""HiGHS' options of the second attempt: no presolve, feasibility to 1e-9 (its defaults 1e-7)."""
+
 LP_TIME_LIMIT = 120.0
 """Seconds its dual simplex may take (past it, a SolverError)."""
 
@@ -264,6 +268,7 @@ def _solve(arms: list[_Arm], n: int, dt: float, *, distance: float, v_max: float
         bounds_low[n * per + ends:] = 0.0  # the amplitudes and the worst
         cost[-1] = 1.0
     matrix = sp.csr_matrix((vals, (rows, cols)), shape=(len(lower), width))
+    matrix.eliminate_zeros()  # a resting mode's impulse rows hold exact zeros
     low, high = np.asarray(lower), np.asarray(upper)
     equal = low == high
     above, below = ~equal & np.isfinite(high), ~equal & np.isfinite(low)
@@ -271,10 +276,14 @@ def _solve(arms: list[_Arm], n: int, dt: float, *, distance: float, v_max: float
                "b_ub": np.concatenate([high[above], -low[below]]), "A_eq": matrix[equal],
                "b_eq": low[equal], "bounds": list(zip(bounds_low, bounds_high, strict=True))}
     # HiGHS' interior-point method first (its simplex ends "unknown" on some of these near the
-    # limit, where the interior point proves them infeasible), its dual simplex when it cannot
-    # finish in IPM_TIME_LIMIT (its crossover took minutes on a few)
-    for method, limit in (("highs-ipm", IPM_TIME_LIMIT), ("highs-ds", LP_TIME_LIMIT)):
-        result = optimize.linprog(method=method, options={"time_limit": limit}, **problem)
+    # limit, where the interior point proves them infeasible); when it cannot finish in
+    # IPM_TIME_LIMIT, again without presolve and to tighter feasibility tolerances (it stalled at
+    # the defaults on a few: their presolved form is the badly scaled one), then its dual simplex
+    for method, limit, options in (("highs-ipm", IPM_TIME_LIMIT, {}),
+                                   ("highs-ipm", 2 * IPM_TIME_LIMIT, RETRY_OPTIONS),
+                                   ("highs-ds", LP_TIME_LIMIT, {"presolve": False})):
+        result = optimize.linprog(method=method, options={"time_limit": limit, **options},
+                                  **problem)
         if result.status in (0, 2):
             break
     if result.status == 2:  # infeasible
