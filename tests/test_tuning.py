@@ -4,7 +4,9 @@ tuned values they replace, the cantilever's closed forms, the sampling theorem."
 from __future__ import annotations
 
 import math
+import re
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -14,6 +16,8 @@ from mdfms_ctrl.control import tuning
 from mdfms_ctrl.control.replanning import ReplanSettings, replan_settings
 from mdfms_ctrl.model.beam import exact_frequencies_hz
 from mdfms_ctrl.model.parameters import design_from_mapping, design_to_mapping
+
+ROOT = Path(__file__).resolve().parents[1]
 
 
 def _without_bound(design: mc.Design) -> mc.Design:
@@ -113,7 +117,10 @@ def test_the_tip_bound_from_strength_is_the_cantilevers_root_strain(seed):
 def test_eis_v_leaves_half_the_tolerance_at_most():
     assert tuning.ei_tolerance(1e-4, 1e-3) == 0.05  # the standard V already leaves 50 um
     assert tuning.ei_tolerance(1e-4, 6.665e-3) == pytest.approx(0.5e-4 / 6.665e-3)
-    assert tuning.ei_tolerance(1e-4, 1.0) == 0.005
+    assert tuning.ei_tolerance(1e-4, 0.122) == pytest.approx(0.5e-4 / 0.122)  # the 1.25 Hz arm
+    assert tuning.ei_tolerance(1e-4, 10.0) == tuning.EI_SMALLEST
+    with pytest.raises(mc.ParameterError):
+        tuning.ei_tolerance(0.0, 1e-3)
 
 
 def test_eis_settle_on_the_seed_with_the_rule(seed):
@@ -142,3 +149,49 @@ def test_a_designs_move_section_is_the_moves_default(seed):
     assert mc.MoveSpec.for_design(seed) == mc.MoveSpec()
     with pytest.raises(mc.ParameterError, match=r"move\.distance = 0\.9 m"):
         seed.replace(**{"move.distance": 0.9})
+
+
+@pytest.mark.parametrize(("changes", "fragment"), [
+    ({"v_max": 5.0, "distance": 0.7}, "allowed v_max <= 1.57 m/s"),
+    ({"a_max": 50.0}, "allowed a_max <= 7.85 m/s^2"),
+])
+def test_a_move_the_drive_cannot_make_is_refused_with_the_number(seed, changes, fragment):
+    """The seed's screw turns 5 mm per radian: 100 Hz on two pole pairs is 157 rad/s, 0.785 m/s
+    per 50 Hz; the 500 Hz/s ramp is 7.85 m/s^2."""
+    with pytest.raises(mc.ParameterError, match=re.escape(fragment)):
+        mc.MoveSpec(**changes).for_controller("zv", seed)
+
+
+def test_an_acceleration_past_the_breakdown_torque_is_refused(seed):
+    """A heavy slider on a coarse lead: the shaft torque J a / r + friction past lambda M_N."""
+    heavy = seed.replace(**{"slider.mass": 100.0, "screw.transmission": "lead",
+                            "screw.lead": 0.1, "drive.max_frequency_rate": 1e4})
+    with pytest.raises(mc.ParameterError, match="breakdown torque"):
+        mc.MoveSpec(a_max=20.0).for_controller("zv", heavy)
+
+
+def test_the_design_model_has_the_modes_its_plan_needs(seed):
+    """The 0.9 m aluminium arm of the family: its two-mode model's first mode is 0.13 % stiff,
+    and over its 2.7 s move the two-mode plan leaves more than half the tolerance; the residual
+    predicted on the linear 6-mode plant is the one the nonlinear plant (Kloss drive) shows, and
+    with the third mode the plan leaves less than half the tolerance on both. The seed keeps
+    two."""
+    from mdfms_ctrl.control.planned import (
+        plan_for_move,
+        plan_residual_on_plant,
+        validated_design_modes,
+    )
+    from mdfms_ctrl.control.spec import design_model
+
+    machine = mc.load_design(ROOT / "designs" / "machines" / "aluminium-fine-lead.toml")
+    assert validated_design_modes(seed, mc.MoveSpec()) == 2
+    assert validated_design_modes(machine, mc.MoveSpec.for_design(machine)) == 3
+    for modes, settled in ((2, False), (3, True)):
+        spec = mc.MoveSpec.for_design(machine, design_modes=modes).for_controller(
+            "mpc-plan", machine)
+        plan = plan_for_move(design_model(machine, spec), spec)
+        predicted = plan_residual_on_plant(plan, machine, 6)
+        setup = mc.make_controller("mpc-plan", machine, spec)
+        residual = mc.simulate_move(setup, machine, spec).metrics.residual_vibration
+        assert predicted == pytest.approx(residual, rel=0.25)
+        assert (predicted <= 0.5e-4) == settled

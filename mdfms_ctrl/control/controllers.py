@@ -46,6 +46,7 @@ from .planned import (
     planned_move,
     replanning_mpc,
     robust_plan,
+    validated_design_modes,
 )
 from .planner import drive_command
 from .replanning import ReplanSettings
@@ -69,6 +70,11 @@ __all__ = [
     "move_limits",
     "simulate_move",
 ]
+
+PLANNED_CONTROLLERS = ("mpc", "mpc-bank", "mpc-plan", "mpc-replan")
+"""The controllers that follow a minimum-time plan on the design model: their design model has as
+many modes as the plan needs (:func:`~mdfms_ctrl.control.planned.validated_design_modes`) unless
+the spec states ``design_modes``."""
 
 def _ei_tolerance(spec: MoveSpec, unshaped_residual: float) -> float:
     """The EI family's ``V`` for the spec's settling tolerance (``tip_tolerance``, else the settling
@@ -101,7 +107,10 @@ def make_controller(name: str, design: Design, spec: MoveSpec, *,
         raise ParameterError(f"controller = {name!r} is not one of " + ", ".join(CONTROLLERS))
     if not isinstance(design, Design) or not isinstance(spec, MoveSpec):
         raise ParameterError("make_controller needs a Design (load_design) and a MoveSpec")
+    chosen_modes = spec.design_modes
     spec = spec.for_controller(name, design)
+    if chosen_modes is None and name in PLANNED_CONTROLLERS:  # a plan the plant bears out
+        spec = replace(spec, design_modes=validated_design_modes(design, spec))
     # the designs' threads (the bank's chains, the re-planner's curve) share the cores: BLAS
     # threads of their own only contend (the bank from Python: 2.7 s with OpenBLAS's two, 1.8 s
     # with one; docs/notes, note 17)

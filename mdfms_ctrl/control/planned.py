@@ -24,13 +24,20 @@ from ..errors import SolverError
 from ..model.closed_loop import (
     Controller,
 )
+from ..model.metrics import Tolerances
 from ..model.parameters import Design
-from ..model.plant import CoupledModel, build_model, linear_model
+from ..model.plant import CoupledModel, build_model, linear_model, zoh_states
 from .adaptive import AdaptiveMPC
 from .lqg import LQGDesign, LQGWeights, design_lqg
 from .moves import FeedforwardController, Move, trapezoidal_move
 from .mpc import MPCController, MPCLimits, MPCReference, MPCSettings, build_reference
-from .planner import MovePlan, drive_command, minimum_time_plan, rigid_minimum_time
+from .planner import (
+    MovePlan,
+    drive_command,
+    minimum_time_plan,
+    residual_amplitude,
+    rigid_minimum_time,
+)
 from .rebase import MoveBounds
 from .replanning import (
     Arm,
@@ -46,6 +53,7 @@ from .spec import (
     design_model,
     scale_first_mode,
 )
+from .tuning import EI_SETTLING_SHARE
 
 __all__ = [
     "PLAN_GUESS_PERIODS",
@@ -62,10 +70,12 @@ __all__ = [
     "mpc_bank",
     "mpc_limits",
     "plan_for_move",
+    "plan_residual_on_plant",
     "planned_move",
     "replanning_mpc",
     "robust_plan",
     "single_mpc",
+    "validated_design_modes",
 ]
 
 ROBUST_MODES = 4
@@ -136,6 +146,40 @@ def plan_for_move(model: CoupledModel, spec: MoveSpec, guess: float | None = Non
     return minimum_time_plan(model, distance=spec.distance, dt=spec.dt, v_max=spec.v_max,
                              a_max=spec.a_max, tip_bound=PLAN_MARGIN * spec.tip_bound,
                              guess=guess, j_max=spec.j_max if spec.profile == "s-curve" else None)
+
+def plan_residual_on_plant(plan: MovePlan, design: Design, modes: int) -> float:
+    """The residual tip vibration a plan leaves on the design's ``modes``-mode linear plant (V/f
+    law, two-way; the drive let settle for 20 time constants after the last command), m: what
+    the modes and the truncation the design model leaves out make of it
+    (:func:`~mdfms_ctrl.control.planner.residual_amplitude`)."""
+    plant = build_model(design, modes=modes, coupling="two-way", torque_law="vf")
+    system = linear_model(plant, supply_freq=0.0, dt=plan.dt)[:, "supply_freq"]
+    tail = math.ceil(20 * plant.drive.drive_time_constant / plan.dt)
+    states = zoh_states(np.asarray(system.A), np.asarray(system.B)[:, 0],
+                        np.concatenate([plan.command, np.zeros(tail)]))
+    return residual_amplitude(plant, states[-1])
+
+def validated_design_modes(design: Design, spec: MoveSpec) -> int:
+    """The design model's modes for the planned controllers: from the spec's rule
+    (:func:`~mdfms_ctrl.control.tuning.design_modes`) up, one at a time, while the model's
+    minimum-time plan leaves more than :data:`~mdfms_ctrl.control.tuning.EI_SETTLING_SHARE` of
+    the settling tolerance on the ``plant_modes``-mode plant (:func:`plan_residual_on_plant`).
+
+    A truncated model's first mode is a little stiff: over a long, strongly excited move its phase
+    drifts (the 0.9 m aluminium arm of ``designs/machines``: 0.13 % high on two modes, a 2.7 s
+    plan left 0.12 mm; with three, 24 um). Each plan tried is the one the controller then uses
+    (the plan cache holds it)."""
+    spec = spec.for_controller("mpc-plan", design)
+    assert spec.design_modes is not None  # for_controller's
+    allowed = EI_SETTLING_SHARE * Tolerances().tip
+    modes = spec.design_modes
+    while modes < spec.plant_modes:
+        trial = replace(spec, design_modes=modes)
+        plan = plan_for_move(design_model(design, trial), trial)
+        if plan_residual_on_plant(plan, design, spec.plant_modes) <= allowed:
+            break
+        modes += 1
+    return modes
 
 def robust_plan(design: Design, spec: MoveSpec) -> ControllerSetup:
     """The robust open-loop plan: the shortest move whose predicted residual tip vibration stays

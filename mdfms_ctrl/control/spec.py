@@ -9,6 +9,7 @@ design model and the simulated plant of a spec are :func:`design_model` and :fun
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, replace
 from typing import Any
 
@@ -17,6 +18,8 @@ from ..errors import ParameterError
 from ..model.closed_loop import (
     Controller,
 )
+from ..model.drive import drive_constants
+from ..model.metrics import Tolerances
 from ..model.parameters import Design
 from ..model.plant import CoupledModel, build_model
 from .latency import LATENCY_CLOCKS
@@ -29,7 +32,9 @@ from .tuning import (
     DELAY_ROLL_OFF_RATIO,
     HORIZON_PERIODS,
     arm_scales,
+    design_modes,
     lightly_damped,
+    quasi_static_tip,
     robust_plan_sample_time,
     roll_off_corner,
     sample_time,
@@ -48,6 +53,7 @@ __all__ = [
     "MPC_STRIDE_SAMPLES",
     "ControllerSetup",
     "MoveSpec",
+    "default_roll_off",
     "default_sample_time",
     "design_model",
     "move_band",
@@ -72,8 +78,8 @@ is stiff (docs/notes, note 8)."""
 FEEDBACK_CONTROLLERS = ("lqr", "lqg", "mpc", "mpc-bank", "mpc-plan", "robust-plan", "mpc-replan")
 """The controllers sampled at the feedback rate (the planners with them: their plans are the MPCs')."""
 
-def default_sample_time(name: str, design: Design | None = None, *, plant_modes: int = 6
-                        ) -> float:
+def default_sample_time(name: str, design: Design | None = None, *, plant_modes: int = 6,
+                        a_max: float | None = None) -> float:
     """The controller's default sample time on ``design`` (``None``: the seed design, as the
     command line takes it without ``--design``): the first-mode period over 80 for the feedback
     designs and the planners, over 40 for the open-loop commands, rounded down to 1, 2, 2.5 or 5
@@ -86,8 +92,11 @@ def default_sample_time(name: str, design: Design | None = None, *, plant_modes:
     if design is None:
         from ..model.parameters import seed_design
         design = seed_design()
+    excitation = 0.0
+    if a_max is not None:  # the move's: the open loop's step shrinks for a more excited arm
+        excitation = quasi_static_tip(design, a_max, plant_modes)[0] / Tolerances().tip
     return sample_time(name in FEEDBACK_CONTROLLERS, design, shortest=MIN_SAMPLE_TIME,
-                       plant_modes=plant_modes)
+                       plant_modes=plant_modes, excitation=excitation)
 
 
 IGNORED_BY_MOVES = {
@@ -123,7 +132,10 @@ class MoveSpec:
         Controller sample time, s; ``None`` (the default): the controller's own
         (:func:`default_sample_time`, :meth:`for_controller`), as the command line takes it.
     design_modes, plant_modes
-        Modes of the controller's design model (shapers, reference) and of the simulated plant.
+        Modes of the controller's design model (shapers, plans, reference; ``None``: every mode
+        whose quasi-static tip deflection under ``a_max`` exceeds a fifth of the settling
+        tolerance, at least two, :func:`~mdfms_ctrl.control.tuning.design_modes`) and of the
+        simulated plant.
     lqg_modes
         Modes of the LQG's filter and regulator model (docs/controllers.md: one mode is what
         stays stable and settles over +/-30 % first-mode frequency error on the 6-mode plant).
@@ -183,7 +195,7 @@ class MoveSpec:
     profile: str = "trapezoid"
     j_max: float = 40.0
     dt: float | None = None
-    design_modes: int = 2
+    design_modes: int | None = None
     plant_modes: int = 6
     lqg_modes: int = 1
     reference_modes: int = 6
@@ -216,8 +228,9 @@ class MoveSpec:
         if self.dt is not None:
             number("dt", "s", low=MIN_SAMPLE_TIME, high=0.1)
         for name in ("design_modes", "plant_modes", "lqg_modes", "reference_modes"):
-            object.__setattr__(self, name, check_integer(name, getattr(self, name), low=1,
-                                                         high=30))
+            if getattr(self, name) is not None:
+                object.__setattr__(self, name, check_integer(name, getattr(self, name), low=1,
+                                                             high=30))
         if self.tip_bound is not None:
             number("tip_bound", "m", low=0, low_open=True)
         if self.settle_time is not None:
@@ -295,8 +308,11 @@ class MoveSpec:
             spec = replace(spec, dt=robust_plan_sample_time(design, rigid,
                                                             shortest=MIN_SAMPLE_TIME))
         if spec.dt is None:
-            spec = replace(spec, dt=default_sample_time(name, design,
+            spec = replace(spec, dt=default_sample_time(name, design, a_max=spec.a_max,
                                                         plant_modes=spec.plant_modes))
+        if spec.design_modes is None:
+            spec = replace(spec, design_modes=design_modes(
+                design, spec.a_max, Tolerances().tip, plant_modes=spec.plant_modes))
         if spec.robust_band is None:
             spec = replace(spec, robust_band=move_band(design, spec))
         if spec.tip_bound is None:
@@ -311,6 +327,7 @@ class MoveSpec:
             spec = replace(spec, strain_roll_off=default_roll_off(name, design, spec))
         spec._check_sampled()
         spec.check_stroke(design)
+        spec.check_drive(design)
         return spec
 
     @property
@@ -326,6 +343,36 @@ class MoveSpec:
         """The strain roll-off's cutoff the feedback designs use, Hz (``None``: none; a spec for a
         controller has it from :meth:`for_controller`)."""
         return self.strain_roll_off or None
+
+    def check_drive(self, design: Design) -> None:
+        """Refuse a move the drive cannot make, with the number that fails and what to change:
+        a speed past the slider's at ``drive.max_frequency`` (synchronous, no slip: an upper
+        bound), an acceleration past the supply frequency's ramp ``drive.max_frequency_rate``
+        or past the motor's breakdown torque against the carried inertia and the friction
+        (seed Eqs. 22-25, 32, 38; docs/model.md, section 3)."""
+        c = drive_constants(design, "two-way")
+        per_hz = 2 * math.pi / c.pole_pairs * c.transmission_ratio  # slider m/s per supply Hz
+        top = design.drive.max_frequency * per_hz
+        if self.v_max > top:
+            raise ParameterError(
+                f"v_max = {self.v_max:g} m/s is past the slider speed the drive reaches: "
+                f"drive.max_frequency = {design.drive.max_frequency:g} Hz turns the motor at "
+                f"{60 * top / (2 * math.pi * c.transmission_ratio):.0f} rpm, {top:.3g} m/s at the "
+                f"slider; allowed v_max <= {top:.3g} m/s (or a faster drive or a longer lead)")
+        ramp = design.drive.max_frequency_rate * per_hz
+        if self.a_max > ramp:
+            raise ParameterError(
+                f"a_max = {self.a_max:g} m/s^2 needs the supply frequency to ramp at "
+                f"{self.a_max / per_hz:.4g} Hz/s, past drive.max_frequency_rate = "
+                f"{design.drive.max_frequency_rate:g} Hz/s; allowed a_max <= {ramp:.3g} m/s^2")
+        torque = c.shaft_inertia * self.a_max / c.transmission_ratio + c.load_torque
+        if torque > c.breakdown_torque:
+            most = (c.breakdown_torque - c.load_torque) * c.transmission_ratio / c.shaft_inertia
+            raise ParameterError(
+                f"a_max = {self.a_max:g} m/s^2 needs {torque:.3g} N m at the motor shaft (the "
+                f"carried inertia and the friction), past its breakdown torque "
+                f"{c.breakdown_torque:.3g} N m; allowed a_max <= {most:.3g} m/s^2 (or a larger "
+                "motor)")
 
     def check_stroke(self, design: Design) -> None:
         """Refuse a move longer than the screw's stroke (the slider starts at one end)."""
@@ -379,7 +426,10 @@ def plan_move(spec: MoveSpec) -> Move:
 
 def design_model(design: Design, spec: MoveSpec) -> CoupledModel:
     """The controller's design model: ``design_modes`` modes, two-way coupling, ``vf`` law."""
-    return build_model(design, modes=spec.design_modes, coupling="two-way", torque_law="vf")
+    modes = spec.design_modes
+    if modes is None:  # the rule for_controller takes it by
+        modes = design_modes(design, spec.a_max, Tolerances().tip, plant_modes=spec.plant_modes)
+    return build_model(design, modes=modes, coupling="two-way", torque_law="vf")
 
 def plant_for(design: Design, spec: MoveSpec) -> CoupledModel:
     """The simulated plant: ``plant_modes`` modes, two-way coupling, Kloss law."""

@@ -21,9 +21,9 @@ import functools
 import math
 from dataclasses import dataclass
 
+from ..errors import ParameterError
 from ..model.parameters import Design
 from ..model.plant import build_model, coupled_modes
-from .shaping import tolerance_for_settling
 
 __all__ = [
     "ALIAS_CLEARANCE",
@@ -31,11 +31,14 @@ __all__ = [
     "BANK_ROLL_OFF_RATIO",
     "DELAY_ROLL_OFF_RATIO",
     "EI_SETTLING_SHARE",
+    "EI_SMALLEST",
     "EI_STANDARD_TOLERANCE",
+    "EXCITATION_PER_STEP",
     "FEEDBACK_SAMPLES_PER_PERIOD",
     "HORIZON_PERIODS",
     "LIGHT_DAMPING",
     "MIN_SETTLE_TIME",
+    "MODEL_SHARE",
     "OPEN_LOOP_SAMPLES_PER_PERIOD",
     "REPLAN_PERIODS",
     "ROBUST_PLAN_SAMPLES",
@@ -44,11 +47,13 @@ __all__ = [
     "TipBound",
     "alias",
     "arm_scales",
+    "design_modes",
     "ei_tolerance",
     "lightly_damped",
     "nice_ceil",
     "nice_floor",
     "plant_frequencies",
+    "quasi_static_tip",
     "replan_times",
     "robust_plan_sample_time",
     "roll_off_corner",
@@ -106,9 +111,26 @@ ALIAS_CLEARANCE = 2.0
 corners: an undamped mode folded onto the first is never damped (the seed's sixth mode, 196 Hz,
 folds to 4 Hz at 5 ms)."""
 
+MODEL_SHARE = 0.2
+"""The design model keeps every mode whose quasi-static tip deflection under ``a_max`` exceeds
+this share of the settling tolerance (and at least two: the first, and the one its truncation
+lands on): the share the machine's robust limit bounds the modes by (:mod:`~mdfms_ctrl.control
+.limits`). The seed's third mode is 0.11 of it (two modes); the 1.25 Hz arm's of
+``designs/machines`` 0.21 (three: with two, its plans left 0.19 mm of the first mode)."""
+
+EXCITATION_PER_STEP = 150.0
+"""Quasi-static first-mode tip deflection under ``a_max``, in settling tolerances, up to which the
+open-loop commands take :data:`OPEN_LOOP_SAMPLES_PER_PERIOD` samples a period (the seed's arm: 140);
+a more excited arm takes a proportionally shorter step, so that the step's share of the residual
+(the drive slewing each step, a shaper's impulses on the samples) stays the seed's."""
+
 EI_STANDARD_TOLERANCE = 0.05
 """The EI family's standard tolerable residual ``V``, a fraction of the unshaped residual
 (Singhose, Seering and Singer 1994)."""
+
+EI_SMALLEST = 1e-4
+"""The smallest EI ``V``: the EI shapers' impulses are the ZVD family's to four digits below it
+(an arm whose unshaped move leaves 0.5 m of vibration for a 0.1 mm tolerance)."""
 
 EI_SETTLING_SHARE = 0.5
 """The share of the settling tolerance the EI shapers' residual may take at the design frequency:
@@ -206,15 +228,38 @@ def alias(frequency: float, dt: float) -> float:
     return abs(frequency - round(frequency / rate) * rate)
 
 
-def sample_time(feedback: bool, design: Design, *, shortest: float, plant_modes: int = 6
-                ) -> float:
+def quasi_static_tip(design: Design, a_max: float, modes: int = 6) -> tuple[float, ...]:
+    """Each mode's quasi-static tip deflection under the slider acceleration ``a_max``, m:
+    ``|t_i g_i| a_max / w_i^2`` (docs/model.md, section 4: the mode's static response to a
+    constant ``y''``, through its tip gain)."""
+    model = build_model(design, modes=modes, coupling="two-way", torque_law="vf")
+    return tuple(abs(float(t) * float(g)) * a_max / float(w) ** 2
+                 for t, g, w in zip(model.tip_gain, model.modal_coupling, model.arm_frequencies,
+                                    strict=True))
+
+
+def design_modes(design: Design, a_max: float, tolerance: float, *, plant_modes: int = 6) -> int:
+    """The modes of the controllers' design model: those whose quasi-static tip deflection under
+    ``a_max`` exceeds :data:`MODEL_SHARE` of ``tolerance``, at least two."""
+    static = quasi_static_tip(design, a_max, plant_modes)
+    return max(2, 1 + max(i for i, q in enumerate(static) if q > MODEL_SHARE * tolerance or i == 0))
+
+
+def sample_time(feedback: bool, design: Design, *, shortest: float, plant_modes: int = 6,
+                excitation: float = 0.0) -> float:
     """The controller's default sample time, s: ``T1`` over :data:`FEEDBACK_SAMPLES_PER_PERIOD`
     (feedback) or :data:`OPEN_LOOP_SAMPLES_PER_PERIOD` (open loop), rounded down to a nice number
-    (:func:`nice_floor`) and not below ``shortest``. On a lightly damped arm
+    (:func:`nice_floor`) and not below ``shortest``. The open loop's ``T1 / 40`` shrinks by
+    ``EXCITATION_PER_STEP / excitation`` where the move excites the first mode more than
+    :data:`EXCITATION_PER_STEP` tolerances (``excitation``: its quasi-static tip deflection over
+    the tolerance). On a lightly damped arm
     (:func:`lightly_damped`) the feedback's is the next nice one down until no mode of the
     ``plant_modes``-mode plant aliases below :data:`ALIAS_CLEARANCE` roll-off corners."""
     per_period = FEEDBACK_SAMPLES_PER_PERIOD if feedback else OPEN_LOOP_SAMPLES_PER_PERIOD
-    dt = max(shortest, min(0.1, nice_floor(arm_scales(design).period / per_period)))
+    step = arm_scales(design).period / per_period
+    if not feedback and excitation > EXCITATION_PER_STEP:
+        step *= EXCITATION_PER_STEP / excitation
+    dt = max(shortest, min(0.1, nice_floor(step)))
     if feedback and lightly_damped(design):
         band = ALIAS_CLEARANCE * roll_off_corner(design, BANK_ROLL_OFF_RATIO)
         while dt > shortest and any(alias(f, dt) < band
@@ -279,7 +324,9 @@ def tip_bound(design: Design) -> TipBound:
 def ei_tolerance(settling_tolerance: float, unshaped_residual: float) -> float:
     """The EI family's ``V``: :data:`EI_STANDARD_TOLERANCE`, or less where the standard one would
     leave more than :data:`EI_SETTLING_SHARE` of the settling tolerance ringing: ``V = share *
-    tolerance / residual`` (the residual of the unshaped move;
-    :func:`~mdfms_ctrl.control.shaping.tolerance_for_settling`, not below 0.005)."""
-    share = tolerance_for_settling(EI_SETTLING_SHARE * settling_tolerance, unshaped_residual)
-    return min(EI_STANDARD_TOLERANCE, share)
+    tolerance / residual`` (the residual of the unshaped move), not below :data:`EI_SMALLEST`."""
+    if not (settling_tolerance > 0 and unshaped_residual > 0):
+        raise ParameterError(f"settling tolerance {settling_tolerance} m and unshaped residual "
+                             f"{unshaped_residual} m must be > 0")
+    needed = EI_SETTLING_SHARE * settling_tolerance / unshaped_residual
+    return float(min(EI_STANDARD_TOLERANCE, max(EI_SMALLEST, needed)))
