@@ -1,0 +1,145 @@
+"""Every controller on every machine of designs/machines/, held to the family's targets, and
+the same on machines drawn at random from the family's ranges (tests/machines.py).
+
+Targets (each against that machine's own limits, mdfms_ctrl.control.limits, the same tip bound):
+``mpc``, ``mpc-plan`` and ``mpc-bank`` settle within 3 % of the vibration-free limit; ZV and ZVD
+within their shaper's duration of the unshaped move and a sample; the EI and multi-hump shapers
+settle; LQG within 25 % of the vibration-free limit; ``robust-plan`` within 8 % of its robust
+limit and settled on the arms of its band; no controller raises, none breaks the limits it was
+given. Where a machine misses a target today, its entry in :data:`KNOWN` says by how much and
+why, as a strict expected failure: it fails the suite the day it passes, to be taken out.
+"""
+
+from __future__ import annotations
+
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+import numpy as np
+import pytest
+from machines import limits_of, random_machine, run_controller
+
+import mdfms_ctrl as mc
+from mdfms_ctrl.model.parameters import design_to_mapping
+
+pytestmark = pytest.mark.slow
+
+ROOT = Path(__file__).resolve().parents[1]
+MACHINES = sorted(p.stem for p in (ROOT / "designs" / "machines").glob("*.toml"))
+TARGETS = ("mpc-family", "zv-zvd", "shapers-settle", "lqg", "robust-plan", "clean-runs")
+
+KNOWN = {
+    ("long-steel", "lqg"): "30.7 % over the limit: its ZVD-shaped reference lasts 32 % longer "
+    "than the limit (a first-mode period on a 2.3 s move)",
+    ("aluminium-fine-lead", "robust-plan"): "the -30 % arm settles 0.48 s after the plan",
+    ("stiff-fast", "robust-plan"): "the -15 % arm settles 0.65 s after the plan",
+    ("stiff-fast", "mpc-family"): "the re-planner (the design states +/-15 %) 3.3 % over",
+    ("undamped-seed-drive", "robust-plan"): "the undamped -30 % and -15 % arms never settle: the "
+    "plan's band residual is the design model's (two modes); the 6-mode plant's rings on",
+}
+
+
+@pytest.fixture(scope="module")
+def family() -> dict[str, dict]:
+    """Every controller's run and the limits of every machine, on two worker processes."""
+    maps = {m: design_to_mapping(mc.load_design(ROOT / "designs" / "machines" / f"{m}.toml"))
+            for m in MACHINES}
+    with ProcessPoolExecutor(max_workers=2) as pool:
+        limits = {m: pool.submit(limits_of, maps[m]) for m in MACHINES}
+        runs = {(m, c): pool.submit(run_controller, maps[m], c)
+                for m in MACHINES for c in mc.CONTROLLERS}
+        return {m: {"limits": limits[m].result(),
+                    "runs": {c: runs[(m, c)].result() for c in mc.CONTROLLERS}}
+                for m in MACHINES}
+
+
+def check(machine: dict, target: str) -> None:
+    """Assert one target on one machine's runs (module docstring)."""
+    limits, runs = machine["limits"], machine["runs"]
+    free, robust = limits["vibration_free_minimum_s"], limits["robust_minimum_s"]
+    if target == "clean-runs":
+        assert not [r["error"] for r in runs.values() if "error" in r]
+        assert {c: r["broken"] for c, r in runs.items() if r["broken"] and c != "unshaped"} == {}
+        return
+    for name in {"mpc-family": ("mpc", "mpc-plan", "mpc-bank"), "zv-zvd": ("zv", "zvd"),
+                 "shapers-settle": ("zvdd", "ei", "ei2", "ei3"), "lqg": ("lqg",),
+                 "robust-plan": ("robust-plan",)}[target]:
+        run = runs[name]
+        settling = run["settling"]
+        assert settling is not None, name
+        if target == "mpc-family":
+            assert settling <= 1.03 * free, (name, settling, free)
+        elif target == "zv-zvd":
+            assert settling <= run["rigid"] + run["shaper"] + run["dt"] + 1e-9, (name, settling)
+        elif target == "lqg":
+            assert settling <= 1.25 * free, (name, settling, free)
+        elif target == "robust-plan":
+            assert settling <= 1.08 * robust, (settling, robust)
+            assert all(t is not None and t <= 1.08 * robust for t in run["band_settling"]), run
+
+
+@pytest.mark.parametrize("target", TARGETS)
+@pytest.mark.parametrize("machine", MACHINES)
+def test_every_controller_meets_its_target_on_every_machine(family, machine, target):
+    if (machine, target) in KNOWN:
+        with pytest.raises(AssertionError):  # a known miss: it must still miss
+            check(family[machine], target)
+        pytest.xfail(KNOWN[(machine, target)])
+    check(family[machine], target)
+
+
+RANDOM_MACHINES = 20
+RANDOM_SEED = 2026
+RANDOM_CONTROLLERS = ("zv", "zvd", "ei", "ei3", "lqg", "mpc-plan")
+"""The controllers tried on the random draws (the MPC bank and the re-planner on 20 machines are
+past the slow checks' time: the family above holds them)."""
+
+
+@pytest.fixture(scope="module")
+def draws() -> list[dict]:
+    rng = np.random.default_rng(RANDOM_SEED)
+    maps = [design_to_mapping(random_machine(rng)) for _ in range(RANDOM_MACHINES)]
+    with ProcessPoolExecutor(max_workers=2) as pool:
+        limits = [pool.submit(limits_of, m) for m in maps]
+        runs = [{c: pool.submit(run_controller, m, c) for c in RANDOM_CONTROLLERS} for m in maps]
+        return [{"design": m, "limits": lim.result(),
+                 "runs": {c: f.result() for c, f in r.items()}}
+                for m, lim, r in zip(maps, limits, runs, strict=True)]
+
+
+RANDOM_KNOWN = {
+    # its ZVD-shaped reference lasts a first-mode period longer than the move: on moves of two
+    # to four periods that is 26-46 % over the limit whatever the feedback does
+    "lqg": [1, 4, 8, 9, 10, 16],
+    # draw 4: a 0.34 m strip 1.3 mm thick under a 0.55 kg end effector (first mode 1.78 Hz, 198
+    # tolerances of quasi-static deflection): ZV and ZVD leave 0.11 mm at 10 ms (ZVD settles at
+    # 5 ms, ZV not even at 2.5 ms), the plan is 4.1 % over the limit
+    "zv": [4], "zvd": [4], "mpc-plan": [4],
+}
+"""The draws that miss a target today: the test holds the misses to exactly these, so that a
+change that makes one meet its target, or another miss, fails it (and updates this table)."""
+
+
+def test_random_machines_from_the_familys_ranges(draws):
+    """On 20 seeded draws: no controller raises or breaks its limits; ZV and ZVD settle within
+    their shaper and a sample; EI and EI3 settle; LQG and the plan within their targets: every
+    draw but those :data:`RANDOM_KNOWN` lists."""
+    misses: dict[str, list[int]] = {}
+    for i, draw in enumerate(draws):
+        runs, free = draw["runs"], draw["limits"]["vibration_free_minimum_s"]
+        for name, run in runs.items():
+            if "error" in run or run["broken"]:
+                misses.setdefault("clean", []).append(i)
+            if not _meets(name, run, free):
+                misses.setdefault(name, []).append(i)
+    assert misses == RANDOM_KNOWN, misses
+
+
+def _meets(name: str, run: dict, free: float) -> bool:
+    """Whether one run on a random draw meets its controller's target (module docstring)."""
+    settling = run.get("settling")
+    if settling is None:
+        return False
+    if name in ("zv", "zvd"):
+        return settling <= run["rigid"] + run["shaper"] + run["dt"] + 1e-9
+    return settling <= {"lqg": 1.25, "mpc-plan": 1.03}.get(name, np.inf) * free
