@@ -45,7 +45,7 @@ ROOT = Path(__file__).resolve().parents[1]
 
 #: relative tolerance for results that are exact up to floating point (closed forms, roots)
 EXACT_RTOL = 1e-9
-#: relative tolerance that the issue asks of the exact modal frequencies
+#: relative tolerance asked of the exact modal frequencies
 MODES_RTOL = 1e-6
 
 

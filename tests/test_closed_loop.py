@@ -1,5 +1,5 @@
 """The closed-loop simulation API: metrics definitions, sensors, drive limits, reproducibility,
-and the input-shaping results the issue asks for on the seed plant (6-mode nonlinear plant)."""
+and the input-shaping results asked for on the seed plant (6-mode nonlinear plant)."""
 
 from __future__ import annotations
 

@@ -297,7 +297,7 @@ def mpc_export(seed, tmp_path_factory, request):
 
 
 def _build_all(folder) -> ctypes.CDLL:
-    """Every C file of the folder, with the issue's flags and nothing but -lm."""
+    """Every C file of the folder, with the required flags and nothing but -lm."""
     library = folder / "libmdfms_controller.so"
     sources = sorted(str(p) for p in folder.glob("*.c"))
     subprocess.run(["cc", *FLAGS, "-shared", "-fPIC", "-o", str(library), *sources, "-lm"],

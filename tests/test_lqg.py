@@ -1,6 +1,6 @@
 """LQR/LQG: Bryson weights, the separation principle as a second formulation, the controller
 object against its StateSpace, stability over +/-36 % frequency error on the 6-mode plant, and the
-issue's settling requirements on the nonlinear plant."""
+the settling requirements on the nonlinear plant."""
 
 from __future__ import annotations
 

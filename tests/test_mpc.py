@@ -150,7 +150,7 @@ def _between_design_points(count: int, seed: int = 2026) -> list[float]:
 
 @pytest.mark.parametrize("error", _between_design_points(10))
 def test_adaptive_mpc_settles_within_2_8_s_over_30_percent(seed, setup, error):
-    # the issue's criterion, on arms between the bank's members and the grid's nodes (measured
+    # the criterion, on arms between the bank's members and the grid's nodes (measured
     # 1.57-2.04 s on these ten; designs/mpc.py's grid: worst 2.41 s at -16.25 %, a node)
     spec = MoveSpec(dt=DT)
     result = simulate_move(setup, scale_first_mode(seed, error), spec, duration=5.0)
@@ -505,7 +505,7 @@ def test_payload_bank_settles_a_picked_part_it_was_not_told_of(seed):
     """Pick-and-place: the end effector picks a part at the start of the move (0.05 -> 0.15 kg,
     the first mode 13 % lower and its shape changed), the controller not told. The E-scaled bank
     alone takes 2.44 s; with the candidate masses in the bank (``payload_bank``) the supervisor
-    finds the 0.15 kg model and the move settles within the issue's 1.9 s; the nominal move and
+    finds the 0.15 kg model and the move settles within the target's 1.9 s; the nominal move and
     the first-mode-error behaviour are unchanged."""
     spec = MoveSpec(dt=0.005, payload_bank=(0.1, 0.15))
     setup = make_controller("mpc-bank", seed, spec)

@@ -402,7 +402,7 @@ def test_off_nominal_arms_settle_near_their_own_limit(replanning, error, damping
     """Each arm settles near its own minimum time (its re-plan: 1.57-1.69 s; the bank took up to
     2.4 s, robust-plan 2.065 s), on a plan made for it during the move. Below -20 % the plan's
     residual on the plant is marginal (70 um of the 100 um band; docs/notes, note 13): up to
-    1.86 s measured, hence 1.9 s there (the issue asks 1.75 s: not met on the soft side)."""
+    1.86 s measured, hence 1.9 s there (the target is 1.75 s: not met on the soft side)."""
     plant = mc.scale_first_mode(DESIGN, error).replace(**{
         "model.damping_ratio": damping, "slider.friction": DESIGN.slider.friction * friction})
     result = mc.simulate_move(replanning, plant, SPEC)
@@ -701,7 +701,7 @@ def test_its_filter_is_stable_on_lightly_damped_arms_across_the_band(replanning)
 def test_an_uncertain_design_makes_mpc_re_plan(tmp_path):
     """``model.first_mode_uncertainty`` above 0 (the seed design states 0.3) turns the default
     ``mpc`` into the re-planning MPC: the nominal move as fast as the bank's, the part picked at
-    the start (0.05 -> 0.15 kg, not told) within the issue's 1.9 s; export refuses it before any
+    the start (0.05 -> 0.15 kg, not told) within the target's 1.9 s; export refuses it before any
     work. At 0 ``mpc`` is the bank, as ``mpc-bank`` is on any design."""
     from mdfms_ctrl.control.adaptive import AdaptiveMPC
     from mdfms_ctrl.control.replanning import ReplanningMPC

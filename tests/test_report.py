@@ -150,7 +150,7 @@ def test_report_json_holds_the_comparison(report_dir):
     timings = json.loads((report_dir / "timings.json").read_text())
     assert timings["controllers"]["mpc-bank"]["solve_time_median_s"] > 0
     assert "solve_time_median_s" not in mpc  # measured times are not the design's results
-    planner = report["planner"]  # the issue: the plan's time beside rigid-body minimum, ZV, ZVD
+    planner = report["planner"]  # the plan's time beside rigid-body minimum, ZV, ZVD
     assert planner["rigid_minimum_time_s"] == pytest.approx(0.2 / 0.15 + 0.15 / 2.0)
     assert 0 < planner["gap_to_rigid_s"] < 0.3
     assert planner["plan_duration_s"] < planner["zv_duration_s"] < planner["zvd_duration_s"]
