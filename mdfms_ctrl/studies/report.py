@@ -30,7 +30,6 @@ from ..control.shaping import SHAPER_KINDS, single_mode_shaper
 from ..control.spec import (
     CONTROLLERS,
     MoveSpec,
-    default_sample_time,
     move_band,
     scale_first_mode,
 )
@@ -61,10 +60,11 @@ REPORTED = CONTROLLERS
 """The controllers on the page: every one the command line offers. ``mpc`` is the row of the
 controller it is on the design (``mpc-replan`` where the design states an uncertain arm, else
 ``mpc-bank``), run once."""
-NO_5PCT_BAND = ("mpc", "mpc-replan", "robust-plan")
-"""Controllers without the 5 % band search (a bisection of a dozen runs each: the re-planner's
-runs re-plan, the robust plan's band is its design): their worst settling over the design's band
-is in the summary."""
+NO_5PCT_BAND = ("mpc", "mpc-bank", "mpc-replan", "robust-plan")
+"""Controllers without the 5 % band search (a bisection of a dozen runs each: the MPCs' runs
+solve a QP a sample, the re-planner's re-plan, the robust plan's band is its design; the bank's
+two edges were 20 s of a family member's 95 s of report): their worst settling over the
+design's band is in the summary."""
 BAND_POINTS = (-1.0, -0.5, 0.5, 1.0)
 """Where in the design's band (fractions of it) the worst settling time is taken, beside the
 nominal arm."""
@@ -81,9 +81,9 @@ wide; the controllers are asked to cover +/-30 %): past about -38 % the MPC's pl
 def _controller_row(task: tuple[dict, str, float, str, str]) -> dict[str, Any]:
     """One controller on the nominal plant and its 5 % band (a picklable unit of work).
 
-    ``part``: ``"all"`` (the row and both band edges), ``"low"`` (the row and the low edge),
-    ``"high"`` (only the high edge: ``{"band_5pct_high": edge}``), or ``"design"`` (only build
-    the controller, which leaves the MPC's minimum-time plans in the plan cache for the others).
+    ``part``: ``"all"`` (the row and both band edges), ``"design"`` (only build the controller,
+    which leaves the MPC's minimum-time plans in the plan cache for the others) or ``"limits"``
+    (the machine's limits of the spec's move).
     """
     with single_threaded_blas():  # the workers share the cores: no BLAS threads of their own
         return _controller_row_work(*task)
@@ -108,14 +108,11 @@ def _controller_row_work(design_map: dict, name: str, unshaped_residual: float,
         return r.metrics.residual_vibration is not None and r.metrics.residual_vibration <= level
 
     search = {"limit": BAND_LIMIT, "resolution": BAND_RESOLUTION}
-    if part == "high":
-        return {"band_5pct_high": band_edge(setup, design, spec, accept, 1.0, **search)}
     result = simulate_move(setup, design, spec)
     band: tuple[float, float] | None = None
     if name not in ("unshaped", *NO_5PCT_BAND) and accept(result):
-        low = band_edge(setup, design, spec, accept, -1.0, **search)
-        high = band_edge(setup, design, spec, accept, 1.0, **search) if part == "all" else math.nan
-        band = (low, high)
+        band = (band_edge(setup, design, spec, accept, -1.0, **search),
+                band_edge(setup, design, spec, accept, 1.0, **search))
     m = result.metrics
     stats = result.controller_stats
     row: dict[str, Any] = {
@@ -167,7 +164,7 @@ def write_report(design: Design, out_dir: str | Path, *, workers: int = 2,
     on this computer (the solvers' step times, the report's time) is in ``timings.json`` (and
     the returned data's ``timings``).
 
-    The controllers run in ``workers`` processes, the MPC first (its bank and band take longest),
+    The controllers run in ``workers`` processes, the MPC bank first (its design takes longest),
     while this process draws the modal analysis, the frequency responses and the seed's study; the
     robustness sweep's points go to the same workers.
 
@@ -228,17 +225,13 @@ def write_report(design: Design, out_dir: str | Path, *, workers: int = 2,
         points = [{"arm.youngs_modulus": design.arm.youngs_modulus * (1 + e) ** 2}
                   for e in errors]
         mpc_design.result()
-        mpc_low = pool.submit(_controller_row,
-                              (design_map, "mpc-bank", residual, "low", latency))
-        mpc_high = pool.submit(_controller_row,
-                               (design_map, "mpc-bank", residual, "high", latency))
+        bank = pool.submit(_controller_row, (design_map, "mpc-bank", residual, "all", latency))
+        # the EI row's spec: the design's move, its defaults (run_sweep takes them)
         sweep = run_sweep(design, points, controller="ei", metric="residual_vibration",
-                          executor=pool, spec=MoveSpec(dt=default_sample_time("ei", design),
-                                                       tip_tolerance=SETTLING_TOLERANCE))
+                          executor=pool, spec=MoveSpec.for_design(
+                              design, tip_tolerance=SETTLING_TOLERANCE))
         done = {n: f.result() for n, f in futures.items()}
-        done["mpc-bank"] = mpc_low.result()
-        if done["mpc-bank"]["row"]["band_5pct_low"] is not None:
-            done["mpc-bank"]["row"]["band_5pct_high"] = mpc_high.result()["band_5pct_high"]
+        done["mpc-bank"] = bank.result()
         limits = limits_job.result()
     done["mpc"] = {**done[mpc_is], "row": {**done[mpc_is]["row"], "controller": "mpc",
                                             "same_as": mpc_is}}
