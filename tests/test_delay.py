@@ -138,6 +138,7 @@ def test_moves_with_a_one_sample_delay_settle(delayed_replanning, error, damping
     assert result.metrics.settling_time <= allowed
 
 
+@pytest.mark.slow
 def test_a_controller_not_told_of_the_delay_does_not_settle():
     spec = mc.MoveSpec(dt=DT)
     setup = mc.make_controller("mpc-replan", DESIGN, spec,

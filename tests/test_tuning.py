@@ -170,6 +170,7 @@ def test_an_acceleration_past_the_breakdown_torque_is_refused(seed):
         mc.MoveSpec(a_max=20.0).for_controller("zv", heavy)
 
 
+@pytest.mark.slow
 def test_the_design_model_has_the_modes_its_plan_needs(seed):
     """The 0.9 m aluminium arm of the family: its two-mode model's first mode is 0.13 % stiff,
     and over its 2.7 s move the two-mode plan leaves more than half the tolerance; the residual
