@@ -249,3 +249,17 @@ def test_band_defaults_to_the_designs_stated_uncertainty(seed):
     spec = mc.MoveSpec()
     assert move_band(narrow, spec) == 0.12 and move_band(narrow, mc.MoveSpec(robust_band=0.2)) == 0.2
     assert move_band(unstated, spec) == 0.3 and move_band(seed, spec) == 0.3
+
+
+def test_limits_gives_the_trapezoid_and_the_designs_move(capsys):
+    """`limits` on a family member: its own move (its [move] section), the rigid minimum the
+    trapezoid's closed form d/v + v/a, a vibration-free minimum no shorter, the tip bound from the
+    arm's strength (the design states none); a move past the drive's speed is refused (status 2)."""
+    design = "designs/machines/heavy-gripper.toml"
+    out = _json(capsys, "limits", "--design", design, "--band", "0", "--json")
+    assert (out["distance_m"], out["v_max_m_s"], out["a_max_m_s2"]) == (0.4, 0.3, 2.0)
+    assert out["rigid_minimum_s"] == pytest.approx(0.4 / 0.3 + 0.3 / 2.0)
+    assert out["rigid_minimum_s"] < out["vibration_free_minimum_s"] < out["rigid_minimum_s"] + 0.2
+    assert out["robust_minimum_s"] is None and "strength" in out["tip_bound_source"]
+    assert main(["limits", "--design", design, "--vmax", "5"]) == 2
+    assert "allowed v_max <=" in capsys.readouterr().err

@@ -161,7 +161,9 @@ def cmd_limits(args: argparse.Namespace, design: Design) -> None:
     for label, value in (("rigid minimum", limits.rigid_s),
                          ("vibration-free minimum", limits.vibration_free_s),
                          (f"robust minimum (+/-{100 * limits.band:.0f} %)", limits.robust_s)):
-        text = "none within the search" if value is None else f"{value:.3f} s"
+        text = ("none within the search" if value is None else f"{value:.3f} s")
+        if value is None and "robust" in label and limits.band == 0:
+            text = "not asked (band 0)"
         print(f"  {label:<28} {text}")
     print(f"  {limits.resting_modes} modes left at rest; grid {1e3 * limits.grid_s:.3g} ms")
 

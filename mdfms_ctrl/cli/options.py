@@ -22,7 +22,8 @@ from ..control.spec import IGNORED_BY_MOVES, MoveSpec
 from ..errors import MdfmsError, ParameterError
 from ..model.parameters import Design
 
-__all__ = ["MAX_WORKERS", "HelpFormatter", "Parser", "add_move_options", "check_applicable",
+__all__ = ["MAX_WORKERS", "HelpFormatter", "Parser", "add_move_options", "add_travel_options",
+           "check_applicable",
            "check_move_overrides", "design_options", "distinct_outputs", "emit", "finite",
            "move_spec", "output_file", "output_folder", "payload_change", "workers"]
 
@@ -66,14 +67,19 @@ LATENCY_HELP = ("what mpc's re-plans are timed by: model (each done within the l
                 "computer; late ones applied when ready); default model")
 
 
-def add_move_options(parser: argparse.ArgumentParser) -> None:
-    """The move and the controller's options, shared by ``move`` and ``export``."""
+def add_travel_options(parser: argparse.ArgumentParser) -> None:
+    """The move's travel and limits, shared by ``move``, ``export`` and ``limits``."""
     parser.add_argument("--distance", type=float, default=None,
                         help="travel, m (default: the design's move.distance, else 0.2)")
     parser.add_argument("--vmax", type=float, default=None,
                         help="speed limit, m/s (default: the design's move.v_max, else 0.15)")
     parser.add_argument("--amax", type=float, default=None,
                         help="acceleration limit, m/s^2 (default: the design's move.a_max, else 2)")
+
+
+def add_move_options(parser: argparse.ArgumentParser) -> None:
+    """The move and the controller's options, shared by ``move`` and ``export``."""
+    add_travel_options(parser)
     parser.add_argument("--profile", choices=("trapezoid", "s-curve"), default="trapezoid",
                         help="the reference move's profile")
     parser.add_argument("--jmax", type=float, default=40.0, help="jerk limit of s-curve, m/s^3")

@@ -13,6 +13,7 @@ from .options import (
     MAX_WORKERS,
     Parser,
     add_move_options,
+    add_travel_options,
     design_options,
 )
 
@@ -207,12 +208,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="derived constants and the linear state-space matrices")
     limits = sub.add_parser("limits", parents=[common], description=DESCRIPTIONS["limits"],
                             help="the machine's own minimum times of a move")
-    limits.add_argument("--distance", type=float, default=None,
-                        help="travel, m (default: the design's move.distance, else 0.2)")
-    limits.add_argument("--vmax", type=float, default=None,
-                        help="speed limit, m/s (default: the design's move.v_max, else 0.15)")
-    limits.add_argument("--amax", type=float, default=None,
-                        help="acceleration limit, m/s^2 (default: the design's move.a_max, else 2)")
+    add_travel_options(limits)
     limits.add_argument("--tip-bound", type=float, default=None, metavar="M",
                         help="bound on the tip deflection, m (default: the design's "
                              "arm.max_tip_deflection, else the arm's strength)")
