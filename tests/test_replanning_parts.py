@@ -227,3 +227,23 @@ def test_the_estimator_starts_inside_its_range_for_any_design_damping(damping):
     found, _ = estimator.estimate()
     assert found.zeta == pytest.approx(damping, abs=0.01)
     assert found.error == pytest.approx(0.0, abs=0.005)
+
+
+def test_a_last_estimate_a_rounding_past_the_range_edge_starts_the_fit_on_the_edge():
+    """A last estimate on the band's edge, one rounding outside it (0.4 less 1e-16 against a
+    band of 0.39999999999999997; seen on the dq plant under the plain V/f inverter), starts the
+    next fit on the edge instead of ending the move in SciPy's "x0 is infeasible"."""
+    estimator = _estimator(DESIGN, 0.4)
+    model = mc.build_model(DESIGN, modes=SPEC.reference_modes, coupling="two-way",
+                           torque_law="vf")
+    sys = linear_model(model, supply_freq=0.0, dt=DT)[:, "supply_freq"]
+    command = plan_for_move(design_model(DESIGN, SPEC), SPEC).command[:60]
+    strain = ct.forced_response(sys, T=DT * np.arange(60), U=command).outputs[
+        sys.output_labels.index("root_strain")]
+    for u, s in zip(command, strain, strict=True):
+        estimator.record(float(u), 0.0, 0.0, float(s))
+    past = np.nextafter(estimator.band, 1.0)
+    assert past > estimator.band
+    estimator.output_error = lambda arm: -1.0  # the last estimate fits best: the fit starts there
+    found, _ = estimator.estimate(Arm(float(past), 0.01, 0.05))
+    assert abs(found.error) <= estimator.band

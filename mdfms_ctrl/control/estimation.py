@@ -347,9 +347,11 @@ class ArmEstimator:
         if last is not None and self.output_error(last) < min(costs):
             start = last
         low_zeta, high_zeta = self._zeta_limits
+        low, high = [-self.band, low_zeta, 0.0], [self.band, high_zeta, self._mass_limit]
+        # a last estimate on the range's edge can be a rounding outside it (0.4 - 1e-16)
         fit = optimize.least_squares(
-            self._residuals, np.array(start), jac=self._jacobian,
-            bounds=([-self.band, low_zeta, 0.0], [self.band, high_zeta, self._mass_limit]),
+            self._residuals, np.clip(np.array(start), low, high), jac=self._jacobian,
+            bounds=(low, high),
             x_scale=[0.01, 0.01, 0.01 + 0.1 * self.mass], xtol=1e-5)
         found = Arm(*(float(v) for v in fit.x))
         dof = max(1, fit.fun.size - 2 - 3)
