@@ -21,8 +21,8 @@ PACKAGE = ROOT / "mdfms_ctrl"
 SHARED = ["errors", "checks", "threads", "console"]
 #: the layers, top to bottom, and each one's modules in their order
 LAYERS = {
-    "model": ["parameters", "beam", "drive", "plant", "compiled_step", "simulate", "closed_form",
-              "analysis", "metrics", "closed_loop"],
+    "model": ["parameters", "beam", "drive", "induction", "plant", "compiled_step", "simulate",
+              "closed_form", "analysis", "metrics", "closed_loop"],
     "control": ["moves", "shaping", "tuning", "lqg", "interior_point", "mpc", "mpc_reference",
                 "plan_cache", "band_planner", "planner", "limits", "adaptive", "estimation",
                 "latency", "rebase",

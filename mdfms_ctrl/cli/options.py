@@ -18,7 +18,7 @@ from typing import Any, NoReturn
 import numpy as np
 
 from ..checks import check_integer, check_number
-from ..control.spec import IGNORED_BY_MOVES, MoveSpec
+from ..control.spec import MoveSpec, move_ignores
 from ..errors import MdfmsError, ParameterError
 from ..model.parameters import Design
 
@@ -220,10 +220,10 @@ def check_applicable(args: argparse.Namespace, design: Design) -> None:
 def check_move_overrides(overrides: list[str], flag: str) -> None:
     """Refuse ``--set`` / ``--plant-set`` keys a simulated move does not use."""
     for text in overrides:
-        key = text.partition("=")[0].strip()
-        if key in IGNORED_BY_MOVES:
-            raise ParameterError(f"{flag} {key} has no effect on a move: "
-                                 f"{IGNORED_BY_MOVES[key]}")
+        key, _, value = text.partition("=")
+        reason = move_ignores(key.strip(), value)
+        if reason is not None:
+            raise ParameterError(f"{flag} {key.strip()} has no effect on a move: {reason}")
 
 
 def payload_change(text: str) -> tuple[float, float]:

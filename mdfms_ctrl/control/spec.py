@@ -57,6 +57,7 @@ __all__ = [
     "default_sample_time",
     "design_model",
     "move_band",
+    "move_ignores",
     "plan_move",
     "plant_for",
     "scale_first_mode",
@@ -103,7 +104,8 @@ IGNORED_BY_MOVES = {
     "model.modes": "the simulated plant has MoveSpec.plant_modes (6) modes and the controllers "
                    "their own model sizes",
     "model.coupling": "the simulated plant is always the two-way coupled one",
-    "model.torque_law": "the simulated plant always runs on the Kloss law",
+    "model.torque_law": "the simulated plant runs on the Kloss law, or on the induction "
+                        'machine\'s flux dynamics with "dq"',
 }
 """Design keys that change nothing a simulated move uses, and why (``move``, ``export`` and
 ``sweep`` refuse them)."""
@@ -432,8 +434,19 @@ def design_model(design: Design, spec: MoveSpec) -> CoupledModel:
     return build_model(design, modes=modes, coupling="two-way", torque_law="vf")
 
 def plant_for(design: Design, spec: MoveSpec) -> CoupledModel:
-    """The simulated plant: ``plant_modes`` modes, two-way coupling, Kloss law."""
-    return build_model(design, modes=spec.plant_modes, coupling="two-way", torque_law="kloss")
+    """The simulated plant: ``plant_modes`` modes, two-way coupling, the Kloss law or, where the
+    design says ``model.torque_law = "dq"``, the induction machine's flux dynamics."""
+    law = "dq" if design.model.torque_law == "dq" else "kloss"
+    return build_model(design, modes=spec.plant_modes, coupling="two-way", torque_law=law)
+
+
+def move_ignores(key: str, value: str = "") -> str | None:
+    """Why a simulated move ignores the design key ``key`` set to ``value`` (``None``: it does
+    not): :data:`IGNORED_BY_MOVES`, but for ``model.torque_law`` set to the laws the simulated
+    plant runs on (``kloss``, ``dq``)."""
+    if key == "model.torque_law" and value.strip().strip("'\"") in ("kloss", "dq"):
+        return None
+    return IGNORED_BY_MOVES.get(key)
 
 @dataclass
 class ControllerSetup:

@@ -320,6 +320,8 @@ def run_closed_loop(
     applied = np.empty(n_int)
     command_series = np.empty(n_int)
     loads = np.empty(n_int)
+    torques = np.zeros(n_int)  # the dq law's electromagnetic torque (a state's)
+    torques[0] = integrator.torque
     x = np.zeros(plant.n_states)
     states[:, 0] = x
     f_applied = 0.0
@@ -339,7 +341,8 @@ def run_closed_loop(
         accel = None
         if sensors.accelerometer:
             net = float(plant_outputs(plant, x[:, None], np.array([f_applied]),
-                                      np.array([load_now]))[5, 0])
+                                      np.array([load_now]),
+                                      torque=np.array([integrator.torque]))[5, 0])
             accel = net + sensors.accel_noise * rng.standard_normal()
         return resolution * round(x[0] / resolution), strain, accel
 
@@ -350,7 +353,9 @@ def run_closed_loop(
             x = state_projection(plant, new_plant) @ x
             states[:, j] = x  # this sample in the new plant's coordinates, as its outputs are
             plant = new_plant
+            flux = integrator.flux  # the machine is the same: its fluxes carry over
             integrator = FixedStepIntegrator(plant, h, steps=samples * substeps)
+            integrator.flux = flux
             strain_row = plant.output_matrices()[0][4]
             segments.append((j, plant))
         load_now = float(load_fn(t_k))
@@ -371,7 +376,8 @@ def run_closed_loop(
                       else np.array([load_fn((j + i) * h) for i in range(substeps)]))
         held.fill(command)
         x, f_applied, limited = integrator.advance(x, held, f_applied, step_loads, states,
-                                                   applied, j, max_rate_step=max_df)
+                                                   applied, j, max_rate_step=max_df,
+                                                   torques=torques)
         command_series[j + 1:j + 1 + substeps] = command
         loads[j + 1:j + 1 + substeps] = step_loads
         load_now = float(step_loads[-1])
@@ -383,7 +389,7 @@ def run_closed_loop(
     t = np.arange(n_int) * h
     bounds = [start for start, _model in segments[1:]] + [n_int]
     outputs = np.hstack([plant_outputs(model, states[:, start:stop], applied[start:stop],
-                                       loads[start:stop])
+                                       loads[start:stop], torque=torques[start:stop])
                          for (start, model), stop in zip(segments, bounds, strict=True)])
     names = list(NONLINEAR_OUTPUTS)
     series = {"t": t, "supply_freq": applied, "command": command_series, "load_torque": loads}

@@ -6,6 +6,10 @@ numba is imported only by a run that uses it: importing numba and loading the co
 its cache take about 0.7 s, the Python step 5-10 us a step (:data:`mdfms_ctrl.model.simulate.
 COMPILED_FROM_STEPS`). The propagators come in a table from Python, one per quantised torque
 gradient, ``level_offset`` the index of gradient level 0.
+
+:func:`advance_dq_steps` is the dynamic induction machine's plant (the ``dq`` law,
+:mod:`mdfms_ctrl.model.induction`): the mechanics, the arm and the flux linkages integrated together
+by the classical fourth-order Runge-Kutta scheme in sub-steps (docs/model.md, section 9).
 """
 
 from __future__ import annotations
@@ -15,7 +19,7 @@ import math
 import numba
 import numpy as np
 
-__all__ = ["advance_steps", "motor_torque"]
+__all__ = ["advance_dq_steps", "advance_steps", "dq_rates", "motor_torque"]
 
 
 @numba.njit(cache=True)
@@ -92,4 +96,101 @@ def advance_steps(x, commands, max_df, f_applied, loads, states, applied, start,
             x[r] = a[r] + phi2[r] * (n1 - n0)
             states[r, start + 1 + i] = x[r]
         applied[start + 1 + i] = f_applied
+    return loads.shape[0], f_applied, limited, -1
+
+
+@numba.njit(cache=True)
+def dq_rates(x, psi, supply_freq, load, a, b, mech, dq, dx, dpsi):  # pragma: no cover
+    """The rates of the mechanical state ``x`` and the flux linkages ``psi`` (``[psi_s d, psi_s q,
+    psi_R d, psi_R q]``, V s, synchronous frame) written into ``dx`` and ``dpsi``; returns the
+    electromagnetic torque, N m. The equations of :mod:`mdfms_ctrl.model.induction` in real
+    arithmetic; ``mech = [ratio, friction, smoothing]``, ``dq`` from
+    :meth:`~mdfms_ctrl.model.induction.InductionMachine.constants`."""
+    r_s, r_r, leakage, magnetizing = dq[0], dq[1], dq[2], dq[3]
+    p, flux, held, u_zero, u_per_hz = dq[4], dq[5], dq[6], dq[7], dq[8]
+    omega = x[1]
+    omega_s = 2.0 * math.pi * supply_freq
+    if held > 0.5:
+        psd, psq = flux, 0.0
+    else:
+        psd, psq = psi[0], psi[1]
+    ird = (psi[2] - psd) / leakage
+    irq = (psi[3] - psq) / leakage
+    isd = psd / magnetizing - ird
+    isq = psq / magnetizing - irq
+    torque = 1.5 * p * (isq * psd - isd * psq)
+    if held > 0.5:
+        dpsi[0] = 0.0
+        dpsi[1] = 0.0
+    else:
+        u_s = u_zero + u_per_hz * abs(supply_freq)
+        dpsi[0] = u_s - r_s * isd + omega_s * psq
+        dpsi[1] = -r_s * isq - omega_s * psd
+    slip = omega_s - p * omega
+    dpsi[2] = -r_r * ird + slip * psi[3]
+    dpsi[3] = -r_r * irq - slip * psi[2]
+    net = torque - mech[1] * math.tanh(mech[0] * omega / mech[2]) - load
+    n = x.shape[0]
+    for r in range(n):
+        acc = 0.0
+        for c in range(n):
+            acc += a[r, c] * x[c]
+        dx[r] = acc + b[r] * net
+    return torque
+
+
+@numba.njit(cache=True)
+def advance_dq_steps(x, psi, commands, max_df, f_applied, loads, states, applied, torques, start,
+                     a, b, mech, dq, h, substeps):  # pragma: no cover
+    """Steps of ``h`` seconds from ``x`` and ``psi`` (both updated in place), the drive slewing to
+    each command as :func:`advance_steps` does and its mean frequency held over the step, each
+    step ``substeps`` Runge-Kutta sub-steps. Writes the state, the applied frequency and the
+    torque after step ``i`` at ``start + 1 + i``. Returns ``(steps done, applied frequency,
+    rate-limited, status)``: status -1 when every step was done, -2 when the state stopped
+    being finite."""
+    n = x.shape[0]
+    k = h / substeps
+    dx1, dx2, dx3, dx4 = np.empty(n), np.empty(n), np.empty(n), np.empty(n)
+    dp1, dp2, dp3, dp4 = np.empty(4), np.empty(4), np.empty(4), np.empty(4)
+    xt, pt = np.empty(n), np.empty(4)
+    limited = False
+    for i in range(loads.shape[0]):
+        delta = commands[i] - f_applied
+        if abs(delta) > max_df:
+            f_next = f_applied + (max_df if delta > 0 else -max_df)
+            f_mean = f_applied + 0.5 * (max_df if delta > 0 else -max_df)
+            limited = True
+        else:
+            f_next = commands[i]
+            f_mean = f_next - 0.5 * delta * abs(delta) / max_df
+        f_applied = f_next
+        load = loads[i]
+        for _ in range(substeps):
+            dq_rates(x, psi, f_mean, load, a, b, mech, dq, dx1, dp1)
+            for r in range(n):
+                xt[r] = x[r] + 0.5 * k * dx1[r]
+            for r in range(4):
+                pt[r] = psi[r] + 0.5 * k * dp1[r]
+            dq_rates(xt, pt, f_mean, load, a, b, mech, dq, dx2, dp2)
+            for r in range(n):
+                xt[r] = x[r] + 0.5 * k * dx2[r]
+            for r in range(4):
+                pt[r] = psi[r] + 0.5 * k * dp2[r]
+            dq_rates(xt, pt, f_mean, load, a, b, mech, dq, dx3, dp3)
+            for r in range(n):
+                xt[r] = x[r] + k * dx3[r]
+            for r in range(4):
+                pt[r] = psi[r] + k * dp3[r]
+            dq_rates(xt, pt, f_mean, load, a, b, mech, dq, dx4, dp4)
+            for r in range(n):
+                x[r] += k / 6.0 * (dx1[r] + 2.0 * dx2[r] + 2.0 * dx3[r] + dx4[r])
+            for r in range(4):
+                psi[r] += k / 6.0 * (dp1[r] + 2.0 * dp2[r] + 2.0 * dp3[r] + dp4[r])
+        torque = dq_rates(x, psi, f_mean, load, a, b, mech, dq, dx1, dp1)
+        if not (math.isfinite(torque) and math.isfinite(x[0]) and math.isfinite(x[1])):
+            return i, f_applied, limited, -2
+        for r in range(n):
+            states[r, start + 1 + i] = x[r]
+        applied[start + 1 + i] = f_applied
+        torques[start + 1 + i] = torque
     return loads.shape[0], f_applied, limited, -1

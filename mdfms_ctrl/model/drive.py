@@ -28,6 +28,11 @@ Torque laws (electromagnetic torque as a function of supply frequency f1 and sha
     formula) on the V/f drive: ``M = 2 lambda_m M_N x / (1 + x^2)``,
     ``x = (2 pi f1 / p - omega) / omega_sm``. Breakdown torque ``lambda_m M_N`` at the critical
     slip speed, valid from standstill; its small-slip limit is ``vf``.
+``dq``
+    The induction machine with its flux dynamics (:mod:`mdfms_ctrl.model.induction`): the
+    simulator integrates its flux linkages; as a torque law (linearisations, quasi-static
+    torques) it is its steady state under the flux-holding inverter, the ``kloss`` curve (of
+    the nameplate: a stated equivalent circuit changes the dynamic plant only).
 """
 
 from __future__ import annotations
@@ -52,7 +57,7 @@ __all__ = [
 GRAVITY = 9.80665
 """Standard gravity in m/s^2 (the seed rounds it to 9.8 in Eq. 35)."""
 
-TORQUE_LAWS = ("vf", "seed", "kloss")
+TORQUE_LAWS = ("vf", "seed", "kloss", "dq")
 
 
 @dataclass(frozen=True)
@@ -191,7 +196,7 @@ def electromagnetic_torque(
     slip_speed = 2 * math.pi * f / p - w
     if law == "vf":
         return constants.vf_gradient * slip_speed
-    x = slip_speed / constants.critical_slip_speed
+    x = slip_speed / constants.critical_slip_speed  # kloss, and dq's steady state
     return 2 * constants.breakdown_torque * x / (1 + x * x)
 
 

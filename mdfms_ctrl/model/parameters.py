@@ -201,6 +201,21 @@ class MotorParameters:
                                   "(seed lambda_m)", low=1, high=10, low_open=True)
     rotor_inertia: float = _key(float, "kg m^2", "rotor inertia (seed J_R)", low=0, high=100,
                                 low_open=True)
+    rated_voltage: float | None = _optional_key(
+        float, "V", "rated line-to-line voltage, rms (the dq law's currents; absent: 400 V)",
+        low=1, high=20000)
+    stator_resistance: float | None = _optional_key(
+        float, "ohm", "Gamma-circuit stator resistance R_s (the dq law; absent: estimated, "
+        "docs/model.md)", low=0, high=1e4, low_open=True)
+    rotor_resistance: float | None = _optional_key(
+        float, "ohm", "Gamma-circuit rotor resistance R_R (the dq law; absent: from the Kloss "
+        "curve)", low=0, high=1e4, low_open=True)
+    leakage_inductance: float | None = _optional_key(
+        float, "H", "Gamma-circuit leakage inductance L_sigma (the dq law; absent: from the "
+        "breakdown torque)", low=0, high=100, low_open=True)
+    magnetizing_inductance: float | None = _optional_key(
+        float, "H", "Gamma-circuit magnetising inductance L_M (the dq law; absent: estimated, "
+        "docs/model.md)", low=0, high=1000, low_open=True)
 
 
 @dataclass(frozen=True)
@@ -211,6 +226,12 @@ class DriveParameters:
                                 high=1000, low_open=True)
     max_frequency_rate: float = _key(float, "Hz/s", "largest rate of change of supply frequency",
                                      low=0, high=1e5, low_open=True)
+    inverter: str | None = _optional_key(
+        str, "-", 'the inverter the dq law is fed by: "flux" (stator flux held at its rated '
+        'value) or "vf" (U = U_N f / f_N + boost); absent: "flux"', choices=("flux", "vf"))
+    boost: float | None = _optional_key(
+        float, "V", 'the "vf" inverter\'s voltage at zero frequency, line-to-line rms (absent: the '
+        "magnetising current's IR drop)", low=0, high=20000)
 
 
 @dataclass(frozen=True)
@@ -221,8 +242,9 @@ class ModelSettings:
     coupling: str = _key(str, "-", '"two-way": full Lagrangian; "one-way": the seed\'s model',
                          choices=("two-way", "one-way"))
     torque_law: str = _key(str, "-", '"vf": constant V/f (LTI); "seed": Eq. 33 with Eq. 40; '
-                           '"kloss": full Kloss curve (Eq. 32) on the V/f drive',
-                           choices=("vf", "seed", "kloss"))
+                           '"kloss": full Kloss curve (Eq. 32) on the V/f drive; "dq": the '
+                           "induction machine's flux dynamics (the simulated plant's, "
+                           "docs/model.md)", choices=("vf", "seed", "kloss", "dq"))
     damping_ratio: float = _key(float, "-", "modal damping ratio of every arm mode", low=0, high=1,
                                 high_open=True)
     mode_damping: tuple[float, ...] | None = _optional_key(

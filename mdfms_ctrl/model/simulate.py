@@ -15,6 +15,13 @@ exponential of an augmented matrix. For the ``vf`` and ``seed`` laws at a held s
 remainder is constant in the speed, and the step is exact for the motor; the arm's modes are always
 integrated exactly. Inputs are held over each step (zero-order hold).
 
+The ``dq`` law (:mod:`mdfms_ctrl.model.induction`) adds the machine's flux linkages: its torque is
+a state's, not a function of the speed, and the mechanics, the arm and the fluxes are integrated
+together by the classical Runge-Kutta scheme in sub-steps short against the machine's electrical
+time constants and the arm's fastest mode (always compiled: docs/model.md, section 9). The flux
+linkages are the integrator's own state (:attr:`FixedStepIntegrator.flux`), magnetised at the
+start.
+
 The step runs in two implementations of the same arithmetic: :meth:`FixedStepIntegrator.step`,
 plain Python and the readable reference, and :meth:`FixedStepIntegrator.advance`, which runs the
 same step compiled with numba (:mod:`mdfms_ctrl.model.compiled_step`) for runs of many steps (the
@@ -38,6 +45,7 @@ from scipy import linalg
 
 from ..errors import ParameterError, SolverError
 from .drive import electromagnetic_torque
+from .induction import InductionMachine
 from .plant import FRICTION_SMOOTHING_SPEED, INPUTS, NONLINEAR_OUTPUTS, CoupledModel
 
 __all__ = ["COMPILED_FROM_STEPS", "FixedStepIntegrator", "compiled_loop_loaded", "load_compiled_loop",
@@ -136,13 +144,34 @@ class FixedStepIntegrator:
         self._consts = np.array([self._two_pi_over_p, self._k_vf, self._slip_speed_critical,
                                  self._two_breakdown, self._quantum, self._ratio, self._friction,
                                  FRICTION_SMOOTHING_SPEED])
+        self.flux = np.zeros(4)
+        """The ``dq`` law's flux linkages ``[psi_s d, psi_s q, psi_R d, psi_R q]``, V s
+        (synchronous frame), magnetised at the start; the last step's torque in
+        :attr:`torque`."""
+        self.torque = 0.0
+        if self._law == "dq":
+            machine = InductionMachine.of(model.design, model.drive)
+            magnetised = machine.magnetised()
+            self.flux = np.array([magnetised[0].real, magnetised[0].imag, magnetised[1].real,
+                                  magnetised[1].imag])
+            self._dq = machine.constants()
+            fastest_mode = float(np.max(np.abs(np.linalg.eigvals(model.a_mech))))
+            longest = min(machine.time_step(), 1.0 / max(fastest_mode, 1e-9))
+            self._substeps = max(1, math.ceil(self.h / longest - 1e-9))
+            self._mech = np.array([self._ratio, self._friction, FRICTION_SMOOTHING_SPEED])
+            from .compiled_step import dq_rates
+            n = model.n_states
+            self.torque = float(dq_rates(np.zeros(n), self.flux, 0.0, 0.0, model.a_mech,
+                                         model.b_torque, self._mech, self._dq, np.empty(n),
+                                         np.empty(4)))
 
     @property
     def compiled(self) -> bool:
         """Whether :meth:`advance` runs the compiled loop: for the ``vf`` and ``kloss`` laws, on a
         long run or once the loop is loaded (:data:`COMPILED_FROM_STEPS`). The two agree to
         rounding (tests/test_simulate.py)."""
-        return self._law in _LAW_CODES and (self._long_run or compiled_loop_loaded())
+        return self._law == "dq" or (self._law in _LAW_CODES
+                                     and (self._long_run or compiled_loop_loaded()))
 
     def _torque_and_gradient(self, supply_freq: float, omega: float) -> tuple[float, float]:
         """Electromagnetic torque (N m) and the speed gradient taken into the linear part.
@@ -185,7 +214,14 @@ class FixedStepIntegrator:
         return result
 
     def step(self, x: NDArray, supply_freq: float, load_torque: float = 0.0) -> NDArray:
-        """The state one step ``h`` later, with the inputs held over the step."""
+        """The state one step ``h`` later, with the inputs held over the step (``dq``: and the
+        flux linkages, :attr:`flux`)."""
+        if self._law == "dq":
+            x = np.array(x, dtype=float)
+            self._advance_dq(x, np.array([float(supply_freq)]), float(supply_freq),
+                             np.array([float(load_torque)]), np.empty((len(x), 2)),
+                             np.empty(2), np.empty(2), 0, math.inf)
+            return x
         omega = float(x[1])
         torque, gradient = self._torque_and_gradient(supply_freq, omega)
         e, phi1_b, phi2_b = self._propagators(gradient)
@@ -199,9 +235,25 @@ class FixedStepIntegrator:
               + gradient * omega_a)
         return a + phi2_b * (n1 - n0)
 
+    def _advance_dq(self, x: NDArray, commands: NDArray, f_applied: float, loads: NDArray,
+                    states: NDArray, applied: NDArray, torques: NDArray, start: int,
+                    max_rate_step: float) -> tuple[float, bool]:
+        """The ``dq`` law's steps (:func:`~mdfms_ctrl.model.compiled_step.advance_dq_steps`), ``x``
+        and :attr:`flux` updated in place."""
+        from .compiled_step import advance_dq_steps
+        m = self.model
+        done, f_applied, limited, status = advance_dq_steps(
+            x, self.flux, commands, float(max_rate_step), float(f_applied), loads, states, applied,
+            torques, start, m.a_mech, m.b_torque, self._mech, self._dq, self.h, self._substeps)
+        if status == -2:
+            raise SolverError(f"the simulated state became non-finite at step {start + done}")
+        self.torque = float(torques[start + len(loads)])
+        return f_applied, limited
+
     def advance(self, x: NDArray, commands: ArrayLike, f_applied: float, loads: ArrayLike,
                 states: NDArray, applied: NDArray, start: int, *,
-                max_rate_step: float = math.inf) -> tuple[NDArray, float, bool]:
+                max_rate_step: float = math.inf,
+                torques: NDArray | None = None) -> tuple[NDArray, float, bool]:
         """``len(loads)`` steps, the drive slewing the applied frequency to the commands.
 
         Step ``i`` moves the applied frequency towards ``commands[i]`` at the drive's rate, at
@@ -230,6 +282,9 @@ class FixedStepIntegrator:
             Index of ``x`` in the series.
         max_rate_step
             The drive's largest frequency change per step, Hz (``inf``: none).
+        torques
+            The ``dq`` law's electromagnetic torque after step ``i`` is written at ``start + 1 +
+            i`` (N m; other laws: untouched, their torque is the speed's function).
 
         Returns
         -------
@@ -243,6 +298,13 @@ class FixedStepIntegrator:
         if commands.shape != loads.shape:
             raise ParameterError(f"commands ({commands.shape}) and loads ({loads.shape}) must "
                                  "have one value per step")
+        if self._law == "dq":
+            x = np.array(x, dtype=float)
+            if torques is None:
+                torques = np.empty(len(applied))
+            f_applied, limited = self._advance_dq(x, commands, f_applied, loads, states, applied,
+                                                  torques, start, max_rate_step)
+            return x, f_applied, limited
         if not self.compiled:
             limited = False
             for i, load in enumerate(loads):
@@ -337,18 +399,23 @@ def simulate(
     integrator = FixedStepIntegrator(model, dt / substeps, steps=(len(t) - 1) * substeps)
     states = np.empty((model.n_states, len(t)))
     states[:, 0] = x
+    torque = np.empty(len(t))  # the dq law's (a state's)
+    torque[0] = integrator.torque
     block = max(1, 100_000 // substeps)  # grid intervals per compiled call: bounded memory
     for first in range(0, len(t) - 1, block):
         last = min(first + block, len(t) - 1)
         steps = (last - first) * substeps
         inner = np.empty((model.n_states, steps + 1))
+        torques = np.empty(steps + 1)
         x, _, _ = integrator.advance(x, np.repeat(f[first:last], substeps), f[first],
                                      np.repeat(load[first:last], substeps), inner,
-                                     np.empty(steps + 1), 0)
+                                     np.empty(steps + 1), 0, torques=torques)
         states[:, first + 1:last + 1] = inner[:, substeps::substeps]
+        torque[first + 1:last + 1] = torques[substeps::substeps]
     if not np.all(np.isfinite(states)):
         raise SolverError("the simulated state became non-finite")
-    outputs = plant_outputs(model, states, f, load)
+    outputs = plant_outputs(model, states, f, load,
+                            torque=torque if model.torque_law == "dq" else None)
     return ct.TimeResponseData(
         t, outputs, states, np.vstack([f, load]),
         output_labels=list(NONLINEAR_OUTPUTS), state_labels=list(model.state_names),
@@ -357,11 +424,17 @@ def simulate(
 
 
 def plant_outputs(model: CoupledModel, states: NDArray, supply_freq: NDArray,
-                  load_torque: NDArray) -> NDArray:
-    """The nonlinear plant's outputs (rows as ``NONLINEAR_OUTPUTS``) for states over time."""
+                  load_torque: NDArray, *, torque: NDArray | None = None) -> NDArray:
+    """The nonlinear plant's outputs (rows as ``NONLINEAR_OUTPUTS``) for states over time; the
+    ``dq`` law's ``torque`` (N m, one per state) is its integrator's."""
     c_mech, d_torque = model.output_matrices()
     omega = states[1]
-    torque = electromagnetic_torque(model.torque_law, model.drive, supply_freq, omega)
+    if model.torque_law == "dq":
+        if torque is None:
+            raise ParameterError("the dq law's outputs need the integrator's torque series")
+        torque = np.asarray(torque, dtype=float)
+    else:
+        torque = electromagnetic_torque(model.torque_law, model.drive, supply_freq, omega)
     net = torque - model.friction_torque(model.ratio * omega) - load_torque
     y = c_mech @ states + np.outer(d_torque, net)
     slip_speed = 2 * math.pi * supply_freq / model.drive.pole_pairs - omega

@@ -1,0 +1,136 @@
+"""The dynamic induction machine (mdfms_ctrl.model.induction, the ``dq`` law) against independent
+references: its steady state against the design's Kloss curve, and its transients against
+motulator's Gamma-model machine (Aalto University's open-source drive simulator) fed the same
+voltages."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from motulator.drive.model import InductionMachine as MotulatorMachine
+from motulator.drive.model import StiffMechanicalSystem
+from motulator.drive.utils import InductionMachinePars
+from scipy import integrate
+
+import mdfms_ctrl as mc
+from mdfms_ctrl.model.compiled_step import advance_dq_steps
+from mdfms_ctrl.model.drive import drive_constants, electromagnetic_torque
+from mdfms_ctrl.model.induction import InductionMachine, machine_derivatives
+
+FAMILY = ("seed", "heavy-gripper", "short-aluminium")
+
+
+def _design(name: str) -> mc.Design:
+    if name == "seed":
+        return mc.seed_design()
+    from pathlib import Path
+    return mc.load_design(Path(__file__).resolve().parents[1] / "designs" / "machines" / f"{name}.toml")
+
+
+@pytest.mark.parametrize("name", FAMILY)
+def test_steady_state_of_the_flux_equations_is_the_kloss_curve(name):
+    """The rotor flux's fixed point of the dynamic equations (solved numerically, not the closed
+    form) at a held rated stator flux gives the design's Kloss torque to 1e-9, from standstill
+    slip to three times the critical slip, motoring and braking."""
+    design = _design(name)
+    machine = InductionMachine.of(design)
+    c = drive_constants(design)
+    p = c.pole_pairs
+    flux = machine.circuit.rated_flux
+    speed = 20.0  # rad/s of the shaft; the slip sets the supply frequency
+    for x in (-3.0, -1.0, -0.3, -0.02, 0.01, 0.2, 1.0, 2.5):
+        slip_speed = x * c.critical_slip_speed
+        omega_s = p * (speed + slip_speed)
+
+        def rotor_rate(psi_r: complex, omega_s: float = omega_s) -> complex:
+            rates, _ = machine_derivatives(np.array([flux, psi_r]), 0j, omega_s, speed,
+                                           machine.circuit, held_flux=True)
+            return complex(rates[1])
+
+        # the rotor flux's rate is affine in the rotor flux: its zero from two evaluations
+        offset = rotor_rate(0j)
+        fixed = -offset / (rotor_rate(1 + 0j) - offset)
+        assert abs(rotor_rate(fixed)) < 1e-9 * abs(offset)
+        _, torque = machine_derivatives(np.array([flux, fixed]), 0j, omega_s, speed,
+                                        machine.circuit, held_flux=True)
+        kloss = float(electromagnetic_torque("kloss", c, omega_s / (2 * math.pi), speed))
+        assert torque == pytest.approx(kloss, rel=1e-9), (x, torque, kloss)
+
+
+def _motulator_run(design, machine, times, freqs, inertia):
+    """motulator's machine and a rigid shaft fed ``u e^{j theta}`` step by step (the frequency
+    held over each step, the angle continuous), from zero flux: the stator-frame stator current,
+    the torque and the speed at the ends of the steps."""
+    c = machine.circuit
+    par = InductionMachinePars(n_p=c.pole_pairs, R_s=c.stator_resistance, R_r=c.rotor_resistance,
+                               L_ell=c.leakage_inductance, L_s=c.magnetizing_inductance)
+    motor, shaft = MotulatorMachine(par), StiffMechanicalSystem(J=inertia)
+
+    def rates(t, y, f, theta0, t0):
+        motor.state.psi_ss, motor.state.psi_rs = y[0] + 1j * y[1], y[2] + 1j * y[3]
+        shaft.state.w_M = y[4]
+        theta = theta0 + 2 * math.pi * f * (t - t0)
+        motor.inp.u_ss = machine.voltage(f) * np.exp(1j * theta)
+        motor.inp.w_M = y[4]
+        motor.set_outputs(t)
+        shaft.set_outputs(t)
+        shaft.inp.tau_M = motor.out.tau_M
+        d_psi_s, d_psi_r = motor.rhs()
+        d_w, _ = shaft.rhs()
+        return [d_psi_s.real, d_psi_s.imag, d_psi_r.real, d_psi_r.imag, d_w]
+
+    y, theta, out = np.zeros(5), 0.0, []
+    for k in range(len(freqs)):
+        t0, t1 = times[k], times[k + 1]
+        sol = integrate.solve_ivp(rates, (t0, t1), y, args=(freqs[k], theta, t0), method="DOP853",
+                                  rtol=1e-12, atol=1e-14)
+        y, theta = sol.y[:, -1], theta + 2 * math.pi * freqs[k] * (t1 - t0)
+        motor.state.psi_ss, motor.state.psi_rs = y[0] + 1j * y[1], y[2] + 1j * y[3]
+        motor.inp.w_M = y[4]
+        motor.set_outputs(t1)
+        out.append((motor.out.i_ss, motor.out.tau_M, y[4]))
+    return np.array(out)
+
+
+def test_transients_equal_motulators_over_a_magnetisation_a_start_and_a_reversal():
+    """The plain V/f inverter's voltage on the seed's motor and a rigid shaft (the motor's and
+    the screw's inertia): 0.15 s of DC magnetisation from zero flux, a ramp to 25 Hz, a reversal
+    to -25 Hz. The toolbox's compiled plant step and motulator's machine agree in the stator
+    current (stator frame), the torque and the speed to 1e-6 of each one's peak."""
+    design = mc.seed_design().replace(**{"model.torque_law": "dq", "drive.inverter": "vf"})
+    machine = InductionMachine.of(design)
+    inertia = drive_constants(design).shaft_inertia
+    h = 2e-3
+    times = np.arange(0.0, 0.9 + h / 2, h)
+    t = times[:-1]
+    freqs = np.where(t < 0.15, 0.0, np.clip((t - 0.15) * 100.0, 0.0, 25.0))
+    freqs = np.where(t > 0.5, np.clip(25.0 - (t - 0.5) * 200.0, -25.0, 25.0), freqs)
+    reference = _motulator_run(design, machine, times, freqs, inertia)
+
+    steps = len(freqs)
+    x, psi = np.zeros(2), np.zeros(4)
+    states, applied, torques = np.zeros((2, steps + 1)), np.zeros(steps + 1), np.zeros(steps + 1)
+    a = np.array([[0.0, 1.0], [0.0, 0.0]])
+    b = np.array([0.0, 1.0 / inertia])
+    c = machine.circuit
+    fluxes = []
+    for k in range(steps):  # one step a call, to read the fluxes after each
+        advance_dq_steps(x, psi, freqs[k:k + 1], math.inf, freqs[k], np.zeros(1), states,
+                         applied, torques, k, a, b, np.array([1.0, 0.0, 1.0]), machine.constants(),
+                         h, 40)
+        fluxes.append(psi.copy())
+    fluxes = np.array(fluxes)
+    theta = np.cumsum(2 * math.pi * freqs * h)
+    psi_s, psi_r = fluxes[:, 0] + 1j * fluxes[:, 1], fluxes[:, 2] + 1j * fluxes[:, 3]
+    i_r = (psi_r - psi_s) / c.leakage_inductance
+    current = (psi_s / c.magnetizing_inductance - i_r) * np.exp(1j * theta)
+
+    def close(ours, theirs):
+        return np.max(np.abs(ours - theirs)) / np.max(np.abs(theirs))
+
+    assert close(current, reference[:, 0]) < 1e-6
+    assert close(torques[1:], reference[:, 1].real) < 1e-6
+    assert close(states[1, 1:], reference[:, 2].real) < 1e-6
+    assert np.max(np.abs(reference[:, 2])) > 50  # it did start and reverse (rad/s)
