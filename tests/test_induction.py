@@ -6,27 +6,28 @@ voltages."""
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
 from motulator.drive.model import InductionMachine as MotulatorMachine
 from motulator.drive.model import StiffMechanicalSystem
 from motulator.drive.utils import InductionMachinePars
-from scipy import integrate
+from scipy import integrate, optimize
 
 import mdfms_ctrl as mc
 from mdfms_ctrl.model.compiled_step import advance_dq_steps
 from mdfms_ctrl.model.drive import drive_constants, electromagnetic_torque
 from mdfms_ctrl.model.induction import InductionMachine, machine_derivatives
 
+ROOT = Path(__file__).resolve().parents[1]
 FAMILY = ("seed", "heavy-gripper", "short-aluminium")
 
 
 def _design(name: str) -> mc.Design:
     if name == "seed":
         return mc.seed_design()
-    from pathlib import Path
-    return mc.load_design(Path(__file__).resolve().parents[1] / "designs" / "machines" / f"{name}.toml")
+    return mc.load_design(ROOT / "designs" / "machines" / f"{name}.toml")
 
 
 @pytest.mark.parametrize("name", FAMILY)
@@ -134,3 +135,49 @@ def test_transients_equal_motulators_over_a_magnetisation_a_start_and_a_reversal
     assert close(torques[1:], reference[:, 1].real) < 1e-6
     assert close(states[1, 1:], reference[:, 2].real) < 1e-6
     assert np.max(np.abs(reference[:, 2])) > 50  # it did start and reverse (rad/s)
+
+
+def _steady_torque(machine, slip_speed, speed=10.0):
+    """The torque of the rotor flux's fixed point of the dynamic equations at a held rated
+    stator flux and a slip speed (mechanical rad/s)."""
+    p = machine.circuit.pole_pairs
+    omega_s = p * (speed + slip_speed)
+
+    def rotor_rate(psi_r):
+        rates, _ = machine_derivatives(np.array([machine.circuit.rated_flux, psi_r]), 0j, omega_s,
+                                       speed, machine.circuit, held_flux=True)
+        return complex(rates[1])
+
+    offset = rotor_rate(0j)
+    fixed = -offset / (rotor_rate(1 + 0j) - offset)
+    return machine_derivatives(np.array([machine.circuit.rated_flux, fixed]), 0j, omega_s, speed,
+                               machine.circuit, held_flux=True)[1]
+
+
+@pytest.mark.parametrize("name", FAMILY)
+def test_the_nameplate_comes_back_from_the_estimated_circuit(name):
+    """Round trip: the circuit estimated from the nameplate, stated as design keys, is taken as
+    stated; its steady state (the fixed point of the flux equations) gives back the nameplate:
+    the rated torque at the rated speed, the breakdown torque (the overload factor) and the
+    critical slip of seed Eq. 34, found by a search over the slip."""
+    design = _design(name)
+    estimated = InductionMachine.of(design).circuit
+    assert len(estimated.estimated) == 4
+    stated = design.replace(**{
+        "motor.stator_resistance": estimated.stator_resistance,
+        "motor.rotor_resistance": estimated.rotor_resistance,
+        "motor.leakage_inductance": estimated.leakage_inductance,
+        "motor.magnetizing_inductance": estimated.magnetizing_inductance})
+    machine = InductionMachine.of(stated)
+    assert machine.circuit.estimated == ()
+    c = drive_constants(design)
+    motor = design.motor
+    sync = 2 * math.pi * motor.rated_frequency / c.pole_pairs
+    rated_slip_speed = sync - motor.rated_speed_rpm * 2 * math.pi / 60
+    assert _steady_torque(machine, rated_slip_speed) == pytest.approx(
+        motor.rated_power / (motor.rated_speed_rpm * 2 * math.pi / 60), rel=1e-9)
+    best = optimize.minimize_scalar(lambda s: -_steady_torque(machine, s),
+                                    bounds=(0.0, sync), method="bounded",
+                                    options={"xatol": 1e-10})
+    assert -best.fun == pytest.approx(motor.overload_factor * c.rated_torque, rel=1e-9)
+    assert best.x / sync == pytest.approx(c.critical_slip, rel=1e-5)
