@@ -67,8 +67,10 @@ def test_bench_json(capsys):
     out = _json(capsys, "bench", "--quick", "--json")
     names = {row["name"] for row in out["benchmarks"]}
     assert names == {"build_model_10_modes", "simulate_1s_1khz_6_modes",
-                     "closed_loop_zv_5s_6_modes", "design_mpc_bank", "design_mpc_replan",
-                     "design_robust_plan", "mpc_step_median"}
+                     "simulate_1s_1khz_6_modes_dq_flux", "simulate_1s_1khz_6_modes_dq_vf",
+                     "closed_loop_zv_5s_6_modes", "closed_loop_zv_5s_6_modes_dq",
+                     "design_mpc_bank", "design_mpc_replan", "design_robust_plan",
+                     "mpc_step_median"}
     design = next(row for row in out["benchmarks"] if row["name"] == "design_mpc_bank")
     assert design["cold_s"] > 0 and design["warm_s"] > 0 and design["members"] == 3
     assert isinstance(design["meets_target_cold"], bool)

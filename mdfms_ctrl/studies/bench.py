@@ -41,8 +41,11 @@ def run_benchmarks(design: Design | None = None, *, quick: bool = False) -> list
       (target 50 ms);
     - ``simulate_1s_1khz_6_modes``: one second of the nonlinear plant (Kloss law, two-way
       coupling) on a 1 kHz grid with 6 modes, from standstill on a 10 Hz supply (target 0.2 s);
+      ``..._dq_flux`` and ``..._dq_vf`` the same on the ``dq`` plant (the machine's flux
+      dynamics) under each inverter (the same target);
     - ``closed_loop_zv_5s_6_modes``: 5 s of a ZV-shaped move in closed loop (target: 500 times
-      faster than real time; 100 times before the compiled inner loop);
+      faster than real time; 100 times before the compiled inner loop); ``..._dq`` on the ``dq``
+      plant under the ``flux`` inverter (target 100 times);
     - ``design_mpc_bank``, ``design_mpc_replan``, ``design_robust_plan``: :func:`design_benchmark`;
     - ``mpc_step_median``: :func:`mpc_benchmark`.
     """
@@ -66,7 +69,17 @@ def run_benchmarks(design: Design | None = None, *, quick: bool = False) -> list
 
     results.append({"name": "simulate_1s_1khz_6_modes", "target_s": 0.2,
                     **time_call(run, repeat=max(3, repeat // 4))})
+    for inverter in ("flux", "vf"):  # the induction machine's flux dynamics, in sub-steps
+        dq_design = design.replace(**{"model.torque_law": "dq", "drive.inverter": inverter})
+        dq_model = build_model(dq_design, modes=6, coupling="two-way")
+
+        def run_dq(dq_model=dq_model) -> None:
+            simulate(dq_model, t, 10.0)
+
+        results.append({"name": f"simulate_1s_1khz_6_modes_dq_{inverter}", "target_s": 0.2,
+                        **time_call(run_dq, repeat=max(3, repeat // 4))})
     results.append(_closed_loop_benchmark(design, repeat=max(3, repeat // 4)))
+    results.append(_closed_loop_benchmark(design, repeat=max(3, repeat // 4), law="dq"))
     results.append(design_benchmark(design, quick=quick))
     results.append(design_benchmark(design, quick=quick, controller="mpc-replan"))
     results.append(design_benchmark(design, quick=quick, controller="robust-plan"))
@@ -192,21 +205,25 @@ def mpc_benchmark(design: Design | None = None, *, steps: int = 200) -> dict[str
     return out
 
 
-def _closed_loop_benchmark(design: Design, *, repeat: int) -> dict[str, Any]:
+def _closed_loop_benchmark(design: Design, *, repeat: int, law: str = "kloss") -> dict[str, Any]:
     """A ZV-shaped 0.2 m move on the 6-mode nonlinear plant, simulated for 5 s.
 
-    Target: 500 times faster than real time, i.e. 10 ms for the 5 s run.
+    Target: 500 times faster than real time, i.e. 10 ms for the 5 s run; on the ``dq`` plant
+    (``law="dq"``, the ``flux`` inverter: ten Runge-Kutta sub-steps a millisecond) 100 times.
     """
     from ..control.controllers import make_controller, simulate_move
     from ..control.spec import MoveSpec
 
     spec = MoveSpec()
     setup = make_controller("zv", design, spec)
+    plant = design if law == "kloss" else design.replace(**{"model.torque_law": "dq",
+                                                            "drive.inverter": "flux"})
 
     def run() -> None:
-        simulate_move(setup, design, spec, duration=5.0)
+        simulate_move(setup, plant, spec, duration=5.0)
 
-    row = {"name": "closed_loop_zv_5s_6_modes", "target_s": 5.0 / 500,
+    name = "closed_loop_zv_5s_6_modes" + ("" if law == "kloss" else "_dq")
+    row = {"name": name, "target_s": 5.0 / (500 if law == "kloss" else 100),
            **time_call(run, repeat=repeat)}
     row["real_time_factor"] = 5.0 / row["median_s"]
     return row
