@@ -181,3 +181,21 @@ def test_the_nameplate_comes_back_from_the_estimated_circuit(name):
                                     options={"xatol": 1e-10})
     assert -best.fun == pytest.approx(motor.overload_factor * c.rated_torque, rel=1e-9)
     assert best.x / sync == pytest.approx(c.critical_slip, rel=1e-5)
+
+
+def test_the_drive_aware_robust_plan_holds_on_the_flux_inverter():
+    """The seed's robust plan on the dq plant under the flux-holding inverter: with the command
+    inverted through the machine's flux dynamics (the design says dq) it settles within 3 % of
+    its time on the Kloss plant; the Kloss command, made for a design that does not say dq, is
+    later on the same plant (the rotor flux's 21 ms lag and the 22 Hz electromechanical mode)."""
+    seed = mc.seed_design()
+    dq = seed.replace(**{"model.torque_law": "dq", "drive.inverter": "flux"})
+    spec = mc.MoveSpec.for_design(seed)
+    kloss_time = mc.simulate_move(mc.make_controller("robust-plan", seed, spec), seed,
+                                  spec).metrics.settling_time
+    aware = mc.simulate_move(mc.make_controller("robust-plan", dq, spec), dq,
+                             spec).metrics.settling_time
+    unaware = mc.simulate_move(mc.make_controller("robust-plan", seed, spec), dq,
+                               spec).metrics.settling_time
+    assert aware <= 1.03 * kloss_time, (aware, kloss_time)
+    assert unaware > aware, (unaware, aware)

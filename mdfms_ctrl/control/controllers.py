@@ -58,6 +58,7 @@ from .spec import (
     design_model,
     plan_move,
     plant_for,
+    plant_law,
 )
 from .tuning import EI_STANDARD_TOLERANCE, ei_tolerance
 
@@ -155,7 +156,7 @@ def _design_controller(name: str, design: Design, spec: MoveSpec, *,
         return replanning_mpc(design, spec, lqg_weights, replan_settings)
     if name == "mpc-plan":
         planned = plan_for_move(model, spec)
-        command = drive_command(planned, model)  # the plant's drive is on the Kloss curve
+        command = drive_command(planned, model, machine=plant_law(design))
         return ControllerSetup(name=name, controller=FeedforwardController(command, spec.dt),
                                move=planned_move(spec, planned.duration), plan=planned)
     lqg, reference = deviation_design(design, spec, lqg_weights)

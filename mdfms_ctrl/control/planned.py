@@ -51,6 +51,7 @@ from .spec import (
     ControllerSetup,
     MoveSpec,
     design_model,
+    plant_law,
     scale_first_mode,
 )
 from .tuning import EI_SETTLING_SHARE
@@ -203,7 +204,7 @@ def robust_plan(design: Design, spec: MoveSpec) -> ControllerSetup:
                                 a_max=spec.a_max, tolerance=ROBUST_TOLERANCE,
                                 tip_bound=spec.tip_bound, band=band, guess=guess,
                                 j_max=spec.j_max if spec.profile == "s-curve" else None)
-    command = drive_command(planned, model)
+    command = drive_command(planned, model, machine=plant_law(design))
     return ControllerSetup(name="robust-plan", controller=FeedforwardController(command, spec.dt),
                            move=planned_move(spec, planned.duration), plan=planned)
 

@@ -582,7 +582,8 @@ def _interior_point(*problem: Any) -> tuple[NDArray | None, bool]:
     return solution.x, solution.full_accuracy
 
 
-def drive_command(plan: MovePlan, model: CoupledModel) -> NDArray[np.float64]:
+def drive_command(plan: MovePlan, model: CoupledModel, *,
+                  machine: str = "kloss") -> NDArray[np.float64]:
     """The plan's supply frequencies for the plant's drive: on the Kloss curve instead of the V/f
     line, and slewing at its rate limit instead of stepping.
 
@@ -595,13 +596,28 @@ def drive_command(plan: MovePlan, model: CoupledModel) -> NDArray[np.float64]:
     :func:`slew_compensated` steps a little further so that each sample's area is the target's,
     and its last two commands stop the motor where the plan stops (docs/notes, note 11: the robust
     plan's 63 checks all settle by its end, within 0.087 mm).
+
+    ``machine="dq"``: the plant is the induction machine with its flux dynamics (the design's
+    ``dq`` law): under the flux-holding inverter the commands are the machine's inversion along
+    the plan (:func:`~mdfms_ctrl.control.drive_inversion.dq_command`), the drive's slew included,
+    with samples at rest after the plan's end while the fluxes settle; under the plain V/f
+    inverter, the Kloss commands.
     """
     from ..model.plant import build_model
     from .moves import slip_speed_for_torque
 
     sys = linear_model(model, supply_freq=0.0, dt=plan.dt)
-    speeds = zoh_states(sys.A, sys.B[:, 0], plan.command)[:-1, 1]  # at each sample's start
     p = model.drive.pole_pairs
+    # the machine's flux dynamics, inverted; not under the plain V/f inverter, where the
+    # sample-by-sample inversion swings the command to the slew's limits at low frequency
+    # (docs/controllers.md, "On the dq plant")
+    if machine == "dq" and (model.design.drive.inverter or "flux") == "flux":
+        from .drive_inversion import dq_command
+        speeds = zoh_states(sys.A, sys.B[:, 0], plan.command)[:, 1]
+        middle = 0.5 * (speeds[:-1] + speeds[1:])
+        torque = model.drive.vf_gradient * (2 * np.pi * plan.command / p - middle)
+        return dq_command(model, speeds, torque, plan.dt)
+    speeds = zoh_states(sys.A, sys.B[:, 0], plan.command)[:-1, 1]  # at each sample's start
     slip_vf = 2 * np.pi * plan.command / p - speeds
     torque = model.drive.vf_gradient * slip_vf
     kloss = build_model(model.design, modes=model.modes, coupling=model.coupling,

@@ -60,6 +60,7 @@ __all__ = [
     "move_ignores",
     "plan_move",
     "plant_for",
+    "plant_law",
     "scale_first_mode",
 ]
 
@@ -436,8 +437,13 @@ def design_model(design: Design, spec: MoveSpec) -> CoupledModel:
 def plant_for(design: Design, spec: MoveSpec) -> CoupledModel:
     """The simulated plant: ``plant_modes`` modes, two-way coupling, the Kloss law or, where the
     design says ``model.torque_law = "dq"``, the induction machine's flux dynamics."""
-    law = "dq" if design.model.torque_law == "dq" else "kloss"
-    return build_model(design, modes=spec.plant_modes, coupling="two-way", torque_law=law)
+    return build_model(design, modes=spec.plant_modes, coupling="two-way",
+                       torque_law=plant_law(design))
+
+
+def plant_law(design: Design) -> str:
+    """The simulated plant's torque law: ``dq`` where the design says so, else ``kloss``."""
+    return "dq" if design.model.torque_law == "dq" else "kloss"
 
 
 def move_ignores(key: str, value: str = "") -> str | None:
