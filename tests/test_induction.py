@@ -8,17 +8,21 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
+import control as ct
 import numpy as np
 import pytest
 from motulator.drive.model import InductionMachine as MotulatorMachine
 from motulator.drive.model import StiffMechanicalSystem
 from motulator.drive.utils import InductionMachinePars
+from numpy.typing import NDArray
 from scipy import integrate, optimize
 
 import mdfms_ctrl as mc
 from mdfms_ctrl.model.compiled_step import advance_dq_steps
 from mdfms_ctrl.model.drive import drive_constants, electromagnetic_torque
 from mdfms_ctrl.model.induction import InductionMachine, machine_derivatives
+from mdfms_ctrl.model.plant import build_model, linear_model
+from mdfms_ctrl.model.simulate import simulate
 
 ROOT = Path(__file__).resolve().parents[1]
 FAMILY = ("seed", "heavy-gripper", "short-aluminium")
@@ -199,3 +203,54 @@ def test_the_drive_aware_robust_plan_holds_on_the_flux_inverter():
                                spec).metrics.settling_time
     assert aware <= 1.03 * kloss_time, (aware, kloss_time)
     assert unaware > aware, (unaware, aware)
+
+
+@pytest.mark.parametrize("inverter", ["flux", "vf"])
+def test_the_linearised_dq_plant_is_the_nonlinear_plant_for_a_small_step(inverter):
+    """The dq plant's named StateSpace (the fluxes as states) against the nonlinear dq plant's
+    simulation from the magnetised standstill, for small supply-frequency steps (no friction,
+    which would hold the slider): the slider position and the motor speed agree to 1e-3 of their
+    peaks over 0.4 s for a 0.002 Hz step, through the 22 Hz electromechanical transient, and the
+    difference falls in proportion to the step (it is the equations' second-order part: a 0.01 Hz
+    step leaves more than three times as much). The quasi-static Kloss model misses by ten times
+    more: the flux's lag is what the states add."""
+    design = mc.seed_design().replace(**{"model.torque_law": "dq", "drive.inverter": inverter,
+                                         "slider.friction": 0.0, "screw.friction": 0.0})
+    model = build_model(design, modes=2, coupling="two-way")
+    t = np.arange(401) * 1e-3
+    sys = linear_model(model, supply_freq=0.0)
+    assert "psi_r_d" in sys.state_labels
+    assert sys.nstates == model.n_states + (2 if inverter == "flux" else 4)
+    kloss = linear_model(build_model(design, modes=2, coupling="two-way", torque_law="kloss"),
+                         supply_freq=0.0)
+    labels = ["slider_pos", "motor_speed"]
+
+    def misses(step: float) -> tuple[NDArray, NDArray]:
+        nonlinear = simulate(model, t, step)
+        ours = np.array([nonlinear.outputs[list(nonlinear.output_labels).index(name)]
+                         for name in labels])
+        peaks = np.max(np.abs(ours), axis=1)
+        u = np.full(len(t), step)
+        linear = ct.forced_response(sys[labels, "supply_freq"], T=t, U=u).outputs
+        quasi = ct.forced_response(kloss[labels, "supply_freq"], T=t, U=u).outputs
+        return (np.max(np.abs(linear - ours), axis=1) / peaks,
+                np.max(np.abs(quasi - ours), axis=1) / peaks)
+
+    small, quasi_static = misses(0.002)
+    larger, _ = misses(0.01)
+    assert np.all(small < 1e-3), small
+    assert np.all(larger > 3 * small), (larger, small)
+    assert np.all(quasi_static > 10 * small), (quasi_static, small)
+
+
+def test_the_lqgs_loop_on_the_linearised_dq_plant_is_stable_under_both_inverters():
+    """The seed's LQG closed around the dq plant's linearisation at standstill (6 modes, the
+    fluxes as states, the delay it was designed for): every pole inside the unit circle, as on
+    the quasi-static plant it was designed on."""
+    from mdfms_ctrl.control.lqg import closed_loop_spectral_radius
+
+    seed = mc.seed_design()
+    lqg = mc.make_controller("lqg", seed, mc.MoveSpec.for_design(seed)).lqg
+    for inverter in ("flux", "vf"):
+        dq = seed.replace(**{"model.torque_law": "dq", "drive.inverter": inverter})
+        assert closed_loop_spectral_radius(lqg, dq) < 1.0, inverter

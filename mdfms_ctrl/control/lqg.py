@@ -643,13 +643,16 @@ class LQGController:
 def closed_loop_spectral_radius(design: LQGDesign, plant: Design, *, modes: int = 6,
                                 delay_samples: int | None = None) -> float:
     """The largest pole magnitude of the LQG's linear closed loop with ``plant`` (its linear model,
-    ``modes`` modes, two-way, ``vf``, ZOH at the LQG's sample time), the command reaching the drive
-    ``delay_samples`` late (default: the delay the design predicts across): below 1 is stable.
+    ``modes`` modes, two-way, ``vf``, ZOH at the LQG's sample time; a plant whose design says
+    ``dq``: the machine's fluxes as states, linearised at standstill), the command reaching the
+    drive ``delay_samples`` late (default: the delay the design predicts across): below 1 is
+    stable.
 
     Without active constraints the MPC's law is the LQR's (tests/test_mpc.py), so this is also the
     linear stability check of an MPC member with this LQG's filter and gain.
     """
-    model = build_model(plant, modes=modes, coupling="two-way", torque_law="vf")
+    law = "dq" if plant.model.torque_law == "dq" else "vf"
+    model = build_model(plant, modes=modes, coupling="two-way", torque_law=law)
     sys = linear_model(model, supply_freq=0.0, dt=design.dt)[["slider_pos", "root_strain"],
                                                             "supply_freq"]
     delay = design.delay if delay_samples is None else delay_samples

@@ -50,11 +50,14 @@ from .parameters import Design
 
 __all__ = [
     "DEFAULT_RATED_VOLTAGE",
+    "FLUX_STATES",
     "INVERTERS",
     "MAGNETIZING_CURRENT_SHARE",
     "EquivalentCircuit",
+    "FluxLinearisation",
     "InductionMachine",
     "equivalent_circuit",
+    "flux_linearisation",
     "machine_derivatives",
 ]
 
@@ -246,3 +249,79 @@ class InductionMachine:
         c = self.circuit
         fastest = c.leakage_inductance / (c.stator_resistance + c.rotor_resistance)
         return min(1e-4, 0.1 * fastest)
+
+
+FLUX_STATES = ("psi_s_d", "psi_s_q", "psi_r_d", "psi_r_q")
+"""The flux linkages' names as states of the linearised ``dq`` plant (V s, synchronous frame; the
+``flux`` inverter's plant has the rotor's two only)."""
+
+
+@dataclass(frozen=True)
+class FluxLinearisation:
+    """The machine's flux equations (M20-M23, docs/model.md section 9) linearised about steady
+    operation at a supply frequency and a shaft speed, in real coordinates.
+
+    Attributes
+    ----------
+    names
+        The flux states (:data:`FLUX_STATES`, or the rotor's two under the ``flux`` inverter).
+    flux
+        The steady fluxes, V s.
+    a
+        ``d(flux rates) / d(flux)``.
+    speed_column, frequency_column
+        ``d(flux rates) / d omega`` (per rad/s of the shaft) and ``d(flux rates) / d f`` (per Hz;
+        at 0 Hz the plain inverter's voltage is taken for a small positive frequency).
+    torque_row
+        ``dM / d(flux)``, N m per V s.
+    torque
+        The steady torque, N m.
+    """
+
+    names: tuple[str, ...]
+    flux: NDArray[np.float64]
+    a: NDArray[np.float64]
+    speed_column: NDArray[np.float64]
+    frequency_column: NDArray[np.float64]
+    torque_row: NDArray[np.float64]
+    torque: float
+
+
+def flux_linearisation(machine: InductionMachine, supply_freq: float,
+                       speed: float) -> FluxLinearisation:
+    """The flux equations about their steady state at ``supply_freq`` (Hz) and the shaft's
+    ``speed`` (rad/s): the rates are affine in the fluxes and bilinear in the speed and the
+    frequency, so the steady state is one linear solve and central differences are exact to
+    rounding (:class:`FluxLinearisation`)."""
+    held = machine.held_flux
+    names = FLUX_STATES[2:] if held else FLUX_STATES
+    c = machine.circuit
+
+    def rates(v: NDArray, f: float, w: float) -> tuple[NDArray, float]:
+        psi_s = complex(c.rated_flux) if held else complex(v[0], v[1])
+        psi_r = complex(v[-2], v[-1])
+        u_s = machine.voltage(f if f != 0 else 1e-9)
+        d, torque = machine_derivatives(np.array([psi_s, psi_r]), u_s, 2 * math.pi * f, w, c,
+                                        held_flux=held)
+        out = [d[1].real, d[1].imag] if held else [d[0].real, d[0].imag, d[1].real, d[1].imag]
+        return np.array(out), torque
+
+    n = len(names)
+    offset, _ = rates(np.zeros(n), supply_freq, speed)
+    a = np.column_stack([rates(e, supply_freq, speed)[0] - offset for e in np.eye(n)])
+    flux = np.linalg.solve(a, -offset)
+    _, torque = rates(flux, supply_freq, speed)
+    step_w = 1e-3 * max(1.0, abs(speed))
+    speed_column = (rates(flux, supply_freq, speed + step_w)[0]
+                    - rates(flux, supply_freq, speed - step_w)[0]) / (2 * step_w)
+    step_f = 1e-3 * max(1.0, abs(supply_freq))
+    low = supply_freq - step_f if supply_freq != 0 else 0.0
+    frequency_column = ((rates(flux, supply_freq + step_f, speed)[0] - rates(flux, low, speed)[0])
+                        / (supply_freq + step_f - low))
+    step_psi = 1e-6 * max(1.0, float(np.max(np.abs(flux))))
+    torque_row = np.array([(rates(flux + step_psi * e, supply_freq, speed)[1]
+                            - rates(flux - step_psi * e, supply_freq, speed)[1]) / (2 * step_psi)
+                           for e in np.eye(n)])
+    return FluxLinearisation(names=names, flux=flux, a=a, speed_column=speed_column,
+                             frequency_column=frequency_column, torque_row=torque_row,
+                             torque=float(torque))

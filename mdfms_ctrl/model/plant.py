@@ -34,6 +34,7 @@ from ..checks import check_number
 from ..errors import ParameterError
 from .beam import ArmMatrices, rayleigh_ritz
 from .drive import DriveConstants, drive_constants, electromagnetic_torque, torque_gradients
+from .induction import InductionMachine, flux_linearisation
 from .parameters import Design
 
 __all__ = [
@@ -316,13 +317,16 @@ def linear_model(
         Inputs ``supply_freq`` (Hz), ``load_torque`` (N m, an extra load at the shaft); outputs
         ``slider_pos`` (m), ``slider_vel`` (m/s), ``motor_speed`` (rad/s), ``tip_deflection``
         (m, relative to the slider), ``root_strain`` (-), ``tip_accel`` (m/s^2, absolute);
-        states ``slider_pos``, ``motor_speed``, ``mode<i>``, ``mode<i>_rate``. All signals are
-        deviations from the operating point (:func:`operating_point`).
+        states ``slider_pos``, ``motor_speed``, ``mode<i>``, ``mode<i>_rate`` (the ``dq`` law:
+        and the machine's fluxes, :func:`_linear_dq_model`). All signals are deviations from the
+        operating point (:func:`operating_point`).
     """
     if not isinstance(model, CoupledModel):
         raise ParameterError(f"model = {model!r:.80} is not a CoupledModel (build one with "
                              "build_model)")
     op = operating_point(model, supply_freq)
+    if model.torque_law == "dq":
+        return _linear_dq_model(model, op, dt=dt, name=name)
     d_freq, d_speed = torque_gradients(model.torque_law, model.drive, op.supply_freq,
                                        op.motor_speed)
     a = model.a_mech.copy()
@@ -338,6 +342,33 @@ def linear_model(
         return sys
     dt = check_number("dt", dt, "s", low=0, low_open=True)
     return sys.sample(dt, method="zoh", name=name)
+
+
+def _linear_dq_model(model: CoupledModel, op: OperatingPoint, *, dt: float | None,
+                     name: str) -> ct.StateSpace:
+    """The ``dq`` plant linearised about ``op``: the mechanics and the arm driven by the
+    machine's torque, a function of its fluxes, whose rates take the shaft's speed and the supply
+    frequency (:func:`~mdfms_ctrl.model.induction.flux_linearisation`; the friction left out, as
+    for the other laws). States: the mechanical ones, then the fluxes."""
+    flux = flux_linearisation(InductionMachine.of(model.design, model.drive), op.supply_freq,
+                              op.motor_speed)
+    n, nf = model.n_states, len(flux.names)
+    a = np.zeros((n + nf, n + nf))
+    a[:n, :n] = model.a_mech
+    a[:n, n:] = np.outer(model.b_torque, flux.torque_row)
+    a[n:, n:] = flux.a
+    a[n:, 1] = flux.speed_column
+    b = np.zeros((n + nf, 2))
+    b[n:, 0] = flux.frequency_column
+    b[:n, 1] = -model.b_torque
+    c_mech, d_torque = model.output_matrices()
+    c = np.hstack([c_mech, np.outer(d_torque, flux.torque_row)])
+    d = np.column_stack([np.zeros(len(d_torque)), -d_torque])
+    sys = ct.ss(a, b, c, d, inputs=list(INPUTS), outputs=list(LINEAR_OUTPUTS),
+                states=[*model.state_names, *flux.names], name=name)
+    if dt is None:
+        return sys
+    return sys.sample(check_number("dt", dt, "s", low=0, low_open=True), method="zoh", name=name)
 
 
 def coupled_modes(
