@@ -23,7 +23,8 @@ SHARED = ["errors", "checks", "threads", "console"]
 LAYERS = {
     "model": ["parameters", "beam", "drive", "induction", "plant", "compiled_step", "simulate",
               "closed_form", "analysis", "metrics", "closed_loop"],
-    "control": ["moves", "shaping", "tuning", "lqg", "interior_point", "mpc", "mpc_reference",
+    "control": ["moves", "shaping", "tuning", "lqg", "interior_point", "daqp_qp", "mpc",
+                "mpc_reference",
                 "plan_cache", "band_planner", "drive_inversion", "planner", "limits", "adaptive",
                 "estimation", "latency", "rebase", "replanning", "spec", "planned", "controllers",
                 "bands"],

@@ -570,3 +570,52 @@ def test_controllers_are_designed_on_one_blas_thread(seed, monkeypatch):
     make_controller("zv", seed, MoveSpec(dt=0.01))
     assert during and set(during) == {1}
     assert blas_threads() == before
+
+
+def test_daqp_solves_the_condensed_qp_as_the_cvxpy_statement_does(single):
+    """The condensed QP on DAQP (the dual active-set solver) against the readable cvxpy statement
+    solved by Clarabel, an interior-point method: the same corrections to 1e-6 on random states
+    and samples; the second solve of the same QP starts from the working set and takes no
+    iteration beyond it."""
+    ctrl = single.controller
+    qp = CondensedMPC(single.lqg, ctrl.limits,
+                      MPCSettings(horizon_samples=30, rate_weight=1e-3, solver="daqp"),
+                      pole_pairs=2, ratio=0.005)
+    readable = CvxpyMPC(qp, solver="CLARABEL")
+    rng = np.random.default_rng(7)
+    for _ in range(4):
+        x0, du_prev, u_prev, k = _random_case(rng, ctrl, qp.nx)
+        vectors = qp.qp_vectors(x0, du_prev, u_prev, ctrl.reference, k)
+        status, z, _ = qp.solve(*[v.copy() for v in vectors], None)
+        assert status == "DAQP_SOLVED"
+        status_cv, du_cv = readable.step(x0, du_prev, u_prev, ctrl.reference, k)
+        assert status_cv == "optimal"
+        np.testing.assert_allclose(z[:qp.n], du_cv, atol=1e-6 * max(1.0, np.abs(du_cv).max()))
+        again, z_again, iterations = qp.solve(*qp.qp_vectors(x0, du_prev, u_prev,
+                                                               ctrl.reference, k), None)
+        assert again == "DAQP_SOLVED" and iterations <= 1
+        np.testing.assert_allclose(z_again, z, atol=1e-9)
+
+
+def test_the_mpc_on_daqp_settles_the_seed_move_as_on_osqp(seed, single):
+    """The single-model MPC with DAQP in the loop settles the nominal seed move within a sample
+    of the same MPC on OSQP, never falling back."""
+    spec = MoveSpec(dt=DT)
+    on_osqp = simulate_move(single, seed, spec)
+    daqp_setup = dataclasses.replace(single, controller=_fresh(single, solver="daqp"))
+    on_daqp = simulate_move(daqp_setup, seed, spec)
+    assert on_daqp.controller_stats["fallbacks"] == 0
+    assert set(on_daqp.controller_stats["solver_outcomes"]) == {"DAQP_SOLVED"}
+    assert abs(on_daqp.metrics.settling_time - on_osqp.metrics.settling_time) <= DT + 1e-9
+
+
+def test_a_daqp_solve_stopped_by_its_iteration_bound_falls_back(single):
+    """DAQP bounded to one iteration: the steps it cannot finish fall back to the shifted plan
+    and are counted by DAQP's outcome; every command finite and within the drive's limits."""
+    ctrl = _fresh(single, solver="daqp", max_iter=1)
+    commands = [ctrl.step(k * DT, Measurement(slider_pos=1e-3 * k, root_strain=1e-6))
+                for k in range(40)]
+    outcomes = ctrl.stats()["solver_outcomes"]
+    assert ctrl.fallbacks > 0 and outcomes.get("DAQP_ITERATION_LIMIT", 0) == ctrl.fallbacks
+    assert np.all(np.isfinite(commands))
+    assert np.max(np.abs(commands)) <= ctrl.limits.max_frequency

@@ -7,7 +7,8 @@ Modules in the order of their dependencies (each imports only those above it and
 ``tuning``         the rules of every default: sample times, horizons, roll-offs, tip bound, EI's V
 ``lqg``            LQR/LQG with integral action and a Kalman filter
 ``interior_point`` QPs (and cones) to high accuracy with Clarabel, duals in OSQP's convention
-``mpc``            model-predictive control on OSQP (condensed QP, safe fallback)
+``daqp_qp``        the condensed MPC QP on DAQP, the dual active-set solver (a second solver)
+``mpc``            model-predictive control on OSQP or DAQP (condensed QP, safe fallback)
 ``mpc_reference``  the same QP in the textbook sparse OSQP layout and in cvxpy (tests, benchmarks)
 ``plan_cache``     the on-disk cache of minimum-time plans (a key that holds all they depend on)
 ``band_planner``   the robust plan's condensed form and its interior-point method

@@ -49,6 +49,7 @@ from numpy.typing import NDArray
 from ..checks import check_integer, check_number
 from ..errors import ParameterError
 from ..model.closed_loop import Measurement, reachable_command
+from .daqp_qp import DaqpQP
 from .interior_point import solve_qp
 from .lqg import LQGDesign, ModalProjector, RollOff, measurement_update, run_reference
 
@@ -114,6 +115,10 @@ class MPCSettings:
     adaptive_rho: bool = True
     """OSQP's step-size adaptation every few iterations (deterministic: by iteration count, not by
     time); the C export's generated solver adapts it the same way."""
+    solver: str = "osqp"
+    """The QP solver in the loop: ``"osqp"`` (ADMM, the settings above) or ``"daqp"`` (the dual
+    active-set solver, :mod:`~mdfms_ctrl.control.daqp_qp`: exact to its tolerances, the working
+    set carried between samples, ``max_iter`` its iteration bound)."""
 
     def __post_init__(self) -> None:
         check_integer("MPC setting horizon_samples", self.horizon_samples, low=2, high=1000,
@@ -127,6 +132,9 @@ class MPCSettings:
         for name in ("rate_weight", "soft_penalty", "eps_abs", "eps_rel"):
             check_number(f"MPC setting {name}", getattr(self, name), low=0)
         check_number("MPC setting rho_admm", self.rho_admm, low=0, low_open=True)
+        if self.solver not in ("osqp", "daqp"):
+            raise ParameterError(f"MPC setting solver = {self.solver!r} is not one of "
+                                 '"osqp", "daqp"')
         for name in ("polish", "cost_scale", "adaptive_rho"):
             if not isinstance(getattr(self, name), bool):
                 raise ParameterError(f"MPC setting {name} = {getattr(self, name)!r} must be "
@@ -373,6 +381,12 @@ class CondensedMPC:
         """(Re)create the OSQP solver: a fresh one has no warm-start or adaptive-rho history."""
         self._pending_start: tuple[NDArray, NDArray] | None = None
         settings = self.settings
+        if settings.solver == "daqp":  # the box and the slacks' signs are its simple bounds
+            n_slack = len(SOFT_KINDS)
+            simple = np.concatenate([np.arange(self.n),
+                                     np.arange(self.n_rows - n_slack, self.n_rows)])
+            self._daqp = DaqpQP(self._p, self._a_dense, simple, max_iter=settings.max_iter)
+            return
         self._solver = osqp.OSQP()
         self._solver.setup(self._p, self.q_setup, self._a, -np.ones(self.n_rows),
                            np.ones(self.n_rows), verbose=False, eps_abs=settings.eps_abs,
@@ -428,6 +442,8 @@ class CondensedMPC:
             return "not_finite", None, 0
         if np.any(lower > upper):
             return "bounds_crossed", None, 0
+        if self.settings.solver == "daqp":
+            return self._solve_daqp(q, lower, upper)
         try:
             solver = self._live_solver()
             solver.update(q=q, l=lower, u=upper)
@@ -448,6 +464,26 @@ class CondensedMPC:
         self.last_duals = result.y
         self._last_good = (solution, np.asarray(result.y, dtype=float))
         return status.name, solution, iterations
+
+    def _solve_daqp(self, q: NDArray, lower: NDArray, upper: NDArray
+                    ) -> tuple[str, NDArray | None, int]:
+        """:meth:`solve` on DAQP (its working set is its warm start)."""
+        if self._pending_start is not None:
+            self._pending_start = None
+            self._daqp.restart()
+        try:
+            self._daqp.update(q, lower, upper)
+            result = self._daqp.solve()
+        except (ValueError, RuntimeError, ArithmeticError):
+            self._daqp.restart()
+            return "exception", None, 0
+        if not result.solved or result.x is None:
+            return result.status, None, result.iterations
+        if not self.plausible(result.x, lower, upper):
+            return "implausible", None, result.iterations
+        self.last_duals = result.y
+        self._last_good = (result.x, result.y)
+        return result.status, result.x, result.iterations
 
     def plausible(self, solution: NDArray, lower: NDArray, upper: NDArray) -> bool:
         """Whether a "solved" solution is one: finite, of the right size, within every row's
@@ -484,6 +520,8 @@ class CondensedMPC:
         """Warm-start the next solve at the QP's exact optimum and its duals (interior point,
         :func:`~mdfms_ctrl.control.interior_point.solve_qp`); False, nothing changed, if it found
         none."""
+        if self.settings.solver == "daqp":  # an active-set solve is exact: nothing to start
+            return False
         exact = solve_qp(self._p, q, self._a, lower, upper)
         if exact.x is None or exact.duals is None or not exact.full_accuracy:
             return False
@@ -491,11 +529,17 @@ class CondensedMPC:
         return True
 
     def warm(self, x: NDArray, y: NDArray | None) -> None:
-        """Warm-start the next solve at primal ``x`` and dual ``y`` (zeros where ``None``)."""
+        """Warm-start the next solve at primal ``x`` and dual ``y`` (zeros where ``None``; DAQP
+        starts from its working set instead)."""
+        if self.settings.solver == "daqp":
+            return
         self._live_solver().warm_start(x=x, y=np.zeros(self.n_rows) if y is None else y)
 
     def set_max_iter(self, max_iter: int) -> None:
-        """Change OSQP's iteration limit (the matrices stay)."""
+        """Change the solver's iteration limit (the matrices stay)."""
+        if self.settings.solver == "daqp":
+            self._daqp.set_max_iter(max_iter)
+            return
         self._live_solver().update_settings(max_iter=max_iter)
 
     @property

@@ -5,6 +5,9 @@
   ``np.hstack`` every step.
 - :class:`CvxpyMPC`: the same problem written plainly in cvxpy with ``Parameter`` objects: the readable
   statement of what :class:`~mdfms_ctrl.control.mpc.CondensedMPC` solves.
+- :class:`ProxsuiteMPC`: the condensed QP itself on proxsuite's dense ProxQP (an augmented-Lagrangian
+  interior solver), warm-started from its previous result: a third solver beside OSQP and DAQP for
+  the benchmarks.
 
 Both take a :class:`~mdfms_ctrl.control.mpc.CondensedMPC` and read its model, weights and constraint
 rows, so
@@ -22,7 +25,7 @@ from numpy.typing import NDArray
 
 from .mpc import SOFT_KINDS, CondensedMPC, MPCReference
 
-__all__ = ["CvxpyMPC", "TextbookSparseMPC"]
+__all__ = ["CvxpyMPC", "ProxsuiteMPC", "TextbookSparseMPC"]
 
 
 def _input_offsets(mpc: CondensedMPC, ref: MPCReference, k: int, u_prev: float
@@ -166,3 +169,44 @@ def _psd_sqrt(m: NDArray) -> NDArray:
     """A square root ``R`` with ``R^T R = m`` of a symmetric PSD matrix."""
     values, vectors = np.linalg.eigh(0.5 * (m + m.T))
     return (vectors * np.sqrt(np.clip(values, 0, None))).T
+
+
+PROXSUITE_INFINITY = 1e20
+"""The bound proxsuite is given for an infinite one."""
+
+
+class ProxsuiteMPC:
+    """The condensed QP of a :class:`~mdfms_ctrl.control.mpc.CondensedMPC` on proxsuite's dense
+    ProxQP: the same ``P``, ``A`` and each step's ``q``, ``l``, ``u``, its tolerances the MPC's,
+    warm-started from the previous result."""
+
+    def __init__(self, mpc: CondensedMPC) -> None:
+        import proxsuite
+
+        self.mpc = mpc
+        p, a = mpc.matrices
+        upper = p.toarray()
+        hessian = upper + np.triu(upper, 1).T
+        dense = a.toarray()
+        self.qp = proxsuite.proxqp.dense.QP(mpc.n_vars, 0, dense.shape[0])
+        self.qp.settings.eps_abs = mpc.settings.eps_abs
+        self.qp.settings.eps_rel = mpc.settings.eps_rel
+        self.qp.settings.max_iter = mpc.settings.max_iter
+        self.qp.settings.initial_guess = (
+            proxsuite.proxqp.InitialGuess.WARM_START_WITH_PREVIOUS_RESULT)
+        self._hessian, self._c = hessian, dense
+        self._ready = False
+
+    def step(self, x0: NDArray, du_prev: float, u_prev: float, ref: MPCReference, k: int
+             ) -> tuple[str, NDArray]:
+        """The MPC's vectors at sample ``k``, solved; (proxsuite's status, dU)."""
+        q, lower, upper = self.mpc.qp_vectors(x0, du_prev, u_prev, ref, k)
+        lower = np.clip(lower, -PROXSUITE_INFINITY, PROXSUITE_INFINITY)
+        upper = np.clip(upper, -PROXSUITE_INFINITY, PROXSUITE_INFINITY)
+        if not self._ready:
+            self.qp.init(self._hessian, q, None, None, self._c, lower, upper)
+            self._ready = True
+        else:
+            self.qp.update(g=q, l=lower, u=upper)
+        self.qp.solve()
+        return str(self.qp.results.info.status), np.array(self.qp.results.x[: self.mpc.n])

@@ -177,7 +177,8 @@ class ClosedLoopResult:
         out = []
         if stats.get("fallbacks"):
             outcomes = ", ".join(f"{k} x{v}" for k, v in stats.get("solver_outcomes", {}).items()
-                                 if k not in ("OSQP_SOLVED", "OSQP_SOLVED_INACCURATE"))
+                                 if k not in ("OSQP_SOLVED", "OSQP_SOLVED_INACCURATE",
+                                              "DAQP_SOLVED", "DAQP_SOLVED_SOFT"))
             out.append(f"{self.name}: {stats['fallbacks']} steps fell back to the previous plan "
                        f"({outcomes or 'no solution'})")
         if stats.get("rejected_samples"):

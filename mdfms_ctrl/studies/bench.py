@@ -9,6 +9,7 @@ from __future__ import annotations
 import time
 import warnings
 from collections.abc import Callable
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -143,8 +144,8 @@ def mpc_benchmark(design: Design | None = None, *, steps: int = 200) -> dict[str
     Returns medians and 99th percentiles (s) and the ratios.
     """
     from ..control.lqg import LQGWeights, design_lqg
-    from ..control.mpc import MPCController, MPCSettings, build_reference
-    from ..control.mpc_reference import CvxpyMPC, TextbookSparseMPC
+    from ..control.mpc import CondensedMPC, MPCController, MPCSettings, build_reference
+    from ..control.mpc_reference import CvxpyMPC, ProxsuiteMPC, TextbookSparseMPC
     from ..control.planned import mpc_limits, plan_for_move
     from ..control.spec import MoveSpec
     from ..model.closed_loop import run_closed_loop
@@ -186,13 +187,22 @@ def mpc_benchmark(design: Design | None = None, *, steps: int = 200) -> dict[str
         return np.array(times[1:])
 
     sparse_times = replay(textbook)
+    # the condensed QP on each solver, replayed in this process: OSQP (as in the loop), DAQP
+    # (the dual active-set solver, its working set carried) and proxsuite's dense ProxQP
+    condensed = {solver: CondensedMPC(lqg, limits, replace(settings, solver=solver),
+                                      pole_pairs=model.drive.pole_pairs, ratio=model.ratio)
+                 for solver in ("osqp", "daqp")}
+    solver_times = {f"condensed_{solver}": replay(_CondensedLayout(qp))
+                    for solver, qp in condensed.items()}
+    solver_times["condensed_proxsuite"] = replay(ProxsuiteMPC(condensed["osqp"]))
     with warnings.catch_warnings():  # cvxpy warns of OSQP's "inaccurate" at the same tolerances
         warnings.simplefilter("ignore", UserWarning)
         cvxpy_times = replay(cvx)
     out: dict[str, Any] = {"name": "mpc_step_benchmark", "horizon": settings.horizon_samples,
                            "sample_time_s": spec.dt, "steps": len(ours),
                            "variables": controller.qp.n_vars, "constraints": controller.qp.n_rows}
-    for key, values in (("mpc", ours), ("textbook_sparse", sparse_times), ("cvxpy", cvxpy_times)):
+    for key, values in (("mpc", ours), ("textbook_sparse", sparse_times), ("cvxpy", cvxpy_times),
+                        *solver_times.items()):
         out[f"{key}_median_s"] = float(np.median(values))
         out[f"{key}_p99_s"] = float(np.percentile(values, 99))
     out["closed_loop_real_time_factor"] = steps * spec.dt / loop_wall
@@ -202,7 +212,23 @@ def mpc_benchmark(design: Design | None = None, *, steps: int = 200) -> dict[str
     out["meets_target"] = bool(out["ratio_to_textbook_sparse"] <= 0.5
                                and out["ratio_to_cvxpy"] <= 1 / 30)
     out["meets_aim"] = bool(out["mpc_median_s"] <= out["target_median_s"])
+    out["daqp_to_osqp"] = out["condensed_daqp_median_s"] / out["condensed_osqp_median_s"]
     return out
+
+
+class _CondensedLayout:
+    """A :class:`~mdfms_ctrl.control.mpc.CondensedMPC` replayed as the reference layouts are:
+    its vectors at a sample, solved (warm: OSQP from the last solution, DAQP its working set)."""
+
+    def __init__(self, qp: Any) -> None:
+        self.qp = qp
+        self._last: np.ndarray | None = None
+
+    def step(self, x0: np.ndarray, du_prev: float, u_prev: float, ref: Any, k: int) -> Any:
+        q, lower, upper = self.qp.qp_vectors(x0, du_prev, u_prev, ref, k)
+        outcome, solution, _ = self.qp.solve(q, lower, upper, self._last)
+        self._last = solution
+        return outcome
 
 
 def _closed_loop_benchmark(design: Design, *, repeat: int, law: str = "kloss") -> dict[str, Any]:
