@@ -30,7 +30,7 @@ LAYERS = {
                 "bands"],
     "rig": ["records", "excitation", "response", "information", "result", "drive_fit",
             "identification"],
-    "deploy": ["c_source", "codegen", "export"],
+    "deploy": ["c_source", "codegen", "export", "fmu"],
     "studies": ["paper", "plotting", "sweep", "report", "bench"],
 }
 #: the package's own top-level modules (the shared ones, the command line and the package files)

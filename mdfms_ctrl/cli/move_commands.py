@@ -300,11 +300,34 @@ def _sweep_output(path: str) -> Path:
     return base
 
 
+def _export_plant(args: argparse.Namespace, design: Design) -> None:
+    """``export --plant --format fmu``: the design's plant as an FMU."""
+    from ..control.spec import MoveSpec
+    from ..deploy.fmu import export_plant_fmu
+
+    if not args.plant or args.format != "fmu" or args.controller is not None:
+        raise ParameterError("--format fmu exports the plant: give --plant --format fmu and no "
+                             "--controller (the controllers export as csv, json or c)")
+    check_move_overrides(args.overrides, "--set")
+    out = output_folder("--out", args.out)
+    assert out is not None
+    fmu = export_plant_fmu(design, out, modes=MoveSpec().plant_modes)
+    if args.json:
+        emit({"plant": True, "format": "fmu", "files": [str(fmu)]})
+        return
+    print(f"wrote {fmu}")
+
+
 def cmd_export(args: argparse.Namespace, design: Design) -> None:
     """``export``: the controller ``move`` would run, for the machine."""
     from ..control.controllers import make_controller
     from ..deploy.export import check_export_folder, export_controller, refusal
 
+    if args.plant or args.format == "fmu":
+        _export_plant(args, design)
+        return
+    if args.controller is None:
+        raise ParameterError("export needs --controller NAME (or --plant --format fmu)")
     check_integer("--delay", args.delay, low=0, high=100, unit="samples")
     spec = move_spec(args, design, compute_delay=args.delay)
     check_applicable(args, design)

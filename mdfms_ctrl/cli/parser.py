@@ -50,7 +50,8 @@ DESCRIPTIONS = {
     "export": "Export a controller for the machine: open-loop controllers as command tables (CSV, "
               "JSON) a drive or PLC replays, the LQG as JSON or portable C99 with a CMakeLists "
               "(docs/deploy.md). It takes move's options: the controller exported is the one move "
-              "runs.",
+              "runs. With --plant --format fmu: the design's plant as an FMI 2.0 co-simulation "
+              "FMU.",
     "cache": "Where minimum-time plans are kept between runs, how many and how large (bounded by "
              "MDFMS_CACHE_MAX_MB, least recently used first out); --clear empties it.",
 }
@@ -92,10 +93,14 @@ def _add_move(sub: argparse._SubParsersAction, common: argparse.ArgumentParser) 
 def _add_export(sub: argparse._SubParsersAction, common: argparse.ArgumentParser) -> None:
     export = sub.add_parser("export", parents=[common], description=DESCRIPTIONS["export"],
                             help="a controller as command tables or C, for the machine")
-    export.add_argument("--controller", required=True, choices=CONTROLLERS,
-                        help="the controller to export")
-    export.add_argument("--format", required=True, choices=("csv", "json", "c"),
-                        help="csv/json for command tables, json/c for the lqg and the mpc")
+    export.add_argument("--controller", choices=CONTROLLERS,
+                        help="the controller to export (or --plant)")
+    export.add_argument("--plant", action="store_true",
+                        help="export the design's plant instead: --format fmu, an FMI 2.0 "
+                             "co-simulation FMU in C")
+    export.add_argument("--format", required=True, choices=("csv", "json", "c", "fmu"),
+                        help="csv/json for command tables, json/c for the lqg and the mpc, fmu "
+                             "for --plant")
     export.add_argument("--out", required=True, metavar="DIR",
                         help="output folder: empty, or holding an earlier export it replaces")
     export.add_argument("--float32", action="store_true",

@@ -1,6 +1,7 @@
-"""Exports for the machine: command tables and controllers as portable C.
+"""Exports for the machine: command tables and controllers as portable C; the plant as an FMU.
 
 ``c_source``  C source text the exports share: constant arrays
 ``codegen``  the MPC as C: OSQP's generated embedded solver and the loop around it
 ``export``   command tables, the LQG and the MPC as C, for a drive, a PLC or a microcontroller
+``fmu``      the design's plant as an FMI 2.0 co-simulation FMU in C (``export --plant``)
 """

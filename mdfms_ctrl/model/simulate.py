@@ -48,8 +48,8 @@ from .drive import electromagnetic_torque
 from .induction import InductionMachine
 from .plant import FRICTION_SMOOTHING_SPEED, INPUTS, NONLINEAR_OUTPUTS, CoupledModel
 
-__all__ = ["COMPILED_FROM_STEPS", "FixedStepIntegrator", "compiled_loop_loaded", "load_compiled_loop",
-           "simulate", "slewed_step"]
+__all__ = ["COMPILED_FROM_STEPS", "FixedStepIntegrator", "compiled_loop_loaded", "kloss_levels",
+           "load_compiled_loop", "simulate", "slewed_step"]
 
 
 _LAW_CODES = {"vf": 0, "kloss": 1}
@@ -337,6 +337,18 @@ class FixedStepIntegrator:
             self._table_e[missing], self._table_phi1[missing] = e, phi1_b
             self._table_phi2[missing] = phi2_b
             self._have[missing] = True
+
+
+def kloss_levels(integrator: FixedStepIntegrator) -> tuple[int, int, tuple[NDArray, NDArray,
+                                                                             NDArray]]:
+    """Every propagator the compiled loop may ask for on the ``kloss`` law: ``(levels, the
+    index of level 0, (E, h phi1 b, h phi2 b) stacked by level)``, level ``i`` the torque
+    gradient ``(i - offset)`` quanta (for the plant FMU, which has no Python to ask)."""
+    if integrator.model.torque_law != "kloss":
+        raise ParameterError("the propagator levels are the kloss law's")
+    stacked = [integrator._propagators((level - _LEVEL_OFFSET) * integrator._quantum)
+               for level in range(_LEVELS)]
+    return _LEVELS, _LEVEL_OFFSET, tuple(np.stack([p[i] for p in stacked]) for i in range(3))
 
 
 def simulate(
