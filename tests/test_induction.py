@@ -254,3 +254,24 @@ def test_the_lqgs_loop_on_the_linearised_dq_plant_is_stable_under_both_inverters
     for inverter in ("flux", "vf"):
         dq = seed.replace(**{"model.torque_law": "dq", "drive.inverter": inverter})
         assert closed_loop_spectral_radius(lqg, dq) < 1.0, inverter
+
+
+def test_a_feedback_unstable_on_the_dq_plant_is_said_so():
+    """The long steel arm's LQG (designed on the quasi-static law) on the dq plant under the
+    flux-holding inverter: its linear loop there has a pole outside the unit circle, and the run
+    shows it (the tip grows at the loop's 8 Hz, the move never settles) with a warning that names
+    the radius. The seed's LQG on the same kind of plant: stable, no warning."""
+    design = mc.load_design(ROOT / "designs" / "machines" / "long-steel.toml")
+    spec = mc.MoveSpec.for_design(design)
+    dq = design.replace(**{"model.torque_law": "dq", "drive.inverter": "flux"})
+    result = mc.simulate_move(mc.make_controller("lqg", design, spec), dq, spec)
+    radius = result.controller_stats["dq_loop_spectral_radius"]
+    assert radius > 1.0
+    assert result.metrics.settling_time is None
+    assert any("unstable" in w and f"{radius:.4f}" in w for w in result.warnings())
+    seed = mc.seed_design()
+    seed_dq = seed.replace(**{"model.torque_law": "dq", "drive.inverter": "flux"})
+    seed_spec = mc.MoveSpec.for_design(seed)
+    calm = mc.simulate_move(mc.make_controller("lqg", seed, seed_spec), seed_dq, seed_spec)
+    assert calm.controller_stats["dq_loop_spectral_radius"] < 1.0
+    assert not [w for w in calm.warnings() if "unstable" in w]

@@ -37,7 +37,7 @@ from ..model.parameters import Design
 from ..model.plant import CoupledModel, build_model, coupled_modes
 from ..threads import single_threaded_blas
 from .limits import MachineLimits, machine_limits
-from .lqg import LQGController, LQGWeights, ModalProjector
+from .lqg import LQGController, LQGWeights, ModalProjector, closed_loop_spectral_radius
 from .moves import FeedforwardController, Move, frequency_command
 from .planned import (
     deviation_design,
@@ -225,9 +225,16 @@ def simulate_move(setup: ControllerSetup, plant_design: Design, spec: MoveSpec, 
     settle = (setup.spec or spec.for_controller(setup.name, plant_design)).settle_time
     assert settle is not None  # a spec for a controller has it
     run_for = setup.planned_duration + settle if duration is None else duration
-    return run_closed_loop(plant, setup.controller, target=spec.distance, duration=run_for,
-                           sensors=sensors, load_torque=load_torque, name=setup.name,
-                           delay_samples=delay_samples, payload_change=payload_change)
+    result = run_closed_loop(plant, setup.controller, target=spec.distance, duration=run_for,
+                             sensors=sensors, load_torque=load_torque, name=setup.name,
+                             delay_samples=delay_samples, payload_change=payload_change)
+    if setup.lqg is not None and plant_design.model.torque_law == "dq":
+        # the feedback's linear loop on the machine with its flux dynamics: the margin the
+        # quasi-static design cannot see (docs/controllers.md, "On the dq plant")
+        result.controller_stats["dq_loop_spectral_radius"] = closed_loop_spectral_radius(
+            setup.lqg, plant_design, modes=spec.plant_modes,
+            delay_samples=delay_samples or None)
+    return result
 
 def move_limits(design: Design, spec: MoveSpec, *, robust: bool = True) -> MachineLimits:
     """The machine's own limits of the spec's move (:mod:`~mdfms_ctrl.control.limits`): on the
