@@ -97,6 +97,7 @@ def cmd_move(args: argparse.Namespace, design: Design) -> None:
                            load_torque=args.load_torque, delay_samples=args.delay,
                            payload_change=payload)
     out = _move_payload(setup, result, spec)
+    out["plant"] = _plant_of(plant_design, spec)
     # the machine's own limits, the robust one for the controller made for the band
     out.update(limits_of_run(move_limits(design, spec, robust=args.controller == "robust-plan"),
                              result, spec))
@@ -125,6 +126,16 @@ def cmd_move(args: argparse.Namespace, design: Design) -> None:
         emit(out)
         return
     _print_move(args.controller, setup, out)
+
+
+def _plant_of(plant_design: Design, spec: Any) -> dict[str, Any]:
+    """What the move ran on: the torque law (``kloss``, or ``dq`` with its inverter) and the
+    arm's modes."""
+    from ..control.spec import plant_law
+
+    law = plant_law(plant_design)
+    inverter = (plant_design.drive.inverter or "flux") if law == "dq" else None
+    return {"torque_law": law, "inverter": inverter, "modes": spec.plant_modes}
 
 
 def _move_payload(setup: Any, result: Any, spec: Any) -> dict[str, Any]:
@@ -163,6 +174,10 @@ def _move_payload(setup: Any, result: Any, spec: Any) -> dict[str, Any]:
 def _print_move(controller: str, setup: Any, out: dict[str, Any]) -> None:
     """``move``'s text output."""
     print(f"controller {controller}: planned move {setup.planned_duration:.3f} s")
+    plant = out["plant"]
+    drive = ("the induction machine's flux dynamics, " + plant["inverter"] + " inverter"
+             if plant["torque_law"] == "dq" else "the Kloss torque law")
+    print(f"  plant: {plant['modes']} modes, {drive}")
     for key, value in out["metrics"].items():
         print(f"  {key:<28} {eng(value, unit_of_key(key))}")
     limits, distance = out["limits"], out["distance_to_limits"]
