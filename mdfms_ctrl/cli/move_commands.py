@@ -326,7 +326,7 @@ def _export_plant(args: argparse.Namespace, design: Design) -> None:
     check_move_overrides(args.overrides, "--set")
     out = output_folder("--out", args.out)
     assert out is not None
-    fmu = export_plant_fmu(design, out, modes=MoveSpec().plant_modes)
+    fmu = export_plant_fmu(design, out, modes=MoveSpec().plant_modes, sample_time=args.ts)
     if args.json:
         emit({"plant": True, "format": "fmu", "files": [str(fmu)]})
         return

@@ -6,11 +6,13 @@ plant_for`): the design's arm with ``plant_modes`` modes, two-way coupling, the 
 the slideway and screw friction, the drive's frequency limit and slew rate. It steps by the same
 ETD2RK scheme as :class:`~mdfms_ctrl.model.simulate.FixedStepIntegrator` at a fixed internal step
 (1 ms), the propagators of every quantised torque gradient computed here and written into the C as
-tables, so that no Python runs at run time. Inputs ``supply_freq`` (Hz, the drive's command: the
-drive slews to it) and ``load_torque`` (N m at the shaft, on top of the friction); outputs the
-plant's ``slider_pos``, ``slider_vel``, ``motor_speed``, ``tip_deflection``, ``root_strain``,
-``tip_accel`` and ``motor_torque``. A communication step must be a whole number of internal steps.
-The FMI 2.0 headers (Modelica Association, 2-clause BSD) are shipped with the package.
+tables, so that no Python runs at run time (exported for a controller's sample time, the FMU
+steps at the toolbox's sub-step of it: :func:`internal_step`). Inputs ``supply_freq`` (Hz, the
+drive's command: the drive slews to it) and ``load_torque`` (N m at the shaft, on top of the
+friction); outputs the plant's ``slider_pos``, ``slider_vel``, ``motor_speed``,
+``tip_deflection``, ``root_strain``, ``tip_accel`` and ``motor_torque``. A communication step must
+be a whole number of internal steps. The FMI 2.0 headers (Modelica Association, 2-clause BSD)
+are shipped with the package.
 """
 
 from __future__ import annotations
@@ -26,15 +28,16 @@ from pathlib import Path
 
 import numpy as np
 
+from ..checks import check_number
 from ..errors import ParameterError, SolverError
 from ..model.parameters import Design, design_to_mapping
 from ..model.plant import FRICTION_SMOOTHING_SPEED, LINEAR_OUTPUTS, CoupledModel, build_model
 from ..model.simulate import FixedStepIntegrator, kloss_levels
 
-__all__ = ["FMU_INPUTS", "FMU_OUTPUTS", "FMU_STEP", "export_plant_fmu"]
+__all__ = ["FMU_INPUTS", "FMU_OUTPUTS", "FMU_STEP", "export_plant_fmu", "internal_step"]
 
 FMU_STEP = 1e-3
-"""The FMU's internal step, s (the simulated plant's ``max_step``)."""
+"""The FMU's longest internal step, s (the simulated plant's ``max_step``)."""
 
 FMU_INPUTS = ("supply_freq", "load_torque")
 FMU_OUTPUTS = (*LINEAR_OUTPUTS, "motor_torque")
@@ -44,15 +47,27 @@ _UNITS = {"supply_freq": "Hz", "load_torque": "N.m", "slider_pos": "m", "slider_
           "tip_accel": "m/s2", "motor_torque": "N.m"}
 
 
+def internal_step(sample_time: float | None) -> float:
+    """The FMU's internal step, s: :data:`FMU_STEP`, or for a controller sample time the
+    toolbox's own sub-step of it, ``sample_time / ceil(sample_time / 1 ms)`` (2.5 ms: three of
+    0.833 ms), so that the FMU steps as the toolbox's closed loop does."""
+    if sample_time is None:
+        return FMU_STEP
+    sample_time = check_number("--ts", sample_time, "s", low=0, low_open=True, high=1.0)
+    return sample_time / max(1, math.ceil(sample_time / FMU_STEP - 1e-9))
+
+
 def export_plant_fmu(design: Design, out_dir: Path, *, modes: int = 6,
-                     compiler: str = "cc") -> Path:
+                     sample_time: float | None = None, compiler: str = "cc") -> Path:
     """Write ``out_dir/mdfms_plant.fmu``: the design's plant as an FMI 2.0 co-simulation FMU,
-    built for this platform with ``compiler`` (module docstring); returns its path."""
+    built for this platform with ``compiler`` (module docstring), its internal step
+    :func:`internal_step` of ``sample_time`` (s; default 1 ms); returns its path."""
     if design.model.torque_law == "dq":
         raise ParameterError('model.torque_law = "dq": the plant FMU holds the Kloss plant; the '
                              "induction machine's flux dynamics are not in it yet")
+    step = internal_step(sample_time)
     model = build_model(design, modes=modes, coupling="two-way", torque_law="kloss")
-    integrator = FixedStepIntegrator(model, FMU_STEP)
+    integrator = FixedStepIntegrator(model, step)
     levels, offset, tables = kloss_levels(integrator)
     guid = "{" + hashlib.sha256(json.dumps(design_to_mapping(design), sort_keys=True)
                                .encode()).hexdigest()[:32] + "}"
@@ -68,8 +83,8 @@ def export_plant_fmu(design: Design, out_dir: Path, *, modes: int = 6,
         template = resources.files("mdfms_ctrl.deploy").joinpath("fmi2", "mdfms_plant.c")
         (sources / "mdfms_plant.c").write_text(template.read_text())
         (sources / "mdfms_plant_tables.h").write_text(
-            _tables_header(model, levels, offset, tables, guid))
-        (root / "modelDescription.xml").write_text(_model_description(guid))
+            _tables_header(model, levels, offset, tables, guid, step))
+        (root / "modelDescription.xml").write_text(_model_description(guid, step))
         binaries = root / "binaries" / "linux64"
         binaries.mkdir(parents=True)
         command = [compiler, "-std=c99", "-O2", "-fPIC", "-shared", "-Wall", "-Wextra",
@@ -98,7 +113,8 @@ def _array(values: np.ndarray) -> str:
 
 
 def _tables_header(model: CoupledModel, levels: int, offset: int,
-                   tables: tuple[np.ndarray, np.ndarray, np.ndarray], guid: str) -> str:
+                   tables: tuple[np.ndarray, np.ndarray, np.ndarray], guid: str,
+                   step: float) -> str:
     """The C header of the plant's constants and its propagator tables."""
     e, phi1, phi2 = tables
     c_mech, d_torque = model.output_matrices()
@@ -106,8 +122,8 @@ def _tables_header(model: CoupledModel, levels: int, offset: int,
     consts = {
         "MDFMS_N": model.n_states, "MDFMS_LEVELS": levels, "MDFMS_LEVEL_OFFSET": offset,
         "MDFMS_OUTPUTS": len(LINEAR_OUTPUTS),
-        "MDFMS_H": repr(FMU_STEP),
-        "MDFMS_MAX_DF": repr(model.design.drive.max_frequency_rate * FMU_STEP),
+        "MDFMS_H": repr(step),
+        "MDFMS_MAX_DF": repr(model.design.drive.max_frequency_rate * step),
         "MDFMS_MAX_FREQUENCY": repr(float(model.design.drive.max_frequency)),
         "MDFMS_TWO_PI_OVER_P": repr(2 * math.pi / c.pole_pairs),
         "MDFMS_K_VF": repr(float(c.vf_gradient)),
@@ -133,7 +149,7 @@ def _tables_header(model: CoupledModel, levels: int, offset: int,
     return "\n".join(lines)
 
 
-def _model_description(guid: str) -> str:
+def _model_description(guid: str, step: float) -> str:
     """The FMU's modelDescription.xml: its inputs, outputs and co-simulation interface."""
     rows = []
     for ref, name in enumerate((*FMU_INPUTS, *FMU_OUTPUTS)):
@@ -159,7 +175,7 @@ def _model_description(guid: str) -> str:
   <UnitDefinitions>
 {units}
   </UnitDefinitions>
-  <DefaultExperiment startTime="0.0" stopTime="3.0" stepSize="{FMU_STEP}"/>
+  <DefaultExperiment startTime="0.0" stopTime="3.0" stepSize="{step!r}"/>
   <ModelVariables>
 {chr(10).join(rows)}
   </ModelVariables>

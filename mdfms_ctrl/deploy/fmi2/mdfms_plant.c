@@ -177,7 +177,8 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean no_pr
     double steps = h / MDFMS_H;
     long n = lround(steps);
     if (n < 1 || fabs(steps - (double)n) > 1e-6 * steps) {
-        say(s, fmi2Error, "the communication step must be a whole number of the FMU's internal step");
+        say(s, fmi2Error, "the communication step must be a whole number of the FMU's internal step"
+                          " (export it with --ts of the controller's sample time)");
         return fmi2Error;
     }
     double command = s->inputs[0];
