@@ -34,6 +34,25 @@ def _design(name: str) -> mc.Design:
     return mc.load_design(ROOT / "designs" / "machines" / f"{name}.toml")
 
 
+def _steady_torque(machine, slip_speed, speed=10.0):
+    """The torque of the rotor flux's fixed point of the dynamic equations at a held rated
+    stator flux and a slip speed (mechanical rad/s)."""
+    p = machine.circuit.pole_pairs
+    omega_s = p * (speed + slip_speed)
+
+    def rotor_rate(psi_r):
+        rates, _ = machine_derivatives(np.array([machine.circuit.rated_flux, psi_r]), 0j, omega_s,
+                                       speed, machine.circuit, held_flux=True)
+        return complex(rates[1])
+
+    # the rotor flux's rate is affine in the rotor flux: its zero from two evaluations
+    offset = rotor_rate(0j)
+    fixed = -offset / (rotor_rate(1 + 0j) - offset)
+    assert abs(rotor_rate(fixed)) < 1e-9 * abs(offset)
+    return machine_derivatives(np.array([machine.circuit.rated_flux, fixed]), 0j, omega_s, speed,
+                               machine.circuit, held_flux=True)[1]
+
+
 @pytest.mark.parametrize("name", FAMILY)
 def test_steady_state_of_the_flux_equations_is_the_kloss_curve(name):
     """The rotor flux's fixed point of the dynamic equations (solved numerically, not the closed
@@ -43,23 +62,11 @@ def test_steady_state_of_the_flux_equations_is_the_kloss_curve(name):
     machine = InductionMachine.of(design)
     c = drive_constants(design)
     p = c.pole_pairs
-    flux = machine.circuit.rated_flux
     speed = 20.0  # rad/s of the shaft; the slip sets the supply frequency
     for x in (-3.0, -1.0, -0.3, -0.02, 0.01, 0.2, 1.0, 2.5):
         slip_speed = x * c.critical_slip_speed
         omega_s = p * (speed + slip_speed)
-
-        def rotor_rate(psi_r: complex, omega_s: float = omega_s) -> complex:
-            rates, _ = machine_derivatives(np.array([flux, psi_r]), 0j, omega_s, speed,
-                                           machine.circuit, held_flux=True)
-            return complex(rates[1])
-
-        # the rotor flux's rate is affine in the rotor flux: its zero from two evaluations
-        offset = rotor_rate(0j)
-        fixed = -offset / (rotor_rate(1 + 0j) - offset)
-        assert abs(rotor_rate(fixed)) < 1e-9 * abs(offset)
-        _, torque = machine_derivatives(np.array([flux, fixed]), 0j, omega_s, speed,
-                                        machine.circuit, held_flux=True)
+        torque = _steady_torque(machine, slip_speed, speed)
         kloss = float(electromagnetic_torque("kloss", c, omega_s / (2 * math.pi), speed))
         assert torque == pytest.approx(kloss, rel=1e-9), (x, torque, kloss)
 
@@ -139,23 +146,6 @@ def test_transients_equal_motulators_over_a_magnetisation_a_start_and_a_reversal
     assert close(torques[1:], reference[:, 1].real) < 1e-6
     assert close(states[1, 1:], reference[:, 2].real) < 1e-6
     assert np.max(np.abs(reference[:, 2])) > 50  # it did start and reverse (rad/s)
-
-
-def _steady_torque(machine, slip_speed, speed=10.0):
-    """The torque of the rotor flux's fixed point of the dynamic equations at a held rated
-    stator flux and a slip speed (mechanical rad/s)."""
-    p = machine.circuit.pole_pairs
-    omega_s = p * (speed + slip_speed)
-
-    def rotor_rate(psi_r):
-        rates, _ = machine_derivatives(np.array([machine.circuit.rated_flux, psi_r]), 0j, omega_s,
-                                       speed, machine.circuit, held_flux=True)
-        return complex(rates[1])
-
-    offset = rotor_rate(0j)
-    fixed = -offset / (rotor_rate(1 + 0j) - offset)
-    return machine_derivatives(np.array([machine.circuit.rated_flux, fixed]), 0j, omega_s, speed,
-                               machine.circuit, held_flux=True)[1]
 
 
 @pytest.mark.parametrize("name", FAMILY)

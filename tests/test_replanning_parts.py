@@ -208,14 +208,9 @@ def test_the_estimator_searches_the_band_the_design_states(uncertainty):
     assert not estimator.at_range_edge(found)
 
 
-@pytest.mark.parametrize("damping", [0.0, 0.3])
-def test_the_estimator_starts_inside_its_range_for_any_design_damping(damping):
-    """The seed's undamped arm (Eq. 15) and a heavily damped one: the fit's damping range holds
-    the design's, so an estimate starts inside it (the old [1e-4, 0.2] ended in SciPy's
-    "x0 is infeasible")."""
-    design = DESIGN.replace(**{"model.damping_ratio": damping})
-    estimator = _estimator(design, 0.4)
-    assert estimator.zeta == damping
+def _record_plan_start(estimator, design) -> None:
+    """Feed the estimator the first 60 samples of ``design``'s plan and the root strain its
+    linear model predicts for them."""
     model = mc.build_model(design, modes=SPEC.reference_modes, coupling="two-way",
                            torque_law="vf")
     sys = linear_model(model, supply_freq=0.0, dt=DT)[:, "supply_freq"]
@@ -224,6 +219,17 @@ def test_the_estimator_starts_inside_its_range_for_any_design_damping(damping):
         sys.output_labels.index("root_strain")]
     for u, s in zip(command, strain, strict=True):
         estimator.record(float(u), 0.0, 0.0, float(s))
+
+
+@pytest.mark.parametrize("damping", [0.0, 0.3])
+def test_the_estimator_starts_inside_its_range_for_any_design_damping(damping):
+    """The seed's undamped arm (Eq. 15) and a heavily damped one: the fit's damping range holds
+    the design's, so an estimate starts inside it (the old [1e-4, 0.2] ended in SciPy's
+    "x0 is infeasible")."""
+    design = DESIGN.replace(**{"model.damping_ratio": damping})
+    estimator = _estimator(design, 0.4)
+    assert estimator.zeta == damping
+    _record_plan_start(estimator, design)
     found, _ = estimator.estimate()
     assert found.zeta == pytest.approx(damping, abs=0.01)
     assert found.error == pytest.approx(0.0, abs=0.005)
@@ -234,14 +240,7 @@ def test_a_last_estimate_a_rounding_past_the_range_edge_starts_the_fit_on_the_ed
     band of 0.39999999999999997; seen on the dq plant under the plain V/f inverter), starts the
     next fit on the edge instead of ending the move in SciPy's "x0 is infeasible"."""
     estimator = _estimator(DESIGN, 0.4)
-    model = mc.build_model(DESIGN, modes=SPEC.reference_modes, coupling="two-way",
-                           torque_law="vf")
-    sys = linear_model(model, supply_freq=0.0, dt=DT)[:, "supply_freq"]
-    command = plan_for_move(design_model(DESIGN, SPEC), SPEC).command[:60]
-    strain = ct.forced_response(sys, T=DT * np.arange(60), U=command).outputs[
-        sys.output_labels.index("root_strain")]
-    for u, s in zip(command, strain, strict=True):
-        estimator.record(float(u), 0.0, 0.0, float(s))
+    _record_plan_start(estimator, DESIGN)
     past = np.nextafter(estimator.band, 1.0)
     assert past > estimator.band
     estimator.output_error = lambda arm: -1.0  # the last estimate fits best: the fit starts there

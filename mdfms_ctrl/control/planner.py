@@ -611,13 +611,13 @@ def drive_command(plan: MovePlan, model: CoupledModel, *,
     # the machine's flux dynamics, inverted; not under the plain V/f inverter, where the
     # sample-by-sample inversion swings the command to the slew's limits at low frequency
     # (docs/controllers.md, "On the dq plant")
+    every = zoh_states(sys.A, sys.B[:, 0], plan.command)[:, 1]  # each sample's start, the end
     if machine == "dq" and (model.design.drive.inverter or "flux") == "flux":
         from .drive_inversion import dq_command
-        speeds = zoh_states(sys.A, sys.B[:, 0], plan.command)[:, 1]
-        middle = 0.5 * (speeds[:-1] + speeds[1:])
+        middle = 0.5 * (every[:-1] + every[1:])
         torque = model.drive.vf_gradient * (2 * np.pi * plan.command / p - middle)
-        return dq_command(model, speeds, torque, plan.dt)
-    speeds = zoh_states(sys.A, sys.B[:, 0], plan.command)[:-1, 1]  # at each sample's start
+        return dq_command(model, every, torque, plan.dt)
+    speeds = every[:-1]
     slip_vf = 2 * np.pi * plan.command / p - speeds
     torque = model.drive.vf_gradient * slip_vf
     kloss = build_model(model.design, modes=model.modes, coupling=model.coupling,

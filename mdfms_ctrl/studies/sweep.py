@@ -31,7 +31,7 @@ from typing import Any
 import numpy as np
 
 from ..control.controllers import make_controller, simulate_move
-from ..control.spec import CONTROLLERS, IGNORED_BY_MOVES, ControllerSetup, MoveSpec
+from ..control.spec import CONTROLLERS, ControllerSetup, MoveSpec, move_ignores
 from ..errors import MdfmsError, ParameterError
 from ..model.parameters import Design, apply_overrides, design_from_mapping, design_to_mapping
 from ..model.simulate import load_compiled_loop
@@ -112,9 +112,9 @@ def check_sweep_axes(design: Design, axes: Sequence[SweepAxis], *, monte_carlo: 
         if axis.key in seen:
             raise ParameterError(f"--param {axis.key} is given twice: give each key once")
         seen.add(axis.key)
-        if axis.key in IGNORED_BY_MOVES:
-            raise ParameterError(f"--param {axis.key} has no effect on a sweep: "
-                                 f"{IGNORED_BY_MOVES[axis.key]}")
+        reason = move_ignores(axis.key)
+        if reason is not None:
+            raise ParameterError(f"--param {axis.key} has no effect on a sweep: {reason}")
         for end in (axis.start, axis.stop):
             apply_overrides(design, [(axis.key, end)])
     if not monte_carlo:
