@@ -114,6 +114,51 @@ def test_the_tip_bound_from_strength_is_the_cantilevers_root_strain(seed):
     assert "tenth" in tuning.tip_bound(long_thin).source
 
 
+def test_the_estimators_priors_are_the_seeds_and_scale_with_the_arm(seed):
+    """On the seed the rule gives back the priors it was tuned with (1 microstrain, 0.04 kg,
+    0.01). Independently of the rule's Rayleigh mass: the first mode of the design model (four
+    assumed modes) moves by the stated share of the band per mass prior, linearised (a hundredth
+    of it), within 10 % (Rayleigh's 33/140 is the static shape's: 0.94-1.00 of it here); the
+    strain unit is a tolerance's root strain under the uniform load (the closed form of the tip
+    bound's test); a heavily damped arm's damping prior is its own damping."""
+    priors = tuning.estimator_priors(seed, 0.4, 1e-4)
+    assert priors.strain == pytest.approx(1e-6, rel=1e-12)
+    assert priors.mass == pytest.approx(0.04, rel=1e-3) and priors.zeta == 0.01
+    for design in (seed, seed.replace(**{"arm.tip_mass": 0.0, "arm.length": 0.5}),
+                   seed.replace(**{"arm.tip_mass": 1.0})):
+        band = 0.3
+        mass = tuning.estimator_priors(design, band, 1e-4).mass
+        heavier = design.replace(**{"arm.tip_mass": design.arm.tip_mass + mass / 100})
+        f0, f1 = (mc.build_model(d, modes=4, torque_law="vf").arm_frequencies[0]
+                  for d in (design, heavier))
+        shift = 100 * (1 - f1 / f0) / (tuning.PRIOR_MASS_SHIFT * band)
+        assert shift == pytest.approx(1.0, rel=0.1)
+    thick = seed.replace(**{"arm.thickness": 0.004, "model.damping_ratio": 0.03})
+    arm = thick.arm
+    e_i = arm.youngs_modulus * arm.second_moment
+    q = 1.0  # any uniform load: the strain per metre of tip does not depend on it
+    per_tip = (q * arm.length**2 / 2 * (arm.thickness / 2) / e_i) / (q * arm.length**4 / 8 / e_i)
+    priors = tuning.estimator_priors(thick, 0.4, 2e-4)
+    assert priors.strain == pytest.approx(tuning.PRIOR_TOLERANCES * 2e-4 * per_tip, rel=1e-12)
+    assert priors.zeta == 0.03
+    with pytest.raises(mc.ParameterError):
+        tuning.estimator_priors(seed, 0.0, 1e-4)
+
+
+def test_the_banks_members_scale_with_the_stated_band(seed):
+    """The seed (+/-30 %) keeps the bank it was tuned with; a design stating +/-15 % has the same
+    members at half the errors, a spec's own bank is kept, a band of 0 is the nominal model."""
+    from mdfms_ctrl.control.spec import MODEL_BANK
+    assert mc.MoveSpec().for_controller("mpc-bank", seed).model_bank == MODEL_BANK
+    narrow = seed.replace(**{"model.first_mode_uncertainty": 0.15})
+    bank = mc.MoveSpec().for_controller("mpc-bank", narrow).model_bank
+    assert bank == pytest.approx([e / 2 for e in MODEL_BANK], abs=1e-12)
+    assert 0.0 in bank and min(bank) == pytest.approx(-0.15)
+    own = mc.MoveSpec(model_bank=(-0.1, 0.0, 0.1)).for_controller("mpc-bank", narrow)
+    assert own.model_bank == (-0.1, 0.0, 0.1)
+    assert mc.MoveSpec(robust_band=0.0).for_controller("mpc-bank", seed).model_bank == (0.0,)
+
+
 def test_eis_v_leaves_half_the_tolerance_at_most():
     assert tuning.ei_tolerance(1e-4, 1e-3) == 0.05  # the standard V already leaves 50 um
     assert tuning.ei_tolerance(1e-4, 6.665e-3) == pytest.approx(0.5e-4 / 6.665e-3)

@@ -25,8 +25,10 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy import linalg, optimize
 
+from ..model.metrics import Tolerances
 from ..model.parameters import Design
 from ..model.plant import build_model, linear_model
+from .tuning import estimator_priors
 
 __all__ = ["Arm", "ArmEstimator", "HeldResponse"]
 
@@ -40,13 +42,6 @@ class Arm(NamedTuple):
     zeta: float
     mass: float
 
-
-PRIOR_STRAIN = 1.0
-"""Microstrain of output error one prior standard deviation is worth (:meth:`ArmEstimator.
-estimate`)."""
-PRIOR_SIGMA = Arm(math.inf, 0.01, 0.04)
-"""The priors' standard deviations: none on the stiffness, 0.01 on the damping ratio, 0.04 kg
-on the end effector."""
 
 BASE_ZETA = 0.01
 """The damping ratio of the reference model the estimator scales to every arm of one end-effector
@@ -129,6 +124,9 @@ class ArmEstimator:
     ----------
     zeta, mass
         The nominal arm's damping ratio and end-effector mass (kg): the priors' centres.
+    priors
+        Their standard deviations and weight, scaled to the arm and the band
+        (:func:`~mdfms_ctrl.control.tuning.estimator_priors`).
     """
 
     def __init__(self, arm_at: Callable[[Arm], Design], *, dt: float, modes: int, band: float,
@@ -141,7 +139,7 @@ class ArmEstimator:
         nominal = arm_at(Arm(0.0, math.nan, math.nan))
         self.zeta = float(nominal.model.damping(1)[0])
         self.mass = float(nominal.arm.tip_mass)
-        self._mass_limit = 10 * self.mass + 1.0
+        self.priors = estimator_priors(nominal, band, Tolerances().tip)
         # the damping's range holds the design's (an undamped arm's 0 and heavily damped ones)
         self._zeta_limits = (min(1e-4, self.zeta), max(0.2, self.zeta))
         self._nominal_frequency = float(build_model(nominal, modes=1, coupling="two-way",
@@ -304,13 +302,14 @@ class ArmEstimator:
         """The fit's residuals of each arm (a row of ``thetas``), one row each."""
         strain = np.asarray(self.strain)
         ok = np.isfinite(strain)
-        # in microstrain: residuals of order one, which least_squares' tolerances expect
-        data = 1e6 * (strain - self.strain_predictions([Arm(*t) for t in thetas]))[:, ok]
-        # the priors on the damping and the mass, each worth one sample PRIOR_STRAIN off per
-        # standard deviation: they hold the first estimates (a few samples, three parameters)
-        # near the design, and the record outweighs them within a tenth of a second
-        prior = PRIOR_STRAIN * np.column_stack([(thetas[:, 1] - self.zeta) / PRIOR_SIGMA.zeta,
-                                                (thetas[:, 2] - self.mass) / PRIOR_SIGMA.mass])
+        # in the priors' strain (the seed: microstrain): residuals of order one, which
+        # least_squares' tolerances expect; the priors on the damping and the mass, each worth
+        # one sample that far off per standard deviation, hold the first estimates (a few
+        # samples, three parameters) near the design (EstimatorPriors)
+        p = self.priors
+        data = (strain - self.strain_predictions([Arm(*t) for t in thetas]))[:, ok] / p.strain
+        prior = np.column_stack([(thetas[:, 1] - self.zeta) / p.zeta,
+                                 (thetas[:, 2] - self.mass) / p.mass])
         return np.hstack([data, prior])
 
     def _jacobian(self, theta: NDArray) -> NDArray:
@@ -323,7 +322,7 @@ class ArmEstimator:
     def output_errors(self, arms: Sequence[Arm]) -> NDArray:
         """:meth:`output_error` of each of ``arms``, in one evaluation."""
         data = self._residuals_of(np.array(arms, dtype=float))[:, :-2]  # without the priors
-        return 1e-12 * np.einsum("ij,ij->i", data, data)
+        return self.priors.strain**2 * np.einsum("ij,ij->i", data, data)
 
     def output_error(self, arm: Arm) -> float:
         """The sum of squared strain errors of ``arm`` over the record."""
@@ -347,7 +346,7 @@ class ArmEstimator:
         if last is not None and self.output_error(last) < min(costs):
             start = last
         low_zeta, high_zeta = self._zeta_limits
-        low, high = [-self.band, low_zeta, 0.0], [self.band, high_zeta, self._mass_limit]
+        low, high = [-self.band, low_zeta, 0.0], [self.band, high_zeta, self.priors.mass_limit]
         # a last estimate on the range's edge can be a rounding outside it (0.4 - 1e-16)
         fit = optimize.least_squares(
             self._residuals, np.clip(np.array(start), low, high), jac=self._jacobian,

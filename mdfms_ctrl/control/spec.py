@@ -53,6 +53,7 @@ __all__ = [
     "MPC_STRIDE_SAMPLES",
     "ControllerSetup",
     "MoveSpec",
+    "bank_for_band",
     "default_roll_off",
     "default_sample_time",
     "design_model",
@@ -73,9 +74,10 @@ MIN_SAMPLE_TIME = 5e-4
 
 MODEL_BANK = (-0.3, -0.275, -0.25, -0.225, -0.2, -0.175, -0.15, -0.125, -0.1, -0.05, 0.0, 0.1, 0.2,
               0.3)
-"""The adaptive MPC's first-mode frequency errors over the +/-30 % it is asked to cover: 2.5 %
-apart where the arm is soft (a 2.5 % mismatch there costs about 0.5 s of settling), 10 % where it
-is stiff (docs/notes, note 8)."""
+"""The adaptive MPC's first-mode frequency errors over a band of +/-30 % (:data:`DEFAULT_BAND`):
+2.5 % apart where the arm is soft (a 2.5 % mismatch there costs about 0.5 s of settling), 10 %
+where it is stiff (docs/notes, note 8). A move over another band takes these scaled to it
+(:func:`bank_for_band`)."""
 
 FEEDBACK_CONTROLLERS = ("lqr", "lqg", "mpc", "mpc-bank", "mpc-plan", "robust-plan", "mpc-replan")
 """The controllers sampled at the feedback rate (the planners with them: their plans are the MPCs')."""
@@ -157,7 +159,8 @@ class MoveSpec:
         :func:`~mdfms_ctrl.control.tuning.tip_bound`).
     model_bank
         First-mode frequency errors of the adaptive MPC's models (docs/notes, note 8);
-        it must hold 0 (the nominal model); ``(0.0,)`` is the single-model MPC.
+        it must hold 0 (the nominal model); ``(0.0,)`` is the single-model MPC. ``None`` (the
+        default): :data:`MODEL_BANK` scaled to the move's band (:func:`bank_for_band`).
     robust_band
         The first-mode frequency error (a fraction, 0.3 for +/-30 %) the move must cover:
         ``robust-plan``'s residual vibration stays within the tolerance over it
@@ -205,7 +208,7 @@ class MoveSpec:
     tip_tolerance: float | None = None
     settle_time: float | None = None
     tip_bound: float | None = None
-    model_bank: tuple[float, ...] = MODEL_BANK
+    model_bank: tuple[float, ...] | None = None
     robust_band: float | None = None
     payload_bank: tuple[float, ...] = ()
     mpc_horizon: float | None = None
@@ -257,10 +260,15 @@ class MoveSpec:
         object.__setattr__(self, "payload_bank", masses)
         if self.tip_tolerance is not None:
             number("tip_tolerance", "m", low=0, low_open=True)
+        if self.model_bank is not None:
+            self._check_bank(self.model_bank)
+
+    def _check_bank(self, given: Any) -> None:
+        """Validate ``model_bank`` (it holds 0; distinct errors in (-0.9, 3))."""
         try:
-            bank = tuple(check_number("model_bank entry", e) for e in self.model_bank)
+            bank = tuple(check_number("model_bank entry", e) for e in given)
         except TypeError:
-            raise ParameterError(f"model_bank = {self.model_bank!r} is not a sequence of "
+            raise ParameterError(f"model_bank = {given!r} is not a sequence of "
                                  "first-mode frequency errors") from None
         object.__setattr__(self, "model_bank", bank)
         if 0.0 not in bank or len(set(bank)) != len(bank) or not all(-0.9 < e < 3 for e in bank):
@@ -318,6 +326,8 @@ class MoveSpec:
                 design, spec.a_max, Tolerances().tip, plant_modes=spec.plant_modes))
         if spec.robust_band is None:
             spec = replace(spec, robust_band=move_band(design, spec))
+        if spec.model_bank is None:
+            spec = replace(spec, model_bank=bank_for_band(spec.robust_band))
         if spec.tip_bound is None:
             spec = replace(spec, tip_bound=tip_bound(design).value)
         if spec.settle_time is None:
@@ -394,6 +404,14 @@ def move_band(design: Design, spec: MoveSpec) -> float:
     if spec.robust_band is not None:
         return spec.robust_band
     return design.model.first_mode_uncertainty or DEFAULT_BAND
+
+def bank_for_band(band: float) -> tuple[float, ...]:
+    """The adaptive MPC's first-mode errors over ``+/- band``: :data:`MODEL_BANK` scaled by ``band
+    / DEFAULT_BAND`` (the same members, the same spacing in shares of the band; the seed, +/-30 %:
+    :data:`MODEL_BANK` itself). A band of 0 is the single nominal model."""
+    if band == 0:
+        return (0.0,)
+    return tuple(round(e * band / DEFAULT_BAND, 12) for e in MODEL_BANK)
 
 def default_roll_off(name: str, design: Design, spec: MoveSpec) -> float:
     """The strain roll-off's cutoff (Hz; 0 for none) a controller takes when the spec states none.

@@ -40,15 +40,20 @@ __all__ = [
     "MIN_SETTLE_TIME",
     "MODEL_SHARE",
     "OPEN_LOOP_SAMPLES_PER_PERIOD",
+    "PRIOR_DAMPING_FLOOR",
+    "PRIOR_MASS_SHIFT",
+    "PRIOR_TOLERANCES",
     "REPLAN_PERIODS",
     "ROBUST_PLAN_SAMPLES",
     "SETTLE_PERIODS",
     "ArmScales",
+    "EstimatorPriors",
     "TipBound",
     "alias",
     "arm_scales",
     "design_modes",
     "ei_tolerance",
+    "estimator_priors",
     "lightly_damped",
     "nice_ceil",
     "nice_floor",
@@ -59,7 +64,9 @@ __all__ = [
     "roll_off_corner",
     "sample_time",
     "settle_time",
+    "strain_per_tip",
     "tip_bound",
+    "tip_equivalent_mass",
 ]
 
 OPEN_LOOP_SAMPLES_PER_PERIOD = 40
@@ -313,12 +320,73 @@ def tip_bound(design: Design) -> TipBound:
     arm = design.arm
     if arm.max_tip_deflection is not None:
         return TipBound(arm.max_tip_deflection, "stated by the design: arm.max_tip_deflection")
-    strength = ALLOWABLE_ROOT_STRAIN * arm.length**2 / (2.0 * arm.thickness)
+    strength = ALLOWABLE_ROOT_STRAIN / strain_per_tip(design)
     if strength > arm.length / 10:
         return TipBound(arm.length / 10, "a tenth of the arm's length, the small-deflection "
                         "range of the beam model; the design states no arm.max_tip_deflection")
     return TipBound(strength, f"the arm's strength: root strain {ALLOWABLE_ROOT_STRAIN:g}; the "
                     "design states no arm.max_tip_deflection")
+
+
+def strain_per_tip(design: Design) -> float:
+    """Root strain per metre of tip deflection under a load spread along the arm, 1/m:
+    ``2 h / L^2`` (Euler-Bernoulli cantilever under a uniform load; a tip load gives ``1.5 h /
+    L^2``). The move bends the arm by its own inertia, a load spread along it."""
+    return 2.0 * design.arm.thickness / design.arm.length**2
+
+
+def tip_equivalent_mass(design: Design) -> float:
+    """The end effector plus the arm's first-mode mass seen at the tip, kg: ``m_t + 33/140 m_arm``
+    (Rayleigh's cantilever with the static tip-load shape; the first mode's frequency moves by
+    ``-dm / (2 m_eq)`` for an end-effector change ``dm``)."""
+    arm = design.arm
+    return arm.tip_mass + 33.0 / 140.0 * arm.density * arm.area * arm.length
+
+
+PRIOR_TOLERANCES = 1.6
+"""Settling tolerances of tip deflection whose root strain (:func:`strain_per_tip`) one prior
+standard deviation of the re-planner's estimator is worth per sample (the seed: 1 microstrain).
+The priors hold the first estimates (a few samples, three parameters) near the design; a record
+whose strain departs from the design's by more than this for a tenth of a second outweighs them."""
+
+PRIOR_MASS_SHIFT = 0.1743
+"""The end-effector prior's standard deviation: the mass change that moves the first mode by this
+share of the first-mode band the estimator searches (``dm = 2 m_eq share band``,
+:func:`tip_equivalent_mass`; the seed: 0.04 kg over +/-40 %). An arm stated more uncertain is
+allowed a less certain end effector."""
+
+PRIOR_DAMPING_FLOOR = 0.01
+"""The damping prior's standard deviation: the design's damping ratio, at least this (1 %: the
+spread of clamped strips' damping; the seed, 1 % damped: 0.01)."""
+
+
+@dataclass(frozen=True)
+class EstimatorPriors:
+    """The re-planner's estimator priors and their weight (:func:`estimator_priors`)."""
+
+    strain: float
+    """Root strain (-) of output error one prior standard deviation is worth per sample."""
+    zeta: float
+    """Standard deviation of the damping ratio."""
+    mass: float
+    """Standard deviation of the end-effector mass, kg."""
+    mass_limit: float
+    """The heaviest end effector the fit may try, kg: ten times the end effector and the arm."""
+
+
+def estimator_priors(design: Design, band: float, tolerance: float) -> EstimatorPriors:
+    """The estimator's priors on ``design`` searching first-mode errors ``+/- band`` for a
+    settling ``tolerance`` (m): :data:`PRIOR_TOLERANCES`, :data:`PRIOR_MASS_SHIFT` and
+    :data:`PRIOR_DAMPING_FLOOR`, each scaled to the arm."""
+    if not (band > 0 and tolerance > 0):
+        raise ParameterError(f"band {band} and tolerance {tolerance} m must be > 0")
+    arm = design.arm
+    zeta = float(design.model.damping(1)[0])
+    return EstimatorPriors(
+        strain=PRIOR_TOLERANCES * tolerance * strain_per_tip(design),
+        zeta=max(zeta, PRIOR_DAMPING_FLOOR),
+        mass=2.0 * tip_equivalent_mass(design) * PRIOR_MASS_SHIFT * band,
+        mass_limit=10.0 * (arm.tip_mass + arm.density * arm.area * arm.length))
 
 
 def ei_tolerance(settling_tolerance: float, unshaped_residual: float) -> float:
