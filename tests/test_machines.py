@@ -33,7 +33,6 @@ KNOWN = {
     "than the limit (a first-mode period on a 2.3 s move)",
     ("aluminium-fine-lead", "robust-plan"): "the -30 % arm settles 0.48 s after the plan",
     ("stiff-fast", "robust-plan"): "the -15 % arm settles 0.65 s after the plan",
-    ("stiff-fast", "mpc-family"): "the re-planner (the design states +/-15 %) 3.3 % over",
     ("undamped-seed-drive", "robust-plan"): "the undamped -30 % and -15 % arms never settle: the "
     "plan's band residual is the design model's (two modes); the 6-mode plant's rings on",
 }
