@@ -148,6 +148,33 @@ def test_condensed_plans_are_the_sparse_forms_plans(small_band):
                                            band_tolerance=tolerance, **PROBLEM).feasible
 
 
+def test_a_slew_share_bounds_the_steps_in_both_forms(small_band):
+    """With each step held to a fifth of the drive's slew in a sample (the plan of the whole slew
+    steps by 0.26 of it), both forms' plans step within it, start and end included, at the same
+    cost; the shortest such plan is longer than the one of the whole slew, never shorter."""
+    model, band = small_band
+    dt, tolerance, share = 0.01, 5e-5, 0.2
+    step = model.design.drive.max_frequency_rate * dt * share
+    whole = planner.minimum_time_plan(model, tolerance=tolerance, band=band, dt=dt, **PROBLEM)
+    held = planner.minimum_time_plan(model, tolerance=tolerance, band=band, dt=dt,
+                                     slew_share=share, **PROBLEM)
+    assert len(held.command) > len(whole.command)
+    n = len(held.command)
+    fast = planner.plan_band_condensed(BandProblem(model, band, longest=n + 5, dt=dt),
+                                       samples=n, band_tolerance=tolerance, slew_share=share,
+                                       **PROBLEM)
+    sparse = planner.plan_fixed_duration(model, samples=n, dt=dt, band=band,
+                                         band_tolerance=tolerance, slew_share=share, **PROBLEM)
+    assert fast is not None and fast.feasible and sparse.feasible
+    for plan in (held, fast, sparse):
+        steps = np.diff(plan.command, prepend=0.0, append=0.0)
+        assert np.abs(steps).max() <= step * (1 + 1e-5)
+    assert _sparse_cost(model, fast.command, dt) == pytest.approx(
+        _sparse_cost(model, sparse.command, dt), rel=1e-3, abs=1e-9)
+    with pytest.raises(planner.ParameterError, match="slew_share"):
+        planner.plan_fixed_duration(model, samples=n, dt=dt, slew_share=0.0, **PROBLEM)
+
+
 def test_the_search_finds_the_sparse_forms_duration_and_falls_back_to_it(small_band, monkeypatch,
                                                                          tmp_path):
     """The minimum-time search with the condensed form ends where the search on the sparse form

@@ -31,8 +31,6 @@ TARGETS = ("mpc-family", "zv-zvd", "shapers-settle", "lqg", "robust-plan", "clea
 KNOWN = {
     ("long-steel", "lqg"): "30.7 % over the limit: its ZVD-shaped reference lasts 32 % longer "
     "than the limit (a first-mode period on a 2.3 s move)",
-    ("aluminium-fine-lead", "robust-plan"): "the -30 % arm settles 0.48 s after the plan",
-    ("stiff-fast", "robust-plan"): "the -15 % arm settles 0.65 s after the plan",
     ("undamped-seed-drive", "robust-plan"): "the undamped -30 % and -15 % arms never settle: the "
     "plan's band residual is the design model's (two modes); the 6-mode plant's rings on",
 }

@@ -63,6 +63,7 @@ __all__ = [
     "REPLAN_WEIGHTS",
     "ROBUST_EDGE",
     "ROBUST_MODES",
+    "ROBUST_SLEW_SHARE",
     "ROBUST_SPACING",
     "ROBUST_TOLERANCE",
     "delayed_start",
@@ -94,6 +95,18 @@ ROBUST_EDGE = 0.01
 """``robust-plan`` samples arms this far (first-mode error) beyond its band on each side: sampled
 only to the edge, the plan left the arm at the edge itself (-30 %) 0.1 mm on the plant (settling
 2.173 s); with 0.01 every arm settles by the plan's end (2.07 s), with 0.02 too (2.105 s)."""
+
+ROBUST_SLEW_SHARE = 0.5
+"""The share of the drive's slew in one sample (``max_frequency_rate dt``) a step of
+``robust-plan``'s command may take. The plan is open loop and its residual over the band is
+predicted on a zero-order hold; the drive ramps each step instead, and
+:func:`~mdfms_ctrl.control.planner.drive_command` keeps each sample's frequency-time area but not
+the ramp's timing, which shifts a step by up to half its ramp, more for larger steps. With the
+whole slew allowed, the plans of the machines whose robust plan rides the rate limit (the 0.9 m
+aluminium arm at 10 ms, the stiff 8 Hz arm at 5 ms) left 0.12 mm where 0.093 was predicted and
+their band's soft edge settled 0.48-0.65 s after the plan (with a 40 times faster drive, 0.094 mm
+and at the plan's end: the ramp it is); with half, every arm of their bands settles at the plan's
+end, 3.22 and 1.25 s. The plans that do not ride the rate limit (the seed's) are unchanged."""
 
 ROBUST_TOLERANCE = 0.93e-4
 """The residual ``robust-plan`` leaves on every sampled arm, m: 0.93 of the 0.1 mm settling
@@ -185,7 +198,8 @@ def validated_design_modes(design: Design, spec: MoveSpec) -> int:
 def robust_plan(design: Design, spec: MoveSpec) -> ControllerSetup:
     """The robust open-loop plan: the shortest move whose predicted residual tip vibration stays
     within :data:`ROBUST_TOLERANCE` on every arm of first-mode error ``-robust_band ..
-    +robust_band`` (sampled every :data:`ROBUST_SPACING`), played as a Kloss-compensated table."""
+    +robust_band`` (sampled every :data:`ROBUST_SPACING`), its steps within
+    :data:`ROBUST_SLEW_SHARE` of the drive's slew, played as a Kloss-compensated table."""
     spec = spec.for_controller("robust-plan", design)
     model = build_model(design, modes=ROBUST_MODES, coupling="two-way", torque_law="vf")
     reach = spec.robust_band + ROBUST_EDGE
@@ -203,7 +217,8 @@ def robust_plan(design: Design, spec: MoveSpec) -> ControllerSetup:
     planned = minimum_time_plan(model, distance=spec.distance, dt=spec.dt, v_max=spec.v_max,
                                 a_max=spec.a_max, tolerance=ROBUST_TOLERANCE,
                                 tip_bound=spec.tip_bound, band=band, guess=guess,
-                                j_max=spec.j_max if spec.profile == "s-curve" else None)
+                                j_max=spec.j_max if spec.profile == "s-curve" else None,
+                                slew_share=ROBUST_SLEW_SHARE)
     command = drive_command(planned, model, machine=plant_law(design))
     return ControllerSetup(name="robust-plan", controller=FeedforwardController(command, spec.dt),
                            move=planned_move(spec, planned.duration), plan=planned)

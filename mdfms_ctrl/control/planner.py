@@ -6,7 +6,8 @@ as variables, the dynamics as equalities; docs/notes, note 7):
 
 - arrive: slider position ``y_M = distance`` and shaft speed ``omega_M = 0`` (equalities);
 - an optional tip bound ``|w(L)| <= tip_bound``;
-- limits: ``|u| <= max_frequency``, ``|u_j - u_{j-1}| <= max_rate dt`` (and ``u_{-1} = u_M = 0``),
+- limits: ``|u| <= max_frequency``, ``|u_j - u_{j-1}| <= s max_rate dt`` (and ``u_{-1} = u_M = 0``;
+  ``s`` the share of the drive's slew a step may take, 1 unless the caller asks for less),
   ``|y'| <= v_max``, ``|y''| <= a_max`` (from successive shaft speeds), optionally the jerk
   ``|y'''| <= j_max`` (from successive accelerations), ``|slip speed| <= slip_limit``,
   ``0 <= y <= stroke``;
@@ -112,9 +113,11 @@ def plan_fixed_duration(model: CoupledModel, *, distance: float, samples: int, d
                         band: Sequence[CoupledModel] = (),
                         band_tolerance: float | None = None,
                         prefix: NDArray | None = None, tip_grace: int = 0,
-                        end_model: CoupledModel | None = None) -> MovePlan:
+                        end_model: CoupledModel | None = None,
+                        slew_share: float = 1.0) -> MovePlan:
     """Solve the planning QP (module docstring) for a move of ``samples`` samples of ``dt``;
-    ``j_max`` (m/s^3) also bounds the jerk, from successive accelerations.
+    ``j_max`` (m/s^3) also bounds the jerk, from successive accelerations; ``slew_share`` (0..1]
+    bounds each command's step to that share of what the drive slews in a sample.
 
     ``band``: other arms' models (the same drive; say, first-mode errors across a band, in order),
     each of whose predicted residual tip vibration at the end, ``sum_i |W_i(L) Phi_i|
@@ -138,6 +141,7 @@ def plan_fixed_duration(model: CoupledModel, *, distance: float, samples: int, d
     to leave 36 um on the six-mode arm (docs/notes, note 15)."""
     if samples < 2:
         raise ParameterError(f"a plan needs at least 2 samples, not {samples}")
+    _check_slew_share(slew_share)
     if end_model is not None and band:
         raise ParameterError("a plan takes a band of arms or an end model, not both")
     fixed = np.zeros(0) if prefix is None else np.asarray(prefix, dtype=float)
@@ -210,7 +214,7 @@ def plan_fixed_duration(model: CoupledModel, *, distance: float, samples: int, d
     limit = design.drive.max_frequency
     rows.add((np.arange(m), inputs, np.ones(m)), np.full(m, -limit), np.full(m, limit),
              checked=True)
-    step = design.drive.max_frequency_rate * dt
+    step = design.drive.max_frequency_rate * dt * slew_share
     rate = _Coordinates()
     rate.add(np.arange(m), inputs, np.ones(m))  # row j: u_j - u_{j-1}
     rate.add(np.arange(1, m), inputs[:-1], np.full(m - 1, -1.0))
@@ -288,7 +292,7 @@ def plan_fixed_duration(model: CoupledModel, *, distance: float, samples: int, d
 def plan_band_condensed(problem: BandProblem, *, distance: float, samples: int, v_max: float,
                         a_max: float, band_tolerance: float, slip_limit: float | None = None,
                         tip_bound: float | None = None, smoothing: float = 1e-6,
-                        j_max: float | None = None) -> MovePlan | None:
+                        j_max: float | None = None, slew_share: float = 1.0) -> MovePlan | None:
     """:func:`plan_fixed_duration`'s robust plan (a band, no prefix) in the condensed form of
     :mod:`mdfms_ctrl.control.band_planner`: the same QP, the accelerations the variables, with the band's
     worst residual an exact penalty (docs/notes, note 19). None when its solve fails
@@ -318,6 +322,11 @@ def plan_band_condensed(problem: BandProblem, *, distance: float, samples: int, 
     else:  # (a_j - a_{j-1}) / dt for j = 0..M, a_{-1} = a_M = 0
         dense_rows = (np.eye(m + 1, m) - np.eye(m + 1, m, -1)) * (a_max / dt / j_max)
         dense_bounds = np.ones(m + 1)
+    step = design.drive.max_frequency_rate * dt * _check_slew_share(slew_share)
+    if slew_share < 1:  # the steps in the solve (u_j - u_{j-1}, j = 0..M, u_M = 0), not only checked
+        steps = np.vstack([changes, -inverse[-1:]]) / step
+        dense_rows = np.vstack([dense_rows, steps])
+        dense_bounds = np.concatenate([dense_bounds, np.ones(m + 1)])
     gains, rows = problem.arm_rows(m)
     responses = list(zip(gains, rows, strict=True))
     tip = np.asarray(gains)[:, :, None, None] / band_tolerance
@@ -336,7 +345,6 @@ def plan_band_condensed(problem: BandProblem, *, distance: float, samples: int, 
         return bool(np.all(values >= low - slack) and np.all(values <= high + slack))
 
     limit = design.drive.max_frequency
-    step = design.drive.max_frequency_rate * dt
     slip = 2 * math.pi * u / c.pole_pairs - states[:-1, 1]
     kept = (within(u, -limit, limit)
             and within(np.diff(u, prepend=0.0, append=0.0), -step, step)
@@ -794,11 +802,13 @@ def minimum_time_plan(model: CoupledModel, *, distance: float, dt: float, v_max:
                       longest: float | None = None, guess: float | None = None,
                       j_max: float | None = None,
                       band: Sequence[CoupledModel] = (), prefix: NDArray | None = None,
-                      tip_grace: int = 0, end_model: CoupledModel | None = None) -> MovePlan:
+                      tip_grace: int = 0, end_model: CoupledModel | None = None,
+                      slew_share: float = 1.0) -> MovePlan:
     """The shortest plan (to one sample) whose predicted residual stays below ``tolerance`` (m).
 
-    ``prefix``, ``tip_grace`` and ``end_model`` are :func:`plan_fixed_duration`'s (the shortest
-    re-plan of a move under way; the residual on a model with more modes).
+    ``prefix``, ``tip_grace``, ``end_model`` and ``slew_share`` are :func:`plan_fixed_duration`'s
+    (the shortest re-plan of a move under way; the residual on a model with more modes; the share
+    of the drive's slew a step may take).
 
     With ``band`` (other arms' models), the shortest plan that leaves every one of them, too,
     within ``tolerance`` (:func:`plan_fixed_duration`): the robust plan; the default ``longest``
@@ -828,14 +838,16 @@ def minimum_time_plan(model: CoupledModel, *, distance: float, dt: float, v_max:
         tip_bound=tip_bound, longest=longest, j_max=j_max, band=[stated(m) for m in band],
         prefix=None if prefix is None else [float(v) for v in prefix], tip_grace=tip_grace,
         end_model=None if end_model is None else [*stated(end_model), END_MODES, END_WEIGHT],
-        start=None if guess is None else round(guess / dt)))
+        start=None if guess is None else round(guess / dt),
+        **({} if slew_share == 1 else {"slew_share": slew_share})))
     cached = _cached_plan(key)
     if cached is not None:
         return cached
     plan = _search_minimum_time(model, distance=distance, dt=dt, v_max=v_max, a_max=a_max,
                                 tolerance=tolerance, tip_bound=tip_bound, longest=longest,
                                 guess=guess, j_max=j_max, band=band, prefix=prefix,
-                                tip_grace=tip_grace, end_model=end_model)
+                                tip_grace=tip_grace, end_model=end_model,
+                                slew_share=_check_slew_share(slew_share))
     _store_plan(key, plan)
     return plan
 
@@ -873,7 +885,8 @@ def _search_minimum_time(model: CoupledModel, *, distance: float, dt: float, v_m
                          longest: float | None, guess: float | None,
                          j_max: float | None, band: Sequence[CoupledModel] = (),
                          prefix: NDArray | None = None, tip_grace: int = 0,
-                         end_model: CoupledModel | None = None) -> MovePlan:
+                         end_model: CoupledModel | None = None,
+                         slew_share: float = 1.0) -> MovePlan:
     """The search of :func:`minimum_time_plan` (no cache)."""
     rigid = rigid_minimum_time(distance, v_max, a_max)
     period = 2 * math.pi / float(model.arm_frequencies[0])
@@ -890,7 +903,7 @@ def _search_minimum_time(model: CoupledModel, *, distance: float, dt: float, v_m
         if samples not in cache and condensed is not None:
             plan = plan_band_condensed(condensed, distance=distance, samples=samples,
                                        v_max=v_max, a_max=a_max, band_tolerance=tolerance,
-                                       tip_bound=tip_bound, j_max=j_max)
+                                       tip_bound=tip_bound, j_max=j_max, slew_share=slew_share)
             if plan is not None:
                 cache[samples] = plan
         if samples not in cache:
@@ -899,7 +912,7 @@ def _search_minimum_time(model: CoupledModel, *, distance: float, dt: float, v_m
                                                  j_max=j_max, band=band,
                                                  band_tolerance=tolerance if band else None,
                                                  prefix=prefix, tip_grace=tip_grace,
-                                                 end_model=end_model)
+                                                 end_model=end_model, slew_share=slew_share)
         return cache[samples]
 
     start = round(guess / dt) if guess is not None and lo < round(guess / dt) < hi else hi
@@ -919,6 +932,14 @@ def _search_minimum_time(model: CoupledModel, *, distance: float, dt: float, v_m
             "lower a_max or v_max, or raise the tip bound)"
         )
     return solve(samples)
+
+
+def _check_slew_share(share: float) -> float:
+    """``share`` if it is in (0, 1], the share of the drive's slew in a sample a step may take."""
+    if not 0 < share <= 1:
+        raise ParameterError(f"slew_share = {share} must be in (0, 1] (a share of the drive's "
+                             "slew in one sample)")
+    return float(share)
 
 
 def _design_shortfall(plan: MovePlan) -> float | None:
