@@ -7,8 +7,10 @@ import numpy as np
 import pytest
 from scipy import signal
 
+import mdfms_ctrl as mc
 from mdfms_ctrl import ParameterError
 from mdfms_ctrl.control.moves import s_curve_move, trapezoidal_move
+from mdfms_ctrl.control.planner import rigid_minimum_time
 from mdfms_ctrl.control.shaping import (
     SHAPER_KINDS,
     design_shaper,
@@ -18,6 +20,7 @@ from mdfms_ctrl.control.shaping import (
     single_mode_shaper,
     tolerance_for_settling,
 )
+from mdfms_ctrl.model.parameters import design_from_mapping, design_to_mapping
 
 # Singer and Seering 1990; Singhose, Seering and Singer 1994; Singhose et al. 1997:
 # width of the normalised-frequency band with residual vibration <= 5 %, undamped
@@ -153,3 +156,35 @@ def test_bad_shaper_inputs():
         single_mode_shaper("zv", -1.0)
     with pytest.raises(ParameterError, match="tolerance"):
         single_mode_shaper("ei", 1.0, tolerance=1.5)
+
+
+def _heavy_tipped_short_arm(seed):
+    """A 0.34 m steel strip 1.3 mm thick under a 0.55 kg end effector (first mode 1.78 Hz), its
+    move exciting it 198 tolerances quasi-statically (a draw of the machine family's ranges)."""
+    data = design_to_mapping(seed)
+    data["arm"].pop("max_tip_deflection")
+    data["arm"].update(length=0.3393, width=0.02503, thickness=0.0013086, youngs_modulus=200e9,
+                       tip_mass=0.5548)
+    data["slider"]["mass"] = 1.798
+    data["screw"].update(length=0.6196, transmission="lead", lead=0.01819)
+    data["motor"].update(rated_power=3502.6, rated_speed_rpm=1395.1, overload_factor=1.859,
+                         rotor_inertia=0.0085973)
+    data["model"]["damping_ratio"] = 0.0199
+    data["move"] = {"distance": 0.4196, "v_max": 0.331, "a_max": 2.419}
+    return design_from_mapping(data)
+
+
+def test_shapers_settle_on_a_strongly_excited_arm_as_their_duration_says(seed):
+    """ZV and ZVD settle within their shaper's duration (and a sample) of the unshaped move on an
+    arm excited 198 tolerances: ZV only with the arm's converged first mode (designed on the
+    two-mode model's, 0.2 % stiff, it left 0.11 mm), ZVD only with the drive's slew in its
+    command (stepped by sample means, the drive ramping each step, it left 0.11 mm)."""
+    design = _heavy_tipped_short_arm(seed)
+    spec = mc.MoveSpec.for_design(design)
+    rigid = rigid_minimum_time(spec.distance, spec.v_max, spec.a_max)
+    for name in ("zv", "zvd"):
+        setup = mc.make_controller(name, design, spec)
+        settling = mc.simulate_move(setup, design, spec).metrics.settling_time
+        assert settling is not None, name
+        assert settling <= rigid + setup.shaper.duration + setup.spec.dt + 1e-9, (name, settling)
+

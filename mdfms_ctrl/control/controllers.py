@@ -48,7 +48,7 @@ from .planned import (
     robust_plan,
     validated_design_modes,
 )
-from .planner import drive_command
+from .planner import drive_command, slew_compensated, slewed_drive
 from .replanning import ReplanSettings
 from .shaping import SHAPER_KINDS, design_shaper, shape_move
 from .spec import (
@@ -83,13 +83,40 @@ def _ei_tolerance(spec: MoveSpec, unshaped_residual: float) -> float:
     tolerance = spec.tip_tolerance if spec.tip_tolerance is not None else Tolerances().tip
     return ei_tolerance(tolerance, unshaped_residual)
 
-def _unshaped_residual(plant: CoupledModel, spec: MoveSpec, move: Move) -> float:
+def open_loop_command(drive_model: CoupledModel, model: CoupledModel, move: Move,
+                      dt: float) -> np.ndarray:
+    """The supply-frequency table of an open-loop move (``unshaped`` and the shapers): each
+    sample's mean of the move's motion on the drive's torque law
+    (:func:`~mdfms_ctrl.control.moves.frequency_command` on ``drive_model``), stepped so that the
+    drive, slewing at ``max_frequency_rate`` to each command, gives every sample that area
+    (:func:`~mdfms_ctrl.control.planner.slew_compensated`, the motor's lag from ``model``, as the
+    planners' commands are). Without it a shaped move whose steps take much of the drive's slew
+    rings on: ZVD on a 1.8 Hz arm 200 tolerances excited left 0.11 mm (0.005 mm with it; the
+    seed's 0.015 mm, 0.005 with it)."""
+    samples = math.ceil(move.duration / dt) + 1
+    return slew_compensated(frequency_command(drive_model, move, dt, samples),
+                            slewed_drive(model, dt))
+
+def _unshaped_residual(drive_model: CoupledModel, model: CoupledModel, spec: MoveSpec,
+                       move: Move) -> float:
     """Residual tip vibration of the unshaped move on the nominal design plant (for EI's V)."""
-    command = frequency_command(plant, move, spec.dt, math.ceil(move.duration / spec.dt) + 1)
-    result = run_closed_loop(plant, FeedforwardController(command, spec.dt), target=spec.distance,
-                             duration=move.duration + 2.5)
+    assert spec.dt is not None  # a spec for the controller
+    command = open_loop_command(drive_model, model, move, spec.dt)
+    result = run_closed_loop(drive_model, FeedforwardController(command, spec.dt),
+                             target=spec.distance, duration=move.duration + 2.5)
     tip = result.series["tip_deflection"][result.series["t"] > move.duration]
     return float(np.max(np.abs(tip)))
+
+def shaper_modes(design: Design, spec: MoveSpec) -> list[tuple[float, float]]:
+    """The modes (Hz, damping ratio) the open-loop shapers are designed on: the lowest
+    ``design_modes`` of the arm with the simulated plant's ``plant_modes`` assumed modes (two-way
+    coupling, ``vf`` law, at rest). A truncated model's first mode is a little
+    stiff: 0.2 % on two modes of a short arm under a heavy end effector, enough for ZV, which has
+    no robustness to it, to leave 0.11 mm on an arm its move excites 200 tolerances (0.017 mm on
+    six); the seed's two-mode first mode is 0.006 % off."""
+    assert spec.design_modes is not None  # a spec for the controller
+    converged = build_model(design, modes=spec.plant_modes, coupling="two-way", torque_law="vf")
+    return coupled_modes(converged, 0.0)[: spec.design_modes]
 
 def make_controller(name: str, design: Design, spec: MoveSpec, *,
                     lqg_weights: LQGWeights | None = None,
@@ -128,7 +155,7 @@ def _design_controller(name: str, design: Design, spec: MoveSpec, *,
     """:func:`make_controller` once its arguments are checked."""
     base = plan_move(spec)
     model = design_model(design, spec)
-    modes = coupled_modes(model, 0.0)[: spec.design_modes]
+    modes = shaper_modes(design, spec)
     drive_model = build_model(design, modes=spec.design_modes, coupling="two-way",
                               torque_law="kloss")
     if name in ("unshaped", *SHAPER_KINDS):
@@ -138,11 +165,10 @@ def _design_controller(name: str, design: Design, spec: MoveSpec, *,
         if name != "unshaped":
             tolerance = EI_STANDARD_TOLERANCE
             if name.startswith("ei"):
-                tolerance = _ei_tolerance(spec, _unshaped_residual(drive_model, spec, base))
+                tolerance = _ei_tolerance(spec, _unshaped_residual(drive_model, model, spec, base))
             shaper = design_shaper(name, modes, tolerance=tolerance, dt=spec.dt)
             move = shape_move(base, shaper)
-        samples = math.ceil(move.duration / spec.dt) + 1
-        command = frequency_command(drive_model, move, spec.dt, samples)
+        command = open_loop_command(drive_model, model, move, spec.dt)
         return ControllerSetup(name=name, controller=FeedforwardController(command, spec.dt),
                                move=move, shaper=shaper,
                                ei_tolerance=tolerance if name.startswith("ei") else None)
@@ -160,7 +186,8 @@ def _design_controller(name: str, design: Design, spec: MoveSpec, *,
         return ControllerSetup(name=name, controller=FeedforwardController(command, spec.dt),
                                move=planned_move(spec, planned.duration), plan=planned)
     lqg, reference = deviation_design(design, spec, lqg_weights)
-    shaper = design_shaper("zvd", modes, dt=spec.dt)
+    # the reference's shaper on the LQG's own design model (its feedback takes what that leaves)
+    shaper = design_shaper("zvd", coupled_modes(model, 0.0)[: spec.design_modes], dt=spec.dt)
     move = shape_move(base, shaper)
     samples = math.ceil(move.duration / spec.dt) + 1
     feedforward = frequency_command(drive_model, move, spec.dt, samples)
