@@ -109,9 +109,8 @@ RANDOM_KNOWN = {
     # to four periods that is 26-46 % over the limit whatever the feedback does
     "lqg": [1, 4, 8, 9, 10, 16],
     # draw 4: a 0.34 m strip 1.3 mm thick under a 0.55 kg end effector (first mode 1.78 Hz, 198
-    # tolerances of quasi-static deflection): ZV and ZVD leave 0.11 mm at 10 ms (ZVD settles at
-    # 5 ms, ZV not even at 2.5 ms), the plan is 4.1 % over the limit
-    "zv": [4], "zvd": [4], "mpc-plan": [4],
+    # tolerances of quasi-static deflection): the plan is 4.1 % over the limit
+    "mpc-plan": [4],
 }
 """The draws that miss a target today: the test holds the misses to exactly these, so that a
 change that makes one meet its target, or another miss, fails it (and updates this table)."""
