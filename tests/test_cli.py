@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -10,6 +11,8 @@ from fe_beam import cantilever_frequencies_hz
 
 import mdfms_ctrl as mc
 from mdfms_ctrl.cli import main
+
+ROOT = Path(__file__).resolve().parents[1]
 
 
 def _json(capsys, *argv):
@@ -201,9 +204,25 @@ def test_engineering_notation():
 def test_move_text_is_rounded_with_units_and_json_keeps_precision(capsys):
     assert main(["move", "--controller", "zv"]) == 0
     text = capsys.readouterr().out
-    assert "residual_vibration_m         10.1 um" in text
+    assert "residual_vibration_m         8.67 um" in text
     out = _json(capsys, "move", "--controller", "zv", "--json")
-    assert out["metrics"]["residual_vibration_m"] == pytest.approx(1.0149735935e-05, rel=1e-9)
+    assert out["metrics"]["residual_vibration_m"] == pytest.approx(8.672178497e-06, rel=1e-9)
+
+
+def test_move_designs_a_planned_controller_as_the_api_does(capsys):
+    """On the 0.9 m aluminium arm, whose plan needs three modes (two leave 0.12 mm on the plant),
+    ``move`` plans with the modes the API's controller takes: the same plan and settling (the
+    command line once filled the spec itself, with the rule's two, and settled 0.37 s later)."""
+    design = mc.load_design(ROOT / "designs" / "machines" / "aluminium-fine-lead.toml")
+    spec = mc.MoveSpec.for_design(design)
+    setup = mc.make_controller("mpc-plan", design, spec)
+    api = mc.simulate_move(setup, design, spec).metrics.settling_time
+    assert setup.spec.design_modes == 3
+    out = _json(capsys, "move", "--design", str(ROOT / "designs" / "machines" /
+                                                 "aluminium-fine-lead.toml"),
+                "--controller", "mpc-plan", "--json")
+    assert out["planned_duration_s"] == pytest.approx(setup.planned_duration, abs=1e-12)
+    assert out["metrics"]["settling_time_s"] == pytest.approx(api, abs=1e-12)
 
 
 def test_sweep_csv_has_units_and_says_why_a_point_has_no_value(tmp_path, capsys):

@@ -52,6 +52,7 @@ def cmd_move(args: argparse.Namespace, design: Design) -> None:
     from ..control.bands import settling_band
     from ..control.controllers import (
         check_load_torque,
+        controller_spec,
         limits_of_run,
         make_controller,
         move_limits,
@@ -74,7 +75,7 @@ def cmd_move(args: argparse.Namespace, design: Design) -> None:
     plot_path = output_file("--plot", args.plot)
     record_path = output_file("--record", args.record)
     distinct_outputs(("--csv", csv_path), ("--plot", plot_path), ("--record", record_path))
-    spec = spec.for_controller(args.controller, design)
+    spec = controller_spec(args.controller, design, spec)
     spec.check_stroke(plant_design)
     check_load_torque(plant_design, spec, args.load_torque)
     dt = spec.sample_time
@@ -335,7 +336,7 @@ def _export_plant(args: argparse.Namespace, design: Design) -> None:
 
 def cmd_export(args: argparse.Namespace, design: Design) -> None:
     """``export``: the controller ``move`` would run, for the machine."""
-    from ..control.controllers import make_controller
+    from ..control.controllers import controller_spec, make_controller
     from ..deploy.export import check_export_folder, export_controller, refusal
 
     if args.plant or args.format == "fmu":
@@ -356,7 +357,7 @@ def cmd_export(args: argparse.Namespace, design: Design) -> None:
     out = output_folder("--out", args.out)
     assert out is not None
     check_export_folder(out)
-    spec = spec.for_controller(args.controller, design)
+    spec = controller_spec(args.controller, design, spec)
     setup = make_controller(args.controller, design, spec)
     files = export_controller(setup, design, spec, fmt=args.format, out_dir=out,
                               float32=args.float32)

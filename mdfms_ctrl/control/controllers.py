@@ -66,6 +66,7 @@ __all__ = [
     "FullStateLQR",
     "broken_limits",
     "check_load_torque",
+    "controller_spec",
     "limits_of_run",
     "make_controller",
     "move_limits",
@@ -118,6 +119,19 @@ def shaper_modes(design: Design, spec: MoveSpec) -> list[tuple[float, float]]:
     converged = build_model(design, modes=spec.plant_modes, coupling="two-way", torque_law="vf")
     return coupled_modes(converged, 0.0)[: spec.design_modes]
 
+def controller_spec(name: str, design: Design, spec: MoveSpec) -> MoveSpec:
+    """The spec controller ``name`` is designed from on ``design``: the spec's fields left
+    ``None`` by their rules (:meth:`~mdfms_ctrl.control.spec.MoveSpec.for_controller`), and for
+    the planned controllers (:data:`PLANNED_CONTROLLERS`) the design modes their plan needs
+    (:func:`~mdfms_ctrl.control.planned.validated_design_modes`) unless the spec states them.
+    A caller that fills a spec before :func:`make_controller` (the command line, a sweep) fills it
+    here: ``for_controller`` alone gives the plan the rule's modes, not the validated ones."""
+    chosen_modes = spec.design_modes
+    spec = spec.for_controller(name, design)
+    if chosen_modes is None and name in PLANNED_CONTROLLERS:  # a plan the plant bears out
+        spec = replace(spec, design_modes=validated_design_modes(design, spec))
+    return spec
+
 def make_controller(name: str, design: Design, spec: MoveSpec, *,
                     lqg_weights: LQGWeights | None = None,
                     progress: Callable[[int, int], None] | None = None,
@@ -129,16 +143,12 @@ def make_controller(name: str, design: Design, spec: MoveSpec, *,
     ``mpc`` is ``mpc-replan`` when the design states an uncertain arm
     (``model.first_mode_uncertainty`` above 0, as the seed design does), else ``mpc-bank``, the
     adaptive bank. The spec's fields left ``None`` are the design's and the controller's
-    (:meth:`~mdfms_ctrl.control.spec.MoveSpec.for_controller`); the setup keeps the spec it was
-    made from (``setup.spec``)."""
+    (:func:`controller_spec`); the setup keeps the spec it was made from (``setup.spec``)."""
     if name not in CONTROLLERS:
         raise ParameterError(f"controller = {name!r} is not one of " + ", ".join(CONTROLLERS))
     if not isinstance(design, Design) or not isinstance(spec, MoveSpec):
         raise ParameterError("make_controller needs a Design (load_design) and a MoveSpec")
-    chosen_modes = spec.design_modes
-    spec = spec.for_controller(name, design)
-    if chosen_modes is None and name in PLANNED_CONTROLLERS:  # a plan the plant bears out
-        spec = replace(spec, design_modes=validated_design_modes(design, spec))
+    spec = controller_spec(name, design, spec)
     # the designs' threads (the bank's chains, the re-planner's curve) share the cores: BLAS
     # threads of their own only contend (the bank from Python: 2.7 s with OpenBLAS's two, 1.8 s
     # with one; docs/notes, note 17)

@@ -30,7 +30,7 @@ from typing import Any
 
 import numpy as np
 
-from ..control.controllers import make_controller, simulate_move
+from ..control.controllers import controller_spec, make_controller, simulate_move
 from ..control.spec import CONTROLLERS, ControllerSetup, MoveSpec, move_ignores
 from ..errors import MdfmsError, ParameterError
 from ..model.parameters import Design, apply_overrides, design_from_mapping, design_to_mapping
@@ -370,7 +370,7 @@ def run_sweep(design: Design, points: Sequence[dict[str, float]], *, controller:
     for key in points[0]:  # validate the keys (and the first point's values) before any work
         apply_overrides(design, [(key, points[0][key])])
     # every default from the nominal design, as `move` takes them: the points share one spec
-    spec = (spec or MoveSpec()).for_controller(controller, design)
+    spec = controller_spec(controller, design, spec or MoveSpec())
     fields = {f.name: getattr(spec, f.name) for f in spec.__dataclass_fields__.values()}
     nominal_map = design_to_mapping(design)
     tasks = [(nominal_map, dict(p), controller, metric, fields, redesign) for p in points]
