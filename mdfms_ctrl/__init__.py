@@ -18,6 +18,7 @@ import logging
 
 from .control.bands import settling_band
 from .control.controllers import make_controller, simulate_move
+from .control.cycles import Cycle, CycleResult, run_cycle
 from .control.lqg import LQGController, LQGDesign, LQGWeights, bryson_weights, design_lqg
 from .control.moves import FeedforwardController, Move, frequency_command, s_curve_move, trapezoidal_move
 from .control.shaping import Shaper, design_shaper, residual_vibration, shape_move, single_mode_shaper
@@ -44,6 +45,8 @@ __all__ = [
     "ClosedLoopResult",
     "Controller",
     "CoupledModel",
+    "Cycle",
+    "CycleResult",
     "Design",
     "FeedforwardController",
     "FixedStepIntegrator",
@@ -83,6 +86,7 @@ __all__ = [
     "rayleigh_ritz",
     "residual_vibration",
     "run_closed_loop",
+    "run_cycle",
     "s_curve_move",
     "scale_first_mode",
     "seed_design",

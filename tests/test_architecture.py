@@ -27,7 +27,7 @@ LAYERS = {
                 "mpc_reference",
                 "plan_cache", "band_planner", "drive_inversion", "planner", "limits", "adaptive",
                 "estimation", "latency", "rebase", "replanning", "spec", "planned", "controllers",
-                "bands"],
+                "cycles", "bands"],
     "rig": ["records", "excitation", "response", "information", "result", "drive_fit",
             "identification"],
     "deploy": ["c_source", "codegen", "export", "fmu"],

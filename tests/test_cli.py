@@ -174,7 +174,7 @@ def test_move_bad_input_exits_2(capsys, argv):
     assert "Traceback" not in capsys.readouterr().err
 
 
-COMMANDS = ["modes", "plant", "move", "report", "paper", "bode", "sweep", "excite", "identify",
+COMMANDS = ["modes", "plant", "move", "cycle", "report", "paper", "bode", "sweep", "excite", "identify",
             "bench"]
 
 

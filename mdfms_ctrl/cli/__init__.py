@@ -34,7 +34,7 @@ from .design_commands import (
     cmd_plant,
     cmd_report,
 )
-from .move_commands import cmd_export, cmd_move, cmd_sweep
+from .move_commands import cmd_cycle, cmd_export, cmd_move, cmd_sweep
 from .parser import build_parser
 from .rig_commands import cmd_excite, cmd_identify
 
@@ -49,7 +49,7 @@ EXIT_SOLVER = 3
 
 COMMANDS: dict[str, Callable[[argparse.Namespace, Design], int | None]] = {
     "modes": cmd_modes, "plant": cmd_plant, "limits": cmd_limits, "move": cmd_move,
-    "report": cmd_report,
+    "cycle": cmd_cycle, "report": cmd_report,
     "paper": cmd_paper, "bode": cmd_bode, "sweep": cmd_sweep, "bench": cmd_bench,
     "excite": cmd_excite, "identify": cmd_identify, "export": cmd_export, "cache": cmd_cache}
 """Each subcommand's function: ``(arguments, design) -> exit status (None: 0)``."""

@@ -21,6 +21,7 @@ from ..errors import ParameterError
 from ..model.closed_loop import Sensors
 from ..model.parameters import Design, apply_overrides
 from .options import (
+    _number_list,
     check_applicable,
     check_move_overrides,
     distinct_outputs,
@@ -32,7 +33,7 @@ from .options import (
     workers,
 )
 
-__all__ = ["cmd_export", "cmd_move", "cmd_sweep"]
+__all__ = ["cmd_cycle", "cmd_export", "cmd_move", "cmd_sweep"]
 
 
 def _payload(text: str | None, design: Design) -> tuple[float, float] | None:
@@ -366,3 +367,39 @@ def cmd_export(args: argparse.Namespace, design: Design) -> None:
               "files": [str(f) for f in files]})
         return
     print("wrote " + ", ".join(str(f) for f in files))
+
+
+def cmd_cycle(args: argparse.Namespace, design: Design) -> None:
+    """``cycle``: a pick-and-place cycle run segment by segment."""
+    from ..control.cycles import Cycle, run_cycle
+
+    waypoints = _number_list("--waypoints", args.waypoints, "positions in m", "m", low=0)
+    dwell = _number_list("--dwell", args.dwell, "seconds", "s", low=0)
+    payloads = (None if args.payloads is None else
+                _number_list("--payloads", args.payloads, "masses in kg", "kg", low=0, high=100))
+    fields: dict[str, Any] = {"waypoints": waypoints, "payloads": payloads,
+                              "dwell": dwell[0] if len(dwell) == 1 else dwell,
+                              "repeat": check_integer("--repeat", args.repeat, low=1, high=100)}
+    if args.window is not None:
+        fields["window"] = check_number("--window", args.window, "m", low=0, low_open=True,
+                                        high=0.1)
+    cycle = Cycle(**fields)
+    plot_path = output_file("--plot", args.plot)
+    result = run_cycle(cycle, design, args.controller)
+    if plot_path is not None:
+        from ..studies.plotting import plot_cycle
+        plot_cycle(result).savefig(plot_path, dpi=120)
+    out = result.as_json()
+    if args.json:
+        emit(out)
+        return
+    print(f"cycle of {cycle.segments} segments under {args.controller}, window "
+          f"{eng(cycle.window, 'm')}, repeated {cycle.repeat}:")
+    for k, seg in enumerate(out["segments"]):
+        print(f"  segment {k}: {seg['distance_m']:+.4g} m with {seg['payload_kg']:g} kg, "
+              f"planned {eng(seg['planned_duration_s'], 's')}, settled "
+              f"{eng(seg['settling_time_s'], 's')}, in the window "
+              f"{eng(seg['time_in_window_s'], 's')}")
+    print(f"cycle time {eng(out['cycle_time_s'], 's')}, "
+          + ("never settled at every stop" if out["cycles_per_minute"] is None
+             else f"{out['cycles_per_minute']:.3g} cycles per minute"))

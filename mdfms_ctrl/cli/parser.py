@@ -33,6 +33,11 @@ DESCRIPTIONS = {
             "coupling, Kloss law): metrics, the controller's statistics and, with --settling-band, "
             "the settling band over first-mode error. Controllers run at their own default sample "
             "time.",
+    "cycle": "Run a pick-and-place cycle on the nonlinear plant: moves between stops, a dwell at each "
+             "stop inside the window, the end effector's mass on each segment (a pick or a place "
+             "at a stop, told to the controller); segment by segment, the plant carried across. "
+             "Per segment its settling and time in the window, the cycle time and cycles per "
+             "minute.",
     "report": "The main job: modes, Bode plots, the seed's study and claims, every controller with "
               "its robustness band, and a robustness sweep, as an offline HTML page.",
     "paper": "Reproduce the seed paper's Figs. 2-9 (PNG and CSV) and check its claims.",
@@ -88,6 +93,26 @@ def _add_move(sub: argparse._SubParsersAction, common: argparse.ArgumentParser) 
     move.add_argument("--delay-untold", action="store_true",
                       help="with --delay: the controllers are not told of the delay")
     move.add_argument("--latency", choices=LATENCY_CLOCKS, default=None, help=LATENCY_HELP)
+
+
+def _add_cycle(sub: argparse._SubParsersAction, common: argparse.ArgumentParser) -> None:
+    cycle = sub.add_parser("cycle", parents=[common], description=DESCRIPTIONS["cycle"],
+                           help="a pick-and-place cycle, segment by segment")
+    cycle.add_argument("--controller", required=True, choices=CONTROLLERS,
+                       help="the controller of every segment (docs/controllers.md)")
+    cycle.add_argument("--waypoints", required=True, metavar="Y0,Y1,...",
+                       help="slider positions, m: the start, then each stop")
+    cycle.add_argument("--dwell", default="0.3", metavar="S[,S...]",
+                       help="seconds inside the window at each stop: one, or one per stop "
+                            "(default 0.3)")
+    cycle.add_argument("--payloads", default=None, metavar="KG,...",
+                       help="the end effector's mass on each segment, kg (default: the design's "
+                            "arm.tip_mass)")
+    cycle.add_argument("--window", type=float, default=None, metavar="M",
+                       help="the stop's window on the slider and the tip, m (default 1e-4)")
+    cycle.add_argument("--repeat", type=int, default=1, metavar="N",
+                       help="cycles in a row (the last waypoint must be the first; default 1)")
+    cycle.add_argument("--plot", metavar="FILE", help="write a PNG of the cycle")
 
 
 def _add_export(sub: argparse._SubParsersAction, common: argparse.ArgumentParser) -> None:
@@ -221,6 +246,7 @@ def build_parser() -> argparse.ArgumentParser:
                         help="the robust limit's first-mode error, +/- (default: the design's "
                              "model.first_mode_uncertainty, else 0.3; 0: none)")
     _add_move(sub, common)
+    _add_cycle(sub, common)
     _add_export(sub, common)
     _add_rig(sub, common)
     _add_studies(sub, common)

@@ -23,5 +23,6 @@ Modules in the order of their dependencies (each imports only those above it and
 ``spec``           the move a controller is made for, and the defaults taken from the design
 ``planned``        the controllers built on minimum-time plans: mpc-plan, robust-plan, the bank, mpc
 ``controllers``    named controllers on a design, and a move simulated under one
+``cycles``         pick-and-place cycles: moves between stops, dwells, payloads, segment by segment
 ``bands``          robustness bands: the first-mode errors over which a controller does its job
 """

@@ -26,7 +26,7 @@ from typing import Any, Protocol, runtime_checkable
 import numpy as np
 from numpy.typing import NDArray
 
-from ..checks import check_integer, check_number
+from ..checks import check_array, check_integer, check_number
 from ..errors import ParameterError, SolverError
 from .metrics import MoveMetrics, Tolerances, move_metrics
 from .plant import NONLINEAR_OUTPUTS, CoupledModel, build_model, state_projection
@@ -169,6 +169,9 @@ class ClosedLoopResult:
     frequency_limit_hits: int
     rate_limit_hits: int
     controller_stats: dict[str, Any] = field(default_factory=dict)
+    sampled_states: NDArray[np.float64] | None = None
+    """The plant's state at each controller sample (columns; after a payload change in the new
+    plant's coordinates): where a run that continues this one starts (``initial_state``)."""
 
     def warnings(self) -> list[str]:
         """What went wrong inside the controller during the run, one sentence each: solver
@@ -240,8 +243,11 @@ def run_closed_loop(
     name: str = "controller",
     delay_samples: int = 0,
     payload_change: tuple[float, float] | None = None,
+    initial_state: NDArray[np.float64] | None = None,
+    initial_supply: float = 0.0,
 ) -> ClosedLoopResult:
-    """Run ``controller`` on the nonlinear ``plant`` from rest for ``duration`` seconds.
+    """Run ``controller`` on the nonlinear ``plant`` from rest (or ``initial_state``) for
+    ``duration`` seconds.
 
     Parameters
     ----------
@@ -272,6 +278,11 @@ def run_closed_loop(
         ``mass`` kg (a part picked, or dropped), unknown to the controller. The arm's deflection
         and its rate are carried onto the new plant's modes by mass-orthogonal projection
         (:func:`~mdfms_ctrl.model.plant.state_projection`): the picked part is taken at rest.
+    initial_state, initial_supply
+        The plant's state at ``t = 0`` (its ``n_states``, the slider position in the run's own
+        frame) and the drive's applied frequency there, Hz (a run that continues another one, as
+        a cycle's segments do: :attr:`ClosedLoopResult.sampled_states`). Default: at rest. Not on
+        the ``dq`` law (its fluxes start at the standstill's).
     """
     dt = check_number("controller sample time dt", controller.dt, "s", low=0, low_open=True)
     duration = check_number("duration", duration, "s", low=dt, low_open=True)
@@ -329,8 +340,16 @@ def run_closed_loop(
     torques = np.zeros(n_int)  # the dq law's electromagnetic torque (a state's)
     torques[0] = integrator.torque
     x = np.zeros(plant.n_states)
+    if initial_state is not None:
+        if plant.torque_law == "dq":
+            raise ParameterError("initial_state is not taken on the dq law (its fluxes would "
+                                 "start at the standstill's)")
+        x = check_array("initial_state", initial_state).copy()
+        if x.shape != (plant.n_states,):
+            raise ParameterError(f"initial_state has {x.size} entries: the plant has "
+                                 f"{plant.n_states} states")
     states[:, 0] = x
-    f_applied = 0.0
+    f_applied = check_number("initial_supply", initial_supply, "Hz")
     freq_hits = rate_hits = 0
     strain_row = plant.output_matrices()[0][4]
     seen = np.full((3, samples + 1), np.nan)  # what the controller saw: encoder, strain, accel
@@ -413,6 +432,7 @@ def run_closed_loop(
                                     + sensors.accel_noise * recorder.standard_normal(n_int))
     sampled = {key: value[::substeps] for key, value in series.items()
                if not key.startswith("meas_")}
+    sampled_states = states[:, ::substeps].copy()
     # the last sample (after the run: no controller saw it) as the sensors read it
     position, strain, accel = read(x, f_applied, load_now)
     seen[:, -1] = (position, strain, math.nan if accel is None else accel)
@@ -427,4 +447,5 @@ def run_closed_loop(
     stats = controller.stats() if hasattr(controller, "stats") else {}
     return ClosedLoopResult(name=name, dt=dt, target=target, series=series, sampled=sampled,
                             metrics=metrics, frequency_limit_hits=freq_hits,
-                            rate_limit_hits=int(rate_hits), controller_stats=stats)
+                            rate_limit_hits=int(rate_hits), controller_stats=stats,
+                            sampled_states=sampled_states)

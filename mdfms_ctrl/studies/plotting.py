@@ -14,6 +14,7 @@ from typing import Any
 import numpy as np
 from matplotlib.figure import Figure
 
+from ..control.cycles import CycleResult
 from ..control.shaping import Shaper, residual_vibration
 from ..model.analysis import PATHS, path_system
 from ..model.closed_loop import ClosedLoopResult
@@ -22,8 +23,8 @@ from ..model.plant import build_model
 from ..rig.result import IdentificationResult
 
 __all__ = ["FAMILIES", "bode_modes_figure", "bode_paths_figure", "identification_figures",
-           "plot_families", "plot_overlay", "plot_result", "plot_robustness", "plot_sensitivity",
-           "pole_zero_figure", "save_bode_figures"]
+           "plot_cycle", "plot_families", "plot_overlay", "plot_result", "plot_robustness",
+           "plot_sensitivity", "pole_zero_figure", "save_bode_figures"]
 
 
 def plot_result(result: ClosedLoopResult, *, title: str | None = None) -> Figure:
@@ -51,6 +52,35 @@ def plot_result(result: ClosedLoopResult, *, title: str | None = None) -> Figure
     axes[2].legend(loc="upper right")
     fig.suptitle(title or f"{result.name}: settling "
                  + ("never" if m.settling_time is None else f"{m.settling_time:.3f} s"))
+    return fig
+
+
+def plot_cycle(result: CycleResult) -> Figure:
+    """A whole cycle: the slider with its stops, the tip deflection with the window, the supply
+    frequency; each stop's time inside the window shaded."""
+    s = result.series
+    fig = Figure(figsize=(9, 7), layout="constrained")
+    axes = fig.subplots(3, 1, sharex=True)
+    axes[0].plot(s["t"], 1e3 * s["slider_pos"])
+    axes[0].set_ylabel("slider position [mm]")
+    axes[1].plot(s["t"], 1e3 * s["tip_deflection"], color="C1")
+    window = 1e3 * result.cycle.window
+    axes[1].axhspan(-window, window, color="0.85", label="window")
+    axes[1].set_ylabel("tip deflection [mm]")
+    axes[2].plot(s["t"], s["supply_freq"], color="C2")
+    axes[2].set_ylabel("supply frequency [Hz]")
+    axes[2].set_xlabel("time [s]")
+    for seg in result.segments:
+        axes[0].axhline(1e3 * seg.stop, color="0.6", linestyle="--", linewidth=0.8)
+        if seg.inside_window is not None:
+            for ax in axes:
+                ax.axvspan(seg.inside_window, seg.handed_over, color="C2", alpha=0.12)
+    for ax in axes:
+        ax.grid(True, alpha=0.3)
+    axes[1].legend(loc="upper right")
+    time = result.cycle_time
+    fig.suptitle(f"{result.controller}: cycle "
+                 + ("never settled at every stop" if time is None else f"{time:.3f} s"))
     return fig
 
 

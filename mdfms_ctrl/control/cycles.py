@@ -1,0 +1,263 @@
+"""Pick-and-place cycles run segment by segment: moves between stops, a dwell at each stop, the
+end effector's mass changing where a part is picked or placed.
+
+A :class:`Cycle` is a list of slider positions (the first is where it starts), the payload the
+end effector carries on each segment (the design's end effector plus the part), the dwell at each
+stop (the gripper's time) and the window the end effector must be inside for the whole dwell.
+:func:`run_cycle` runs it on the nonlinear plant with one controller per segment, each designed
+for its segment's move and payload (the pick and the place are known), the plant carried from one
+segment into the next (its state at the hand-over, projected onto the new payload's modes where
+the mass changes: :func:`~mdfms_ctrl.model.plant.state_projection`). A segment's controller runs
+until the end effector has been inside the window for the dwell (counted from the first sample
+after the planned move from which the slider is within the window of its stop and the tip
+deflection within it for the whole dwell); the next segment starts at the next sample.
+
+This is the baseline the whole-cycle planner is measured against: the segments' moves are the
+controllers' rest-to-rest moves, one after the other.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field, replace
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ..checks import check_integer, check_number
+from ..errors import ParameterError
+from ..model.metrics import Tolerances
+from ..model.parameters import Design
+from ..model.plant import state_projection
+from .controllers import make_controller, simulate_move
+from .spec import CONTROLLERS, MoveSpec, plant_for
+
+__all__ = ["Cycle", "CycleResult", "SegmentResult", "run_cycle"]
+
+
+@dataclass(frozen=True)
+class Cycle:
+    """A pick-and-place cycle.
+
+    Attributes
+    ----------
+    waypoints
+        Slider positions, m, from the screw's start: where the cycle starts, then each stop (at
+        least two; within ``[0, screw.length]``; two in a row must differ).
+    dwell
+        Seconds at each stop inside the window before the next move starts (the gripper's time):
+        one for every stop, or one per stop.
+    payloads
+        The end effector's mass on each segment, kg (a pick adds the part at the stop before the
+        segment, a place removes it); ``None``: the design's ``arm.tip_mass`` throughout.
+    window
+        The window the end effector must be in at a stop, m: the slider within it of the stop and
+        the tip deflection within it (default: the settling tolerance, 0.1 mm).
+    repeat
+        How many times the cycle runs (the last stop is the next cycle's start, which must then
+        be the first waypoint).
+    """
+
+    waypoints: tuple[float, ...]
+    dwell: float | tuple[float, ...] = 0.3
+    payloads: tuple[float, ...] | None = None
+    window: float = field(default_factory=lambda: Tolerances().tip)
+    repeat: int = 1
+
+    def __post_init__(self) -> None:
+        points = _numbers("waypoints", self.waypoints, "m", low=0.0)
+        if len(points) < 2:
+            raise ParameterError(f"waypoints = {list(points)} m: a cycle needs at least two "
+                                 "positions (its start and a stop)")
+        for k, (a, b) in enumerate(itertools.pairwise(points)):
+            if a == b:
+                raise ParameterError(f"waypoints {k} and {k + 1} are both {a:g} m: a segment "
+                                     "must move (allowed: two in a row that differ)")
+        object.__setattr__(self, "waypoints", points)
+        stops = len(points) - 1
+        dwell = (self.dwell,) * stops if isinstance(self.dwell, int | float) else self.dwell
+        dwell = _numbers("dwell", dwell, "s", low=0.0)
+        if len(dwell) != stops:
+            raise ParameterError(f"dwell has {len(dwell)} values for {stops} stops: give one, "
+                                 "or one per stop")
+        object.__setattr__(self, "dwell", dwell)
+        if self.payloads is not None:
+            payloads = _numbers("payloads", self.payloads, "kg", low=0.0, high=100.0)
+            if len(payloads) != stops:
+                raise ParameterError(f"payloads has {len(payloads)} masses for {stops} "
+                                     "segments: give one per segment")
+            object.__setattr__(self, "payloads", payloads)
+        check_number("window", self.window, "m", low=0, low_open=True, high=0.1)
+        repeat = check_integer("repeat", self.repeat, low=1, high=100)
+        if repeat > 1 and points[-1] != points[0]:
+            raise ParameterError(f"repeat = {repeat} needs the cycle to end where it starts: "
+                                 f"the last waypoint is {points[-1]:g} m, the first "
+                                 f"{points[0]:g} m")
+
+    @property
+    def segments(self) -> int:
+        """Moves in one cycle."""
+        return len(self.waypoints) - 1
+
+
+@dataclass(frozen=True)
+class SegmentResult:
+    """One segment of a cycle run: times from the cycle run's start, s."""
+
+    start: float
+    stop: float
+    distance: float
+    payload: float
+    planned_duration: float
+    inside_window: float | None
+    """When the end effector entered the window to stay there for the dwell; None: never."""
+    handed_over: float
+    """When the next segment started (or this run ended)."""
+    controller_stats: dict[str, Any]
+
+    @property
+    def settling_time(self) -> float | None:
+        """From the segment's start to the window, s."""
+        return None if self.inside_window is None else self.inside_window - self.start
+
+    @property
+    def time_in_window(self) -> float:
+        """Time inside the window before the next move started, s (0 if it never got there)."""
+        return 0.0 if self.inside_window is None else self.handed_over - self.inside_window
+
+
+@dataclass
+class CycleResult:
+    """A cycle run: its segments, its time, and the plant's signals over the whole of it."""
+
+    controller: str
+    cycle: Cycle
+    segments: list[SegmentResult]
+    series: dict[str, NDArray[np.float64]]
+
+    @property
+    def settled(self) -> bool:
+        """Whether every stop was inside the window for its dwell."""
+        return all(s.inside_window is not None for s in self.segments)
+
+    @property
+    def cycle_time(self) -> float | None:
+        """The time of one cycle, s: the whole run over the repeats (None: a stop never got
+        inside the window)."""
+        if not self.settled:
+            return None
+        return self.segments[-1].handed_over / self.cycle.repeat
+
+    @property
+    def cycles_per_minute(self) -> float | None:
+        """60 over :attr:`cycle_time`."""
+        return None if self.cycle_time is None else 60.0 / self.cycle_time
+
+    def as_json(self) -> dict[str, Any]:
+        """The run as JSON-ready numbers (no series)."""
+        return {"controller": self.controller, "waypoints_m": list(self.cycle.waypoints),
+                "dwell_s": list(self.cycle.dwell), "window_m": self.cycle.window,
+                "repeat": self.cycle.repeat, "settled": self.settled,
+                "cycle_time_s": self.cycle_time, "cycles_per_minute": self.cycles_per_minute,
+                "segments": [{"start_s": s.start, "distance_m": s.distance, "payload_kg": s.payload,
+                              "planned_duration_s": s.planned_duration,
+                              "settling_time_s": s.settling_time,
+                              "time_in_window_s": s.time_in_window,
+                              "handed_over_s": s.handed_over} for s in self.segments]}
+
+
+def run_cycle(cycle: Cycle, design: Design, controller: str, *,
+              spec: MoveSpec | None = None) -> CycleResult:
+    """Run ``cycle`` on ``design``'s nonlinear plant with ``controller`` on every segment (module
+    docstring). ``spec``'s fields other than the distance (the segment's) are every segment's
+    (default: the design's move, :meth:`~mdfms_ctrl.control.spec.MoveSpec.for_design`)."""
+    if controller not in CONTROLLERS:
+        raise ParameterError(f"controller = {controller!r} is not one of " + ", ".join(CONTROLLERS))
+    if not isinstance(cycle, Cycle):
+        raise ParameterError("run_cycle needs a Cycle")
+    if design.model.torque_law == "dq":
+        raise ParameterError("model.torque_law = 'dq' is not run in cycles yet: a segment's "
+                             "machine would start at the standstill's fluxes (use kloss)")
+    stroke = design.screw.length
+    if max(cycle.waypoints) > stroke:
+        raise ParameterError(f"waypoint {max(cycle.waypoints):g} m is beyond the screw's stroke "
+                             f"screw.length = {stroke:g} m: allowed 0 to {stroke:g} m")
+    base = spec or MoveSpec.for_design(design)
+    payloads = cycle.payloads or (design.arm.tip_mass,) * cycle.segments
+    segments: list[SegmentResult] = []
+    pieces: dict[str, list[NDArray[np.float64]]] = {"t": [], "slider_pos": [],
+                                                     "tip_deflection": [], "supply_freq": []}
+    state: NDArray[np.float64] | None = None
+    supply, clock, previous_plant = 0.0, 0.0, None
+    for _ in range(cycle.repeat):
+        for i in range(cycle.segments):
+            start_at, stop_at = cycle.waypoints[i], cycle.waypoints[i + 1]
+            carried = design.replace(**{"arm.tip_mass": payloads[i]})
+            seg_spec = _segment_spec(base, stop_at - start_at)
+            setup = make_controller(controller, carried, seg_spec)
+            plant = plant_for(carried, setup.spec or seg_spec)
+            if state is not None and previous_plant is not None:
+                state = state_projection(previous_plant, plant) @ state
+                state[0] -= start_at  # the segment's own frame: it starts at 0
+            settle = (setup.spec or seg_spec).settle_time or 0.0
+            result = simulate_move(setup, carried, seg_spec,
+                                   duration=setup.planned_duration + settle + cycle.dwell[i],
+                                   initial_state=state, initial_supply=supply)
+            sampled, dt = result.sampled, result.dt
+            entered = _inside_window(sampled, stop_at - start_at, cycle.window,
+                                     after=setup.planned_duration,
+                                     dwell_samples=math.ceil(cycle.dwell[i] / dt - 1e-9))
+            last = len(sampled["t"]) - 1
+            over = last if entered is None else min(last, entered + math.ceil(
+                cycle.dwell[i] / dt - 1e-9))
+            segments.append(SegmentResult(
+                start=clock, stop=stop_at, distance=stop_at - start_at, payload=payloads[i],
+                planned_duration=setup.planned_duration,
+                inside_window=None if entered is None else clock + float(sampled["t"][entered]),
+                handed_over=clock + float(sampled["t"][over]),
+                controller_stats=result.controller_stats))
+            assert result.sampled_states is not None  # run_closed_loop's
+            state = result.sampled_states[:, over].copy()
+            state[0] += start_at
+            supply = float(sampled["supply_freq"][over])
+            previous_plant = plant
+            pieces["t"].append(clock + sampled["t"][:over])
+            pieces["slider_pos"].append(start_at + sampled["slider_pos"][:over])
+            pieces["tip_deflection"].append(sampled["tip_deflection"][:over])
+            pieces["supply_freq"].append(sampled["supply_freq"][:over])
+            clock += float(sampled["t"][over])
+    series = {k: np.concatenate(v) for k, v in pieces.items()}
+    return CycleResult(controller=controller, cycle=cycle, segments=segments, series=series)
+
+
+def _segment_spec(base: MoveSpec, distance: float) -> MoveSpec:
+    """``base`` with the segment's distance (its other fields every segment's)."""
+    return replace(base, distance=distance)
+
+
+def _inside_window(sampled: dict[str, NDArray[np.float64]], target: float, window: float, *,
+                   after: float, dwell_samples: int) -> int | None:
+    """The first controller sample at or after ``after`` s from which the slider is within
+    ``window`` of ``target`` and the tip deflection within ``window`` for ``dwell_samples``
+    samples more; None if there is none in the run."""
+    t = sampled["t"]
+    inside = ((np.abs(sampled["slider_pos"] - target) <= window)
+              & (np.abs(sampled["tip_deflection"]) <= window))
+    # the samples from which the next dwell_samples + 1 are all inside
+    run = np.zeros(len(inside) + 1, dtype=int)
+    for k in range(len(inside) - 1, -1, -1):
+        run[k] = run[k + 1] + 1 if inside[k] else 0
+    candidates = np.flatnonzero((t >= after - 1e-9) & (run[:-1] >= dwell_samples + 1))
+    return int(candidates[0]) if len(candidates) else None
+
+
+def _numbers(name: str, values: Any, unit: str, *, low: float, high: float | None = None
+             ) -> tuple[float, ...]:
+    """``values`` as a tuple of checked numbers (one line naming the entry on bad input)."""
+    if isinstance(values, str) or not isinstance(values, Sequence | np.ndarray):
+        raise ParameterError(f"{name} = {values!r} is not a list of numbers ({unit})")
+    return tuple(check_number(f"{name}[{k}]", v, unit, low=low, high=high)
+                 for k, v in enumerate(values))

@@ -1,0 +1,139 @@
+"""Pick-and-place cycles run segment by segment (mdfms_ctrl.control.cycles): against the single
+moves they are made of, the plant's continuity across the hand-overs and the picks, a machine of
+the family, the command line, and bad input."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import mdfms_ctrl as mc
+from mdfms_ctrl.cli import main
+from mdfms_ctrl.control.cycles import Cycle, run_cycle
+
+ROOT = Path(__file__).resolve().parents[1]
+PICK_AND_PLACE = Cycle(waypoints=(0.0, 0.2, 0.05, 0.2, 0.0), dwell=0.3,
+                       payloads=(0.05, 0.15, 0.05, 0.05))
+"""Out to a pick at 0.2 m, the part (0.1 kg) to 0.05 m, back to 0.2 m and home."""
+
+
+@pytest.fixture(scope="module")
+def zv_cycle(seed):
+    return run_cycle(PICK_AND_PLACE, seed, "zv")
+
+
+def test_a_cycles_first_segment_is_the_single_move(seed, zv_cycle):
+    """From rest the first segment is the controller's own move: its settling into the window is
+    the single move's settling (the metrics' 0.1 mm tip tolerance) to a sample."""
+    spec = mc.MoveSpec()
+    setup = mc.make_controller("zv", seed, spec)
+    single = mc.simulate_move(setup, seed, spec).metrics.settling_time
+    first = zv_cycle.segments[0]
+    assert first.settling_time == pytest.approx(single, abs=setup.spec.dt + 1e-9)
+    assert first.planned_duration == pytest.approx(setup.planned_duration)
+
+
+def test_every_stop_is_inside_the_window_for_its_dwell_and_the_plant_is_continuous(zv_cycle):
+    """Every stop holds the window for the dwell, the next move starts after it; the slider and
+    the tip are continuous across the hand-overs and the pick (the state carried, projected onto
+    the heavier arm's modes), and the slider ends each segment at its stop."""
+    result = zv_cycle
+    assert result.settled and len(result.segments) == 4
+    s = result.series
+    for seg in result.segments:
+        assert seg.time_in_window >= 0.3 - 1e-9
+        inside = (s["t"] >= seg.inside_window - 1e-9) & (s["t"] < seg.handed_over - 1e-9)
+        assert np.all(np.abs(s["tip_deflection"][inside]) <= result.cycle.window)
+        assert np.all(np.abs(s["slider_pos"][inside] - seg.stop) <= result.cycle.window)
+    dt = np.diff(s["t"])
+    assert np.all(dt > 0)  # one time axis over the whole cycle
+    v_max = mc.MoveSpec().v_max
+    assert np.max(np.abs(np.diff(s["slider_pos"])) / dt) <= 1.05 * v_max
+    # the tip never jumps: at most what its fastest motion in the cycle moves in a sample
+    rate = np.abs(np.diff(s["tip_deflection"]) / dt)
+    starts = [np.searchsorted(s["t"], seg.start) for seg in result.segments[1:]]
+    assert max(rate[k - 1] for k in starts) <= 0.05 * rate.max()
+    assert result.cycle_time == pytest.approx(result.segments[-1].handed_over)
+    assert result.cycles_per_minute == pytest.approx(60 / result.cycle_time)
+
+
+def test_a_ringing_arm_is_carried_into_the_next_segment(seed):
+    """An unshaped first move rings for seconds: with no dwell asked and a window as wide as the
+    ringing, the next segment starts with the arm still swinging: its first sample is the single
+    unshaped move's state at the hand-over (the tip millimetres out), not the rest."""
+    cycle = Cycle(waypoints=(0.0, 0.2, 0.0), dwell=0.0, window=0.02)
+    result = run_cycle(cycle, seed, "unshaped")
+    s = result.series
+    handover = result.segments[1].start
+    k = int(np.searchsorted(s["t"], handover - 1e-9))
+    spec = mc.MoveSpec()
+    single = mc.simulate_move(mc.make_controller("unshaped", seed, spec), seed, spec).sampled
+    j = int(np.searchsorted(single["t"], handover - 1e-9))
+    assert abs(single["tip_deflection"][j]) > 1e-3  # swinging millimetres
+    assert s["tip_deflection"][k] == pytest.approx(single["tip_deflection"][j], abs=1e-12)
+    assert s["slider_pos"][k] == pytest.approx(single["slider_pos"][j], abs=1e-12)
+
+
+def test_a_cycle_on_a_machine_of_the_family():
+    """The heavy axis (0.5 kg gripper, 20 mm lead), a part of 0.3 kg picked: ZVD settles every
+    stop, each segment within its shaper's duration of its rigid move and a few samples."""
+    design = mc.load_design(ROOT / "designs" / "machines" / "heavy-gripper.toml")
+    tip = design.arm.tip_mass
+    cycle = Cycle(waypoints=(0.0, 0.3, 0.1, 0.0), dwell=0.2, payloads=(tip, tip + 0.3, tip))
+    result = run_cycle(cycle, design, "zvd")
+    assert result.settled
+    for seg in result.segments:
+        assert seg.settling_time <= seg.planned_duration + 0.02, seg
+
+
+def test_the_command_line_runs_a_cycle(seed, capsys, tmp_path):
+    plot = tmp_path / "cycle.png"
+    assert main(["cycle", "--controller", "zv", "--waypoints", "0,0.2,0.05,0.2,0", "--payloads",
+                 "0.05,0.15,0.05,0.05", "--json", "--plot", str(plot)]) == 0
+    out = json.loads(capsys.readouterr().out)
+    reference = run_cycle(PICK_AND_PLACE, seed, "zv")
+    assert out["cycle_time_s"] == pytest.approx(reference.cycle_time, abs=1e-12)
+    assert [s["payload_kg"] for s in out["segments"]] == [0.05, 0.15, 0.05, 0.05]
+    assert plot.stat().st_size > 10_000
+
+
+@pytest.mark.parametrize(("fields", "fragment"), [
+    ({"waypoints": (0.0,)}, "at least two"),
+    ({"waypoints": (0.0, 0.2, 0.2)}, "both 0.2 m"),
+    ({"waypoints": (0.0, -0.1)}, "waypoints[1]"),
+    ({"waypoints": (0.0, 0.2), "dwell": (0.1, 0.2)}, "one per stop"),
+    ({"waypoints": (0.0, 0.2), "payloads": (0.1, 0.2)}, "one per segment"),
+    ({"waypoints": (0.0, 0.2), "repeat": 2}, "end where it starts"),
+    ({"waypoints": (0.0, 0.2), "window": 0.0}, "window"),
+])
+def test_bad_cycles_are_refused_with_the_key(fields, fragment):
+    with pytest.raises(mc.ParameterError, match=None) as info:
+        Cycle(**fields)
+    assert fragment in str(info.value)
+
+
+def test_a_waypoint_past_the_stroke_is_refused(seed):
+    with pytest.raises(mc.ParameterError, match="stroke"):
+        run_cycle(Cycle(waypoints=(0.0, 0.9)), seed, "zv")
+
+
+def test_a_run_continues_from_a_given_state_or_refuses_a_wrong_one(seed):
+    """The closed loop started from a plant state (the slider 1 mm out, at rest) under the
+    unshaped move ends 1 mm past the move's target, and a state of the wrong size or on the dq
+    law is refused in one line."""
+    spec = mc.MoveSpec()
+    setup = mc.make_controller("unshaped", seed, spec)
+    rest = mc.simulate_move(setup, seed, spec)
+    state = np.zeros(rest.sampled_states.shape[0])
+    state[0] = 1e-3
+    moved = mc.simulate_move(setup, seed, spec, initial_state=state)
+    assert moved.sampled["slider_pos"][-1] - rest.sampled["slider_pos"][-1] == pytest.approx(
+        1e-3, abs=1e-6)
+    with pytest.raises(mc.ParameterError, match="initial_state has 3 entries"):
+        mc.simulate_move(setup, seed, spec, initial_state=np.zeros(3))
+    dq = seed.replace(**{"model.torque_law": "dq"})
+    with pytest.raises(mc.ParameterError, match="dq"):
+        run_cycle(Cycle(waypoints=(0.0, 0.2)), dq, "zv")
