@@ -1,0 +1,25 @@
+"""A pick-and-place cycle on the seed: out to 0.2 m, pick a 0.1 kg part, place it at 0.05 m, back
+to 0.2 m and home, 0.3 s inside a 0.1 mm window at every stop; ZV and the minimum-time plan, each
+segment designed for the part it carries.
+
+Run: python examples/pick_and_place.py [OUTPUT_DIR]
+"""
+
+import sys
+from pathlib import Path
+
+import mdfms_ctrl as mc
+
+out = Path(sys.argv[1] if len(sys.argv) > 1 else ".")
+out.mkdir(parents=True, exist_ok=True)
+design = mc.load_design()
+empty = design.arm.tip_mass
+part = 0.1  # kg
+cycle = mc.Cycle(waypoints=(0.0, 0.2, 0.05, 0.2, 0.0), dwell=0.3,
+                 payloads=(empty, empty + part, empty, empty))
+for name in ("zv", "mpc-plan"):
+    result = mc.run_cycle(cycle, design, name)
+    settled = ", ".join(f"{s.settling_time:.3f}" for s in result.segments)
+    print(f"{name}: cycle {result.cycle_time:.3f} s ({result.cycles_per_minute:.2f} per minute); "
+          f"segments settled at {settled} s")
+    mc.plotting.plot_cycle(result).savefig(out / f"cycle_{name}.png", dpi=100)
