@@ -89,6 +89,23 @@ def test_a_cycle_on_a_machine_of_the_family():
         assert seg.settling_time <= seg.planned_duration + 0.02, seg
 
 
+def test_a_part_heavier_than_told_is_found_by_the_estimating_mpc(seed):
+    """The part is 0.2 kg, the controllers are told 0.1 kg: ZV, designed for the told arm, never
+    gets the place stop into the window (the arm 2.5 times heavier at the tip rings past it), while
+    the default MPC, which estimates the arm from the strain during the move, settles every stop,
+    the place within 0.1 s of its time when told right."""
+    told = (0.05, 0.15, 0.05, 0.05)
+    wrong = Cycle(waypoints=PICK_AND_PLACE.waypoints, dwell=0.3, payloads=told,
+                  actual_payloads=(0.05, 0.25, 0.05, 0.05))
+    assert run_cycle(wrong, seed, "zv").segments[1].inside_window is None
+    right = run_cycle(Cycle(waypoints=PICK_AND_PLACE.waypoints, dwell=0.3,
+                            payloads=(0.05, 0.25, 0.05, 0.05)), seed, "mpc")
+    found = run_cycle(wrong, seed, "mpc")
+    assert found.settled
+    assert found.segments[1].told_payload == 0.15 and found.segments[1].payload == 0.25
+    assert found.segments[1].settling_time <= right.segments[1].settling_time + 0.1
+
+
 def test_the_command_line_runs_a_cycle(seed, capsys, tmp_path):
     plot = tmp_path / "cycle.png"
     assert main(["cycle", "--controller", "zv", "--waypoints", "0,0.2,0.05,0.2,0", "--payloads",

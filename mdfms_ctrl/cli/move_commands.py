@@ -377,7 +377,11 @@ def cmd_cycle(args: argparse.Namespace, design: Design) -> None:
     dwell = _number_list("--dwell", args.dwell, "seconds", "s", low=0)
     payloads = (None if args.payloads is None else
                 _number_list("--payloads", args.payloads, "masses in kg", "kg", low=0, high=100))
+    actual = (None if args.actual_payloads is None else
+              _number_list("--actual-payloads", args.actual_payloads, "masses in kg", "kg", low=0,
+                           high=100))
     fields: dict[str, Any] = {"waypoints": waypoints, "payloads": payloads,
+                              "actual_payloads": actual,
                               "dwell": dwell[0] if len(dwell) == 1 else dwell,
                               "repeat": check_integer("--repeat", args.repeat, low=1, high=100)}
     if args.window is not None:
@@ -396,7 +400,9 @@ def cmd_cycle(args: argparse.Namespace, design: Design) -> None:
     print(f"cycle of {cycle.segments} segments under {args.controller}, window "
           f"{eng(cycle.window, 'm')}, repeated {cycle.repeat}:")
     for k, seg in enumerate(out["segments"]):
-        print(f"  segment {k}: {seg['distance_m']:+.4g} m with {seg['payload_kg']:g} kg, "
+        told = ("" if seg["told_payload_kg"] == seg["payload_kg"]
+                else f" (told {seg['told_payload_kg']:g} kg)")
+        print(f"  segment {k}: {seg['distance_m']:+.4g} m with {seg['payload_kg']:g} kg{told}, "
               f"planned {eng(seg['planned_duration_s'], 's')}, settled "
               f"{eng(seg['settling_time_s'], 's')}, in the window "
               f"{eng(seg['time_in_window_s'], 's')}")

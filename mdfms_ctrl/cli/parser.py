@@ -108,6 +108,9 @@ def _add_cycle(sub: argparse._SubParsersAction, common: argparse.ArgumentParser)
     cycle.add_argument("--payloads", default=None, metavar="KG,...",
                        help="the end effector's mass on each segment, kg (default: the design's "
                             "arm.tip_mass)")
+    cycle.add_argument("--actual-payloads", default=None, metavar="KG,...",
+                       help="the mass the plant has on each segment, kg, where it is not the "
+                            "told one (a part heavier than expected, or dropped)")
     cycle.add_argument("--window", type=float, default=None, metavar="M",
                        help="the stop's window on the slider and the tip, m (default 1e-4)")
     cycle.add_argument("--repeat", type=int, default=1, metavar="N",

@@ -59,6 +59,10 @@ class Cycle:
     repeat
         How many times the cycle runs (the last stop is the next cycle's start, which must then
         be the first waypoint).
+    actual_payloads
+        The end effector's mass the plant has on each segment, kg, where it is not what the
+        controller is told (``payloads``): a part heavier or lighter than expected, or dropped.
+        ``None``: the told ones.
     """
 
     waypoints: tuple[float, ...]
@@ -66,6 +70,7 @@ class Cycle:
     payloads: tuple[float, ...] | None = None
     window: float = field(default_factory=lambda: Tolerances().tip)
     repeat: int = 1
+    actual_payloads: tuple[float, ...] | None = None
 
     def __post_init__(self) -> None:
         points = _numbers("waypoints", self.waypoints, "m", low=0.0)
@@ -90,6 +95,12 @@ class Cycle:
                 raise ParameterError(f"payloads has {len(payloads)} masses for {stops} "
                                      "segments: give one per segment")
             object.__setattr__(self, "payloads", payloads)
+        if self.actual_payloads is not None:
+            actual = _numbers("actual_payloads", self.actual_payloads, "kg", low=0.0, high=100.0)
+            if len(actual) != stops:
+                raise ParameterError(f"actual_payloads has {len(actual)} masses for {stops} "
+                                     "segments: give one per segment")
+            object.__setattr__(self, "actual_payloads", actual)
         check_number("window", self.window, "m", low=0, low_open=True, high=0.1)
         repeat = check_integer("repeat", self.repeat, low=1, high=100)
         if repeat > 1 and points[-1] != points[0]:
@@ -111,6 +122,9 @@ class SegmentResult:
     stop: float
     distance: float
     payload: float
+    """The end effector's mass the plant had, kg."""
+    told_payload: float
+    """The mass the segment's controller was designed for, kg."""
     planned_duration: float
     inside_window: float | None
     """When the end effector entered the window to stay there for the dwell; None: never."""
@@ -163,6 +177,7 @@ class CycleResult:
                 "repeat": self.cycle.repeat, "settled": self.settled,
                 "cycle_time_s": self.cycle_time, "cycles_per_minute": self.cycles_per_minute,
                 "segments": [{"start_s": s.start, "distance_m": s.distance, "payload_kg": s.payload,
+                              "told_payload_kg": s.told_payload,
                               "planned_duration_s": s.planned_duration,
                               "settling_time_s": s.settling_time,
                               "time_in_window_s": s.time_in_window,
@@ -187,6 +202,7 @@ def run_cycle(cycle: Cycle, design: Design, controller: str, *,
                              f"screw.length = {stroke:g} m: allowed 0 to {stroke:g} m")
     base = spec or MoveSpec.for_design(design)
     payloads = cycle.payloads or (design.arm.tip_mass,) * cycle.segments
+    actual = cycle.actual_payloads or payloads
     segments: list[SegmentResult] = []
     pieces: dict[str, list[NDArray[np.float64]]] = {"t": [], "slider_pos": [],
                                                      "tip_deflection": [], "supply_freq": []}
@@ -195,9 +211,10 @@ def run_cycle(cycle: Cycle, design: Design, controller: str, *,
     for _ in range(cycle.repeat):
         for i in range(cycle.segments):
             start_at, stop_at = cycle.waypoints[i], cycle.waypoints[i + 1]
-            carried = design.replace(**{"arm.tip_mass": payloads[i]})
+            told = design.replace(**{"arm.tip_mass": payloads[i]})
+            carried = design.replace(**{"arm.tip_mass": actual[i]})
             seg_spec = _segment_spec(base, stop_at - start_at)
-            setup = make_controller(controller, carried, seg_spec)
+            setup = make_controller(controller, told, seg_spec)
             plant = plant_for(carried, setup.spec or seg_spec)
             if state is not None and previous_plant is not None:
                 state = state_projection(previous_plant, plant) @ state
@@ -214,7 +231,8 @@ def run_cycle(cycle: Cycle, design: Design, controller: str, *,
             over = last if entered is None else min(last, entered + math.ceil(
                 cycle.dwell[i] / dt - 1e-9))
             segments.append(SegmentResult(
-                start=clock, stop=stop_at, distance=stop_at - start_at, payload=payloads[i],
+                start=clock, stop=stop_at, distance=stop_at - start_at, payload=actual[i],
+                told_payload=payloads[i],
                 planned_duration=setup.planned_duration,
                 inside_window=None if entered is None else clock + float(sampled["t"][entered]),
                 handed_over=clock + float(sampled["t"][over]),
