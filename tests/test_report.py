@@ -157,6 +157,13 @@ def test_report_json_holds_the_comparison(report_dir):
     assert planner["plan_settling_time_s"] <= planner["zv_duration_s"]
     assert len(report["sweep"]["rows"]) == 25
     assert len(report["claims"]) == 9
+    # the cycle out and back: each controller's run is the cycle command's, and the plan's cycle
+    # is shorter than ZV's, as its move is
+    cycles = {r["controller"]: r for r in report["cycle"]["runs"]}
+    assert set(cycles) == {"zv", "mpc-plan"} and all(r["settled"] for r in cycles.values())
+    assert cycles["mpc-plan"]["cycle_time_s"] < cycles["zv"]["cycle_time_s"]
+    zv = mc.run_cycle(mc.Cycle(waypoints=(0.0, 0.2, 0.0), dwell=0.3), mc.seed_design(), "zv")
+    assert cycles["zv"]["cycle_time_s"] == pytest.approx(zv.cycle_time, abs=1e-12)
     assert "elapsed_s" not in report and timings["elapsed_s"] > 0
 
 

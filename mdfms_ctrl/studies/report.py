@@ -5,7 +5,8 @@ the seed's study, the machine's own limits of its move (the design's ``[move]``,
 2 m/s^2; :func:`~mdfms_ctrl.control.controllers.move_limits`), every controller the command line
 offers on that move with its distance to those limits and its worst settling over the design's band
 of first-mode error, each controller's band over which its residual vibration stays below 5 % of
-the unshaped move's, and a robustness sweep; it writes ``index.html`` (figures beside it as PNG, so
+the unshaped move's, a pick-and-place cycle of its move (out and back, :func:`default_cycle`) and
+a robustness sweep; it writes ``index.html`` (figures beside it as PNG, so
 it opens offline) and ``report.json``.
 """
 
@@ -25,6 +26,7 @@ import numpy as np
 from ..console import eng
 from ..control.bands import band_edge
 from ..control.controllers import broken_limits, make_controller, move_limits, simulate_move
+from ..control.cycles import Cycle, CycleResult, run_cycle
 from ..control.planner import rigid_minimum_time
 from ..control.shaping import SHAPER_KINDS, single_mode_shaper
 from ..control.spec import (
@@ -43,6 +45,7 @@ from .paper import write_paper
 from .plotting import (
     FIGURE_DPI,
     identification_figures,
+    plot_cycle,
     plot_families,
     plot_robustness,
     plot_sensitivity,
@@ -53,7 +56,11 @@ from .sweep import run_sweep
 __all__ = ["SECTIONS", "calibration_section", "write_identification_report", "write_report"]
 
 SECTIONS = ("Summary", "Plant", "Modes", "Frequency responses", "Controllers", "Time responses",
-            "Sensitivity", "Robustness sweep", "Seed claims")
+            "Pick-and-place cycle", "Sensitivity", "Robustness sweep", "Seed claims")
+CYCLE_CONTROLLERS = ("zv", "mpc-plan")
+"""The controllers the report runs its default cycle under: the shaper and the minimum-time plan."""
+CYCLE_DWELL = 0.3
+"""The default cycle's dwell at each stop, s (a gripper's time)."""
 SETTLING_TOLERANCE = 1e-4
 """The settling tolerance of the tip, m (the metrics' 0.1 mm), from which the EI shapers' V is set."""
 REPORTED = CONTROLLERS
@@ -137,6 +144,21 @@ def _controller_row_work(design_map: dict, name: str, unshaped_residual: float,
                                    ("t", "slider_pos", "tip_deflection")}}
 
 
+def default_cycle(design: Design) -> Cycle:
+    """The report's cycle on ``design``: out by the design's move and back, :data:`CYCLE_DWELL`
+    at each stop inside the 0.1 mm window, the design's end effector throughout (no part)."""
+    distance = abs(MoveSpec.for_design(design).distance)
+    return Cycle(waypoints=(0.0, distance, 0.0), dwell=CYCLE_DWELL)
+
+
+def _cycle_job(task: tuple[dict, str]) -> CycleResult:
+    """One controller on the design's default cycle (a picklable unit of work)."""
+    design_map, name = task
+    design = design_from_mapping(design_map)
+    with single_threaded_blas():
+        return run_cycle(default_cycle(design), design, name)
+
+
 def _worst_over_band(setup: Any, design: Design, spec: MoveSpec, nominal: float | None
                      ) -> float | None:
     """The latest settling time over the spec's band of first-mode error (the nominal arm and the
@@ -203,6 +225,7 @@ def write_report(design: Design, out_dir: str | Path, *, workers: int = 2,
                    for n in names}
         limits_job = pool.submit(_controller_row,
                                  (design_map, "mpc-plan", residual, "limits", latency))
+        cycle_jobs = {n: pool.submit(_cycle_job, (design_map, n)) for n in CYCLE_CONTROLLERS}
         tick(1)
         model = build_model(design)
         constants = drive_constants(design)
@@ -231,6 +254,7 @@ def write_report(design: Design, out_dir: str | Path, *, workers: int = 2,
                           executor=pool, spec=MoveSpec.for_design(
                               design, tip_tolerance=SETTLING_TOLERANCE))
         done = {n: f.result() for n, f in futures.items()}
+        cycles = {n: f.result() for n, f in cycle_jobs.items()}
         done["mpc-bank"] = bank.result()
         limits = limits_job.result()
     done["mpc"] = {**done[mpc_is], "row": {**done[mpc_is]["row"], "controller": "mpc",
@@ -245,6 +269,11 @@ def write_report(design: Design, out_dir: str | Path, *, workers: int = 2,
     report["limits"] = limits
     report["planner"] = _planner_summary(report["controllers"], spec)
     _time_responses(rows, out / "responses.png")
+    report["cycle"] = {"description": "out by the design's move and back, "
+                                      f"{CYCLE_DWELL:g} s at each stop inside the 0.1 mm window, "
+                                      "the design's end effector throughout",
+                       "runs": [c.as_json() for c in cycles.values()]}
+    plot_cycle(cycles["mpc-plan"]).savefig(out / "cycle.png", dpi=FIGURE_DPI)
     tick(5)
     plot_robustness(errors, sweep.values(), controller="ei", levels={
         f"{100 * BAND_LEVEL:.0f} % of the unshaped move's residual (the bands' level)":
@@ -581,6 +610,22 @@ def _page(report: dict[str, Any]) -> str:
                         "band's edge marks where each run settles (slider and tip within "
                         "0.1 mm for good). Look at how much of each move is left ringing after "
                         "the slider arrives."))
+    parts.append("<h2 id='pick-and-place-cycle'>Pick-and-place cycle</h2>")
+    cycle = report["cycle"]
+    cycle_rows = [[f"<code>{r['controller']}</code>", _fmt_s(r["cycle_time_s"]),
+                   "-" if r["cycles_per_minute"] is None else f"{r['cycles_per_minute']:.2f}",
+                   ", ".join(_fmt_s(g["settling_time_s"]) for g in r["segments"])]
+                  for r in cycle["runs"]]
+    parts.append(f"<p>The cycle: {html.escape(cycle['description'])}; each segment run by its "
+                 "own controller, designed for that segment's move, the plant carried from one "
+                 "segment into the next (<code>mdfms-ctrl cycle</code>).</p>")
+    parts.append(_table(["controller", "cycle time", "cycles per minute",
+                         "each segment's settling"], cycle_rows))
+    parts.append(figure("cycle.png",
+                        "The cycle under the minimum-time plan: slider position with its stops, "
+                        "tip deflection with the 0.1 mm window shaded grey, supply frequency; each "
+                        "stop's time inside the window, until the next move starts, shaded green. "
+                        "Look at how soon after each arrival the tip is inside the window."))
     parts.append("<h2 id='sensitivity'>Sensitivity</h2>")
     parts.append(figure("sensitivity.png",
                         "The input shapers' residual vibration against the ratio of the actual "
