@@ -154,3 +154,16 @@ def test_a_run_continues_from_a_given_state_or_refuses_a_wrong_one(seed):
     dq = seed.replace(**{"model.torque_law": "dq"})
     with pytest.raises(mc.ParameterError, match="dq"):
         run_cycle(Cycle(waypoints=(0.0, 0.2)), dq, "zv")
+
+
+def test_no_cycle_beats_its_limit_and_the_limit_is_the_moves(seed, capsys):
+    """The cycle's limit out and back is twice the move's vibration-free limit (as `limits`
+    gives it) and the two dwells; the shaper's and the plan's cycles are no shorter."""
+    from mdfms_ctrl.control.cycles import cycle_limit
+    cycle = Cycle(waypoints=(0.0, 0.2, 0.0), dwell=0.25)
+    assert main(["limits", "--json"]) == 0
+    move = json.loads(capsys.readouterr().out)["vibration_free_minimum_s"]
+    limit = cycle_limit(cycle, seed)
+    assert limit == pytest.approx(2 * move + 0.5, rel=1e-9)
+    for name in ("zv", "mpc-plan"):
+        assert run_cycle(cycle, seed, name).cycle_time >= limit

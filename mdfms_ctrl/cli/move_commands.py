@@ -371,7 +371,7 @@ def cmd_export(args: argparse.Namespace, design: Design) -> None:
 
 def cmd_cycle(args: argparse.Namespace, design: Design) -> None:
     """``cycle``: a pick-and-place cycle run segment by segment."""
-    from ..control.cycles import Cycle, run_cycle
+    from ..control.cycles import Cycle, cycle_limit, run_cycle
 
     waypoints = _number_list("--waypoints", args.waypoints, "positions in m", "m", low=0)
     dwell = _number_list("--dwell", args.dwell, "seconds", "s", low=0)
@@ -394,6 +394,10 @@ def cmd_cycle(args: argparse.Namespace, design: Design) -> None:
         from ..studies.plotting import plot_cycle
         plot_cycle(result).savefig(plot_path, dpi=120)
     out = result.as_json()
+    limit = cycle_limit(cycle, design)
+    out["limit_s"] = limit
+    out["limit_pct"] = (None if out["cycle_time_s"] is None
+                        else 100.0 * (out["cycle_time_s"] / limit - 1.0))
     if args.json:
         emit(out)
         return
@@ -408,4 +412,5 @@ def cmd_cycle(args: argparse.Namespace, design: Design) -> None:
               f"{eng(seg['time_in_window_s'], 's')}")
     print(f"cycle time {eng(out['cycle_time_s'], 's')}, "
           + ("never settled at every stop" if out["cycles_per_minute"] is None
-             else f"{out['cycles_per_minute']:.3g} cycles per minute"))
+             else f"{out['cycles_per_minute']:.3g} cycles per minute, "
+             f"{out['limit_pct']:+.1f} % from the cycle's limit {eng(limit, 's')}"))

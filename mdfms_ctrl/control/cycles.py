@@ -32,10 +32,10 @@ from ..errors import ParameterError
 from ..model.metrics import Tolerances
 from ..model.parameters import Design
 from ..model.plant import state_projection
-from .controllers import make_controller, simulate_move
+from .controllers import make_controller, move_limits, simulate_move
 from .spec import CONTROLLERS, MoveSpec, plant_for
 
-__all__ = ["Cycle", "CycleResult", "SegmentResult", "run_cycle"]
+__all__ = ["Cycle", "CycleResult", "SegmentResult", "cycle_limit", "run_cycle"]
 
 
 @dataclass(frozen=True)
@@ -249,6 +249,24 @@ def run_cycle(cycle: Cycle, design: Design, controller: str, *,
             clock += float(sampled["t"][over])
     series = {k: np.concatenate(v) for k, v in pieces.items()}
     return CycleResult(controller=controller, cycle=cycle, segments=segments, series=series)
+
+
+def cycle_limit(cycle: Cycle, design: Design, *, spec: MoveSpec | None = None) -> float:
+    """The shortest time one cycle of stops can take, s: each segment's vibration-free minimum
+    (:func:`~mdfms_ctrl.control.controllers.move_limits`: an ideal slider, the lowest modes at
+    rest at the stop, the arm carrying the segment's actual payload, the same speed, acceleration
+    and tip bound) plus the dwell at its stop. A stop must be inside the window for its dwell, so
+    no cycle of these stops, planned segment by segment or as a whole, is shorter; moves that blend
+    through points where the slider need not stop are another cycle."""
+    base = spec or MoveSpec.for_design(design)
+    payloads = cycle.actual_payloads or cycle.payloads or (design.arm.tip_mass,) * cycle.segments
+    total = 0.0
+    for i in range(cycle.segments):
+        carried = design.replace(**{"arm.tip_mass": payloads[i]})
+        distance = abs(cycle.waypoints[i + 1] - cycle.waypoints[i])
+        limits = move_limits(carried, _segment_spec(base, distance), robust=False)
+        total += limits.vibration_free_s + cycle.dwell[i]
+    return total
 
 
 def _segment_spec(base: MoveSpec, distance: float) -> MoveSpec:
