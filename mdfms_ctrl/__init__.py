@@ -18,7 +18,7 @@ import logging
 
 from .control.bands import settling_band
 from .control.controllers import make_controller, simulate_move
-from .control.cycles import Cycle, CycleResult, run_cycle
+from .control.cycles import Cycle, CycleResult, cycle_limit, run_cycle
 from .control.lqg import LQGController, LQGDesign, LQGWeights, bryson_weights, design_lqg
 from .control.moves import FeedforwardController, Move, frequency_command, s_curve_move, trapezoidal_move
 from .control.shaping import Shaper, design_shaper, residual_vibration, shape_move, single_mode_shaper
@@ -66,6 +66,7 @@ __all__ = [
     "build_model",
     "clamped_free_roots",
     "coupled_modes",
+    "cycle_limit",
     "default_sample_time",
     "design_lqg",
     "design_shaper",
