@@ -209,6 +209,7 @@ def test_move_text_is_rounded_with_units_and_json_keeps_precision(capsys):
     assert out["metrics"]["residual_vibration_m"] == pytest.approx(8.672178497e-06, rel=1e-9)
 
 
+@pytest.mark.slow  # a three-mode plan of a 2.7 s move, twice
 def test_move_designs_a_planned_controller_as_the_api_does(capsys):
     """On the 0.9 m aluminium arm, whose plan needs three modes (two leave 0.12 mm on the plant),
     ``move`` plans with the modes the API's controller takes: the same plan and settling (the

@@ -89,6 +89,7 @@ def test_a_cycle_on_a_machine_of_the_family():
         assert seg.settling_time <= seg.planned_duration + 0.02, seg
 
 
+@pytest.mark.slow  # the MPC's designs per segment; the limit's linear programs
 def test_a_part_heavier_than_told_is_found_by_the_estimating_mpc(seed):
     """The part is 0.2 kg, the controllers are told 0.1 kg: ZV, designed for the told arm, never
     gets the place stop into the window (the arm 2.5 times heavier at the tip rings past it), while
@@ -108,12 +109,13 @@ def test_a_part_heavier_than_told_is_found_by_the_estimating_mpc(seed):
 
 def test_the_command_line_runs_a_cycle(seed, capsys, tmp_path):
     plot = tmp_path / "cycle.png"
-    assert main(["cycle", "--controller", "zv", "--waypoints", "0,0.2,0.05,0.2,0", "--payloads",
-                 "0.05,0.15,0.05,0.05", "--json", "--plot", str(plot)]) == 0
+    assert main(["cycle", "--controller", "zv", "--waypoints", "0,0.2,0.05", "--payloads",
+                 "0.05,0.15", "--json", "--plot", str(plot)]) == 0
     out = json.loads(capsys.readouterr().out)
-    reference = run_cycle(PICK_AND_PLACE, seed, "zv")
+    reference = run_cycle(Cycle(waypoints=(0.0, 0.2, 0.05), payloads=(0.05, 0.15)), seed, "zv")
     assert out["cycle_time_s"] == pytest.approx(reference.cycle_time, abs=1e-12)
-    assert [s["payload_kg"] for s in out["segments"]] == [0.05, 0.15, 0.05, 0.05]
+    assert [s["payload_kg"] for s in out["segments"]] == [0.05, 0.15]
+    assert out["limit_s"] < out["cycle_time_s"]
     assert plot.stat().st_size > 10_000
 
 
@@ -156,6 +158,7 @@ def test_a_run_continues_from_a_given_state_or_refuses_a_wrong_one(seed):
         run_cycle(Cycle(waypoints=(0.0, 0.2)), dq, "zv")
 
 
+@pytest.mark.slow  # the MPC's designs per segment; the limit's linear programs
 def test_no_cycle_beats_its_limit_and_the_limit_is_the_moves(seed, capsys):
     """The cycle's limit out and back is twice the move's vibration-free limit (as `limits`
     gives it) and the two dwells; the shaper's and the plan's cycles are no shorter."""
