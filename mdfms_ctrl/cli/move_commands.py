@@ -21,12 +21,12 @@ from ..errors import ParameterError
 from ..model.closed_loop import Sensors
 from ..model.parameters import Design, apply_overrides
 from .options import (
-    _number_list,
     check_applicable,
     check_move_overrides,
     distinct_outputs,
     emit,
     move_spec,
+    number_list,
     output_file,
     output_folder,
     payload_change,
@@ -373,12 +373,12 @@ def cmd_cycle(args: argparse.Namespace, design: Design) -> None:
     """``cycle``: a pick-and-place cycle run segment by segment."""
     from ..control.cycles import Cycle, cycle_limit, run_cycle
 
-    waypoints = _number_list("--waypoints", args.waypoints, "positions in m", "m", low=0)
-    dwell = _number_list("--dwell", args.dwell, "seconds", "s", low=0)
+    waypoints = number_list("--waypoints", args.waypoints, "positions in m", "m", low=0)
+    dwell = number_list("--dwell", args.dwell, "seconds", "s", low=0)
     payloads = (None if args.payloads is None else
-                _number_list("--payloads", args.payloads, "masses in kg", "kg", low=0, high=100))
+                number_list("--payloads", args.payloads, "masses in kg", "kg", low=0, high=100))
     actual = (None if args.actual_payloads is None else
-              _number_list("--actual-payloads", args.actual_payloads, "masses in kg", "kg", low=0,
+              number_list("--actual-payloads", args.actual_payloads, "masses in kg", "kg", low=0,
                            high=100))
     fields: dict[str, Any] = {"waypoints": waypoints, "payloads": payloads,
                               "actual_payloads": actual,

@@ -25,7 +25,7 @@ from ..model.parameters import Design
 __all__ = ["MAX_WORKERS", "HelpFormatter", "Parser", "add_move_options", "add_travel_options",
            "check_applicable",
            "check_move_overrides", "design_options", "distinct_outputs", "emit", "finite",
-           "move_spec", "output_file", "output_folder", "payload_change", "workers"]
+           "move_spec", "number_list", "output_file", "output_folder", "payload_change", "workers"]
 
 
 class HelpFormatter(argparse.HelpFormatter):
@@ -118,7 +118,7 @@ def add_move_options(parser: argparse.ArgumentParser) -> None:
                              "the feedback controllers are designed for it (predicting across it)")
 
 
-def _number_list(option: str, text: str, what: str, unit: str, **bounds: Any
+def number_list(option: str, text: str, what: str, unit: str, **bounds: Any
                  ) -> tuple[float, ...]:
     """A comma-separated option (``--model-bank``, ``--payload-bank``) as floats, each checked."""
     try:
@@ -155,12 +155,12 @@ def move_spec(args: argparse.Namespace, design: Design, *, compute_delay: int) -
         if value is not None:
             given[field] = check_number("--" + dest.replace("_", "-"), value, unit, **bounds)
     if args.model_bank is not None:
-        given["model_bank"] = _number_list(
+        given["model_bank"] = number_list(
             "--model-bank", args.model_bank,
             "first-mode frequency errors (fractions, e.g. -0.1,0,0.1)", "(fraction)", low=-0.9,
             high=3, low_open=True, high_open=True)
     if args.payload_bank is not None:
-        given["payload_bank"] = _number_list("--payload-bank", args.payload_bank,
+        given["payload_bank"] = number_list("--payload-bank", args.payload_bank,
                                              "masses in kg (e.g. 0.1,0.15)", "kg", low=0)
     latency = getattr(args, "latency", None)
     return MoveSpec.for_design(design, profile=args.profile, compute_delay=compute_delay,

@@ -89,18 +89,14 @@ class Cycle:
             raise ParameterError(f"dwell has {len(dwell)} values for {stops} stops: give one, "
                                  "or one per stop")
         object.__setattr__(self, "dwell", dwell)
-        if self.payloads is not None:
-            payloads = _numbers("payloads", self.payloads, "kg", low=0.0, high=100.0)
-            if len(payloads) != stops:
-                raise ParameterError(f"payloads has {len(payloads)} masses for {stops} "
-                                     "segments: give one per segment")
-            object.__setattr__(self, "payloads", payloads)
-        if self.actual_payloads is not None:
-            actual = _numbers("actual_payloads", self.actual_payloads, "kg", low=0.0, high=100.0)
-            if len(actual) != stops:
-                raise ParameterError(f"actual_payloads has {len(actual)} masses for {stops} "
-                                     "segments: give one per segment")
-            object.__setattr__(self, "actual_payloads", actual)
+        for name in ("payloads", "actual_payloads"):
+            given = getattr(self, name)
+            if given is not None:
+                masses = _numbers(name, given, "kg", low=0.0, high=100.0)
+                if len(masses) != stops:
+                    raise ParameterError(f"{name} has {len(masses)} masses for {stops} "
+                                         "segments: give one per segment")
+                object.__setattr__(self, name, masses)
         check_number("window", self.window, "m", low=0, low_open=True, high=0.1)
         repeat = check_integer("repeat", self.repeat, low=1, high=100)
         if repeat > 1 and points[-1] != points[0]:
@@ -112,6 +108,12 @@ class Cycle:
     def segments(self) -> int:
         """Moves in one cycle."""
         return len(self.waypoints) - 1
+
+    def masses_on(self, design: Design) -> tuple[tuple[float, ...], tuple[float, ...]]:
+        """Each segment's end-effector mass on ``design``, kg: the told one (``payloads``, else
+        the design's ``arm.tip_mass``) and the plant's (``actual_payloads``, else the told)."""
+        told = self.payloads or (design.arm.tip_mass,) * self.segments
+        return told, self.actual_payloads or told
 
 
 @dataclass(frozen=True)
@@ -201,8 +203,7 @@ def run_cycle(cycle: Cycle, design: Design, controller: str, *,
         raise ParameterError(f"waypoint {max(cycle.waypoints):g} m is beyond the screw's stroke "
                              f"screw.length = {stroke:g} m: allowed 0 to {stroke:g} m")
     base = spec or MoveSpec.for_design(design)
-    payloads = cycle.payloads or (design.arm.tip_mass,) * cycle.segments
-    actual = cycle.actual_payloads or payloads
+    payloads, actual = cycle.masses_on(design)
     segments: list[SegmentResult] = []
     pieces: dict[str, list[NDArray[np.float64]]] = {"t": [], "slider_pos": [],
                                                      "tip_deflection": [], "supply_freq": []}
@@ -259,10 +260,10 @@ def cycle_limit(cycle: Cycle, design: Design, *, spec: MoveSpec | None = None) -
     no cycle of these stops, planned segment by segment or as a whole, is shorter; moves that blend
     through points where the slider need not stop are another cycle."""
     base = spec or MoveSpec.for_design(design)
-    payloads = cycle.actual_payloads or cycle.payloads or (design.arm.tip_mass,) * cycle.segments
+    _, actual = cycle.masses_on(design)
     total = 0.0
     for i in range(cycle.segments):
-        carried = design.replace(**{"arm.tip_mass": payloads[i]})
+        carried = design.replace(**{"arm.tip_mass": actual[i]})
         distance = abs(cycle.waypoints[i + 1] - cycle.waypoints[i])
         limits = move_limits(carried, _segment_spec(base, distance), robust=False)
         total += limits.vibration_free_s + cycle.dwell[i]
