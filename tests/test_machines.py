@@ -29,8 +29,6 @@ MACHINES = sorted(p.stem for p in (ROOT / "designs" / "machines").glob("*.toml")
 TARGETS = ("mpc-family", "zv-zvd", "shapers-settle", "lqg", "robust-plan", "clean-runs")
 
 KNOWN = {
-    ("long-steel", "lqg"): "30.7 % over the limit: its ZVD-shaped reference lasts 32 % longer "
-    "than the limit (a first-mode period on a 2.3 s move)",
     ("undamped-seed-drive", "robust-plan"): "the undamped -30 % and -15 % arms never settle: the "
     "plan's band residual is the design model's (two modes); the 6-mode plant's rings on",
 }
@@ -105,9 +103,10 @@ def draws() -> list[dict]:
 
 
 RANDOM_KNOWN = {
-    # its ZVD-shaped reference lasts a first-mode period longer than the move: on moves of two
-    # to four periods that is 26-46 % over the limit whatever the feedback does
-    "lqg": [1, 4, 8, 9, 10, 16],
+    # draw 1: a 0.49 m move exciting 36 mm of tip deflection: its ZVD reference would end 31 %
+    # past the limit, and on the plan the feedback's corrections of the reference model's
+    # mismatch leave 0.11 mm after the plan's end (26.1 % over)
+    "lqg": [1],
     # draw 4: a 0.34 m strip 1.3 mm thick under a 0.55 kg end effector (first mode 1.78 Hz, 198
     # tolerances of quasi-static deflection): the plan is 4.1 % over the limit
     "mpc-plan": [4],

@@ -241,3 +241,24 @@ def test_the_design_model_has_the_modes_its_plan_needs(seed):
         residual = mc.simulate_move(setup, machine, spec).metrics.residual_vibration
         assert predicted == pytest.approx(residual, rel=0.25)
         assert (predicted <= 0.5e-4) == settled
+
+
+def test_the_lqg_tracks_zvd_where_it_fits_the_budget_else_the_plan(seed):
+    """The rule's boundary is 25 % past the limit; the seed's ZVD-shaped move (1.902 s against its
+    1.532 s limit) fits it, the 1.25 Hz arm's (a first-mode period, 0.8 s, on a 2.3 s move) does
+    not, and its LQG is then designed on the plan's validated modes."""
+    from mdfms_ctrl.control.controllers import controller_spec, move_limits, zvd_reference
+    from mdfms_ctrl.control.spec import plan_move
+
+    assert tuning.lqg_reference(1.25, 1.0) == "zvd"
+    assert tuning.lqg_reference(1.2501, 1.0) == "plan"
+    long_arm = mc.load_design(ROOT / "designs" / "machines" / "long-steel.toml")
+    for design, expected in ((seed, "zvd"), (long_arm, "plan")):
+        spec = controller_spec("lqg", design, mc.MoveSpec.for_design(design))
+        zvd_end = plan_move(spec).duration + zvd_reference(design, spec).duration
+        limit = move_limits(design, spec, robust=False).vibration_free_s
+        assert spec.lqg_reference == expected
+        assert (zvd_end <= 1.25 * limit) == (expected == "zvd"), (zvd_end, limit)
+    assert controller_spec("lqg", seed, mc.MoveSpec(lqg_reference="plan")).lqg_reference == "plan"
+    with pytest.raises(mc.ParameterError, match="lqg_reference"):
+        mc.MoveSpec(lqg_reference="zv")

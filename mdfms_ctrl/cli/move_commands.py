@@ -162,6 +162,8 @@ def _move_payload(setup: Any, result: Any, spec: Any) -> dict[str, Any]:
             "regulator_poles": [[p.real, p.imag] for p in lqg.regulator_poles],
             "estimator_poles": [[p.real, p.imag] for p in lqg.estimator_poles],
         }
+        if setup.spec is not None and setup.spec.lqg_reference is not None:
+            out["lqg"]["reference"] = setup.spec.lqg_reference  # the move the LQR/LQG tracks
     if setup.plan is not None:
         from ..control.planner import rigid_minimum_time
 

@@ -19,6 +19,7 @@ import numpy as np
 
 from ..checks import check_integer, check_number
 from ..control.spec import MoveSpec, move_ignores
+from ..control.tuning import LQG_REFERENCES
 from ..errors import MdfmsError, ParameterError
 from ..model.parameters import Design
 
@@ -113,6 +114,11 @@ def add_move_options(parser: argparse.ArgumentParser) -> None:
                              "strain through; 0: none; default: 0.86 sqrt(f1 f2) for the MPC "
                              "bank, 1.03 sqrt(f1 f2) for the others with a delay they are told "
                              "of, none otherwise (5 and 6 Hz on the seed)")
+    parser.add_argument("--lqg-reference", choices=LQG_REFERENCES, default=None,
+                        help="lqr, lqg: the move tracked: zvd (ZVD-shaped, robust by itself, a "
+                             "first-mode period longer) or plan (the minimum-time plan, the band "
+                             "the feedback's alone); default: zvd where its move ends within 25 "
+                             "%% of the machine's vibration-free limit, else plan")
     parser.add_argument("--delay", type=int, default=0, metavar="N",
                         help="computation delay: each command reaches the drive N samples late; "
                              "the feedback controllers are designed for it (predicting across it)")
@@ -162,6 +168,8 @@ def move_spec(args: argparse.Namespace, design: Design, *, compute_delay: int) -
     if args.payload_bank is not None:
         given["payload_bank"] = number_list("--payload-bank", args.payload_bank,
                                              "masses in kg (e.g. 0.1,0.15)", "kg", low=0)
+    if getattr(args, "lqg_reference", None) is not None:
+        given["lqg_reference"] = args.lqg_reference
     latency = getattr(args, "latency", None)
     return MoveSpec.for_design(design, profile=args.profile, compute_delay=compute_delay,
                                latency=latency or "model", **given)
@@ -182,6 +190,7 @@ _APPLIES = {
     "--roll-off": ("roll_off", "the feedback controllers (lqr, lqg, mpc, mpc-bank, mpc-replan)"),
     "--latency": ("latency", "the re-planner (mpc-replan, and mpc on a design that states "
                              "model.first_mode_uncertainty)"),
+    "--lqg-reference": ("lqg_reference", "lqr and lqg"),
 }
 
 
@@ -205,6 +214,8 @@ def _uses(name: str, design: Design) -> set[str]:
         uses.add("--horizon")
     if name in ("lqr", "lqg", "mpc", "mpc-bank", "mpc-replan"):
         uses.add("--roll-off")
+    if name in ("lqr", "lqg"):
+        uses.add("--lqg-reference")
     return uses
 
 

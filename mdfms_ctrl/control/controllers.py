@@ -15,6 +15,7 @@ estimates the arm from the strain during the move and re-plans the rest:
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Callable
 from dataclasses import replace
@@ -50,7 +51,7 @@ from .planned import (
 )
 from .planner import drive_command, slew_compensated, slewed_drive
 from .replanning import ReplanSettings
-from .shaping import SHAPER_KINDS, design_shaper, shape_move
+from .shaping import SHAPER_KINDS, Shaper, design_shaper, shape_move
 from .spec import (
     CONTROLLERS,
     ControllerSetup,
@@ -60,7 +61,7 @@ from .spec import (
     plant_for,
     plant_law,
 )
-from .tuning import EI_STANDARD_TOLERANCE, ei_tolerance
+from .tuning import EI_STANDARD_TOLERANCE, ei_tolerance, lqg_reference
 
 __all__ = [
     "FullStateLQR",
@@ -128,9 +129,21 @@ def controller_spec(name: str, design: Design, spec: MoveSpec) -> MoveSpec:
     here: ``for_controller`` alone gives the plan the rule's modes, not the validated ones."""
     chosen_modes = spec.design_modes
     spec = spec.for_controller(name, design)
-    if chosen_modes is None and name in PLANNED_CONTROLLERS:  # a plan the plant bears out
+    if name in ("lqr", "lqg") and spec.lqg_reference is None:
+        spec = replace(spec, lqg_reference=lqg_reference(
+            plan_move(spec).duration + zvd_reference(design, spec).duration,
+            _vibration_free_limit(design, spec)))
+    planned = name in PLANNED_CONTROLLERS or (name in ("lqr", "lqg")
+                                              and spec.lqg_reference == "plan")
+    if chosen_modes is None and planned:  # a plan the plant bears out
         spec = replace(spec, design_modes=validated_design_modes(design, spec))
     return spec
+
+def zvd_reference(design: Design, spec: MoveSpec) -> Shaper:
+    """The shaper of the LQR's and LQG's ZVD-shaped reference: ZVD on the design model's modes
+    (the feedback takes what that leaves)."""
+    modes = coupled_modes(design_model(design, spec), 0.0)[: spec.design_modes]
+    return design_shaper("zvd", modes, dt=spec.dt)
 
 def make_controller(name: str, design: Design, spec: MoveSpec, *,
                     lqg_weights: LQGWeights | None = None,
@@ -196,14 +209,22 @@ def _design_controller(name: str, design: Design, spec: MoveSpec, *,
         return ControllerSetup(name=name, controller=FeedforwardController(command, spec.dt),
                                move=planned_move(spec, planned.duration), plan=planned)
     lqg, reference = deviation_design(design, spec, lqg_weights)
-    # the reference's shaper on the LQG's own design model (its feedback takes what that leaves)
-    shaper = design_shaper("zvd", coupled_modes(model, 0.0)[: spec.design_modes], dt=spec.dt)
-    move = shape_move(base, shaper)
-    samples = math.ceil(move.duration / spec.dt) + 1
-    feedforward = frequency_command(drive_model, move, spec.dt, samples)
-    # the reference model (V/f, linear, no friction) is driven by the V/f command of the same
-    # motion, as the MPC's is by its V/f plan: one consistent reference (docs/notes, note 5)
-    model_command = frequency_command(model, move, spec.dt, samples, friction=False)
+    if spec.lqg_reference == "zvd":
+        shaper = zvd_reference(design, spec)
+        move = shape_move(base, shaper)
+        samples = math.ceil(move.duration / spec.dt) + 1
+        feedforward = frequency_command(drive_model, move, spec.dt, samples)
+        # the reference model (V/f, linear, no friction) is driven by the V/f command of the same
+        # motion, as the MPC's is by its V/f plan: one consistent reference (docs/notes, note 5)
+        model_command = frequency_command(model, move, spec.dt, samples, friction=False)
+    else:  # the minimum-time plan the MPC tracks, held at rest while the plant settles
+        shaper = None
+        planned = plan_for_move(model, spec)
+        move = planned_move(spec, planned.duration)
+        rest_after = np.zeros(round(spec.settle_time / spec.dt))
+        feedforward = np.concatenate([drive_command(planned, model, machine=plant_law(design)),
+                                      rest_after])
+        model_command = np.concatenate([planned.command, rest_after])
     rest = np.zeros(spec.compute_delay)  # the move starts when the first command arrives
     feedforward, model_command = (np.concatenate([rest, feedforward]),
                                   np.concatenate([rest, model_command]))
@@ -289,6 +310,12 @@ def move_limits(design: Design, spec: MoveSpec, *, robust: bool = True) -> Machi
     return machine_limits(model, distance=spec.distance, v_max=spec.v_max, a_max=spec.a_max,
                           tip_bound=spec.tip_bound, stroke=design.screw.length,
                           band=spec.robust_band if robust else 0.0)
+
+@functools.lru_cache(maxsize=16)
+def _vibration_free_limit(design: Design, spec: MoveSpec) -> float:
+    """The machine's vibration-free limit of the spec's move, s (:func:`move_limits`; designs and
+    specs are frozen, so a cached limit is the one they give)."""
+    return move_limits(design, spec, robust=False).vibration_free_s
 
 LIMIT_GRACE = 0.01
 """A run breaks a limit it was given when it passes it by more than this share (a feedback's

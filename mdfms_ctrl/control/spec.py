@@ -31,6 +31,7 @@ from .tuning import (
     BANK_ROLL_OFF_RATIO,
     DELAY_ROLL_OFF_RATIO,
     HORIZON_PERIODS,
+    LQG_REFERENCES,
     arm_scales,
     design_modes,
     lightly_damped,
@@ -193,6 +194,13 @@ class MoveSpec:
         MPC bank and for the others with a computation delay, none without.
         It keeps the arm's higher modes, which the one-mode filter leaves out, from being fed
         back across the delay (docs/notes, note 14).
+    lqg_reference
+        The move the LQR and LQG track: ``"zvd"`` (the trapezoid ZVD-shaped on the design model:
+        robust by itself, a first-mode period longer) or ``"plan"`` (the minimum-time plan the
+        MPC tracks: the band is the feedback's alone). ``None`` (the default):
+        :func:`~mdfms_ctrl.control.tuning.lqg_reference`, ZVD where its move is within
+        :data:`~mdfms_ctrl.control.tuning.REFERENCE_ROBUSTNESS_BUDGET` of the machine's
+        vibration-free limit.
     """
 
     distance: float = 0.2
@@ -215,6 +223,7 @@ class MoveSpec:
     compute_delay: int = 0
     strain_roll_off: float | None = None
     latency: str = "model"
+    lqg_reference: str | None = None
 
     def __post_init__(self) -> None:
         def number(name: str, unit: str, **bounds: Any) -> None:
@@ -223,6 +232,9 @@ class MoveSpec:
         if self.latency not in LATENCY_CLOCKS:
             raise ParameterError(f"latency = {self.latency!r} is not one of "
                                  + ", ".join(f'"{c}"' for c in LATENCY_CLOCKS))
+        if self.lqg_reference not in (None, *LQG_REFERENCES):
+            raise ParameterError(f"lqg_reference = {self.lqg_reference!r} is not one of "
+                                 + ", ".join(f'"{r}"' for r in LQG_REFERENCES))
         if self.profile not in ("trapezoid", "s-curve"):
             raise ParameterError(f'profile = {self.profile!r} is not one of "trapezoid", "s-curve"')
         number("distance", "m")

@@ -37,12 +37,14 @@ __all__ = [
     "FEEDBACK_SAMPLES_PER_PERIOD",
     "HORIZON_PERIODS",
     "LIGHT_DAMPING",
+    "LQG_REFERENCES",
     "MIN_SETTLE_TIME",
     "MODEL_SHARE",
     "OPEN_LOOP_SAMPLES_PER_PERIOD",
     "PRIOR_DAMPING_FLOOR",
     "PRIOR_MASS_SHIFT",
     "PRIOR_TOLERANCES",
+    "REFERENCE_ROBUSTNESS_BUDGET",
     "REPLAN_PERIODS",
     "ROBUST_PLAN_SAMPLES",
     "SETTLE_PERIODS",
@@ -55,6 +57,7 @@ __all__ = [
     "ei_tolerance",
     "estimator_priors",
     "lightly_damped",
+    "lqg_reference",
     "nice_ceil",
     "nice_floor",
     "plant_frequencies",
@@ -388,6 +391,26 @@ def estimator_priors(design: Design, band: float, tolerance: float) -> Estimator
         mass=2.0 * tip_equivalent_mass(design) * PRIOR_MASS_SHIFT * band,
         mass_limit=10.0 * (arm.tip_mass + arm.density * arm.area * arm.length))
 
+
+LQG_REFERENCES = ("zvd", "plan")
+"""The moves the LQR and LQG may track (:attr:`~mdfms_ctrl.control.spec.MoveSpec.lqg_reference`)."""
+
+REFERENCE_ROBUSTNESS_BUDGET = 0.25
+"""How far past the machine's vibration-free limit the LQG's reference may end for its own
+robustness: the ZVD-shaped reference lasts one first-mode period longer than the move
+(insensitive by itself to about +/-15 % of first-mode error), the minimum-time plan ends at the
+limit (the feedback alone then holds the band). A quarter is the toolbox's target for the LQG
+(docs/controllers.md)."""
+
+
+def lqg_reference(zvd_move_time: float, vibration_free_limit: float) -> str:
+    """The reference the LQR and LQG track when the spec states none: ``"zvd"`` where the
+    ZVD-shaped move of ``zvd_move_time`` ends within :data:`REFERENCE_ROBUSTNESS_BUDGET` of the
+    machine's ``vibration_free_limit`` (the seed: 1.902 s against 1.532 s, 24 %), else
+    ``"plan"`` (a 1.25 Hz arm's 3.27 s against 2.50 s, 31 %)."""
+    if zvd_move_time <= (1 + REFERENCE_ROBUSTNESS_BUDGET) * vibration_free_limit:
+        return "zvd"
+    return "plan"
 
 def ei_tolerance(settling_tolerance: float, unshaped_residual: float) -> float:
     """The EI family's ``V``: :data:`EI_STANDARD_TOLERANCE`, or less where the standard one would
