@@ -142,3 +142,54 @@ def test_exported_for_a_sample_time_the_fmu_steps_as_the_toolbox_does(tmp_path):
     plain = export_plant_fmu(design, tmp_path / "plain")
     with pytest.raises(FMICallException):
         _run_fmu(plain, commands[:2], dt, 0)
+
+
+@pytest.mark.parametrize("name", ["lqg", "mpc-plan"])
+def test_a_controller_against_the_plant_fmu_moves_as_on_the_toolboxs_plant(seed_fmu, name):
+    """The round trip: the seed's LQG (feedback through the FMU's outputs, the sensors' noise
+    included) and its plan, run against the design's own plant FMU, give the toolbox's run:
+    slider position, tip deflection and motor speed to 1e-6 (measured 1e-13), the same metrics."""
+    from mdfms_ctrl.deploy.fmu_plant import simulate_move_on_fmu
+
+    design = mc.seed_design()
+    spec = mc.MoveSpec.for_design(design)
+    setup = mc.make_controller(name, design, spec)
+    ours = mc.simulate_move(setup, design, spec)
+    theirs = simulate_move_on_fmu(setup, seed_fmu, design, spec)
+    for key in ("slider_pos", "tip_deflection", "motor_speed", "slip_speed"):
+        assert theirs.series[key].shape == ours.series[key].shape
+        assert np.max(np.abs(theirs.series[key] - ours.series[key])) <= 1e-6, key
+    assert theirs.metrics.settling_time == ours.metrics.settling_time
+    assert theirs.metrics.peak_torque == pytest.approx(ours.metrics.peak_torque, abs=1e-9)
+
+
+def test_move_plant_fmu_equals_move(seed_fmu, capsys):
+    """``move --plant-fmu`` on the design's FMU reports what ``move`` does, to 1e-6 m."""
+    import json
+
+    def run(*extra: str) -> dict:
+        assert main(["move", "--controller", "lqg", "--json", *extra]) == 0
+        return json.loads(capsys.readouterr().out)
+
+    plain, fmu = run(), run("--plant-fmu", str(seed_fmu))
+    assert fmu["plant"] == {"fmu": str(seed_fmu)}
+    for key, value in plain["metrics"].items():
+        if isinstance(value, float):
+            assert fmu["metrics"][key] == pytest.approx(value, abs=1e-6), key
+    assert fmu["distance_to_limits"] == pytest.approx(plain["distance_to_limits"], abs=1e-6)
+
+
+@pytest.mark.parametrize(("extra", "fragment"), [
+    (["--plant-fmu", "missing.fmu"], "no such file"),
+    (["--plant-fmu", "{not_an_fmu}"], "not an FMU"),
+    (["--plant-fmu", "{fmu}", "--plant-set", "arm.tip_mass=0.1"], "--plant-set has no effect"),
+    (["--plant-fmu", "{fmu}", "--ts", "0.0025"], "export it for the controller's sample time"),
+])
+def test_move_plant_fmu_refuses_in_one_line(seed_fmu, tmp_path, capsys, extra, fragment):
+    bad = tmp_path / "bad.fmu"
+    bad.write_text("not a zip")
+    extra = [e.format(fmu=seed_fmu, not_an_fmu=bad) for e in extra]
+    status = main(["move", "--controller", "lqg", *extra])
+    err = capsys.readouterr().err.strip()
+    assert status in (2, 3) and fragment in err and "Traceback" not in err
+    assert len(err.splitlines()) == 1

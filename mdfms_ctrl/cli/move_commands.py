@@ -72,6 +72,8 @@ def cmd_move(args: argparse.Namespace, design: Design) -> None:
     sensors = Sensors(seed=check_integer("--seed", args.seed, low=0, high=2**63 - 1))
     plant_design = apply_overrides(design, args.plant_overrides)
     payload = _payload(args.payload_change, plant_design)
+    if args.plant_fmu is not None:
+        _check_fmu_plant(args)
     csv_path = output_file("--csv", args.csv)
     plot_path = output_file("--plot", args.plot)
     record_path = output_file("--record", args.record)
@@ -95,11 +97,19 @@ def cmd_move(args: argparse.Namespace, design: Design) -> None:
         raise ParameterError(f"--payload-change at {payload[0]:g} s is after the run's end "
                              f"({run_for:g} s): it would change nothing; give an earlier time or "
                              "a longer --duration")
-    result = simulate_move(setup, plant_design, spec, sensors=sensors, duration=run_for,
-                           load_torque=args.load_torque, delay_samples=args.delay,
-                           payload_change=payload)
+    if args.plant_fmu is not None:
+        from ..deploy.fmu_plant import simulate_move_on_fmu
+
+        result = simulate_move_on_fmu(setup, args.plant_fmu, design, spec, sensors=sensors,
+                                      duration=run_for, load_torque=args.load_torque,
+                                      delay_samples=args.delay)
+    else:
+        result = simulate_move(setup, plant_design, spec, sensors=sensors, duration=run_for,
+                               load_torque=args.load_torque, delay_samples=args.delay,
+                               payload_change=payload)
     out = _move_payload(setup, result, spec)
-    out["plant"] = _plant_of(plant_design, spec)
+    out["plant"] = ({"fmu": str(args.plant_fmu)} if args.plant_fmu is not None
+                    else _plant_of(plant_design, spec))
     # the machine's own limits, the robust one for the controller made for the band
     out.update(limits_of_run(move_limits(design, spec, robust=args.controller == "robust-plan"),
                              result, spec))
@@ -128,6 +138,18 @@ def cmd_move(args: argparse.Namespace, design: Design) -> None:
         emit(out)
         return
     _print_move(args.controller, setup, out)
+
+
+def _check_fmu_plant(args: argparse.Namespace) -> None:
+    """Refuse with ``--plant-fmu`` what changes the toolbox's own plant (the FMU is the plant)."""
+    for option, given in (("--plant-set", args.plant_overrides),
+                          ("--payload-change", args.payload_change),
+                          ("--record", args.record), ("--settling-band", args.settling_band)):
+        if given:
+            raise ParameterError(f"{option} has no effect with --plant-fmu: the FMU is the plant "
+                                 "(change it in the tool that made it)")
+    if not Path(args.plant_fmu).is_file():
+        raise ParameterError(f"--plant-fmu = {args.plant_fmu!r}: no such file")
 
 
 def _plant_of(plant_design: Design, spec: Any) -> dict[str, Any]:
@@ -179,9 +201,12 @@ def _print_move(controller: str, setup: Any, out: dict[str, Any]) -> None:
     """``move``'s text output."""
     print(f"controller {controller}: planned move {setup.planned_duration:.3f} s")
     plant = out["plant"]
-    drive = ("the induction machine's flux dynamics, " + plant["inverter"] + " inverter"
-             if plant["torque_law"] == "dq" else "the Kloss torque law")
-    print(f"  plant: {plant['modes']} modes, {drive}")
+    if "fmu" in plant:
+        print(f"  plant: the FMU {plant['fmu']}")
+    else:
+        drive = ("the induction machine's flux dynamics, " + plant["inverter"] + " inverter"
+                 if plant["torque_law"] == "dq" else "the Kloss torque law")
+        print(f"  plant: {plant['modes']} modes, {drive}")
     for key, value in out["metrics"].items():
         print(f"  {key:<28} {eng(value, unit_of_key(key))}")
     limits, distance = out["limits"], out["distance_to_limits"]

@@ -93,6 +93,10 @@ def _add_move(sub: argparse._SubParsersAction, common: argparse.ArgumentParser) 
     move.add_argument("--delay-untold", action="store_true",
                       help="with --delay: the controllers are not told of the delay")
     move.add_argument("--latency", choices=LATENCY_CLOCKS, default=None, help=LATENCY_HELP)
+    move.add_argument("--plant-fmu", metavar="FILE.fmu", default=None,
+                      help="run the controller against this FMI 2.0 co-simulation FMU as the "
+                           "plant (export --plant --format fmu writes the design's; needs "
+                           "FMPy) instead of the toolbox's simulator")
 
 
 def _add_cycle(sub: argparse._SubParsersAction, common: argparse.ArgumentParser) -> None:

@@ -4,4 +4,5 @@
 ``codegen``  the MPC as C: OSQP's generated embedded solver and the loop around it
 ``export``   command tables, the LQG and the MPC as C, for a drive, a PLC or a microcontroller
 ``fmu``      the design's plant as an FMI 2.0 co-simulation FMU in C (``export --plant``)
+``fmu_plant``  a controller against a plant FMU you bring (``move --plant-fmu``)
 """

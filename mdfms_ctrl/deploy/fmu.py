@@ -10,7 +10,8 @@ tables, so that no Python runs at run time (exported for a controller's sample t
 steps at the toolbox's sub-step of it: :func:`internal_step`). Inputs ``supply_freq`` (Hz, the
 drive's command: the drive slews to it) and ``load_torque`` (N m at the shaft, on top of the
 friction); outputs the plant's ``slider_pos``, ``slider_vel``, ``motor_speed``,
-``tip_deflection``, ``root_strain``, ``tip_accel`` and ``motor_torque``. A communication step must
+``tip_deflection``, ``root_strain``, ``tip_accel``, ``motor_torque`` and ``slip_speed`` (at the
+drive's applied frequency). A communication step must
 be a whole number of internal steps. The FMI 2.0 headers (Modelica Association, 2-clause BSD)
 are shipped with the package.
 """
@@ -40,11 +41,11 @@ FMU_STEP = 1e-3
 """The FMU's longest internal step, s (the simulated plant's ``max_step``)."""
 
 FMU_INPUTS = ("supply_freq", "load_torque")
-FMU_OUTPUTS = (*LINEAR_OUTPUTS, "motor_torque")
+FMU_OUTPUTS = (*LINEAR_OUTPUTS, "motor_torque", "slip_speed")
 MODEL_IDENTIFIER = "mdfms_plant"
 _UNITS = {"supply_freq": "Hz", "load_torque": "N.m", "slider_pos": "m", "slider_vel": "m/s",
           "motor_speed": "rad/s", "tip_deflection": "m", "root_strain": "",
-          "tip_accel": "m/s2", "motor_torque": "N.m"}
+          "tip_accel": "m/s2", "motor_torque": "N.m", "slip_speed": "rad/s"}
 
 
 def internal_step(sample_time: float | None) -> float:

@@ -82,6 +82,9 @@ static double output(const Instance *s, int row) {
     if (row == MDFMS_OUTPUTS) {
         return motor_torque(sync, omega);
     }
+    if (row == MDFMS_OUTPUTS + 1) {  /* the slip at the applied frequency, rad/s */
+        return sync - omega;
+    }
     double net = motor_torque(sync, omega) - MDFMS_FRICTION * tanh(MDFMS_RATIO * omega / MDFMS_SMOOTHING)
         - s->inputs[1];
     double y = mdfms_d_torque[row] * net;
@@ -144,7 +147,7 @@ fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t n,
     for (size_t i = 0; i < n; i++) {
         if (vr[i] < 2) {
             value[i] = s->inputs[vr[i]];
-        } else if (vr[i] < 2 + MDFMS_OUTPUTS + 1) {
+        } else if (vr[i] < 2 + MDFMS_OUTPUTS + 2) {
             value[i] = output(s, (int)vr[i] - 2);
         } else {
             say(s, fmi2Error, "no such value reference");
