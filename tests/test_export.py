@@ -230,7 +230,7 @@ def test_mpc_tables_rebuild_every_members_qp_and_its_solution(seed, tmp_path):
     import osqp
     import scipy.sparse as sp
 
-    spec = mc.MoveSpec(dt=0.005, model_bank=(-0.1, 0.0, 0.1))
+    spec = mc.MoveSpec(dt=0.005, model_bank=(-0.1, 0.0, 0.1), mpc_solver="osqp")
     setup = mc.make_controller("mpc-bank", seed, spec)
     export_controller(setup, seed, spec, fmt="json", out_dir=tmp_path)
     data = json.loads((tmp_path / "mpc.json").read_text())
@@ -287,7 +287,7 @@ def mpc_export(seed, tmp_path_factory, request):
     (with the roll-off)."""
     spec = mc.MoveSpec(dt=mc.default_sample_time("mpc-bank"), model_bank=(0.0,),
                        strain_roll_off=0.0 if request.param == "no roll-off" else None,
-                       compute_delay=1 if request.param == "delay" else 0)
+                       compute_delay=1 if request.param == "delay" else 0, mpc_solver="osqp")
     setup = mc.make_controller("mpc-bank", seed, spec)
     assert (setup.lqg.roll_off is not None) == (request.param != "no roll-off")
     assert setup.controller.delay == spec.compute_delay
@@ -399,7 +399,7 @@ def test_short_horizon_mpc_in_c_equals_python(seed, tmp_path):
     differently in the last bit, and OSQP's 1e-4 termination made one command of 1012 differ by
     1.06e-6 Hz, over this test's 1e-6."""
     spec = mc.MoveSpec(dt=mc.default_sample_time("mpc-bank"), model_bank=(0.0,), mpc_horizon=0.15,
-                       strain_roll_off=0.0)
+                       strain_roll_off=0.0, mpc_solver="osqp")
     setup = mc.make_controller("mpc-bank", seed, spec)
     assert setup.controller.qp.n == 30
     export_controller(setup, seed, spec, fmt="c", out_dir=tmp_path)

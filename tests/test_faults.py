@@ -23,8 +23,9 @@ FAULT_AT = 50  # the sample (0.25 s, mid-acceleration) at which a one-sample fau
 
 @pytest.fixture(scope="module")
 def single(seed):
-    """The single-model MPC (its own QP, a few seconds to build)."""
-    return make_controller("mpc-bank", seed, MoveSpec(dt=DT, model_bank=(0.0,)))
+    """The single-model MPC on OSQP (its own QP, a few seconds to build): the faults below are
+    OSQP's outcomes."""
+    return make_controller("mpc-bank", seed, MoveSpec(dt=DT, model_bank=(0.0,), mpc_solver="osqp"))
 
 
 @pytest.fixture(scope="module")
@@ -35,7 +36,8 @@ def lqg(seed):
 @pytest.fixture(scope="module")
 def bank(seed):
     """A small adaptive bank (three models) for the supervisor's faults."""
-    return make_controller("mpc-bank", seed, MoveSpec(dt=DT, model_bank=(-0.1, 0.0, 0.1)))
+    return make_controller("mpc-bank", seed, MoveSpec(dt=DT, model_bank=(-0.1, 0.0, 0.1),
+                                                      mpc_solver="osqp"))
 
 
 @pytest.fixture(scope="module")

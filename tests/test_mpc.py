@@ -33,8 +33,9 @@ def setup(seed):
 
 @pytest.fixture(scope="module")
 def single(seed):
-    """The single-model MPC (a bank of the nominal model alone)."""
-    return make_controller("mpc-bank", seed, MoveSpec(dt=DT, model_bank=(0.0,)))
+    """The single-model MPC (a bank of the nominal model alone) on OSQP, the C export's solver
+    (the tests of DAQP make their own from it)."""
+    return make_controller("mpc-bank", seed, MoveSpec(dt=DT, model_bank=(0.0,), mpc_solver="osqp"))
 
 
 @pytest.fixture(scope="module")
@@ -619,3 +620,29 @@ def test_a_daqp_solve_stopped_by_its_iteration_bound_falls_back(single):
     assert ctrl.fallbacks > 0 and outcomes.get("DAQP_ITERATION_LIMIT", 0) == ctrl.fallbacks
     assert np.all(np.isfinite(commands))
     assert np.max(np.abs(commands)) <= ctrl.limits.max_frequency
+
+
+@pytest.mark.slow
+def test_the_default_solver_daqp_solves_where_osqp_stops_at_its_bound():
+    """Why DAQP is the MPCs' default (``MoveSpec.mpc_solver``): the 1.25 Hz arm of the family
+    20 % soft under the re-planning MPC. OSQP stops at its iteration bound on dozens of steps
+    (measured: 63 of 1779), each then the shifted plan; DAQP solves every one, and the move
+    settles at the same time."""
+    from pathlib import Path
+
+    import mdfms_ctrl as mc
+
+    design = mc.load_design(Path(__file__).resolve().parents[1] / "designs" / "machines"
+                            / "long-steel.toml")
+    assert MoveSpec().mpc_solver == "daqp"
+    runs = {}
+    for solver in ("osqp", "daqp"):
+        spec = MoveSpec.for_design(design, mpc_solver=solver)
+        setup = make_controller("mpc-replan", design, spec)
+        runs[solver] = simulate_move(setup, scale_first_mode(design, -0.2), setup.spec)
+    osqp_stats, daqp_stats = (runs[s].controller_stats for s in ("osqp", "daqp"))
+    assert osqp_stats["solver_outcomes"].get("OSQP_MAX_ITER_REACHED", 0) > 10
+    assert daqp_stats["fallbacks"] == 0
+    assert set(daqp_stats["solver_outcomes"]) == {"DAQP_SOLVED"}
+    assert runs["daqp"].metrics.settling_time is not None
+    assert runs["daqp"].metrics.settling_time <= runs["osqp"].metrics.settling_time + 1e-9

@@ -10,6 +10,7 @@ import argparse
 import math
 import sys
 from collections.abc import Sequence
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -382,9 +383,14 @@ def cmd_export(args: argparse.Namespace, design: Design) -> None:
     reason = refusal(args.controller, args.format, design, args.delay)
     if reason:  # before any design work
         raise ParameterError(reason)
+    if args.format == "c" and args.solver not in (None, "osqp"):
+        raise ParameterError(f"--solver {args.solver}: the C export of the MPC vendors OSQP's "
+                             "generated solver; export with --solver osqp (the default for c)")
     out = output_folder("--out", args.out)
     assert out is not None
     check_export_folder(out)
+    if args.format == "c" and args.solver is None:  # the C holds OSQP's generated solver
+        spec = replace(spec, mpc_solver="osqp")
     spec = controller_spec(args.controller, design, spec)
     setup = make_controller(args.controller, design, spec)
     files = export_controller(setup, design, spec, fmt=args.format, out_dir=out,

@@ -18,6 +18,7 @@ from typing import Any, NoReturn
 import numpy as np
 
 from ..checks import check_integer, check_number
+from ..control.mpc import MPC_SOLVERS
 from ..control.spec import MoveSpec, move_ignores
 from ..control.tuning import LQG_REFERENCES
 from ..errors import MdfmsError, ParameterError
@@ -119,6 +120,9 @@ def add_move_options(parser: argparse.ArgumentParser) -> None:
                              "first-mode period longer) or plan (the minimum-time plan, the band "
                              "the feedback's alone); default: zvd where its move ends within 25 "
                              "%% of the machine's vibration-free limit, else plan")
+    parser.add_argument("--solver", choices=MPC_SOLVERS, default=None,
+                        help="the MPCs: the QP solver in the loop: daqp (dual active set, exact; "
+                             "the default) or osqp (ADMM; the C export's generated solver)")
     parser.add_argument("--delay", type=int, default=0, metavar="N",
                         help="computation delay: each command reaches the drive N samples late; "
                              "the feedback controllers are designed for it (predicting across it)")
@@ -170,6 +174,8 @@ def move_spec(args: argparse.Namespace, design: Design, *, compute_delay: int) -
                                              "masses in kg (e.g. 0.1,0.15)", "kg", low=0)
     if getattr(args, "lqg_reference", None) is not None:
         given["lqg_reference"] = args.lqg_reference
+    if getattr(args, "solver", None) is not None:
+        given["mpc_solver"] = args.solver
     latency = getattr(args, "latency", None)
     return MoveSpec.for_design(design, profile=args.profile, compute_delay=compute_delay,
                                latency=latency or "model", **given)
@@ -191,6 +197,7 @@ _APPLIES = {
     "--latency": ("latency", "the re-planner (mpc-replan, and mpc on a design that states "
                              "model.first_mode_uncertainty)"),
     "--lqg-reference": ("lqg_reference", "lqr and lqg"),
+    "--solver": ("solver", "the MPCs (mpc, mpc-bank, mpc-replan)"),
 }
 
 
@@ -211,7 +218,7 @@ def _uses(name: str, design: Design) -> set[str]:
     if replan:
         uses.add("--latency")
     if name in ("mpc", "mpc-bank", "mpc-replan"):
-        uses.add("--horizon")
+        uses |= {"--horizon", "--solver"}
     if name in ("lqr", "lqg", "mpc", "mpc-bank", "mpc-replan"):
         uses.add("--roll-off")
     if name in ("lqr", "lqg"):

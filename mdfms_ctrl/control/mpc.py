@@ -55,6 +55,7 @@ from .lqg import LQGDesign, ModalProjector, RollOff, measurement_update, run_ref
 
 __all__ = [
     "FAULTS",
+    "MPC_SOLVERS",
     "SOFT_KINDS",
     "SOLVED",
     "CondensedMPC",
@@ -65,6 +66,9 @@ __all__ = [
     "QPTables",
     "build_reference",
 ]
+
+MPC_SOLVERS = ("osqp", "daqp")
+"""The QP solvers the MPC's loop can call (:attr:`MPCSettings.solver`)."""
 
 SOFT_KINDS = ("tip", "stroke", "slip")
 """The soft constraints, one slack each."""
@@ -132,9 +136,9 @@ class MPCSettings:
         for name in ("rate_weight", "soft_penalty", "eps_abs", "eps_rel"):
             check_number(f"MPC setting {name}", getattr(self, name), low=0)
         check_number("MPC setting rho_admm", self.rho_admm, low=0, low_open=True)
-        if self.solver not in ("osqp", "daqp"):
+        if self.solver not in MPC_SOLVERS:
             raise ParameterError(f"MPC setting solver = {self.solver!r} is not one of "
-                                 '"osqp", "daqp"')
+                                 + ", ".join(f'"{r}"' for r in MPC_SOLVERS))
         for name in ("polish", "cost_scale", "adaptive_rho"):
             if not isinstance(getattr(self, name), bool):
                 raise ParameterError(f"MPC setting {name} = {getattr(self, name)!r} must be "

@@ -440,7 +440,8 @@ def single_mpc(design: Design, spec: MoveSpec, weights: LQGWeights | None, *,
     lqg, reference_model = deviation_design(design, spec, weights, margins=margins)
     if planned is None:
         planned = delayed_start(plan_for_move(model, spec, guess), spec.compute_delay)
-    settings = MPCSettings(horizon_samples=round(spec.mpc_horizon / spec.dt))
+    settings = MPCSettings(horizon_samples=round(spec.mpc_horizon / spec.dt),
+                           solver=spec.mpc_solver)
     padding = round((spec.settle_time + 1.0) / spec.dt) + settings.horizon_samples
     reference = build_reference(lqg, reference_model, drive_command(planned, model),
                                 ratio=model.ratio, pole_pairs=model.drive.pole_pairs, dt=spec.dt,

@@ -25,6 +25,7 @@ from ..model.plant import CoupledModel, build_model
 from .latency import LATENCY_CLOCKS
 from .lqg import LQGDesign
 from .moves import Move, s_curve_move, trapezoidal_move
+from .mpc import MPC_SOLVERS
 from .planner import MovePlan, rigid_minimum_time
 from .shaping import SHAPER_KINDS, Shaper
 from .tuning import (
@@ -201,6 +202,12 @@ class MoveSpec:
         :func:`~mdfms_ctrl.control.tuning.lqg_reference`, ZVD where its move is within
         :data:`~mdfms_ctrl.control.tuning.REFERENCE_ROBUSTNESS_BUDGET` of the machine's
         vibration-free limit.
+    mpc_solver
+        The QP solver in the MPCs' loop (:attr:`~mdfms_ctrl.control.mpc.MPCSettings.solver`):
+        ``"daqp"`` (the default: the dual active-set solver, exact, its working set carried
+        between samples) or ``"osqp"`` (ADMM; the C export's generated solver, which
+        ``export --format c`` designs on). On the 1.25 Hz arm of ``designs/machines`` 20 % soft
+        OSQP stopped at its iteration bound on 63 of 1779 steps, DAQP on none (docs/deploy.md).
     """
 
     distance: float = 0.2
@@ -224,6 +231,7 @@ class MoveSpec:
     strain_roll_off: float | None = None
     latency: str = "model"
     lqg_reference: str | None = None
+    mpc_solver: str = "daqp"
 
     def __post_init__(self) -> None:
         def number(name: str, unit: str, **bounds: Any) -> None:
@@ -235,6 +243,9 @@ class MoveSpec:
         if self.lqg_reference not in (None, *LQG_REFERENCES):
             raise ParameterError(f"lqg_reference = {self.lqg_reference!r} is not one of "
                                  + ", ".join(f'"{r}"' for r in LQG_REFERENCES))
+        if self.mpc_solver not in MPC_SOLVERS:
+            raise ParameterError(f"mpc_solver = {self.mpc_solver!r} is not one of "
+                                 + ", ".join(f'"{r}"' for r in MPC_SOLVERS))
         if self.profile not in ("trapezoid", "s-curve"):
             raise ParameterError(f'profile = {self.profile!r} is not one of "trapezoid", "s-curve"')
         number("distance", "m")
