@@ -1,7 +1,7 @@
-"""Benchmark of the exported C controllers (issue 14): the LQG's and the MPC's step time in C
-beside the Python step, and the static memory of each export (targets on this machine: the LQG
-under 2 us, the MPC under 50 us median: measured with its default 0.5 s horizon and with 0.15 s,
-which settles the recorded move the same).
+"""Benchmark of the exported C controllers: the LQG's and the MPC's step time in C beside the
+Python step, and the static memory of each export (targets on this machine: the LQG under 2 us,
+the MPC under 50 us median: measured with its default 0.5 s horizon and with 0.15 s, which settles
+the recorded move the same), the MPC's QP on OSQP's generated solver and on the vendored DAQP.
 
 Each export is compiled with the system compiler (``cc -std=c99 -Wall -Wextra -Werror -O2``, every
 C file of the export) with a small C harness that replays a recorded off-nominal run's
@@ -56,11 +56,11 @@ int main(void)
 TARGETS = {"lqg": 2e-6, "mpc-bank": 50e-6}
 
 
-def bench(name: str, horizon: float = 0.5) -> dict:
-    """Export ``name`` (the MPC with ``horizon`` s), replay a recorded run through it in C and in
-    Python, time both."""
+def bench(name: str, horizon: float = 0.5, solver: str = "daqp") -> dict:
+    """Export ``name`` (the MPC with ``horizon`` s, its QP on ``solver``), replay a recorded run
+    through it in C and in Python, time both."""
     design = mc.load_design()
-    spec = mc.MoveSpec(dt=mc.default_sample_time(name), mpc_horizon=horizon,
+    spec = mc.MoveSpec(dt=mc.default_sample_time(name), mpc_horizon=horizon, mpc_solver=solver,
                        **({"model_bank": (0.0,)} if name == "mpc-bank" else {}))
     setup = mc.make_controller(name, design, spec)
     seen = []
@@ -111,7 +111,7 @@ def bench(name: str, horizon: float = 0.5) -> dict:
     shutil.rmtree(folder)
     median = float(np.median(steps))
     return {"name": f"{name.replace('-', '_')}_c_step"
-            + (f"_horizon_{horizon:g}_s" if name == "mpc-bank" else ""),
+            + (f"_{solver}_horizon_{horizon:g}_s" if name == "mpc-bank" else ""),
             "settling_time_s": settled, "c_step_median_s": median,
             "c_step_p99_s": float(np.percentile(steps, 99)),
             "python_step_median_s": float(np.median(python_steps)),
@@ -124,7 +124,8 @@ def main() -> int:
     if shutil.which("cc") is None:
         print(json.dumps({"name": "c_step", "skipped": "no C compiler"}))
         return 0
-    results = [bench("lqg"), bench("mpc-bank"), bench("mpc-bank", horizon=0.15)]
+    results = [bench("lqg"), *(bench("mpc-bank", horizon=h, solver=s)
+                               for s in ("osqp", "daqp") for h in (0.5, 0.15))]
     print(json.dumps(results, indent=2))
     return 0 if results[0]["meets_target"] and results[-1]["meets_target"] else 1
 

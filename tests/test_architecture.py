@@ -30,7 +30,7 @@ LAYERS = {
                 "cycles", "bands"],
     "rig": ["records", "excitation", "response", "information", "result", "drive_fit",
             "identification"],
-    "deploy": ["c_source", "codegen", "export", "fmu", "fmu_plant"],
+    "deploy": ["c_source", "daqp_c", "codegen", "export", "fmu", "fmu_plant"],
     "studies": ["paper", "plotting", "sweep", "report", "bench"],
 }
 #: the package's own top-level modules (the shared ones, the command line and the package files)

@@ -343,11 +343,11 @@ CLI_CASES: list[tuple[list[str], list[str]]] = [
     # exports: the move's options, checked the same, and their folder
     (_export("zv", "csv", "--horizon", "0.5"), ["--horizon", "no effect"]),
     (_export("lqg", "c", "--model-bank", "0"), ["--model-bank", "no effect"]),
-    (_export("mpc-bank", "c", "--solver", "daqp"), ["--solver daqp", "OSQP", "--solver osqp"]),
     (["move", "--controller", "lqg", "--solver", "osqp"], ["--solver", "no effect"]),
     (["move", "--controller", "mpc", "--lqg-reference", "plan"], ["--lqg-reference",
                                                                    "no effect"]),
     (_export("zv", "csv", "--float32"), ["--float32", "--format c"]),
+    (_export("mpc-bank", "c", "--float32"), ["--float32", "DAQP", "--solver osqp"]),
     (_export("mpc-bank", "c", "--horizon", "5"), ["1000 samples", "400"]),
     (_export("mpc-bank", "c", "--horizon", "0.01"), ["mpc_horizon", "--horizon"]),
     (_export("zv", "csv", "--set", "model.modes=2"), ["model.modes", "no effect"]),

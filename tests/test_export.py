@@ -280,14 +280,16 @@ def test_mpc_tables_rebuild_every_members_qp_and_its_solution(seed, tmp_path):
     np.testing.assert_allclose(ours[:5], theirs[:5], atol=1e-6)  # the first corrections, Hz
 
 
-@pytest.fixture(scope="module", params=["roll-off", "no roll-off", "delay"])
+@pytest.fixture(scope="module", params=["roll-off", "no roll-off", "delay", "daqp",
+                                        "daqp delay"])
 def mpc_export(seed, tmp_path_factory, request):
-    """The single-model MPC and its C export: the default (the strain roll-off,
-    ``BANK_ROLL_OFF``), without the roll-off, and designed for a one-sample computation delay
-    (with the roll-off)."""
+    """The single-model MPC and its C export, on OSQP's generated solver: the default (the strain
+    roll-off, ``BANK_ROLL_OFF``), without the roll-off, and designed for a one-sample computation
+    delay (with the roll-off); and on the vendored DAQP, without and with the delay."""
     spec = mc.MoveSpec(dt=mc.default_sample_time("mpc-bank"), model_bank=(0.0,),
                        strain_roll_off=0.0 if request.param == "no roll-off" else None,
-                       compute_delay=1 if request.param == "delay" else 0, mpc_solver="osqp")
+                       compute_delay=1 if "delay" in request.param else 0,
+                       mpc_solver="daqp" if "daqp" in request.param else "osqp")
     setup = mc.make_controller("mpc-bank", seed, spec)
     assert (setup.lqg.roll_off is not None) == (request.param != "no roll-off")
     assert setup.controller.delay == spec.compute_delay
@@ -307,12 +309,15 @@ def _build_all(folder) -> ctypes.CDLL:
 
 @needs_cc
 def test_mpc_in_c_equals_python_step_for_step(seed, mpc_export):
-    """OSQP's generated solver in the exported loop against the Python MPC on a recorded
-    off-nominal run (the loop delayed as the controller was designed for): the same commands to
-    1e-6 Hz (OSQP's tolerances rule), a NaN sample predicted through and counted."""
+    """OSQP's generated solver (or the vendored DAQP) in the exported loop against the Python MPC
+    on the same solver on a recorded off-nominal run (the loop delayed as the controller was
+    designed for): the same commands to 1e-6 Hz (OSQP's tolerances rule; DAQP's measured 2e-14),
+    a NaN sample predicted through and counted."""
     setup, spec, folder, files = mpc_export
-    assert {"mdfms_controller.h", "mdfms_controller.c", "mdfms_workspace.c", "osqp.h",
-            "CMakeLists.txt", "mpc.json"} <= {f.name for f in files}
+    solver_files = ({"daqp.c", "api.h", "DAQP_LICENSE"} if spec.mpc_solver == "daqp"
+                    else {"mdfms_workspace.c", "osqp.h"})
+    assert {"mdfms_controller.h", "mdfms_controller.c", "CMakeLists.txt", "mpc.json",
+            *solver_files} <= {f.name for f in files}
     recorder = Recorder(setup.controller)
     plant = mc.scale_first_mode(seed, -0.12)  # off nominal: the constraints and feedback act
     python = mc.simulate_move(dataclass_replace(setup, recorder), plant, spec,

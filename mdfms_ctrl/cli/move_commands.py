@@ -10,7 +10,6 @@ import argparse
 import math
 import sys
 from collections.abc import Sequence
-from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -383,14 +382,13 @@ def cmd_export(args: argparse.Namespace, design: Design) -> None:
     reason = refusal(args.controller, args.format, design, args.delay)
     if reason:  # before any design work
         raise ParameterError(reason)
-    if args.format == "c" and args.solver not in (None, "osqp"):
-        raise ParameterError(f"--solver {args.solver}: the C export of the MPC vendors OSQP's "
-                             "generated solver; export with --solver osqp (the default for c)")
+    if (args.float32 and args.controller in ("mpc", "mpc-bank")
+            and spec.mpc_solver == "daqp"):
+        raise ParameterError("--float32 with the MPC on DAQP (the default solver): the vendored "
+                             "DAQP is built in double precision; export with --solver osqp")
     out = output_folder("--out", args.out)
     assert out is not None
     check_export_folder(out)
-    if args.format == "c" and args.solver is None:  # the C holds OSQP's generated solver
-        spec = replace(spec, mpc_solver="osqp")
     spec = controller_spec(args.controller, design, spec)
     setup = make_controller(args.controller, design, spec)
     files = export_controller(setup, design, spec, fmt=args.format, out_dir=out,

@@ -75,6 +75,21 @@ class DaqpQP:
         self._l = np.zeros(a.shape[0])
         self._u = np.zeros(a.shape[0])
 
+    @property
+    def hessian(self) -> NDArray[np.float64]:
+        """``P``, full and dense, as DAQP is given it (the C export writes it)."""
+        return self._h
+
+    @property
+    def general_rows(self) -> NDArray[np.float64]:
+        """The rows of ``A`` that are not simple bounds, in DAQP's order."""
+        return self._a_general
+
+    @property
+    def order(self) -> NDArray[np.int_]:
+        """DAQP's rows in ``A``'s numbering: the simple bounds first, then the general rows."""
+        return self._order
+
     def _bounds(self) -> tuple[NDArray, NDArray]:
         lower = np.clip(self._l[self._order], -DAQP_INFINITY, DAQP_INFINITY)
         upper = np.clip(self._u[self._order], -DAQP_INFINITY, DAQP_INFINITY)

@@ -40,6 +40,7 @@ import osqp
 from ..control.mpc import MAX_PLAUSIBLE_SLACK, MPCController
 from ..errors import ParameterError
 from .c_source import c_array
+from .daqp_c import DAQP_PRELUDE, DAQP_SOLVER, daqp_tables, vendor_daqp
 
 __all__ = ["OSQP_WARNINGS", "ROLL_OFF_STEP", "roll_off_tables", "write_mpc_c"]
 
@@ -135,9 +136,16 @@ def write_mpc_c(member: MPCController, header: dict[str, Any], out: Path, *,
     st = qp.settings
     if member.full_state:
         raise ParameterError("a full-state MPC cannot be exported: a rig measures no state")
+    daqp = st.solver == "daqp"
+    if daqp and float32:
+        raise ParameterError("--float32 with the MPC on DAQP: the vendored DAQP is built in double "
+                             "precision (export with --solver osqp for float)")
     out.mkdir(parents=True, exist_ok=True)
     before = {p.name for p in out.iterdir()}
-    _vendor_osqp(member, out, float32=float32)
+    if daqp:
+        vendor_daqp(out)
+    else:
+        _vendor_osqp(member, out, float32=float32)
     primed = member.primed_start
     if primed is None:
         raise ParameterError("the MPC's first QP had no solution: nothing to start the C from")
@@ -175,17 +183,25 @@ def write_mpc_c(member: MPCController, header: dict[str, Any], out: Path, *,
     scalars = {"DT": member.dt, "MAX_F": lim.max_frequency, "MAX_STEP": lim.max_rate * member.dt,
                "RATE_Q": st.rate_weight * qp.cost_factor, "EPS_ABS": st.eps_abs,
                "EPS_REL": st.eps_rel, "MAX_SLACK": MAX_PLAUSIBLE_SLACK, "RHO0": st.rho_admm}
+    parts, prelude = OSQP_SOLVER, OSQP_PRELUDE
+    if daqp:  # no step size, no dual start: DAQP starts from its working set
+        parts, prelude = DAQP_SOLVER, DAQP_PRELUDE
+        tables = [t for t in tables if not t.startswith("static const real PRIMED_Y")]
+        tables += daqp_tables(member)
+        del scalars["RHO0"]
+    loop = _LOOP.replace("@ROLL_OFF_STEP@\n", ROLL_OFF_STEP)
+    for marker, text in parts.items():
+        loop = loop.replace(marker + "\n", text).replace(marker, text)
     source = [
         f"/* mdfms_controller.c: the MPC exported by mdfms-ctrl for {header['controller']}, design "
-        f"sha256 {header['design_sha256'][:16]}..., {member.dt * 1e3:g} ms, horizon {big_n}. "
-        "Generated: edit the design, not this file (docs/deploy.md). */",
-        "#include <math.h>", '#include "osqp.h"', '#include "mdfms_workspace.h"',
-        '#include "mdfms_controller.h"', "",
+        f"sha256 {header['design_sha256'][:16]}..., {member.dt * 1e3:g} ms, horizon {big_n}, "
+        f"solver {st.solver}. Generated: edit the design, not this file (docs/deploy.md). */",
+        "#include <math.h>", *prelude, '#include "mdfms_controller.h"', "",
         *(f"#define {k} {v}" for k, v in defines.items()),
         f"typedef {real} real;", "",
         *(f"static const real {k} = {v:.17g};" for k, v in scalars.items()), "",
         *tables,
-        _LOOP.replace("@ROLL_OFF_STEP@\n", ROLL_OFF_STEP),
+        loop,
     ]
     (out / "mdfms_controller.c").write_text("\n".join(source))
     (out / "mdfms_controller.h").write_text(_mpc_header(header_text, member.dt))
@@ -194,6 +210,35 @@ def write_mpc_c(member: MPCController, header: dict[str, Any], out: Path, *,
                                                            " ".join(sources)))
     return sorted(p for p in out.iterdir() if p.name not in before or p.name in (
         "mdfms_controller.c", "mdfms_controller.h", "CMakeLists.txt"))
+
+
+OSQP_SOLVER = {
+    "@SOLVER_STATE@": "",
+    "@SOLVER_INIT@": """\
+    /* the solver back to its set-up step size and the primed solution, as the Python
+       controller's reset (a fresh solver, warm-started) */
+    osqp_update_rho(&mdfms_solver, RHO0);
+    for (i = 0; i < NV; ++i) warm[i] = PRIMED_X[i];
+    {
+        static OSQPFloat y0[NR];
+        for (i = 0; i < NR; ++i) y0[i] = PRIMED_Y[i];
+        osqp_warm_start(&mdfms_solver, warm, y0);
+    }
+""",
+    "@SOLVER_SOLVE@": """\
+        osqp_update_data_vec(&mdfms_solver, qv, lv, uv);
+        osqp_warm_start(&mdfms_solver, warm, OSQP_NULL);
+        ok = osqp_solve(&mdfms_solver) == 0
+             && (mdfms_solver.info->status_val == OSQP_SOLVED
+                 || mdfms_solver.info->status_val == OSQP_SOLVED_INACCURATE)
+             && plausible(mdfms_solver.solution->x);
+""",
+}
+"""The OSQP solver's parts of the loop (:data:`_LOOP`'s markers): OSQP's generated workspace
+``mdfms_solver``, warm-started at the previous solution shifted."""
+
+OSQP_PRELUDE = ('#include "osqp.h"', '#include "mdfms_workspace.h"', "typedef OSQPFloat sfloat;",
+                "#define INF OSQP_INFTY", "#define SOLUTION mdfms_solver.solution->x")
 
 
 _MPC_STATUS = """\
@@ -224,7 +269,8 @@ static real sol[NV];      /* the last usable solution */
 static real plan[N];      /* its corrections, shifted at each fallback */
 static int have_plan;
 static int fallbacks, rejected;
-static OSQPFloat qv[NV], lv[NR], uv[NR], warm[NV];
+static sfloat qv[NV], lv[NR], uv[NR], warm[NV];
+@SOLVER_STATE@
 
 static long clamp(long i) { return i < L ? i : L - 1; }
 
@@ -240,20 +286,11 @@ void mdfms_init(void)
     for (i = 0; i < NV; ++i) sol[i] = PRIMED_X[i];
     for (i = 0; i < N; ++i) plan[i] = 0;
     have_plan = 0; fallbacks = 0; rejected = 0;
-    /* the solver back to its set-up step size and the primed solution, as the Python
-       controller's reset (a fresh solver, warm-started) */
-    osqp_update_rho(&mdfms_solver, RHO0);
-    for (i = 0; i < NV; ++i) warm[i] = PRIMED_X[i];
-    {
-        static OSQPFloat y0[NR];
-        for (i = 0; i < NR; ++i) y0[i] = PRIMED_Y[i];
-        osqp_warm_start(&mdfms_solver, warm, y0);
-    }
-}
+@SOLVER_INIT@}
 
 int mdfms_status(void) { return fallbacks + rejected; }
 
-static int plausible(const OSQPFloat *v)
+static int plausible(const sfloat *v)
 {
     real rows[NR];
     int i, j;
@@ -266,8 +303,8 @@ static int plausible(const OSQPFloat *v)
         for (i = A_COL[j]; i < A_COL[j + 1]; ++i) rows[A_ROW[i]] += A_DATA[i] * v[j];
     for (i = 0; i < NR; ++i) {
         real scale = fabs(rows[i]), slack;
-        if (fabs(lv[i]) < OSQP_INFTY && fabs(lv[i]) > scale) scale = fabs(lv[i]);
-        if (fabs(uv[i]) < OSQP_INFTY && fabs(uv[i]) > scale) scale = fabs(uv[i]);
+        if (fabs(lv[i]) < INF && fabs(lv[i]) > scale) scale = fabs(lv[i]);
+        if (fabs(uv[i]) < INF && fabs(uv[i]) > scale) scale = fabs(uv[i]);
         slack = 10 * (EPS_ABS + EPS_REL * scale) + 1e-6;
         if (rows[i] < lv[i] - slack || rows[i] > uv[i] + slack) return 0;
     }
@@ -336,32 +373,26 @@ double mdfms_step(double t_s, double slider_pos_m, double root_strain)
         real moved = SOFT[SOFT_KIND[i] * L + clamp(ka + SOFT_STEP[i])];
         for (j = 0; j < NQ; ++j) moved += SOFT_GX[i * NQ + j] * x0[j];
         uv[UP0 + i] = SOFT_HI[i] - moved;
-        lv[UP0 + i] = -OSQP_INFTY;
+        lv[UP0 + i] = -INF;
         lv[LO0 + i] = SOFT_LO[i] - moved;
-        uv[LO0 + i] = OSQP_INFTY;
+        uv[LO0 + i] = INF;
     }
-    for (i = SLACK0; i < NR; ++i) { lv[i] = 0; uv[i] = OSQP_INFTY; }
+    for (i = SLACK0; i < NR; ++i) { lv[i] = 0; uv[i] = INF; }
     for (i = 0; i < NV; ++i)
         if (!isfinite(qv[i])) ok = 0;
     for (i = 0; i < NR; ++i) {
         if (isnan(lv[i]) || isnan(uv[i]) || lv[i] > uv[i]) ok = 0;
-        /* as OSQP's Python interface does: bounds beyond OSQP_INFTY are OSQP_INFTY */
-        if (lv[i] < -OSQP_INFTY) lv[i] = -OSQP_INFTY;
-        if (uv[i] > OSQP_INFTY) uv[i] = OSQP_INFTY;
+        /* as OSQP's Python interface does: bounds beyond INF are INF */
+        if (lv[i] < -INF) lv[i] = -INF;
+        if (uv[i] > INF) uv[i] = INF;
     }
     if (ok) {
         for (i = 0; i < NV; ++i) warm[i] = sol[i];
         if (k > 0)
             for (i = 0; i < N - 1; ++i) warm[i] = sol[i + 1];
-        osqp_update_data_vec(&mdfms_solver, qv, lv, uv);
-        osqp_warm_start(&mdfms_solver, warm, OSQP_NULL);
-        ok = osqp_solve(&mdfms_solver) == 0
-             && (mdfms_solver.info->status_val == OSQP_SOLVED
-                 || mdfms_solver.info->status_val == OSQP_SOLVED_INACCURATE)
-             && plausible(mdfms_solver.solution->x);
-    }
+@SOLVER_SOLVE@    }
     if (ok) {
-        for (i = 0; i < NV; ++i) sol[i] = mdfms_solver.solution->x[i];
+        for (i = 0; i < NV; ++i) sol[i] = SOLUTION[i];
         for (i = 0; i < N; ++i) plan[i] = sol[i];
         have_plan = 1;
         du = plan[0];

@@ -140,10 +140,6 @@ def _write_export(setup: ControllerSetup, design: Design, spec: MoveSpec,
         # members are in mpc.json (the supervisor is not in C yet)
         member = (controller.members[controller.nominal_index]
                   if isinstance(controller, AdaptiveMPC) else controller)
-        if member.qp.settings.solver != "osqp":
-            raise ParameterError(
-                f"the C export of the MPC vendors OSQP's generated solver; this one solves on "
-                f"{member.qp.settings.solver}: design it with mpc_solver = \"osqp\" (--solver osqp)")
         return [*write_mpc_c(member, header, out, header_text=HEADER_TEXT,
                              cmake_text=CMAKE_TEXT, float32=float32), path]
     raise ParameterError(f"--controller {setup.name} cannot be exported")
