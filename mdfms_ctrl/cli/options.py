@@ -121,8 +121,8 @@ def add_move_options(parser: argparse.ArgumentParser) -> None:
                              "the feedback's alone); default: zvd where its move ends within 25 "
                              "%% of the machine's vibration-free limit, else plan")
     parser.add_argument("--solver", choices=MPC_SOLVERS, default=None,
-                        help="the MPCs: the QP solver in the loop: daqp (dual active set, exact; "
-                             "the default) or osqp (ADMM; the C export's generated solver)")
+                        help="the MPCs: the QP solver in the loop and in the C export: daqp "
+                             "(dual active set, exact; the default) or osqp (ADMM)")
     parser.add_argument("--delay", type=int, default=0, metavar="N",
                         help="computation delay: each command reaches the drive N samples late; "
                              "the feedback controllers are designed for it (predicting across it)")

@@ -205,8 +205,8 @@ class MoveSpec:
     mpc_solver
         The QP solver in the MPCs' loop (:attr:`~mdfms_ctrl.control.mpc.MPCSettings.solver`):
         ``"daqp"`` (the default: the dual active-set solver, exact, its working set carried
-        between samples) or ``"osqp"`` (ADMM; the C export's generated solver, which
-        ``export --format c`` designs on). On the 1.25 Hz arm of ``designs/machines`` 20 % soft
+        between samples) or ``"osqp"`` (ADMM); the C export vendors the same solver. On the
+        1.25 Hz arm of ``designs/machines`` 20 % soft
         OSQP stopped at its iteration bound on 63 of 1779 steps, DAQP on none (docs/deploy.md).
     """
 
