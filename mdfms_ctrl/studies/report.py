@@ -39,6 +39,7 @@ from ..model.analysis import bode_summary, modal_table
 from ..model.drive import drive_constants
 from ..model.parameters import Design, describe_keys, design_from_mapping, design_to_mapping
 from ..model.plant import build_model
+from ..model.simulate import load_compiled_loop
 from ..rig.result import IdentificationResult
 from ..threads import single_threaded_blas
 from .paper import write_paper
@@ -92,6 +93,7 @@ def _controller_row(task: tuple[dict, str, float, str, str]) -> dict[str, Any]:
     which leaves the MPC's minimum-time plans in the plan cache for the others) or ``"limits"``
     (the machine's limits of the spec's move).
     """
+    load_compiled_loop()  # a worker runs dozens of moves: the compiled loop pays for itself
     with single_threaded_blas():  # the workers share the cores: no BLAS threads of their own
         return _controller_row_work(*task)
 
@@ -155,8 +157,32 @@ def _cycle_job(task: tuple[dict, str]) -> CycleResult:
     """One controller on the design's default cycle (a picklable unit of work)."""
     design_map, name = task
     design = design_from_mapping(design_map)
+    load_compiled_loop()
     with single_threaded_blas():
         return run_cycle(default_cycle(design), design, name)
+
+
+def _expected_cost(name: str) -> int:
+    """A controller row's rank by its cost in the report (the re-planner's band runs re-plan; the
+    feedback designs' band searches simulate their filters; the shapers are open loop)."""
+    return {"mpc-replan": 3, "lqg": 2, "lqr": 2}.get(name, 1 if name.startswith("ei") else 0)
+
+
+def _figures_job(task: tuple[dict, str, str]) -> dict[str, Any]:
+    """The report's figures of one part, written into the report's folder (a picklable unit of
+    work): ``"bode"`` (the frequency responses) or ``"paper"`` (the seed's study and the shapers'
+    sensitivity curves)."""
+    design_map, out_dir, part = task
+    design, out = design_from_mapping(design_map), Path(out_dir)
+    with single_threaded_blas():
+        if part == "bode":
+            return save_bode_figures(design, out)
+        paper = write_paper(design, out / "paper")
+        model = build_model(design)
+        mode1 = (float(model.arm_frequencies[0] / (2 * math.pi)), design.model.damping_ratio)
+        plot_sensitivity({k: single_mode_shaper(k, *mode1) for k in SHAPER_KINDS},
+                         *mode1).savefig(out / "sensitivity.png", dpi=FIGURE_DPI)
+        return paper
 
 
 def _worst_over_band(setup: Any, design: Design, spec: MoveSpec, nominal: float | None
@@ -216,16 +242,21 @@ def write_report(design: Design, out_dir: str | Path, *, workers: int = 2,
     mpc_is = "mpc-replan" if design.model.first_mode_uncertainty else "mpc-bank"
     names = [n for n in REPORTED if n not in ("unshaped", "mpc-bank", "mpc")]
     with ProcessPoolExecutor(max_workers=workers) as pool:
-        # the longest chain first: the MPC's bank (its plans go to the plan cache), then its two
-        # band edges as two jobs that build the bank again from the cache; the other controllers
-        # fill the other worker meanwhile
+        # the longest chain first: the MPC's bank (its plans go to the plan cache), then its row,
+        # which builds the bank again from the cache, queued as soon as the plans are there; the
+        # other jobs longest first (the figures too: drawn in this process they contended with
+        # both workers for two cores), so that the two workers end together
         mpc_design = pool.submit(_controller_row,
                                  (design_map, "mpc-bank", residual, "design", latency))
+        figure_jobs = {"paper": pool.submit(_figures_job, (design_map, str(out), "paper"))}
         futures = {n: pool.submit(_controller_row, (design_map, n, residual, "all", latency))
-                   for n in names}
+                   for n in sorted(names, key=_expected_cost, reverse=True)}
         limits_job = pool.submit(_controller_row,
                                  (design_map, "mpc-plan", residual, "limits", latency))
+        figure_jobs["bode"] = pool.submit(_figures_job, (design_map, str(out), "bode"))
         cycle_jobs = {n: pool.submit(_cycle_job, (design_map, n)) for n in CYCLE_CONTROLLERS}
+        mpc_design.result()
+        bank = pool.submit(_controller_row, (design_map, "mpc-bank", residual, "all", latency))
         tick(1)
         model = build_model(design)
         constants = drive_constants(design)
@@ -234,21 +265,15 @@ def write_report(design: Design, out_dir: str | Path, *, workers: int = 2,
                                   "modal_table": modal_table(model)}
         tick(2)
         report["bode"] = bode_summary(model)
-        bode = save_bode_figures(design, out)
+        bode = figure_jobs["bode"].result()
         report["bode_figures"] = bode["figures"]
         report["coupling_difference_db"] = bode["coupling_difference_db"]
         tick(3)
-        paper = write_paper(design, out / "paper")
-        report["claims"] = paper["claims"]
-        mode1 = (float(model.arm_frequencies[0] / (2 * math.pi)), design.model.damping_ratio)
-        plot_sensitivity({k: single_mode_shaper(k, *mode1) for k in SHAPER_KINDS},
-                         *mode1).savefig(out / "sensitivity.png", dpi=FIGURE_DPI)
+        report["claims"] = figure_jobs["paper"].result()["claims"]
         tick(4)
         errors = np.linspace(-0.3, 0.3, 25)  # first-mode error; Young's modulus by its square
         points = [{"arm.youngs_modulus": design.arm.youngs_modulus * (1 + e) ** 2}
                   for e in errors]
-        mpc_design.result()
-        bank = pool.submit(_controller_row, (design_map, "mpc-bank", residual, "all", latency))
         # the EI row's spec: the design's move, its defaults (run_sweep takes them)
         sweep = run_sweep(design, points, controller="ei", metric="residual_vibration",
                           executor=pool, spec=MoveSpec.for_design(
