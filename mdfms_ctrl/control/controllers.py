@@ -311,11 +311,20 @@ def move_limits(design: Design, spec: MoveSpec, *, robust: bool = True) -> Machi
                           tip_bound=spec.tip_bound, stroke=design.screw.length,
                           band=spec.robust_band if robust else 0.0)
 
-@functools.lru_cache(maxsize=16)
 def _vibration_free_limit(design: Design, spec: MoveSpec) -> float:
-    """The machine's vibration-free limit of the spec's move, s (:func:`move_limits`; designs and
-    specs are frozen, so a cached limit is the one they give)."""
-    return move_limits(design, spec, robust=False).vibration_free_s
+    """The machine's vibration-free limit of the spec's move, s (:func:`move_limits`), cached on
+    what it depends on: the move, the tip bound and the plant's modes, not the controller's sample
+    time, delay or roll-off."""
+    return _cached_limit(design, MoveSpec(distance=spec.distance, v_max=spec.v_max,
+                                          a_max=spec.a_max, tip_bound=spec.tip_bound,
+                                          plant_modes=spec.plant_modes))
+
+
+@functools.lru_cache(maxsize=32)
+def _cached_limit(design: Design, move: MoveSpec) -> float:
+    """:func:`_vibration_free_limit`'s cache (designs and specs are frozen: a cached limit is the
+    one they give)."""
+    return move_limits(design, move, robust=False).vibration_free_s
 
 LIMIT_GRACE = 0.01
 """A run breaks a limit it was given when it passes it by more than this share (a feedback's
