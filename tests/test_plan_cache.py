@@ -17,6 +17,7 @@ import zipfile
 import numpy as np
 import pytest
 
+import mdfms_ctrl.control.limits as limits
 import mdfms_ctrl.control.plan_cache as plan_cache
 import mdfms_ctrl.control.planner as planner
 from mdfms_ctrl.cli import main
@@ -240,3 +241,21 @@ def test_the_cache_command_shows_and_clears_it(tmp_path, monkeypatch, capsys):
     assert "MDFMS_CACHE_MAX_MB = 'lots'" in capsys.readouterr().err
     monkeypatch.setenv("MDFMS_NO_CACHE", "1")
     assert plan_cache.plan_cache_dir() is None
+
+
+def test_the_machine_limits_are_kept_and_read_back_without_solving(model, tmp_path, monkeypatch):
+    monkeypatch.setenv("MDFMS_CACHE_DIR", str(tmp_path))
+    move = {"distance": 0.2, "v_max": 0.15, "a_max": 2.0, "tip_bound": 6e-3, "stroke": 0.5}
+    solved = limits.machine_limits(model, **move)
+    assert len(_files(tmp_path)) == 1
+
+    def solved_again(*args, **kwargs):
+        raise AssertionError("solved again")
+
+    with monkeypatch.context() as patch:
+        patch.setattr(limits, "_solve_limits", solved_again)
+        assert limits.machine_limits(model, **move) == solved
+        with pytest.raises(AssertionError, match="solved again"):  # another move: its own key
+            limits.machine_limits(model, **{**move, "tip_bound": 5e-3})
+    (tmp_path / "plans" / _files(tmp_path)[0]).write_bytes(b"not a zip")
+    assert limits.machine_limits(model, **move) == solved  # a damaged file: solved again

@@ -21,6 +21,7 @@ from .spec import ControllerSetup, MoveSpec, scale_first_mode
 __all__ = [
     "band_edge",
     "error_band",
+    "run_at",
     "settling_band",
 ]
 
@@ -56,17 +57,37 @@ def error_band(setup: ControllerSetup, design: Design, spec: MoveSpec,
 
 def band_edge(setup: ControllerSetup, design: Design, spec: MoveSpec,
               accept: Callable[[ClosedLoopResult], bool], direction: float, *,
-              limit: float = 0.5, resolution: float = 0.005, step: float = 0.05) -> float:
+              limit: float = 0.5, resolution: float = 0.005, step: float = 0.05,
+              runs: dict[float, ClosedLoopResult] | None = None) -> float:
     """One edge of :func:`error_band` (``direction`` -1: the low one, +1: the high one), the
-    nominal plant taken as accepted: the two sides of a band can be searched in parallel."""
+    nominal plant taken as accepted: the two sides of a band can be searched in parallel.
+
+    ``runs``: the caller's runs of this setup and spec by first-mode error (:func:`run_at`), read
+    and added to, so that an arm the caller has run (a point of its band) is not run again."""
     limit, resolution, step = _band_search_steps(limit, resolution, step)
     if direction not in (-1.0, 1.0):
         raise ParameterError(f"direction = {direction!r} must be -1 or +1")
+    memo: dict[float, ClosedLoopResult] = {} if runs is None else runs
 
     def ok(error: float) -> bool:
-        return accept(simulate_move(setup, scale_first_mode(design, error), spec))
+        return accept(run_at(setup, design, spec, error, memo))
 
     return _search_edge(ok, float(direction), limit, resolution, step)
+
+
+RUN_KEY_DIGITS = 9
+"""The first-mode errors of :func:`run_at`'s memo are equal to this many decimals (a band search's
+sums of its steps, 0.05 + 0.05 + 0.05, are the arm 0.15 of a band's points)."""
+
+
+def run_at(setup: ControllerSetup, design: Design, spec: MoveSpec, error: float,
+           runs: dict[float, ClosedLoopResult]) -> ClosedLoopResult:
+    """The run of ``setup`` on ``design``'s arm at first-mode ``error`` (a fraction), from
+    ``runs`` (keyed by the error to :data:`RUN_KEY_DIGITS` decimals) or simulated and added."""
+    key = round(float(error), RUN_KEY_DIGITS) + 0.0  # -0.0 is 0.0
+    if key not in runs:
+        runs[key] = simulate_move(setup, scale_first_mode(design, key), spec)
+    return runs[key]
 
 def _band_search_steps(limit: float, resolution: float, step: float
                        ) -> tuple[float, float, float]:

@@ -19,8 +19,9 @@ The arm is the design's coupled model on a prescribed slider (docs/model.md, sec
 2 zeta_i w_i eta_i' + w_i^2 eta_i = -g_i y''``, the tip ``sum t_i eta_i``), each mode's response to
 the held acceleration exact (its zero-order-hold matrices). A duration is feasible when the linear
 program of its constraints has a solution (SciPy's HiGHS); the fewest steps that are is found by
-bisection from the rigid minimum. A controller settles no sooner than the vibration-free limit of its
-move: ``move --json`` and the report say how far from it each one is.
+bisection from the rigid minimum (the answers are kept on disk with the plans). A controller
+settles no sooner than the vibration-free limit of its move: ``move --json`` and the report say
+how far from it each one is.
 """
 
 from __future__ import annotations
@@ -36,7 +37,9 @@ from scipy import linalg, optimize
 
 from ..errors import SolverError
 from ..model.metrics import Tolerances
+from ..model.parameters import design_to_mapping
 from ..model.plant import CoupledModel
+from .plan_cache import cache_key, load_arrays, store_arrays
 from .planner import rigid_minimum_time
 
 __all__ = [
@@ -354,11 +357,45 @@ def minimum_steps(feasible: Any, low: int, high: int, step: int) -> int | None:
     return high
 
 
+_LIMIT_ARRAYS = ("rigid", "vibration_free", "robust", "grid", "resting")
+"""The numbers of a :class:`MachineLimits` kept in the plan cache (-1: none)."""
+
+
 def machine_limits(model: CoupledModel, *, distance: float, v_max: float, a_max: float,
                    tip_bound: float, stroke: float, band: float = 0.0,
                    tolerance: float = Tolerances().tip) -> MachineLimits:
     """The rigid, vibration-free and (with ``band`` > 0) robust minimum times of a move on the arm
-    of ``model`` (module docstring)."""
+    of ``model`` (module docstring).
+
+    Kept on disk with the plans (:mod:`~mdfms_ctrl.control.plan_cache`; this module's source is in
+    every key): the same machine and move are solved once."""
+    problem = {"limits": {"design": design_to_mapping(model.design), "modes": model.modes,
+                          "coupling": model.coupling, "torque_law": model.torque_law},
+               "distance": distance, "v_max": v_max, "a_max": a_max, "tip_bound": tip_bound,
+               "stroke": stroke, "band": band, "tolerance": tolerance}
+    key = cache_key(problem)
+    kept = load_arrays(key, _LIMIT_ARRAYS)
+    if kept is not None and all(kept[n].ndim == 0 for n in _LIMIT_ARRAYS):
+        free, robust = float(kept["vibration_free"]), float(kept["robust"])
+        return MachineLimits(rigid_s=float(kept["rigid"]),
+                             vibration_free_s=None if free < 0 else free,
+                             robust_s=None if robust < 0 else robust,
+                             grid_s=float(kept["grid"]), resting_modes=int(kept["resting"]),
+                             tip_bound_m=tip_bound, band=band)
+    limits = _solve_limits(model, distance=distance, v_max=v_max, a_max=a_max,
+                           tip_bound=tip_bound, stroke=stroke, band=band, tolerance=tolerance)
+    store_arrays(key, {"rigid": limits.rigid_s, "grid": limits.grid_s,
+                       "vibration_free": -1.0 if limits.vibration_free_s is None
+                       else limits.vibration_free_s,
+                       "robust": -1.0 if limits.robust_s is None else limits.robust_s,
+                       "resting": limits.resting_modes})
+    return limits
+
+
+def _solve_limits(model: CoupledModel, *, distance: float, v_max: float, a_max: float,
+                  tip_bound: float, stroke: float, band: float, tolerance: float
+                  ) -> MachineLimits:
+    """:func:`machine_limits` solved (its linear programs)."""
     rigid = rigid_minimum_time(distance, v_max, a_max)
     dt = limit_grid(model, distance, v_max, a_max)
     resting = resting_modes(model, a_max, tolerance)

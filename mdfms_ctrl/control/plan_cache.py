@@ -1,4 +1,5 @@
-"""The on-disk cache of minimum-time plans: a problem is solved once, and what is read back is
+"""The on-disk cache of minimum-time plans (and of the machine's limits, its linear programs'
+answers): a problem is solved once, and what is read back is
 always what solving it here would give.
 
 A plan is kept in ``<folder>/<key>.npz`` (:func:`plan_cache_dir`), where the key is the SHA-256 of
@@ -64,8 +65,10 @@ PLANNING_MODULES = (
     "mdfms_ctrl.control.plan_cache",
     "mdfms_ctrl.control.band_planner",
     "mdfms_ctrl.control.planner",
+    "mdfms_ctrl.control.limits",
 )
-"""The modules a plan is computed by (their source is part of every key)."""
+"""The modules a plan (or a machine's limits) is computed by (their source is part of every
+key)."""
 
 DEFAULT_BOUND_MB = 256.0
 """The cache's default size bound, MB (a plan of 1,300 samples takes about 11 kB)."""

@@ -24,7 +24,7 @@ from typing import Any
 import numpy as np
 
 from ..console import eng
-from ..control.bands import band_edge
+from ..control.bands import band_edge, run_at
 from ..control.controllers import broken_limits, make_controller, move_limits, simulate_move
 from ..control.cycles import Cycle, CycleResult, run_cycle
 from ..control.planner import rigid_minimum_time
@@ -33,10 +33,11 @@ from ..control.spec import (
     CONTROLLERS,
     MoveSpec,
     move_band,
-    scale_first_mode,
 )
 from ..model.analysis import bode_summary, modal_table
+from ..model.closed_loop import ClosedLoopResult
 from ..model.drive import drive_constants
+from ..model.metrics import MoveMetrics
 from ..model.parameters import Design, describe_keys, design_from_mapping, design_to_mapping
 from ..model.plant import build_model
 from ..model.simulate import load_compiled_loop
@@ -116,8 +117,9 @@ def _controller_row_work(design_map: dict, name: str, unshaped_residual: float,
     def accept(r: Any) -> bool:
         return r.metrics.residual_vibration is not None and r.metrics.residual_vibration <= level
 
-    search = {"limit": BAND_LIMIT, "resolution": BAND_RESOLUTION}
     result = simulate_move(setup, design, spec)
+    runs = {0.0: result}  # by first-mode error: the band's points and its edges' runs, once each
+    search = {"limit": BAND_LIMIT, "resolution": BAND_RESOLUTION, "runs": runs}
     band: tuple[float, float] | None = None
     if name not in ("unshaped", *NO_5PCT_BAND) and accept(result):
         band = (band_edge(setup, design, spec, accept, -1.0, **search),
@@ -133,7 +135,7 @@ def _controller_row_work(design_map: dict, name: str, unshaped_residual: float,
         "band_5pct_low": None if band is None else band[0],
         "band_5pct_high": None if band is None else band[1],
         "broken_limits": broken_limits(result, spec, tip_bound=spec.tip_bound),
-        "worst_band_settling_s": _worst_over_band(setup, design, spec, m.settling_time),
+        "worst_band_settling_s": _worst_over_band(setup, design, spec, runs),
     }
     for key in ("fallbacks", "rejected_samples", "solver_outcomes"):
         if key in stats:
@@ -185,17 +187,19 @@ def _figures_job(task: tuple[dict, str, str]) -> dict[str, Any]:
         return paper
 
 
-def _worst_over_band(setup: Any, design: Design, spec: MoveSpec, nominal: float | None
-                     ) -> float | None:
+def _worst_over_band(setup: Any, design: Design, spec: MoveSpec,
+                     runs: dict[float, ClosedLoopResult]) -> float | None:
     """The latest settling time over the spec's band of first-mode error (the nominal arm and the
-    :data:`BAND_POINTS` of the band), ``None`` when one of them does not settle."""
+    :data:`BAND_POINTS` of the band), ``None`` when one of them does not settle. ``runs``: the
+    row's runs by first-mode error (:func:`~mdfms_ctrl.control.bands.run_at`), the nominal's
+    among them."""
     assert spec.robust_band is not None  # a spec for a controller has it
-    times = [nominal]
+    times = [runs[0.0].metrics.settling_time]
     for share in BAND_POINTS:
         if times[-1] is None:
             break
-        plant = scale_first_mode(design, share * spec.robust_band)
-        times.append(simulate_move(setup, plant, spec).metrics.settling_time)
+        times.append(run_at(setup, design, spec, share * spec.robust_band, runs)
+                     .metrics.settling_time)
     return None if any(t is None for t in times) else max(times)  # type: ignore[type-var]
 
 
@@ -351,9 +355,6 @@ def _json_default(value: Any) -> Any:
 
 
 def _time_responses(rows: list[dict[str, Any]], path: Path) -> None:
-    from ..model.closed_loop import ClosedLoopResult
-    from ..model.metrics import MoveMetrics
-
     results = []
     for r in rows:
         series = {k: np.array(v) for k, v in r["series"].items()}
