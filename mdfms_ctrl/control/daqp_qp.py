@@ -91,8 +91,9 @@ class DaqpQP:
         return self._order
 
     def _bounds(self) -> tuple[NDArray, NDArray]:
-        lower = np.clip(self._l[self._order], -DAQP_INFINITY, DAQP_INFINITY)
-        upper = np.clip(self._u[self._order], -DAQP_INFINITY, DAQP_INFINITY)
+        """``(upper, lower)`` in DAQP's order, infinite ones at :data:`DAQP_INFINITY`."""
+        lower = np.minimum(np.maximum(self._l.take(self._order), -DAQP_INFINITY), DAQP_INFINITY)
+        upper = np.minimum(np.maximum(self._u.take(self._order), -DAQP_INFINITY), DAQP_INFINITY)
         return upper, lower
 
     def update(self, q: NDArray, lower: NDArray, upper: NDArray) -> None:

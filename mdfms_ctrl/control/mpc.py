@@ -493,17 +493,16 @@ class CondensedMPC:
         """Whether a "solved" solution is one: finite, of the right size, within every row's
         bounds to a few times OSQP's tolerance (the drive's limits and the predicted tip and
         stroke with their slacks), with slacks that are not absurd."""
-        if solution.shape != (self.n_vars,) or not np.all(np.isfinite(solution)):
+        from .qp_checks import rows_within_bounds  # numba: imported by an MPC that solves
+
+        if solution.shape != (self.n_vars,) or not np.isfinite(solution).all():
             return False
         slacks = solution[self.n:]
-        if np.any(slacks < -1e-3) or np.any(slacks > MAX_PLAUSIBLE_SLACK):
+        if slacks.size and not (slacks.min() >= -1e-3 and slacks.max() <= MAX_PLAUSIBLE_SLACK):
             return False
-        rows = self._a_dense @ solution
-        st = self.settings
-        scale = np.maximum(np.abs(rows), np.where(np.isfinite(lower), np.abs(lower), 0.0))
-        scale = np.maximum(scale, np.where(np.isfinite(upper), np.abs(upper), 0.0))
-        slack = 10 * (st.eps_abs + st.eps_rel * scale) + 1e-6
-        return bool(np.all(rows >= lower - slack) and np.all(rows <= upper + slack))
+        st = self.settings  # each row within its bounds to 10 (eps_abs + eps_rel scale) + 1e-6
+        return bool(rows_within_bounds(self._a_dense @ solution, _as_float(lower),
+                                       _as_float(upper), float(st.eps_abs), float(st.eps_rel)))
 
     def restart(self, x: NDArray | None, y: NDArray | None) -> None:
         """A fresh solver warm-started at primal ``x`` and dual ``y`` (zeros where ``None``), set
@@ -550,6 +549,11 @@ class CondensedMPC:
     def matrices(self) -> tuple[sp.csc_matrix, sp.csc_matrix]:
         """The QP's ``P`` (upper triangle) and ``A``, for inspection and the reference layouts."""
         return self._p, self._a
+
+
+def _as_float(values: NDArray) -> NDArray[np.float64]:
+    """``values`` as contiguous float64 (what the compiled check is compiled for)."""
+    return np.ascontiguousarray(values, dtype=np.float64)
 
 
 def _soft_reference(ref: MPCReference, kinds: NDArray, index: NDArray) -> NDArray:
