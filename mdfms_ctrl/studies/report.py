@@ -17,7 +17,7 @@ import json
 import math
 import time
 from collections.abc import Callable
-from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import FIRST_COMPLETED, Executor, Future, ProcessPoolExecutor, wait
 from pathlib import Path
 from typing import Any
 
@@ -164,10 +164,40 @@ def _cycle_job(task: tuple[dict, str]) -> CycleResult:
         return run_cycle(default_cycle(design), design, name)
 
 
-def _expected_cost(name: str) -> int:
-    """A controller row's rank by its cost in the report (the re-planner's band runs re-plan; the
-    feedback designs' band searches simulate their filters; the shapers are open loop)."""
-    return {"mpc-replan": 3, "lqg": 2, "lqr": 2}.get(name, 1 if name.startswith("ei") else 0)
+JOB_COST = {"mpc-bank design": 100.0, "mpc-replan": 20.0, "lqg": 10.0, "mpc-bank": 9.0,
+            "paper": 7.0, "lqr": 6.0, "bode": 6.0, "limits": 5.0}
+"""The report's jobs by their CPU time on a family member (s; the rest about 1 s): the pool is
+given them longest first (the bank's design before all, since its row waits for its plans)."""
+
+
+def _job_cost(name: str) -> float:
+    """A job's place in the queue (:data:`JOB_COST`; the EI shapers' bands take twice the others')."""
+    return JOB_COST.get(name, 2.0 if name.startswith("ei") else 1.0)
+
+
+def _longest_first(pool: Executor, jobs: dict[str, tuple[Callable[[Any], Any], Any]],
+                   workers: int, after: dict[str, str]) -> dict[str, Future]:
+    """Submit ``jobs`` (name: (function, its task)) to ``pool`` longest first (:func:`_job_cost`),
+    no more at a time than the ``workers`` can start, each of ``after`` (name: the job it waits
+    for) once that one is done; returns when the last is submitted. A pool is first in, first
+    out: a job submitted late (the bank's row, whose plans its design caches) would otherwise run
+    last, whatever its length."""
+    pending = sorted(jobs, key=_job_cost, reverse=True)
+    futures: dict[str, Future] = {}
+    running: set[Future] = set()
+    while pending:
+        ready = [n for n in pending
+                 if n not in after or (after[n] in futures and futures[after[n]].done())]
+        while ready and len(running) < workers:
+            name = ready.pop(0)
+            pending.remove(name)
+            function, task = jobs[name]
+            futures[name] = pool.submit(function, task)
+            running.add(futures[name])
+        if pending:
+            done, _ = wait(running, return_when=FIRST_COMPLETED)
+            running -= done
+    return futures
 
 
 def _figures_job(task: tuple[dict, str, str]) -> dict[str, Any]:
@@ -216,9 +246,9 @@ def write_report(design: Design, out_dir: str | Path, *, workers: int = 2,
     on this computer (the solvers' step times, the report's time) is in ``timings.json`` (and
     the returned data's ``timings``).
 
-    The controllers run in ``workers`` processes, the MPC bank first (its design takes longest),
-    while this process draws the modal analysis, the frequency responses and the seed's study; the
-    robustness sweep's points go to the same workers.
+    The controllers' rows, the machine's limits, the figures and the cycle run in ``workers``
+    processes, longest first (:func:`_longest_first`; the MPC bank's design before all: its row
+    waits for its plans); the robustness sweep's points go to the same workers.
 
     With ``calibration`` (an identification of ``design`` from a rig's records) the report is of
     the calibrated design, and its page opens with the calibration (figures in
@@ -246,21 +276,16 @@ def write_report(design: Design, out_dir: str | Path, *, workers: int = 2,
     mpc_is = "mpc-replan" if design.model.first_mode_uncertainty else "mpc-bank"
     names = [n for n in REPORTED if n not in ("unshaped", "mpc-bank", "mpc")]
     with ProcessPoolExecutor(max_workers=workers) as pool:
-        # the longest chain first: the MPC's bank (its plans go to the plan cache), then its row,
-        # which builds the bank again from the cache, queued as soon as the plans are there; the
-        # other jobs longest first (the figures too: drawn in this process they contended with
-        # both workers for two cores), so that the two workers end together
-        mpc_design = pool.submit(_controller_row,
-                                 (design_map, "mpc-bank", residual, "design", latency))
-        figure_jobs = {"paper": pool.submit(_figures_job, (design_map, str(out), "paper"))}
-        futures = {n: pool.submit(_controller_row, (design_map, n, residual, "all", latency))
-                   for n in sorted(names, key=_expected_cost, reverse=True)}
-        limits_job = pool.submit(_controller_row,
-                                 (design_map, "mpc-plan", residual, "limits", latency))
-        figure_jobs["bode"] = pool.submit(_figures_job, (design_map, str(out), "bode"))
-        cycle_jobs = {n: pool.submit(_cycle_job, (design_map, n)) for n in CYCLE_CONTROLLERS}
-        mpc_design.result()
-        bank = pool.submit(_controller_row, (design_map, "mpc-bank", residual, "all", latency))
+        row = _controller_row
+        jobs: dict[str, tuple[Callable[[Any], Any], Any]] = {
+            "mpc-bank design": (row, (design_map, "mpc-bank", residual, "design", latency)),
+            "mpc-bank": (row, (design_map, "mpc-bank", residual, "all", latency)),
+            "limits": (row, (design_map, "mpc-plan", residual, "limits", latency)),
+            **{n: (row, (design_map, n, residual, "all", latency)) for n in names},
+            **{p: (_figures_job, (design_map, str(out), p)) for p in ("paper", "bode")},
+            **{f"cycle {n}": (_cycle_job, (design_map, n)) for n in CYCLE_CONTROLLERS}}
+        # the bank's row builds the bank again from the plans its design leaves in the cache
+        futures = _longest_first(pool, jobs, workers, after={"mpc-bank": "mpc-bank design"})
         tick(1)
         model = build_model(design)
         constants = drive_constants(design)
@@ -269,11 +294,11 @@ def write_report(design: Design, out_dir: str | Path, *, workers: int = 2,
                                   "modal_table": modal_table(model)}
         tick(2)
         report["bode"] = bode_summary(model)
-        bode = figure_jobs["bode"].result()
+        bode = futures["bode"].result()
         report["bode_figures"] = bode["figures"]
         report["coupling_difference_db"] = bode["coupling_difference_db"]
         tick(3)
-        report["claims"] = figure_jobs["paper"].result()["claims"]
+        report["claims"] = futures["paper"].result()["claims"]
         tick(4)
         errors = np.linspace(-0.3, 0.3, 25)  # first-mode error; Young's modulus by its square
         points = [{"arm.youngs_modulus": design.arm.youngs_modulus * (1 + e) ** 2}
@@ -282,10 +307,9 @@ def write_report(design: Design, out_dir: str | Path, *, workers: int = 2,
         sweep = run_sweep(design, points, controller="ei", metric="residual_vibration",
                           executor=pool, spec=MoveSpec.for_design(
                               design, tip_tolerance=SETTLING_TOLERANCE))
-        done = {n: f.result() for n, f in futures.items()}
-        cycles = {n: f.result() for n, f in cycle_jobs.items()}
-        done["mpc-bank"] = bank.result()
-        limits = limits_job.result()
+        done = {n: futures[n].result() for n in [*names, "mpc-bank"]}
+        cycles = {n: futures[f"cycle {n}"].result() for n in CYCLE_CONTROLLERS}
+        limits = futures["limits"].result()
     done["mpc"] = {**done[mpc_is], "row": {**done[mpc_is]["row"], "controller": "mpc",
                                             "same_as": mpc_is}}
     rows = [unshaped, *(done[n] for n in REPORTED if n != "unshaped")]
