@@ -23,7 +23,7 @@ SHARED = ["errors", "checks", "threads", "console"]
 LAYERS = {
     "model": ["parameters", "beam", "drive", "induction", "plant", "compiled_step", "simulate",
               "closed_form", "analysis", "metrics", "closed_loop"],
-    "control": ["moves", "shaping", "tuning", "lqg", "interior_point", "daqp_qp", "mpc",
+    "control": ["moves", "shaping", "tuning", "lqg", "interior_point", "daqp_qp", "qp_checks", "mpc",
                 "mpc_reference",
                 "plan_cache", "band_planner", "drive_inversion", "planner", "limits", "adaptive",
                 "estimation", "latency", "rebase", "replanning", "spec", "planned", "controllers",

@@ -33,16 +33,16 @@ busy; the limit was 60 s, which a loaded machine could miss."""
 
 LONGEST_FIRST = ("mpc.py", "robustness.py", "shaping.py", "bode.py", "seed_figures.py", "lqg.py")
 """The scripts by their run time (quiet 2-core machine: 24, 15, 11, 8, 7, 5 s), the order they are
-started in, two at a time: 39 s of wall time for 70 s one after the other."""
+started in, two at a time."""
+
+SLOW_SCRIPTS = ("mpc.py", "robustness.py")
+"""The two longest, run with the slow checks (the others: 20 s of wall time in the main suite)."""
 
 
-@pytest.fixture(scope="module")
-def ran(tmp_path_factory):
-    """Each design script run once into its own folder, two at a time (each is a process of its
+def _run_scripts(scripts: tuple[str, ...], tmp_path_factory) -> dict[str, Path]:
+    """Each of ``scripts`` run once into its own folder, two at a time (each is a process of its
     own, and the plan cache's files are written whole: concurrent scripts share it safely)."""
-    assert set(LONGEST_FIRST) == set(SCRIPTS)
-    folders = {script: tmp_path_factory.mktemp(script.removesuffix(".py"))
-               for script in LONGEST_FIRST}
+    folders = {script: tmp_path_factory.mktemp(script.removesuffix(".py")) for script in scripts}
 
     def run(script: str) -> subprocess.CompletedProcess:
         return subprocess.run([sys.executable, str(ROOT / "designs" / script),
@@ -51,22 +51,47 @@ def ran(tmp_path_factory):
                               check=False)
 
     with ThreadPoolExecutor(max_workers=2) as pool:
-        done = dict(zip(LONGEST_FIRST, pool.map(run, LONGEST_FIRST), strict=True))
+        done = dict(zip(scripts, pool.map(run, scripts), strict=True))
     for script, proc in done.items():
         assert proc.returncode == 0, f"{script}: {proc.stderr}"
     return folders
 
 
-@pytest.mark.parametrize(("script", "outputs"), SCRIPTS.items())
-def test_design_script(ran, script, outputs):
+@pytest.fixture(scope="module")
+def ran(tmp_path_factory):
+    """The design scripts but :data:`SLOW_SCRIPTS`, run."""
+    assert set(LONGEST_FIRST) == set(SCRIPTS)
+    return _run_scripts(tuple(s for s in LONGEST_FIRST if s not in SLOW_SCRIPTS), tmp_path_factory)
+
+
+@pytest.fixture(scope="module")
+def ran_slow(tmp_path_factory):
+    """:data:`SLOW_SCRIPTS`, run."""
+    return _run_scripts(SLOW_SCRIPTS, tmp_path_factory)
+
+
+def _check_outputs(folder: Path, outputs: list[str]) -> None:
     for name in outputs:
-        path = ran[script] / name
+        path = folder / name
         assert path.exists(), name
         if name.endswith(".png"):
             image = mpimg.imread(path)
             assert image.shape[0] > 200 and image.std() > 0.01  # a real figure, not blank
         if name.endswith(".json"):
             assert json.loads(path.read_text())
+
+
+@pytest.mark.parametrize(("script", "outputs"),
+                         [(k, v) for k, v in SCRIPTS.items() if k not in SLOW_SCRIPTS])
+def test_design_script(ran, script, outputs):
+    _check_outputs(ran[script], outputs)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(("script", "outputs"),
+                         [(k, v) for k, v in SCRIPTS.items() if k in SLOW_SCRIPTS])
+def test_long_design_script(ran_slow, script, outputs):
+    _check_outputs(ran_slow[script], outputs)
 
 
 def test_shaping_script_reports_every_band(ran):

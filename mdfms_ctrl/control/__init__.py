@@ -8,6 +8,7 @@ Modules in the order of their dependencies (each imports only those above it and
 ``lqg``            LQR/LQG with integral action and a Kalman filter
 ``interior_point`` QPs (and cones) to high accuracy with Clarabel, duals in OSQP's convention
 ``daqp_qp``        the condensed MPC QP on DAQP, the dual active-set solver (a second solver)
+``qp_checks``      the MPC's check of a solver's answer, compiled (numba)
 ``mpc``            model-predictive control on OSQP or DAQP (condensed QP, safe fallback)
 ``mpc_reference``  the same QP in the textbook sparse OSQP layout and in cvxpy (tests, benchmarks)
 ``plan_cache``     the on-disk cache of minimum-time plans (a key that holds all they depend on)
