@@ -127,6 +127,10 @@ def test_the_command_line_runs_a_cycle(seed, capsys, tmp_path):
     ({"waypoints": (0.0, 0.2), "payloads": (0.1, 0.2)}, "one per segment"),
     ({"waypoints": (0.0, 0.2), "repeat": 2}, "end where it starts"),
     ({"waypoints": (0.0, 0.2), "window": 0.0}, "window"),
+    ({"waypoints": (0.0, 0.2), "passing": (1,)}, "none between"),
+    ({"waypoints": (0.0, 0.1, 0.2), "passing": (2,)}, "passing[0]"),
+    ({"waypoints": (0.0, 0.1, 0.2, 0.0), "passing": (1, 1)}, "at most once"),
+    ({"waypoints": (0.0, 0.1, 0.2), "passing": (1,), "dwell": (0.1, 0.2)}, "one per stop"),
 ])
 def test_bad_cycles_are_refused_with_the_key(fields, fragment):
     with pytest.raises(mc.ParameterError, match=None) as info:
@@ -170,3 +174,58 @@ def test_no_cycle_beats_its_limit_and_the_limit_is_the_moves(seed, capsys):
     assert limit == pytest.approx(2 * move + 0.5, rel=1e-9)
     for name in ("zv", "mpc-plan"):
         assert run_cycle(cycle, seed, name).cycle_time >= limit
+
+
+@pytest.mark.parametrize(("design_file", "controller"), [("seed.toml", "mpc-plan"),
+                                                         ("machines/heavy-gripper.toml", "zv")])
+def test_a_point_passed_on_the_way_is_one_move_and_beats_stopping_there(design_file,
+                                                                        controller):
+    """0 -> a passed point -> a stop is the one move to the stop (the slider passes the point on
+    its way, at the time reported), no shorter than its vibration-free limit, and at least 15 %
+    shorter than the same cycle stopping at the point with the cycle's dwell."""
+    from mdfms_ctrl.control.cycles import cycle_limit
+    design = mc.load_design(ROOT / "designs" / design_file)
+    distance = mc.MoveSpec.for_design(design).distance
+    waypoints = (0.0, 0.4 * distance, distance)
+    passing = run_cycle(Cycle(waypoints=waypoints, passing=(1,)), design, controller)
+    stopping = run_cycle(Cycle(waypoints=waypoints), design, controller)
+    assert len(passing.segments) == 1 and passing.settled and stopping.settled
+    (point, when), = passing.segments[0].passed
+    assert point == waypoints[1] and 0 < when < passing.segments[0].planned_duration
+    s = passing.series
+    assert s["slider_pos"][np.searchsorted(s["t"], when)] >= point - 1e-4  # there by then
+    assert passing.cycle_time <= 0.85 * stopping.cycle_time
+    grid = 0.01  # the limit's resolution: its step, a fraction of the move's samples
+    assert passing.cycle_time >= cycle_limit(passing.cycle, design) - grid
+
+
+def test_a_point_where_the_slider_turns_back_is_handed_over_at_the_planned_end(seed):
+    """Out to 0.2 m, turning back there without stopping, to 0.05 m: two moves, the first handed
+    over at its planned end (no window, no dwell), the plant's state carried into the second; the cycle is shorter than stopping at 0.2 m and no shorter than its lower bound (the
+    rigid-body moves into and out of the turn)."""
+    from mdfms_ctrl.control.cycles import cycle_limit
+    turning = Cycle(waypoints=(0.0, 0.2, 0.05), passing=(1,))
+    result = run_cycle(turning, seed, "zv")
+    first, second = result.segments
+    assert (first.stops, second.stops) == (False, True) and first.inside_window is None
+    assert first.handed_over == pytest.approx(first.planned_duration, abs=0.011)
+    s = result.series
+    at = np.searchsorted(s["t"], second.start)
+    assert abs(s["slider_pos"][at] - 0.2) < 1e-3  # at the turn, the plant carried on
+    rate = np.abs(np.diff(s["tip_deflection"]) / np.diff(s["t"]))
+    assert rate[at - 1] <= 0.05 * rate.max()  # the tip does not jump at the hand-over
+    assert result.settled
+    assert result.cycle_time < run_cycle(Cycle(waypoints=(0.0, 0.2, 0.05)), seed,
+                                         "zv").cycle_time
+    assert result.cycle_time >= cycle_limit(turning, seed)
+
+
+def test_the_command_line_passes_a_point(capsys):
+    assert main(["cycle", "--controller", "zv", "--waypoints", "0,0.1,0.25", "--passing", "1",
+                 "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["passing"] == [1] and len(out["segments"]) == 1
+    assert out["segments"][0]["passed"][0]["position_m"] == 0.1
+    assert main(["cycle", "--controller", "zv", "--waypoints", "0,0.1,0.25", "--passing",
+                 "2"]) == 2
+    assert "--passing entry" in capsys.readouterr().err

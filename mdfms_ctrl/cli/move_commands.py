@@ -415,6 +415,13 @@ def cmd_cycle(args: argparse.Namespace, design: Design) -> None:
                               "actual_payloads": actual,
                               "dwell": dwell[0] if len(dwell) == 1 else dwell,
                               "repeat": check_integer("--repeat", args.repeat, low=1, high=100)}
+    if args.passing is not None:
+        indices = number_list("--passing", args.passing, "waypoint indices", "", low=1,
+                              high=max(1, len(waypoints) - 2))
+        if any(k != int(k) for k in indices):
+            raise ParameterError(f"--passing = {args.passing!r}: waypoint indices are whole "
+                                 "numbers (0 = the start)")
+        fields["passing"] = tuple(int(k) for k in indices)
     if args.window is not None:
         fields["window"] = check_number("--window", args.window, "m", low=0, low_open=True,
                                         high=0.1)
@@ -437,10 +444,13 @@ def cmd_cycle(args: argparse.Namespace, design: Design) -> None:
     for k, seg in enumerate(out["segments"]):
         told = ("" if seg["told_payload_kg"] == seg["payload_kg"]
                 else f" (told {seg['told_payload_kg']:g} kg)")
-        print(f"  segment {k}: {seg['distance_m']:+.4g} m with {seg['payload_kg']:g} kg{told}, "
-              f"planned {eng(seg['planned_duration_s'], 's')}, settled "
-              f"{eng(seg['settling_time_s'], 's')}, in the window "
-              f"{eng(seg['time_in_window_s'], 's')}")
+        passed = "".join(f", passed {eng(p['position_m'], 'm')} at {eng(p['time_s'], 's')}"
+                         for p in seg["passed"])
+        end = (f"settled {eng(seg['settling_time_s'], 's')}, in the window "
+               f"{eng(seg['time_in_window_s'], 's')}" if seg["stops"]
+               else "turned back without stopping")
+        print(f"  move {k}: {seg['distance_m']:+.4g} m with {seg['payload_kg']:g} kg{told}, "
+              f"planned {eng(seg['planned_duration_s'], 's')}{passed}, {end}")
     print(f"cycle time {eng(out['cycle_time_s'], 's')}, "
           + ("never settled at every stop" if out["cycles_per_minute"] is None
              else f"{out['cycles_per_minute']:.3g} cycles per minute, "

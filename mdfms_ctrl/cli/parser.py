@@ -117,6 +117,10 @@ def _add_cycle(sub: argparse._SubParsersAction, common: argparse.ArgumentParser)
                             "told one (a part heavier than expected, or dropped)")
     cycle.add_argument("--window", type=float, default=None, metavar="M",
                        help="the stop's window on the slider and the tip, m (default 1e-4)")
+    cycle.add_argument("--passing", default=None, metavar="K[,K...]",
+                       help="indices into --waypoints (0 = the start) of points the slider passes "
+                            "without stopping: no dwell and no window there; --dwell and "
+                            "--payloads are then per stop")
     cycle.add_argument("--repeat", type=int, default=1, metavar="N",
                        help="cycles in a row (the last waypoint must be the first; default 1)")
     cycle.add_argument("--plot", metavar="FILE", help="write a PNG of the cycle")

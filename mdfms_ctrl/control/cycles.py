@@ -12,6 +12,12 @@ until the end effector has been inside the window for the dwell (counted from th
 after the planned move from which the slider is within the window of its stop and the tip
 deflection within it for the whole dwell); the next segment starts at the next sample.
 
+Waypoints may be *passed* (``passing``): the slider need not stop there, and the arm need not
+be still. A passed point between two positions on the same side of it lies on the move between
+them: the segment is that one move, and the time the slider passes the point is reported. A point
+where the slider turns back (a reversal) ends a move, and the next one starts at that move's
+planned end, the arm still ringing (its state carried), with no dwell and no window there.
+
 This is the baseline the whole-cycle planner is measured against: the segments' moves are the
 controllers' rest-to-rest moves, one after the other.
 """
@@ -33,6 +39,7 @@ from ..model.metrics import Tolerances
 from ..model.parameters import Design
 from ..model.plant import state_projection
 from .controllers import make_controller, move_limits, simulate_move
+from .planner import rigid_minimum_time
 from .spec import CONTROLLERS, MoveSpec, plant_for
 
 __all__ = ["Cycle", "CycleResult", "SegmentResult", "cycle_limit", "run_cycle"]
@@ -63,6 +70,11 @@ class Cycle:
         The end effector's mass the plant has on each segment, kg, where it is not what the
         controller is told (``payloads``): a part heavier or lighter than expected, or dropped.
         ``None``: the told ones.
+    passing
+        Indices into ``waypoints`` (neither the first nor the last) of the points the slider
+        passes without stopping (module docstring): no dwell, no window and no payload change
+        there. ``dwell``, ``payloads`` and ``actual_payloads`` are then per stop: a segment runs
+        from one stop to the next through the passed points between them.
     """
 
     waypoints: tuple[float, ...]
@@ -71,6 +83,7 @@ class Cycle:
     window: float = field(default_factory=lambda: Tolerances().tip)
     repeat: int = 1
     actual_payloads: tuple[float, ...] | None = None
+    passing: tuple[int, ...] = ()
 
     def __post_init__(self) -> None:
         points = _numbers("waypoints", self.waypoints, "m", low=0.0)
@@ -82,7 +95,17 @@ class Cycle:
                 raise ParameterError(f"waypoints {k} and {k + 1} are both {a:g} m: a segment "
                                      "must move (allowed: two in a row that differ)")
         object.__setattr__(self, "waypoints", points)
-        stops = len(points) - 1
+        if isinstance(self.passing, str) or not isinstance(self.passing, Sequence | np.ndarray):
+            raise ParameterError(f"passing = {self.passing!r} is not a list of waypoint indices")
+        if self.passing and len(points) < 3:
+            raise ParameterError(f"passing = {list(self.passing)}: a cycle of {len(points)} "
+                                 "waypoints has none between its start and its last stop")
+        passing = tuple(check_integer(f"passing[{k}]", i, low=1, high=len(points) - 2)
+                        for k, i in enumerate(self.passing))
+        if len(set(passing)) != len(passing):
+            raise ParameterError(f"passing = {list(passing)}: each waypoint index at most once")
+        object.__setattr__(self, "passing", tuple(sorted(passing)))
+        stops = len(points) - 1 - len(passing)
         dwell = (self.dwell,) * stops if isinstance(self.dwell, int | float) else self.dwell
         dwell = _numbers("dwell", dwell, "s", low=0.0)
         if len(dwell) != stops:
@@ -106,8 +129,33 @@ class Cycle:
 
     @property
     def segments(self) -> int:
-        """Moves in one cycle."""
-        return len(self.waypoints) - 1
+        """Segments in one cycle: from one stop to the next."""
+        return len(self.waypoints) - 1 - len(self.passing)
+
+    @property
+    def stops(self) -> tuple[float, ...]:
+        """The positions the slider stops at, m (the waypoints but the start and those passed)."""
+        return tuple(y for k, y in enumerate(self.waypoints) if k and k not in self.passing)
+
+    def moves(self) -> list[list[list[float]]]:
+        """Each segment's moves, each as the positions it runs through, m: a segment from its
+        stop (or the start) to the next stop, split where a passed point turns the slider back;
+        a passed point the slider runs through stays inside its move (module docstring)."""
+        out: list[list[list[float]]] = []
+        legs: list[list[float]] = [[self.waypoints[0]]]
+        for k, y in enumerate(self.waypoints[1:], start=1):
+            legs[-1].append(y)
+            if k not in self.passing:
+                legs.append([y])
+        for leg in legs[:-1]:
+            moves = [[leg[0]]]
+            for a, b, c in zip(leg, leg[1:], leg[2:], strict=False):
+                moves[-1].append(b)
+                if (b - a) * (c - b) < 0:  # the slider turns back at b
+                    moves.append([b])
+            moves[-1].append(leg[-1])
+            out.append(moves)
+        return out
 
     def masses_on(self, design: Design) -> tuple[tuple[float, ...], tuple[float, ...]]:
         """Each segment's end-effector mass on ``design``, kg: the told one (``payloads``, else
@@ -133,6 +181,11 @@ class SegmentResult:
     handed_over: float
     """When the next segment started (or this run ended)."""
     controller_stats: dict[str, Any]
+    stops: bool = True
+    """Whether the move ends at a stop (False: at a passed point where the slider turns back,
+    handed over at its planned end, with no window)."""
+    passed: tuple[tuple[float, float], ...] = ()
+    """The passed points the slider ran through on this move: (position m, time s it got there)."""
 
     @property
     def settling_time(self) -> float | None:
@@ -157,7 +210,7 @@ class CycleResult:
     @property
     def settled(self) -> bool:
         """Whether every stop was inside the window for its dwell."""
-        return all(s.inside_window is not None for s in self.segments)
+        return all(s.inside_window is not None for s in self.segments if s.stops)
 
     @property
     def cycle_time(self) -> float | None:
@@ -183,7 +236,9 @@ class CycleResult:
                               "planned_duration_s": s.planned_duration,
                               "settling_time_s": s.settling_time,
                               "time_in_window_s": s.time_in_window,
-                              "handed_over_s": s.handed_over} for s in self.segments]}
+                              "handed_over_s": s.handed_over, "stops": s.stops,
+                              "passed": [{"position_m": y, "time_s": t} for y, t in s.passed]}
+                             for s in self.segments], "passing": list(self.cycle.passing)}
 
 
 def run_cycle(cycle: Cycle, design: Design, controller: str, *,
@@ -209,65 +264,89 @@ def run_cycle(cycle: Cycle, design: Design, controller: str, *,
                                                      "tip_deflection": [], "supply_freq": []}
     state: NDArray[np.float64] | None = None
     supply, clock, previous_plant = 0.0, 0.0, None
+    segment_moves = cycle.moves()
     for _ in range(cycle.repeat):
-        for i in range(cycle.segments):
-            start_at, stop_at = cycle.waypoints[i], cycle.waypoints[i + 1]
+        for i, moves in enumerate(segment_moves):
             told = design.replace(**{"arm.tip_mass": payloads[i]})
             carried = design.replace(**{"arm.tip_mass": actual[i]})
-            seg_spec = _segment_spec(base, stop_at - start_at)
-            setup = make_controller(controller, told, seg_spec)
-            plant = plant_for(carried, setup.spec or seg_spec)
-            if state is not None and previous_plant is not None:
-                state = state_projection(previous_plant, plant) @ state
-                state[0] -= start_at  # the segment's own frame: it starts at 0
-            settle = (setup.spec or seg_spec).settle_time or 0.0
-            result = simulate_move(setup, carried, seg_spec,
-                                   duration=setup.planned_duration + settle + cycle.dwell[i],
-                                   initial_state=state, initial_supply=supply)
-            sampled, dt = result.sampled, result.dt
-            entered = _inside_window(sampled, stop_at - start_at, cycle.window,
-                                     after=setup.planned_duration,
-                                     dwell_samples=math.ceil(cycle.dwell[i] / dt - 1e-9))
-            last = len(sampled["t"]) - 1
-            over = last if entered is None else min(last, entered + math.ceil(
-                cycle.dwell[i] / dt - 1e-9))
-            segments.append(SegmentResult(
-                start=clock, stop=stop_at, distance=stop_at - start_at, payload=actual[i],
-                told_payload=payloads[i],
-                planned_duration=setup.planned_duration,
-                inside_window=None if entered is None else clock + float(sampled["t"][entered]),
-                handed_over=clock + float(sampled["t"][over]),
-                controller_stats=result.controller_stats))
-            assert result.sampled_states is not None  # run_closed_loop's
-            state = result.sampled_states[:, over].copy()
-            state[0] += start_at
-            supply = float(sampled["supply_freq"][over])
-            previous_plant = plant
-            pieces["t"].append(clock + sampled["t"][:over])
-            pieces["slider_pos"].append(start_at + sampled["slider_pos"][:over])
-            pieces["tip_deflection"].append(sampled["tip_deflection"][:over])
-            pieces["supply_freq"].append(sampled["supply_freq"][:over])
-            clock += float(sampled["t"][over])
+            for j, through in enumerate(moves):
+                start_at, stop_at = through[0], through[-1]
+                stops = j == len(moves) - 1  # the last move of a segment ends at its stop
+                dwell = cycle.dwell[i] if stops else 0.0
+                seg_spec = _segment_spec(base, stop_at - start_at)
+                setup = make_controller(controller, told, seg_spec)
+                plant = plant_for(carried, setup.spec or seg_spec)
+                if state is not None and previous_plant is not None:
+                    state = state_projection(previous_plant, plant) @ state
+                    state[0] -= start_at  # the segment's own frame: it starts at 0
+                settle = ((setup.spec or seg_spec).settle_time or 0.0) if stops else 0.0
+                result = simulate_move(setup, carried, seg_spec,
+                                       duration=setup.planned_duration + settle + dwell,
+                                       initial_state=state, initial_supply=supply)
+                sampled, dt = result.sampled, result.dt
+                entered = None
+                if stops:
+                    entered = _inside_window(sampled, stop_at - start_at, cycle.window,
+                                             after=setup.planned_duration,
+                                             dwell_samples=math.ceil(dwell / dt - 1e-9))
+                last = len(sampled["t"]) - 1
+                if not stops:  # a reversal: the next move starts at this one's planned end
+                    over = min(last, math.ceil(setup.planned_duration / dt - 1e-9))
+                else:
+                    over = last if entered is None else min(last, entered + math.ceil(
+                        dwell / dt - 1e-9))
+                passed = tuple((y, clock + _passed_at(sampled, y - start_at, stop_at - start_at))
+                               for y in through[1:-1])
+                segments.append(SegmentResult(
+                    start=clock, stop=stop_at, distance=stop_at - start_at, payload=actual[i],
+                    told_payload=payloads[i], planned_duration=setup.planned_duration,
+                    inside_window=None if entered is None else clock + float(sampled["t"][entered]),
+                    handed_over=clock + float(sampled["t"][over]),
+                    controller_stats=result.controller_stats, stops=stops, passed=passed))
+                assert result.sampled_states is not None  # run_closed_loop's
+                state = result.sampled_states[:, over].copy()
+                state[0] += start_at
+                supply = float(sampled["supply_freq"][over])
+                previous_plant = plant
+                pieces["t"].append(clock + sampled["t"][:over])
+                pieces["slider_pos"].append(start_at + sampled["slider_pos"][:over])
+                pieces["tip_deflection"].append(sampled["tip_deflection"][:over])
+                pieces["supply_freq"].append(sampled["supply_freq"][:over])
+                clock += float(sampled["t"][over])
     series = {k: np.concatenate(v) for k, v in pieces.items()}
     return CycleResult(controller=controller, cycle=cycle, segments=segments, series=series)
 
 
 def cycle_limit(cycle: Cycle, design: Design, *, spec: MoveSpec | None = None) -> float:
-    """The shortest time one cycle of stops can take, s: each segment's vibration-free minimum
+    """The shortest time one cycle can take, s: each move's vibration-free minimum
     (:func:`~mdfms_ctrl.control.controllers.move_limits`: an ideal slider, the lowest modes at
     rest at the stop, the arm carrying the segment's actual payload, the same speed, acceleration
     and tip bound) plus the dwell at its stop. A stop must be inside the window for its dwell, so
-    no cycle of these stops, planned segment by segment or as a whole, is shorter; moves that blend
-    through points where the slider need not stop are another cycle."""
+    no cycle of these stops, planned move by move or as a whole, is shorter. Where the slider
+    turns back at a passed point, the arm need not be at rest there: the moves into and out of
+    it count their rigid-body minimum (the slider must still stop to turn), a lower bound too."""
     base = spec or MoveSpec.for_design(design)
     _, actual = cycle.masses_on(design)
     total = 0.0
-    for i in range(cycle.segments):
+    for i, moves in enumerate(cycle.moves()):
         carried = design.replace(**{"arm.tip_mass": actual[i]})
-        distance = abs(cycle.waypoints[i + 1] - cycle.waypoints[i])
-        limits = move_limits(carried, _segment_spec(base, distance), robust=False)
-        total += limits.vibration_free_s + cycle.dwell[i]
+        for j, through in enumerate(moves):
+            move_spec = _segment_spec(base, abs(through[-1] - through[0]))
+            if len(moves) == 1:  # from rest to rest (a stop, or the start, at both ends)
+                total += move_limits(carried, move_spec, robust=False).vibration_free_s
+            else:
+                total += rigid_minimum_time(move_spec.distance, move_spec.v_max,
+                                            move_spec.a_max)
+            if j == len(moves) - 1:
+                total += cycle.dwell[i]
     return total
+
+
+def _passed_at(sampled: dict[str, NDArray[np.float64]], point: float, target: float) -> float:
+    """When the slider first reached ``point`` on its way to ``target`` (the move's own frame,
+    from 0), s: the first controller sample at or past it."""
+    ahead = np.sign(target) * (sampled["slider_pos"] - point) >= 0
+    return float(sampled["t"][int(np.argmax(ahead))]) if ahead.any() else math.nan
 
 
 def _segment_spec(base: MoveSpec, distance: float) -> MoveSpec:
