@@ -380,6 +380,11 @@ class CondensedMPC:
                         soft_step=self._soft_step, soft_lower=self._soft_lower,
                         soft_upper=self._soft_upper, rows=self._slices)
 
+    @property
+    def daqp(self) -> DaqpQP | None:
+        """The QP as DAQP is given it (what a C export on DAQP writes); None on OSQP."""
+        return self._daqp if self.settings.solver == "daqp" else None
+
     # ------------------------------------------------------------------
     def _setup_solver(self) -> None:
         """(Re)create the OSQP solver: a fresh one has no warm-start or adaptive-rho history."""

@@ -166,10 +166,12 @@ def write_mpc_c(member: MPCController, header: dict[str, Any], out: Path, *,
         c_array("SOFT_KIND", qt.soft_kind, "int"), c_array("SOFT_STEP", qt.soft_step, "int"),
         c_array("SOFT_LO", qt.soft_lower, "real"), c_array("SOFT_HI", qt.soft_upper, "real"),
         c_array("Q_CONST", qt.q_constant, "real"),
-        c_array("PRIMED_X", primed[0], "real"), c_array("PRIMED_Y", primed[1], "real"),
+        c_array("PRIMED_X", primed[0], "real"),
         c_array("A_DATA", a_csc.data, "real"), c_array("A_ROW", a_csc.indices, "int"),
         c_array("A_COL", a_csc.indptr, "int"),
     ]
+    if not daqp:  # OSQP's dual start (DAQP starts from its working set)
+        tables.append(c_array("PRIMED_Y", primed[1], "real"))
     # without a roll-off, a one-state filter that passes the strain's deviation unchanged: the
     # same loop, and the same arithmetic (times 1, plus 0) as the Python controller's
     roll_off = member.design.roll_off or (np.zeros((1, 1)), np.zeros((1, 1)), np.zeros((1, 1)),
@@ -182,13 +184,13 @@ def write_mpc_c(member: MPCController, header: dict[str, Any], out: Path, *,
                "ND": member.delay}
     scalars = {"DT": member.dt, "MAX_F": lim.max_frequency, "MAX_STEP": lim.max_rate * member.dt,
                "RATE_Q": st.rate_weight * qp.cost_factor, "EPS_ABS": st.eps_abs,
-               "EPS_REL": st.eps_rel, "MAX_SLACK": MAX_PLAUSIBLE_SLACK, "RHO0": st.rho_admm}
+               "EPS_REL": st.eps_rel, "MAX_SLACK": MAX_PLAUSIBLE_SLACK}
     parts, prelude = OSQP_SOLVER, OSQP_PRELUDE
     if daqp:  # no step size, no dual start: DAQP starts from its working set
         parts, prelude = DAQP_SOLVER, DAQP_PRELUDE
-        tables = [t for t in tables if not t.startswith("static const real PRIMED_Y")]
         tables += daqp_tables(member)
-        del scalars["RHO0"]
+    else:
+        scalars["RHO0"] = st.rho_admm
     loop = _LOOP.replace("@ROLL_OFF_STEP@\n", ROLL_OFF_STEP)
     for marker, text in parts.items():
         loop = loop.replace(marker + "\n", text).replace(marker, text)

@@ -89,7 +89,7 @@ def daqp_tables(member: MPCController) -> list[str]:
     rows), ``DQ_ORDER`` (DAQP's rows in the OSQP layout's numbering: the simple bounds first) and
     the iteration bound ``DQ_ITER_LIMIT``."""
     qp = member.qp
-    daqp = getattr(qp, "_daqp", None)
+    daqp = qp.daqp
     if daqp is None:
         raise ParameterError("the MPC solves on OSQP: its C export is OSQP's (--solver osqp)")
     return [c_array("DQ_H", daqp.hessian, "c_float"),
