@@ -167,12 +167,8 @@ def simulate_move_on_fmu(setup: ControllerSetup, fmu: str | Path, design: Design
 
     def sense(out: dict[str, float]) -> tuple[float, float, float | None]:
         """The encoder (quantised), the gauge and the accelerometer (noisy), as the toolbox's."""
-        strain = (sensors.strain_gain * out["root_strain"]
-                  + sensors.strain_noise * rng.standard_normal())
-        accel = None
-        if sensors.accelerometer:
-            accel = out["tip_accel"] + sensors.accel_noise * rng.standard_normal()
-        return resolution * round(out["slider_pos"] / resolution), strain, accel
+        return sensors.read(rng, resolution, out["slider_pos"], out["root_strain"],
+                            out.get("tip_accel"))
 
     controller.reset()
     try:

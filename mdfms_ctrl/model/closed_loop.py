@@ -146,6 +146,21 @@ class Sensors:
         """Slider travel per encoder count, m."""
         return 2 * math.pi * ratio / self.encoder_counts
 
+    def read(self, rng: np.random.Generator, resolution: float, slider_pos: float,
+             root_strain: float, tip_accel: float | None = None
+             ) -> tuple[float, float, float | None]:
+        """What the sensors give for the plant's true signals: the encoder's position (quantised
+        to ``resolution``, m), the gauge's strain and, with an accelerometer, its acceleration
+        (``tip_accel`` then needed), each with its noise drawn from ``rng`` in that order (the
+        simulator's and an FMU plant's loops read through this one function)."""
+        strain = self.strain_gain * root_strain + self.strain_noise * rng.standard_normal()
+        accel = None
+        if self.accelerometer:
+            if tip_accel is None:
+                raise ParameterError("an accelerometer needs the tip's acceleration")
+            accel = tip_accel + self.accel_noise * rng.standard_normal()
+        return resolution * round(slider_pos / resolution), strain, accel
+
 
 @dataclass
 class ClosedLoopResult:
@@ -361,15 +376,12 @@ def run_closed_loop(
 
     def read(x: NDArray, f_applied: float, load_now: float) -> tuple[float, float, float | None]:
         """The encoder (quantised), the gauge and the accelerometer (noisy) on the plant in use."""
-        strain = (sensors.strain_gain * float(strain_row @ x)
-                  + sensors.strain_noise * rng.standard_normal())
         accel = None
         if sensors.accelerometer:
-            net = float(plant_outputs(plant, x[:, None], np.array([f_applied]),
-                                      np.array([load_now]),
-                                      torque=np.array([integrator.torque]))[5, 0])
-            accel = net + sensors.accel_noise * rng.standard_normal()
-        return resolution * round(x[0] / resolution), strain, accel
+            accel = float(plant_outputs(plant, x[:, None], np.array([f_applied]),
+                                        np.array([load_now]),
+                                        torque=np.array([integrator.torque]))[5, 0])
+        return sensors.read(rng, resolution, float(x[0]), float(strain_row @ x), accel)
 
     j = 0
     for k in range(samples):
