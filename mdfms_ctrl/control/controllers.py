@@ -49,7 +49,7 @@ from .planned import (
     robust_plan,
     validated_design_modes,
 )
-from .planner import drive_command, slew_compensated, slewed_drive
+from .planner import drive_command, rigid_minimum_time, slew_compensated, slewed_drive
 from .replanning import ReplanSettings
 from .shaping import SHAPER_KINDS, Shaper, design_shaper, shape_move
 from .spec import (
@@ -130,9 +130,14 @@ def controller_spec(name: str, design: Design, spec: MoveSpec) -> MoveSpec:
     chosen_modes = spec.design_modes
     spec = spec.for_controller(name, design)
     if name in ("lqr", "lqg") and spec.lqg_reference is None:
-        spec = replace(spec, lqg_reference=lqg_reference(
-            plan_move(spec).duration + zvd_reference(design, spec).duration,
-            _vibration_free_limit(design, spec)))
+        zvd_end = plan_move(spec).duration + zvd_reference(design, spec).duration
+        # the limit is never below the rigid minimum: within the budget of that, ZVD fits
+        # without the limit's linear programs
+        rigid = rigid_minimum_time(spec.distance, spec.v_max, spec.a_max)
+        reference = lqg_reference(zvd_end, rigid)
+        if reference != "zvd":
+            reference = lqg_reference(zvd_end, _vibration_free_limit(design, spec))
+        spec = replace(spec, lqg_reference=reference)
     planned = name in PLANNED_CONTROLLERS or (name in ("lqr", "lqg")
                                               and spec.lqg_reference == "plan")
     if chosen_modes is None and planned:  # a plan the plant bears out
