@@ -4,14 +4,26 @@ independent references (modal frequencies, static cantilever formulas) and store
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
+import control as ct
 import numpy as np
 import pytest
 
+import mdfms_ctrl as mc
 from mdfms_ctrl import build_model, coupled_modes, exact_frequencies_hz
 from mdfms_ctrl.cli import main
-from mdfms_ctrl.model.analysis import PATHS, base_excitation_model, bode_summary, find_peaks, path_system
+from mdfms_ctrl.model.analysis import (
+    PATHS,
+    base_excitation_model,
+    bode_summary,
+    find_peaks,
+    frequency_values,
+    path_system,
+)
 from mdfms_ctrl.studies.paper import check_claims, ideal_velocity, run_study, spectrum
+
+ROOT = Path(__file__).resolve().parents[1]
 
 
 @pytest.fixture(scope="module")
@@ -120,3 +132,18 @@ def test_paper_command_writes_figures_csvs_and_claims(tmp_path, capsys):
         assert row["numbers"]["seed"] and row["numbers"]["corrected"]
         assert row["assumption"]
     assert "| claim |" in (tmp_path / "claims.md").read_text()
+
+
+@pytest.mark.parametrize("design_file", ["seed.toml", "machines/undamped-seed-drive.toml",
+                                         "machines/short-aluminium.toml"])
+def test_the_modal_frequency_response_is_python_controls(design_file):
+    """frequency_values (the modal residues) against python-control's own evaluation, every path
+    of both couplings, 0.1 to 300 Hz: 1e-6 relative (an undamped arm's poles included)."""
+    design = mc.load_design(ROOT / "designs" / design_file)
+    w = 2 * np.pi * np.logspace(-1, np.log10(300), 600)
+    for coupling in ("one-way", "two-way"):
+        model = mc.build_model(design, coupling=coupling)
+        for source, sink in PATHS:
+            sys = path_system(model, source, sink)
+            reference = np.asarray(ct.frequency_response(sys, w).complex).ravel()
+            np.testing.assert_allclose(frequency_values(sys, w), reference, rtol=1e-6, atol=0)

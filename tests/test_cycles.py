@@ -201,7 +201,8 @@ def test_a_point_passed_on_the_way_is_one_move_and_beats_stopping_there(design_f
 
 def test_a_point_where_the_slider_turns_back_is_handed_over_at_the_planned_end(seed):
     """Out to 0.2 m, turning back there without stopping, to 0.05 m: two moves, the first handed
-    over at its planned end (no window, no dwell), the plant's state carried into the second; the cycle is shorter than stopping at 0.2 m and no shorter than its lower bound (the
+    over at its planned end (no window, no dwell), the plant's state carried into the second;
+    the cycle is shorter than stopping at 0.2 m and no shorter than its lower bound (the
     rigid-body moves into and out of the turn)."""
     from mdfms_ctrl.control.cycles import cycle_limit
     turning = Cycle(waypoints=(0.0, 0.2, 0.05), passing=(1,))

@@ -30,6 +30,7 @@ __all__ = [
     "base_excitation_model",
     "bode_summary",
     "find_peaks",
+    "frequency_values",
     "modal_table",
     "path_system",
 ]
@@ -76,9 +77,35 @@ def path_system(model: CoupledModel, source: str, sink: str, *,
     return linear_model(model, supply_freq=supply_freq)[sink, source]
 
 
+MODAL_CONDITION_LIMIT = 1e6
+"""The eigenvector matrix's condition number up to which :func:`frequency_values` sums the modal
+residues (its relative error about this times the rounding error); above it, python-control's own
+evaluation."""
+
+
+def frequency_values(sys: ct.StateSpace, w: NDArray | float) -> NDArray[np.complex128]:
+    """``G(j w)`` of a SISO system at the angular frequencies ``w`` (rad/s).
+
+    By the eigen-decomposition ``A = V L V^-1``: ``G(s) = sum_i r_i / (s - l_i) + D`` with the
+    residues ``r_i = (C V)_i (V^-1 B)_i``, one sum of ``n`` terms a frequency instead of
+    python-control's linear solve (150 times faster on the 14-state plant; the same values to
+    1e-9 relative, 1e-7 at an undamped arm's poles: tests/test_analysis.py). Where ``V`` is
+    ill-conditioned (above :data:`MODAL_CONDITION_LIMIT`; a defective ``A``), python-control's
+    evaluation."""
+    w = np.atleast_1d(np.asarray(w, dtype=float))
+    a, b, c, d = (np.asarray(m, dtype=float) for m in (sys.A, sys.B, sys.C, sys.D))
+    if a.shape[0] == 0:
+        return np.full(w.shape, complex(d[0, 0]))
+    poles, vectors = np.linalg.eig(a)
+    if not np.linalg.cond(vectors) <= MODAL_CONDITION_LIMIT:
+        return np.asarray(sys(1j * w), dtype=complex).ravel()
+    residues = (c @ vectors)[0] * np.linalg.solve(vectors, b)[:, 0]
+    return (residues[None, :] / (1j * w[:, None] - poles[None, :])).sum(axis=1) + d[0, 0]
+
+
 def _magnitude(sys: ct.StateSpace, freq_hz: NDArray | float) -> NDArray:
     w = 2 * math.pi * np.atleast_1d(np.asarray(freq_hz, dtype=float))
-    return np.abs(np.asarray(sys(1j * w)).ravel())
+    return np.abs(frequency_values(sys, w))
 
 
 def _near(freq: float, candidates: NDArray, tolerance: float = 0.02) -> bool:

@@ -16,7 +16,7 @@ from matplotlib.figure import Figure
 
 from ..control.cycles import CycleResult
 from ..control.shaping import Shaper, residual_vibration
-from ..model.analysis import PATHS, path_system
+from ..model.analysis import PATHS, frequency_values, path_system
 from ..model.closed_loop import ClosedLoopResult
 from ..model.parameters import Design
 from ..model.plant import build_model
@@ -129,11 +129,9 @@ FIGURE_DPI = 100
 
 
 def _response(sys: Any, freq_hz: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Magnitude in dB and unwrapped phase in degrees of a SISO python-control system."""
-    import control as ct
-
-    response = ct.frequency_response(sys, 2 * np.pi * freq_hz)
-    value = np.asarray(response.complex).ravel()
+    """Magnitude in dB and unwrapped phase in degrees of a SISO python-control system
+    (:func:`~mdfms_ctrl.model.analysis.frequency_values`)."""
+    value = frequency_values(sys, 2 * np.pi * freq_hz)
     return 20 * np.log10(np.maximum(np.abs(value), 1e-300)), np.degrees(np.unwrap(np.angle(value)))
 
 
