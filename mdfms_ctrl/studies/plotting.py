@@ -154,7 +154,9 @@ def bode_paths_figure(design: Design, freq_hz: np.ndarray | None = None
     one = build_model(design, coupling="one-way")
     two = build_model(design, coupling="two-way")
     modes = [f for f, _ in coupled_modes(two)]
-    fig = Figure(figsize=(11, 2.3 * len(PATHS) + 0.8), layout="constrained")
+    # margins set, not found by the constrained layout (1.5 of the figure's 2.5 s to save)
+    fig = Figure(figsize=(11, 2.3 * len(PATHS) + 0.8))
+    fig.subplots_adjust(left=0.08, right=0.99, bottom=0.05, top=0.97, hspace=0.35, wspace=0.18)
     axes = fig.subplots(len(PATHS), 2, sharex=True)
     differences = {}
     for row, (source, sink) in enumerate(PATHS):
@@ -179,6 +181,7 @@ def bode_paths_figure(design: Design, freq_hz: np.ndarray | None = None
     axes[0, 0].legend(fontsize=9, loc="lower left")
     for ax in axes[-1]:
         ax.set_xlabel("frequency [Hz] (dotted: the coupled plant's modes)")
+        ax.set_xlim(freq_hz[0], freq_hz[-1])
     return fig, differences
 
 
