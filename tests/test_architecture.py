@@ -120,7 +120,14 @@ def test_the_architecture_check_sees_a_wrong_way_import(tmp_path):
                                                                    ("model", "plant")}
 
 
-@pytest.mark.parametrize("script", sorted((ROOT / "examples").glob("*.py")), ids=lambda p: p.name)
+LONG_EXAMPLES = ("dask_sweep.py", "mpc_move.py")
+"""The examples that take 10-20 s (a Dask cluster's start, the MPC bank's plans): with the slow
+checks."""
+
+
+@pytest.mark.parametrize("script", [
+    pytest.param(p, marks=pytest.mark.slow) if p.name in LONG_EXAMPLES else p
+    for p in sorted((ROOT / "examples").glob("*.py"))], ids=lambda p: p.name)
 def test_examples_run(script, tmp_path):
     proc = subprocess.run([sys.executable, str(script), str(tmp_path)], capture_output=True,
                           text=True, timeout=120, check=False)
