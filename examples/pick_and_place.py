@@ -1,6 +1,7 @@
 """A pick-and-place cycle on the seed: out to 0.2 m, pick a 0.1 kg part, place it at 0.05 m, back
 to 0.2 m and home, 0.3 s inside a 0.1 mm window at every stop; ZV and the minimum-time plan, each
-segment designed for the part it carries.
+segment designed for the part it carries. Then a point passed without stopping: 0 -> 0.1 m
+(passed) -> 0.25 m against stopping at 0.1 m.
 
 Run: python examples/pick_and_place.py [OUTPUT_DIR]
 """
@@ -23,3 +24,11 @@ for name in ("zv", "mpc-plan"):
     print(f"{name}: cycle {result.cycle_time:.3f} s ({result.cycles_per_minute:.2f} per minute); "
           f"segments settled at {settled} s")
     mc.plotting.plot_cycle(result).savefig(out / f"cycle_{name}.png", dpi=100)
+
+waypoints = (0.0, 0.1, 0.25)
+passing = mc.run_cycle(mc.Cycle(waypoints=waypoints, passing=(1,)), design, "mpc-plan")
+stopping = mc.run_cycle(mc.Cycle(waypoints=waypoints), design, "mpc-plan")
+(point, when), = passing.segments[0].passed
+print(f"passing {point:g} m (at {when:.3f} s): cycle {passing.cycle_time:.3f} s; stopping there: "
+      f"{stopping.cycle_time:.3f} s ({100 * (1 - passing.cycle_time / stopping.cycle_time):.0f} % "
+      "shorter passing)")

@@ -66,6 +66,7 @@ def test_plant_text_output(capsys):
     assert "drive_time_constant_s" in text and "slider_pos" in text
 
 
+@pytest.mark.slow  # the benchmarks themselves (14 s): with the heavier checks
 def test_bench_json(capsys):
     out = _json(capsys, "bench", "--quick", "--json")
     names = {row["name"] for row in out["benchmarks"]}
