@@ -132,11 +132,6 @@ class Cycle:
         """Segments in one cycle: from one stop to the next."""
         return len(self.waypoints) - 1 - len(self.passing)
 
-    @property
-    def stops(self) -> tuple[float, ...]:
-        """The positions the slider stops at, m (the waypoints but the start and those passed)."""
-        return tuple(y for k, y in enumerate(self.waypoints) if k and k not in self.passing)
-
     def moves(self) -> list[list[list[float]]]:
         """Each segment's moves, each as the positions it runs through, m: a segment from its
         stop (or the start) to the next stop, split where a passed point turns the slider back;
@@ -184,8 +179,9 @@ class SegmentResult:
     stops: bool = True
     """Whether the move ends at a stop (False: at a passed point where the slider turns back,
     handed over at its planned end, with no window)."""
-    passed: tuple[tuple[float, float], ...] = ()
-    """The passed points the slider ran through on this move: (position m, time s it got there)."""
+    passed: tuple[tuple[float, float | None], ...] = ()
+    """The passed points the slider ran through on this move: (position m, time s it got there;
+    None if it never did)."""
 
     @property
     def settling_time(self) -> float | None:
@@ -295,8 +291,9 @@ def run_cycle(cycle: Cycle, design: Design, controller: str, *,
                 else:
                     over = last if entered is None else min(last, entered + math.ceil(
                         dwell / dt - 1e-9))
-                passed = tuple((y, clock + _passed_at(sampled, y - start_at, stop_at - start_at))
-                               for y in through[1:-1])
+                reached = [(y, _passed_at(sampled, y - start_at, stop_at - start_at))
+                           for y in through[1:-1]]
+                passed = tuple((y, None if at is None else clock + at) for y, at in reached)
                 segments.append(SegmentResult(
                     start=clock, stop=stop_at, distance=stop_at - start_at, payload=actual[i],
                     told_payload=payloads[i], planned_duration=setup.planned_duration,
@@ -342,11 +339,12 @@ def cycle_limit(cycle: Cycle, design: Design, *, spec: MoveSpec | None = None) -
     return total
 
 
-def _passed_at(sampled: dict[str, NDArray[np.float64]], point: float, target: float) -> float:
+def _passed_at(sampled: dict[str, NDArray[np.float64]], point: float, target: float
+               ) -> float | None:
     """When the slider first reached ``point`` on its way to ``target`` (the move's own frame,
-    from 0), s: the first controller sample at or past it."""
+    from 0), s: the first controller sample at or past it; None if it never did."""
     ahead = np.sign(target) * (sampled["slider_pos"] - point) >= 0
-    return float(sampled["t"][int(np.argmax(ahead))]) if ahead.any() else math.nan
+    return float(sampled["t"][int(np.argmax(ahead))]) if ahead.any() else None
 
 
 def _segment_spec(base: MoveSpec, distance: float) -> MoveSpec:
