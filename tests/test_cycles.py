@@ -107,6 +107,52 @@ def test_a_part_heavier_than_told_is_found_by_the_estimating_mpc(seed):
     assert found.segments[1].settling_time <= right.segments[1].settling_time + 0.1
 
 
+def test_a_payload_range_is_told_as_its_centre_with_a_band_that_covers_it(seed):
+    """A part of 0.08-0.2 kg on the seed's 0.05 kg end effector: the controller's arm has the
+    first mode midway (geometric mean) between the range's ends', and its stated band (+/-30 %
+    about each end) inside the widened one, touching it at one end; a range too wide for the
+    key's 0.6 is refused in one line, and the command line reads LOW-HIGH."""
+    from mdfms_ctrl.cli.move_commands import payload_list
+    from mdfms_ctrl.control.cycles import payload_range_design
+
+    def first_mode(mass):  # the closed form's first root, independent of the code under test
+        return mc.exact_frequencies_hz(seed.replace(**{"arm.tip_mass": mass}).arm, 1)[0]
+
+    told = payload_range_design(seed, 0.13, 0.25)
+    light, heavy, centre = first_mode(0.13), first_mode(0.25), first_mode(told.arm.tip_mass)
+    assert 0.13 < told.arm.tip_mass < 0.25
+    assert centre == pytest.approx(np.sqrt(light * heavy), rel=1e-9)
+    band = told.model.first_mode_uncertainty
+    reach = (light * 1.3 / centre - 1, 1 - heavy * 0.7 / centre)
+    assert max(reach) == pytest.approx(band, rel=1e-12) and min(reach) <= band
+    cycle = Cycle(waypoints=(0.0, 0.2, 0.05), payloads=(0.05, (0.13, 0.25)))
+    assert cycle.masses_on(seed)[0] == (0.05, told.arm.tip_mass)
+    assert cycle.told_design(seed, 0).model.first_mode_uncertainty == 0.3
+    with pytest.raises(mc.ParameterError, match=r"payload range 0-5 kg.*narrow the range"):
+        payload_range_design(seed, 0.0, 5.0)
+    assert payload_list("0.05,0.13-0.25, 1e-2 - 2e-2") == (0.05, (0.13, 0.25), (0.01, 0.02))
+    with pytest.raises(mc.ParameterError, match=r"'0\.1-' is not a mass"):
+        payload_list("0.05,0.1-")
+
+
+@pytest.mark.slow  # three cycles of the estimating MPC
+def test_a_part_known_only_as_a_range_or_dropped_is_found_within_six_per_cent(seed):
+    """The part is 0.08-0.2 kg, not known better: the estimating MPC, told the range, settles
+    every stop for its whole dwell within 6 % of the cycle's limit on the actual part, at either
+    end of the range; a part dropped after the pick (the carry segment's end effector is the
+    bare 0.05 kg) is found too, while ZV, made for the range's centre, never gets it still."""
+    from mdfms_ctrl.control.cycles import cycle_limit
+    told = (0.05, (0.13, 0.25), 0.05, 0.05)
+    for part in (0.13, 0.25, 0.05):
+        cycle = Cycle(waypoints=PICK_AND_PLACE.waypoints, dwell=0.3, payloads=told,
+                      actual_payloads=(0.05, part, 0.05, 0.05))
+        run = run_cycle(cycle, seed, "mpc")
+        assert run.settled and all(s.time_in_window >= 0.3 - 1e-9 for s in run.segments)
+        assert run.segments[1].payload_range == (0.13, 0.25)
+        assert run.cycle_time <= 1.06 * cycle_limit(cycle, seed)
+    assert run_cycle(cycle, seed, "zv").segments[1].inside_window is None
+
+
 def test_the_command_line_runs_a_cycle(seed, capsys, tmp_path):
     plot = tmp_path / "cycle.png"
     assert main(["cycle", "--controller", "zv", "--waypoints", "0,0.2,0.05", "--payloads",
@@ -131,6 +177,9 @@ def test_the_command_line_runs_a_cycle(seed, capsys, tmp_path):
     ({"waypoints": (0.0, 0.1, 0.2), "passing": (2,)}, "passing[0]"),
     ({"waypoints": (0.0, 0.1, 0.2, 0.0), "passing": (1, 1)}, "at most once"),
     ({"waypoints": (0.0, 0.1, 0.2), "passing": (1,), "dwell": (0.1, 0.2)}, "one per stop"),
+    ({"waypoints": (0.0, 0.2), "payloads": ((0.2, 0.1),)}, "payloads[0] = 0.2-0.1 kg"),
+    ({"waypoints": (0.0, 0.2), "payloads": ((0.1,),)}, "two masses"),
+    ({"waypoints": (0.0, 0.2), "payloads": ((0.1, -0.2),)}, "payloads[0] = -0.2 kg"),
 ])
 def test_bad_cycles_are_refused_with_the_key(fields, fragment):
     with pytest.raises(mc.ParameterError, match=None) as info:

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import re
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -400,14 +401,35 @@ def cmd_export(args: argparse.Namespace, design: Design) -> None:
     print("wrote " + ", ".join(str(f) for f in files))
 
 
+_MASS = r"\s*(\d*\.?\d+(?:[eE][-+]?\d+)?)\s*"
+_RANGE = re.compile(_MASS + "-" + _MASS)
+"""A range LOW-HIGH of ``--payloads`` (two unsigned numbers, either may have an exponent)."""
+
+
+def payload_list(text: str) -> tuple[float | tuple[float, float], ...]:
+    """``--payloads``: comma-separated masses in kg, each a number or a range ``LOW-HIGH``
+    (checked by :class:`~mdfms_ctrl.control.cycles.Cycle`)."""
+    out: list[float | tuple[float, float]] = []
+    for part in text.split(","):
+        ends = _RANGE.fullmatch(part)
+        if ends:
+            out.append((float(ends[1]), float(ends[2])))
+            continue
+        try:
+            out.append(float(part))
+        except ValueError:
+            raise ParameterError(f"--payloads = {text!r}: {part!r} is not a mass in kg or a "
+                                 "range LOW-HIGH of masses in kg") from None
+    return tuple(out)
+
+
 def cmd_cycle(args: argparse.Namespace, design: Design) -> None:
     """``cycle``: a pick-and-place cycle run segment by segment."""
     from ..control.cycles import Cycle, cycle_limit, run_cycle
 
     waypoints = number_list("--waypoints", args.waypoints, "positions in m", "m", low=0)
     dwell = number_list("--dwell", args.dwell, "seconds", "s", low=0)
-    payloads = (None if args.payloads is None else
-                number_list("--payloads", args.payloads, "masses in kg", "kg", low=0, high=100))
+    payloads = None if args.payloads is None else payload_list(args.payloads)
     actual = (None if args.actual_payloads is None else
               number_list("--actual-payloads", args.actual_payloads, "masses in kg", "kg", low=0,
                            high=100))
@@ -443,13 +465,17 @@ def cmd_cycle(args: argparse.Namespace, design: Design) -> None:
           f"{eng(cycle.window, 'm')}, repeated {cycle.repeat}:")
     for k, seg in enumerate(out["segments"]):
         told = ("" if seg["told_payload_kg"] == seg["payload_kg"]
-                else f" (told {seg['told_payload_kg']:g} kg)")
+                else f" (told {seg['told_payload_kg']:.4g} kg)")
+        if seg["payload_range_kg"] is not None:
+            low, high = seg["payload_range_kg"]
+            told = (f" (told {low:g}-{high:g} kg: designed for "
+                    f"{seg['told_payload_kg']:.4g} kg, its band widened)")
         passed = "".join(f", passed {eng(p['position_m'], 'm')} at {eng(p['time_s'], 's')}"
                          for p in seg["passed"])
         end = (f"settled {eng(seg['settling_time_s'], 's')}, in the window "
                f"{eng(seg['time_in_window_s'], 's')}" if seg["stops"]
                else "turned back without stopping")
-        print(f"  move {k}: {seg['distance_m']:+.4g} m with {seg['payload_kg']:g} kg{told}, "
+        print(f"  move {k}: {seg['distance_m']:+.4g} m with {seg['payload_kg']:.4g} kg{told}, "
               f"planned {eng(seg['planned_duration_s'], 's')}{passed}, {end}")
     print(f"cycle time {eng(out['cycle_time_s'], 's')}, "
           + ("never settled at every stop" if out["cycles_per_minute"] is None

@@ -110,8 +110,10 @@ def _add_cycle(sub: argparse._SubParsersAction, common: argparse.ArgumentParser)
                        help="seconds inside the window at each stop: one, or one per stop "
                             "(default 0.3)")
     cycle.add_argument("--payloads", default=None, metavar="KG,...",
-                       help="the end effector's mass on each segment, kg (default: the design's "
-                            "arm.tip_mass)")
+                       help="the end effector's mass on each segment, kg, or a range LOW-HIGH "
+                            "where the part's mass is not known (the controller is told the "
+                            "range's centre and a first-mode band covering it; default: the "
+                            "design's arm.tip_mass)")
     cycle.add_argument("--actual-payloads", default=None, metavar="KG,...",
                        help="the mass the plant has on each segment, kg, where it is not the "
                             "told one (a part heavier than expected, or dropped)")

@@ -18,6 +18,12 @@ them: the segment is that one move, and the time the slider passes the point is 
 where the slider turns back (a reversal) ends a move, and the next one starts at that move's
 planned end, the arm still ringing (its state carried), with no dwell and no window there.
 
+A part whose mass is known only as a range (``payloads`` entry ``(low, high)``) is told to the
+segment's controller as the arm at the range's centre with the first-mode band widened to cover it
+(:func:`payload_range_design`): the default ``mpc`` estimates the end effector from the strain
+during the move and re-plans the rest of it, so a part heavier, lighter or dropped is found on the
+move after the pick or the place.
+
 This is the baseline the whole-cycle planner is measured against: the segments' moves are the
 controllers' rest-to-rest moves, one after the other.
 """
@@ -32,9 +38,11 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
+from scipy.optimize import brentq
 
 from ..checks import check_integer, check_number
 from ..errors import ParameterError
+from ..model.beam import exact_frequencies_hz
 from ..model.metrics import Tolerances
 from ..model.parameters import Design
 from ..model.plant import state_projection
@@ -42,7 +50,8 @@ from .controllers import make_controller, move_limits, simulate_move
 from .planner import rigid_minimum_time
 from .spec import CONTROLLERS, MoveSpec, plant_for
 
-__all__ = ["Cycle", "CycleResult", "SegmentResult", "cycle_limit", "run_cycle"]
+__all__ = ["Cycle", "CycleResult", "SegmentResult", "cycle_limit", "payload_range_design",
+           "run_cycle"]
 
 
 @dataclass(frozen=True)
@@ -59,7 +68,11 @@ class Cycle:
         one for every stop, or one per stop.
     payloads
         The end effector's mass on each segment, kg (a pick adds the part at the stop before the
-        segment, a place removes it); ``None``: the design's ``arm.tip_mass`` throughout.
+        segment, a place removes it); ``None``: the design's ``arm.tip_mass`` throughout. An
+        entry may be a range ``(low, high)``: a part whose mass is known only to lie in it; the
+        segment's controller is then given :func:`payload_range_design` (the estimating ``mpc``
+        finds the mass during the move), and the plant carries the range's centre unless
+        ``actual_payloads`` says otherwise.
     window
         The window the end effector must be in at a stop, m: the slider within it of the stop and
         the tip deflection within it (default: the settling tolerance, 0.1 mm).
@@ -79,7 +92,7 @@ class Cycle:
 
     waypoints: tuple[float, ...]
     dwell: float | tuple[float, ...] = 0.3
-    payloads: tuple[float, ...] | None = None
+    payloads: tuple[float | tuple[float, float], ...] | None = None
     window: float = field(default_factory=lambda: Tolerances().tip)
     repeat: int = 1
     actual_payloads: tuple[float, ...] | None = None
@@ -115,7 +128,8 @@ class Cycle:
         for name in ("payloads", "actual_payloads"):
             given = getattr(self, name)
             if given is not None:
-                masses = _numbers(name, given, "kg", low=0.0, high=100.0)
+                masses = (_payloads(given) if name == "payloads"
+                          else _numbers(name, given, "kg", low=0.0, high=100.0))
                 if len(masses) != stops:
                     raise ParameterError(f"{name} has {len(masses)} masses for {stops} "
                                          "segments: give one per segment")
@@ -152,10 +166,25 @@ class Cycle:
             out.append(moves)
         return out
 
+    def told_design(self, design: Design, segment: int) -> Design:
+        """The design segment ``segment``'s controller is made for: ``design`` with the told
+        end effector, or :func:`payload_range_design` where the payload is a range."""
+        payload = self.payload_range(segment)
+        if payload is not None:
+            return payload_range_design(design, *payload)
+        told = self.payloads[segment] if self.payloads else design.arm.tip_mass
+        return design.replace(**{"arm.tip_mass": told})
+
+    def payload_range(self, segment: int) -> tuple[float, float] | None:
+        """Segment ``segment``'s payload range, kg, if it is given as one, else None."""
+        payload = self.payloads[segment] if self.payloads else None
+        return payload if isinstance(payload, tuple) else None
+
     def masses_on(self, design: Design) -> tuple[tuple[float, ...], tuple[float, ...]]:
         """Each segment's end-effector mass on ``design``, kg: the told one (``payloads``, else
-        the design's ``arm.tip_mass``) and the plant's (``actual_payloads``, else the told)."""
-        told = self.payloads or (design.arm.tip_mass,) * self.segments
+        the design's ``arm.tip_mass``; a range's centre, :func:`payload_range_design`) and the
+        plant's (``actual_payloads``, else the told)."""
+        told = tuple(self.told_design(design, i).arm.tip_mass for i in range(self.segments))
         return told, self.actual_payloads or told
 
 
@@ -182,6 +211,8 @@ class SegmentResult:
     passed: tuple[tuple[float, float | None], ...] = ()
     """The passed points the slider ran through on this move: (position m, time s it got there;
     None if it never did)."""
+    payload_range: tuple[float, float] | None = None
+    """The range the end effector's mass was told as, kg (None: a mass was told)."""
 
     @property
     def settling_time(self) -> float | None:
@@ -233,6 +264,8 @@ class CycleResult:
                               "settling_time_s": s.settling_time,
                               "time_in_window_s": s.time_in_window,
                               "handed_over_s": s.handed_over, "stops": s.stops,
+                              "payload_range_kg": (None if s.payload_range is None
+                                                   else list(s.payload_range)),
                               "passed": [{"position_m": y, "time_s": t} for y, t in s.passed]}
                              for s in self.segments], "passing": list(self.cycle.passing)}
 
@@ -263,7 +296,7 @@ def run_cycle(cycle: Cycle, design: Design, controller: str, *,
     segment_moves = cycle.moves()
     for _ in range(cycle.repeat):
         for i, moves in enumerate(segment_moves):
-            told = design.replace(**{"arm.tip_mass": payloads[i]})
+            told = cycle.told_design(design, i)
             carried = design.replace(**{"arm.tip_mass": actual[i]})
             for j, through in enumerate(moves):
                 start_at, stop_at = through[0], through[-1]
@@ -299,7 +332,8 @@ def run_cycle(cycle: Cycle, design: Design, controller: str, *,
                     told_payload=payloads[i], planned_duration=setup.planned_duration,
                     inside_window=None if entered is None else clock + float(sampled["t"][entered]),
                     handed_over=clock + float(sampled["t"][over]),
-                    controller_stats=result.controller_stats, stops=stops, passed=passed))
+                    controller_stats=result.controller_stats, stops=stops, passed=passed,
+                    payload_range=cycle.payload_range(i)))
                 assert result.sampled_states is not None  # run_closed_loop's
                 state = result.sampled_states[:, over].copy()
                 state[0] += start_at
@@ -339,6 +373,44 @@ def cycle_limit(cycle: Cycle, design: Design, *, spec: MoveSpec | None = None) -
     return total
 
 
+def payload_range_design(design: Design, low: float, high: float) -> Design:
+    """The design a controller is given for an end effector whose mass is only known to lie in
+    ``[low, high]`` kg.
+
+    The arm carries the mass whose first mode is the geometric mean ``f_c`` of the first modes
+    of the range's ends (exact modes, :func:`~mdfms_ctrl.model.beam.exact_frequencies_hz`;
+    ``f_light`` with ``low``, ``f_heavy`` with ``high``), and ``model.first_mode_uncertainty``
+    is widened so that its band covers both ends, each with the design's own uncertainty ``u_d``
+    around it::
+
+        u = max(f_light (1 + u_d) / f_c - 1,  1 - f_heavy (1 - u_d) / f_c)
+
+    The estimating ``mpc`` then searches that band (its end-effector prior scales with it,
+    :func:`~mdfms_ctrl.control.tuning.estimator_priors`); a shaper or a plan is made for the
+    centre, and a robust plan for the band. A range whose band would pass the key's 0.6 is
+    refused."""
+    low = check_number("payload range low", low, "kg", low=0.0, high=100.0)
+    high = check_number("payload range high", high, "kg", low=0.0, high=100.0)
+    if not low < high:
+        raise ParameterError(f"payload range {low:g}-{high:g} kg: its low mass must be below its "
+                             "high one (allowed 0 <= low < high <= 100 kg)")
+
+    def first_mode(mass: float) -> float:
+        return float(exact_frequencies_hz(design.replace(**{"arm.tip_mass": mass}).arm, 1)[0])
+
+    light, heavy = first_mode(low), first_mode(high)
+    centre = math.sqrt(light * heavy)
+    mass = brentq(lambda m: first_mode(m) - centre, low, high, xtol=1e-12)
+    stated = design.model.first_mode_uncertainty or 0.0
+    band = max(light * (1 + stated) / centre - 1, 1 - heavy * (1 - stated) / centre)
+    if band > 0.6:
+        raise ParameterError(f"payload range {low:g}-{high:g} kg: its first modes {heavy:.3g}-"
+                             f"{light:.3g} Hz with the design's +/-{100 * stated:g} % need a band "
+                             f"of +/-{100 * band:.0f} %: allowed up to model.first_mode_uncertainty"
+                             " = 0.6 (narrow the range)")
+    return design.replace(**{"arm.tip_mass": mass, "model.first_mode_uncertainty": band})
+
+
 def _passed_at(sampled: dict[str, NDArray[np.float64]], point: float, target: float
                ) -> float | None:
     """When the slider first reached ``point`` on its way to ``target`` (the move's own frame,
@@ -366,6 +438,28 @@ def _inside_window(sampled: dict[str, NDArray[np.float64]], target: float, windo
         run[k] = run[k + 1] + 1 if inside[k] else 0
     candidates = np.flatnonzero((t >= after - 1e-9) & (run[:-1] >= dwell_samples + 1))
     return int(candidates[0]) if len(candidates) else None
+
+
+def _payloads(values: Any) -> tuple[float | tuple[float, float], ...]:
+    """``payloads`` checked: each entry a mass, or a range ``(low, high)`` of masses, kg."""
+    if isinstance(values, str) or not isinstance(values, Sequence | np.ndarray):
+        raise ParameterError(f"payloads = {values!r} is not a list of masses (kg)")
+    out: list[float | tuple[float, float]] = []
+    for k, value in enumerate(values):
+        if isinstance(value, Sequence | np.ndarray) and not isinstance(value, str):
+            if len(value) != 2:
+                raise ParameterError(f"payloads[{k}] = {list(value)} kg: a range is two masses "
+                                     "(low, high)")
+            low, high = (check_number(f"payloads[{k}]", v, "kg", low=0.0, high=100.0)
+                         for v in value)
+            if not low < high:
+                raise ParameterError(f"payloads[{k}] = {low:g}-{high:g} kg: a range's low mass "
+                                     "must be below its high one (allowed 0 <= low < high <= "
+                                     "100 kg)")
+            out.append((low, high))
+        else:
+            out.append(check_number(f"payloads[{k}]", value, "kg", low=0.0, high=100.0))
+    return tuple(out)
 
 
 def _numbers(name: str, values: Any, unit: str, *, low: float, high: float | None = None
