@@ -5,8 +5,11 @@ the family, the command line, and bad input."""
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 from pathlib import Path
 
+import control as ct
+import cvxpy as cp
 import numpy as np
 import pytest
 
@@ -223,6 +226,76 @@ def test_no_cycle_beats_its_limit_and_the_limit_is_the_moves(seed, capsys):
     assert limit == pytest.approx(2 * move + 0.5, rel=1e-9)
     for name in ("zv", "mpc-plan"):
         assert run_cycle(cycle, seed, name).cycle_time >= limit
+
+
+def _whole_cycle_load(models, steps, dts, distances, spec) -> float:
+    """A cycle of stops stated as one program in cvxpy, the smallest share of its bounds it can
+    be run in: the slider's acceleration held per step on each segment's own grid, each
+    segment's arm (its payload's modes) from python-control's ZOH model of
+    ``eta'' + 2 zeta w eta' + w^2 eta = -g a``, every mode and the slider at rest at every stop;
+    minimised: the largest of ``|a| / a_max``, ``|v| / v_max`` and ``|tip| / tip_bound`` over the
+    cycle (at most 1: the cycle can be run on these grids within the bounds)."""
+    load = cp.Variable()
+    constraints = []
+    for model, n, dt, distance in zip(models, steps, dts, distances, strict=True):
+        a = cp.Variable(n)
+        zeta = model.design.model.damping(model.modes)
+        tip = 0
+        for w, z, g, gain in zip(model.arm_frequencies, zeta, model.modal_coupling,
+                                 model.tip_gain, strict=True):
+            sys = ct.c2d(ct.ss([[0, 1], [-w * w, -2 * z * w]], [[0], [-g]], np.eye(2), 0), dt,
+                         "zoh")
+            powers = np.array([np.linalg.matrix_power(sys.A, m) @ sys.B[:, 0]
+                               for m in range(n)])
+            response = np.zeros((n, n, 2))
+            for k in range(n):
+                response[k, : k + 1] = powers[k::-1]
+            tip = tip + gain * (response[:, :, 0] @ a)
+            for row in response[-1].T:  # at rest at the stop (each row scaled to 1)
+                constraints.append(row / np.linalg.norm(row) @ a == 0)
+        speed = dt * cp.cumsum(a)
+        position = cp.cumsum(speed - 0.5 * dt * a) * dt
+        constraints += [cp.abs(a) <= spec.a_max * load, cp.abs(speed) <= spec.v_max * load,
+                        speed[-1] == 0, position[-1] / distance == 1,
+                        cp.abs(tip) <= spec.tip_bound * load]
+    problem = cp.Problem(cp.Minimize(load), constraints)
+    problem.solve(solver=cp.CLARABEL)
+    assert problem.status == cp.OPTIMAL
+    return float(load.value)
+
+
+@pytest.mark.slow  # three programs of about 700 steps in cvxpy
+def test_the_cycles_limit_is_its_whole_program_stated_in_cvxpy(seed):
+    """A short cycle with a pick (0 -> 0.1 m with the 0.05 kg end effector, 0.2 s dwell, back
+    with 0.15 kg) on a 3-mode arm: the whole cycle as one cvxpy program can be run within its
+    bounds at the cycle limit's length and cannot with either move a step shorter, so the limit
+    is the cycle's minimum (its dwell added), the payload's effect on the modes included."""
+    from mdfms_ctrl.control.cycles import cycle_limit
+    from mdfms_ctrl.control.limits import limit_grid, resting_modes
+    from mdfms_ctrl.control.spec import MoveSpec
+
+    cycle = Cycle(waypoints=(0.0, 0.1, 0.0), dwell=(0.2, 0.0), payloads=(0.05, 0.15))
+    spec = MoveSpec.for_design(seed).for_controller("mpc-plan", seed)
+    spec = replace(spec, plant_modes=3)
+    models, dts = [], []
+    for mass, distance in zip(cycle.payloads, (0.1, -0.1), strict=True):
+        model = mc.build_model(seed.replace(**{"arm.tip_mass": mass}), modes=3,
+                               coupling="two-way", torque_law="vf")
+        assert resting_modes(model, spec.a_max) == 3  # the limit's program rests them all too
+        models.append(model)
+        dts.append(limit_grid(model, abs(distance), spec.v_max, spec.a_max))
+    moves = [cycle_limit(Cycle(waypoints=(0.0, 0.1), dwell=0.0, payloads=(0.05,)), seed,
+                         spec=spec),
+             cycle_limit(Cycle(waypoints=(0.1, 0.0), dwell=0.0, payloads=(0.15,)), seed,
+                         spec=spec)]
+    assert cycle_limit(cycle, seed, spec=spec) == pytest.approx(sum(moves) + 0.2, rel=1e-12)
+    steps = [round(t / dt) for t, dt in zip(moves, dts, strict=True)]
+    assert steps == pytest.approx([t / dt for t, dt in zip(moves, dts, strict=True)], abs=1e-6)
+    assert moves[1] != moves[0]  # the heavier arm's limit is its own
+    distances = (0.1, -0.1)
+    assert _whole_cycle_load(models, steps, dts, distances, spec) <= 1 + 1e-6
+    for shorter in ([steps[0] - 1, steps[1]], [steps[0], steps[1] - 1]):
+        assert _whole_cycle_load(models, shorter, dts, distances, spec) > 1 + 1e-6
 
 
 @pytest.mark.parametrize(("design_file", "controller"), [("seed.toml", "mpc-plan"),

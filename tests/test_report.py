@@ -13,6 +13,10 @@ import mdfms_ctrl as mc
 from mdfms_ctrl.cli import main
 from mdfms_ctrl.studies.report import SECTIONS
 
+# The seed's whole report is made once for these checks (about 40 s on two cores): they run with
+# the slow checks, beside CI's renderings of the same report in Chromium.
+pytestmark = pytest.mark.slow
+
 
 class _Page(HTMLParser):
     def __init__(self) -> None:
@@ -167,7 +171,6 @@ def test_report_json_holds_the_comparison(report_dir):
     assert "elapsed_s" not in report and timings["elapsed_s"] > 0
 
 
-@pytest.mark.slow
 def test_the_same_report_twice_on_other_workers_gives_the_same_json(report_dir, tmp_path):
     """report.json is what the design gives: the same on one worker process as on two (the
     re-planner on the model clock, every worker on one BLAS thread); measured times are apart, in
