@@ -14,11 +14,12 @@ changes what it tracks, from four parts that each stand alone:
    the arm the current plan was made for (by more than ``change``, ``refine`` once re-planned, and
    ``confidence`` standard deviations) and the move would leave more than ``worth`` on it -- or,
    once re-planned, when the commands sent would leave the slider more than ``offset`` off the
-   target -- the rest of the move is planned again on the estimated arm, with the commands already
-   committed as a prefix (:func:`~mdfms_ctrl.control.rebase.committed_commands`: those the drive
-   applied so far, the feedback's corrections in them, then the current plan's), the first time at
-   the duration interpolated from the design's curve of first re-plans, later at the current
-   plan's length, longer by ``stretch`` if that leaves more than the tolerance.
+   target or the arm more than ``worth`` ringing -- the rest of the move is planned again on the
+   estimated arm, with the commands already committed as a prefix
+   (:func:`~mdfms_ctrl.control.rebase.committed_commands`: those the drive applied so far, the
+   feedback's corrections in them, then the current plan's), the first time at the duration
+   interpolated from the design's curve of first re-plans, later at the current plan's length,
+   longer by ``stretch`` if that leaves more than the tolerance.
 3. **Latency** (:class:`~mdfms_ctrl.control.latency.ReplanLatency`). A re-plan started at sample
    ``k`` is given ``latency`` seconds: its prefix holds the current plan up to sample ``k + L``,
    and it takes effect there. On the ``model`` clock (the default) the computer meets that
@@ -116,8 +117,13 @@ class ReplanSettings:
         standard deviations, and the same holds.
     offset
         Once re-planned, re-plan again, whatever the estimate, when the commands applied so far
-        and the plan's after them would leave the slider more than this from the target (m): the
-        feedback's corrections while the last re-plan was computed, which it did not know of.
+        and the plan's after them would leave the slider more than this from the target (m), or
+        the estimated arm with more than ``worth`` on it: the feedback's corrections while the
+        last re-plan was computed, which it did not know of. (Without the second condition a
+        first estimate biased a few per cent, re-planned and then corrected, left the corrected
+        plan's residual to the feedback: a random machine of the family's ranges with a 0.94 kg
+        end effector on a 1.2 m steel arm settled 1.24 s late, 0.38-0.46 mm ringing, on arms 2-5 %
+        off its model; with it, within 0.03 s of its plan.)
     tolerance
         Predicted residual a re-plan must leave on its model, m.
     tip_grace
@@ -474,10 +480,10 @@ class ReplanningMPC:
                                     self._move.distance)
         # a new estimate whose arm the plan does not suit; or, once the move is on a plan made
         # for the estimated arm, the commands sent so far (the feedback's corrections while the
-        # last re-plan was computed) leaving the slider off the target at the plan's end (on
-        # the nominal plan the corrections are mostly the plant's difference from the model,
-        # and the offset they predict on the model is not the plant's)
-        drift = self.replans_applied > 0 and abs(offset) > s.offset
+        # last re-plan was computed) leaving the slider off the target or the arm ringing at the
+        # plan's end (on the nominal plan the corrections are mostly the plant's difference from
+        # the model, and what they predict on the model is not the plant's)
+        drift = self.replans_applied > 0 and (abs(offset) > s.offset or residual > s.worth)
         if not ((moved and residual > s.worth) or drift):
             return
         at = now + self.latency.budget + self.mpc.delay  # the commands up to `at` are sent by then
