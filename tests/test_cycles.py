@@ -156,6 +156,25 @@ def test_a_part_known_only_as_a_range_or_dropped_is_found_within_six_per_cent(se
     assert run_cycle(cycle, seed, "zv").segments[1].inside_window is None
 
 
+@pytest.mark.slow  # two cycles of the estimating MPC on a machine whose design states no band
+def test_a_part_known_only_as_a_range_on_a_machine_of_the_family():
+    """The short aluminium arm (6.5 Hz, no stated first-mode uncertainty: its `mpc` is the bank)
+    picks a part of 0-0.1 kg: told the range, the segment's `mpc` estimates and re-plans, and
+    the cycle is within 6 % of its limit at either end of the range."""
+    from mdfms_ctrl.control.cycles import cycle_limit
+    design = mc.load_design(ROOT / "designs" / "machines" / "short-aluminium.toml")
+    tip = design.arm.tip_mass
+    assert not design.model.first_mode_uncertainty
+    for part in (0.0, 0.1):
+        cycle = Cycle(waypoints=(0.0, 0.1, 0.03, 0.0), dwell=0.3,
+                      payloads=(tip, (tip, tip + 0.1), tip),
+                      actual_payloads=(tip, tip + part, tip))
+        run = run_cycle(cycle, design, "mpc")
+        assert run.settled
+        assert "replans" in run.segments[1].controller_stats  # the estimating MPC
+        assert run.cycle_time <= 1.06 * cycle_limit(cycle, design)
+
+
 def test_the_command_line_runs_a_cycle(seed, capsys, tmp_path):
     plot = tmp_path / "cycle.png"
     assert main(["cycle", "--controller", "zv", "--waypoints", "0,0.2,0.05", "--payloads",
