@@ -353,9 +353,12 @@ def cycle_limit(cycle: Cycle, design: Design, *, spec: MoveSpec | None = None) -
     (:func:`~mdfms_ctrl.control.controllers.move_limits`: an ideal slider, the lowest modes at
     rest at the stop, the arm carrying the segment's actual payload, the same speed, acceleration
     and tip bound) plus the dwell at its stop. A stop must be inside the window for its dwell, so
-    no cycle of these stops, planned move by move or as a whole, is shorter. Where the slider
-    turns back at a passed point, the arm need not be at rest there: the moves into and out of
-    it count their rigid-body minimum (the slider must still stop to turn), a lower bound too."""
+    no cycle of these stops, planned move by move or as a whole, is shorter, to within each
+    move's limit grid (:attr:`~mdfms_ctrl.control.limits.MachineLimits.grid_s`: each limit is
+    the shortest move on its grid, which a move between its nodes may undercut by up to a
+    step). Where the slider turns back at a passed point, the arm need not be at rest there: the
+    moves into and out of it count their rigid-body minimum (the slider must still stop to
+    turn), a lower bound too."""
     base = spec or MoveSpec.for_design(design)
     _, actual = cycle.masses_on(design)
     total = 0.0
