@@ -123,7 +123,7 @@ class ReplanSettings:
         first estimate biased a few per cent, re-planned and then corrected, left the corrected
         plan's residual to the feedback: a random machine of the family's ranges with a 0.94 kg
         end effector on a 1.2 m steel arm settled 1.24 s late, 0.38-0.46 mm ringing, on arms 2-5 %
-        off its model; with it, within 0.03 s of its plan.)
+        off its model; with it, within 0.06 s of its plan: docs/notes, note 22.)
     tolerance
         Predicted residual a re-plan must leave on its model, m.
     tip_grace
@@ -164,7 +164,7 @@ class ReplanSettings:
         in proportion to the estimated first-mode error within it (an arm estimated at the
         nominal is re-planned at the nominal plan's length, the curve's own point there; with
         the full pad a near-nominal first estimate a few per cent off, as a reverse move's first
-        estimate on the seed is, cost 15-20 ms). A full pad of 5 ms settled the Monte Carlo
+        estimate on the seed is, cost 15-20 ms: note 22). A full pad of 5 ms settled the Monte Carlo
         study's first-mode points a little sooner with the re-plans on time (p95 1.710 s for
         1.720 s) but an arm whose re-plans all come 80 ms late in 2.04 s for 1.71 s
         (tests/test_replanning.py), and a soft arm's feedback fell back more often.
