@@ -159,15 +159,14 @@ class ReplanSettings:
         longer each one is than the last, s.
     pad
         Added to the first re-plan's duration interpolated from the design's curve
-        (:data:`~mdfms_ctrl.control.planned.REPLAN_CURVE`), s: room for the estimate's error and a
-        late re-plan, in full from the curve's arm nearest the nominal on (the seed: 5 % off) and
-        in proportion to the estimated first-mode error within it (an arm estimated at the
-        nominal is re-planned at the nominal plan's length, the curve's own point there; with
-        the full pad a near-nominal first estimate a few per cent off, as a reverse move's first
-        estimate on the seed is, cost 15-20 ms: note 22). A full pad of 5 ms settled the Monte Carlo
-        study's first-mode points a little sooner with the re-plans on time (p95 1.710 s for
-        1.720 s) but an arm whose re-plans all come 80 ms late in 2.04 s for 1.71 s
-        (tests/test_replanning.py), and a soft arm's feedback fell back more often.
+        (:data:`~mdfms_ctrl.control.planned.REPLAN_CURVE`), s: room for the estimate's error, the
+        model's and a late re-plan. 5 ms settled the Monte Carlo study's first-mode points a
+        little sooner with the re-plans on time (p95 1.710 s for 1.720 s) but an arm whose
+        re-plans all come 80 ms late in 2.04 s for 1.71 s (tests/test_replanning.py), and a soft
+        arm's feedback fell back more often. A pad in proportion to the estimated error near
+        the nominal arm saved 5-15 ms there on the seed, but on random machine 1 of the family's
+        seeded draws, where tracking the nominal plan leaves 0.1 mm, the near-nominal first
+        re-plan the pad longer is what settles the move at its plan's end (docs/notes, note 22).
     """
 
     first: float = 0.05
@@ -440,10 +439,9 @@ class ReplanningMPC:
         """The plan on ``arm`` whose first ``at`` commands are those committed.
 
         The first re-plan starts from the duration the design's curve gives for the arm's
-        first-mode frequency error and the ``pad`` (settings; in proportion within the curve's
-        nearest arm), never shorter than the current plan (a stiffer arm keeps the nominal
-        length, within 2 % of its limit already); later ones from the current plan's length
-        (:func:`~mdfms_ctrl.control.rebase.replan_rest`)."""
+        first-mode frequency error and the ``pad`` (settings), never shorter than the current
+        plan (a stiffer arm keeps the nominal length, within 2 % of its limit already); later
+        ones from the current plan's length (:func:`~mdfms_ctrl.control.rebase.replan_rest`)."""
         planning = self._models(arm, self._design_modes).model
         samples = len(self.plan.command)
         if self._samples is not None:
@@ -451,9 +449,7 @@ class ReplanningMPC:
         elif self._durations:
             errors, durations = zip(*self._durations, strict=True)
             error = self.estimator.frequency_error(arm)
-            nearest = min(abs(e) for e in errors if e != 0) if any(errors) else 1.0
-            guess = (float(np.interp(error, errors, durations))
-                     + self.settings.pad * min(1.0, abs(error) / nearest))
+            guess = float(np.interp(error, errors, durations)) + self.settings.pad
             samples = max(samples, math.ceil(guess / self.dt - 1e-9))
         s = self.settings
         found = replan_rest(planning, self._models(arm, self._reference_modes).model,
