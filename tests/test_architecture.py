@@ -120,9 +120,9 @@ def test_the_architecture_check_sees_a_wrong_way_import(tmp_path):
                                                                    ("model", "plant")}
 
 
-LONG_EXAMPLES = ("dask_sweep.py", "mpc_move.py")
-"""The examples that take 10-20 s (a Dask cluster's start, the MPC bank's plans): with the slow
-checks."""
+LONG_EXAMPLES = ("dask_sweep.py", "mpc_move.py", "pick_and_place.py")
+"""The examples that take 10-30 s (a Dask cluster's start, the MPC bank's plans, the estimating
+MPC's designs for four segments of a cycle): with the slow checks."""
 
 
 @pytest.mark.parametrize("script", [
