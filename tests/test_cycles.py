@@ -216,8 +216,8 @@ def test_a_waypoint_past_the_stroke_is_refused(seed):
 
 def test_a_run_continues_from_a_given_state_or_refuses_a_wrong_one(seed):
     """The closed loop started from a plant state (the slider 1 mm out, at rest) under the
-    unshaped move ends 1 mm past the move's target, and a state of the wrong size or on the dq
-    law is refused in one line."""
+    unshaped move ends 1 mm past the move's target, and a state of the wrong size, a state on
+    the dq law without its fluxes, or fluxes on another law, are refused in one line."""
     spec = mc.MoveSpec()
     setup = mc.make_controller("unshaped", seed, spec)
     rest = mc.simulate_move(setup, seed, spec)
@@ -228,9 +228,39 @@ def test_a_run_continues_from_a_given_state_or_refuses_a_wrong_one(seed):
         1e-3, abs=1e-6)
     with pytest.raises(mc.ParameterError, match="initial_state has 3 entries"):
         mc.simulate_move(setup, seed, spec, initial_state=np.zeros(3))
+    with pytest.raises(mc.ParameterError, match="initial_flux is for the dq law"):
+        mc.simulate_move(setup, seed, spec, initial_flux=np.zeros(4))
     dq = seed.replace(**{"model.torque_law": "dq"})
-    with pytest.raises(mc.ParameterError, match="dq"):
-        run_cycle(Cycle(waypoints=(0.0, 0.2)), dq, "zv")
+    on_dq = mc.make_controller("unshaped", dq, spec)
+    with pytest.raises(mc.ParameterError, match="needs initial_flux"):
+        mc.simulate_move(on_dq, dq, spec, initial_state=state)
+    with pytest.raises(mc.ParameterError, match="initial_flux has 2 entries"):
+        mc.simulate_move(on_dq, dq, spec, initial_state=state, initial_flux=np.zeros(2))
+
+
+@pytest.mark.parametrize("inverter", ["flux", "vf"])
+def test_a_cycle_on_the_dq_machine_is_one_continuous_run(seed, inverter):
+    """On the dynamic induction machine the hand-over carries the machine's flux linkages with
+    the mechanical state: out and back under ZV (no dwell) is, sample for sample, one run of the
+    two segments' commands played one after the other, which never hands over (slider, tip and
+    the drive's frequency to rounding)."""
+    from mdfms_ctrl.control.moves import FeedforwardController
+    from mdfms_ctrl.control.spec import plant_for
+    dq = seed.replace(**{"model.torque_law": "dq", "drive.inverter": inverter})
+    cycle = run_cycle(Cycle(waypoints=(0.0, 0.2, 0.0), dwell=0.0, window=0.02), dq, "zv")
+    out, back = (mc.make_controller("zv", dq, mc.MoveSpec(distance=d)).controller
+                 for d in (0.2, -0.2))
+    handed = round(cycle.segments[0].handed_over / out.dt)
+    first = np.zeros(handed)
+    first[:min(handed, len(out.command))] = out.command[:handed]
+    one = mc.run_closed_loop(plant_for(dq, mc.MoveSpec()),
+                             FeedforwardController(np.concatenate([first, back.command]),
+                                                   out.dt),
+                             target=0.0, duration=cycle.segments[1].handed_over)
+    n = len(cycle.series["t"])
+    assert n > 1.5 * handed and one.sampled["t"][n - 1] == pytest.approx(cycle.series["t"][-1])
+    for key, scale in (("slider_pos", 0.2), ("tip_deflection", 0.01), ("supply_freq", 50.0)):
+        assert np.max(np.abs(one.sampled[key][:n] - cycle.series[key])) <= 1e-12 * scale, key
 
 
 @pytest.mark.slow  # the MPC's designs per segment; the limit's linear programs

@@ -275,15 +275,17 @@ def simulate_move(setup: ControllerSetup, plant_design: Design, spec: MoveSpec, 
                   load_torque: float | Callable[[float], float] = 0.0, delay_samples: int = 0,
                   payload_change: tuple[float, float] | None = None,
                   initial_state: np.ndarray | None = None,
-                  initial_supply: float = 0.0) -> ClosedLoopResult:
+                  initial_supply: float = 0.0,
+                  initial_flux: np.ndarray | None = None) -> ClosedLoopResult:
     """Run a controller setup on the nonlinear plant built from ``plant_design``.
 
     ``load_torque`` (N m at the shaft, on top of the friction; a number or a function of time in
     s) must leave the motor able to turn: with the friction it stays below the breakdown torque.
     ``delay_samples`` and ``payload_change`` are those of
     :func:`~mdfms_ctrl.model.closed_loop.run_closed_loop` (a computation delay; a part picked or dropped
-    at a given time, unknown to the controller), as are ``initial_state`` and ``initial_supply``
-    (a run that continues another: a cycle's segments, :mod:`~mdfms_ctrl.control.cycles`).
+    at a given time, unknown to the controller), as are ``initial_state``, ``initial_supply``
+    and, on the ``dq`` law, ``initial_flux`` (a run that continues another: a cycle's segments,
+    :mod:`~mdfms_ctrl.control.cycles`).
     """
     sensors = sensors or Sensors()
     spec.check_stroke(plant_design)
@@ -294,7 +296,8 @@ def simulate_move(setup: ControllerSetup, plant_design: Design, spec: MoveSpec, 
     result = run_closed_loop(plant, setup.controller, target=spec.distance, duration=run_for,
                              sensors=sensors, load_torque=load_torque, name=setup.name,
                              delay_samples=delay_samples, payload_change=payload_change,
-                             initial_state=initial_state, initial_supply=initial_supply)
+                             initial_state=initial_state, initial_supply=initial_supply,
+                             initial_flux=initial_flux)
     if setup.lqg is not None and plant_design.model.torque_law == "dq":
         # the feedback's linear loop on the machine with its flux dynamics: the margin the
         # quasi-static design cannot see (docs/controllers.md, "On the dq plant")

@@ -7,7 +7,8 @@ stop (the gripper's time) and the window the end effector must be inside for the
 :func:`run_cycle` runs it on the nonlinear plant with one controller per segment, each designed
 for its segment's move and payload (the pick and the place are known), the plant carried from one
 segment into the next (its state at the hand-over, projected onto the new payload's modes where
-the mass changes: :func:`~mdfms_ctrl.model.plant.state_projection`). A segment's controller runs
+the mass changes: :func:`~mdfms_ctrl.model.plant.state_projection`; on the ``dq`` law the
+machine's flux linkages with it). A segment's controller runs
 until the end effector has been inside the window for the dwell (counted from the first sample
 after the planned move from which the slider is within the window of its stop and the tip
 deflection within it for the whole dwell); the next segment starts at the next sample.
@@ -279,9 +280,6 @@ def run_cycle(cycle: Cycle, design: Design, controller: str, *,
         raise ParameterError(f"controller = {controller!r} is not one of " + ", ".join(CONTROLLERS))
     if not isinstance(cycle, Cycle):
         raise ParameterError("run_cycle needs a Cycle")
-    if design.model.torque_law == "dq":
-        raise ParameterError("model.torque_law = 'dq' is not run in cycles yet: a segment's "
-                             "machine would start at the standstill's fluxes (use kloss)")
     stroke = design.screw.length
     if max(cycle.waypoints) > stroke:
         raise ParameterError(f"waypoint {max(cycle.waypoints):g} m is beyond the screw's stroke "
@@ -292,6 +290,7 @@ def run_cycle(cycle: Cycle, design: Design, controller: str, *,
     pieces: dict[str, list[NDArray[np.float64]]] = {"t": [], "slider_pos": [],
                                                      "tip_deflection": [], "supply_freq": []}
     state: NDArray[np.float64] | None = None
+    flux: NDArray[np.float64] | None = None  # the dq law's flux linkages, carried as the state
     supply, clock, previous_plant = 0.0, 0.0, None
     segment_moves = cycle.moves()
     for _ in range(cycle.repeat):
@@ -311,7 +310,8 @@ def run_cycle(cycle: Cycle, design: Design, controller: str, *,
                 settle = ((setup.spec or seg_spec).settle_time or 0.0) if stops else 0.0
                 result = simulate_move(setup, carried, seg_spec,
                                        duration=setup.planned_duration + settle + dwell,
-                                       initial_state=state, initial_supply=supply)
+                                       initial_state=state, initial_supply=supply,
+                                       initial_flux=flux)
                 sampled, dt = result.sampled, result.dt
                 entered = None
                 if stops:
@@ -337,6 +337,8 @@ def run_cycle(cycle: Cycle, design: Design, controller: str, *,
                 assert result.sampled_states is not None  # run_closed_loop's
                 state = result.sampled_states[:, over].copy()
                 state[0] += start_at
+                if result.sampled_fluxes is not None:  # the same machine: its fluxes carry over
+                    flux = result.sampled_fluxes[:, over].copy()
                 supply = float(sampled["supply_freq"][over])
                 previous_plant = plant
                 pieces["t"].append(clock + sampled["t"][:over])

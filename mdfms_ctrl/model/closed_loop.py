@@ -187,6 +187,10 @@ class ClosedLoopResult:
     sampled_states: NDArray[np.float64] | None = None
     """The plant's state at each controller sample (columns; after a payload change in the new
     plant's coordinates): where a run that continues this one starts (``initial_state``)."""
+    sampled_fluxes: NDArray[np.float64] | None = None
+    """On the ``dq`` law, the machine's flux linkages at each controller sample (columns,
+    :attr:`~mdfms_ctrl.model.simulate.FixedStepIntegrator.flux`): a continuing run's
+    ``initial_flux``; None on the other laws."""
 
     def warnings(self) -> list[str]:
         """What went wrong inside the controller during the run, one sentence each: solver
@@ -260,6 +264,7 @@ def run_closed_loop(
     payload_change: tuple[float, float] | None = None,
     initial_state: NDArray[np.float64] | None = None,
     initial_supply: float = 0.0,
+    initial_flux: NDArray[np.float64] | None = None,
 ) -> ClosedLoopResult:
     """Run ``controller`` on the nonlinear ``plant`` from rest (or ``initial_state``) for
     ``duration`` seconds.
@@ -296,8 +301,11 @@ def run_closed_loop(
     initial_state, initial_supply
         The plant's state at ``t = 0`` (its ``n_states``, the slider position in the run's own
         frame) and the drive's applied frequency there, Hz (a run that continues another one, as
-        a cycle's segments do: :attr:`ClosedLoopResult.sampled_states`). Default: at rest. Not on
-        the ``dq`` law (its fluxes start at the standstill's).
+        a cycle's segments do: :attr:`ClosedLoopResult.sampled_states`). Default: at rest.
+    initial_flux
+        On the ``dq`` law, the machine's flux linkages at ``t = 0`` (four, V s:
+        :attr:`ClosedLoopResult.sampled_fluxes`), which a run from ``initial_state`` needs there;
+        default: magnetised at standstill.
     """
     dt = check_number("controller sample time dt", controller.dt, "s", low=0, low_open=True)
     duration = check_number("duration", duration, "s", low=dt, low_open=True)
@@ -355,16 +363,30 @@ def run_closed_loop(
     torques = np.zeros(n_int)  # the dq law's electromagnetic torque (a state's)
     torques[0] = integrator.torque
     x = np.zeros(plant.n_states)
+    if initial_flux is not None and plant.torque_law != "dq":
+        raise ParameterError(f"initial_flux is for the dq law; model.torque_law = "
+                             f"{plant.torque_law!r} has no fluxes")
     if initial_state is not None:
-        if plant.torque_law == "dq":
-            raise ParameterError("initial_state is not taken on the dq law (its fluxes would "
-                                 "start at the standstill's)")
+        if plant.torque_law == "dq" and initial_flux is None:
+            raise ParameterError("initial_state on the dq law needs initial_flux (the machine's "
+                                 "flux linkages in that state; ClosedLoopResult.sampled_fluxes)")
         x = check_array("initial_state", initial_state).copy()
         if x.shape != (plant.n_states,):
             raise ParameterError(f"initial_state has {x.size} entries: the plant has "
                                  f"{plant.n_states} states")
     states[:, 0] = x
     f_applied = check_number("initial_supply", initial_supply, "Hz")
+    supply_at_start = f_applied
+    if initial_flux is not None:
+        flux = check_array("initial_flux", initial_flux, "V s").copy()
+        if flux.shape != (4,):
+            raise ParameterError(f"initial_flux has {flux.size} entries: the dq law has 4 "
+                                 "(psi_s d, psi_s q, psi_R d, psi_R q)")
+        integrator.start_from(x, flux, f_applied)
+        torques[0] = integrator.torque
+    fluxes = np.empty((4, samples + 1)) if plant.torque_law == "dq" else None
+    if fluxes is not None:
+        fluxes[:, 0] = integrator.flux
     freq_hits = rate_hits = 0
     strain_row = plant.output_matrices()[0][4]
     seen = np.full((3, samples + 1), np.nan)  # what the controller saw: encoder, strain, accel
@@ -420,7 +442,10 @@ def run_closed_loop(
         load_now = float(step_loads[-1])
         j += substeps
         rate_hits += limited
-    applied[0], command_series[0], loads[0] = 0.0, command_series[1], float(load_fn(0.0))
+        if fluxes is not None:
+            fluxes[:, k + 1] = integrator.flux
+    applied[0], command_series[0], loads[0] = (supply_at_start, command_series[1],
+                                               float(load_fn(0.0)))
     if not np.all(np.isfinite(states)):
         raise SolverError("the closed-loop state became non-finite")
     t = np.arange(n_int) * h
@@ -460,4 +485,4 @@ def run_closed_loop(
     return ClosedLoopResult(name=name, dt=dt, target=target, series=series, sampled=sampled,
                             metrics=metrics, frequency_limit_hits=freq_hits,
                             rate_limit_hits=int(rate_hits), controller_stats=stats,
-                            sampled_states=sampled_states)
+                            sampled_states=sampled_states, sampled_fluxes=fluxes)

@@ -165,6 +165,20 @@ class FixedStepIntegrator:
                                          model.b_torque, self._mech, self._dq, np.empty(n),
                                          np.empty(4)))
 
+    def start_from(self, x: NDArray, flux: NDArray, supply_freq: float) -> None:
+        """On the ``dq`` law, start from the flux linkages ``flux`` (a run that continues
+        another's, with the mechanical state ``x`` and the applied frequency ``supply_freq``,
+        Hz): :attr:`flux` and the torque they give there."""
+        if self._law != "dq":
+            raise ParameterError("flux linkages are the dq law's state only")
+        from .compiled_step import dq_rates
+        m = self.model
+        n = m.n_states
+        self.flux = np.array(flux, dtype=float)
+        self.torque = float(dq_rates(np.asarray(x, dtype=float), self.flux, float(supply_freq),
+                                     0.0, m.a_mech, m.b_torque, self._mech, self._dq,
+                                     np.empty(n), np.empty(4)))
+
     @property
     def compiled(self) -> bool:
         """Whether :meth:`advance` runs the compiled loop: for the ``vf`` and ``kloss`` laws, on a
