@@ -362,6 +362,13 @@ CLI_CASES: list[tuple[list[str], list[str]]] = [
     (_export("zv", "csv", "--distance", "5"), ["distance", "screw.length"]),
     (_export("zv", "csv", "--vmax", "0"), ["--vmax", "outside"]),
     (["report", "--out", "{tmp}/new/report", "--workers", "0"], ["--workers", "outside"]),
+    # a cycle's payload ranges
+    (["cycle", "--controller", "zv", "--waypoints", "0,0.2", "--payloads", "0.3-0.1"],
+     ["payloads[0]", "0.3-0.1 kg", "below its high"]),
+    (["cycle", "--controller", "zv", "--waypoints", "0,0.2", "--payloads", "0.1-"],
+     ["--payloads", "'0.1-'", "LOW-HIGH"]),
+    (["cycle", "--controller", "zv", "--waypoints", "0,0.2", "--payloads", "0-5"],
+     ["payload range 0-5 kg", "0.6", "narrow the range"]),
 ]
 
 
