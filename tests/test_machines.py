@@ -29,8 +29,10 @@ MACHINES = sorted(p.stem for p in (ROOT / "designs" / "machines").glob("*.toml")
 TARGETS = ("mpc-family", "zv-zvd", "shapers-settle", "lqg", "robust-plan", "clean-runs")
 
 KNOWN = {
-    ("undamped-seed-drive", "robust-plan"): "the undamped -30 % and -15 % arms never settle: the "
-    "plan's band residual is the design model's (two modes); the 6-mode plant's rings on",
+    ("undamped-seed-drive", "robust-plan"): "the undamped -30 % and -15 % arms never settle "
+    "(0.118 and 0.115 mm left): the band's arms are sampled 0.63 % apart in first-mode error, "
+    "close enough for the first mode, not for the higher ones (the -30 % arm, between two samples, "
+    "keeps 60 um in its second mode); damped, those die out after the move, undamped they ring on",
 }
 
 
@@ -108,7 +110,9 @@ RANDOM_KNOWN = {
     # mismatch leave 0.11 mm after the plan's end (26.1 % over)
     "lqg": [1],
     # draw 4: a 0.34 m strip 1.3 mm thick under a 0.55 kg end effector (first mode 1.78 Hz, 198
-    # tolerances of quasi-static deflection): the plan is 4.1 % over the limit
+    # tolerances of quasi-static deflection): the plan is 4.1 % over the limit; its two-mode
+    # model's first mode is 0.15 % stiff (141 um left on the plant), the three-mode plan it takes
+    # 30 ms longer (docs/notes, note 23)
     "mpc-plan": [4],
 }
 """The draws that miss a target today: the test holds the misses to exactly these, so that a
