@@ -265,3 +265,51 @@ def test_a_feedback_unstable_on_the_dq_plant_is_said_so():
     calm = mc.simulate_move(mc.make_controller("lqg", seed, seed_spec), seed_dq, seed_spec)
     assert calm.controller_stats["dq_loop_spectral_radius"] < 1.0
     assert not [w for w in calm.warnings() if "unstable" in w]
+
+
+def test_the_feedback_designs_take_the_flux_dynamics_under_the_flux_inverter():
+    """The rule of the controllers' linear models (``MoveSpec.model_law``): the machine's flux
+    dynamics for the LQG, the bank and the plan where the plant is the dq machine under the
+    flux-holding inverter (the design model then has the rotor flux's two states more); the V/f
+    line for the rest, for every controller under the plain V/f inverter, and on a quasi-static
+    plant; a law that is neither is refused."""
+    from mdfms_ctrl.control.spec import design_model
+
+    seed = mc.seed_design()
+    flux = seed.replace(**{"model.torque_law": "dq", "drive.inverter": "flux"})
+    plain = seed.replace(**{"model.torque_law": "dq", "drive.inverter": "vf"})
+    certain = flux.replace(**{"model.first_mode_uncertainty": 0.0})
+    spec = mc.MoveSpec.for_design(seed)
+    laws = {(name, d): spec.for_controller(name, design).model_law
+            for d, design in (("seed", seed), ("flux", flux), ("vf", plain), ("certain", certain))
+            for name in ("zv", "lqg", "mpc-bank", "mpc-plan", "mpc", "robust-plan")}
+    assert {k for k, law in laws.items() if law == "dq"} == {
+        ("lqg", "flux"), ("mpc-bank", "flux"), ("mpc-plan", "flux"), ("lqg", "certain"),
+        ("mpc-bank", "certain"), ("mpc-plan", "certain"), ("mpc", "certain"), ("mpc", "flux")}
+    assert set(laws.values()) == {"vf", "dq"}
+    quasi = design_model(seed, spec.for_controller("lqg", seed))
+    dynamic = design_model(flux, spec.for_controller("lqg", flux))
+    assert dynamic.torque_law == "dq"
+    assert (linear_model(dynamic, supply_freq=0.0).nstates
+            == linear_model(quasi, supply_freq=0.0).nstates + 2)
+    with pytest.raises(mc.ParameterError, match="model_law"):
+        mc.MoveSpec(model_law="kloss")
+
+
+@pytest.mark.slow
+def test_the_feedback_designs_hold_on_the_flux_inverter_s_machine():
+    """The seed on the dq plant under the flux-holding inverter: the default MPC (the
+    re-planner), the bank and the plan settle within 3 % of their times on the Kloss plant, the
+    LQG within 5 % with its loop on the machine's linearisation stable (measured: 1.575, 1.575,
+    1.577 and 1.900 s against 1.560, 1.559, 1.559 and 1.901 s)."""
+    seed = mc.seed_design()
+    flux = seed.replace(**{"model.torque_law": "dq", "drive.inverter": "flux"})
+    spec = mc.MoveSpec.for_design(seed)
+    for name, share in (("mpc", 0.03), ("mpc-bank", 0.03), ("mpc-plan", 0.03), ("lqg", 0.05)):
+        kloss = mc.simulate_move(mc.make_controller(name, seed, spec), seed, spec)
+        dq = mc.simulate_move(mc.make_controller(name, flux, spec), flux, spec)
+        assert dq.metrics.settling_time is not None, name
+        assert dq.metrics.settling_time <= (1 + share) * kloss.metrics.settling_time, name
+        if name == "lqg":
+            assert dq.controller_stats["dq_loop_spectral_radius"] < 1.0
+            assert not [w for w in dq.warnings() if "unstable" in w]

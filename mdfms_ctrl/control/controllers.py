@@ -299,11 +299,13 @@ def simulate_move(setup: ControllerSetup, plant_design: Design, spec: MoveSpec, 
                              initial_state=initial_state, initial_supply=initial_supply,
                              initial_flux=initial_flux)
     if setup.lqg is not None and plant_design.model.torque_law == "dq":
-        # the feedback's linear loop on the machine with its flux dynamics: the margin the
-        # quasi-static design cannot see (docs/controllers.md, "On the dq plant")
+        # the feedback's linear loop on the machine with its flux dynamics and every mode: the
+        # margin its design cannot see (docs/controllers.md, "On the dq plant")
         result.controller_stats["dq_loop_spectral_radius"] = closed_loop_spectral_radius(
             setup.lqg, plant_design, modes=spec.plant_modes,
             delay_samples=delay_samples or None)
+        result.controller_stats["dq_loop_design_law"] = (
+            setup.spec.model_law if setup.spec is not None and setup.spec.model_law else "vf")
     return result
 
 def move_limits(design: Design, spec: MoveSpec, *, robust: bool = True) -> MachineLimits:

@@ -119,6 +119,9 @@ class ArmEstimator:
     samples
         Samples of the longest record an estimate is made of at design time (the held responses
         of the first grid are made that long).
+    law
+        The torque law of the arms' models (:attr:`~mdfms_ctrl.control.spec.MoveSpec.model_law`):
+        ``"vf"``, or ``"dq"`` with the induction machine's flux states.
 
     Attributes
     ----------
@@ -130,8 +133,9 @@ class ArmEstimator:
     """
 
     def __init__(self, arm_at: Callable[[Arm], Design], *, dt: float, modes: int, band: float,
-                 grid: float, samples: int) -> None:
+                 grid: float, samples: int, law: str = "vf") -> None:
         self._arm_at = arm_at
+        self.law = law
         self.dt, self.modes, self.band, self.grid = dt, modes, band, grid
         self._samples = samples
         self._responses: _Kept[Arm, HeldResponse] = _Kept(MAX_KEPT_RESPONSES)
@@ -143,7 +147,7 @@ class ArmEstimator:
         # the damping's range holds the design's (an undamped arm's 0 and heavily damped ones)
         self._zeta_limits = (min(1e-4, self.zeta), max(0.2, self.zeta))
         self._nominal_frequency = float(build_model(nominal, modes=1, coupling="two-way",
-                                                    torque_law="vf").arm_frequencies[0])
+                                                    torque_law=law).arm_frequencies[0])
         for error in self.search_grid():  # the first estimate's grid, made at design time
             self.held_response(Arm(float(error), self.zeta, self.mass), pin=True)
         self.reset()
@@ -239,7 +243,7 @@ class ArmEstimator:
     def _built_strain_model(self, arm: Arm) -> tuple[NDArray, NDArray, NDArray]:
         """:meth:`strain_model` from :func:`~mdfms_ctrl.model.plant.build_model` of the arm."""
         model = build_model(self._arm_at(arm), modes=self.modes, coupling="two-way",
-                            torque_law="vf")
+                            torque_law=self.law)
         continuous = linear_model(model, supply_freq=0.0)
         b = continuous.B[:, continuous.input_labels.index("supply_freq")]
         c = continuous.C[continuous.output_labels.index("root_strain")]
@@ -371,5 +375,5 @@ class ArmEstimator:
 
     def frequency_error(self, arm: Arm) -> float:
         """The first-mode frequency of ``arm`` relative to the nominal one, less 1."""
-        model = build_model(self._arm_at(arm), modes=1, coupling="two-way", torque_law="vf")
+        model = build_model(self._arm_at(arm), modes=1, coupling="two-way", torque_law=self.law)
         return float(model.arm_frequencies[0]) / self._nominal_frequency - 1

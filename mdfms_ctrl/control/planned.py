@@ -161,12 +161,12 @@ def plan_for_move(model: CoupledModel, spec: MoveSpec, guess: float | None = Non
                              a_max=spec.a_max, tip_bound=PLAN_MARGIN * spec.tip_bound,
                              guess=guess, j_max=spec.j_max if spec.profile == "s-curve" else None)
 
-def plan_residual_on_plant(plan: MovePlan, design: Design, modes: int) -> float:
-    """The residual tip vibration a plan leaves on the design's ``modes``-mode linear plant (V/f
-    law, two-way; the drive let settle for 20 time constants after the last command), m: what
-    the modes and the truncation the design model leaves out make of it
+def plan_residual_on_plant(plan: MovePlan, design: Design, modes: int, law: str = "vf") -> float:
+    """The residual tip vibration a plan leaves on the design's ``modes``-mode linear plant (the
+    ``law`` the plan was made on, two-way; the drive let settle for 20 time constants after the
+    last command), m: what the modes and the truncation the design model leaves out make of it
     (:func:`~mdfms_ctrl.control.planner.residual_amplitude`)."""
-    plant = build_model(design, modes=modes, coupling="two-way", torque_law="vf")
+    plant = build_model(design, modes=modes, coupling="two-way", torque_law=law)
     system = linear_model(plant, supply_freq=0.0, dt=plan.dt)[:, "supply_freq"]
     tail = math.ceil(20 * plant.drive.drive_time_constant / plan.dt)
     states = zoh_states(np.asarray(system.A), np.asarray(system.B)[:, 0],
@@ -190,7 +190,8 @@ def validated_design_modes(design: Design, spec: MoveSpec) -> int:
     while modes < spec.plant_modes:
         trial = replace(spec, design_modes=modes)
         plan = plan_for_move(design_model(design, trial), trial)
-        if plan_residual_on_plant(plan, design, spec.plant_modes) <= allowed:
+        if plan_residual_on_plant(plan, design, spec.plant_modes,
+                                  spec.model_law or "vf") <= allowed:
             break
         modes += 1
     return modes
@@ -289,7 +290,7 @@ def replanning_mpc(design: Design, spec: MoveSpec, weights: LQGWeights | None,
                     j_max=move.j_max, guess=guess, prefix=prefix,
                     tip_grace=tip_grace_samples(settings, spec.dt),
                     end_model=build_model(arm, modes=spec.reference_modes, coupling="two-way",
-                                          torque_law="vf")).duration))
+                                          torque_law=spec.model_law or "vf")).duration))
             except SolverError:  # no re-plan for that arm: the curve ends at the last one
                 break
         return done[1:]
@@ -330,7 +331,8 @@ def replanning_mpc(design: Design, spec: MoveSpec, weights: LQGWeights | None,
                                    reference_modes=spec.reference_modes, padding=padding,
                                    band=spec.robust_band,
                                    mpc_for=mpc_for if settings.retune != math.inf else None,
-                                   settings=settings, clock=spec.latency)
+                                   settings=settings, clock=spec.latency,
+                                   law=spec.model_law or "vf")
         durations = [(0.0, planned.duration)] + [p for chain in chains for p in chain.result()]
     controller.set_durations(durations)
     return ControllerSetup(name="mpc-replan", controller=controller,
@@ -342,7 +344,7 @@ def deviation_design(design: Design, spec: MoveSpec, weights: LQGWeights | None,
     (``reference_modes`` modes) that predicts the plan: shared by the LQR, LQG and MPC."""
     spec = spec.for_controller("lqg", design)
     reference_model = build_model(design, modes=spec.reference_modes, coupling="two-way",
-                                  torque_law="vf")
+                                  torque_law=spec.model_law or "vf")
     return (filter_design(design, spec, weights, margins=margins),
             linear_model(reference_model, supply_freq=0.0, dt=spec.dt)[:, "supply_freq"])
 
@@ -351,7 +353,8 @@ def filter_design(design: Design, spec: MoveSpec, weights: LQGWeights | None, *,
     """The LQG of the deviation from a plan on ``design``'s arm (``lqg_modes`` modes, the spec's
     roll-off and delay)."""
     spec = spec.for_controller("lqg", design)
-    filter_model = build_model(design, modes=spec.lqg_modes, coupling="two-way", torque_law="vf")
+    filter_model = build_model(design, modes=spec.lqg_modes, coupling="two-way",
+                               torque_law=spec.model_law or "vf")
     return design_lqg(filter_model, spec.dt, weights or LQGWeights(), margins=margins,
                       strain_roll_off=spec.roll_off, delay=spec.compute_delay)
 

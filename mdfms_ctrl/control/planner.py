@@ -605,6 +605,10 @@ def drive_command(plan: MovePlan, model: CoupledModel, *,
     and its last two commands stop the motor where the plan stops (docs/notes, note 11: the robust
     plan's 63 checks all settle by its end, within 0.087 mm).
 
+    A plan made on the ``dq`` model (the machine's flux dynamics linearised, the controllers'
+    ``model_law``) needs no torque law's correction: its commands are only slew-compensated
+    (frequency-time area kept, the motor's lag left out).
+
     ``machine="dq"``: the plant is the induction machine with its flux dynamics (the design's
     ``dq`` law): under the flux-holding inverter the commands are the machine's inversion along
     the plan (:func:`~mdfms_ctrl.control.drive_inversion.dq_command`), the drive's slew included,
@@ -614,6 +618,9 @@ def drive_command(plan: MovePlan, model: CoupledModel, *,
     from ..model.plant import build_model
     from .moves import slip_speed_for_torque
 
+    if model.torque_law == "dq":  # planned on the machine's flux dynamics: the slew alone
+        return slew_compensated(plan.command, SlewedDrive(model.design.drive.max_frequency_rate,
+                                                          plan.dt))
     sys = linear_model(model, supply_freq=0.0, dt=plan.dt)
     p = model.drive.pole_pairs
     # the machine's flux dynamics, inverted; not under the plain V/f inverter, where the

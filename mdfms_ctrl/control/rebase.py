@@ -72,11 +72,11 @@ class ArmModel(NamedTuple):
 
 
 class ArmModels:
-    """The models of arms (:class:`ArmModel`), the last arm's of each size kept (an estimate and
-    its re-plan ask for each several times)."""
+    """The models of arms (:class:`ArmModel`) on the torque law ``law`` (``"vf"`` or ``"dq"``),
+    the last arm's of each size kept (an estimate and its re-plan ask for each several times)."""
 
-    def __init__(self, arm_at: Callable[[Arm], Design], dt: float) -> None:
-        self._arm_at, self.dt = arm_at, dt
+    def __init__(self, arm_at: Callable[[Arm], Design], dt: float, law: str = "vf") -> None:
+        self._arm_at, self.dt, self.law = arm_at, dt, law
         self._kept: dict[int, ArmModel] = {}
 
     def __call__(self, arm: Arm, modes: int) -> ArmModel:
@@ -84,7 +84,7 @@ class ArmModels:
         kept = self._kept.get(modes)
         if kept is None or kept.arm != arm:
             model = build_model(self._arm_at(arm), modes=modes, coupling="two-way",
-                                torque_law="vf")
+                                torque_law=self.law)
             sys = linear_model(model, supply_freq=0.0, dt=self.dt)
             kept = self._kept[modes] = ArmModel(
                 arm, model, sys.A, sys.B[:, 0], sys.C[sys.output_labels.index("tip_deflection")])

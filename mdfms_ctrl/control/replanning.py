@@ -272,6 +272,9 @@ class ReplanningMPC:
         (:data:`~mdfms_ctrl.control.latency.LATENCY_CLOCKS`): ``"model"`` (the default: each is
         done within the time it is given, so the numbers do not depend on the computer or its
         load) or ``"wall"`` (measured on this computer).
+    law
+        The torque law of the arms' models, the estimator's and the re-plans'
+        (:attr:`~mdfms_ctrl.control.spec.MoveSpec.model_law`).
 
     Attributes
     ----------
@@ -286,7 +289,8 @@ class ReplanningMPC:
                  arm_at: Callable[[Arm], Design], *, move: MoveBounds, design_modes: int,
                  reference_modes: int, padding: int, band: float,
                  mpc_for: Callable[[Arm, MPCReference], MPCController] | None = None,
-                 settings: ReplanSettings | None = None, clock: str = "model") -> None:
+                 settings: ReplanSettings | None = None, clock: str = "model",
+                 law: str = "vf") -> None:
         self.mpc = self._nominal_mpc = mpc
         self._mpc_for = mpc_for
         self.dt = mpc.dt
@@ -299,7 +303,7 @@ class ReplanningMPC:
         self._move = move
         self._design_modes, self._reference_modes = design_modes, reference_modes
         self._padding = padding
-        self._models = ArmModels(arm_at, self.dt)
+        self._models = ArmModels(arm_at, self.dt, law)
         self._first = round(s.first / self.dt)
         self._every = max(1, round(s.every / self.dt))
         self._last = round(s.last / self.dt)
@@ -310,7 +314,7 @@ class ReplanningMPC:
         searched = estimator_band(band)
         self.estimator = ArmEstimator(arm_at, dt=self.dt, modes=reference_modes, band=searched,
                                       grid=searched / ESTIMATOR_GRID_POINTS,
-                                      samples=self._last + 1)
+                                      samples=self._last + 1, law=law)
         self._clock = clock
         self.latency = ReplanLatency(self.dt, latency=s.latency, max_latency=s.max_latency,
                                      late=s.late, clock=clock)

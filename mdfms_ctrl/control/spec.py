@@ -52,6 +52,7 @@ __all__ = [
     "MAX_HORIZON_SAMPLES",
     "MIN_SAMPLE_TIME",
     "MODEL_BANK",
+    "MODEL_LAWS",
     "MPC_STRIDE_SAMPLES",
     "ControllerSetup",
     "MoveSpec",
@@ -59,6 +60,7 @@ __all__ = [
     "default_roll_off",
     "default_sample_time",
     "design_model",
+    "flux_model_law",
     "move_band",
     "move_ignores",
     "plan_move",
@@ -69,6 +71,13 @@ __all__ = [
 
 CONTROLLERS = ("unshaped", *SHAPER_KINDS, "lqr", "lqg", "mpc", "mpc-bank", "mpc-plan",
                "robust-plan", "mpc-replan")
+
+MODEL_LAWS = ("vf", "dq")
+"""The torque laws of the controllers' linear models (:attr:`MoveSpec.model_law`)."""
+
+FLUX_MODEL_CONTROLLERS = ("lqr", "lqg", "mpc", "mpc-bank", "mpc-plan", "mpc-replan")
+"""The controllers whose linear models take the induction machine's flux dynamics where the plant
+is the ``dq`` machine under the flux-holding inverter (:func:`flux_model_law`)."""
 
 MIN_SAMPLE_TIME = 5e-4
 """The shortest controller sample time, s: 0.5 ms (the MPC's 0.5 s horizon is then its largest,
@@ -202,6 +211,11 @@ class MoveSpec:
         :func:`~mdfms_ctrl.control.tuning.lqg_reference`, ZVD where its move is within
         :data:`~mdfms_ctrl.control.tuning.REFERENCE_ROBUSTNESS_BUDGET` of the machine's
         vibration-free limit.
+    model_law
+        The torque law of the controller's linear models (design model, filter, reference):
+        ``"vf"`` (the V/f line: torque follows the slip at once) or ``"dq"`` (the induction
+        machine's flux dynamics linearised at standstill, :func:`~mdfms_ctrl.model.plant.linear_model`).
+        ``None`` (the default): :func:`flux_model_law`.
     mpc_solver
         The QP solver in the MPCs' loop (:attr:`~mdfms_ctrl.control.mpc.MPCSettings.solver`):
         ``"daqp"`` (the default: the dual active-set solver, exact, its working set carried
@@ -232,6 +246,7 @@ class MoveSpec:
     latency: str = "model"
     lqg_reference: str | None = None
     mpc_solver: str = "daqp"
+    model_law: str | None = None
 
     def __post_init__(self) -> None:
         def number(name: str, unit: str, **bounds: Any) -> None:
@@ -243,6 +258,9 @@ class MoveSpec:
         if self.lqg_reference not in (None, *LQG_REFERENCES):
             raise ParameterError(f"lqg_reference = {self.lqg_reference!r} is not one of "
                                  + ", ".join(f'"{r}"' for r in LQG_REFERENCES))
+        if self.model_law not in (None, *MODEL_LAWS):
+            raise ParameterError(f"model_law = {self.model_law!r} is not one of "
+                                 + ", ".join(f'"{r}"' for r in MODEL_LAWS))
         if self.mpc_solver not in MPC_SOLVERS:
             raise ParameterError(f"mpc_solver = {self.mpc_solver!r} is not one of "
                                  + ", ".join(f'"{r}"' for r in MPC_SOLVERS))
@@ -361,6 +379,8 @@ class MoveSpec:
             spec = replace(spec, mpc_horizon=round(samples * spec.sample_time, 12))
         if spec.strain_roll_off is None:
             spec = replace(spec, strain_roll_off=default_roll_off(name, design, spec))
+        if spec.model_law is None:
+            spec = replace(spec, model_law=flux_model_law(name, design))
         spec._check_sampled()
         spec.check_stroke(design)
         spec.check_drive(design)
@@ -450,13 +470,19 @@ def default_roll_off(name: str, design: Design, spec: MoveSpec) -> float:
     (:func:`~mdfms_ctrl.control.tuning.lightly_damped`, damping 0.5 % or less): the bank's corner,
     the arm's higher modes barely decaying by themselves (the undamped seed: 5 Hz).
 
+    The MPCs designed on the induction machine's flux dynamics (:func:`flux_model_law`): the
+    bank's corner too. The rotor flux's lag, like a computation delay, turns the higher modes'
+    spillover: without the roll-off the seed's re-planner on the dq plant rang on after the move
+    (never settled); with it, 1.575 s.
+
     The other feedback designs with a computation delay:
     :data:`~mdfms_ctrl.control.tuning.DELAY_ROLL_OFF_RATIO` times ``sqrt(f1 f2)`` (the seed: 6 Hz,
     where the one-sample-delayed loop is linearly stable at 0.5 % damping over -30..+30 %, not at
     8 Hz or without). None otherwise.
     """
     bank = name == "mpc-bank" or (name == "mpc" and not design.model.first_mode_uncertainty)
-    if bank or (name in FEEDBACK_CONTROLLERS and lightly_damped(design)):
+    on_flux = name in ("mpc", "mpc-replan") and flux_model_law(name, design) == "dq"
+    if bank or on_flux or (name in FEEDBACK_CONTROLLERS and lightly_damped(design)):
         return roll_off_corner(design, BANK_ROLL_OFF_RATIO)
     if spec.compute_delay and name in FEEDBACK_CONTROLLERS:
         return roll_off_corner(design, DELAY_ROLL_OFF_RATIO)
@@ -469,11 +495,31 @@ def plan_move(spec: MoveSpec) -> Move:
     return s_curve_move(spec.distance, spec.v_max, spec.a_max, spec.j_max)
 
 def design_model(design: Design, spec: MoveSpec) -> CoupledModel:
-    """The controller's design model: ``design_modes`` modes, two-way coupling, ``vf`` law."""
+    """The controller's design model: ``design_modes`` modes, two-way coupling, the spec's
+    ``model_law`` (``vf`` where it states none)."""
     modes = spec.design_modes
     if modes is None:  # the rule for_controller takes it by
         modes = design_modes(design, spec.a_max, Tolerances().tip, plant_modes=spec.plant_modes)
-    return build_model(design, modes=modes, coupling="two-way", torque_law="vf")
+    return build_model(design, modes=modes, coupling="two-way",
+                       torque_law=spec.model_law or "vf")
+
+
+def flux_model_law(name: str, design: Design) -> str:
+    """The torque law of controller ``name``'s linear models on ``design``: ``dq`` where the plant
+    is the induction machine (``model.torque_law = "dq"``) under the flux-holding inverter and
+    the controller is one of :data:`FLUX_MODEL_CONTROLLERS`, else ``vf``.
+
+    Under the flux inverter the torque lags the slip through the rotor flux (``L_sigma / R_R``,
+    21 ms on the seed motor, against the 2.5 ms the V/f line's drive takes): the plans, filters,
+    references and arm estimates made on the V/f line left the seed's bank 68 % over its
+    Kloss-plant time, its re-planner 35 % and its plan 4 %; on the machine's linearised flux
+    dynamics, 1.0, 1.0 and 1.2 % (docs/controllers.md, "On the dq plant"). ``robust-plan``,
+    whose band is checked on the V/f model and whose commands are inverted through the machine,
+    and the shapers stay on the V/f line, as every controller does under the plain V/f inverter,
+    whose flux at standstill (the boost's) the linearisation there does not hold through a move."""
+    if design.model.torque_law != "dq" or (design.drive.inverter or "flux") != "flux":
+        return "vf"
+    return "dq" if name in FLUX_MODEL_CONTROLLERS else "vf"
 
 def plant_for(design: Design, spec: MoveSpec) -> CoupledModel:
     """The simulated plant: ``plant_modes`` modes, two-way coupling, the Kloss law or, where the

@@ -208,9 +208,12 @@ class ClosedLoopResult:
                        "and were not used (the estimate was predicted through them)")
         radius = stats.get("dq_loop_spectral_radius")
         if radius is not None and radius >= 1.0:
+            why = ("it was designed on the quasi-static torque law"
+                   if stats.get("dq_loop_design_law", "vf") == "vf" else
+                   "it was designed on those dynamics with fewer modes than the plant's")
             out.append(f"{self.name}: its feedback's linear loop on the plant with the induction "
                        f"machine's flux dynamics is unstable (spectral radius {radius:.4f} at "
-                       "standstill): it was designed on the quasi-static torque law")
+                       f"standstill): {why}")
         if stats.get("estimates_at_range_edge"):
             out.append(f"{self.name}: {stats['estimates_at_range_edge']} arm estimates at the edge "
                        f"of the estimator's range (+/-{100 * stats['estimator_band']:.0f} % "
