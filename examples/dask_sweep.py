@@ -16,7 +16,8 @@ if __name__ == "__main__":
     out = Path(sys.argv[1] if len(sys.argv) > 1 else ".")
     design = mc.load_design()
     points = grid_points([parse_axis("arm.youngs_modulus=150e9:250e9:8")])
-    with LocalCluster(n_workers=2, threads_per_worker=1, dashboard_address=None) as cluster, \
+    # the scheduler's HTTP routes on a free port (":0"): two sweeps at once do not collide
+    with LocalCluster(n_workers=2, threads_per_worker=1, dashboard_address=":0") as cluster, \
             Client(cluster) as client:
         result = run_sweep(design, points, controller="ei", metric="residual_vibration",
                            executor=client.get_executor())

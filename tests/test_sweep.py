@@ -43,8 +43,10 @@ def test_dask_local_cluster_gives_the_local_numbers(seed):
     distributed = pytest.importorskip("dask.distributed")
     points = grid_points([parse_axis("arm.youngs_modulus=170e9:230e9:4")])
     local = run_sweep(seed, points, controller="ei", metric="residual_vibration", workers=2)
+    # ":0": a free port for the scheduler's HTTP routes (with None they still bind 8787, and
+    # two test runs at once collide: "Port 8787 is already in use")
     with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
-                                  dashboard_address=None) as cluster, \
+                                  dashboard_address=":0") as cluster, \
             distributed.Client(cluster) as client:
         remote = run_sweep(seed, points, controller="ei", metric="residual_vibration",
                            executor=client.get_executor())
@@ -132,8 +134,10 @@ def test_the_re_planning_mpc_gives_the_same_files_on_every_executor(seed, tmp_pa
         with ThreadPoolExecutor(threads) as pool:
             runs[f"threads{threads}"] = files(f"threads{threads}", executor=pool)
     runs["processes"] = files("processes", workers=2)
+    # ":0": a free port for the scheduler's HTTP routes (with None they still bind 8787, and
+    # two test runs at once collide: "Port 8787 is already in use")
     with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
-                                  dashboard_address=None) as cluster, \
+                                  dashboard_address=":0") as cluster, \
             distributed.Client(cluster) as client:
         runs["dask"] = files("dask", executor=client.get_executor())
     with ThreadPoolExecutor(2) as pool:
