@@ -305,7 +305,7 @@ def simulate_move(setup: ControllerSetup, plant_design: Design, spec: MoveSpec, 
             setup.lqg, plant_design, modes=spec.plant_modes,
             delay_samples=delay_samples or None)
         result.controller_stats["dq_loop_design_law"] = (
-            setup.spec.model_law if setup.spec is not None and setup.spec.model_law else "vf")
+            setup.spec.linear_law if setup.spec is not None else "vf")
     return result
 
 def move_limits(design: Design, spec: MoveSpec, *, robust: bool = True) -> MachineLimits:

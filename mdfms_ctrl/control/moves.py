@@ -183,6 +183,10 @@ def slip_speed_for_torque(model: CoupledModel, torque: NDArray[np.float64]) -> N
 
     ``vf`` and ``seed`` (at its small-slip gradient at the rated frequency): ``M / k_vf``.
     ``kloss``: the small root of ``2 M_b x / (1 + x^2) = M``, ``x = omega_sl / omega_sm``.
+    ``dq`` (a linear model on the machine's flux dynamics): ``M / k_vf`` too, its steady state:
+    the machine's steady torque is the design's Kloss curve, so its flux equations linearised at
+    standstill have the small-slip gradient ``k_vf`` (docs/model.md); the command is the
+    quasi-static one, and the flux's lag is the model's to answer.
     """
     c = model.drive
     torque = np.asarray(torque, dtype=float)

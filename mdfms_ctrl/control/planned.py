@@ -191,7 +191,7 @@ def validated_design_modes(design: Design, spec: MoveSpec) -> int:
         trial = replace(spec, design_modes=modes)
         plan = plan_for_move(design_model(design, trial), trial)
         if plan_residual_on_plant(plan, design, spec.plant_modes,
-                                  spec.model_law or "vf") <= allowed:
+                                  spec.linear_law) <= allowed:
             break
         modes += 1
     return modes
@@ -290,7 +290,7 @@ def replanning_mpc(design: Design, spec: MoveSpec, weights: LQGWeights | None,
                     j_max=move.j_max, guess=guess, prefix=prefix,
                     tip_grace=tip_grace_samples(settings, spec.dt),
                     end_model=build_model(arm, modes=spec.reference_modes, coupling="two-way",
-                                          torque_law=spec.model_law or "vf")).duration))
+                                          torque_law=spec.linear_law)).duration))
             except SolverError:  # no re-plan for that arm: the curve ends at the last one
                 break
         return done[1:]
@@ -332,7 +332,7 @@ def replanning_mpc(design: Design, spec: MoveSpec, weights: LQGWeights | None,
                                    band=spec.robust_band,
                                    mpc_for=mpc_for if settings.retune != math.inf else None,
                                    settings=settings, clock=spec.latency,
-                                   law=spec.model_law or "vf")
+                                   law=spec.linear_law)
         durations = [(0.0, planned.duration)] + [p for chain in chains for p in chain.result()]
     controller.set_durations(durations)
     return ControllerSetup(name="mpc-replan", controller=controller,
@@ -344,7 +344,7 @@ def deviation_design(design: Design, spec: MoveSpec, weights: LQGWeights | None,
     (``reference_modes`` modes) that predicts the plan: shared by the LQR, LQG and MPC."""
     spec = spec.for_controller("lqg", design)
     reference_model = build_model(design, modes=spec.reference_modes, coupling="two-way",
-                                  torque_law=spec.model_law or "vf")
+                                  torque_law=spec.linear_law)
     return (filter_design(design, spec, weights, margins=margins),
             linear_model(reference_model, supply_freq=0.0, dt=spec.dt)[:, "supply_freq"])
 
@@ -354,7 +354,7 @@ def filter_design(design: Design, spec: MoveSpec, weights: LQGWeights | None, *,
     roll-off and delay)."""
     spec = spec.for_controller("lqg", design)
     filter_model = build_model(design, modes=spec.lqg_modes, coupling="two-way",
-                               torque_law=spec.model_law or "vf")
+                               torque_law=spec.linear_law)
     return design_lqg(filter_model, spec.dt, weights or LQGWeights(), margins=margins,
                       strain_roll_off=spec.roll_off, delay=spec.compute_delay)
 

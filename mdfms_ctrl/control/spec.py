@@ -400,6 +400,13 @@ class MoveSpec:
         controller has it from :meth:`for_controller`)."""
         return self.strain_roll_off or None
 
+    @property
+    def linear_law(self) -> str:
+        """The torque law the controller's linear models are built on: ``model_law``, ``"vf"``
+        where the spec states none (a spec for a controller has it from :meth:`for_controller`,
+        by :func:`flux_model_law`)."""
+        return self.model_law or "vf"
+
     def check_drive(self, design: Design) -> None:
         """Refuse a move the drive cannot make, with the number that fails and what to change:
         a speed past the slider's at ``drive.max_frequency`` (synchronous, no slip: an upper
@@ -501,7 +508,7 @@ def design_model(design: Design, spec: MoveSpec) -> CoupledModel:
     if modes is None:  # the rule for_controller takes it by
         modes = design_modes(design, spec.a_max, Tolerances().tip, plant_modes=spec.plant_modes)
     return build_model(design, modes=modes, coupling="two-way",
-                       torque_law=spec.model_law or "vf")
+                       torque_law=spec.linear_law)
 
 
 def flux_model_law(name: str, design: Design) -> str:
