@@ -119,15 +119,24 @@ def run_controller(design_map: dict, controller: str) -> dict:
     return out
 
 
-def limits_of(design_map: dict) -> dict:
-    """The machine's limits of its own move (picklable)."""
+def limits_of(design_map: dict, robust: bool = True) -> dict:
+    """The machine's limits of its own move (picklable); ``robust=False`` leaves out the robust
+    open-loop minimum (its band's linear program is most of the time)."""
     from mdfms_ctrl.control.controllers import move_limits
     from mdfms_ctrl.model.parameters import design_from_mapping
     from mdfms_ctrl.threads import single_threaded_blas
 
     design = design_from_mapping(design_map)
     with single_threaded_blas():
-        return move_limits(design, mc.MoveSpec.for_design(design)).as_json()
+        return move_limits(design, mc.MoveSpec.for_design(design), robust=robust).as_json()
+
+
+def mpc_twin(design: mc.Design) -> str:
+    """The controller the default ``mpc`` is on ``design`` (``make_controller``): the re-planning
+    MPC where the design states a first-mode uncertainty, else the bank. Designed from the same
+    spec, it makes the same run, so the family tests run it once (tests/test_replanning.py holds
+    the two equal)."""
+    return "mpc-replan" if design.model.first_mode_uncertainty else "mpc-bank"
 
 
 def rigid_time(spec: mc.MoveSpec) -> float:

@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from machines import limits_of, random_machine, run_controller
+from machines import limits_of, mpc_twin, random_machine, run_controller
 
 import mdfms_ctrl as mc
 from mdfms_ctrl.model.parameters import design_to_mapping
@@ -38,16 +38,25 @@ KNOWN = {
 
 @pytest.fixture(scope="module")
 def family() -> dict[str, dict]:
-    """Every controller's run and the limits of every machine, on two worker processes."""
-    maps = {m: design_to_mapping(mc.load_design(ROOT / "designs" / "machines" / f"{m}.toml"))
-            for m in MACHINES}
+    """Every controller's run and the limits of every machine, on two worker processes. The
+    default ``mpc`` is run once, as the controller it is on that machine (:func:`mpc_twin`,
+    from the same spec)."""
+    designs = {m: mc.load_design(ROOT / "designs" / "machines" / f"{m}.toml") for m in MACHINES}
+    maps = {m: design_to_mapping(d) for m, d in designs.items()}
+    twins = {m: mpc_twin(d) for m, d in designs.items()}
+    for m, design in designs.items():
+        spec = mc.MoveSpec.for_design(design)
+        assert spec.for_controller("mpc", design) == spec.for_controller(twins[m], design), m
     with ProcessPoolExecutor(max_workers=2) as pool:
         limits = {m: pool.submit(limits_of, maps[m]) for m in MACHINES}
         runs = {(m, c): pool.submit(run_controller, maps[m], c)
-                for m in MACHINES for c in mc.CONTROLLERS}
-        return {m: {"limits": limits[m].result(),
-                    "runs": {c: runs[(m, c)].result() for c in mc.CONTROLLERS}}
+                for m in MACHINES for c in mc.CONTROLLERS if c != "mpc"}
+        done = {m: {"limits": limits[m].result(),
+                    "runs": {c: runs[(m, c)].result() for c in mc.CONTROLLERS if c != "mpc"}}
                 for m in MACHINES}
+    for m, machine in done.items():
+        machine["runs"]["mpc"] = {**machine["runs"][twins[m]], "controller": "mpc"}
+    return done
 
 
 def check(machine: dict, target: str) -> None:
@@ -97,7 +106,7 @@ def draws() -> list[dict]:
     rng = np.random.default_rng(RANDOM_SEED)
     maps = [design_to_mapping(random_machine(rng)) for _ in range(RANDOM_MACHINES)]
     with ProcessPoolExecutor(max_workers=2) as pool:
-        limits = [pool.submit(limits_of, m) for m in maps]
+        limits = [pool.submit(limits_of, m, False) for m in maps]  # no robust-plan here
         runs = [{c: pool.submit(run_controller, m, c) for c in RANDOM_CONTROLLERS} for m in maps]
         return [{"design": m, "limits": lim.result(),
                  "runs": {c: f.result() for c, f in r.items()}}

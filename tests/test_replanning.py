@@ -714,10 +714,15 @@ def test_an_uncertain_design_makes_mpc_re_plan(tmp_path):
     for name, design in (("mpc", certain), ("mpc-bank", uncertain)):
         bank = mc.make_controller(name, design, bank_spec)
         assert bank.name == name and isinstance(bank.controller, AdaptiveMPC)
+    # the same run as the controller it is (the machine family's tests run that one only)
+    for design, twin, spec in ((certain, "mpc-bank", bank_spec), (uncertain, "mpc-replan", SPEC)):
+        runs = [mc.simulate_move(mc.make_controller(name, design, spec, replan_settings=(
+            ReplanSettings(late="on-time"))), DESIGN, spec) for name in ("mpc", twin)]
+        assert np.array_equal(runs[0].sampled["supply_freq"], runs[1].sampled["supply_freq"])
     setup = mc.make_controller("mpc", uncertain, SPEC,
                                replan_settings=ReplanSettings(late="on-time"))
     assert setup.name == "mpc" and isinstance(setup.controller, ReplanningMPC)
-    assert mc.simulate_move(setup, DESIGN, SPEC).metrics.settling_time <= 1.56
+    assert runs[0].metrics.settling_time <= 1.56
     picked = mc.simulate_move(setup, DESIGN, SPEC, payload_change=(0.0, 0.15))
     assert picked.metrics.settling_time <= 1.9
     with pytest.raises(mc.ParameterError, match="first_mode_uncertainty"):
