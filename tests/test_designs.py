@@ -35,8 +35,9 @@ LONGEST_FIRST = ("mpc.py", "robustness.py", "shaping.py", "bode.py", "seed_figur
 """The scripts by their run time (quiet 2-core machine: 24, 15, 11, 8, 7, 5 s), the order they are
 started in, two at a time."""
 
-SLOW_SCRIPTS = ("mpc.py", "robustness.py")
-"""The two longest, run with the slow checks (the others: 20 s of wall time in the main suite)."""
+SLOW_SCRIPTS = ("mpc.py", "robustness.py", "shaping.py")
+"""The three longest, run with the slow checks (the others: about 10 s of wall time in the main
+suite; shaping.py's settling bands, seven shapers' bisections, took 37-46 s there)."""
 
 
 def _run_scripts(scripts: tuple[str, ...], tmp_path_factory) -> dict[str, Path]:
@@ -94,8 +95,9 @@ def test_long_design_script(ran_slow, script, outputs):
     _check_outputs(ran_slow[script], outputs)
 
 
-def test_shaping_script_reports_every_band(ran):
-    rows = json.loads((ran["shaping.py"] / "shaping_metrics.json").read_text())
+@pytest.mark.slow
+def test_shaping_script_reports_every_band(ran_slow):
+    rows = json.loads((ran_slow["shaping.py"] / "shaping_metrics.json").read_text())
     for row in rows:
         if row["controller"] != "unshaped":
             assert row["band_low_pct"] is not None and row["band_low_pct"] <= 0

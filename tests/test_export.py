@@ -295,7 +295,8 @@ def mpc_export(seed, tmp_path_factory, request):
     assert setup.controller.delay == spec.compute_delay
     folder = tmp_path_factory.mktemp("mpc_c")
     files = export_controller(setup, seed, spec, fmt="c", out_dir=folder)
-    return setup, spec, folder, files
+    library = _build_all(folder) if shutil.which("cc") else None  # once: compiling takes seconds
+    return setup, spec, files, library
 
 
 def _build_all(folder) -> ctypes.CDLL:
@@ -313,7 +314,7 @@ def test_mpc_in_c_equals_python_step_for_step(seed, mpc_export):
     on the same solver on a recorded off-nominal run (the loop delayed as the controller was
     designed for): the same commands to 1e-6 Hz (OSQP's tolerances rule; DAQP's measured 2e-14),
     a NaN sample predicted through and counted."""
-    setup, spec, folder, files = mpc_export
+    setup, spec, files, library = mpc_export
     solver_files = ({"daqp.c", "api.h", "DAQP_LICENSE"} if spec.mpc_solver == "daqp"
                     else {"mdfms_workspace.c", "osqp.h"})
     assert {"mdfms_controller.h", "mdfms_controller.c", "CMakeLists.txt", "mpc.json",
@@ -323,7 +324,6 @@ def test_mpc_in_c_equals_python_step_for_step(seed, mpc_export):
     python = mc.simulate_move(dataclass_replace(setup, recorder), plant, spec,
                               delay_samples=spec.compute_delay)
     assert python.controller_stats["fallbacks"] == 0
-    library = _build_all(folder)
     controller = CController(library, spec.dt)
     controller.reset()
     commands = [library.mdfms_step(t, pos, strain) for t, pos, strain in recorder.seen]
@@ -347,9 +347,14 @@ def test_mpc_in_c_equals_python_step_for_step(seed, mpc_export):
 
 @needs_cc
 def test_mpc_in_c_settles_the_move_in_closed_loop_as_python_does(seed, mpc_export):
-    setup, spec, folder, _ = mpc_export
-    library = _build_all(folder)
-    _settles_as_python_does(setup, spec, library, (seed, mc.scale_first_mode(seed, 0.09)))
+    """On the seed and a stiffer arm for the default export; the variants, whose commands equal
+    Python's step for step above, on the stiffer arm alone."""
+    setup, spec, _, library = mpc_export
+    default = (setup.lqg.roll_off is not None and spec.compute_delay == 0
+               and spec.mpc_solver == "osqp")
+    plants = (seed, mc.scale_first_mode(seed, 0.09)) if default else (
+        mc.scale_first_mode(seed, 0.09),)
+    _settles_as_python_does(setup, spec, library, plants)
 
 
 @pytest.mark.parametrize("plant_modes", [6, 4])
