@@ -136,7 +136,7 @@ def test_poorer_records_degrade_gracefully_and_the_intervals_grow(seed, test_com
         assert "gauge.strain_gain" in result.held
 
 
-@pytest.mark.parametrize("controller", ["zv", "mpc-bank"])
+@pytest.mark.parametrize("controller", ["zv", pytest.param("mpc-bank", marks=pytest.mark.slow)])
 def test_calibrated_design_settles_as_the_true_design_does(seed, test_command, controller):
     error, tip, zeta, gain = RIGS[3]
     rig = _rig(seed, error, tip, zeta)

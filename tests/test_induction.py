@@ -177,6 +177,7 @@ def test_the_nameplate_comes_back_from_the_estimated_circuit(name):
     assert best.x / sync == pytest.approx(c.critical_slip, rel=1e-5)
 
 
+@pytest.mark.slow  # two robust plans on the dq plant (9-17 s)
 def test_the_drive_aware_robust_plan_holds_on_the_flux_inverter():
     """The seed's robust plan on the dq plant under the flux-holding inverter: with the command
     inverted through the machine's flux dynamics (the design says dq) it settles within 3 % of
@@ -246,6 +247,7 @@ def test_the_lqgs_loop_on_the_linearised_dq_plant_is_stable_under_both_inverters
         assert closed_loop_spectral_radius(lqg, dq) < 1.0, inverter
 
 
+@pytest.mark.slow  # two LQG runs on the dq plant (8-16 s)
 def test_a_feedback_unstable_on_the_dq_plant_is_said_so():
     """The long steel arm's LQG (designed on the quasi-static law) on the dq plant under the
     flux-holding inverter: its linear loop there has a pole outside the unit circle, and the run

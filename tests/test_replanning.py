@@ -464,6 +464,7 @@ class SlowComputer:
         return self.now
 
 
+@pytest.mark.slow  # two MPC runs on the wall clock (7-18 s)
 def test_a_replan_that_comes_too_late_is_dropped_and_counted():
     """On the wall clock, with a latency of one sample, no re-plan can be ready (one takes tens of
     milliseconds on any computer): each is dropped, and the loop is the nominal MPC's, sample for
@@ -698,6 +699,7 @@ def test_its_filter_is_stable_on_lightly_damped_arms_across_the_band(replanning)
     assert closed_loop_spectral_radius(default, soft) > 1.0
 
 
+@pytest.mark.slow  # six MPC runs (11 s): it holds the machine-family tests' single mpc run
 def test_an_uncertain_design_makes_mpc_re_plan(tmp_path):
     """``model.first_mode_uncertainty`` above 0 (the seed design states 0.3) turns the default
     ``mpc`` into the re-planning MPC: the nominal move as fast as the bank's, the part picked at

@@ -43,8 +43,9 @@ def _radau(model, t, f_of_t):
     return np.hstack(pieces)
 
 
-@pytest.mark.parametrize("law", ["vf", "kloss", "seed"])
-@pytest.mark.parametrize("coupling", ["one-way", "two-way"])
+@pytest.mark.parametrize(("coupling", "law"), [
+    ("two-way", "vf"), ("two-way", "kloss"), ("two-way", "seed"), ("one-way", "kloss"),
+    *(pytest.param("one-way", law, marks=pytest.mark.slow) for law in ("vf", "seed"))])
 def test_fixed_step_matches_radau(seed, law, coupling):
     model = build_model(seed, modes=3, coupling=coupling, torque_law=law)
 

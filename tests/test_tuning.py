@@ -243,6 +243,7 @@ def test_the_design_model_has_the_modes_its_plan_needs(seed):
         assert (predicted <= 0.5e-4) == settled
 
 
+@pytest.mark.slow  # LQG designs on three machines (9-15 s)
 def test_the_lqg_tracks_zvd_where_it_fits_the_budget_else_the_plan(seed):
     """The rule's boundary is 25 % past the limit; the seed's ZVD-shaped move (1.902 s against its
     1.532 s limit) fits it, the 1.25 Hz arm's (a first-mode period, 0.8 s, on a 2.3 s move) does
