@@ -143,3 +143,53 @@ def test_lqg_filter_advances_with_the_applied_command_and_holds_its_integral(see
         u_prev = u
     assert slow.clipped_commands == 40
     assert slow._z == 0.0  # held throughout
+
+
+def _linear_strain(design, command, dt):
+    """python-control's response of the six-mode linear V/f model (a zero-order hold) to the
+    command: the root strain at each sample's start."""
+    sys = linear_model(build_model(design, modes=6, coupling="two-way", torque_law="vf"),
+                       supply_freq=0.0, dt=dt)["root_strain", "supply_freq"]
+    return ct.forced_response(sys, T=np.arange(len(command)) * dt, U=command).outputs
+
+
+def test_simulated_strain_is_the_linear_models_on_a_gentle_move(seed):
+    """A 10 mm move at 0.2 m/s^2: the drive slews each step in a fiftieth of a sample and the
+    torque stays far below the Kloss curve's knee, so the nonlinear plant's strain under the
+    command is the linear model's (an independent implementation: python-control's
+    forced_response), within 1 % of its peak (0.22 % measured, the friction's share among it)."""
+    from mdfms_ctrl.control.moves import frequency_command, simulated_strain, trapezoidal_move
+
+    move = trapezoidal_move(0.01, 0.02, 0.2)
+    model = build_model(seed, modes=2, coupling="two-way", torque_law="vf")
+    command = frequency_command(model, move, DT, round(move.duration / DT) + 100)
+    plant = build_model(seed, modes=6, coupling="two-way", torque_law="kloss")
+    strain = simulated_strain(plant, command, DT)
+    linear = _linear_strain(seed, command, DT)
+    peak = np.max(np.abs(linear))
+    assert peak > 1e-6
+    assert np.max(np.abs(strain - linear)) <= 0.01 * peak
+
+
+def test_the_feedbacks_filter_expects_the_strain_of_the_drive_it_commands():
+    """On the strongly excited random draw 1 (a 1.29 m steel arm whose tip swings 36 mm) the
+    linear model's strain under the LQG's command is more than 1 % of the peak off the nonlinear
+    plant's (2.5 % measured: the drive's slew within each sample and the torque curve), and the
+    LQG's filter expects the nonlinear one over the move (its position, the linear model's: where
+    the slider is to be)."""
+    from machines import random_machine
+
+    from mdfms_ctrl.control.moves import simulated_strain
+    from mdfms_ctrl.control.spec import plant_for
+
+    rng = np.random.default_rng(2026)
+    design = [random_machine(rng) for _ in range(2)][1]
+    spec = MoveSpec.for_design(design)
+    setup = make_controller("lqg", design, spec)
+    controller, dt = setup.controller, setup.spec.dt
+    moving = round(setup.planned_duration / dt)
+    command = controller.feedforward[:moving]
+    strain = simulated_strain(plant_for(design, setup.spec), command, dt)
+    np.testing.assert_array_equal(controller.reference[1, :moving], strain)
+    linear = _linear_strain(design, controller.feedforward[:moving], dt)
+    assert np.max(np.abs(strain - linear)) > 0.01 * np.max(np.abs(strain))

@@ -114,10 +114,6 @@ def draws() -> list[dict]:
 
 
 RANDOM_KNOWN = {
-    # draw 1: a 0.49 m move exciting 36 mm of tip deflection: its ZVD reference would end 31 %
-    # past the limit, and on the plan the feedback's corrections of the reference model's
-    # mismatch leave 0.11 mm after the plan's end (26.1 % over)
-    "lqg": [1],
     # draw 4: a 0.34 m strip 1.3 mm thick under a 0.55 kg end effector (first mode 1.78 Hz, 198
     # tolerances of quasi-static deflection): the plan is 4.1 % over the limit; its two-mode
     # model's first mode is 0.15 % stiff (141 um left on the plant), the three-mode plan it takes
@@ -141,6 +137,19 @@ def test_random_machines_from_the_familys_ranges(draws):
             if not _meets(name, run, free):
                 misses.setdefault(name, []).append(i)
     assert misses == RANDOM_KNOWN, misses
+
+
+def test_the_bank_tracks_the_strongly_excited_draw(draws):
+    """Draw 1, a 0.49 m move that swings a 1.29 m steel arm's tip 36 mm: the bank's filter
+    expects the strain the nonlinear model makes under the drive's command (its slew within each
+    sample, the torque curve, six modes), and its nominal member settles within 3 % of the limit.
+    Expecting the linear zero-order-hold model's strain, 2.5 % of the peak off, it was
+    18.3 % over: the filter took the difference for a deviation and steered the move off its plan
+    (docs/controllers.md, "The reference's strain")."""
+    run = run_controller(draws[1]["design"], "mpc-bank")
+    free = draws[1]["limits"]["vibration_free_minimum_s"]
+    assert "error" not in run and not run["broken"], run
+    assert run["settling"] is not None and run["settling"] <= 1.03 * free, (run, free)
 
 
 def _meets(name: str, run: dict, free: float) -> bool:

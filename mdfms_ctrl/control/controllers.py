@@ -39,7 +39,7 @@ from ..model.plant import CoupledModel, build_model, coupled_modes
 from ..threads import single_threaded_blas
 from .limits import MachineLimits, machine_limits
 from .lqg import LQGController, LQGWeights, ModalProjector, closed_loop_spectral_radius
-from .moves import FeedforwardController, Move, frequency_command
+from .moves import FeedforwardController, Move, frequency_command, simulated_strain
 from .planned import (
     deviation_design,
     mpc_bank,
@@ -218,7 +218,7 @@ def _design_controller(name: str, design: Design, spec: MoveSpec, *,
         shaper = zvd_reference(design, spec)
         move = shape_move(base, shaper)
         samples = math.ceil(move.duration / spec.dt) + 1
-        feedforward = frequency_command(drive_model, move, spec.dt, samples)
+        feedforward = move_command = frequency_command(drive_model, move, spec.dt, samples)
         # the reference model (V/f, linear, no friction) is driven by the V/f command of the same
         # motion, as the MPC's is by its V/f plan: one consistent reference (docs/notes, note 5)
         model_command = frequency_command(model, move, spec.dt, samples, friction=False)
@@ -227,15 +227,17 @@ def _design_controller(name: str, design: Design, spec: MoveSpec, *,
         planned = plan_for_move(model, spec)
         move = planned_move(spec, planned.duration)
         rest_after = np.zeros(round(spec.settle_time / spec.dt))
-        feedforward = np.concatenate([drive_command(planned, model, machine=plant_law(design)),
-                                      rest_after])
+        move_command = drive_command(planned, model, machine=plant_law(design))
+        feedforward = np.concatenate([move_command, rest_after])
         model_command = np.concatenate([planned.command, rest_after])
     rest = np.zeros(spec.compute_delay)  # the move starts when the first command arrives
+    moving = len(rest) + len(move_command)  # the move's samples, before the rest after it
     feedforward, model_command = (np.concatenate([rest, feedforward]),
                                   np.concatenate([rest, model_command]))
     controller: Controller = (FullStateLQR if name == "lqr" else LQGController)(
         lqg, feedforward, reference, model_command=model_command,
-        max_frequency=design.drive.max_frequency, max_rate=design.drive.max_frequency_rate)
+        max_frequency=design.drive.max_frequency, max_rate=design.drive.max_frequency_rate,
+        strain=simulated_strain(plant_for(design, spec), feedforward[:moving], spec.dt))
     return ControllerSetup(name=name, controller=controller, move=move, shaper=shaper, lqg=lqg)
 
 class FullStateLQR(LQGController):

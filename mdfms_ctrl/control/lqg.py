@@ -532,6 +532,10 @@ class LQGController:
         feedforward itself, when the drive and the reference model share one torque law).
     max_frequency, max_rate
         The drive's limits, Hz and Hz/s (default: none).
+    strain
+        The root strain the filter is to expect over the first samples, in place of the
+        reference model's prediction (:func:`~mdfms_ctrl.control.moves.simulated_strain`: the
+        nonlinear model's under the feedforward); default: the reference model's throughout.
 
     The design's computation delay ``d`` (``design.delay``: the command computed from sample
     ``k``'s measurement reaches the drive at ``k + d``) is predicted across: the regulator acts on
@@ -543,7 +547,8 @@ class LQGController:
     def __init__(self, design: LQGDesign, feedforward: NDArray[np.float64],
                  reference_model: ct.StateSpace | None = None, *,
                  model_command: NDArray[np.float64] | None = None,
-                 max_frequency: float = math.inf, max_rate: float = math.inf) -> None:
+                 max_frequency: float = math.inf, max_rate: float = math.inf,
+                 strain: NDArray[np.float64] | None = None) -> None:
         self.design = design
         self.dt = design.dt
         self.delay = design.delay
@@ -564,6 +569,9 @@ class LQGController:
                 f"reference model sample time {reference.dt} s differs from the design's {self.dt} s"
             )
         self.reference_states, self.reference = run_reference(reference, driven)
+        if strain is not None:
+            self.reference[1, :len(strain)] = check_array("strain", strain, "-")[
+                :self.reference.shape[1]]
         self._a, self._b, self._c, self._m = design.filter_matrices
         self._pos = self._c[0]
         self._kx, self._kz = design.regulator_gains

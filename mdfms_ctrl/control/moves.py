@@ -29,6 +29,8 @@ from ..checks import check_array, check_integer, check_number
 from ..errors import ParameterError
 from ..model.closed_loop import Measurement
 from ..model.plant import CoupledModel
+from ..model.simulate import FixedStepIntegrator
+from .drive_inversion import PLANT_STEP
 
 __all__ = [
     "MAX_COMMAND_SAMPLES",
@@ -37,6 +39,7 @@ __all__ = [
     "Move",
     "frequency_command",
     "s_curve_move",
+    "simulated_strain",
     "slip_speed_for_torque",
     "trapezoidal_move",
 ]
@@ -255,3 +258,32 @@ class FeedforwardController:
     def stats(self) -> dict[str, Any]:
         """Nothing to report for an open-loop playback."""
         return {"samples": len(self.command)}
+
+
+def simulated_strain(plant: CoupledModel, command: NDArray[np.float64], dt: float
+                     ) -> NDArray[np.float64]:
+    """The root strain of the nonlinear model ``plant`` at the start of each sample of ``command``
+    (Hz, one per ``dt`` s, played open loop from rest), without sensor noise: what a feedback
+    controller's filter should expect of the gauge along its plan.
+
+    The linear zero-order-hold model a reference is predicted on leaves out what the drive does
+    within a sample (it slews to each command at its rate limit, with the motor's lag behind it),
+    the torque curve and the modes past the design model's. On a strongly excited arm that is a
+    per cent or more of the strain's peak, many settling tolerances of tip deflection, and a filter
+    that takes it for a deviation steers the move off its plan (docs/controllers.md, "The
+    reference's strain")."""
+    samples = len(command)
+    substeps = max(1, math.ceil(dt / PLANT_STEP - 1e-9))
+    h = dt / substeps
+    # the plant's own integrator over the whole command at once, as the closed loop steps it
+    # (in the compiled loop where the process has loaded it, load_compiled_loop: 1 ms for the
+    # seed's plan against 60 ms in Python)
+    integrator = FixedStepIntegrator(plant, h, steps=len(command) * substeps)
+    drive = plant.design.drive
+    held = np.repeat(np.clip(np.asarray(command, dtype=float), -drive.max_frequency,
+                             drive.max_frequency), substeps)
+    states = np.zeros((plant.n_states, len(held) + 1))
+    integrator.advance(np.zeros(plant.n_states), held, 0.0, np.zeros(len(held)), states,
+                       np.empty(len(held) + 1), 0, max_rate_step=drive.max_frequency_rate * h,
+                       torques=np.zeros(len(held) + 1))
+    return plant.output_matrices()[0][4] @ states[:, :samples * substeps:substeps]

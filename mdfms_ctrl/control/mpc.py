@@ -567,16 +567,23 @@ def _soft_reference(ref: MPCReference, kinds: NDArray, index: NDArray) -> NDArra
 
 def build_reference(design: LQGDesign, reference_model, feedforward: NDArray, *, ratio: float,
                     pole_pairs: int, dt: float, padding: int,
-                    model_command: NDArray | None = None) -> MPCReference:
+                    model_command: NDArray | None = None,
+                    strain: NDArray | None = None) -> MPCReference:
     """Run the plan through the nominal reference model and tabulate what the constraints need.
 
     ``model_command`` is the command that produces the planned motion on the (V/f) reference model,
     when the ``feedforward`` sent to the drive differs from it (a Kloss-compensated plan).
+    ``strain`` is the root strain the filter is to expect over its first samples in place of the
+    reference model's (:func:`~mdfms_ctrl.control.moves.simulated_strain`: the nonlinear model's
+    under the feedforward); past them, and for the slider's position throughout, the reference
+    model's (the position it is to reach, the arm at rest).
     """
     ff = np.concatenate([np.asarray(feedforward, dtype=float), np.zeros(padding)])
     driven = ff if model_command is None else np.concatenate(
         [np.asarray(model_command, dtype=float), np.zeros(padding)])
     states, measured = run_reference(reference_model, driven)
+    if strain is not None:
+        measured[1, :len(strain)] = strain
     labels = reference_model.output_labels
     c = reference_model.C
     outputs = c @ states[:, :-1]

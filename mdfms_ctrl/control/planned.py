@@ -27,9 +27,10 @@ from ..model.closed_loop import (
 from ..model.metrics import Tolerances
 from ..model.parameters import Design
 from ..model.plant import CoupledModel, build_model, linear_model, zoh_states
+from ..model.simulate import load_compiled_loop
 from .adaptive import AdaptiveMPC
 from .lqg import LQGDesign, LQGWeights, design_lqg
-from .moves import FeedforwardController, Move, trapezoidal_move
+from .moves import FeedforwardController, Move, simulated_strain, trapezoidal_move
 from .mpc import MPCController, MPCLimits, MPCReference, MPCSettings, build_reference
 from .planner import (
     MovePlan,
@@ -51,6 +52,7 @@ from .spec import (
     ControllerSetup,
     MoveSpec,
     design_model,
+    plant_for,
     plant_law,
     scale_first_mode,
 )
@@ -370,6 +372,9 @@ def mpc_bank(design: Design, spec: MoveSpec, weights: LQGWeights | None,
     inner half outward, its outer half inward from its end, and the stiff side; the nominal
     member's filter, reference and QP are built meanwhile."""
     spec = spec.for_controller("mpc-bank", design)
+    # every member's reference strain is a short run of the plant (simulated_strain): in the
+    # compiled loop, loaded once in a process, 1 ms each against 60 ms in Python
+    load_compiled_loop()
     planned = delayed_start(plan_for_move(design_model(design, spec), spec), spec.compute_delay)
     durations = {0.0: planned.duration}  # each member's plan's, for the next one's guess
     members: dict[float, tuple[MPCController, LQGDesign, MovePlan, ct.StateSpace]] = {}
@@ -446,9 +451,12 @@ def single_mpc(design: Design, spec: MoveSpec, weights: LQGWeights | None, *,
     settings = MPCSettings(horizon_samples=round(spec.mpc_horizon / spec.dt),
                            solver=spec.mpc_solver)
     padding = round((spec.settle_time + 1.0) / spec.dt) + settings.horizon_samples
-    reference = build_reference(lqg, reference_model, drive_command(planned, model),
+    feedforward = drive_command(planned, model)
+    reference = build_reference(lqg, reference_model, feedforward,
                                 ratio=model.ratio, pole_pairs=model.drive.pole_pairs, dt=spec.dt,
-                                padding=padding, model_command=planned.command)
+                                padding=padding, model_command=planned.command,
+                                strain=simulated_strain(plant_for(design, spec), feedforward,
+                                                        spec.dt))
     controller = MPCController(lqg, reference, mpc_limits(design, spec, model), settings,
                                pole_pairs=model.drive.pole_pairs, ratio=model.ratio)
     return controller, lqg, planned, reference_model
