@@ -17,7 +17,7 @@ from __future__ import annotations
 import logging
 
 from .control.bands import settling_band
-from .control.controllers import make_controller, simulate_move
+from .control.controllers import controller_for, make_controller, simulate_move
 from .control.cycles import Cycle, CycleResult, cycle_limit, run_cycle
 from .control.lqg import LQGController, LQGDesign, LQGWeights, bryson_weights, design_lqg
 from .control.moves import FeedforwardController, Move, frequency_command, s_curve_move, trapezoidal_move
@@ -65,6 +65,7 @@ __all__ = [
     "bryson_weights",
     "build_model",
     "clamped_free_roots",
+    "controller_for",
     "coupled_modes",
     "cycle_limit",
     "default_sample_time",

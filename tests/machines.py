@@ -131,14 +131,6 @@ def limits_of(design_map: dict, robust: bool = True) -> dict:
         return move_limits(design, mc.MoveSpec.for_design(design), robust=robust).as_json()
 
 
-def mpc_twin(design: mc.Design) -> str:
-    """The controller the default ``mpc`` is on ``design`` (``make_controller``): the re-planning
-    MPC where the design states a first-mode uncertainty, else the bank. Designed from the same
-    spec, it makes the same run, so the family tests run it once (tests/test_replanning.py holds
-    the two equal)."""
-    return "mpc-replan" if design.model.first_mode_uncertainty else "mpc-bank"
-
-
 def rigid_time(spec: mc.MoveSpec) -> float:
     """The unshaped trapezoid's duration, s."""
     from mdfms_ctrl.control.planner import rigid_minimum_time

@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from machines import limits_of, mpc_twin, random_machine, run_controller
+from machines import limits_of, random_machine, run_controller
 
 import mdfms_ctrl as mc
 from mdfms_ctrl.model.parameters import design_to_mapping
@@ -39,11 +39,11 @@ KNOWN = {
 @pytest.fixture(scope="module")
 def family() -> dict[str, dict]:
     """Every controller's run and the limits of every machine, on two worker processes. The
-    default ``mpc`` is run once, as the controller it is on that machine (:func:`mpc_twin`,
-    from the same spec)."""
+    default ``mpc`` is run once, as the controller it is on that machine
+    (:func:`~mdfms_ctrl.control.controllers.controller_for`, from the same spec)."""
     designs = {m: mc.load_design(ROOT / "designs" / "machines" / f"{m}.toml") for m in MACHINES}
     maps = {m: design_to_mapping(d) for m, d in designs.items()}
-    twins = {m: mpc_twin(d) for m, d in designs.items()}
+    twins = {m: mc.controller_for("mpc", d) for m, d in designs.items()}
     for m, design in designs.items():
         spec = mc.MoveSpec.for_design(design)
         assert spec.for_controller("mpc", design) == spec.for_controller(twins[m], design), m

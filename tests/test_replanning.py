@@ -717,10 +717,16 @@ def test_an_uncertain_design_makes_mpc_re_plan(tmp_path):
         bank = mc.make_controller(name, design, bank_spec)
         assert bank.name == name and isinstance(bank.controller, AdaptiveMPC)
     # the same run as the controller it is (the machine family's tests run that one only)
-    for design, twin, spec in ((certain, "mpc-bank", bank_spec), (uncertain, "mpc-replan", SPEC)):
+    assert [mc.controller_for(name, certain) for name in ("mpc", "mpc-bank", "lqg")] == [
+        "mpc-bank", "mpc-bank", "lqg"]
+    for design, spec in ((certain, bank_spec), (uncertain, SPEC)):
+        twin = mc.controller_for("mpc", design)
         runs = [mc.simulate_move(mc.make_controller(name, design, spec, replan_settings=(
             ReplanSettings(late="on-time"))), DESIGN, spec) for name in ("mpc", twin)]
         assert np.array_equal(runs[0].sampled["supply_freq"], runs[1].sampled["supply_freq"])
+    assert twin == "mpc-replan"
+    with pytest.raises(mc.ParameterError, match="not one of"):
+        mc.controller_for("mpc2", uncertain)
     setup = mc.make_controller("mpc", uncertain, SPEC,
                                replan_settings=ReplanSettings(late="on-time"))
     assert setup.name == "mpc" and isinstance(setup.controller, ReplanningMPC)

@@ -67,6 +67,7 @@ __all__ = [
     "FullStateLQR",
     "broken_limits",
     "check_load_torque",
+    "controller_for",
     "controller_spec",
     "limits_of_run",
     "make_controller",
@@ -120,6 +121,18 @@ def shaper_modes(design: Design, spec: MoveSpec) -> list[tuple[float, float]]:
     converged = build_model(design, modes=spec.plant_modes, coupling="two-way", torque_law="vf")
     return coupled_modes(converged, 0.0)[: spec.design_modes]
 
+def controller_for(name: str, design: Design) -> str:
+    """The controller ``name`` is on ``design``: ``mpc`` is the re-planning MPC
+    (``mpc-replan``) where the design states a first-mode uncertainty
+    (``model.first_mode_uncertainty`` above 0: an arm not known well), else the adaptive bank
+    (``mpc-bank``); every other name is itself. :func:`make_controller` builds ``mpc`` as this
+    controller (the same spec, the same commands, named ``mpc``)."""
+    if name not in CONTROLLERS:
+        raise ParameterError(f"controller = {name!r} is not one of " + ", ".join(CONTROLLERS))
+    if name != "mpc":
+        return name
+    return "mpc-replan" if design.model.first_mode_uncertainty else "mpc-bank"
+
 def controller_spec(name: str, design: Design, spec: MoveSpec) -> MoveSpec:
     """The spec controller ``name`` is designed from on ``design``: the spec's fields left
     ``None`` by their rules (:meth:`~mdfms_ctrl.control.spec.MoveSpec.for_controller`), and for
@@ -160,8 +173,9 @@ def make_controller(name: str, design: Design, spec: MoveSpec, *,
     ``replan_settings`` are ``mpc-replan``'s (:class:`~mdfms_ctrl.control.replanning.ReplanSettings`).
     ``mpc`` is ``mpc-replan`` when the design states an uncertain arm
     (``model.first_mode_uncertainty`` above 0, as the seed design does), else ``mpc-bank``, the
-    adaptive bank. The spec's fields left ``None`` are the design's and the controller's
-    (:func:`controller_spec`); the setup keeps the spec it was made from (``setup.spec``)."""
+    adaptive bank (:func:`controller_for`). The spec's fields left ``None`` are the design's and
+    the controller's (:func:`controller_spec`); the setup keeps the spec it was made from
+    (``setup.spec``)."""
     if name not in CONTROLLERS:
         raise ParameterError(f"controller = {name!r} is not one of " + ", ".join(CONTROLLERS))
     if not isinstance(design, Design) or not isinstance(spec, MoveSpec):
@@ -200,9 +214,11 @@ def _design_controller(name: str, design: Design, spec: MoveSpec, *,
         return ControllerSetup(name=name, controller=FeedforwardController(command, spec.dt),
                                move=move, shaper=shaper,
                                ei_tolerance=tolerance if name.startswith("ei") else None)
-    if name == "mpc" and design.model.first_mode_uncertainty:  # its arm is not known well
-        return replace(replanning_mpc(design, spec, lqg_weights, replan_settings), name="mpc")
-    if name in ("mpc", "mpc-bank"):
+    if name == "mpc":
+        return replace(_design_controller(controller_for(name, design), design, spec,
+                                          lqg_weights=lqg_weights, progress=progress,
+                                          replan_settings=replan_settings), name="mpc")
+    if name == "mpc-bank":
         return replace(mpc_bank(design, spec, lqg_weights, progress), name=name)
     if name == "robust-plan":
         return robust_plan(design, spec)

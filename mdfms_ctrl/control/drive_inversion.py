@@ -29,6 +29,7 @@ from scipy import optimize
 from ..model.compiled_step import advance_dq_steps
 from ..model.induction import InductionMachine
 from ..model.plant import CoupledModel
+from ..model.simulate import PLANT_STEP
 
 __all__ = ["SETTLE_TIME_CONSTANTS", "dq_command"]
 
@@ -36,9 +37,6 @@ SETTLE_TIME_CONSTANTS = 5.0
 """Samples are added after the plan's end for this many of the machine's slowest electrical time
 constants (the rotor's ``L_sigma / R_R``; under the ``vf`` inverter the stator's ``L_M / R_s``),
 commanding the torque that holds the shaft at rest while the fluxes settle."""
-
-PLANT_STEP = 1e-3
-"""The step at which the drive's slew is taken, s (the simulated plant's ``max_step``)."""
 
 
 class _Sample(NamedTuple):

@@ -29,8 +29,7 @@ from ..checks import check_array, check_integer, check_number
 from ..errors import ParameterError
 from ..model.closed_loop import Measurement
 from ..model.plant import CoupledModel
-from ..model.simulate import FixedStepIntegrator
-from .drive_inversion import PLANT_STEP
+from ..model.simulate import PLANT_STEP, FixedStepIntegrator
 
 __all__ = [
     "MAX_COMMAND_SAMPLES",

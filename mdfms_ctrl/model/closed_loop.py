@@ -30,7 +30,7 @@ from ..checks import check_array, check_integer, check_number
 from ..errors import ParameterError, SolverError
 from .metrics import MoveMetrics, Tolerances, move_metrics
 from .plant import NONLINEAR_OUTPUTS, CoupledModel, build_model, state_projection
-from .simulate import FixedStepIntegrator, plant_outputs
+from .simulate import PLANT_STEP, FixedStepIntegrator, plant_outputs
 
 __all__ = [
     "MAX_SIMULATION_STEPS",
@@ -260,7 +260,7 @@ def run_closed_loop(
     duration: float,
     sensors: Sensors = Sensors(),
     load_torque: float | Callable[[float], float] = 0.0,
-    max_step: float = 1e-3,
+    max_step: float = PLANT_STEP,
     tolerances: Tolerances | None = None,
     name: str = "controller",
     delay_samples: int = 0,

@@ -48,8 +48,12 @@ from .drive import electromagnetic_torque
 from .induction import InductionMachine
 from .plant import FRICTION_SMOOTHING_SPEED, INPUTS, NONLINEAR_OUTPUTS, CoupledModel
 
-__all__ = ["COMPILED_FROM_STEPS", "FixedStepIntegrator", "compiled_loop_loaded", "kloss_levels",
-           "load_compiled_loop", "simulate", "slewed_step"]
+__all__ = ["COMPILED_FROM_STEPS", "PLANT_STEP", "FixedStepIntegrator", "compiled_loop_loaded",
+           "kloss_levels", "load_compiled_loop", "simulate", "slewed_step"]
+
+PLANT_STEP = 1e-3
+"""The closed loop's longest integration step, s (``run_closed_loop``'s ``max_step``): the plant
+within a controller's sample, and the drive's slew, are taken at this step."""
 
 
 _LAW_CODES = {"vf": 0, "kloss": 1}
