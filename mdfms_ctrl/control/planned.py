@@ -264,6 +264,7 @@ def replanning_mpc(design: Design, spec: MoveSpec, weights: LQGWeights | None,
     the arms at :data:`REPLAN_CURVE` (times ``robust_band``; the nominal plan's first samples kept,
     the planner's bound on the tip), whose durations the first re-plan interpolates between."""
     spec = spec.for_controller("mpc-replan", design)
+    load_compiled_loop()  # the re-plans' reference strains, short runs of the plant in the loop
     settings = settings or replan_settings(design)
     # with the roll-off the higher modes are out of the loop already: the shared weights then
     # settle the soft arms sooner (docs/notes, note 14)
@@ -334,7 +335,8 @@ def replanning_mpc(design: Design, spec: MoveSpec, weights: LQGWeights | None,
                                    band=spec.robust_band,
                                    mpc_for=mpc_for if settings.retune != math.inf else None,
                                    settings=settings, clock=spec.latency,
-                                   law=spec.linear_law)
+                                   law=spec.linear_law,
+                                   strain_plant=lambda arm: plant_for(arm_at(arm), spec))
         durations = [(0.0, planned.duration)] + [p for chain in chains for p in chain.result()]
     controller.set_durations(durations)
     return ControllerSetup(name="mpc-replan", controller=controller,

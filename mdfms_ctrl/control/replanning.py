@@ -57,10 +57,11 @@ from ..checks import check_integer, check_number
 from ..errors import ParameterError
 from ..model.closed_loop import Measurement
 from ..model.parameters import Design
-from ..model.plant import build_model, linear_model
+from ..model.plant import CoupledModel, build_model, linear_model
 from ..model.simulate import slewed_step
 from .estimation import Arm, ArmEstimator
 from .latency import LATE_CHOICES, ReplanLatency
+from .moves import simulated_strain
 from .mpc import MPCController, MPCReference, build_reference
 from .planner import MovePlan, drive_command, slewed_drive
 from .rebase import (
@@ -163,10 +164,13 @@ class ReplanSettings:
         model's and a late re-plan. 5 ms settled the Monte Carlo study's first-mode points a
         little sooner with the re-plans on time (p95 1.710 s for 1.720 s) but an arm whose
         re-plans all come 80 ms late in 2.04 s for 1.71 s (tests/test_replanning.py), and a soft
-        arm's feedback fell back more often. A pad in proportion to the estimated error near
-        the nominal arm saved 5-15 ms there on the seed, but on random machine 1 of the family's
-        seeded draws, where tracking the nominal plan leaves 0.1 mm, the near-nominal first
-        re-plan the pad longer is what settles the move at its plan's end (docs/notes, note 22).
+        arm's feedback fell back more often. The pad is in proportion to the estimated
+        first-mode error up to the curve's arm nearest the nominal one, whole from there on: a
+        first estimate biased a little off the nominal arm re-plans at the nominal length (the
+        seed's pick-and-place cycle 6.870 -> 6.855 s; its arms +/-2 % 1.584 -> 1.574 s; its
+        reverse move 1.579 -> 1.564 s). It waited until tracking the nominal plan held on
+        random machine 1 of the family's seeded draws (18 % over there before the references
+        expected the plant's own strain; docs/notes, note 22).
     """
 
     first: float = 0.05
@@ -275,6 +279,11 @@ class ReplanningMPC:
     law
         The torque law of the arms' models, the estimator's and the re-plans'
         (:attr:`~mdfms_ctrl.control.spec.MoveSpec.model_law`).
+    strain_plant
+        The nonlinear model of an arm (the simulated plant's modes and torque law) whose root
+        strain under a re-plan's commands the re-plan's reference expects
+        (:func:`~mdfms_ctrl.control.moves.simulated_strain`, as the first plan's does); without
+        it, the reference model's.
 
     Attributes
     ----------
@@ -290,8 +299,10 @@ class ReplanningMPC:
                  reference_modes: int, padding: int, band: float,
                  mpc_for: Callable[[Arm, MPCReference], MPCController] | None = None,
                  settings: ReplanSettings | None = None, clock: str = "model",
-                 law: str = "vf") -> None:
+                 law: str = "vf",
+                 strain_plant: Callable[[Arm], CoupledModel] | None = None) -> None:
         self.mpc = self._nominal_mpc = mpc
+        self._strain_plant = strain_plant
         self._mpc_for = mpc_for
         self.dt = mpc.dt
         if abs(plan.dt - self.dt) > 1e-12:
@@ -435,15 +446,19 @@ class ReplanningMPC:
         feedforward[:at] = old[:at]
         sent = self.mpc.sent[:at]
         feedforward[:len(sent)] = sent
+        strain = None
+        if self._strain_plant is not None:
+            strain = simulated_strain(self._strain_plant(arm), feedforward, self.dt)
         return build_reference(self.mpc.design, reference_model, feedforward, ratio=model.ratio,
                                pole_pairs=model.drive.pole_pairs, dt=self.dt,
-                               padding=self._padding, model_command=plan.command)
+                               padding=self._padding, model_command=plan.command, strain=strain)
 
     def _replan(self, arm: Arm, at: int) -> MovePlan | None:
         """The plan on ``arm`` whose first ``at`` commands are those committed.
 
         The first re-plan starts from the duration the design's curve gives for the arm's
-        first-mode frequency error and the ``pad`` (settings), never shorter than the current
+        first-mode frequency error and the ``pad`` (settings; a share of it below the curve's
+        arm nearest the nominal one, in proportion to the error), never shorter than the current
         plan (a stiffer arm keeps the nominal length, within 2 % of its limit already); later
         ones from the current plan's length (:func:`~mdfms_ctrl.control.rebase.replan_rest`)."""
         planning = self._models(arm, self._design_modes).model
@@ -453,7 +468,9 @@ class ReplanningMPC:
         elif self._durations:
             errors, durations = zip(*self._durations, strict=True)
             error = self.estimator.frequency_error(arm)
-            guess = float(np.interp(error, errors, durations)) + self.settings.pad
+            nearest = min((abs(e) for e in errors if e != 0.0), default=0.0)
+            share = 1.0 if nearest == 0.0 else min(1.0, abs(error) / nearest)
+            guess = float(np.interp(error, errors, durations)) + share * self.settings.pad
             samples = max(samples, math.ceil(guess / self.dt - 1e-9))
         s = self.settings
         found = replan_rest(planning, self._models(arm, self._reference_modes).model,
