@@ -280,8 +280,10 @@ def test_mpc_tables_rebuild_every_members_qp_and_its_solution(seed, tmp_path):
     np.testing.assert_allclose(ours[:5], theirs[:5], atol=1e-6)  # the first corrections, Hz
 
 
-@pytest.fixture(scope="module", params=["roll-off", "no roll-off", "delay", "daqp",
-                                        pytest.param("daqp delay", marks=pytest.mark.slow)])
+@pytest.fixture(scope="module", params=[
+    "roll-off", "daqp", pytest.param("no roll-off", marks=pytest.mark.slow),
+    pytest.param("delay", marks=pytest.mark.slow),
+    pytest.param("daqp delay", marks=pytest.mark.slow)])
 def mpc_export(seed, tmp_path_factory, request):
     """The single-model MPC and its C export, on OSQP's generated solver: the default (the strain
     roll-off, ``BANK_ROLL_OFF``), without the roll-off, and designed for a one-sample computation

@@ -171,6 +171,7 @@ def test_simulated_strain_is_the_linear_models_on_a_gentle_move(seed):
     assert np.max(np.abs(strain - linear)) <= 0.01 * peak
 
 
+@pytest.mark.slow  # the draw's LQG design plans its move and its limit
 def test_the_feedbacks_filter_expects_the_strain_of_the_drive_it_commands():
     """On the strongly excited random draw 1 (a 1.29 m steel arm whose tip swings 36 mm) the
     linear model's strain under the LQG's command is more than 1 % of the peak off the nonlinear
