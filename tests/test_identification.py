@@ -39,7 +39,14 @@ def test_command(seed):
     return excitation_test(seed)
 
 
-@pytest.fixture(scope="module", params=range(len(RIGS)), ids=[f"rig{i + 1}" for i in range(6)])
+FAST_RIGS = (0, 4)
+"""The band's two ends (-27 % and +29 %), checked in the main suite; the four rigs between them with
+the slow checks (9 s each)."""
+
+
+@pytest.fixture(scope="module", ids=[f"rig{i + 1}" for i in range(len(RIGS))],
+                params=[i if i in FAST_RIGS else pytest.param(i, marks=pytest.mark.slow)
+                        for i in range(len(RIGS))])
 def identified(request, seed, test_command):
     error, tip, zeta, gain = RIGS[request.param]
     rig = _rig(seed, error, tip, zeta)

@@ -171,6 +171,34 @@ def test_simulated_strain_is_the_linear_models_on_a_gentle_move(seed):
     assert np.max(np.abs(strain - linear)) <= 0.01 * peak
 
 
+@pytest.mark.parametrize("dt", [DT, 2.5e-3])
+def test_simulated_strain_is_the_closed_loops_under_the_same_command(seed, dt):
+    """The reference strain is the plant the closed loop runs, stepped as it steps it: the same
+    command played by run_closed_loop (a noiseless gauge) gives the same root strain at every
+    sample, also at a sample time that is no whole number of plant steps (2.5 ms: three steps of
+    0.83 ms, not two of 1.25 ms). A plant stepped otherwise differs in the drive's slew within
+    each sample, the difference the reference strain is there to carry."""
+    from mdfms_ctrl.control.moves import (
+        FeedforwardController,
+        frequency_command,
+        simulated_strain,
+        trapezoidal_move,
+    )
+    from mdfms_ctrl.model.closed_loop import Sensors, run_closed_loop
+
+    move = trapezoidal_move(0.2, 0.15, 2.0)
+    plant = build_model(seed, modes=6, coupling="two-way", torque_law="kloss")
+    samples = round(move.duration / dt) + 20
+    command = frequency_command(plant, move, dt, samples)
+    strain = simulated_strain(plant, command, dt)
+    run = run_closed_loop(plant, FeedforwardController(command, dt), target=0.2,
+                          duration=samples * dt, sensors=Sensors(strain_noise=0.0))
+    closed = run.sampled["root_strain"][:samples]
+    peak = np.max(np.abs(closed))
+    assert peak > 1e-5
+    np.testing.assert_allclose(strain, closed, rtol=0, atol=1e-9 * peak)
+
+
 @pytest.mark.slow  # the draw's LQG design plans its move and its limit
 def test_the_feedbacks_filter_expects_the_strain_of_the_drive_it_commands():
     """On the strongly excited random draw 1 (a 1.29 m steel arm whose tip swings 36 mm) the

@@ -544,7 +544,7 @@ class FirstLate:
         return self.now
 
 
-@pytest.mark.parametrize("late_by", [0.035, 0.1])
+@pytest.mark.parametrize("late_by", [0.035, pytest.param(0.1, marks=pytest.mark.slow)])
 def test_a_late_replan_is_rebased_on_the_commands_sent_meanwhile(late_by):
     """A soft arm (-29.23 %, between the bank's -30 and -27.5 % and the curve's nodes) whose
     first re-plan comes ``late_by`` past its 0.15 s: the old plan's commands went out in the

@@ -29,7 +29,7 @@ from scipy import optimize
 from ..model.compiled_step import advance_dq_steps
 from ..model.induction import InductionMachine
 from ..model.plant import CoupledModel
-from ..model.simulate import PLANT_STEP
+from ..model.simulate import steps_per_sample
 
 __all__ = ["SETTLE_TIME_CONSTANTS", "dq_command"]
 
@@ -55,7 +55,7 @@ class _Sample(NamedTuple):
 
     @classmethod
     def of(cls, machine: InductionMachine, rate: float, dt: float) -> _Sample:
-        steps = max(1, round(dt / PLANT_STEP))
+        steps = steps_per_sample(dt)
         h = dt / steps
         a = np.zeros((3, 3))
         a[1, 0] = 1.0

@@ -29,7 +29,7 @@ from ..checks import check_array, check_integer, check_number
 from ..errors import ParameterError
 from ..model.closed_loop import Measurement
 from ..model.plant import CoupledModel
-from ..model.simulate import PLANT_STEP, FixedStepIntegrator
+from ..model.simulate import FixedStepIntegrator, steps_per_sample
 
 __all__ = [
     "MAX_COMMAND_SAMPLES",
@@ -272,7 +272,7 @@ def simulated_strain(plant: CoupledModel, command: NDArray[np.float64], dt: floa
     that takes it for a deviation steers the move off its plan (docs/controllers.md, "The
     reference's strain")."""
     samples = len(command)
-    substeps = max(1, math.ceil(dt / PLANT_STEP - 1e-9))
+    substeps = steps_per_sample(dt)
     h = dt / substeps
     # the plant's own integrator over the whole command at once, as the closed loop steps it
     # (in the compiled loop where the process has loaded it, load_compiled_loop: 1 ms for the

@@ -583,7 +583,8 @@ def build_reference(design: LQGDesign, reference_model, feedforward: NDArray, *,
         [np.asarray(model_command, dtype=float), np.zeros(padding)])
     states, measured = run_reference(reference_model, driven)
     if strain is not None:
-        measured[1, :len(strain)] = strain
+        expected = min(len(strain), measured.shape[1])
+        measured[1, :expected] = np.asarray(strain, dtype=float)[:expected]
     labels = reference_model.output_labels
     c = reference_model.C
     outputs = c @ states[:, :-1]

@@ -264,7 +264,9 @@ def replanning_mpc(design: Design, spec: MoveSpec, weights: LQGWeights | None,
     the arms at :data:`REPLAN_CURVE` (times ``robust_band``; the nominal plan's first samples kept,
     the planner's bound on the tip), whose durations the first re-plan interpolates between."""
     spec = spec.for_controller("mpc-replan", design)
-    load_compiled_loop()  # the re-plans' reference strains, short runs of the plant in the loop
+    # every re-plan runs the estimated arm's plant under its commands (its reference strain), in
+    # the re-plan's own time: 1-2 ms in the compiled loop against 60 ms in Python
+    load_compiled_loop()
     settings = settings or replan_settings(design)
     # with the roll-off the higher modes are out of the loop already: the shared weights then
     # settle the soft arms sooner (docs/notes, note 14)
@@ -374,9 +376,6 @@ def mpc_bank(design: Design, spec: MoveSpec, weights: LQGWeights | None,
     inner half outward, its outer half inward from its end, and the stiff side; the nominal
     member's filter, reference and QP are built meanwhile."""
     spec = spec.for_controller("mpc-bank", design)
-    # every member's reference strain is a short run of the plant (simulated_strain): in the
-    # compiled loop, loaded once in a process, 1 ms each against 60 ms in Python
-    load_compiled_loop()
     planned = delayed_start(plan_for_move(design_model(design, spec), spec), spec.compute_delay)
     durations = {0.0: planned.duration}  # each member's plan's, for the next one's guess
     members: dict[float, tuple[MPCController, LQGDesign, MovePlan, ct.StateSpace]] = {}

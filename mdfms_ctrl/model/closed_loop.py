@@ -30,7 +30,7 @@ from ..checks import check_array, check_integer, check_number
 from ..errors import ParameterError, SolverError
 from .metrics import MoveMetrics, Tolerances, move_metrics
 from .plant import NONLINEAR_OUTPUTS, CoupledModel, build_model, state_projection
-from .simulate import PLANT_STEP, FixedStepIntegrator, plant_outputs
+from .simulate import PLANT_STEP, FixedStepIntegrator, plant_outputs, steps_per_sample
 
 __all__ = [
     "MAX_SIMULATION_STEPS",
@@ -329,7 +329,7 @@ def run_closed_loop(
         new_plant = build_model(changed, modes=plant.modes, coupling=plant.coupling,
                                 torque_law=plant.torque_law)
         change_at = math.ceil(change_time / dt - 1e-9)
-    substeps = max(1, math.ceil(dt / max_step - 1e-9))
+    substeps = steps_per_sample(dt, max_step)
     if samples * substeps > MAX_SIMULATION_STEPS:
         raise ParameterError(
             f"duration = {duration:g} s at dt = {dt:g} s and max_step = {max_step:g} s needs "

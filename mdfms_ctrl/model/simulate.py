@@ -49,11 +49,18 @@ from .induction import InductionMachine
 from .plant import FRICTION_SMOOTHING_SPEED, INPUTS, NONLINEAR_OUTPUTS, CoupledModel
 
 __all__ = ["COMPILED_FROM_STEPS", "PLANT_STEP", "FixedStepIntegrator", "compiled_loop_loaded",
-           "kloss_levels", "load_compiled_loop", "simulate", "slewed_step"]
+           "kloss_levels", "load_compiled_loop", "simulate", "slewed_step", "steps_per_sample"]
 
 PLANT_STEP = 1e-3
 """The closed loop's longest integration step, s (``run_closed_loop``'s ``max_step``): the plant
 within a controller's sample, and the drive's slew, are taken at this step."""
+
+
+def steps_per_sample(dt: float, max_step: float = PLANT_STEP) -> int:
+    """How many equal integration steps of at most ``max_step`` a controller's sample of ``dt``
+    seconds takes (the closed loop's, the reference strain's and the drive inversion's: one rule,
+    so that each steps the plant as the others do)."""
+    return max(1, math.ceil(dt / max_step - 1e-9))
 
 
 _LAW_CODES = {"vf": 0, "kloss": 1}
