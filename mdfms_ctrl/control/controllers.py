@@ -121,14 +121,19 @@ def shaper_modes(design: Design, spec: MoveSpec) -> list[tuple[float, float]]:
     converged = build_model(design, modes=spec.plant_modes, coupling="two-way", torque_law="vf")
     return coupled_modes(converged, 0.0)[: spec.design_modes]
 
+def check_controller_name(name: str) -> None:
+    """Refuse a ``name`` that is not one of :data:`CONTROLLERS` (one line naming them)."""
+    if name not in CONTROLLERS:
+        raise ParameterError(f"controller = {name!r} is not one of " + ", ".join(CONTROLLERS))
+
+
 def controller_for(name: str, design: Design) -> str:
     """The controller ``name`` is on ``design``: ``mpc`` is the re-planning MPC
     (``mpc-replan``) where the design states a first-mode uncertainty
     (``model.first_mode_uncertainty`` above 0: an arm not known well), else the adaptive bank
     (``mpc-bank``); every other name is itself. :func:`make_controller` builds ``mpc`` as this
     controller (the same spec, the same commands, named ``mpc``)."""
-    if name not in CONTROLLERS:
-        raise ParameterError(f"controller = {name!r} is not one of " + ", ".join(CONTROLLERS))
+    check_controller_name(name)
     if name != "mpc":
         return name
     return "mpc-replan" if design.model.first_mode_uncertainty else "mpc-bank"
@@ -176,8 +181,7 @@ def make_controller(name: str, design: Design, spec: MoveSpec, *,
     adaptive bank (:func:`controller_for`). The spec's fields left ``None`` are the design's and
     the controller's (:func:`controller_spec`); the setup keeps the spec it was made from
     (``setup.spec``)."""
-    if name not in CONTROLLERS:
-        raise ParameterError(f"controller = {name!r} is not one of " + ", ".join(CONTROLLERS))
+    check_controller_name(name)
     if not isinstance(design, Design) or not isinstance(spec, MoveSpec):
         raise ParameterError("make_controller needs a Design (load_design) and a MoveSpec")
     spec = controller_spec(name, design, spec)

@@ -47,9 +47,9 @@ from ..model.beam import exact_frequencies_hz
 from ..model.metrics import Tolerances
 from ..model.parameters import Design
 from ..model.plant import state_projection
-from .controllers import make_controller, move_limits, simulate_move
+from .controllers import check_controller_name, make_controller, move_limits, simulate_move
 from .planner import rigid_minimum_time
-from .spec import CONTROLLERS, MoveSpec, plant_for
+from .spec import MoveSpec, plant_for
 
 __all__ = ["Cycle", "CycleResult", "SegmentResult", "cycle_limit", "payload_range_design",
            "run_cycle"]
@@ -276,8 +276,7 @@ def run_cycle(cycle: Cycle, design: Design, controller: str, *,
     """Run ``cycle`` on ``design``'s nonlinear plant with ``controller`` on every segment (module
     docstring). ``spec``'s fields other than the distance (the segment's) are every segment's
     (default: the design's move, :meth:`~mdfms_ctrl.control.spec.MoveSpec.for_design`)."""
-    if controller not in CONTROLLERS:
-        raise ParameterError(f"controller = {controller!r} is not one of " + ", ".join(CONTROLLERS))
+    check_controller_name(controller)
     if not isinstance(cycle, Cycle):
         raise ParameterError("run_cycle needs a Cycle")
     stroke = design.screw.length

@@ -30,8 +30,13 @@ from typing import Any
 
 import numpy as np
 
-from ..control.controllers import controller_spec, make_controller, simulate_move
-from ..control.spec import CONTROLLERS, ControllerSetup, MoveSpec, move_ignores
+from ..control.controllers import (
+    check_controller_name,
+    controller_spec,
+    make_controller,
+    simulate_move,
+)
+from ..control.spec import ControllerSetup, MoveSpec, move_ignores
 from ..errors import MdfmsError, ParameterError
 from ..model.parameters import Design, apply_overrides, design_from_mapping, design_to_mapping
 from ..model.simulate import load_compiled_loop
@@ -361,8 +366,7 @@ def run_sweep(design: Design, points: Sequence[dict[str, float]], *, controller:
     ParameterError
         On an unknown controller or metric, or a point whose keys are not design keys.
     """
-    if controller not in CONTROLLERS:
-        raise ParameterError(f"controller = {controller!r} is not one of " + ", ".join(CONTROLLERS))
+    check_controller_name(controller)
     if metric not in METRICS:
         raise ParameterError(f"metric = {metric!r} is not one of " + ", ".join(METRICS))
     if not points:
