@@ -145,11 +145,28 @@ def test_the_bank_tracks_the_strongly_excited_draw(draws):
     sample, the torque curve, six modes), and its nominal member settles within 3 % of the limit.
     Expecting the linear zero-order-hold model's strain, 2.5 % of the peak off, it was
     18.3 % over: the filter took the difference for a deviation and steered the move off its plan
-    (docs/controllers.md, "The reference's strain")."""
-    run = run_controller(draws[1]["design"], "mpc-bank")
+    (docs/controllers.md, "The reference's strain"). It is no gain on the design's own model only:
+    on a machine whose torque curve breaks down 10 % lower, or whose drive slews 25 % faster, than
+    the design says, the same controller settles as soon (1.535 s each; 1.757 and 1.736 s with
+    the linear model's strain)."""
+    from mdfms_ctrl.control.controllers import broken_limits
+    from mdfms_ctrl.model.parameters import design_from_mapping
+
+    design = design_from_mapping(draws[1]["design"])
+    spec = mc.MoveSpec.for_design(design)
     free = draws[1]["limits"]["vibration_free_minimum_s"]
-    assert "error" not in run and not run["broken"], run
-    assert run["settling"] is not None and run["settling"] <= 1.03 * free, (run, free)
+    setup = mc.make_controller("mpc-bank", design, spec)
+    assert setup.spec is not None
+    plants = {"as designed": design,
+              "breakdown 10 % lower": design.replace(
+                  **{"motor.overload_factor": 0.9 * design.motor.overload_factor}),
+              "slew 25 % faster": design.replace(
+                  **{"drive.max_frequency_rate": 1.25 * design.drive.max_frequency_rate})}
+    for label, plant in plants.items():
+        result = mc.simulate_move(setup, plant, spec)
+        assert not broken_limits(result, setup.spec, tip_bound=setup.spec.tip_bound), label
+        settling = result.metrics.settling_time
+        assert settling is not None and settling <= 1.03 * free, (label, settling, free)
 
 
 def _meets(name: str, run: dict, free: float) -> bool:
