@@ -35,9 +35,11 @@ LONGEST_FIRST = ("mpc.py", "robustness.py", "shaping.py", "bode.py", "seed_figur
 """The scripts by their run time (quiet 2-core machine: 24, 15, 11, 8, 7, 5 s), the order they are
 started in, two at a time."""
 
-SLOW_SCRIPTS = ("mpc.py", "robustness.py", "shaping.py")
-"""The three longest, run with the slow checks (the others: about 10 s of wall time in the main
-suite; shaping.py's settling bands, seven shapers' bisections, took 37-46 s there)."""
+SLOW_SCRIPTS = ("mpc.py", "robustness.py", "shaping.py", "bode.py", "seed_figures.py")
+"""Run with the slow checks: all but the quickest, lqg.py, which the main suite runs to hold that a
+design script works at all (shaping.py's settling bands, seven shapers' bisections, took 37-46 s
+in the main suite; bode.py and seed_figures.py with lqg.py, two at a time, 37 s of a loaded
+machine)."""
 
 
 def _run_scripts(scripts: tuple[str, ...], tmp_path_factory) -> dict[str, Path]:

@@ -119,7 +119,8 @@ def test_an_ordinary_move_tells_the_first_mode_and_says_e_and_tip_mass_trade_off
     assert "arm.tip_mass" in result.held and "arm.tip_mass" not in result.estimates
 
 
-@pytest.mark.parametrize("case", ["strain noise x10", "no strain gauge"])
+@pytest.mark.parametrize("case", [pytest.param("strain noise x10", marks=pytest.mark.slow),
+                                  "no strain gauge"])
 def test_poorer_records_degrade_gracefully_and_the_intervals_grow(seed, test_command, case):
     error, tip, zeta, gain = RIGS[1]
     rig = _rig(seed, error, tip, zeta)
