@@ -32,7 +32,10 @@ KNOWN = {
     ("undamped-seed-drive", "robust-plan"): "the undamped -30 % and -15 % arms never settle "
     "(0.118 and 0.115 mm left): the band's arms are sampled 0.63 % apart in first-mode error, "
     "close enough for the first mode, not for the higher ones (the -30 % arm, between two samples, "
-    "keeps 60 um in its second mode); damped, those die out after the move, undamped they ring on",
+    "keeps 60 um in its second mode); damped, those die out after the move, undamped they ring on. "
+    "On the plan's own four-mode model the residual between samples reaches 131 um (at -15.7 %); "
+    "adding arms where it passes the plan's tolerance and planning again converges (2.015 -> "
+    "2.020 s) but takes about 590 arms and minutes of planning",
 }
 
 
