@@ -144,7 +144,8 @@ def test_poorer_records_degrade_gracefully_and_the_intervals_grow(seed, test_com
         assert "gauge.strain_gain" in result.held
 
 
-@pytest.mark.parametrize("controller", ["zv", pytest.param("mpc-bank", marks=pytest.mark.slow)])
+@pytest.mark.slow  # a record, its fit and the controller on the fitted design: 10-23 s
+@pytest.mark.parametrize("controller", ["zv", "mpc-bank"])
 def test_calibrated_design_settles_as_the_true_design_does(seed, test_command, controller):
     error, tip, zeta, gain = RIGS[3]
     rig = _rig(seed, error, tip, zeta)

@@ -38,6 +38,7 @@ def test_a_nearly_rigid_arm_is_limited_by_the_trapezoid(seed):
     assert rigid <= limits.vibration_free_s <= rigid + 3 * limits.grid_s
 
 
+@pytest.mark.slow  # the robust limit's band of arms, and two planned controllers: 30 s
 def test_the_limits_are_ordered_and_below_the_moves_that_meet_them(seed, seed_limits):
     """rigid <= vibration-free <= robust, and a vibration-free move of the planner (through the
     drive) and the robust plan are no shorter than the limits they meet."""
@@ -98,6 +99,7 @@ def test_the_vibration_free_limit_is_the_programs_stated_in_cvxpy(seed):
     assert not _cvxpy_feasible(model, steps - 1, dt, resting, 0.01)
 
 
-def test_a_tight_tip_bound_lengthens_the_limit(seed_model, seed_limits):
+def test_a_tight_tip_bound_lengthens_the_limit(seed_model):
+    usual = machine_limits(seed_model, tip_bound=0.01, stroke=0.8, **MOVE)
     tight = machine_limits(seed_model, tip_bound=0.004, stroke=0.8, **MOVE)
-    assert tight.vibration_free_s > seed_limits.vibration_free_s
+    assert tight.vibration_free_s > usual.vibration_free_s

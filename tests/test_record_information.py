@@ -87,13 +87,15 @@ def test_a_record_that_tells_nothing_is_refused_with_its_reason(seed, good, case
 @pytest.mark.parametrize("rig", [{"arm.youngs_modulus": 900e9},
                                  {"arm.youngs_modulus": 70e9, "arm.density": 2700.0,
                                   "arm.length": 0.5},
-                                 {"arm.youngs_modulus": 40e9}],
+                                 pytest.param({"arm.youngs_modulus": 40e9},
+                                              marks=pytest.mark.slow)],  # its fit: 9 s
                          ids=["stiff", "short aluminium", "soft"])
 def test_another_rigs_record_is_refused_not_calibrated(seed, test_command, rig):
     with pytest.raises(ParameterError, match="another rig"):
         identification.identify(_other_rig(seed, test_command, **rig), seed)
 
 
+@pytest.mark.slow  # a heavier rig's record and its fit: 11 s
 def test_a_heavier_end_effector_is_calibrated_not_refused(seed, test_command):
     """The checks are not a filter for anything off the design: a 0.6 kg end effector (12 times
     the design's) is a calibration."""

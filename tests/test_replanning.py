@@ -497,6 +497,7 @@ def test_after_a_late_replan_the_next_gets_twice_the_time():
     assert applied[0]["applied_at_s"] - applied[0]["t_s"] > 0.02
 
 
+@pytest.mark.slow  # two re-planning runs on a slow computer's clock: 9 s
 def test_a_late_replan_is_applied_when_it_is_ready():
     """With 20 ms for a re-plan (a planning solve alone takes about 0.1 s) every first re-plan is
     late; by default it takes effect at the first sample after its measured wall time (the

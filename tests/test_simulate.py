@@ -44,9 +44,10 @@ def _radau(model, t, f_of_t):
 
 
 @pytest.mark.parametrize(("coupling", "law"), [
-    ("two-way", "kloss"), ("two-way", "seed"),  # the closed loop's plant, and the seed's own law
+    ("two-way", "kloss"),  # the closed loop's plant; the other laws and couplings with the slow
     *(pytest.param(coupling, law, marks=pytest.mark.slow) for coupling, law in (
-        ("two-way", "vf"), ("one-way", "kloss"), ("one-way", "vf"), ("one-way", "seed")))])
+        ("two-way", "seed"), ("two-way", "vf"), ("one-way", "kloss"), ("one-way", "vf"),
+        ("one-way", "seed")))])
 def test_fixed_step_matches_radau(seed, law, coupling):
     model = build_model(seed, modes=3, coupling=coupling, torque_law=law)
 
