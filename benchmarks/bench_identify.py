@@ -1,4 +1,4 @@
-"""Benchmark of the identification (issue 11): a 60 s record at 1 kHz, the default free parameters
+"""Benchmark of the identification: a 60 s record at 1 kHz, the default free parameters
 and bootstrap, on whatever cores the machine has (target: 60 s on 2 cores).
 
 The record is the 60 s chirp of ``mdfms-ctrl excite`` run on a rig 15 % soft with a 0.08 kg end

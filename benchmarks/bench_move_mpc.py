@@ -1,4 +1,4 @@
-"""Benchmark of `mdfms-ctrl move --controller mpc` from the shell (issue 12: at most 5 s wall on 2
+"""Benchmark of `mdfms-ctrl move --controller mpc` from the shell (target: at most 5 s wall on 2
 cores, the controller's design included; on the seed design, which states its arm uncertain, `mpc`
 is the re-planner, `mpc-replan`; `mpc-bank` for the adaptive bank): once with an empty plan cache
 (every minimum-time plan solved) and three times with the plans on disk, the cache a temporary

@@ -1,4 +1,4 @@
-"""Benchmark of the MPC step (issue 5): ours against the textbook sparse OSQP layout and cvxpy; and
+"""Benchmark of the MPC step: ours against the textbook sparse OSQP layout and cvxpy; and
 the default adaptive MPC on the seed move (its bank's build time, its step in the loop).
 
 Run ``python benchmarks/bench_mpc.py`` (the first part is also in ``mdfms-ctrl bench``). Required:

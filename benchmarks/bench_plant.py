@@ -1,4 +1,4 @@
-"""Benchmarks of the plant model (issue 2): build the 10-mode model; simulate 1 s at 1 kHz, 6 modes.
+"""Benchmarks of the plant model: build the 10-mode model; simulate 1 s at 1 kHz, 6 modes.
 
 Run ``python benchmarks/bench_plant.py`` (or ``mdfms-ctrl bench``). Targets: 50 ms and 0.2 s.
 """

@@ -1,7 +1,7 @@
 """Benchmark of a sweep: shaped (EI) moves on the 6-mode nonlinear Kloss plant on 2 local workers.
 
-Targets: 100 plants within 60 s on 2 workers (issue 6), and at least 60 moves per second per core
-(issue 13; the compiled simulator of mdfms_ctrl.model.simulate). The per-core rate is the 2-worker total
+Targets: 100 plants within 60 s on 2 workers, and at least 60 moves per second per core
+(the compiled simulator of mdfms_ctrl.model.simulate). The per-core rate is the 2-worker total
 divided by the workers, start-up of the process pool included; it also prints one worker's rate
 with the pool already running (a long sweep's steady state).
 

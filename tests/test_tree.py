@@ -54,3 +54,27 @@ def test_ci_runs_the_readme_test_command():
     ci = (ROOT / ".ci" / "run").read_text(encoding="utf-8")
     assert test_command in ci.splitlines()
     assert "python3 -m venv" in ci and "--system-site-packages" not in ci
+
+
+VENDORED = ("mdfms_ctrl/deploy/daqp/", "mdfms_ctrl/deploy/fmi2/")
+"""Third-party sources kept as their authors wrote them (their own change logs cite their trackers)."""
+
+WORKPLACE = re.compile(r"\bissues? #?\d+|\btasks? #?\d+|\.\./shared\b", re.IGNORECASE)
+"""How a text would point outside the product: a tracker's issue or task number, or the
+workplace's shared folder."""
+
+
+@needs_git
+def test_the_product_speaks_of_itself_only():
+    """No tracked text file (code, docs, designs, benchmarks, tests) points at a tracker's issue
+    numbers or at the folders beside the repository: the product is read without them."""
+    found = []
+    for path in _git("ls-files", "-z"):
+        if path.startswith(VENDORED):
+            continue
+        try:
+            text = (ROOT / path).read_text(encoding="utf-8")
+        except (UnicodeDecodeError, FileNotFoundError):  # a binary file, or deleted in the tree
+            continue
+        found += [f"{path}: {m.group(0)}" for m in WORKPLACE.finditer(text)]
+    assert found == []
