@@ -251,6 +251,7 @@ def test_progress_bars_only_on_a_terminal(monkeypatch, capsys):
     assert "bank" in capsys.readouterr().err
 
 
+@pytest.mark.slow  # a subprocess's import and a move: 7 s
 def test_a_closed_pipe_ends_quietly():
     import subprocess
     import sys

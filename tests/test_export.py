@@ -281,7 +281,8 @@ def test_mpc_tables_rebuild_every_members_qp_and_its_solution(seed, tmp_path):
 
 
 @pytest.fixture(scope="module", params=[
-    "roll-off", "daqp", pytest.param("no roll-off", marks=pytest.mark.slow),
+    "daqp", pytest.param("roll-off", marks=pytest.mark.slow),
+    pytest.param("no roll-off", marks=pytest.mark.slow),
     pytest.param("delay", marks=pytest.mark.slow),
     pytest.param("daqp delay", marks=pytest.mark.slow)])
 def mpc_export(seed, tmp_path_factory, request):

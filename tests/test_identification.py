@@ -232,6 +232,7 @@ def test_identify_refuses_unknown_free_keys(tmp_path, capsys):
     assert "--free motor.colour" in capsys.readouterr().err
 
 
+@pytest.mark.slow  # a record's fit from the command line and every command on its design: 9 s
 def test_excite_and_identify_commands_make_a_design_every_command_loads(tmp_path, capsys):
     test, rec, cal = tmp_path / "test.csv", tmp_path / "rec.csv", tmp_path / "cal.toml"
     assert main(["excite", "--out", str(test), "--record", str(rec), "--plant-set",

@@ -502,6 +502,7 @@ def test_robust_plan_settles_arms_between_its_samples_open_loop(seed):
         assert result.metrics.settling_time <= duration + 1e-3, error
 
 
+@pytest.mark.slow  # a payload bank's design and its run: 8 s
 def test_payload_bank_settles_a_picked_part_it_was_not_told_of(seed):
     """Pick-and-place: the end effector picks a part at the start of the move (0.05 -> 0.15 kg,
     the first mode 13 % lower and its shape changed), the controller not told. The E-scaled bank

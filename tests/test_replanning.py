@@ -483,6 +483,7 @@ def test_a_replan_that_comes_too_late_is_dropped_and_counted():
                                rtol=0, atol=1e-9)
 
 
+@pytest.mark.slow  # a re-planning run on a slow computer's clock: 8 s
 def test_after_a_late_replan_the_next_gets_twice_the_time():
     """A budget of 20 ms (too short for a planning solve of about 0.1 s) doubles after each late
     re-plan, to 40, 80, 160 ms (``late="drop"``): one of them is then applied (each takes 0.1 s
@@ -595,6 +596,7 @@ def test_a_rebase_slower_than_its_lead_moves_the_take_over():
     assert result.metrics.settling_time is not None and result.metrics.settling_time <= 1.75
 
 
+@pytest.mark.slow  # a re-planning run: 8 s
 def test_a_replan_the_drive_cannot_follow_is_a_failed_replan(monkeypatch):
     """A re-plan whose commands the drive cannot make (``drive_command`` refuses them: more than
     the breakdown torque on the Kloss curve) is counted as failed and the move goes on on the

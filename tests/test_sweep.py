@@ -39,6 +39,7 @@ def test_failed_point_is_recorded_and_the_sweep_goes_on(seed):
     assert result.rows[0]["value"] < 1e-4
 
 
+@pytest.mark.slow  # a LocalCluster and its sweep: 16 s (the executors test below starts one too)
 def test_dask_local_cluster_gives_the_local_numbers(seed):
     distributed = pytest.importorskip("dask.distributed")
     points = grid_points([parse_axis("arm.youngs_modulus=170e9:230e9:4")])
