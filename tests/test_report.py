@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import json
+import os
 import re
 from html.parser import HTMLParser
+from pathlib import Path
 
 import matplotlib.image as mpimg
 import pytest
@@ -64,7 +66,11 @@ class _Page(HTMLParser):
 
 @pytest.fixture(scope="module")
 def report_dir(tmp_path_factory):
-    out = tmp_path_factory.mktemp("report")
+    """The seed design's report, made once for the module: in the folder CI names in
+    ``MDFMS_TEST_REPORT_DIR`` where it does (its browser check then opens this report instead of
+    making the same one again), else in a temporary one."""
+    kept = os.environ.get("MDFMS_TEST_REPORT_DIR")
+    out = Path(kept) if kept else tmp_path_factory.mktemp("report")
     assert main(["report", "--out", str(out), "--json"]) == 0
     return out
 
