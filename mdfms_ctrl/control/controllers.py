@@ -53,9 +53,9 @@ from .planner import drive_command, rigid_minimum_time, slew_compensated, slewed
 from .replanning import ReplanSettings
 from .shaping import SHAPER_KINDS, Shaper, design_shaper, shape_move
 from .spec import (
-    CONTROLLERS,
     ControllerSetup,
     MoveSpec,
+    check_controller_name,
     design_model,
     plan_move,
     plant_for,
@@ -120,12 +120,6 @@ def shaper_modes(design: Design, spec: MoveSpec) -> list[tuple[float, float]]:
     assert spec.design_modes is not None  # a spec for the controller
     converged = build_model(design, modes=spec.plant_modes, coupling="two-way", torque_law="vf")
     return coupled_modes(converged, 0.0)[: spec.design_modes]
-
-def check_controller_name(name: str) -> None:
-    """Refuse a ``name`` that is not one of :data:`CONTROLLERS` (one line naming them)."""
-    if name not in CONTROLLERS:
-        raise ParameterError(f"controller = {name!r} is not one of " + ", ".join(CONTROLLERS))
-
 
 def controller_for(name: str, design: Design) -> str:
     """The controller ``name`` is on ``design``: ``mpc`` is the re-planning MPC

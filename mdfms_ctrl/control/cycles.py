@@ -47,9 +47,9 @@ from ..model.beam import exact_frequencies_hz
 from ..model.metrics import Tolerances
 from ..model.parameters import Design
 from ..model.plant import state_projection
-from .controllers import check_controller_name, make_controller, move_limits, simulate_move
+from .controllers import make_controller, move_limits, simulate_move
 from .planner import rigid_minimum_time
-from .spec import MoveSpec, plant_for
+from .spec import MoveSpec, check_controller_name, plant_for
 
 __all__ = ["Cycle", "CycleResult", "SegmentResult", "cycle_limit", "payload_range_design",
            "run_cycle"]

@@ -57,6 +57,7 @@ __all__ = [
     "ControllerSetup",
     "MoveSpec",
     "bank_for_band",
+    "check_controller_name",
     "default_roll_off",
     "default_sample_time",
     "design_model",
@@ -71,6 +72,13 @@ __all__ = [
 
 CONTROLLERS = ("unshaped", *SHAPER_KINDS, "lqr", "lqg", "mpc", "mpc-bank", "mpc-plan",
                "robust-plan", "mpc-replan")
+
+
+def check_controller_name(name: str) -> None:
+    """Refuse a ``name`` that is not one of :data:`CONTROLLERS` (one line naming them)."""
+    if name not in CONTROLLERS:
+        raise ParameterError(f"controller = {name!r} is not one of " + ", ".join(CONTROLLERS))
+
 
 MODEL_LAWS = ("vf", "dq")
 """The torque laws of the controllers' linear models (:attr:`MoveSpec.model_law`)."""

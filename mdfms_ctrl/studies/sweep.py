@@ -30,13 +30,8 @@ from typing import Any
 
 import numpy as np
 
-from ..control.controllers import (
-    check_controller_name,
-    controller_spec,
-    make_controller,
-    simulate_move,
-)
-from ..control.spec import ControllerSetup, MoveSpec, move_ignores
+from ..control.controllers import controller_spec, make_controller, simulate_move
+from ..control.spec import ControllerSetup, MoveSpec, check_controller_name, move_ignores
 from ..errors import MdfmsError, ParameterError
 from ..model.parameters import Design, apply_overrides, design_from_mapping, design_to_mapping
 from ..model.simulate import load_compiled_loop
