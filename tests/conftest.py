@@ -86,3 +86,13 @@ def pytest_sessionfinish(session: pytest.Session, exitstatus: int) -> None:
 
 
 _STATUS = pytest.StashKey[set[str] | None]()
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    """Each test module one xdist group, unless its tests name their own (the machine family's
+    tests, a group per machine and per random draw): ``.ci/run``'s slow step distributes the
+    groups (``--dist loadgroup``), so that a module's fixtures are made once and the family's
+    machines spread over the workers. ``--dist loadfile`` (the README's command) ignores them."""
+    for item in items:
+        if item.get_closest_marker("xdist_group") is None:
+            item.add_marker(pytest.mark.xdist_group(item.path.stem))

@@ -89,8 +89,8 @@ def _thickness(frequency: float, length: float, width: float, modulus: float, de
 
 
 def run_controller(design_map: dict, controller: str) -> dict:
-    """One controller on a machine's own move (picklable: the family tests run these on worker
-    processes): its settling, planned duration, sample time, shaper duration, the limits it broke,
+    """One controller on a machine's own move (the design as a mapping, so that a worker process
+    can take it): its settling, planned duration, sample time, shaper duration, the limits it broke,
     and for ``robust-plan`` the settling on the arms at its band's edges and half-way."""
     from mdfms_ctrl.control.controllers import broken_limits
     from mdfms_ctrl.model.parameters import design_from_mapping

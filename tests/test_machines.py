@@ -12,7 +12,7 @@ why, as a strict expected failure: it fails the suite the day it passes, to be t
 
 from __future__ import annotations
 
-from concurrent.futures import ProcessPoolExecutor
+import functools
 from pathlib import Path
 
 import numpy as np
@@ -39,27 +39,20 @@ KNOWN = {
 }
 
 
-@pytest.fixture(scope="module")
-def family() -> dict[str, dict]:
-    """Every controller's run and the limits of every machine, on two worker processes. The
-    default ``mpc`` is run once, as the controller it is on that machine
+@functools.cache
+def family_member(machine: str) -> dict:
+    """Every controller's run and the limits of one machine, computed once per process (its
+    tests are one xdist group: ``.ci/run``'s slow step spreads the machines over its workers).
+    The default ``mpc`` is run once, as the controller it is on that machine
     (:func:`~mdfms_ctrl.control.controllers.controller_for`, from the same spec)."""
-    designs = {m: mc.load_design(ROOT / "designs" / "machines" / f"{m}.toml") for m in MACHINES}
-    maps = {m: design_to_mapping(d) for m, d in designs.items()}
-    twins = {m: mc.controller_for("mpc", d) for m, d in designs.items()}
-    for m, design in designs.items():
-        spec = mc.MoveSpec.for_design(design)
-        assert spec.for_controller("mpc", design) == spec.for_controller(twins[m], design), m
-    with ProcessPoolExecutor(max_workers=2) as pool:
-        limits = {m: pool.submit(limits_of, maps[m]) for m in MACHINES}
-        runs = {(m, c): pool.submit(run_controller, maps[m], c)
-                for m in MACHINES for c in mc.CONTROLLERS if c != "mpc"}
-        done = {m: {"limits": limits[m].result(),
-                    "runs": {c: runs[(m, c)].result() for c in mc.CONTROLLERS if c != "mpc"}}
-                for m in MACHINES}
-    for m, machine in done.items():
-        machine["runs"]["mpc"] = {**machine["runs"][twins[m]], "controller": "mpc"}
-    return done
+    design = mc.load_design(ROOT / "designs" / "machines" / f"{machine}.toml")
+    twin = mc.controller_for("mpc", design)
+    spec = mc.MoveSpec.for_design(design)
+    assert spec.for_controller("mpc", design) == spec.for_controller(twin, design), machine
+    mapping = design_to_mapping(design)
+    runs = {c: run_controller(mapping, c) for c in mc.CONTROLLERS if c != "mpc"}
+    runs["mpc"] = {**runs[twin], "controller": "mpc"}
+    return {"limits": limits_of(mapping), "runs": runs}
 
 
 def check(machine: dict, target: str) -> None:
@@ -88,13 +81,15 @@ def check(machine: dict, target: str) -> None:
 
 
 @pytest.mark.parametrize("target", TARGETS)
-@pytest.mark.parametrize("machine", MACHINES)
-def test_every_controller_meets_its_target_on_every_machine(family, machine, target):
+@pytest.mark.parametrize("machine", [pytest.param(m, marks=pytest.mark.xdist_group(f"machine-{m}"))
+                                     for m in MACHINES])
+def test_every_controller_meets_its_target_on_every_machine(machine, target):
+    runs = family_member(machine)
     if (machine, target) in KNOWN:
         with pytest.raises(AssertionError):  # a known miss: it must still miss
-            check(family[machine], target)
+            check(runs, target)
         pytest.xfail(KNOWN[(machine, target)])
-    check(family[machine], target)
+    check(runs, target)
 
 
 RANDOM_MACHINES = 20
@@ -104,16 +99,17 @@ RANDOM_CONTROLLERS = ("zv", "zvd", "ei", "ei3", "lqg", "mpc-plan")
 past the slow checks' time: the family above holds them)."""
 
 
-@pytest.fixture(scope="module")
-def draws() -> list[dict]:
+@functools.cache
+def random_designs() -> tuple[dict, ...]:
+    """The seeded draws, as mappings (each draw's generator state follows the ones before)."""
     rng = np.random.default_rng(RANDOM_SEED)
-    maps = [design_to_mapping(random_machine(rng)) for _ in range(RANDOM_MACHINES)]
-    with ProcessPoolExecutor(max_workers=2) as pool:
-        limits = [pool.submit(limits_of, m, False) for m in maps]  # no robust-plan here
-        runs = [{c: pool.submit(run_controller, m, c) for c in RANDOM_CONTROLLERS} for m in maps]
-        return [{"design": m, "limits": lim.result(),
-                 "runs": {c: f.result() for c, f in r.items()}}
-                for m, lim, r in zip(maps, limits, runs, strict=True)]
+    return tuple(design_to_mapping(random_machine(rng)) for _ in range(RANDOM_MACHINES))
+
+
+@functools.cache
+def draw_limits(i: int) -> dict:
+    """Draw ``i``'s limits (no robust-plan on the draws: no robust limit)."""
+    return limits_of(random_designs()[i], False)
 
 
 RANDOM_KNOWN = {
@@ -127,22 +123,25 @@ RANDOM_KNOWN = {
 change that makes one meet its target, or another miss, fails it (and updates this table)."""
 
 
-def test_random_machines_from_the_familys_ranges(draws):
+@pytest.mark.parametrize("draw", [pytest.param(i, marks=pytest.mark.xdist_group(f"draw-{i}"))
+                                  for i in range(RANDOM_MACHINES)])
+def test_random_machines_from_the_familys_ranges(draw):
     """On 20 seeded draws: no controller raises or breaks its limits; ZV and ZVD settle within
     their shaper and a sample; EI and EI3 settle; LQG and the plan within their targets: every
-    draw but those :data:`RANDOM_KNOWN` lists."""
-    misses: dict[str, list[int]] = {}
-    for i, draw in enumerate(draws):
-        runs, free = draw["runs"], draw["limits"]["vibration_free_minimum_s"]
-        for name, run in runs.items():
-            if "error" in run or run["broken"]:
-                misses.setdefault("clean", []).append(i)
-            if not _meets(name, run, free):
-                misses.setdefault(name, []).append(i)
-    assert misses == RANDOM_KNOWN, misses
+    draw but those :data:`RANDOM_KNOWN` lists (each draw a test, one xdist group)."""
+    design, free = random_designs()[draw], draw_limits(draw)["vibration_free_minimum_s"]
+    misses = set()
+    for name in RANDOM_CONTROLLERS:
+        run = run_controller(design, name)
+        if "error" in run or run["broken"]:
+            misses.add("clean")
+        if not _meets(name, run, free):
+            misses.add(name)
+    assert misses == {name for name, known in RANDOM_KNOWN.items() if draw in known}, misses
 
 
-def test_the_bank_tracks_the_strongly_excited_draw(draws):
+@pytest.mark.xdist_group("draw-1")
+def test_the_bank_tracks_the_strongly_excited_draw():
     """Draw 1, a 0.49 m move that swings a 1.29 m steel arm's tip 36 mm: the bank's filter
     expects the strain the nonlinear model makes under the drive's command (its slew within each
     sample, the torque curve, six modes), and its nominal member settles within 3 % of the limit.
@@ -155,9 +154,9 @@ def test_the_bank_tracks_the_strongly_excited_draw(draws):
     from mdfms_ctrl.control.controllers import broken_limits
     from mdfms_ctrl.model.parameters import design_from_mapping
 
-    design = design_from_mapping(draws[1]["design"])
+    design = design_from_mapping(random_designs()[1])
     spec = mc.MoveSpec.for_design(design)
-    free = draws[1]["limits"]["vibration_free_minimum_s"]
+    free = draw_limits(1)["vibration_free_minimum_s"]
     setup = mc.make_controller("mpc-bank", design, spec)
     assert setup.spec is not None
     plants = {"as designed": design,
