@@ -451,6 +451,73 @@ def test_a_limit_left_out_of_the_first_solve_holds_when_the_plan_reaches_it(seed
     assert used(held) <= value * (1 + 1e-6)
 
 
+def _stiff_fast_plan_problem():
+    """The stiff, fast arm of designs/machines (8.2 Hz, a 25 mm lead, 0.6 m): its design model
+    and its plan's keywords (:func:`~mdfms_ctrl.control.planned.plan_for_move`'s)."""
+    from pathlib import Path
+
+    import mdfms_ctrl as mc
+    from mdfms_ctrl.control.planned import PLAN_MARGIN
+    from mdfms_ctrl.control.spec import design_model
+
+    design = mc.load_design(Path(__file__).resolve().parents[1] / "designs" / "machines"
+                            / "stiff-fast.toml")
+    spec = MoveSpec.for_design(design).for_controller("mpc-plan", design)
+    return design, spec, design_model(design, spec), dict(
+        distance=spec.distance, dt=spec.dt, v_max=spec.v_max, a_max=spec.a_max,
+        tip_bound=PLAN_MARGIN * spec.tip_bound)
+
+
+def test_a_plan_that_breaks_a_left_out_row_is_solved_with_that_row_not_all(monkeypatch):
+    """The stiff, fast arm's 1.160 s plan, solved without the left-out limits, ends with a step
+    to rest past the drive's slew (0.505 Hz against 0.5 Hz in a sample). Solved again with every
+    row, the interior-point solver stops with a numerical error (the slip's rows, nearly the
+    acceleration's, both near their bounds): no plan. With the row it broke taken in, a plan
+    that keeps every limit: the command's range and rate on its samples, the slip, the stroke,
+    the speed and the acceleration on python-control's simulation of it."""
+    from mdfms_ctrl.control import planner
+
+    design, spec, model, problem = _stiff_fast_plan_problem()
+    samples = 1160
+    plan = plan_fixed_duration(model, samples=samples, **problem)
+    assert plan.feasible and plan.residual <= 2e-5
+    with monkeypatch.context() as patch:
+        patch.setattr(planner, "LAZY_ROUNDS", 1)  # straight to every row: the premise
+        assert not plan_fixed_duration(model, samples=samples, **problem).feasible
+    drive, tol = design.drive, 1 + 1e-6
+    command = plan.command
+    assert np.abs(command).max() <= drive.max_frequency * tol
+    steps = np.diff(np.concatenate([[0.0], command, [0.0]]))
+    assert np.abs(steps).max() <= drive.max_frequency_rate * spec.dt * tol
+    assert np.abs(steps).max() >= drive.max_frequency_rate * spec.dt * (1 - 1e-3)  # it binds
+    sys = linear_model(model, supply_freq=0.0, dt=spec.dt)
+    x, slip, position, speed = np.zeros(sys.A.shape[0]), [], [], [0.0]
+    for u in command:
+        slip.append(2 * np.pi * u / model.drive.pole_pairs - x[1])
+        x = sys.A @ x + sys.B[:, 0] * u
+        position.append(x[0])
+        speed.append(model.ratio * x[1])
+    assert np.abs(slip).max() <= model.drive.rated_slip_speed * tol
+    assert min(position) >= -1e-9 and max(position) <= design.screw.length
+    assert np.abs(speed).max() <= spec.v_max * tol
+    assert np.abs(np.diff(speed)).max() / spec.dt <= spec.a_max * tol
+
+
+@pytest.mark.slow  # the search and the machine's limit: about 30 s
+def test_the_stiff_fast_arms_shortest_plan_is_at_its_vibration_free_limit():
+    """Its plans solved as above, the stiff, fast arm's minimum-time plan is within 0.5 % of the
+    machine's vibration-free limit (the linear program of mdfms_ctrl.control.limits, independent
+    of the planner): 1.156 s against 1.154 s. While every solve with all the rows failed, the
+    search took its failed lengths for too short and stopped at 1.188 s, 2.9 % over."""
+    from mdfms_ctrl.control.controllers import move_limits
+    from mdfms_ctrl.control.planned import plan_for_move
+
+    design, spec, model, _ = _stiff_fast_plan_problem()
+    limit = move_limits(design, spec, robust=False).vibration_free_s
+    plan = plan_for_move(model, spec)
+    assert plan.feasible and limit <= plan.duration <= 1.005 * limit, (plan.duration, limit)
+
+
 @pytest.mark.parametrize("distance", [0.2, -0.2])
 def test_moves_in_both_directions_keep_the_stroke_row_slack(seed, distance):
     # the stroke row follows the move's side of the start; with 0 <= y <= stroke for a backward

@@ -64,6 +64,10 @@ LAZY_SLACK = 1e-9
 """How far (relative to the bound, at least 1 unit) a row left out of a plan's first solve may
 be broken by its solution before the QP is solved again with it (:func:`_solve_lazily`)."""
 
+LAZY_ROUNDS = 3
+"""The most solves of one plan (:func:`_solve_lazily`): each but the last with the left-out rows
+that the solutions before it broke taken in, the last with every row."""
+
 BAND_SLACK = 1e-4
 """Relative excess over the band's tolerance that an "almost solved" robust plan may leave on an
 arm: Clarabel's reduced accuracy (a 0.075 mm bound becomes at most 0.0750075 mm)."""
@@ -563,23 +567,31 @@ def _solve_lazily(solve: Callable[[NDArray, NDArray], tuple[NDArray | None, bool
                   a: sp.csc_matrix, lower: NDArray, upper: NDArray, checked: NDArray
                   ) -> tuple[NDArray | None, bool]:
     """``solve(lower, upper)`` first without the rows ``checked`` (their bounds lifted), then,
-    if its solution breaks one of them by more than :data:`LAZY_SLACK` of its bound, with all.
+    while its solution breaks some of them by more than :data:`LAZY_SLACK` of its bound, again
+    with the rows broken so far: at most :data:`LAZY_ROUNDS` solves, the last with every row.
 
     The rows checked are the limits the planned moves stay far from (the command's range and
     rate, the slip, the stroke: on the seed's moves at most 10, 30, 35 and 25 % of theirs): the
     optimum without them that meets them is the optimum with them, and the interior-point
     solver, which carries every inequality through every iteration, solves the QP without them
-    in 25 % less time (measured, docs/notes, note 15). A design whose plans reach one of them
-    pays a second solve."""
-    z, feasible = solve(np.where(checked, -np.inf, lower), np.where(checked, np.inf, upper))
-    if z is None:  # no solution without them: none with them
-        return z, feasible
-    values = (a @ z)[checked]  # (a CSC matrix's product, then the rows: no row slicing)
-    low, high = lower[checked], upper[checked]  # each side's slack its own (one may be infinite)
-    below = values < low - LAZY_SLACK * np.maximum(1.0, np.abs(low))
-    above = values > high + LAZY_SLACK * np.maximum(1.0, np.abs(high))
-    if not (below.any() or above.any()):
-        return z, feasible
+    in 25 % less time (measured, docs/notes, note 15). A plan that reaches one of them takes
+    only the rows it broke, not all: the slip's rows are nearly the acceleration's (on the V/f
+    model the acceleration is the slip speed times a gain, less the load), and where both are
+    near their bounds the solver stops with a numerical error with them in (the stiff, fast arm
+    of designs/machines: every length its search tried, where the rows its plans broke, the
+    command's last step to rest, solve at once; docs/notes, note 24)."""
+    rows = np.zeros_like(checked)  # the checked rows taken in so far
+    for _ in range(LAZY_ROUNDS - 1):
+        left_out = checked & ~rows
+        z, feasible = solve(np.where(left_out, -np.inf, lower), np.where(left_out, np.inf, upper))
+        if z is None:  # no solution without them: none with them
+            return z, feasible
+        values = a @ z  # (a CSC matrix's product, then the rows: no row slicing)
+        slack = LAZY_SLACK * np.maximum(1.0, np.abs(np.where(values < lower, lower, upper)))
+        broken = left_out & ((values < lower - slack) | (values > upper + slack))
+        if not broken.any():
+            return z, feasible
+        rows |= broken
     return solve(lower, upper)
 
 
