@@ -92,6 +92,18 @@ def test_every_controller_meets_its_target_on_every_machine(machine, target):
     check(runs, target)
 
 
+@pytest.mark.xdist_group("machine-stiff-fast")
+def test_the_stiff_fast_arms_plan_is_at_its_vibration_free_limit():
+    """The stiff, fast arm's minimum-time plan (its family run's ``mpc-plan``) is within 0.5 % of
+    the machine's vibration-free limit (the linear program of mdfms_ctrl.control.limits,
+    independent of the planner): 1.156 s against 1.154 s. While the planner solved a plan that
+    broke a left-out limit again with every row, each such solve failed with a numerical error
+    and the search stopped at 1.188 s, 2.9 % over (tests/test_mpc.py, the 1.160 s plan)."""
+    runs = family_member("stiff-fast")
+    free, planned = runs["limits"]["vibration_free_minimum_s"], runs["runs"]["mpc-plan"]["planned"]
+    assert free <= planned <= 1.005 * free, (planned, free)
+
+
 RANDOM_MACHINES = 20
 RANDOM_SEED = 2026
 RANDOM_CONTROLLERS = ("zv", "zvd", "ei", "ei3", "lqg", "mpc-plan")

@@ -503,21 +503,6 @@ def test_a_plan_that_breaks_a_left_out_row_is_solved_with_that_row_not_all(monke
     assert np.abs(np.diff(speed)).max() / spec.dt <= spec.a_max * tol
 
 
-@pytest.mark.slow  # the search and the machine's limit: about 30 s
-def test_the_stiff_fast_arms_shortest_plan_is_at_its_vibration_free_limit():
-    """Its plans solved as above, the stiff, fast arm's minimum-time plan is within 0.5 % of the
-    machine's vibration-free limit (the linear program of mdfms_ctrl.control.limits, independent
-    of the planner): 1.156 s against 1.154 s. While every solve with all the rows failed, the
-    search took its failed lengths for too short and stopped at 1.188 s, 2.9 % over."""
-    from mdfms_ctrl.control.controllers import move_limits
-    from mdfms_ctrl.control.planned import plan_for_move
-
-    design, spec, model, _ = _stiff_fast_plan_problem()
-    limit = move_limits(design, spec, robust=False).vibration_free_s
-    plan = plan_for_move(model, spec)
-    assert plan.feasible and limit <= plan.duration <= 1.005 * limit, (plan.duration, limit)
-
-
 @pytest.mark.parametrize("distance", [0.2, -0.2])
 def test_moves_in_both_directions_keep_the_stroke_row_slack(seed, distance):
     # the stroke row follows the move's side of the start; with 0 <= y <= stroke for a backward
