@@ -227,6 +227,29 @@ def test_the_key_holds_the_code_the_solvers_and_the_blas_threads(monkeypatch):
     assert plan_cache.cache_key(problem) is None
 
 
+def test_a_controller_searches_each_plan_once_whatever_blas_threads_its_caller_runs(
+        seed, tmp_path, monkeypatch):
+    """``mpc-plan``'s design modes are validated by planning the move (the spec's rule), and the
+    controller then takes that plan from the cache. Both under the design's one BLAS thread: the
+    key holds the threads, and with the rule's plan made under the caller's (two on this
+    machine) every design searched the plan twice (the stiff arm of designs/machines: 20 plans,
+    25 s; once, 10)."""
+    from mdfms_ctrl import MoveSpec, make_controller
+
+    monkeypatch.setenv("MDFMS_CACHE_DIR", str(tmp_path))
+    searched: list[int] = []
+    original = planner._search_minimum_time
+
+    def counting(model, **kwargs):
+        searched.append(model.modes)
+        return original(model, **kwargs)
+
+    monkeypatch.setattr(planner, "_search_minimum_time", counting)
+    with thread_pools().limit(limits=2):
+        setup = make_controller("mpc-plan", seed, MoveSpec.for_design(seed))
+    assert searched == [setup.spec.design_modes]
+
+
 def test_the_cache_command_shows_and_clears_it(tmp_path, monkeypatch, capsys):
     monkeypatch.setenv("MDFMS_CACHE_DIR", str(tmp_path))
     for key in "ab":

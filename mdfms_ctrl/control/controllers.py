@@ -178,11 +178,13 @@ def make_controller(name: str, design: Design, spec: MoveSpec, *,
     check_controller_name(name)
     if not isinstance(design, Design) or not isinstance(spec, MoveSpec):
         raise ParameterError("make_controller needs a Design (load_design) and a MoveSpec")
-    spec = controller_spec(name, design, spec)
     # the designs' threads (the bank's chains, the re-planner's curve) share the cores: BLAS
     # threads of their own only contend (the bank from Python: 2.7 s with OpenBLAS's two, 1.8 s
-    # with one; docs/notes, note 17)
+    # with one; docs/notes, note 17). The spec's rules too: the plans its design modes are
+    # validated by are the ones the controller then takes from the cache, whose key holds the
+    # BLAS threads (under the default threads each was planned twice)
     with single_threaded_blas():
+        spec = controller_spec(name, design, spec)
         setup = _design_controller(name, design, spec, lqg_weights=lqg_weights,
                                    progress=progress, replan_settings=replan_settings)
     return replace(setup, spec=spec)
