@@ -305,6 +305,63 @@ def test_the_minimum_time_search_finds_what_trying_every_length_finds():
     assert len(calls) <= 5, calls
 
 
+def test_a_floor_near_the_answer_takes_the_search_there_from_a_guess_that_passed():
+    """A first plan that passes far over the answer (the stiff arm's default guess: 31 samples)
+    sends the search to the floor it is given, asked for once and only then, and from there the
+    answer is the one found without it, in fewer plans, whether the floor is a little under the
+    answer, on it or a little over it."""
+    from mdfms_ctrl.control.planner import _fewest_good_samples
+
+    tolerance, lo, hi, answer = 2e-5, 1150, 1257, 1156
+    calls: list[int] = []
+    solve = _stub_planner(lambda n: 1e-7 if n >= answer else 400e-6 * (answer - n) + 15e-6,
+                          calls)
+    assert _fewest_good_samples(solve, tolerance, lo, hi, answer + 31) == answer
+    widening = len(calls)
+    assert widening >= 8, calls  # 1187, 1186, 1184, 1180, 1172, 1156, then bisection
+    for floor in range(answer - 5, answer + 6):
+        asked: list[int] = []
+
+        def at_floor(floor: int = floor, asked: list[int] = asked) -> int:
+            asked.append(floor)
+            return floor
+
+        calls.clear()
+        assert _fewest_good_samples(solve, tolerance, lo, hi, answer + 31,
+                                    floor=at_floor) == answer
+        assert asked == [floor] and calls[1] == floor
+        # from under the answer upward, then the secant; from over it, down 1, 2, 4... samples
+        assert len(calls) <= (5 if floor <= answer + 2 else 7) < widening, (floor, calls)
+    # a first plan that fails never asks for the floor
+    calls.clear()
+    assert _fewest_good_samples(solve, tolerance, lo, hi, answer - 2,
+                                floor=lambda: pytest.fail("asked")) == answer
+
+
+def test_a_guess_at_or_below_the_rigid_minimum_starts_the_search_one_sample_above_it(
+        seed, monkeypatch):
+    """Not at the longest length (where such a guess used to send the search: the stiff arm's
+    soft bank member tried 1257, 1203, 1176... for a 1159-sample answer)."""
+    from mdfms_ctrl.control import planner
+
+    model = build_model(seed, modes=2, coupling="two-way", torque_law="vf")
+    spec = MoveSpec.for_design(seed)
+    tried: list[int] = []
+    original = planner.plan_fixed_duration
+
+    def counting(*args: Any, **kwargs: Any) -> Any:
+        tried.append(kwargs["samples"])
+        return original(*args, **kwargs)
+
+    monkeypatch.setattr(planner, "plan_fixed_duration", counting)
+    monkeypatch.setenv("MDFMS_NO_CACHE", "1")
+    rigid = rigid_minimum_time(spec.distance, spec.v_max, spec.a_max)
+    plan = minimum_time_plan(model, distance=spec.distance, dt=0.01, v_max=spec.v_max,
+                             a_max=spec.a_max, guess=rigid - 0.1)
+    assert tried[0] == math.floor(rigid / 0.01) + 1
+    assert plan.duration > rigid
+
+
 def test_a_planning_solve_that_fails_without_refinement_is_solved_with_it(seed, monkeypatch):
     """The planning QP is solved first without Clarabel's iterative refinement and with its
     default equilibration; an outcome other than solved or infeasible (here forced:

@@ -29,10 +29,12 @@ from ..model.parameters import Design
 from ..model.plant import CoupledModel, build_model, linear_model, zoh_states
 from ..model.simulate import load_compiled_loop
 from .adaptive import AdaptiveMPC
+from .limits import machine_limits
 from .lqg import LQGDesign, LQGWeights, design_lqg
 from .moves import FeedforwardController, Move, simulated_strain, trapezoidal_move
 from .mpc import MPCController, MPCLimits, MPCReference, MPCSettings, build_reference
 from .planner import (
+    PLAN_TOLERANCE,
     MovePlan,
     drive_command,
     minimum_time_plan,
@@ -73,6 +75,7 @@ __all__ = [
     "filter_design",
     "mpc_bank",
     "mpc_limits",
+    "plan_floor",
     "plan_for_move",
     "plan_residual_on_plant",
     "planned_move",
@@ -153,15 +156,35 @@ and their residuals give the secant (4 solves; from the longest duration, 7)."""
 def plan_for_move(model: CoupledModel, spec: MoveSpec, guess: float | None = None) -> MovePlan:
     """The minimum-time plan of a spec's move, its tip within ``PLAN_MARGIN`` of the bound, its
     jerk within ``j_max`` for an s-curve spec (``guess``: a duration to start the search from, s;
-    by default :data:`PLAN_GUESS_PERIODS` first-mode periods over the rigid minimum)."""
+    by default :data:`PLAN_GUESS_PERIODS` first-mode periods over the rigid minimum).
+
+    Where the first plan tried passes, the search goes next to the vibration-free limit of the
+    plan's own model (:func:`plan_floor`) instead of widening down from the guess one sample,
+    two, four... at a time: on the stiff, fast arm of ``designs/machines`` (8.2 Hz, 1 ms samples)
+    the default guess is 31 samples over the answer, 10 plans from it, 5 by the limit."""
     spec = spec.for_controller("mpc-plan", model.design)
     if guess is None:
         period = 2 * math.pi / float(model.arm_frequencies[0])
         guess = (rigid_minimum_time(spec.distance, spec.v_max, spec.a_max)
                  + PLAN_GUESS_PERIODS * period)
+    tip_bound = PLAN_MARGIN * spec.tip_bound
     return minimum_time_plan(model, distance=spec.distance, dt=spec.dt, v_max=spec.v_max,
-                             a_max=spec.a_max, tip_bound=PLAN_MARGIN * spec.tip_bound,
-                             guess=guess, j_max=spec.j_max if spec.profile == "s-curve" else None)
+                             a_max=spec.a_max, tip_bound=tip_bound, guess=guess,
+                             j_max=spec.j_max if spec.profile == "s-curve" else None,
+                             floor=lambda: plan_floor(model, spec, tip_bound))
+
+
+def plan_floor(model: CoupledModel, spec: MoveSpec, tip_bound: float) -> float | None:
+    """The vibration-free limit of the spec's move on ``model``'s own arm (its modes, the spec's
+    speed and acceleration limits, ``tip_bound`` and the screw's stroke; the modes held at rest
+    those the plan's residual tolerance asks), s, or None where it has none
+    (:func:`~mdfms_ctrl.control.limits.machine_limits`, kept on disk as the plans are). The
+    limit leaves out the drive and holds the modes exactly at rest where the plan leaves a
+    residual, so that a plan lies within a few samples of it either way (the stiff arm's 1.156 s
+    plan, its limit 1.157 s): where to look next, not a bound."""
+    return machine_limits(model, distance=spec.distance, v_max=spec.v_max, a_max=spec.a_max,
+                          tip_bound=tip_bound, stroke=model.design.screw.length,
+                          tolerance=PLAN_TOLERANCE).vibration_free_s
 
 def plan_residual_on_plant(plan: MovePlan, design: Design, modes: int, law: str = "vf") -> float:
     """The residual tip vibration a plan leaves on the design's ``modes``-mode linear plant (the

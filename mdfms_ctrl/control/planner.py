@@ -37,6 +37,7 @@ from .interior_point import solve_qp
 from .plan_cache import cache_key, load_arrays, store_arrays
 
 __all__ = [
+    "PLAN_TOLERANCE",
     "MovePlan",
     "SlewedDrive",
     "drive_command",
@@ -816,13 +817,21 @@ def residual_amplitude(model: CoupledModel, x_end: NDArray) -> float:
     return float(np.sum(np.abs(model.tip_gain) * amplitude))
 
 
+PLAN_TOLERANCE = 2e-5
+"""The residual tip vibration a minimum-time plan may leave on its own model unless told
+otherwise, m: a fifth of the default settling tolerance at the tip (0.1 mm), the rest left to the
+modes and the drive the model leaves out."""
+
+
 def minimum_time_plan(model: CoupledModel, *, distance: float, dt: float, v_max: float,
-                      a_max: float, tolerance: float = 2e-5, tip_bound: float | None = None,
+                      a_max: float, tolerance: float = PLAN_TOLERANCE,
+                      tip_bound: float | None = None,
                       longest: float | None = None, guess: float | None = None,
                       j_max: float | None = None,
                       band: Sequence[CoupledModel] = (), prefix: NDArray | None = None,
                       tip_grace: int = 0, end_model: CoupledModel | None = None,
-                      slew_share: float = 1.0) -> MovePlan:
+                      slew_share: float = 1.0,
+                      floor: Callable[[], float | None] | None = None) -> MovePlan:
     """The shortest plan (to one sample) whose predicted residual stays below ``tolerance`` (m).
 
     ``prefix``, ``tip_grace``, ``end_model`` and ``slew_share`` are :func:`plan_fixed_duration`'s
@@ -839,6 +848,10 @@ def minimum_time_plan(model: CoupledModel, *, distance: float, dt: float, v_max:
     (default: the rigid minimum plus one period of the first mode). A ``guess`` of the duration
     (s; say, a similar arm's) starts the search there instead, widening in steps of 1, 2, 4...
     samples until the answer is bracketed: the same answer in fewer solves when the guess is close.
+    A guess at or below the rigid minimum starts the search one sample above it (it started at
+    ``longest``). ``floor`` returns a duration near the answer (s; None: none), asked for only
+    when the first plan passes: the search goes there next instead of widening down sample by
+    sample (:func:`_fewest_good_samples`).
 
     Raises
     ------
@@ -858,7 +871,8 @@ def minimum_time_plan(model: CoupledModel, *, distance: float, dt: float, v_max:
         prefix=None if prefix is None else [float(v) for v in prefix], tip_grace=tip_grace,
         end_model=None if end_model is None else [*stated(end_model), END_MODES, END_WEIGHT],
         start=None if guess is None else round(guess / dt),
-        **({} if slew_share == 1 else {"slew_share": slew_share})))
+        **({} if slew_share == 1 else {"slew_share": slew_share}),
+        **({} if floor is None else {"floor": True})))
     cached = _cached_plan(key)
     if cached is not None:
         return cached
@@ -866,7 +880,7 @@ def minimum_time_plan(model: CoupledModel, *, distance: float, dt: float, v_max:
                                 tolerance=tolerance, tip_bound=tip_bound, longest=longest,
                                 guess=guess, j_max=j_max, band=band, prefix=prefix,
                                 tip_grace=tip_grace, end_model=end_model,
-                                slew_share=_check_slew_share(slew_share))
+                                slew_share=_check_slew_share(slew_share), floor=floor)
     _store_plan(key, plan)
     return plan
 
@@ -905,7 +919,8 @@ def _search_minimum_time(model: CoupledModel, *, distance: float, dt: float, v_m
                          j_max: float | None, band: Sequence[CoupledModel] = (),
                          prefix: NDArray | None = None, tip_grace: int = 0,
                          end_model: CoupledModel | None = None,
-                         slew_share: float = 1.0) -> MovePlan:
+                         slew_share: float = 1.0,
+                         floor: Callable[[], float | None] | None = None) -> MovePlan:
     """The search of :func:`minimum_time_plan` (no cache)."""
     rigid = rigid_minimum_time(distance, v_max, a_max)
     period = 2 * math.pi / float(model.arm_frequencies[0])
@@ -934,9 +949,15 @@ def _search_minimum_time(model: CoupledModel, *, distance: float, dt: float, v_m
                                                  end_model=end_model, slew_share=slew_share)
         return cache[samples]
 
-    start = round(guess / dt) if guess is not None and lo < round(guess / dt) < hi else hi
+    start = hi if guess is None else min(max(round(guess / dt), lo + 1), hi)
+
+    def floor_samples() -> int | None:
+        below = None if floor is None else floor()
+        return None if below is None else max(math.ceil(below / dt - 1e-9), lo + 1)
+
     samples = _fewest_good_samples(solve, tolerance, lo, hi, start,
-                                   _band_shortfall if band else _design_shortfall)
+                                   _band_shortfall if band else _design_shortfall,
+                                   None if floor is None else floor_samples)
     if samples is None:
         best = solve(hi)
         if best.band_residual > 0:
@@ -974,8 +995,8 @@ def _band_shortfall(plan: MovePlan) -> float | None:
 
 def _fewest_good_samples(solve: Callable[[int], MovePlan], tolerance: float, lo: int, hi: int,
                          start: int,
-                         shortfall: Callable[[MovePlan], float | None] = _design_shortfall
-                         ) -> int | None:
+                         shortfall: Callable[[MovePlan], float | None] = _design_shortfall,
+                         floor: Callable[[], int | None] | None = None) -> int | None:
     """The fewest samples in ``(lo, hi]`` whose plan (``solve``) is feasible and leaves a residual
     within ``tolerance``, taking every number below the answer to fail and every one above to
     pass (None when ``hi`` fails); the first plan tried has ``start`` samples.
@@ -990,10 +1011,15 @@ def _fewest_good_samples(solve: Callable[[int], MovePlan], tolerance: float, lo:
     length (bisection instead): a bad model of the residual costs about the bisection's solves.
     ``shortfall`` is the residual of a plan that failed (None: it has none), the design model's
     or, for a robust plan, its band's worst (section 19: 0.055-0.065 of the tolerance a sample).
+
+    ``floor`` (called at most once, and only when the first plan passed) gives a length near the
+    answer: the search tries it next instead of widening downward from the first plan, and if
+    it fails widens upward from it (a guess 31 samples over the stiff arm's answer took 10
+    plans, with the floor 5). None from it: the widening as without.
     """
     bad, top = lo, None  # the longest known (lo: taken) to fail, the shortest known to pass
     failures: list[tuple[int, float]] = []  # (samples, residual) of feasible plans that failed
-    step, samples, use_secant = 1, start, True
+    step, samples, use_secant, from_floor = 1, start, True, False
     while True:
         plan = solve(samples)
         if plan.feasible and plan.residual <= tolerance:
@@ -1008,6 +1034,11 @@ def _fewest_good_samples(solve: Callable[[int], MovePlan], tolerance: float, lo:
         if top is None and bad >= hi:
             return None
         upper = hi if top is None else top - 1
+        if floor is not None and top == samples == start:
+            hint, floor = floor(), None
+            if hint is not None and bad < hint < top:
+                samples, from_floor = hint, True
+                continue
         estimate = _secant_estimate(failures, tolerance) if use_secant else None
         use_secant = True
         if estimate is not None:
@@ -1015,8 +1046,8 @@ def _fewest_good_samples(solve: Callable[[int], MovePlan], tolerance: float, lo:
             # passes too, the secant was off, and the next length is bisected
             use_secant = estimate <= upper
             samples = min(max(estimate, bad + 1), upper)
-        elif top is None:  # widen upward from the last failure
-            samples = min(bad + step, hi)
+        elif top is None or (from_floor and top == start):  # widen upward from the last failure
+            samples = min(bad + step, upper)
             step *= 2
         elif bad == lo and start < hi:  # widen downward from a guess that passed
             samples = max(top - step, lo + 1)
