@@ -585,11 +585,12 @@ def _solve_lazily(solve: Callable[[NDArray, NDArray], tuple[NDArray | None, bool
     for _ in range(LAZY_ROUNDS - 1):
         left_out = checked & ~rows
         z, feasible = solve(np.where(left_out, -np.inf, lower), np.where(left_out, np.inf, upper))
-        if z is None:  # no solution without them: none with them
+        if z is None:  # no solution without the rows still left out: none with them
             return z, feasible
-        values = a @ z  # (a CSC matrix's product, then the rows: no row slicing)
-        slack = LAZY_SLACK * np.maximum(1.0, np.abs(np.where(values < lower, lower, upper)))
-        broken = left_out & ((values < lower - slack) | (values > upper + slack))
+        values = a @ z  # every row's (slicing the left-out rows first costs more)
+        below = values < lower - LAZY_SLACK * np.maximum(1.0, np.abs(lower))
+        above = values > upper + LAZY_SLACK * np.maximum(1.0, np.abs(upper))
+        broken = left_out & (below | above)
         if not broken.any():
             return z, feasible
         rows |= broken
