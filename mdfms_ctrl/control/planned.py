@@ -10,6 +10,7 @@ condensed QP (:func:`single_mpc`); the bank holds one per first-mode error of ``
 
 from __future__ import annotations
 
+import functools
 import math
 import threading
 from collections.abc import Callable, Sequence
@@ -158,20 +159,25 @@ def plan_for_move(model: CoupledModel, spec: MoveSpec, guess: float | None = Non
     jerk within ``j_max`` for an s-curve spec (``guess``: a duration to start the search from, s;
     by default :data:`PLAN_GUESS_PERIODS` first-mode periods over the rigid minimum).
 
-    Where the first plan tried passes, the search goes next to the vibration-free limit of the
-    plan's own model (:func:`plan_floor`) instead of widening down from the guess one sample,
-    two, four... at a time: on the stiff, fast arm of ``designs/machines`` (8.2 Hz, 1 ms samples)
-    the default guess is 31 samples over the answer, 10 plans from it, 5 by the limit."""
+    Without a ``guess``, where the first plan (the rule's) passes, the search goes next to the
+    vibration-free limit of the plan's own model (:func:`plan_floor`) instead of widening down
+    from it one sample, two, four... at a time: on the stiff, fast arm of ``designs/machines``
+    (8.2 Hz, 1 ms samples) the rule's guess is 31 samples over the answer, 10 plans from it, 5
+    by the limit. A caller's guess (the bank's, from the members planned before) is close
+    enough that the limit's program costs more than the plans it saves (the seed's bank: 6.0 s
+    with it for every member whose first plan passed, 8.8-9.8 s with it)."""
     spec = spec.for_controller("mpc-plan", model.design)
+    tip_bound = PLAN_MARGIN * spec.tip_bound
+    floor: Callable[[], float | None] | None = None
     if guess is None:
         period = 2 * math.pi / float(model.arm_frequencies[0])
         guess = (rigid_minimum_time(spec.distance, spec.v_max, spec.a_max)
                  + PLAN_GUESS_PERIODS * period)
-    tip_bound = PLAN_MARGIN * spec.tip_bound
+        floor = functools.partial(plan_floor, model, spec, tip_bound)
     return minimum_time_plan(model, distance=spec.distance, dt=spec.dt, v_max=spec.v_max,
                              a_max=spec.a_max, tip_bound=tip_bound, guess=guess,
                              j_max=spec.j_max if spec.profile == "s-curve" else None,
-                             floor=lambda: plan_floor(model, spec, tip_bound))
+                             floor=floor)
 
 
 def plan_floor(model: CoupledModel, spec: MoveSpec, tip_bound: float) -> float | None:
