@@ -164,8 +164,8 @@ def plan_for_move(model: CoupledModel, spec: MoveSpec, guess: float | None = Non
     from it one sample, two, four... at a time: on the stiff, fast arm of ``designs/machines``
     (8.2 Hz, 1 ms samples) the rule's guess is 31 samples over the answer, 10 plans from it, 5
     by the limit. A caller's guess (the bank's, from the members planned before) is close
-    enough that the limit's program costs more than the plans it saves (the seed's bank: 6.0 s
-    with it for every member whose first plan passed, 8.8-9.8 s with it)."""
+    enough that the limit's program costs more than the plans it saves (the seed's bank took
+    8.8-9.8 s with it for every member whose first plan passed, 6.0 s without)."""
     spec = spec.for_controller("mpc-plan", model.design)
     tip_bound = PLAN_MARGIN * spec.tip_bound
     floor: Callable[[], float | None] | None = None
