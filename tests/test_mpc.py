@@ -537,7 +537,7 @@ def test_a_plan_that_breaks_a_left_out_row_is_solved_with_that_row_not_all(monke
     design, spec, model, problem = _stiff_fast_plan_problem()
     samples = 1160
     plan = plan_fixed_duration(model, samples=samples, **problem)
-    assert plan.feasible and plan.residual <= 2e-5
+    assert plan.feasible and plan.residual <= planner.PLAN_TOLERANCE
     with monkeypatch.context() as patch:
         patch.setattr(planner, "LAZY_ROUNDS", 1)  # straight to every row: the premise
         assert not plan_fixed_duration(model, samples=samples, **problem).feasible
