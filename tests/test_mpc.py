@@ -532,21 +532,27 @@ def test_a_plan_that_breaks_a_left_out_row_is_solved_with_that_row_not_all(monke
     acceleration's, both near their bounds): no plan. With the row it broke taken in, a plan
     that keeps every limit: the command's range and rate on its samples, the slip, the stroke,
     the speed and the acceleration on python-control's simulation of it."""
-    from mdfms_ctrl.control import planner
+    from mdfms_ctrl.control import lazy_rows, planner
 
     design, spec, model, problem = _stiff_fast_plan_problem()
     samples = 1160
     plan = plan_fixed_duration(model, samples=samples, **problem)
     assert plan.feasible and plan.residual <= planner.PLAN_TOLERANCE
     with monkeypatch.context() as patch:
-        patch.setattr(planner, "LAZY_ROUNDS", 1)  # straight to every row: the premise
+        patch.setattr(lazy_rows, "LAZY_ROUNDS", 1)  # straight to every row: the premise
         assert not plan_fixed_duration(model, samples=samples, **problem).feasible
+    _assert_within_every_limit(plan.command, design, spec, model)
+
+
+def _assert_within_every_limit(command, design, spec, model) -> None:
+    """A plan's commands keep every limit of its QP: the command's range and rate on its
+    samples, the slip, the stroke, the speed and the acceleration on python-control's
+    simulation of them; and the drive's slew is reached (the row these plans break)."""
     drive, tol = design.drive, 1 + 1e-6
-    command = plan.command
     assert np.abs(command).max() <= drive.max_frequency * tol
     steps = np.diff(np.concatenate([[0.0], command, [0.0]]))
     assert np.abs(steps).max() <= drive.max_frequency_rate * spec.dt * tol
-    assert np.abs(steps).max() >= drive.max_frequency_rate * spec.dt * (1 - 1e-3)  # it binds
+    assert np.abs(steps).max() >= drive.max_frequency_rate * spec.dt * (1 - 1e-3)
     sys = linear_model(model, supply_freq=0.0, dt=spec.dt)
     x, slip, position, speed = np.zeros(sys.A.shape[0]), [], [], [0.0]
     for u in command:
@@ -558,6 +564,37 @@ def test_a_plan_that_breaks_a_left_out_row_is_solved_with_that_row_not_all(monke
     assert min(position) >= -1e-9 and max(position) <= design.screw.length
     assert np.abs(speed).max() <= spec.v_max * tol
     assert np.abs(np.diff(speed)).max() / spec.dt <= spec.a_max * tol
+
+
+def test_a_search_carries_the_rows_a_plan_broke_into_its_next_plans_first_solve(monkeypatch):
+    """The stiff, fast arm's plans break the drive's slew at the command's first steps and its
+    last step to rest. Its 1161-sample plan takes those rows in (two solves: without them, then
+    with the rows it broke); carried into the 1160-sample plan of the same search, they solve it
+    at once (two solves without them), to a plan within every limit and within the planner's
+    tolerance, as without them."""
+    from mdfms_ctrl.control import planner
+    from mdfms_ctrl.control.lazy_rows import CarriedRows
+
+    design, spec, model, problem = _stiff_fast_plan_problem()
+    solves: list[int] = []
+    original = planner._interior_point
+
+    def counted(*qp):
+        solves.append(1)
+        return original(*qp)
+
+    monkeypatch.setattr(planner, "_interior_point", counted)
+    alone = plan_fixed_duration(model, samples=1160, **problem)
+    assert len(solves) == 2
+    carried = CarriedRows()
+    plan_fixed_duration(model, samples=1161, carried=carried, **problem)
+    assert carried.labels  # the rows it took in
+    solves.clear()
+    plan = plan_fixed_duration(model, samples=1160, carried=carried, **problem)
+    assert len(solves) == 1
+    assert plan.feasible and plan.residual <= planner.PLAN_TOLERANCE
+    assert alone.feasible and alone.residual <= planner.PLAN_TOLERANCE
+    _assert_within_every_limit(plan.command, design, spec, model)
 
 
 @pytest.mark.parametrize("distance", [0.2, -0.2])

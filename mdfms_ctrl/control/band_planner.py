@@ -19,7 +19,7 @@ form and in the variables that make the drive's limits simple (docs/notes, note 
 - the cost is the sparse form's: the nominal arm's end energy and the smoothing of the commands.
 
 The limits the planned moves stay far from (the command's range and rate, the slip, the stroke,
-the tip bound) are checked on the solution, as :func:`~mdfms_ctrl.control.planner._solve_lazily` does; a
+the tip bound) are checked on the solution, as :func:`~mdfms_ctrl.control.lazy_rows.solve_lazily` does; a
 solution that breaks one, or a solve that fails, returns None and the caller solves the sparse
 form instead.
 

@@ -34,6 +34,7 @@ from ..model.parameters import design_to_mapping
 from ..model.plant import CoupledModel, linear_model, zoh_states
 from .band_planner import BandProblem, impulse_response, solve_band_qp
 from .interior_point import solve_qp
+from .lazy_rows import LAZY_SLACK, CarriedRows, ConstraintRows, Coordinates, solve_lazily
 from .plan_cache import cache_key, load_arrays, store_arrays
 
 __all__ = [
@@ -60,14 +61,6 @@ END_WEIGHT = 1e5
 """Cost per m^2 of the end model's squared modal tip amplitudes (a 3 mm residual costs about
 one): 1e6 took the interior-point solver 55 iterations for 40, for residuals within 0.04 um
 either way (measured)."""
-
-LAZY_SLACK = 1e-9
-"""How far (relative to the bound, at least 1 unit) a row left out of a plan's first solve may
-be broken by its solution before the QP is solved again with it (:func:`_solve_lazily`)."""
-
-LAZY_ROUNDS = 3
-"""The most solves of one plan (:func:`_solve_lazily`): each but the last with the left-out rows
-that the solutions before it broke taken in, the last with every row."""
 
 BAND_SLACK = 1e-4
 """Relative excess over the band's tolerance that an "almost solved" robust plan may leave on an
@@ -119,7 +112,8 @@ def plan_fixed_duration(model: CoupledModel, *, distance: float, samples: int, d
                         band_tolerance: float | None = None,
                         prefix: NDArray | None = None, tip_grace: int = 0,
                         end_model: CoupledModel | None = None,
-                        slew_share: float = 1.0) -> MovePlan:
+                        slew_share: float = 1.0,
+                        carried: CarriedRows | None = None) -> MovePlan:
     """Solve the planning QP (module docstring) for a move of ``samples`` samples of ``dt``;
     ``j_max`` (m/s^3) also bounds the jerk, from successive accelerations; ``slew_share`` (0..1]
     bounds each command's step to that share of what the drive slews in a sample.
@@ -143,7 +137,11 @@ def plan_fixed_duration(model: CoupledModel, *, distance: float, samples: int, d
     over all of its modes; the dynamics, limits and tip bound stay ``model``'s. ``model``'s
     truncated coupling puts the modes a little off the converged arm's (0.7 % on the second
     mode with a 0.14 kg end effector), enough for a plan that stops them exactly on ``model``
-    to leave 36 um on the six-mode arm (docs/notes, note 15)."""
+    to leave 36 um on the six-mode arm (docs/notes, note 15).
+
+    ``carried``: the left-out rows the plans of the same search took in before this one
+    (:class:`~mdfms_ctrl.control.lazy_rows.CarriedRows`), taken in from the first solve and added
+    to: the same plan in fewer solves (:func:`~mdfms_ctrl.control.lazy_rows.solve_lazily`)."""
     if samples < 2:
         raise ParameterError(f"a plan needs at least 2 samples, not {samples}")
     _check_slew_share(slew_share)
@@ -171,7 +169,7 @@ def plan_fixed_duration(model: CoupledModel, *, distance: float, samples: int, d
     n_x = (m + 1) * nx
     n_var = n_x + m + held
     # objective: modal energy at the end, smoothing on the input's changes
-    p = _Coordinates()
+    p = Coordinates()
     if end_model is None:  # (with an end model its residual is the cost instead)
         p.add(m * nx + np.arange(nx), m * nx + np.arange(nx), _end_energy_weights(model, nx))
     # smoothing * sum_j (u_j - u_{j-1})^2: tridiagonal; after a prefix the first change is from
@@ -187,7 +185,7 @@ def plan_fixed_duration(model: CoupledModel, *, distance: float, samples: int, d
             [1.0, -1.0, -1.0]))
     p = p.matrix((n_var, n_var))
     q = np.zeros(n_var)
-    rows = _Rows()
+    rows = ConstraintRows()
     steps = np.arange(m + 1)
 
     def states(coeff: NDArray, at: NDArray) -> tuple[NDArray, NDArray, NDArray]:
@@ -198,7 +196,7 @@ def plan_fixed_duration(model: CoupledModel, *, distance: float, samples: int, d
                 np.tile(coeff[nonzero], len(at)))
 
     # dynamics x_{j+1} = A x_j + B u_j from x_0 = the prefix's end (0 at rest): row j nx + i
-    dynamics = _Coordinates()
+    dynamics = Coordinates()
     dynamics.add(np.arange(n_x), np.arange(n_x), np.full(n_x, -1.0))
     ia, la = np.nonzero(a)
     dynamics.add((steps[1:, None] * nx + ia).ravel(), (steps[:-1, None] * nx + la).ravel(),
@@ -220,7 +218,7 @@ def plan_fixed_duration(model: CoupledModel, *, distance: float, samples: int, d
     rows.add((np.arange(m), inputs, np.ones(m)), np.full(m, -limit), np.full(m, limit),
              checked=True)
     step = design.drive.max_frequency_rate * dt * slew_share
-    rate = _Coordinates()
+    rate = Coordinates()
     rate.add(np.arange(m), inputs, np.ones(m))  # row j: u_j - u_{j-1}
     rate.add(np.arange(1, m), inputs[:-1], np.full(m - 1, -1.0))
     rate.add([m], inputs[-1:], [1.0])  # the last: u_{M-1} - u_M with u_M = 0
@@ -233,14 +231,14 @@ def plan_fixed_duration(model: CoupledModel, *, distance: float, samples: int, d
              np.full(m, design.screw.length), checked=True)
     # acceleration from successive speeds, (r / dt) (omega_{j+1} - omega_j)
     gain = r / dt
-    acceleration = _Coordinates()
+    acceleration = Coordinates()
     acceleration.add(np.arange(m), steps[1:] * nx + 1, np.full(m, gain))
     acceleration.add(np.arange(m), steps[:-1] * nx + 1, np.full(m, -gain))
     rows.add(acceleration, np.full(m, -a_max), np.full(m, a_max))
     if j_max is not None:
         # jerk from successive accelerations, at rest after: (a_j - a_{j-1}) / dt for j = 0..M
         # with a_M = 0 and a_{-1} the prefix's last acceleration (0 at rest)
-        jerk = _Coordinates()
+        jerk = Coordinates()
         for sign, shift in ((1.0, 0), (-1.0, 1)):  # +a_j (j < M), -a_{j-1} (j >= 1)
             jerk.add(np.arange(m) + shift, steps[1:] * nx + 1, np.full(m, sign / dt * gain))
             jerk.add(np.arange(m) + shift, steps[:-1] * nx + 1, np.full(m, -sign / dt * gain))
@@ -248,7 +246,7 @@ def plan_fixed_duration(model: CoupledModel, *, distance: float, samples: int, d
         before_jerk[0] = (past[k, 1] - past[k - 1, 1]) * r / dt**2 if k else 0.0
         rows.add(jerk, before_jerk - j_max, before_jerk + j_max)
     # slip speed 2 pi u_j / p - omega_j
-    slip = _Coordinates()
+    slip = Coordinates()
     slip.add(np.arange(m), steps[:-1] * nx + 1, np.full(m, -1.0))
     slip.add(np.arange(m), inputs, np.full(m, 2 * math.pi / c.pole_pairs))
     rows.add(slip, np.full(m, -slip_limit), np.full(m, slip_limit), checked=True)
@@ -262,11 +260,12 @@ def plan_fixed_duration(model: CoupledModel, *, distance: float, samples: int, d
     a_all, lower_all, upper_all, checked = rows.matrix(n_var)
     qp = _RestOfMove(fixed, m, nx, dt)
     if end_model is not None:
-        return _plan_on_end_model(model, end_model, p, a_all, lower_all, upper_all, checked, qp)
+        return _plan_on_end_model(model, end_model, p, a_all, lower_all, upper_all, checked, qp,
+                                  carried, rows.row_labels())
     if not band:
-        z, feasible = _solve_lazily(
+        z, feasible = solve_lazily(
             lambda low, high: _interior_point(p, q, a_all, low, high),
-            a_all, lower_all, upper_all, checked)
+            a_all, lower_all, upper_all, checked, carried, rows.row_labels())
         return qp.plan(z, feasible, model)
     if band_tolerance is None or not band_tolerance > 0:
         raise ParameterError("a band of arms needs band_tolerance > 0 m")
@@ -276,12 +275,13 @@ def plan_fixed_duration(model: CoupledModel, *, distance: float, samples: int, d
     q_band = np.concatenate([q, np.zeros(extra)])
     a_band = sp.vstack([sp.hstack([a_all, sp.csc_matrix((a_all.shape[0], extra))]), sums],
                        format="csc")
-    z, feasible = _solve_lazily(
+    z, feasible = solve_lazily(
         lambda low, high: _interior_point(p_band, q_band, a_band, low, high, cones,
                                                 offsets),
         a_band, np.concatenate([lower_all, np.full(len(band), -np.inf)]),
         np.concatenate([upper_all, np.ones(len(band))]),
-        np.concatenate([checked, np.zeros(len(band), dtype=bool)]))
+        np.concatenate([checked, np.zeros(len(band), dtype=bool)]), carried,
+        rows.row_labels(len(band)))
     if z is None:
         return qp.plan(z, False, model)
     u = qp.command(z)
@@ -385,57 +385,6 @@ def _condensed_band(band: Sequence[CoupledModel], prefix: NDArray | None,
     return bool(band) and prefix is None and end_model is None
 
 
-class _Coordinates:
-    """A sparse matrix's entries gathered as coordinates (duplicates add up)."""
-
-    def __init__(self) -> None:
-        self.rows: list[NDArray] = []
-        self.columns: list[NDArray] = []
-        self.values: list[NDArray] = []
-
-    def add(self, rows: Any, columns: Any, values: Any) -> None:
-        self.rows.append(np.asarray(rows, dtype=np.int64))
-        self.columns.append(np.asarray(columns, dtype=np.int64))
-        self.values.append(np.asarray(values, dtype=float))
-
-    def arrays(self) -> tuple[NDArray, NDArray, NDArray]:
-        return (np.concatenate(self.rows), np.concatenate(self.columns),
-                np.concatenate(self.values))
-
-    def matrix(self, shape: tuple[int, int]) -> sp.csc_matrix:
-        rows, columns, values = self.arrays()
-        return sp.csc_matrix((values, (rows, columns)), shape=shape)
-
-
-class _Rows:
-    """The planning QP's constraint rows ``lower <= A z <= upper``, block by block, each
-    block's rows numbered from 0 (:func:`plan_fixed_duration`); ``checked`` marks the blocks
-    left out of the first solve (:func:`_solve_lazily`)."""
-
-    def __init__(self) -> None:
-        self.entries = _Coordinates()
-        self.lower: list[NDArray] = []
-        self.upper: list[NDArray] = []
-        self.checked: list[NDArray] = []
-        self.count = 0
-
-    def add(self, block: _Coordinates | tuple[Any, Any, Any], lower: Any, upper: Any = None, *,
-            checked: bool = False) -> None:
-        """A block of rows (an equality without ``upper``)."""
-        rows, columns, values = block.arrays() if isinstance(block, _Coordinates) else block
-        lower = np.asarray(lower, dtype=float)
-        self.entries.add(np.asarray(rows) + self.count, columns, values)
-        self.lower.append(lower)
-        self.upper.append(lower if upper is None else np.asarray(upper, dtype=float))
-        self.checked.append(np.full(len(lower), checked))
-        self.count += len(lower)
-
-    def matrix(self, width: int) -> tuple[sp.csc_matrix, NDArray, NDArray, NDArray]:
-        """``A`` (CSC), ``lower``, ``upper`` and ``checked``."""
-        return (self.entries.matrix((self.count, width)), np.concatenate(self.lower),
-                np.concatenate(self.upper), np.concatenate(self.checked))
-
-
 class _RestOfMove(NamedTuple):
     """The planning QP's layout (:func:`plan_fixed_duration`): the ``prefix``'s commands fixed,
     then ``m`` samples' states ``x_0..x_m`` (``nx`` each, ``n_x`` in all, ``x_0`` where the
@@ -484,13 +433,14 @@ class _RestOfMove(NamedTuple):
 
 def _plan_on_end_model(model: CoupledModel, end_model: CoupledModel, p: sp.csc_matrix,
                        a: sp.csc_matrix, lower: NDArray, upper: NDArray, checked: NDArray,
-                       qp: _RestOfMove) -> MovePlan:
+                       qp: _RestOfMove, carried: CarriedRows | None,
+                       labels: NDArray[np.int64]) -> MovePlan:
     """:func:`plan_fixed_duration` with ``end_model``: its constraints ``a`` on ``model``, its
     cost ``p`` (the smoothing alone) and ``end_model``'s end residual. Each of its first
     :data:`END_MODES` modes' end coordinates per unit command (:func:`_end_amplitudes`:
     ``eta_i`` and ``eta_i' / omega_i``, times the mode's tip gain) is a new variable ``s``
     (dense rows ``s = R u``, the prefix's part a constant), and :data:`END_WEIGHT` ``|s|^2`` is
-    added to the cost."""
+    added to the cost. ``carried`` and ``labels`` (``a``'s rows'): :func:`solve_lazily`'s."""
     n_var = qp.n_var
     gains, rows = _end_amplitudes(end_model, len(qp.prefix) + qp.m, qp.dt)
     kept = min(END_MODES, len(gains))
@@ -501,11 +451,12 @@ def _plan_on_end_model(model: CoupledModel, end_model: CoupledModel, p: sp.csc_m
                              sp.hstack([sp.csc_matrix((extra, qp.n_x)), sp.csc_matrix(free),
                                         *[sp.csc_matrix((extra, 1))] * qp.held,
                                         -sp.eye(extra)])], format="csc")
-    z, feasible = _solve_lazily(
+    z, feasible = solve_lazily(
         lambda low, high: _interior_point(objective, np.zeros(n_var + extra), constraints,
                                                 low, high),
         constraints, np.concatenate([lower, -known]), np.concatenate([upper, -known]),
-        np.concatenate([checked, np.zeros(extra, dtype=bool)]))
+        np.concatenate([checked, np.zeros(extra, dtype=bool)]), carried,
+        np.concatenate([labels, np.full((extra, 2), -1)]))
     plan = qp.plan(None if z is None else z[:n_var], feasible, model)
     if z is None:
         return plan
@@ -562,39 +513,6 @@ def _band_cones(responses: Sequence[tuple[NDArray, NDArray]], qp: _RestOfMove,
             sums[row, column] = 1.0
             column += 1
     return extra, cones, offsets, sums.tocsc()
-
-
-def _solve_lazily(solve: Callable[[NDArray, NDArray], tuple[NDArray | None, bool]],
-                  a: sp.csc_matrix, lower: NDArray, upper: NDArray, checked: NDArray
-                  ) -> tuple[NDArray | None, bool]:
-    """``solve(lower, upper)`` first without the rows ``checked`` (their bounds lifted), then,
-    while its solution breaks some of them by more than :data:`LAZY_SLACK` of its bound, again
-    with the rows broken so far: at most :data:`LAZY_ROUNDS` solves, the last with every row.
-
-    The rows checked are the limits the planned moves stay far from (the command's range and
-    rate, the slip, the stroke: on the seed's moves at most 10, 30, 35 and 25 % of theirs): the
-    optimum without them that meets them is the optimum with them, and the interior-point
-    solver, which carries every inequality through every iteration, solves the QP without them
-    in 25 % less time (measured, docs/notes, note 15). A plan that reaches one of them takes
-    only the rows it broke, not all: the slip's rows are nearly the acceleration's (on the V/f
-    model the acceleration is the slip speed times a gain, less the load), and where both are
-    near their bounds the solver stops with a numerical error with them in (the stiff, fast arm
-    of designs/machines: every length its search tried, where the rows its plans broke, the
-    command's last step to rest, solve at once; docs/notes, note 24)."""
-    rows = np.zeros_like(checked)  # the checked rows taken in so far
-    for _ in range(LAZY_ROUNDS - 1):
-        left_out = checked & ~rows
-        z, feasible = solve(np.where(left_out, -np.inf, lower), np.where(left_out, np.inf, upper))
-        if z is None:  # no solution without the rows still left out: none with them
-            return z, feasible
-        values = a @ z  # every row's (slicing the left-out rows first costs more)
-        below = values < lower - LAZY_SLACK * np.maximum(1.0, np.abs(lower))
-        above = values > upper + LAZY_SLACK * np.maximum(1.0, np.abs(upper))
-        broken = left_out & (below | above)
-        if not broken.any():
-            return z, feasible
-        rows |= broken
-    return solve(lower, upper)
 
 
 def _interior_point(*problem: Any) -> tuple[NDArray | None, bool]:
@@ -927,6 +845,7 @@ def _search_minimum_time(model: CoupledModel, *, distance: float, dt: float, v_m
     period = 2 * math.pi / float(model.arm_frequencies[0])
     longest = rigid + (2 if band else 1) * period if longest is None else longest
     cache: dict[int, MovePlan] = {}
+    carried = CarriedRows()  # the left-out rows its plans broke, taken in by the next ones
     lo = max(2, math.floor(rigid / dt), 0 if prefix is None else len(prefix) + 1)
     hi = math.ceil(longest / dt)
     # a robust plan from rest is solved in the condensed form (docs/notes, note 19), the
@@ -947,7 +866,8 @@ def _search_minimum_time(model: CoupledModel, *, distance: float, dt: float, v_m
                                                  j_max=j_max, band=band,
                                                  band_tolerance=tolerance if band else None,
                                                  prefix=prefix, tip_grace=tip_grace,
-                                                 end_model=end_model, slew_share=slew_share)
+                                                 end_model=end_model, slew_share=slew_share,
+                                                 carried=carried)
         return cache[samples]
 
     start = hi if guess is None else min(max(round(guess / dt), lo + 1), hi)
