@@ -9,10 +9,12 @@ import scipy.sparse as sp
 from mdfms_ctrl.control.lazy_rows import CarriedRows, ConstraintRows, solve_lazily
 
 
-def _rows(samples: int) -> ConstraintRows:
-    """An equality block of one row, then a checked block of ``samples`` rows ``x_j <= 1``."""
+def _rows(samples: int, equality: bool = True) -> ConstraintRows:
+    """An equality block of one row (with ``equality``), then a checked block of ``samples``
+    rows ``x_j <= 1``."""
     rows = ConstraintRows()
-    rows.add(([0], [0], [1.0]), [0.0])
+    if equality:
+        rows.add(([0], [0], [1.0]), [0.0])
     rows.add((np.arange(samples), np.arange(samples), np.ones(samples)), np.full(samples, -np.inf),
              np.ones(samples), checked=True)
     return rows
@@ -35,9 +37,7 @@ def test_carried_rows_are_the_same_places_of_a_longer_move():
 def _problem(samples: int) -> tuple[sp.csc_matrix, np.ndarray, np.ndarray, np.ndarray,
                                     np.ndarray]:
     """``min |x - 2|^2`` with ``x_j <= 1`` checked: every row breaks without its bound."""
-    rows = ConstraintRows()
-    rows.add((np.arange(samples), np.arange(samples), np.ones(samples)),
-             np.full(samples, -np.inf), np.ones(samples), checked=True)
+    rows = _rows(samples, equality=False)
     a, lower, upper, checked = rows.matrix(samples)
     return a, lower, upper, checked, rows.row_labels()
 

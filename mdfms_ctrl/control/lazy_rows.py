@@ -161,10 +161,10 @@ def solve_lazily(solve: Callable[[NDArray, NDArray], tuple[NDArray | None, bool]
         above = values > upper + LAZY_SLACK * np.maximum(1.0, np.abs(upper))
         broken = left_out & (below | above)
         if not broken.any():
-            if carried is not None:
-                carried.add(labels, rows)
-            return z, feasible
+            break
         rows |= broken
+    else:  # no round left (or none at all): every row
+        z, feasible = solve(lower, upper)
     if carried is not None:
         carried.add(labels, rows)
-    return solve(lower, upper)
+    return z, feasible

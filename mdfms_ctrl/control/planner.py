@@ -261,7 +261,7 @@ def plan_fixed_duration(model: CoupledModel, *, distance: float, samples: int, d
     qp = _RestOfMove(fixed, m, nx, dt)
     if end_model is not None:
         return _plan_on_end_model(model, end_model, p, a_all, lower_all, upper_all, checked, qp,
-                                  carried, rows.row_labels())
+                                  carried, rows)
     if not band:
         z, feasible = solve_lazily(
             lambda low, high: _interior_point(p, q, a_all, low, high),
@@ -434,17 +434,17 @@ class _RestOfMove(NamedTuple):
 def _plan_on_end_model(model: CoupledModel, end_model: CoupledModel, p: sp.csc_matrix,
                        a: sp.csc_matrix, lower: NDArray, upper: NDArray, checked: NDArray,
                        qp: _RestOfMove, carried: CarriedRows | None,
-                       labels: NDArray[np.int64]) -> MovePlan:
+                       rows: ConstraintRows) -> MovePlan:
     """:func:`plan_fixed_duration` with ``end_model``: its constraints ``a`` on ``model``, its
     cost ``p`` (the smoothing alone) and ``end_model``'s end residual. Each of its first
     :data:`END_MODES` modes' end coordinates per unit command (:func:`_end_amplitudes`:
     ``eta_i`` and ``eta_i' / omega_i``, times the mode's tip gain) is a new variable ``s``
     (dense rows ``s = R u``, the prefix's part a constant), and :data:`END_WEIGHT` ``|s|^2`` is
-    added to the cost. ``carried`` and ``labels`` (``a``'s rows'): :func:`solve_lazily`'s."""
+    added to the cost. ``carried``: :func:`solve_lazily`'s; ``rows``: ``a``'s, as written."""
     n_var = qp.n_var
-    gains, rows = _end_amplitudes(end_model, len(qp.prefix) + qp.m, qp.dt)
+    gains, responses = _end_amplitudes(end_model, len(qp.prefix) + qp.m, qp.dt)
     kept = min(END_MODES, len(gains))
-    free, known = qp.split((rows[:kept] * gains[:kept, None, None]).reshape(2 * kept, -1))
+    free, known = qp.split((responses[:kept] * gains[:kept, None, None]).reshape(2 * kept, -1))
     extra = free.shape[0]
     objective = sp.block_diag([p, END_WEIGHT * sp.eye(extra)], format="csc")
     constraints = sp.vstack([sp.hstack([a, sp.csc_matrix((a.shape[0], extra))]),
@@ -455,12 +455,11 @@ def _plan_on_end_model(model: CoupledModel, end_model: CoupledModel, p: sp.csc_m
         lambda low, high: _interior_point(objective, np.zeros(n_var + extra), constraints,
                                                 low, high),
         constraints, np.concatenate([lower, -known]), np.concatenate([upper, -known]),
-        np.concatenate([checked, np.zeros(extra, dtype=bool)]), carried,
-        np.concatenate([labels, np.full((extra, 2), -1)]))
+        np.concatenate([checked, np.zeros(extra, dtype=bool)]), carried, rows.row_labels(extra))
     plan = qp.plan(None if z is None else z[:n_var], feasible, model)
     if z is None:
         return plan
-    return replace(plan, residual=_band_residual((gains, rows), plan.command))
+    return replace(plan, residual=_band_residual((gains, responses), plan.command))
 
 
 def end_state_response(a: NDArray, b: NDArray, n: int) -> NDArray[np.float64]:
