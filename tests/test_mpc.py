@@ -305,6 +305,33 @@ def test_the_minimum_time_search_finds_what_trying_every_length_finds():
     assert len(calls) <= 5, calls
 
 
+def test_a_secant_refuted_by_a_pass_is_not_tried_again_until_another_plan_fails():
+    """The short aluminium arm's soft bank member: a plateau (1.18 and 1.17 mm at 719 and 720
+    samples) whose secant reaches past the answer, then a cliff to the answer at 729. Once the
+    plan one below the secant's pass has passed too, the same failures' secant is not asked
+    again: the search bisects, and never tries the length just below a pass that follows
+    another pass (it did twice, 9 plans; now 8)."""
+    from itertools import pairwise
+
+    from mdfms_ctrl.control.planner import _fewest_good_samples
+
+    tolerance, answer = 2e-5, 729
+    calls: list[int] = []
+
+    def left(n: int) -> float:
+        if n >= answer:
+            return 1e-7
+        return 28.5e-6 if n == answer - 1 else 1.1758e-3 - 5.3e-6 * (n - 719)
+
+    solve = _stub_planner(left, calls)
+    assert _fewest_good_samples(solve, tolerance, 700, 795, 719) == answer
+    passed = [n for n in calls if left(n) <= tolerance]
+    assert calls[:3] == [719, 720, 795], calls  # the secant's jump past the answer
+    below_a_pass = [n for a, n in pairwise(calls) if left(a) <= tolerance and n == a - 1]
+    assert not below_a_pass, calls
+    assert len(calls) <= 8 and len(passed) <= 4, calls
+
+
 def test_a_floor_near_the_answer_takes_the_search_there_from_a_guess_that_passed():
     """A first plan that passes far over the answer (the stiff arm's default guess: 31 samples)
     sends the search to the floor it is given, asked for once and only then, and from there the

@@ -927,8 +927,12 @@ def _fewest_good_samples(solve: Callable[[int], MovePlan], tolerance: float, lo:
     failed with a finite residual reaches the tolerance: the regula falsi of a root from one side.
     Without two such plans the search widens from the last failure in steps of 1, 2, 4... samples
     (downward from a ``start`` below ``hi`` that passed), and bisects once both sides are known. A
-    secant that sent it to a pass just below the shortest pass known is not trusted for the next
-    length (bisection instead): a bad model of the residual costs about the bisection's solves.
+    secant that sent it to a pass just below the shortest pass known is not trusted again until
+    another plan fails (bisection instead): a bad model of the residual costs about the
+    bisection's solves (the short aluminium arm's soft bank member has a plateau of 1.17 mm at
+    719 and 720 samples, its secant past the answer at 795: the search used to try the length
+    below each pass the bisection found; it takes 9 plans either way there, the residuals'
+    cliff costing as many secants after the bisection).
     ``shortfall`` is the residual of a plan that failed (None: it has none), the design model's
     or, for a robust plan, its band's worst (section 19: 0.055-0.065 of the tolerance a sample).
 
@@ -939,7 +943,8 @@ def _fewest_good_samples(solve: Callable[[int], MovePlan], tolerance: float, lo:
     """
     bad, top = lo, None  # the longest known (lo: taken) to fail, the shortest known to pass
     failures: list[tuple[int, float]] = []  # (samples, residual) of feasible plans that failed
-    step, samples, use_secant, from_floor = 1, start, True, False
+    step, samples, from_floor = 1, start, False
+    refuted = -1  # how many failures the last secant sent past the shortest pass was drawn on
     while True:
         plan = solve(samples)
         if plan.feasible and plan.residual <= tolerance:
@@ -959,12 +964,15 @@ def _fewest_good_samples(solve: Callable[[int], MovePlan], tolerance: float, lo:
             if hint is not None and bad < hint < top:
                 samples, from_floor = hint, True
                 continue
-        estimate = _secant_estimate(failures, tolerance) if use_secant else None
-        use_secant = True
+        # a secant drawn on the same failures as one that was refuted is refuted still: it
+        # waits for a new failure
+        estimate = (_secant_estimate(failures, tolerance) if len(failures) != refuted
+                    else None)
         if estimate is not None:
             # a secant at or past the shortest pass asks whether one sample less fails: if that
-            # passes too, the secant was off, and the next length is bisected
-            use_secant = estimate <= upper
+            # passes too, the secant was off, and the lengths are bisected until a plan fails
+            if estimate > upper:
+                refuted = len(failures)
             samples = min(max(estimate, bad + 1), upper)
         elif top is None or (from_floor and top == start):  # widen upward from the last failure
             samples = min(bad + step, upper)
