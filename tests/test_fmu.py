@@ -118,20 +118,19 @@ def test_the_plant_fmu_builds_with_the_strict_flags(tmp_path):
 
 
 def test_exported_for_a_sample_time_the_fmu_steps_as_the_toolbox_does(tmp_path):
-    """A family machine whose ZV runs at 2.5 ms, not a whole number of milliseconds: the FMU
-    exported with that sample time (`--ts`) takes the toolbox's sub-step of it (three of
-    0.833 ms) and gives its simulator's motion to 1e-6 m; the 1 ms FMU refuses the step."""
+    """A family machine whose ZV runs at 12.5 ms, not a whole number of milliseconds: the FMU
+    exported with that sample time (`--ts`) takes the toolbox's sub-step of it (thirteen of
+    0.96 ms) and gives its simulator's motion to 1e-6 m; the 1 ms FMU refuses the step."""
     from pathlib import Path
 
-    design = mc.load_design(Path(__file__).resolve().parents[1] / "designs" / "machines"
-                            / "heavy-gripper.toml")
+    path = Path(__file__).resolve().parents[1] / "designs" / "machines" / "aluminium-fine-lead.toml"
+    design = mc.load_design(path)
     spec = mc.MoveSpec.for_design(design)
     setup = mc.make_controller("zv", design, spec)
     commands, dt = setup.controller.command, setup.controller.dt
-    assert dt == pytest.approx(0.0025)
-    assert main(["export", "--plant", "--format", "fmu", "--ts", str(dt), "--design",
-                 str(Path(__file__).resolve().parents[1] / "designs" / "machines"
-                     / "heavy-gripper.toml"), "--out", str(tmp_path / "fmu")]) == 0
+    assert dt == pytest.approx(0.0125)
+    assert main(["export", "--plant", "--format", "fmu", "--ts", str(dt), "--design", str(path),
+                 "--out", str(tmp_path / "fmu")]) == 0
     extra = round(1.0 / dt)
     ours = _run_fmu(tmp_path / "fmu" / "mdfms_plant.fmu", commands, dt, extra)
     reference = run_closed_loop(plant_for(design, spec), FeedforwardController(commands, dt),

@@ -537,7 +537,8 @@ def test_a_limit_left_out_of_the_first_solve_holds_when_the_plan_reaches_it(seed
 
 def _stiff_fast_plan_problem():
     """The stiff, fast arm of designs/machines (8.2 Hz, a 25 mm lead, 0.6 m): its design model
-    and its plan's keywords (:func:`~mdfms_ctrl.control.planned.plan_for_move`'s)."""
+    and its plan's keywords (:func:`~mdfms_ctrl.control.planned.plan_for_move`'s), sampled at
+    1 ms (its default is 1.5 ms: these plans and the rows they break are the 1 ms grid's)."""
     from pathlib import Path
 
     import mdfms_ctrl as mc
@@ -546,7 +547,8 @@ def _stiff_fast_plan_problem():
 
     design = mc.load_design(Path(__file__).resolve().parents[1] / "designs" / "machines"
                             / "stiff-fast.toml")
-    spec = MoveSpec.for_design(design).for_controller("mpc-plan", design)
+    spec = dataclasses.replace(MoveSpec.for_design(design).for_controller("mpc-plan", design),
+                               dt=0.001)
     return design, spec, design_model(design, spec), dict(
         distance=spec.distance, dt=spec.dt, v_max=spec.v_max, a_max=spec.a_max,
         tip_bound=PLAN_MARGIN * spec.tip_bound)
@@ -799,9 +801,9 @@ def test_a_daqp_solve_stopped_by_its_iteration_bound_falls_back(single):
 @pytest.mark.slow
 def test_the_default_solver_daqp_solves_where_osqp_stops_at_its_bound():
     """Why DAQP is the MPCs' default (``MoveSpec.mpc_solver``): the 1.25 Hz arm of the family
-    20 % soft under the re-planning MPC. OSQP stops at its iteration bound on dozens of steps
-    (measured: 63 of 1779), each then the shifted plan; DAQP solves every one, and the move
-    settles at the same time."""
+    20 % soft under the re-planning MPC at 5 ms. OSQP stops at its iteration bound on dozens of
+    steps (measured: 63 of 1779; at the arm's default 8 ms, 4 of 1112), each then the shifted
+    plan; DAQP solves every one, and the move settles at the same time."""
     from pathlib import Path
 
     import mdfms_ctrl as mc
@@ -811,7 +813,7 @@ def test_the_default_solver_daqp_solves_where_osqp_stops_at_its_bound():
     assert MoveSpec().mpc_solver == "daqp"
     runs = {}
     for solver in ("osqp", "daqp"):
-        spec = MoveSpec.for_design(design, mpc_solver=solver)
+        spec = MoveSpec.for_design(design, mpc_solver=solver, dt=0.005)
         setup = make_controller("mpc-replan", design, spec)
         runs[solver] = simulate_move(setup, scale_first_mode(design, -0.2), setup.spec)
     osqp_stats, daqp_stats = (runs[s].controller_stats for s in ("osqp", "daqp"))

@@ -54,11 +54,15 @@ def test_the_time_scales_are_the_arms_modes(seed):
 
 
 @pytest.mark.parametrize(("value", "down", "up"), [
-    (0.0046, 0.0025, 0.005), (0.005, 0.005, 0.005), (0.00541, 0.005, 0.01),
-    (0.0117, 0.01, 0.02), (0.0203, 0.02, 0.025), (3.7, 2.5, 5.0), (1.0, 1.0, 1.0)])
-def test_nice_numbers_round_to_1_2_2_5_5_per_decade(value, down, up):
+    (0.0046, 0.004, 0.005), (0.005, 0.005, 0.005), (0.00541, 0.005, 0.01),
+    (0.0117, 0.01, 0.02), (0.0203, 0.02, 0.025), (3.7, 3.0, 5.0), (1.0, 1.0, 1.0),
+    (0.00999, 0.008, 0.01), (0.00153, 0.0015, 0.002), (0.00137, 0.00125, 0.002),
+    (0.0063, 0.006, 0.01), (7.99e-5, 6e-5, 1e-4)])
+def test_sample_times_round_down_to_steps_at_most_a_third_apart_and_up_to_1_2_2_5_5(
+        value, down, up):
     assert tuning.nice_floor(value) == pytest.approx(down)
     assert tuning.nice_ceil(value) == pytest.approx(up)
+    assert value / tuning.nice_floor(value) < 4 / 3 + 1e-12
 
 
 def test_sample_times_follow_the_first_mode(seed):
@@ -84,14 +88,15 @@ def test_alias_is_the_sampling_theorems_fold():
 
 def test_a_lightly_damped_arm_is_sampled_past_its_folded_modes(seed):
     """The undamped seed's sixth mode (near 196 Hz) folds onto 4 Hz at 5 ms: its feedback is
-    sampled at 2.5 ms, where none of the plant's modes folds below twice the 5 Hz roll-off, and
-    every feedback design sees the strain through the roll-off."""
+    sampled at the next step down, 4 ms, where none of the plant's modes folds below twice the
+    5 Hz roll-off (the sixth to 54 Hz), and every feedback design sees the strain through the
+    roll-off."""
     undamped = seed.replace(**{"model.damping_ratio": 0.0})
     assert tuning.lightly_damped(undamped) and not tuning.lightly_damped(seed)
     modes = tuning.plant_frequencies(undamped, 6)
     assert any(tuning.alias(f, 0.005) < 10.0 for f in modes[1:])
     dt = mc.default_sample_time("lqg", undamped)
-    assert dt == 0.0025
+    assert dt == 0.004
     assert all(tuning.alias(f, dt) >= 10.0 for f in modes[1:])
     assert mc.MoveSpec().for_controller("lqg", undamped).strain_roll_off == 5.0
 

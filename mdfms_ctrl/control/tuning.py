@@ -47,6 +47,8 @@ __all__ = [
     "REFERENCE_ROBUSTNESS_BUDGET",
     "REPLAN_PERIODS",
     "ROBUST_PLAN_SAMPLES",
+    "ROUNDED_UP_STEPS",
+    "SAMPLE_TIME_STEPS",
     "SETTLE_PERIODS",
     "ArmScales",
     "EstimatorPriors",
@@ -71,6 +73,18 @@ __all__ = [
     "tip_bound",
     "tip_equivalent_mass",
 ]
+
+SAMPLE_TIME_STEPS = (1.0, 1.25, 1.5, 2.0, 2.5, 3.0, 4.0, 5.0, 6.0, 8.0)
+"""The numbers (times a power of ten) a default sample time is rounded down to
+(:func:`nice_floor`): neighbours at most 4/3 apart, so a rule's samples per period are kept
+within a third. With 1, 2, 2.5 and 5 alone the rounding lost up to half of the step: the 1.5 Hz
+arm's ``T1 / 80`` of 9.99 ms became 5 ms and the stiff 8 Hz arm's 1.53 ms 1 ms, half as many
+samples again as the rule asks for, in every plan and every MPC step."""
+
+ROUNDED_UP_STEPS = (1.0, 2.0, 2.5, 5.0)
+"""The numbers (times a power of ten) ``robust-plan``'s sample time is rounded up to
+(:func:`nice_ceil`): the coarser series, since the rounding up is there to keep the band's
+programs, whose cost grows with the cube of their samples, under :data:`ROBUST_PLAN_SAMPLES`."""
 
 OPEN_LOOP_SAMPLES_PER_PERIOD = 40
 """Samples per first-mode period of the open-loop commands (shapers, ``mpc-plan``,
@@ -183,9 +197,9 @@ def arm_scales(design: Design) -> ArmScales:
 
 
 def nice_floor(value: float) -> float:
-    """The largest of 1, 2, 2.5 and 5 times a power of ten not above ``value`` (> 0)."""
+    """The largest of :data:`SAMPLE_TIME_STEPS` times a power of ten not above ``value`` (> 0)."""
     exponent = math.floor(math.log10(value))
-    for step in (5.0, 2.5, 2.0, 1.0):
+    for step in reversed(SAMPLE_TIME_STEPS):
         candidate = step * 10.0**exponent
         if candidate <= value * (1 + 1e-12):
             return candidate
@@ -193,14 +207,11 @@ def nice_floor(value: float) -> float:
 
 
 def nice_ceil(value: float) -> float:
-    """The smallest of 1, 2, 2.5 and 5 times a power of ten not below ``value`` (> 0)."""
-    floor = nice_floor(value)
-    if floor >= value * (1 - 1e-12):
-        return floor
-    exponent = math.floor(math.log10(floor))
-    for step in (1.0, 2.0, 2.5, 5.0, 10.0):
+    """The smallest of :data:`ROUNDED_UP_STEPS` times a power of ten not below ``value`` (> 0)."""
+    exponent = math.floor(math.log10(value))
+    for step in (*ROUNDED_UP_STEPS, 10.0):
         candidate = step * 10.0**exponent
-        if candidate > floor * (1 + 1e-12):
+        if candidate >= value * (1 - 1e-12):
             return candidate
     return 10.0 ** (exponent + 1)  # pragma: no cover - 10 x 10^exponent is always above
 
