@@ -105,8 +105,9 @@ def default_sample_time(name: str, design: Design | None = None, *, plant_modes:
                         a_max: float | None = None) -> float:
     """The controller's default sample time on ``design`` (``None``: the seed design, as the
     command line takes it without ``--design``): the first-mode period over 80 for the feedback
-    designs and the planners, over 40 for the open-loop commands, rounded down to 1, 2, 2.5 or 5
-    times a power of ten (:func:`~mdfms_ctrl.control.tuning.sample_time`; the seed: 5 and 10 ms).
+    designs and the planners, over 40 for the open-loop commands, rounded down to one of
+    :data:`~mdfms_ctrl.control.tuning.SAMPLE_TIME_STEPS` times a power of ten
+    (:func:`~mdfms_ctrl.control.tuning.sample_time`; the seed: 5 and 10 ms).
 
     At 40 samples per period the arm's third and fourth modes alias onto the feedback's band on
     plants whose frequencies are 20 % off, and the seed's LQG loses stability there; at 80 it stays
