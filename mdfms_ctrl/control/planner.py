@@ -929,10 +929,8 @@ def _fewest_good_samples(solve: Callable[[int], MovePlan], tolerance: float, lo:
     (downward from a ``start`` below ``hi`` that passed), and bisects once both sides are known. A
     secant that sent it to a pass just below the shortest pass known is not trusted again until
     another plan fails (bisection instead): a bad model of the residual costs about the
-    bisection's solves (the short aluminium arm's soft bank member has a plateau of 1.17 mm at
-    719 and 720 samples, its secant past the answer at 795: the search used to try the length
-    below each pass the bisection found; it takes 9 plans either way there, the residuals'
-    cliff costing as many secants after the bisection).
+    bisection's solves. (A plateau's secant past the answer, as on the short aluminium arm's soft
+    bank member, used to send the search one below each pass the bisection found.)
     ``shortfall`` is the residual of a plan that failed (None: it has none), the design model's
     or, for a robust plan, its band's worst (section 19: 0.055-0.065 of the tolerance a sample).
 
@@ -944,7 +942,7 @@ def _fewest_good_samples(solve: Callable[[int], MovePlan], tolerance: float, lo:
     bad, top = lo, None  # the longest known (lo: taken) to fail, the shortest known to pass
     failures: list[tuple[int, float]] = []  # (samples, residual) of feasible plans that failed
     step, samples, from_floor = 1, start, False
-    refuted = -1  # how many failures the last secant sent past the shortest pass was drawn on
+    refuted = -1  # the failures behind the last secant that reached past the shortest pass
     while True:
         plan = solve(samples)
         if plan.feasible and plan.residual <= tolerance:
