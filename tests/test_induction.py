@@ -177,23 +177,29 @@ def test_the_nameplate_comes_back_from_the_estimated_circuit(name):
     assert best.x / sync == pytest.approx(c.critical_slip, rel=1e-5)
 
 
-@pytest.mark.slow  # two robust plans on the dq plant (9-17 s)
+@pytest.mark.slow  # two robust plans, one on the dq model's band (about 60 s)
 def test_the_drive_aware_robust_plan_holds_on_the_flux_inverter():
-    """The seed's robust plan on the dq plant under the flux-holding inverter: with the command
-    inverted through the machine's flux dynamics (the design says dq) it settles within 3 % of
-    its time on the Kloss plant; the Kloss command, made for a design that does not say dq, is
-    later on the same plant (the rotor flux's 21 ms lag and the 22 Hz electromechanical mode)."""
+    """The seed's robust plan on the dq plant under the flux-holding inverter: planned on the
+    machine's flux dynamics (the design says dq), the fluxes at rest at its end, it settles
+    within 3 % of its time on the Kloss plant, and so do the arms at the band's edges and
+    half-way (+/-30 %, +/-15 %: each within 0.1 mm by then). The Kloss command, made for a
+    design that does not say dq, is later on the same plant (the rotor flux's 21 ms lag and the
+    22 Hz electromechanical mode). Planned on the V/f line and inverted through the machine,
+    the -15 % arm was left 0.12 mm and settled at 3.07 s."""
     seed = mc.seed_design()
     dq = seed.replace(**{"model.torque_law": "dq", "drive.inverter": "flux"})
     spec = mc.MoveSpec.for_design(seed)
     kloss_time = mc.simulate_move(mc.make_controller("robust-plan", seed, spec), seed,
                                   spec).metrics.settling_time
-    aware = mc.simulate_move(mc.make_controller("robust-plan", dq, spec), dq,
-                             spec).metrics.settling_time
+    setup = mc.make_controller("robust-plan", dq, spec)
+    aware = mc.simulate_move(setup, dq, spec).metrics.settling_time
     unaware = mc.simulate_move(mc.make_controller("robust-plan", seed, spec), dq,
                                spec).metrics.settling_time
     assert aware <= 1.03 * kloss_time, (aware, kloss_time)
     assert unaware > aware, (unaware, aware)
+    for error in (-0.3, -0.15, 0.15, 0.3):
+        arm = mc.simulate_move(setup, mc.scale_first_mode(dq, error), spec).metrics
+        assert arm.settling_time is not None and arm.settling_time <= 1.03 * kloss_time, error
 
 
 @pytest.mark.parametrize("inverter", ["flux", "vf"])
@@ -271,7 +277,7 @@ def test_a_feedback_unstable_on_the_dq_plant_is_said_so():
 
 def test_the_feedback_designs_take_the_flux_dynamics_under_the_flux_inverter():
     """The rule of the controllers' linear models (``MoveSpec.model_law``): the machine's flux
-    dynamics for the LQG, the bank and the plan where the plant is the dq machine under the
+    dynamics for the LQG, the bank and the plans where the plant is the dq machine under the
     flux-holding inverter (the design model then has the rotor flux's two states more); the V/f
     line for the rest, for every controller under the plain V/f inverter, and on a quasi-static
     plant; a law that is neither is refused."""
@@ -287,7 +293,8 @@ def test_the_feedback_designs_take_the_flux_dynamics_under_the_flux_inverter():
             for name in ("zv", "lqg", "mpc-bank", "mpc-plan", "mpc", "robust-plan")}
     assert {k for k, law in laws.items() if law == "dq"} == {
         ("lqg", "flux"), ("mpc-bank", "flux"), ("mpc-plan", "flux"), ("lqg", "certain"),
-        ("mpc-bank", "certain"), ("mpc-plan", "certain"), ("mpc", "certain"), ("mpc", "flux")}
+        ("mpc-bank", "certain"), ("mpc-plan", "certain"), ("mpc", "certain"), ("mpc", "flux"),
+        ("robust-plan", "flux"), ("robust-plan", "certain")}
     assert set(laws.values()) == {"vf", "dq"}
     quasi = design_model(seed, spec.for_controller("lqg", seed))
     dynamic = design_model(flux, spec.for_controller("lqg", flux))

@@ -231,14 +231,17 @@ def robust_plan(design: Design, spec: MoveSpec) -> ControllerSetup:
     """The robust open-loop plan: the shortest move whose predicted residual tip vibration stays
     within :data:`ROBUST_TOLERANCE` on every arm of first-mode error ``-robust_band ..
     +robust_band`` (sampled every :data:`ROBUST_SPACING`), its steps within
-    :data:`ROBUST_SLEW_SHARE` of the drive's slew, played as a Kloss-compensated table."""
+    :data:`ROBUST_SLEW_SHARE` of the drive's slew, played as a Kloss-compensated table. Where the
+    plant is the dq machine under the flux inverter the arms are its flux dynamics
+    (``spec.model_law``) and the table is only slew-compensated."""
     spec = spec.for_controller("robust-plan", design)
-    model = build_model(design, modes=ROBUST_MODES, coupling="two-way", torque_law="vf")
+    law = spec.model_law or "vf"  # the machine's flux dynamics where the plant has them
+    model = build_model(design, modes=ROBUST_MODES, coupling="two-way", torque_law=law)
     reach = spec.robust_band + ROBUST_EDGE
     count = max(3, round(2 * reach / ROBUST_SPACING) + 1)
     errors = np.linspace(-reach, reach, count)
     band = [build_model(scale_first_mode(design, float(e)), modes=ROBUST_MODES,
-                        coupling="two-way", torque_law="vf") for e in errors]
+                        coupling="two-way", torque_law=law) for e in errors]
     # the search starts short of where the seed design's robust plans end over the rigid minimum
     # (0.51, 0.93 and 1.48 first-mode periods for bands of +/-5, 15 and 30 %: about 0.33 + 3.85
     # band), so that its first plans fail and their worst residuals give the secant

@@ -213,6 +213,11 @@ def plan_fixed_duration(model: CoupledModel, *, distance: float, samples: int, d
     # arrival
     rows.add(states(e_y, steps[m:]), [distance])
     rows.add(states(e_w, steps[m:]), [0.0])
+    # the drive's own states (the dq model's fluxes) at rest at the end too: the torque they
+    # still carry moved the arm again after a plan that left them (the seed's robust plan on
+    # the dq model: 42 um at its end, 193 um 0.3 s later)
+    for drive_state in range(2 + 2 * model.modes, nx):
+        rows.add(states(np.eye(nx)[drive_state], steps[m:]), [0.0])
     # input range and rate (from the prefix's last command, or 0; u_M = 0 by the last row)
     limit = design.drive.max_frequency
     rows.add((np.arange(m), inputs, np.ones(m)), np.full(m, -limit), np.full(m, limit),
@@ -381,8 +386,10 @@ def _end_energy_weights(model: CoupledModel, nx: int) -> NDArray:
 def _condensed_band(band: Sequence[CoupledModel], prefix: NDArray | None,
                     end_model: CoupledModel | None) -> bool:
     """Whether a search's plans come from the condensed form (:func:`plan_band_condensed`): a
-    robust plan from rest."""
-    return bool(band) and prefix is None and end_model is None
+    robust plan from rest, on arms whose torque follows the command at once (the form inverts
+    the drive's command-to-acceleration map, which the dq model's flux lag makes near-singular)."""
+    return (bool(band) and prefix is None and end_model is None
+            and all(arm.torque_law != "dq" for arm in band))
 
 
 class _RestOfMove(NamedTuple):

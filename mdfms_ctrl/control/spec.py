@@ -83,7 +83,7 @@ def check_controller_name(name: str) -> None:
 MODEL_LAWS = ("vf", "dq")
 """The torque laws of the controllers' linear models (:attr:`MoveSpec.model_law`)."""
 
-FLUX_MODEL_CONTROLLERS = ("lqr", "lqg", "mpc", "mpc-bank", "mpc-plan", "mpc-replan")
+FLUX_MODEL_CONTROLLERS = ("lqr", "lqg", "mpc", "mpc-bank", "mpc-plan", "mpc-replan", "robust-plan")
 """The controllers whose linear models take the induction machine's flux dynamics where the plant
 is the ``dq`` machine under the flux-holding inverter (:func:`flux_model_law`)."""
 
@@ -529,10 +529,12 @@ def flux_model_law(name: str, design: Design) -> str:
     21 ms on the seed motor, against the 2.5 ms the V/f line's drive takes): the plans, filters,
     references and arm estimates made on the V/f line left the seed's bank 68 % over its
     Kloss-plant time, its re-planner 35 % and its plan 4 %; on the machine's linearised flux
-    dynamics, 1.0, 1.0 and 1.2 % (docs/controllers.md, "On the dq plant"). ``robust-plan``,
-    whose band is checked on the V/f model and whose commands are inverted through the machine,
-    and the shapers stay on the V/f line, as every controller does under the plain V/f inverter,
-    whose flux at standstill (the boost's) the linearisation there does not hold through a move."""
+    dynamics, 1.0, 1.0 and 1.2 % (docs/controllers.md, "On the dq plant"). ``robust-plan``'s
+    band too: planned on the V/f line and inverted through the machine, four of its arms over
+    +/-30 % were left 0.107-0.120 mm; on the flux dynamics, with the fluxes at rest at the plan's
+    end, every arm settles at 2.053 s within 0.09 mm. The shapers stay on the V/f line, as every
+    controller does under the plain V/f inverter, whose flux at standstill (the boost's) the
+    linearisation there does not hold through a move."""
     if design.model.torque_law != "dq" or (design.drive.inverter or "flux") != "flux":
         return "vf"
     return "dq" if name in FLUX_MODEL_CONTROLLERS else "vf"
