@@ -73,3 +73,23 @@ def test_a_failed_solve_with_carried_rows_is_solved_again_without_them():
                                checked, carried, labels)
     assert feasible and np.allclose(x, 1.0)
     assert log == [4, 0, 4]  # carried (failed), none, the rows broken
+
+
+def test_a_solve_the_caller_calls_enough_ends_the_solves_with_its_solution():
+    """``enough`` sees every solution: the first, without the rows, ends the solves when it says
+    so; otherwise the rows broken are taken in as before."""
+    a, lower, upper, checked, labels = _problem(5)
+    carried, log = CarriedRows(), []
+    seen: list[float] = []
+
+    def enough(z, accurate):
+        seen.append(float(z.max()))
+        return accurate and z.max() > 1.5  # the relaxed optimum, 2, is "enough"
+
+    x, feasible = solve_lazily(_clipped_solver(log), a, lower, upper, checked, carried, labels,
+                               enough=enough)
+    assert log == [0] and seen == [2.0] and feasible and np.allclose(x, 2.0)
+    log = []
+    y, _ = solve_lazily(_clipped_solver(log), a, lower, upper, checked, CarriedRows(), labels,
+                        enough=lambda z, accurate: False)
+    assert log == [0, 5] and np.allclose(y, 1.0)

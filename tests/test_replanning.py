@@ -740,3 +740,43 @@ def test_an_uncertain_design_makes_mpc_re_plan(tmp_path):
         export_controller(setup, uncertain, SPEC, fmt="json", out_dir=tmp_path)
     with pytest.raises(mc.ParameterError, match="first_mode_uncertainty"):
         mc.load_design(None, ["model.first_mode_uncertainty=0.7"])
+
+
+def test_a_length_proven_short_without_the_left_out_rows_gets_the_verdict_of_every_row(
+        monkeypatch):
+    """``fail_above``: on the short aluminium arm of designs/machines (1 ms samples, 0.73 s
+    moves), the first solve of a too-short end-model plan, without the limits left out, already
+    costs more than any plan within the tolerance can (:func:`_proven_short`), and the plan stops
+    there: the same verdict as the solve with every row, at every length (pass or fail), in fewer
+    solves (a short plan of this arm breaks left-out rows and took three)."""
+    import mdfms_ctrl.control.planner as planner
+    from mdfms_ctrl.model.parameters import load_design
+
+    design = load_design("designs/machines/short-aluminium.toml")
+    spec = mc.MoveSpec.for_design(design).for_controller("mpc-replan", design)
+    arm = mc.scale_first_mode(design, -0.2)
+    solves = [0]
+    solve_qp = planner.solve_qp
+
+    def counted(*problem):
+        solves[0] += 1
+        return solve_qp(*problem)
+
+    monkeypatch.setattr(planner, "solve_qp", counted)
+    problem = dict(distance=spec.distance, dt=spec.dt, v_max=spec.v_max, a_max=spec.a_max,
+                   tip_bound=PLAN_MARGIN * spec.tip_bound,
+                   end_model=build_model(arm, modes=6, coupling="two-way", torque_law="vf"))
+    tolerance = 2e-5
+    counts, outcomes = {True: 0, False: 0}, []
+    for samples in (722, 728, 734):  # the arm's shortest plan has 734 samples (measured)
+        verdicts = []
+        for proving in (True, False):
+            solves[0] = 0
+            plan = plan_fixed_duration(design_model(arm, spec), samples=samples,
+                                       fail_above=tolerance if proving else None, **problem)
+            counts[proving] += solves[0]
+            verdicts.append(plan.feasible and plan.residual <= tolerance)
+        assert verdicts[0] == verdicts[1], samples
+        outcomes.append(verdicts[0])
+    assert outcomes == [False, False, True]  # verdicts of both kinds
+    assert counts[True] < counts[False], counts

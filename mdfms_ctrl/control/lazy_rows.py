@@ -121,7 +121,8 @@ class CarriedRows:
 
 def solve_lazily(solve: Callable[[NDArray, NDArray], tuple[NDArray | None, bool]],
                  a: sp.csc_matrix, lower: NDArray, upper: NDArray, checked: NDArray,
-                 carried: CarriedRows | None = None, labels: NDArray[np.int64] | None = None
+                 carried: CarriedRows | None = None, labels: NDArray[np.int64] | None = None,
+                 enough: Callable[[NDArray, bool], bool] | None = None
                  ) -> tuple[NDArray | None, bool]:
     """``solve(lower, upper)`` first without the rows ``checked`` (their bounds lifted), then,
     while its solution breaks some of them by more than :data:`LAZY_SLACK` of its bound, again
@@ -143,7 +144,12 @@ def solve_lazily(solve: Callable[[NDArray, NDArray], tuple[NDArray | None, bool]
     plan takes in are added to it. The answer is the same: a solution of the QP with some of its
     rows that meets all of them is the QP's (the objective is strictly convex in the commands);
     only the solves it takes change (the stiff, fast arm's search: one solve a plan for three).
-    Should the first solve with carried rows fail, the plan is solved again as without them."""
+    Should the first solve with carried rows fail, the plan is solved again as without them.
+
+    ``enough(z, accurate)``: asked of every solution; True ends the solves with it, as it is (the
+    caller has learnt what it needed, say that no plan of this length can pass: the minimum-time
+    search's failed lengths, :func:`~mdfms_ctrl.control.planner.plan_fixed_duration`'s
+    ``fail_above``)."""
     rows = np.zeros_like(checked) if carried is None else carried.rows(labels) & checked
     rounds = 0
     while rounds < LAZY_ROUNDS - 1:
@@ -155,6 +161,8 @@ def solve_lazily(solve: Callable[[NDArray, NDArray], tuple[NDArray | None, bool]
             continue
         if z is None:  # no solution without the rows still left out: none with them
             return z, feasible
+        if enough is not None and enough(z, feasible):
+            break
         rounds += 1
         values = a @ z  # every row's (slicing the left-out rows first costs more)
         below = values < lower - LAZY_SLACK * np.maximum(1.0, np.abs(lower))

@@ -62,6 +62,10 @@ END_WEIGHT = 1e5
 one): 1e6 took the interior-point solver 55 iterations for 40, for residuals within 0.04 um
 either way (measured)."""
 
+PROOF_MARGIN = 1e-2
+"""The share of a relaxed plan's cost that :func:`_proven_short` leaves for the solver's
+accuracy before it takes the cost as a proof (Clarabel's optimality gap is 1e-8 of it)."""
+
 BAND_SLACK = 1e-4
 """Relative excess over the band's tolerance that an "almost solved" robust plan may leave on an
 arm: Clarabel's reduced accuracy (a 0.075 mm bound becomes at most 0.0750075 mm)."""
@@ -86,6 +90,11 @@ class MovePlan:
     band_residual
         A robust plan's: the largest predicted residual on the band's arms, m (0 otherwise, and
         for a plan read from a cache file written before it was kept).
+    short
+        Proven too short for the residual tolerance a search asked of it
+        (:func:`plan_fixed_duration`'s ``fail_above``): not feasible, its ``command`` a relaxed
+        solve's and its ``residual`` that solve's, at least the proven floor (the search's
+        secant takes it as the failure's residual).
     """
 
     command: NDArray[np.float64]
@@ -94,6 +103,7 @@ class MovePlan:
     residual: float
     feasible: bool
     band_residual: float = 0.0
+    short: bool = False
 
 
 def rigid_minimum_time(distance: float, v_max: float, a_max: float) -> float:
@@ -113,7 +123,8 @@ def plan_fixed_duration(model: CoupledModel, *, distance: float, samples: int, d
                         prefix: NDArray | None = None, tip_grace: int = 0,
                         end_model: CoupledModel | None = None,
                         slew_share: float = 1.0,
-                        carried: CarriedRows | None = None) -> MovePlan:
+                        carried: CarriedRows | None = None,
+                        fail_above: float | None = None) -> MovePlan:
     """Solve the planning QP (module docstring) for a move of ``samples`` samples of ``dt``;
     ``j_max`` (m/s^3) also bounds the jerk, from successive accelerations; ``slew_share`` (0..1]
     bounds each command's step to that share of what the drive slews in a sample.
@@ -141,7 +152,13 @@ def plan_fixed_duration(model: CoupledModel, *, distance: float, samples: int, d
 
     ``carried``: the left-out rows the plans of the same search took in before this one
     (:class:`~mdfms_ctrl.control.lazy_rows.CarriedRows`), taken in from the first solve and added
-    to: the same plan in fewer solves (:func:`~mdfms_ctrl.control.lazy_rows.solve_lazily`)."""
+    to: the same plan in fewer solves (:func:`~mdfms_ctrl.control.lazy_rows.solve_lazily`).
+
+    ``fail_above`` (with ``end_model``): the residual tolerance (m) the caller only tests the plan
+    against, as a minimum-time search does. When a solve without some of the left-out rows
+    already proves that no plan of this length is within it (:func:`_proven_short`), the plan
+    stops there, marked ``short`` (:class:`MovePlan`): the verdict a solve with every row would
+    give, in one solve instead of up to :data:`LAZY_ROUNDS`."""
     if samples < 2:
         raise ParameterError(f"a plan needs at least 2 samples, not {samples}")
     _check_slew_share(slew_share)
@@ -266,7 +283,8 @@ def plan_fixed_duration(model: CoupledModel, *, distance: float, samples: int, d
     qp = _RestOfMove(fixed, m, nx, dt)
     if end_model is not None:
         return _plan_on_end_model(model, end_model, p, a_all, lower_all, upper_all, checked, qp,
-                                  carried, rows)
+                                  carried, rows, fail_above=fail_above,
+                                  smoothing_bound=smoothing * m * step**2)
     if not band:
         z, feasible = solve_lazily(
             lambda low, high: _interior_point(p, q, a_all, low, high),
@@ -441,13 +459,16 @@ class _RestOfMove(NamedTuple):
 def _plan_on_end_model(model: CoupledModel, end_model: CoupledModel, p: sp.csc_matrix,
                        a: sp.csc_matrix, lower: NDArray, upper: NDArray, checked: NDArray,
                        qp: _RestOfMove, carried: CarriedRows | None,
-                       rows: ConstraintRows) -> MovePlan:
+                       rows: ConstraintRows, *, fail_above: float | None = None,
+                       smoothing_bound: float = 0.0) -> MovePlan:
     """:func:`plan_fixed_duration` with ``end_model``: its constraints ``a`` on ``model``, its
     cost ``p`` (the smoothing alone) and ``end_model``'s end residual. Each of its first
     :data:`END_MODES` modes' end coordinates per unit command (:func:`_end_amplitudes`:
     ``eta_i`` and ``eta_i' / omega_i``, times the mode's tip gain) is a new variable ``s``
     (dense rows ``s = R u``, the prefix's part a constant), and :data:`END_WEIGHT` ``|s|^2`` is
-    added to the cost. ``carried``: :func:`solve_lazily`'s; ``rows``: ``a``'s, as written."""
+    added to the cost. ``carried``: :func:`solve_lazily`'s; ``rows``: ``a``'s, as written.
+    ``fail_above``: :func:`plan_fixed_duration`'s, with ``smoothing_bound`` the most the
+    smoothing can cost a plan within the rate rows (:func:`_proven_short`)."""
     n_var = qp.n_var
     gains, responses = _end_amplitudes(end_model, len(qp.prefix) + qp.m, qp.dt)
     kept = min(END_MODES, len(gains))
@@ -458,15 +479,46 @@ def _plan_on_end_model(model: CoupledModel, end_model: CoupledModel, p: sp.csc_m
                              sp.hstack([sp.csc_matrix((extra, qp.n_x)), sp.csc_matrix(free),
                                         *[sp.csc_matrix((extra, 1))] * qp.held,
                                         -sp.eye(extra)])], format="csc")
+
+    def floor_of(z: NDArray, accurate: bool) -> float:
+        """The residual every plan of this length leaves at least, as this solve proves (0: no
+        proof; the solve is of the QP or of a relaxation of it)."""
+        if fail_above is None or not accurate:
+            return 0.0
+        return _proven_short(float(z @ (objective @ z)), smoothing_bound, fail_above)
+
     z, feasible = solve_lazily(
         lambda low, high: _interior_point(objective, np.zeros(n_var + extra), constraints,
                                                 low, high),
         constraints, np.concatenate([lower, -known]), np.concatenate([upper, -known]),
-        np.concatenate([checked, np.zeros(extra, dtype=bool)]), carried, rows.row_labels(extra))
+        np.concatenate([checked, np.zeros(extra, dtype=bool)]), carried, rows.row_labels(extra),
+        enough=lambda z, accurate: floor_of(z, accurate) > 0)
     plan = qp.plan(None if z is None else z[:n_var], feasible, model)
     if z is None:
         return plan
-    return replace(plan, residual=_band_residual((gains, responses), plan.command))
+    residual = _band_residual((gains, responses), plan.command)
+    floor = floor_of(z, feasible)
+    if floor > 0:  # proven short: the verdict, whatever rows the solve left out
+        return replace(plan, residual=max(residual, floor), feasible=False, short=True)
+    return replace(plan, residual=residual)
+
+
+def _proven_short(cost: float, smoothing_bound: float, tolerance: float) -> float:
+    """The residual (m) that every plan of a length leaves at least, proven by ``cost``, the
+    optimal ``z' P z`` of its end-model QP or of a relaxation of it (some rows left out): 0 when
+    the cost proves no more than ``tolerance``.
+
+    A plan within the tolerance and every row costs at most ``smoothing_bound`` (its command's
+    changes, each within the rate rows) plus :data:`END_WEIGHT` ``tolerance^2`` (the squared norm
+    of the kept modes' tip amplitudes is at most their sum, squared, which is at most the
+    residual). The optimum of a relaxation costs no more than the QP's, which costs no more than
+    any plan of it: a relaxed optimum costing more than that bound proves the length short, and
+    ``END_WEIGHT |s|^2 >= cost - smoothing_bound`` bounds every plan's residual from below.
+    :data:`PROOF_MARGIN` of the cost is left for the solver's accuracy."""
+    cost /= 1 + PROOF_MARGIN
+    if cost <= smoothing_bound + END_WEIGHT * tolerance**2:
+        return 0.0
+    return math.sqrt((cost - smoothing_bound) / END_WEIGHT)
 
 
 def end_state_response(a: NDArray, b: NDArray, n: int) -> NDArray[np.float64]:
@@ -873,7 +925,7 @@ def _search_minimum_time(model: CoupledModel, *, distance: float, dt: float, v_m
                                                  band_tolerance=tolerance if band else None,
                                                  prefix=prefix, tip_grace=tip_grace,
                                                  end_model=end_model, slew_share=slew_share,
-                                                 carried=carried)
+                                                 carried=carried, fail_above=tolerance)
         return cache[samples]
 
     start = hi if guess is None else min(max(round(guess / dt), lo + 1), hi)
@@ -910,8 +962,9 @@ def _check_slew_share(share: float) -> float:
 
 
 def _design_shortfall(plan: MovePlan) -> float | None:
-    """A plan's residual on the design model, for the search's secant (None: no plan)."""
-    return plan.residual if plan.feasible and math.isfinite(plan.residual) else None
+    """A plan's residual on the design model, for the search's secant (None: no plan; a plan
+    proven short has its relaxed solve's, :class:`MovePlan`)."""
+    return plan.residual if (plan.feasible or plan.short) and math.isfinite(plan.residual) else None
 
 
 def _band_shortfall(plan: MovePlan) -> float | None:
