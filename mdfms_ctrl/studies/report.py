@@ -53,7 +53,7 @@ from .plotting import (
     plot_sensitivity,
     save_bode_figures,
 )
-from .sweep import run_sweep
+from .sweep import SweepResult, run_sweep
 
 __all__ = ["SECTIONS", "calibration_section", "write_identification_report", "write_report"]
 
@@ -164,10 +164,14 @@ def _cycle_job(task: tuple[dict, str]) -> CycleResult:
         return run_cycle(default_cycle(design), design, name)
 
 
-JOB_COST = {"mpc-bank design": 100.0, "mpc-replan": 20.0, "lqg": 10.0, "mpc-bank": 9.0,
-            "paper": 7.0, "lqr": 6.0, "bode": 6.0, "limits": 5.0}
-"""The report's jobs by their CPU time on a family member (s; the rest about 1 s): the pool is
-given them longest first (the bank's design before all, since its row waits for its plans)."""
+JOB_COST = {"mpc-bank design": 100.0, "mpc-replan": 20.0, "robust-plan": 5.0, "limits": 5.0,
+            "mpc-bank": 4.0, "paper": 4.0, "sweep": 4.0, "cycle mpc-plan": 3.0, "lqg": 3.0,
+            "lqr": 2.0, "bode": 2.0}
+"""The report's jobs by their CPU time on the family's members (s, measured one at a time with an
+empty plan cache: the 0.7 m heavy axis and the short aluminium arm; the rest about 1 s): the pool
+is given them longest first (the bank's design before all, since its row waits for its plans).
+Given too low a cost, a long job (the robust plan's, the cycle's, the sweep's, 3-5 s each) was
+left to the end, where one worker ran it while the other had nothing left to do."""
 
 
 def _job_cost(name: str) -> float:
@@ -198,6 +202,35 @@ def _longest_first(pool: Executor, jobs: dict[str, tuple[Callable[[Any], Any], A
             done, _ = wait(running, return_when=FIRST_COMPLETED)
             running -= done
     return futures
+
+
+class _InPlace(Executor):
+    """An executor that runs each call as it is submitted, in this process: the robustness
+    sweep as one of the report's jobs, its points one after another in the worker that took it."""
+
+    def submit(self, fn: Callable[..., Any], /, *args: Any, **kwargs: Any) -> Future:
+        future: Future = Future()
+        try:
+            future.set_result(fn(*args, **kwargs))
+        except BaseException as exc:  # the sweep's own handling sees it, as from a pool
+            future.set_exception(exc)
+        return future
+
+
+SWEEP_ERRORS = np.linspace(-0.3, 0.3, 25)
+"""The robustness sweep's first-mode errors (Young's modulus by their square)."""
+
+
+def _sweep_job(design_map: dict) -> SweepResult:
+    """The report's robustness sweep: the EI shaper's residual over :data:`SWEEP_ERRORS`, on the
+    design's move and its defaults (a picklable unit of work; the points in this worker)."""
+    design = design_from_mapping(design_map)
+    load_compiled_loop()
+    points = [{"arm.youngs_modulus": design.arm.youngs_modulus * (1 + e) ** 2}
+              for e in SWEEP_ERRORS]
+    return run_sweep(design, points, controller="ei", metric="residual_vibration",
+                     executor=_InPlace(), spec=MoveSpec.for_design(
+                         design, tip_tolerance=SETTLING_TOLERANCE))
 
 
 def _figures_job(task: tuple[dict, str, str]) -> dict[str, Any]:
@@ -248,7 +281,7 @@ def write_report(design: Design, out_dir: str | Path, *, workers: int = 2,
 
     The controllers' rows, the machine's limits, the figures and the cycle run in ``workers``
     processes, longest first (:func:`_longest_first`; the MPC bank's design before all: its row
-    waits for its plans); the robustness sweep's points go to the same workers.
+    waits for its plans), the robustness sweep one of them.
 
     With ``calibration`` (an identification of ``design`` from a rig's records) the report is of
     the calibrated design, and its page opens with the calibration (figures in
@@ -283,7 +316,8 @@ def write_report(design: Design, out_dir: str | Path, *, workers: int = 2,
             "limits": (row, (design_map, "mpc-plan", residual, "limits", latency)),
             **{n: (row, (design_map, n, residual, "all", latency)) for n in names},
             **{p: (_figures_job, (design_map, str(out), p)) for p in ("paper", "bode")},
-            **{f"cycle {n}": (_cycle_job, (design_map, n)) for n in CYCLE_CONTROLLERS}}
+            **{f"cycle {n}": (_cycle_job, (design_map, n)) for n in CYCLE_CONTROLLERS},
+            "sweep": (_sweep_job, design_map)}
         # the bank's row builds the bank again from the plans its design leaves in the cache
         futures = _longest_first(pool, jobs, workers, after={"mpc-bank": "mpc-bank design"})
         tick(1)
@@ -300,13 +334,7 @@ def write_report(design: Design, out_dir: str | Path, *, workers: int = 2,
         tick(3)
         report["claims"] = futures["paper"].result()["claims"]
         tick(4)
-        errors = np.linspace(-0.3, 0.3, 25)  # first-mode error; Young's modulus by its square
-        points = [{"arm.youngs_modulus": design.arm.youngs_modulus * (1 + e) ** 2}
-                  for e in errors]
-        # the EI row's spec: the design's move, its defaults (run_sweep takes them)
-        sweep = run_sweep(design, points, controller="ei", metric="residual_vibration",
-                          executor=pool, spec=MoveSpec.for_design(
-                              design, tip_tolerance=SETTLING_TOLERANCE))
+        sweep = futures["sweep"].result()
         done = {n: futures[n].result() for n in [*names, "mpc-bank"]}
         cycles = {n: futures[f"cycle {n}"].result() for n in CYCLE_CONTROLLERS}
         limits = futures["limits"].result()
@@ -328,14 +356,14 @@ def write_report(design: Design, out_dir: str | Path, *, workers: int = 2,
                        "runs": [c.as_json() for c in cycles.values()]}
     plot_cycle(cycles["mpc-plan"]).savefig(out / "cycle.png", dpi=FIGURE_DPI)
     tick(5)
-    plot_robustness(errors, sweep.values(), controller="ei", levels={
+    plot_robustness(SWEEP_ERRORS, sweep.values(), controller="ei", levels={
         f"{100 * BAND_LEVEL:.0f} % of the unshaped move's residual (the bands' level)":
             BAND_LEVEL * residual,
         f"settling tolerance {1e3 * SETTLING_TOLERANCE:g} mm": SETTLING_TOLERANCE,
     }).savefig(out / "sweep.png", dpi=FIGURE_DPI)
     report["sweep"] = {"controller": "ei", "metric": "residual_vibration_m",
                        "key": "arm.youngs_modulus", "rows": sweep.rows,
-                       "first_mode_error": errors.tolist()}
+                       "first_mode_error": SWEEP_ERRORS.tolist()}
     tick(6)
     if calibration is not None:
         report["calibration"] = calibration.as_json()
