@@ -106,9 +106,10 @@ def test_the_stiff_fast_arms_plan_is_at_its_vibration_free_limit():
 
 RANDOM_MACHINES = 20
 RANDOM_SEED = 2026
-RANDOM_CONTROLLERS = ("zv", "zvd", "ei", "ei3", "lqg", "mpc-plan")
-"""The controllers tried on the random draws (the MPC bank and the re-planner on 20 machines are
-past the slow checks' time: the family above holds them)."""
+RANDOM_CONTROLLERS = ("zv", "zvd", "ei", "ei3", "lqg", "mpc-plan", "mpc")
+"""The controllers tried on the random draws: the default ``mpc`` (the re-planner: every draw
+states the seed's +/-30 % band) among them; the MPC bank on 20 machines is past the slow checks'
+time (the family above holds it)."""
 
 
 @functools.cache
@@ -130,6 +131,8 @@ RANDOM_KNOWN = {
     # model's first mode is 0.15 % stiff (141 um left on the plant), the three-mode plan it takes
     # 30 ms longer (docs/notes, note 23)
     "mpc-plan": [4],
+    # the same draw: the re-planner's first plan is the plan's (4.5 % over the limit)
+    "mpc": [4],
 }
 """The draws that miss a target today: the test holds the misses to exactly these, so that a
 change that makes one meet its target, or another miss, fails it (and updates this table)."""
@@ -190,4 +193,4 @@ def _meets(name: str, run: dict, free: float) -> bool:
         return False
     if name in ("zv", "zvd"):
         return settling <= run["rigid"] + run["shaper"] + run["dt"] + 1e-9
-    return settling <= {"lqg": 1.25, "mpc-plan": 1.03}.get(name, np.inf) * free
+    return settling <= {"lqg": 1.25, "mpc-plan": 1.03, "mpc": 1.03}.get(name, np.inf) * free
