@@ -158,7 +158,8 @@ def plan_fixed_duration(model: CoupledModel, *, distance: float, samples: int, d
     against, as a minimum-time search does. When a solve without some of the left-out rows
     already proves that no plan of this length is within it (:func:`_proven_short`), the plan
     stops there, marked ``short`` (:class:`MovePlan`): the verdict a solve with every row would
-    give, in one solve instead of up to :data:`LAZY_ROUNDS`."""
+    give, in one solve instead of up to :data:`~mdfms_ctrl.control.lazy_rows.LAZY_ROUNDS`
+    (docs/notes, note 28)."""
     if samples < 2:
         raise ParameterError(f"a plan needs at least 2 samples, not {samples}")
     _check_slew_share(slew_share)
