@@ -235,7 +235,7 @@ def robust_plan(design: Design, spec: MoveSpec) -> ControllerSetup:
     plant is the dq machine under the flux inverter the arms are its flux dynamics
     (``spec.model_law``) and the table is only slew-compensated."""
     spec = spec.for_controller("robust-plan", design)
-    law = spec.model_law or "vf"  # the machine's flux dynamics where the plant has them
+    law = spec.linear_law  # the machine's flux dynamics where the plant has them
     model = build_model(design, modes=ROBUST_MODES, coupling="two-way", torque_law=law)
     reach = spec.robust_band + ROBUST_EDGE
     count = max(3, round(2 * reach / ROBUST_SPACING) + 1)

@@ -234,7 +234,7 @@ def plan_fixed_duration(model: CoupledModel, *, distance: float, samples: int, d
     # the drive's own states (the dq model's fluxes) at rest at the end too: the torque they
     # still carry moved the arm again after a plan that left them (the seed's robust plan on
     # the dq model: 42 um at its end, 193 um 0.3 s later)
-    for drive_state in range(2 + 2 * model.modes, nx):
+    for drive_state in range(model.n_states, nx):  # the linear model's past the mechanics'
         rows.add(states(np.eye(nx)[drive_state], steps[m:]), [0.0])
     # input range and rate (from the prefix's last command, or 0; u_M = 0 by the last row)
     limit = design.drive.max_frequency
