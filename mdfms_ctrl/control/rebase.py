@@ -14,6 +14,7 @@ from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
+from scipy import linalg
 
 from ..model.parameters import Design
 from ..model.plant import CoupledModel, build_model, linear_model, zoh_states
@@ -117,8 +118,16 @@ def rebased_commands(kept: ArmModel, command: NDArray, committed: NDArray) -> ND
     """``command`` with its first ``len(committed)`` commands ``committed``, and the rest changed
     by the smallest change to their steps that leaves ``kept``'s model where ``command`` leaves it:
     the slider's position and speed and the first :data:`~mdfms_ctrl.control.planner.END_MODES`
-    modes' coordinates, each linear in the commands (an equality-constrained least squares: one
-    KKT system of the rest's size)."""
+    modes' coordinates, each linear in the commands (an equality-constrained least squares).
+
+    With ``S`` the steps' matrix (below), ``C`` the end rows on the rest and ``d`` what the
+    committed change moves them by, the change ``c`` solves ``S'S c + C' l = S' w``, ``C c = d``.
+    ``S'S`` is tridiagonal (2 on its diagonal, -1 beside it), so ``c = T^-1 (S' w - C' l)`` with
+    one banded solve of the rest's length for ``S' w`` and each end row, and ``l`` from the small
+    system ``C T^-1 C' l = C T^-1 S' w - d`` (Schur's complement): linear in the rest's length,
+    where the dense system of its size took a quarter of a second on the stiff arm's 1100-sample
+    moves. Where the end rows are dependent (a plan too short for them) the whole system is
+    solved by least squares."""
     at, n = len(committed), len(command)
     change = committed - command[:at]
     end = end_state_response(kept.a, kept.b, n)
@@ -131,20 +140,28 @@ def rebased_commands(kept: ArmModel, command: NDArray, committed: NDArray) -> ND
     rows = rows / np.where(scale > 0, scale, 1.0)
     # the smallest change to the plan's own steps: from the last committed command to the plan's
     # first as the plan stepped there, then each step as the plan's, and back to 0 after its end
-    # (u_M = 0), subject to the end state
+    # (u_M = 0), subject to the end state: S (m + 1 x m) takes c to its steps, w = (change, 0..)
     m = n - at
-    steps = np.eye(m + 1, m) - np.eye(m + 1, m, k=-1)
-    wanted = np.zeros(m + 1)
-    wanted[0] = change[-1]
-    constraint = rows[:, at:]
-    system = np.block([[steps.T @ steps, constraint.T],
-                       [constraint, np.zeros((len(rows), len(rows)))]])
-    right = np.concatenate([steps.T @ wanted, -(rows[:, :at] @ change)])
+    constraint, target = rows[:, at:], -(rows[:, :at] @ change)
+    banded = np.vstack([np.full(m, -1.0), np.full(m, 2.0)])  # S'S, upper form
+    right = np.zeros((m, 1 + len(rows)))
+    right[0, 0] = change[-1]  # S' w
+    right[:, 1:] = constraint.T
+    solved = linalg.solveh_banded(banded, right)
+    free, through = solved[:, 0], solved[:, 1:]  # T^-1 S' w, T^-1 C'
+    schur = constraint @ through
     try:
-        correction = np.linalg.solve(system, right)[:m]
-    except np.linalg.LinAlgError:  # the end rows dependent (a plan too short for them)
-        correction = np.linalg.lstsq(system, right, rcond=None)[0][:m]
-    return np.concatenate([committed, command[at:] + correction])
+        multipliers = np.linalg.solve(schur, constraint @ free - target)
+        if not np.all(np.isfinite(multipliers)):
+            raise np.linalg.LinAlgError("not finite")
+    except np.linalg.LinAlgError:  # the end rows dependent: the whole system, least squares
+        steps = np.eye(m + 1, m) - np.eye(m + 1, m, k=-1)
+        system = np.block([[steps.T @ steps, constraint.T],
+                           [constraint, np.zeros((len(rows), len(rows)))]])
+        whole = np.concatenate([right[:, 0], target])
+        correction = np.linalg.lstsq(system, whole, rcond=None)[0][:m]
+        return np.concatenate([committed, command[at:] + correction])
+    return np.concatenate([committed, command[at:] + free - through @ multipliers])
 
 
 def within_move_limits(kept: ArmModel, command: NDArray, at: int, *, move: MoveBounds,
