@@ -18,10 +18,10 @@ import mdfms_ctrl as mc
 from mdfms_ctrl.control.moves import FeedforwardController
 from mdfms_ctrl.control.mpc import build_reference
 from mdfms_ctrl.control.planned import PLAN_MARGIN, REPLAN_WEIGHTS, plan_for_move, single_mpc
-from mdfms_ctrl.control.planner import drive_command, plan_fixed_duration
+from mdfms_ctrl.control.planner import drive_command, minimum_time_plan, plan_fixed_duration
 from mdfms_ctrl.control.replanning import Arm, ReplanSettings
 from mdfms_ctrl.control.spec import design_model, plant_for
-from mdfms_ctrl.errors import ParameterError
+from mdfms_ctrl.errors import ParameterError, SolverError
 from mdfms_ctrl.model.closed_loop import Measurement, run_closed_loop
 from mdfms_ctrl.model.plant import build_model, linear_model
 
@@ -780,3 +780,7 @@ def test_a_length_proven_short_without_the_left_out_rows_gets_the_verdict_of_eve
         outcomes.append(verdicts[0])
     assert outcomes == [False, False, True]  # verdicts of both kinds
     assert counts[True] < counts[False], counts
+    # a search whose longest plan is proven short says so
+    with pytest.raises(SolverError, match="a relaxation of the planning QP proves that none"):
+        minimum_time_plan(design_model(arm, spec), longest=0.728, tolerance=tolerance,
+                          **problem)

@@ -944,6 +944,8 @@ def _search_minimum_time(model: CoupledModel, *, distance: float, dt: float, v_m
             found = f"the best leaves {best.band_residual:.3g} m on the band's worst arm"
         elif best.feasible and math.isfinite(best.residual):
             found = f"the best leaves {best.residual:.3g} m"
+        elif best.short:
+            found = "a relaxation of the planning QP proves that none of that length does"
         else:
             found = ("the planning QP has no solution there: the drive's limits or the tip "
                      "bound cannot be met")

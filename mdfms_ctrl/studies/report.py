@@ -168,7 +168,7 @@ JOB_COST = {"mpc-bank design": 100.0, "mpc-replan": 20.0, "robust-plan": 5.0, "l
             "mpc-bank": 4.0, "paper": 4.0, "sweep": 4.0, "cycle mpc-plan": 3.0, "lqg": 3.0,
             "lqr": 2.0, "bode": 2.0}
 """The report's jobs by their CPU time on the family's members (s, measured one at a time with an
-empty plan cache: the 0.7 m heavy axis and the short aluminium arm; the rest about 1 s): the pool
+empty plan cache: the heavy gripper axis and the short aluminium arm; the rest about 1 s): the pool
 is given them longest first (the bank's design before all, since its row waits for its plans).
 Given too low a cost, a long job (the robust plan's, the cycle's, the sweep's, 3-5 s each) was
 left to the end, where one worker ran it while the other had nothing left to do."""
