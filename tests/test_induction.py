@@ -253,6 +253,29 @@ def test_the_lqgs_loop_on_the_linearised_dq_plant_is_stable_under_both_inverters
         assert closed_loop_spectral_radius(lqg, dq) < 1.0, inverter
 
 
+def test_an_lqg_designed_on_the_flux_dynamics_puts_the_arms_noise_and_weight_on_its_modes():
+    """On the dq model the rotor flux's two states follow the arm's: the filter's modal noise
+    enters the modal rates and the regulator's tip-rate weight is on them, with any number of
+    modes (with two the design raised a broadcasting error; with one it also put the noise and
+    the weight on the fluxes, and the seed's LQG on the dq plant settled at 1.986 s for the Kloss
+    plant's 1.901). The model's rates are checked against its own state names."""
+    import dataclasses
+
+    from mdfms_ctrl.control.lqg import closed_loop_spectral_radius, design_lqg
+
+    flux = mc.seed_design().replace(**{"model.torque_law": "dq", "drive.inverter": "flux"})
+    for modes in (1, 2):
+        model = build_model(flux, modes=modes, coupling="two-way", torque_law="dq")
+        names = linear_model(model, supply_freq=0.0).state_labels
+        rates = [i for i, name in enumerate(names) if name.endswith("_rate")]
+        assert rates == list(range(2 + modes, 2 + 2 * modes)), names
+        lqg = design_lqg(model, 0.005, mc.LQGWeights())
+        assert np.all(np.isfinite(lqg.gain))
+        spec = dataclasses.replace(mc.MoveSpec.for_design(flux), lqg_modes=modes)
+        setup = mc.make_controller("lqg", flux, spec)
+        assert math.isfinite(closed_loop_spectral_radius(setup.lqg, flux))
+
+
 @pytest.mark.slow  # two LQG runs on the dq plant (8-16 s)
 def test_a_feedback_unstable_on_the_dq_plant_is_said_so():
     """The long steel arm's LQG (designed on the quasi-static law) on the dq plant under the
@@ -310,7 +333,7 @@ def test_the_feedback_designs_hold_on_the_flux_inverter_s_machine():
     """The seed on the dq plant under the flux-holding inverter: the default MPC (the
     re-planner), the bank and the plan settle within 3 % of their times on the Kloss plant, the
     LQG within 5 % with its loop on the machine's linearisation stable (measured: 1.575, 1.575,
-    1.577 and 1.900 s against 1.560, 1.559, 1.559 and 1.901 s)."""
+    1.577 and 1.902 s against 1.560, 1.559, 1.559 and 1.901 s)."""
     seed = mc.seed_design()
     flux = seed.replace(**{"model.torque_law": "dq", "drive.inverter": "flux"})
     spec = mc.MoveSpec.for_design(seed)

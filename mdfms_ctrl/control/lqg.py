@@ -331,7 +331,6 @@ def design_lqg(model: CoupledModel, dt: float, weights: LQGWeights | None = None
     full = linear_model(model, supply_freq=0.0, dt=dt)
     physical = full[list(full.output_labels), "supply_freq"]
     n_modes = model.modes
-    n_plant = physical.nstates
     roll_off = None if strain_roll_off is None else roll_off_filter(strain_roll_off, dt)
     plant = physical if roll_off is None else _with_roll_off(physical, roll_off)
     measured_outputs = ("slider_pos", "root_strain" if roll_off is None else "root_strain_filtered")
@@ -340,7 +339,8 @@ def design_lqg(model: CoupledModel, dt: float, weights: LQGWeights | None = None
     pos_row = _output_rows(plant, ["slider_pos"])
     tip_row = _output_rows(plant, ["tip_deflection"])
     tip_rate_row = np.zeros((1, n))
-    tip_rate_row[0, 2 + n_modes:n_plant] = model.tip_gain
+    rates = slice(2 + n_modes, 2 + 2 * n_modes)  # the modal rates (the dq model's fluxes after)
+    tip_rate_row[0, rates] = model.tip_gain
     speed_row = _output_rows(plant, ["slider_vel"])
     # augmented state [x, z], z integrates the position error
     a_aug = np.block([[a, np.zeros((n, 1))], [dt * pos_row, np.ones((1, 1))]])
@@ -375,7 +375,7 @@ def design_lqg(model: CoupledModel, dt: float, weights: LQGWeights | None = None
     c_meas = _output_rows(plant, list(measured_outputs))
     g = np.zeros((n, 1 + n_modes))
     g[:, :1] = b
-    g[2 + n_modes:n_plant, 1:] = np.eye(n_modes) * dt  # modal-acceleration noise enters the rates
+    g[rates, 1:] = np.eye(n_modes) * dt  # modal-acceleration noise enters the rates
     qn = np.diag([weights.input_noise**2, *([weights.modal_noise**2] * n_modes)])
     rn = np.diag([weights.position_noise**2, weights.strain_noise**2])
     _, p_prior, _ = ct.dlqe(a, g, c_meas, qn, rn)
