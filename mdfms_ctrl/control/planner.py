@@ -395,10 +395,11 @@ def plan_band_condensed(problem: BandProblem, *, distance: float, samples: int, 
 def _end_energy_weights(model: CoupledModel, nx: int) -> NDArray:
     """The planning QP's cost per squared end state (module docstring): the modal energy
     ``diag(omega_i^2, 1)`` over the modal coordinates and rates, scaled so that a residual of
-    about 1e-3 m costs about one; zero on the slider and the shaft."""
+    about 1e-3 m costs about one; zero on the slider, the shaft and the drive's own states (the
+    dq model's fluxes, held at rest at the end by rows of their own)."""
     weights = np.zeros(nx)
     weights[2:2 + model.modes] = model.arm_frequencies**2
-    weights[2 + model.modes:] = 1.0
+    weights[2 + model.modes:2 + 2 * model.modes] = 1.0
     return weights / max(1e-12, float(np.max(weights)) * 1e-6)
 
 
