@@ -7,7 +7,9 @@ The machine's speed drifts (up to 2x within an hour here): each design's times a
 the seed's warm report, run first in the same process, as ``reference_s``, and ``relative`` is
 each time over it, which compares runs made at different hours.
 
-Run: python benchmarks/bench_report.py [NAME ...]   (names of designs/machines, or "seed")
+Run: python benchmarks/bench_report.py [NAME ...]   (names of designs/machines, or "seed"). Exit
+status 1 when a report from an empty cache misses the target (a user's first report on a design
+is that one), 0 otherwise.
 """
 
 from __future__ import annotations
