@@ -398,8 +398,8 @@ def _end_energy_weights(model: CoupledModel, nx: int) -> NDArray:
     about 1e-3 m costs about one; zero on the slider, the shaft and the drive's own states (the
     dq model's fluxes, held at rest at the end by rows of their own)."""
     weights = np.zeros(nx)
-    weights[2:2 + model.modes] = model.arm_frequencies**2
-    weights[2 + model.modes:2 + 2 * model.modes] = 1.0
+    weights[model.coordinates] = model.arm_frequencies**2
+    weights[model.rates] = 1.0
     return weights / max(1e-12, float(np.max(weights)) * 1e-6)
 
 
@@ -534,9 +534,9 @@ def _end_amplitudes(model: CoupledModel, n: int, dt: float) -> tuple[NDArray, ND
     ``eta_i' / omega_i`` at the end, per unit command at each of the ``n`` samples) whose
     norm is the mode's residual amplitude: shapes ``(m,)`` and ``(m, 2, n)``."""
     sys = linear_model(model, supply_freq=0.0, dt=dt)
-    m = model.modes
     end = end_state_response(sys.A, sys.B[:, 0], n)
-    rows = np.stack([end[2:2 + m], end[2 + m:2 + 2 * m] / model.arm_frequencies[:, None]], axis=1)
+    rows = np.stack([end[model.coordinates], end[model.rates] / model.arm_frequencies[:, None]],
+                    axis=1)
     return np.abs(np.asarray(model.tip_gain, dtype=float)), rows
 
 
@@ -790,8 +790,7 @@ def slew_compensated(targets: NDArray, drive: SlewedDrive) -> NDArray[np.float64
 def residual_amplitude(model: CoupledModel, x_end: NDArray) -> float:
     """The residual tip vibration of the state ``x_end`` of ``model``'s linear system, m:
     ``sum_i |W_i(L) Phi_i| sqrt(eta_i^2 + (eta_i' / omega_i)^2)`` (module docstring)."""
-    m = model.modes
-    eta, rate = x_end[2:2 + m], x_end[2 + m:2 + 2 * m]
+    eta, rate = x_end[model.coordinates], x_end[model.rates]
     amplitude = np.sqrt(eta**2 + (rate / model.arm_frequencies) ** 2)
     return float(np.sum(np.abs(model.tip_gain) * amplitude))
 

@@ -118,6 +118,17 @@ class CoupledModel:
         return 2 + 2 * self.modes
 
     @property
+    def coordinates(self) -> slice:
+        """Where the modal coordinates ``eta_i`` are in the state (after the slider and the
+        shaft; the linear model's drive states, the dq model's fluxes, come after the rates)."""
+        return slice(2, 2 + self.modes)
+
+    @property
+    def rates(self) -> slice:
+        """Where the modal rates ``eta_i'`` are in the state (after the coordinates)."""
+        return slice(2 + self.modes, 2 + 2 * self.modes)
+
+    @property
     def ratio(self) -> float:
         """Transmission ratio r = dy/dphi in m/rad."""
         return self.drive.transmission_ratio
