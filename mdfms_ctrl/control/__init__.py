@@ -14,6 +14,7 @@ Modules in the order of their dependencies (each imports only those above it and
 ``plan_cache``     the on-disk cache of minimum-time plans (a key that holds all they depend on)
 ``band_planner``   the robust plan's condensed form and its interior-point method
 ``drive_inversion`` the commands that make the dq machine give a plan's torque (its flux lag)
+``vf_inversion``   a plan's command corrected on the plain V/f inverter's machine, whole move
 ``lazy_rows``      the planning QP's rows, solved with the far-off limits left out until broken
 ``planner``        one long-horizon QP for a whole move; minimum-time search
 ``limits``         the machine's own limits: rigid, vibration-free and robust minimum times, by LP

@@ -45,6 +45,7 @@ from .planned import (
     mpc_bank,
     plan_for_move,
     planned_move,
+    played_command,
     replanning_mpc,
     robust_plan,
     validated_design_modes,
@@ -226,7 +227,7 @@ def _design_controller(name: str, design: Design, spec: MoveSpec, *,
         return replanning_mpc(design, spec, lqg_weights, replan_settings)
     if name == "mpc-plan":
         planned = plan_for_move(model, spec)
-        command = drive_command(planned, model, machine=plant_law(design))
+        command = played_command(planned, model, design, spec)
         return ControllerSetup(name=name, controller=FeedforwardController(command, spec.dt),
                                move=planned_move(spec, planned.duration), plan=planned)
     lqg, reference = deviation_design(design, spec, lqg_weights)

@@ -66,6 +66,10 @@ PLANNING_MODULES = (
     "mdfms_ctrl.control.band_planner",
     "mdfms_ctrl.control.planner",
     "mdfms_ctrl.control.limits",
+    "mdfms_ctrl.model.induction",
+    "mdfms_ctrl.model.simulate",
+    "mdfms_ctrl.model.compiled_step",
+    "mdfms_ctrl.control.vf_inversion",
 )
 """The modules a plan (or a machine's limits) is computed by (their source is part of every
 key)."""

@@ -20,6 +20,7 @@ from typing import Any
 
 import control as ct
 import numpy as np
+from numpy.typing import NDArray
 
 from ..errors import SolverError
 from ..model.closed_loop import (
@@ -204,6 +205,25 @@ def plan_residual_on_plant(plan: MovePlan, design: Design, modes: int, law: str 
                         np.concatenate([plan.command, np.zeros(tail)]))
     return residual_amplitude(plant, states[-1])
 
+def played_command(plan: MovePlan, model: CoupledModel, design: Design, spec: MoveSpec, *,
+                   band: Sequence[float] = ()) -> NDArray[np.float64]:
+    """An open-loop plan's command for the plant's drive
+    (:func:`~mdfms_ctrl.control.planner.drive_command`): under the plain V/f inverter of the
+    ``dq`` plant, corrected on the design's machine with its ``plant_modes``-mode arm within the
+    spec's speed, acceleration and tip bound, and on a robust plan's arms of first-mode error
+    ``band`` (``model``'s modes; :mod:`~mdfms_ctrl.control.vf_inversion`)."""
+    law = plant_law(design)
+    if law == "dq" and (design.drive.inverter or "flux") == "vf":
+        from .vf_inversion import MoveLimits
+        assert spec.tip_bound is not None  # for_controller's
+        limits = MoveLimits(spec.distance, spec.v_max, spec.a_max, spec.tip_bound)
+        arms = [build_model(scale_first_mode(design, e), modes=model.modes, coupling="two-way",
+                            torque_law=model.torque_law) for e in band]
+        return drive_command(plan, model, machine=law, limits=limits,
+                             machine_modes=spec.plant_modes, band=arms)
+    return drive_command(plan, model, machine=law)
+
+
 def validated_design_modes(design: Design, spec: MoveSpec) -> int:
     """The design model's modes for the planned controllers: from the spec's rule
     (:func:`~mdfms_ctrl.control.tuning.design_modes`) up, one at a time, while the model's
@@ -254,7 +274,9 @@ def robust_plan(design: Design, spec: MoveSpec) -> ControllerSetup:
                                 tip_bound=spec.tip_bound, band=band, guess=guess,
                                 j_max=spec.j_max if spec.profile == "s-curve" else None,
                                 slew_share=ROBUST_SLEW_SHARE)
-    command = drive_command(planned, model, machine=plant_law(design))
+    # under the plain V/f inverter the correction holds the band's edges and its middles too
+    command = played_command(planned, model, design, spec,
+                             band=(-reach, -reach / 2, reach / 2, reach))
     return ControllerSetup(name="robust-plan", controller=FeedforwardController(command, spec.dt),
                            move=planned_move(spec, planned.duration), plan=planned)
 

@@ -534,7 +534,8 @@ def flux_model_law(name: str, design: Design) -> str:
     +/-30 % were left 0.107-0.120 mm; on the flux dynamics, with the fluxes at rest at the plan's
     end, every arm settles at 2.053 s within 0.09 mm. The shapers stay on the V/f line, as every
     controller does under the plain V/f inverter, whose flux at standstill (the boost's) the
-    linearisation there does not hold through a move."""
+    linearisation there does not hold through a move (there the open-loop plans' commands are
+    corrected on the machine instead: :func:`~mdfms_ctrl.control.planned.played_command`)."""
     if design.model.torque_law != "dq" or (design.drive.inverter or "flux") != "flux":
         return "vf"
     return "dq" if name in FLUX_MODEL_CONTROLLERS else "vf"

@@ -194,3 +194,87 @@ def advance_dq_steps(x, psi, commands, max_df, f_applied, loads, states, applied
         applied[start + 1 + i] = f_applied
         torques[start + 1 + i] = torque
     return loads.shape[0], f_applied, limited, -1
+
+
+@numba.njit(cache=True)
+def _dq_sample(z, command, n, max_df, a, b, mech, dq, h, steps, substeps, out, x, psi, commands,
+               loads, states, applied, torques):  # pragma: no cover
+    """One sample of ``steps`` steps from ``z = [x, psi, f_applied]`` under ``command`` (Hz),
+    the state after it written into ``out``; returns the status of :func:`advance_dq_steps`."""
+    for r in range(n):
+        x[r] = z[r]
+    for r in range(4):
+        psi[r] = z[n + r]
+    for i in range(steps):
+        commands[i] = command
+    _, f_applied, _, status = advance_dq_steps(x, psi, commands, max_df, z[n + 4], loads, states,
+                                               applied, torques, 0, a, b, mech, dq, h, substeps)
+    for r in range(n):
+        out[r] = x[r]
+    for r in range(4):
+        out[n + r] = psi[r]
+    out[n + 4] = f_applied
+    return status
+
+
+@numba.njit(cache=True)
+def dq_sample_jacobians(starts, commands, max_df, a, b, mech, dq, h, steps, substeps,
+                        jac_state, jac_command):  # pragma: no cover
+    """The ``dq`` plant's sample-to-sample map ``z -> z'`` (``z = [x, psi, f_applied]``, each
+    sample ``steps`` steps of :func:`advance_dq_steps` under one command) differentiated at each
+    sample's start ``starts[k]`` and command ``commands[k]`` by forward differences (steps of
+    1e-6 of the value, at least 1e-6): ``dz'/dz`` into ``jac_state[k]``, ``dz'/dcommand`` into
+    ``jac_command[k]``. Returns -1, or the first sample whose state stopped being finite."""
+    nz = starts.shape[1]
+    n = nz - 5
+    plus, base, z = np.empty(nz), np.empty(nz), np.empty(nz)
+    x, psi, held = np.empty(n), np.empty(4), np.empty(steps)
+    loads = np.zeros(steps)
+    states, applied, torques = np.empty((n, steps + 1)), np.empty(steps + 1), np.empty(steps + 1)
+    for k in range(commands.shape[0]):
+        for r in range(nz):
+            z[r] = starts[k, r]
+        if _dq_sample(z, commands[k], n, max_df, a, b, mech, dq, h, steps, substeps, base, x,
+                      psi, held, loads, states, applied, torques) != -1:
+            return k
+        for i in range(nz + 1):
+            c = commands[k]
+            kept = z[i] if i < nz else c
+            delta = 1e-6 * max(1.0, abs(kept))
+            if i < nz:
+                z[i] = kept + delta
+            else:
+                c = kept + delta
+            s1 = _dq_sample(z, c, n, max_df, a, b, mech, dq, h, steps, substeps, plus, x, psi,
+                            held, loads, states, applied, torques)
+            if i < nz:
+                z[i] = kept
+            if s1 != -1:
+                return k
+            for r in range(nz):
+                if i < nz:
+                    jac_state[k, r, i] = (plus[r] - base[r]) / delta
+                else:
+                    jac_command[k, r] = (plus[r] - base[r]) / delta
+    return -1
+
+
+@numba.njit(cache=True)
+def dq_sample_states(start, commands, max_df, a, b, mech, dq, h, steps, substeps,
+                     out):  # pragma: no cover
+    """The ``dq`` plant's state ``z = [x, psi, f_applied]`` at every sample's end from ``start``
+    under one command per sample (``out[0] = start``, ``out[k + 1]`` after sample ``k``).
+    Returns -1, or the first sample whose state stopped being finite."""
+    nz = start.shape[0]
+    n = nz - 5
+    x, psi, held = np.empty(n), np.empty(4), np.empty(steps)
+    loads = np.zeros(steps)
+    states, applied, torques = np.empty((n, steps + 1)), np.empty(steps + 1), np.empty(steps + 1)
+    for r in range(nz):
+        out[0, r] = start[r]
+    for k in range(commands.shape[0]):
+        status = _dq_sample(out[k], commands[k], n, max_df, a, b, mech, dq, h, steps, substeps,
+                            out[k + 1], x, psi, held, loads, states, applied, torques)
+        if status != -1:
+            return k
+    return -1

@@ -190,6 +190,15 @@ class FixedStepIntegrator:
                                      0.0, m.a_mech, m.b_torque, self._mech, self._dq,
                                      np.empty(n), np.empty(4)))
 
+    def dq_arguments(self) -> tuple[NDArray, NDArray, NDArray, NDArray, int]:
+        """The ``dq`` law's model arguments of the compiled step
+        (:func:`~mdfms_ctrl.model.compiled_step.advance_dq_steps`): ``(a, b, mech, dq,
+        substeps)``."""
+        if self._law != "dq":
+            raise ParameterError("the compiled dq step's arguments are the dq law's only")
+        m = self.model
+        return m.a_mech, m.b_torque, self._mech, self._dq, self._substeps
+
     @property
     def compiled(self) -> bool:
         """Whether :meth:`advance` runs the compiled loop: for the ``vf`` and ``kloss`` laws, on a

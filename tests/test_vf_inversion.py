@@ -1,0 +1,103 @@
+"""The plain V/f inverter's command (mdfms_ctrl.control.vf_inversion): its trajectory against the
+simulator's plant, its chained derivatives against differences of whole runs, its fallback, and
+the seed's plan on that machine against the same plan on the Kloss plant."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+import mdfms_ctrl as mc
+from mdfms_ctrl.control import vf_inversion
+from mdfms_ctrl.control.moves import FeedforwardController
+from mdfms_ctrl.control.spec import plant_for
+from mdfms_ctrl.model.plant import build_model
+
+
+@pytest.fixture(scope="module")
+def plain():
+    """The seed on the dq plant under the plain V/f inverter."""
+    return mc.seed_design().replace(**{"model.torque_law": "dq", "drive.inverter": "vf"})
+
+
+def _ramp(samples: int, dt: float, rate: float) -> np.ndarray:
+    """A command up at half the slew and down again, Hz."""
+    up = np.minimum(np.arange(1, samples + 1) * 0.5 * rate * dt, 5.0)
+    return np.concatenate([up, up[::-1]])
+
+
+def test_the_machine_s_samples_are_the_simulated_plant_s(plain):
+    """Sample by sample the correction's machine is the closed loop's plant: the same commands
+    give the same slider and tip (the six-mode arm, magnetised at rest, the drive slewing)."""
+    spec = mc.MoveSpec.for_design(plain)
+    dt = spec.for_controller("mpc-plan", plain).dt
+    model = build_model(plain, modes=6, coupling="two-way", torque_law="vf")
+    machine = vf_inversion._Machine(model, 6, dt)
+    command = _ramp(40, dt, plain.drive.max_frequency_rate)
+    states = machine.states(command)
+    run = mc.run_closed_loop(plant_for(plain, mc.MoveSpec(plant_modes=6)),
+                             FeedforwardController(command, dt), target=0.0,
+                             duration=len(command) * dt)
+    samples = len(command) + 1
+    assert np.max(np.abs(states[:, 0] - run.sampled["slider_pos"][:samples])) <= 1e-12
+    assert np.max(np.abs(states @ machine.tip - run.sampled["tip_deflection"][:samples])) <= 1e-12
+    assert np.max(np.abs(states[:, 0])) > 1e-3  # it moved
+
+
+def test_the_chained_sample_derivatives_are_the_whole_run_s(plain):
+    """The command's derivatives chained sample by sample (each sample's Jacobian by forward
+    differences) against central differences of whole runs, for a command early, in the middle
+    and last: within 1e-4 of the largest."""
+    dt = 0.005
+    model = build_model(plain, modes=2, coupling="two-way", torque_law="vf")
+    machine = vf_inversion._Machine(model, 2, dt)
+    command = _ramp(30, dt, plain.drive.max_frequency_rate)
+    states = machine.states(command)
+    chained = machine.sensitivities(states, command)
+    for j in (0, len(command) // 2, len(command) - 1):
+        step = np.zeros(len(command))
+        step[j] = 1e-5
+        whole = (machine.states(command + step) - machine.states(command - step)) / 2e-5
+        scale = np.max(np.abs(whole), axis=0)
+        assert np.all(np.abs(chained[:, :, j] - whole) <= 1e-4 * scale + 1e-12), j
+
+
+def test_a_command_that_does_not_converge_warns_and_the_kloss_command_is_played(plain,
+                                                                               monkeypatch):
+    """With no Gauss-Newton step allowed nothing converges: the correction says so and the
+    plan's Kloss command (the quasi-static plant's) is played."""
+    monkeypatch.setenv("MDFMS_NO_CACHE", "1")
+    monkeypatch.setattr(vf_inversion, "MAX_STEPS", 0)
+    spec = mc.MoveSpec.for_design(plain)
+    with pytest.warns(RuntimeWarning, match="did not converge"):
+        setup = mc.make_controller("mpc-plan", plain, spec)
+    kloss = mc.make_controller("mpc-plan", mc.seed_design(), spec)
+    np.testing.assert_array_equal(setup.controller.command, kloss.controller.command)
+
+
+@pytest.mark.slow  # the correction: about 20 s
+def test_the_seed_s_plan_settles_on_the_plain_vf_inverter_within_its_limits(plain):
+    """The seed's minimum-time plan, corrected on the plain V/f inverter's machine, settles on
+    that plant within 3 % of the same plan on the Kloss plant (measured 1.577 s against 1.559 s),
+    its slider within the speed limit at every sample and its tip within the bound; the Kloss
+    command alone leaves the arm ringing (no settling)."""
+    spec = mc.MoveSpec.for_design(plain)
+    setup = mc.make_controller("mpc-plan", plain, spec)
+    run = mc.simulate_move(setup, plain, spec)
+    kloss = mc.simulate_move(mc.make_controller("mpc-plan", mc.seed_design(), spec),
+                             mc.seed_design(), spec)
+    assert kloss.metrics.settling_time is not None
+    assert run.metrics.settling_time is not None
+    assert run.metrics.settling_time <= 1.03 * kloss.metrics.settling_time
+    limits = spec.for_controller("mpc-plan", plain)
+    assert np.max(np.abs(run.sampled["slider_vel"])) <= limits.v_max * (1 + 2e-3)
+    assert run.metrics.peak_tip_deflection <= limits.tip_bound * (1 + 2e-3)
+    uncorrected = mc.simulate_move(
+        replace(setup, controller=FeedforwardController(
+            mc.make_controller("mpc-plan", mc.seed_design(), spec).controller.command,
+            setup.controller.dt)), plain, spec)
+    assert uncorrected.metrics.settling_time is None
+    assert math.isfinite(run.metrics.residual_vibration)
