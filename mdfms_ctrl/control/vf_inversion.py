@@ -25,17 +25,22 @@ Kloss command, by Gauss-Newton steps in a trust region:
   the plan's limits: each sample within :data:`NEAR_LIMIT` of a limit is a row of the step's QP,
   its excess over the limit a slack penalised by :data:`VIOLATION_WEIGHT` per unit of the limit
   (so every step's QP is feasible, the current command being a solution);
-- each step linearises the trajectory exactly (each sample's Jacobian by central differences,
-  :func:`~mdfms_ctrl.model.compiled_step.dq_sample_jacobians`, chained along the move) and solves
-  the QP (Clarabel, :func:`~mdfms_ctrl.control.interior_point.solve_qp`) within the trust
-  region; a step that lowers the merit (the residuals' squares plus the penalised excesses) is
-  taken.
+- each step solves the QP of the trajectory's linearisation (each sample's Jacobian by forward
+  differences, :func:`~mdfms_ctrl.model.compiled_step.dq_sample_jacobians`, chained along the
+  move; made again every :data:`RELINEARISE` steps) within the trust region, on DAQP (dense, as
+  the problem is; damped where it cycles) or, where that fails, Clarabel
+  (:func:`~mdfms_ctrl.control.interior_point.solve_qp`); a step that lowers the merit (the
+  residuals' squares plus the penalised excesses) is taken;
+- a robust plan's band: each arm's residuals too, within :data:`BAND_SHARE` (the band is held
+  at the arms it samples only: docs/notes, note 29).
 
 ``S`` is searched: it starts at the plan's end plus the time the voltage takes to turn a quarter
 of an electrical period ahead of a standing flux at the drive's slew, ``pi rate t^2 = pi / 2``
-(:func:`start_lag`, 32 ms at the seed's 500 Hz/s), and moves a sample at a time to the first
-``S`` whose command converges (every residual within :data:`CONVERGED_SHARE` of its tolerance,
-every limit within :data:`LIMIT_SHARE`) after one that does not.
+(:func:`start_lag`, 32 ms at the seed's 500 Hz/s), goes up by 1, 2, 4... samples while no
+command converges (every residual within :data:`CONVERGED_SHARE` of its tolerance, every limit
+within :data:`LIMIT_SHARE`, in :data:`MAX_STEPS` steps), and then halves the gap between the
+longest length that did not and the shortest that did (down a sample at a time where it started
+with a success).
 """
 
 from __future__ import annotations
@@ -87,8 +92,9 @@ VIOLATION_WEIGHT = 1e4
 """The merit's weight on a limit's excess, per unit of the limit (against the squares of
 residuals in units of their tolerances: an excess of 0.1 % weighs as a residual of 3 tolerances)."""
 
-MAX_STEPS = 30
-"""The Gauss-Newton steps a settling sample is given."""
+MAX_STEPS = 15
+"""The Gauss-Newton steps a settling sample is given (the seed's lengths that converged took 9-11;
+one that did not, 30 and more)."""
 
 RELINEARISE = 3
 """The steps taken on one linearisation of the trajectory before it is made again (a
@@ -316,8 +322,7 @@ def vf_command(model: CoupledModel, command: NDArray, dt: float, limits: MoveLim
     plan's) within :data:`BAND_SHARE`; or None, with a warning, when no settling sample within a
     first-mode period of the plan's end converges (the caller keeps the Kloss command).
 
-    The settling samples tried go up from the first guess by 1, 2, 4... samples while none
-    converges, then down one at a time from the first that does."""
+    The settling samples tried: the module docstring's search."""
     drive = model.design.drive
     machines = [_Machine(model, modes, dt), *(_Machine(arm, arm.modes, dt) for arm in band)]
     arguments = [[m.arguments[0].tolist(), m.arguments[1].tolist(), m.tip.tolist()]
@@ -340,7 +345,8 @@ def vf_command(model: CoupledModel, command: NDArray, dt: float, limits: MoveLim
     latest = end + math.ceil(period / dt)
     first = end + round(start_lag(drive.max_frequency_rate) / dt)
     best: tuple[NDArray, int] | None = None
-    settle, up, total = first, 1, 0
+    failed, total = end - 1, 0  # the longest length known not to converge
+    settle, up = first, 1
     while end <= settle <= latest:
         # each length from the Kloss command's steps (from the last one that converged, a
         # sample shorter, the seed's search took fewer steps but stopped 2 samples later)
@@ -351,11 +357,14 @@ def vf_command(model: CoupledModel, command: NDArray, dt: float, limits: MoveLim
         total += taken
         if ok:
             best = (np.cumsum(steps), settle)
-            settle -= 1
-        elif best is not None:
-            break
         else:
+            failed = settle
+        if best is None:  # up by 1, 2, 4... samples from the first guess
             settle, up = first + up, 2 * up
+        elif best[1] - failed > 1:  # halving the gap to the shortest length that converged
+            settle = (failed + best[1]) // 2 if failed >= end else best[1] - 1
+        else:
+            break
     if best is None:
         warnings.warn("the plain V/f inverter's command did not converge within a first-mode "
                       "period of the plan's end: the Kloss command is played", RuntimeWarning,
