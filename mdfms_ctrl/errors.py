@@ -8,7 +8,7 @@ subclasses the built-in exception a Python user would expect (``ValueError`` for
 
 from __future__ import annotations
 
-__all__ = ["MdfmsError", "ParameterError", "SolverError"]
+__all__ = ["FallbackWarning", "MdfmsError", "ParameterError", "SolverError"]
 
 
 class MdfmsError(Exception):
@@ -24,3 +24,8 @@ class ParameterError(MdfmsError, ValueError):
 
 class SolverError(MdfmsError, RuntimeError):
     """A numerical solver (root finder, integrator, QP) failed or produced a non-finite result."""
+
+
+class FallbackWarning(RuntimeWarning):
+    """A solver did not find what it was asked for and a safe command was used instead; the
+    message says which (the CLI prints it as one of its warnings)."""

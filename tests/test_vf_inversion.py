@@ -14,6 +14,7 @@ import mdfms_ctrl as mc
 from mdfms_ctrl.control import vf_inversion
 from mdfms_ctrl.control.moves import FeedforwardController
 from mdfms_ctrl.control.spec import plant_for
+from mdfms_ctrl.errors import FallbackWarning
 from mdfms_ctrl.model.plant import build_model
 
 
@@ -72,7 +73,7 @@ def test_a_command_that_does_not_converge_warns_and_the_kloss_command_is_played(
     monkeypatch.setenv("MDFMS_NO_CACHE", "1")
     monkeypatch.setattr(vf_inversion, "MAX_STEPS", 0)
     spec = mc.MoveSpec.for_design(plain)
-    with pytest.warns(RuntimeWarning, match="did not converge"):
+    with pytest.warns(FallbackWarning, match="did not converge"):
         setup = mc.make_controller("mpc-plan", plain, spec)
     kloss = mc.make_controller("mpc-plan", mc.seed_design(), spec)
     np.testing.assert_array_equal(setup.controller.command, kloss.controller.command)
@@ -101,3 +102,22 @@ def test_the_seed_s_plan_settles_on_the_plain_vf_inverter_within_its_limits(plai
             setup.controller.dt)), plain, spec)
     assert uncorrected.metrics.settling_time is None
     assert math.isfinite(run.metrics.residual_vibration)
+
+
+def test_the_command_line_says_when_the_kloss_command_is_played(monkeypatch, capsys):
+    """``move`` prints the fallback as one of its warnings (one line, no traceback) and lists it
+    in its JSON."""
+    import json
+
+    from mdfms_ctrl.cli import main
+
+    monkeypatch.setenv("MDFMS_NO_CACHE", "1")
+    monkeypatch.setattr(vf_inversion, "MAX_STEPS", 0)
+    assert main(["move", "--controller", "mpc-plan", "--set", "model.torque_law=dq",
+                 "--set", "drive.inverter=vf", "--json"]) == 0
+    captured = capsys.readouterr()
+    lines = [line for line in captured.err.splitlines() if "did not converge" in line]
+    assert lines == ["mdfms-ctrl: warning: the plain V/f inverter's command did not converge "
+                     "within a first-mode period of the plan's end: the Kloss command is played"]
+    assert "Traceback" not in captured.err
+    assert lines[0].removeprefix("mdfms-ctrl: warning: ") in json.loads(captured.out)["warnings"]

@@ -10,6 +10,7 @@ import argparse
 import math
 import re
 import sys
+import warnings
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -18,7 +19,7 @@ import numpy as np
 
 from ..checks import check_integer, check_number
 from ..console import eng, progress_bar, unit_of_key
-from ..errors import ParameterError
+from ..errors import FallbackWarning, ParameterError
 from ..model.closed_loop import Sensors
 from ..model.parameters import Design, apply_overrides
 from .options import (
@@ -90,8 +91,11 @@ def cmd_move(args: argparse.Namespace, design: Design) -> None:
                 f"--duration {args.duration:g} s at --ts {dt:g} s needs {steps:.3g} "
                 f"integration steps (of at most 1 ms): at most {MAX_SIMULATION_STEPS:.3g} "
                 "allowed; shorten --duration")
-    setup = make_controller(args.controller, design, spec,
-                            progress=progress_bar("designing the MPC bank", enabled=not args.json))
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", FallbackWarning)
+        setup = make_controller(args.controller, design, spec, progress=progress_bar(
+            "designing the MPC bank", enabled=not args.json))
+    fallbacks = _fallbacks(caught)
     run_for = (setup.planned_duration + spec.settle_time if args.duration is None
                else args.duration)
     if payload is not None and payload[0] >= run_for:
@@ -114,8 +118,8 @@ def cmd_move(args: argparse.Namespace, design: Design) -> None:
     # the machine's own limits, the robust one for the controller made for the band
     out.update(limits_of_run(move_limits(design, spec, robust=args.controller == "robust-plan"),
                              result, spec))
-    out["warnings"] = [*out["warnings"], *(f"broke a limit it was given: {line}"
-                                           for line in out["broken_limits"])]
+    out["warnings"] = [*fallbacks, *out["warnings"],
+                       *(f"broke a limit it was given: {line}" for line in out["broken_limits"])]
     if args.settling_band:
         band = settling_band(setup, design, spec, progress=progress_bar(
             "settling band", enabled=not args.json))
@@ -139,6 +143,20 @@ def cmd_move(args: argparse.Namespace, design: Design) -> None:
         emit(out)
         return
     _print_move(args.controller, setup, out)
+
+
+def _fallbacks(caught: list[warnings.WarningMessage]) -> list[str]:
+    """The :class:`~mdfms_ctrl.errors.FallbackWarning` messages among ``caught``, each once; the
+    other warnings shown as Python shows them."""
+    messages: list[str] = []
+    for warning in caught:
+        if issubclass(warning.category, FallbackWarning):
+            if str(warning.message) not in messages:
+                messages.append(str(warning.message))
+        else:
+            warnings.showwarning(warning.message, warning.category, warning.filename,
+                                 warning.lineno)
+    return messages
 
 
 def _check_fmu_plant(args: argparse.Namespace) -> None:

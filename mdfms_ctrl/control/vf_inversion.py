@@ -57,7 +57,7 @@ import numpy as np
 import scipy.sparse as sp
 from numpy.typing import NDArray
 
-from ..errors import SolverError
+from ..errors import FallbackWarning, SolverError
 from ..model.compiled_step import dq_sample_jacobians, dq_sample_states
 from ..model.metrics import Tolerances
 from ..model.plant import CoupledModel, build_model
@@ -367,7 +367,7 @@ def vf_command(model: CoupledModel, command: NDArray, dt: float, limits: MoveLim
             break
     if best is None:
         warnings.warn("the plain V/f inverter's command did not converge within a first-mode "
-                      "period of the plan's end: the Kloss command is played", RuntimeWarning,
+                      "period of the plan's end: the Kloss command is played", FallbackWarning,
                       stacklevel=2)
         return None
     result = VfCommand(best[0], best[1] * dt, total)
