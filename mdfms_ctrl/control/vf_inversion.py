@@ -180,10 +180,12 @@ class _Problem:
     the first machine's arm (the design's), the residuals on every machine's (a band's arms
     after it)."""
 
-    def __init__(self, machines: list[_Machine], limits: MoveLimits, settle: int, free: int,
-                 hold: int, dt: float) -> None:
+    def __init__(self, machines: list[_Machine], limits: MoveLimits, settle: int, hold: int,
+                 dt: float) -> None:
+        """``hold``: the samples at 0 Hz after the steps (the free tail after ``settle`` is the
+        steps' own length)."""
         self.machines, self.limits, self.settle, self.dt = machines, limits, settle, dt
-        self.free, self.hold = settle + free, hold
+        self.hold = hold
         tol = Tolerances()
         self.outputs = [np.vstack([np.eye(len(m.start))[0] / tol.position, m.speed / tol.velocity,
                                    m.tip / tol.tip]) for m in machines]
@@ -273,7 +275,7 @@ class _Problem:
         a = sp.vstack([sp.csc_matrix(general), sp.eye(n + 3, format="csc")], format="csc")
         solution = solve_qp(sp.csc_matrix(hessian), q, a,
                             np.concatenate([np.full(len(row_high), -np.inf), low]),
-                            np.concatenate([row_high, np.minimum(high, np.inf)]))
+                            np.concatenate([row_high, np.where(high >= _FREE, np.inf, high)]))
         return None if solution.x is None else solution.x[:n]
 
 
@@ -352,7 +354,7 @@ def vf_command(model: CoupledModel, command: NDArray, dt: float, limits: MoveLim
         # sample shorter, the seed's search took fewer steps but stopped 2 samples later)
         padded = np.concatenate([command, np.zeros(settle + free - end)])
         start = np.clip(np.diff(padded, prepend=0.0), -reach, reach)
-        steps, ok, taken = _solve(_Problem(machines, limits, settle, free, hold, dt), start,
+        steps, ok, taken = _solve(_Problem(machines, limits, settle, hold, dt), start,
                                   reach)
         total += taken
         if ok:
