@@ -121,3 +121,27 @@ def test_the_command_line_says_when_the_kloss_command_is_played(monkeypatch, cap
                      "within a first-mode period of the plan's end: the Kloss command is played"]
     assert "Traceback" not in captured.err
     assert lines[0].removeprefix("mdfms-ctrl: warning: ") in json.loads(captured.out)["warnings"]
+
+
+@pytest.mark.slow  # three corrections, the bank's three members (about 40 s)
+def test_the_feedback_controllers_settle_on_the_plain_vf_inverter(plain):
+    """The seed on the plain V/f inverter's machine: the default MPC (the re-planner), a bank and
+    the LQG track their plans' commands corrected on the machine, their filters expecting the
+    machine's own path, and settle within 3 % (the LQG 5 %) of their times on the Kloss plant,
+    the LQG's loop on the machine's linearisation at standstill stable (measured: 1.577, 1.577
+    and 1.912 s against 1.560, 1.559 and 1.902 s; the seed's 14-member bank 1.577 s). Told to
+    expect the reference model's path instead, the bank's nominal member never settled
+    (docs/notes, note 30)."""
+    seed = mc.seed_design()
+    for name, share, spec in (
+            ("mpc", 0.03, mc.MoveSpec.for_design(seed)),
+            ("mpc-bank", 0.03, replace(mc.MoveSpec.for_design(seed), model_bank=(-0.1, 0.0, 0.1))),
+            ("lqg", 0.05, mc.MoveSpec.for_design(seed))):
+        kloss = mc.simulate_move(mc.make_controller(name, seed, spec), seed, spec)
+        run = mc.simulate_move(mc.make_controller(name, plain, spec), plain, spec)
+        assert kloss.metrics.settling_time is not None, name
+        assert run.metrics.settling_time is not None, name
+        assert run.metrics.settling_time <= (1 + share) * kloss.metrics.settling_time, name
+        assert not run.warnings() or name == "mpc", (name, run.warnings())
+        if name == "lqg":
+            assert run.controller_stats["dq_loop_spectral_radius"] < 1.0

@@ -39,10 +39,18 @@ from ..model.plant import CoupledModel, build_model, coupled_modes
 from ..threads import single_threaded_blas
 from .limits import MachineLimits, machine_limits
 from .lqg import LQGController, LQGWeights, ModalProjector, closed_loop_spectral_radius
-from .moves import FeedforwardController, Move, frequency_command, simulated_strain
+from .moves import (
+    FeedforwardController,
+    Move,
+    frequency_command,
+    simulated_response,
+    simulated_strain,
+)
 from .planned import (
     deviation_design,
+    machine_command,
     mpc_bank,
+    padded,
     plan_for_move,
     planned_move,
     played_command,
@@ -58,6 +66,7 @@ from .spec import (
     MoveSpec,
     check_controller_name,
     design_model,
+    plain_vf_plant,
     plan_move,
     plant_for,
     plant_law,
@@ -247,14 +256,26 @@ def _design_controller(name: str, design: Design, spec: MoveSpec, *,
         move_command = drive_command(planned, model, machine=plant_law(design))
         feedforward = np.concatenate([move_command, rest_after])
         model_command = np.concatenate([planned.command, rest_after])
+    plant = plant_for(design, spec)
+    response = None
+    if plain_vf_plant(design):  # corrected on the machine, whose path the filter expects
+        moving = len(move_command)
+        move_command = machine_command(move_command, model, design, spec)
+        feedforward = padded(move_command, len(feedforward) + len(move_command) - moving)
+        model_command = padded(model_command, len(feedforward))
     rest = np.zeros(spec.compute_delay)  # the move starts when the first command arrives
     moving = len(rest) + len(move_command)  # the move's samples, before the rest after it
     feedforward, model_command = (np.concatenate([rest, feedforward]),
                                   np.concatenate([rest, model_command]))
+    strain = None
+    if plain_vf_plant(design):
+        response = simulated_response(plant, feedforward, spec.dt)
+    else:
+        strain = simulated_strain(plant, feedforward[:moving], spec.dt)
     controller: Controller = (FullStateLQR if name == "lqr" else LQGController)(
         lqg, feedforward, reference, model_command=model_command,
         max_frequency=design.drive.max_frequency, max_rate=design.drive.max_frequency_rate,
-        strain=simulated_strain(plant_for(design, spec), feedforward[:moving], spec.dt))
+        strain=strain, response=response)
     return ControllerSetup(name=name, controller=controller, move=move, shaper=shaper, lqg=lqg)
 
 class FullStateLQR(LQGController):

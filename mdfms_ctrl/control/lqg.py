@@ -33,6 +33,7 @@ from ..errors import ParameterError
 from ..model.closed_loop import Measurement, reachable_command
 from ..model.parameters import Design
 from ..model.plant import CoupledModel, build_model, linear_model, state_projection, zoh_states
+from .moves import PlantResponse
 
 __all__ = [
     "LQGController",
@@ -535,6 +536,12 @@ class LQGController:
         The root strain the filter is to expect over the first samples, in place of the
         reference model's prediction (:func:`~mdfms_ctrl.control.moves.simulated_strain`: the
         nonlinear model's under the feedforward); default: the reference model's throughout.
+    response
+        The slider position and the root strain the filter is to expect over its samples, in
+        place of the reference model's and of ``strain``: the nonlinear plant's response to the
+        feedforward (:func:`~mdfms_ctrl.control.moves.simulated_response`), for a feedforward
+        corrected on the plant itself, whose path is the plant's
+        (:func:`~mdfms_ctrl.control.mpc.build_reference`).
 
     The design's computation delay ``d`` (``design.delay``: the command computed from sample
     ``k``'s measurement reaches the drive at ``k + d``) is predicted across: the regulator acts on
@@ -547,7 +554,8 @@ class LQGController:
                  reference_model: ct.StateSpace | None = None, *,
                  model_command: NDArray[np.float64] | None = None,
                  max_frequency: float = math.inf, max_rate: float = math.inf,
-                 strain: NDArray[np.float64] | None = None) -> None:
+                 strain: NDArray[np.float64] | None = None,
+                 response: PlantResponse | None = None) -> None:
         self.design = design
         self.dt = design.dt
         self.delay = design.delay
@@ -571,6 +579,10 @@ class LQGController:
         if strain is not None:
             self.reference[1, :len(strain)] = check_array("strain", strain, "-")[
                 :self.reference.shape[1]]
+        if response is not None:
+            known = min(len(response.slider_pos), self.reference.shape[1])
+            self.reference[0, :known] = response.slider_pos[:known]
+            self.reference[1, :known] = response.strain[:known]
         self._a, self._b, self._c, self._m = design.filter_matrices
         self._pos = self._c[0]
         self._kx, self._kz = design.regulator_gains

@@ -20,7 +20,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -36,8 +36,10 @@ __all__ = [
     "MAX_MOVE_DURATION",
     "FeedforwardController",
     "Move",
+    "PlantResponse",
     "frequency_command",
     "s_curve_move",
+    "simulated_response",
     "simulated_strain",
     "slip_speed_for_torque",
     "trapezoidal_move",
@@ -259,24 +261,31 @@ class FeedforwardController:
         return {"samples": len(self.command)}
 
 
-def simulated_strain(plant: CoupledModel, command: NDArray[np.float64], dt: float
-                     ) -> NDArray[np.float64]:
-    """The root strain of the nonlinear model ``plant`` at the start of each sample of ``command``
-    (Hz, one per ``dt`` s, played open loop from rest), without sensor noise: what a feedback
-    controller's filter should expect of the gauge along its plan.
+class PlantResponse(NamedTuple):
+    """What the nonlinear plant does under a command played open loop from rest, at the start of
+    each sample (:func:`simulated_response`), without sensor noise."""
 
-    The linear zero-order-hold model a reference is predicted on leaves out what the drive does
-    within a sample (it slews to each command at its rate limit, with the motor's lag behind it),
-    the torque curve and the modes past the design model's. On a strongly excited arm that is a
-    per cent or more of the strain's peak, many settling tolerances of tip deflection, and a filter
-    that takes it for a deviation steers the move off its plan (docs/controllers.md, "The
-    reference's strain")."""
+    slider_pos: NDArray[np.float64]
+    """Slider position, m."""
+    tip: NDArray[np.float64]
+    """Tip deflection relative to the slider, m."""
+    strain: NDArray[np.float64]
+    """Root strain, -."""
+
+
+def simulated_response(plant: CoupledModel, command: NDArray[np.float64], dt: float
+                       ) -> PlantResponse:
+    """The slider position, tip deflection and root strain of the nonlinear model ``plant`` at
+    the start of each sample of ``command`` (Hz, one per ``dt`` s, played open loop from rest; on
+    the ``dq`` law the machine magnetised first), without sensor noise: what a feedback
+    controller's filter should expect along its plan.
+
+    It steps the plant's own integrator over the whole command at once, as the closed loop steps
+    it (in the compiled loop where the process has loaded it, ``load_compiled_loop``: 1 ms for the
+    seed's plan against 60 ms in Python)."""
     samples = len(command)
     substeps = steps_per_sample(dt)
     h = dt / substeps
-    # the plant's own integrator over the whole command at once, as the closed loop steps it
-    # (in the compiled loop where the process has loaded it, load_compiled_loop: 1 ms for the
-    # seed's plan against 60 ms in Python)
     integrator = FixedStepIntegrator(plant, h, steps=len(command) * substeps)
     drive = plant.design.drive
     held = np.repeat(np.clip(np.asarray(command, dtype=float), -drive.max_frequency,
@@ -285,4 +294,21 @@ def simulated_strain(plant: CoupledModel, command: NDArray[np.float64], dt: floa
     integrator.advance(np.zeros(plant.n_states), held, 0.0, np.zeros(len(held)), states,
                        np.empty(len(held) + 1), 0, max_rate_step=drive.max_frequency_rate * h,
                        torques=np.zeros(len(held) + 1))
-    return plant.output_matrices()[0][4] @ states[:, :samples * substeps:substeps]
+    c = plant.output_matrices()[0]
+    sampled = states[:, :samples * substeps:substeps]
+    return PlantResponse(slider_pos=c[0] @ sampled, tip=c[3] @ sampled, strain=c[4] @ sampled)
+
+
+def simulated_strain(plant: CoupledModel, command: NDArray[np.float64], dt: float
+                     ) -> NDArray[np.float64]:
+    """The root strain of the nonlinear model ``plant`` at the start of each sample of ``command``
+    (Hz, one per ``dt`` s, played open loop from rest), without sensor noise: what a feedback
+    controller's filter should expect of the gauge along its plan (:func:`simulated_response`).
+
+    The linear zero-order-hold model a reference is predicted on leaves out what the drive does
+    within a sample (it slews to each command at its rate limit, with the motor's lag behind it),
+    the torque curve and the modes past the design model's. On a strongly excited arm that is a
+    per cent or more of the strain's peak, many settling tolerances of tip deflection, and a filter
+    that takes it for a deviation steers the move off its plan (docs/controllers.md, "The
+    reference's strain")."""
+    return simulated_response(plant, command, dt).strain

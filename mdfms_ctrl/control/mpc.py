@@ -52,6 +52,7 @@ from ..model.closed_loop import Measurement, reachable_command
 from .daqp_qp import DaqpQP
 from .interior_point import solve_qp
 from .lqg import LQGDesign, ModalProjector, RollOff, measurement_update, run_reference
+from .moves import PlantResponse
 
 __all__ = [
     "FAULTS",
@@ -568,7 +569,8 @@ def _soft_reference(ref: MPCReference, kinds: NDArray, index: NDArray) -> NDArra
 def build_reference(design: LQGDesign, reference_model, feedforward: NDArray, *, ratio: float,
                     pole_pairs: int, dt: float, padding: int,
                     model_command: NDArray | None = None,
-                    strain: NDArray | None = None) -> MPCReference:
+                    strain: NDArray | None = None,
+                    response: PlantResponse | None = None) -> MPCReference:
     """Run the plan through the nominal reference model and tabulate what the constraints need.
 
     ``model_command`` is the command that produces the planned motion on the (V/f) reference model,
@@ -577,6 +579,14 @@ def build_reference(design: LQGDesign, reference_model, feedforward: NDArray, *,
     reference model's (:func:`~mdfms_ctrl.control.moves.simulated_strain`: the nonlinear model's
     under the feedforward); past them, and for the slider's position throughout, the reference
     model's (the position it is to reach, the arm at rest).
+
+    ``response`` replaces the slider's position as well, in what the filter expects and in what
+    the constraints bound, and the tip deflection: the nonlinear plant's response to the
+    ``feedforward`` (:func:`~mdfms_ctrl.control.moves.simulated_response`), over its samples. It
+    is for a feedforward corrected on the plant itself (the plain V/f inverter's,
+    :func:`~mdfms_ctrl.control.planned.played_command`), whose path is the plant's, not the
+    reference model's: there a filter told to expect the reference model's path would take the
+    difference for a deviation and steer the move off the corrected command.
     """
     ff = np.concatenate([np.asarray(feedforward, dtype=float), np.zeros(padding)])
     driven = ff if model_command is None else np.concatenate(
@@ -594,6 +604,13 @@ def build_reference(design: LQGDesign, reference_model, feedforward: NDArray, *,
     vel = ratio * speed
     accel = np.append(np.diff(vel) / dt, 0.0)
     slip = 2 * math.pi * driven / pole_pairs - speed
+    if response is not None:
+        known = min(len(response.slider_pos), len(pos))
+        pos, tip = pos.copy(), tip.copy()
+        pos[:known] = response.slider_pos[:known]
+        tip[:known] = response.tip[:known]
+        measured[0, :known] = pos[:known]
+        measured[1, :known] = response.strain[:known]
     return MPCReference(feedforward=ff, slider_pos=pos, slider_vel=vel, slider_accel=accel,
                         tip=tip, slip=slip, measured=measured[:, :-1], states=states[:, :-1])
 

@@ -33,7 +33,13 @@ from ..model.simulate import load_compiled_loop
 from .adaptive import AdaptiveMPC
 from .limits import machine_limits
 from .lqg import LQGDesign, LQGWeights, design_lqg
-from .moves import FeedforwardController, Move, simulated_strain, trapezoidal_move
+from .moves import (
+    FeedforwardController,
+    Move,
+    simulated_response,
+    simulated_strain,
+    trapezoidal_move,
+)
 from .mpc import MPCController, MPCLimits, MPCReference, MPCSettings, build_reference
 from .planner import (
     PLAN_TOLERANCE,
@@ -56,6 +62,7 @@ from .spec import (
     ControllerSetup,
     MoveSpec,
     design_model,
+    plain_vf_plant,
     plant_for,
     plant_law,
     scale_first_mode,
@@ -209,19 +216,35 @@ def played_command(plan: MovePlan, model: CoupledModel, design: Design, spec: Mo
                    band: Sequence[float] = ()) -> NDArray[np.float64]:
     """An open-loop plan's command for the plant's drive
     (:func:`~mdfms_ctrl.control.planner.drive_command`): under the plain V/f inverter of the
-    ``dq`` plant, corrected on the design's machine with its ``plant_modes``-mode arm within the
-    spec's speed, acceleration and tip bound, and on a robust plan's arms of first-mode error
-    ``band`` (``model``'s modes; :mod:`~mdfms_ctrl.control.vf_inversion`)."""
-    law = plant_law(design)
-    if law == "dq" and (design.drive.inverter or "flux") == "vf":
-        from .vf_inversion import MoveLimits
-        assert spec.tip_bound is not None  # for_controller's
-        limits = MoveLimits(spec.distance, spec.v_max, spec.a_max, spec.tip_bound)
-        arms = [build_model(scale_first_mode(design, e), modes=model.modes, coupling="two-way",
-                            torque_law=model.torque_law) for e in band]
-        return drive_command(plan, model, machine=law, limits=limits,
-                             machine_modes=spec.plant_modes, band=arms)
-    return drive_command(plan, model, machine=law)
+    ``dq`` plant, corrected on the design's machine (:func:`machine_command`) with its
+    ``plant_modes``-mode arm within the spec's speed, acceleration and tip bound, and on a robust
+    plan's arms of first-mode error ``band`` (``model``'s modes)."""
+    if plain_vf_plant(design):
+        return machine_command(drive_command(plan, model), model, design, spec, band=band)
+    return drive_command(plan, model, machine=plant_law(design))
+
+
+def machine_command(command: NDArray, model: CoupledModel, design: Design, spec: MoveSpec, *,
+                    band: Sequence[float] = ()) -> NDArray[np.float64]:
+    """A move's Kloss command (Hz per sample of ``spec.dt``) corrected on the design's machine
+    under the plain V/f inverter (:func:`~mdfms_ctrl.control.vf_inversion.vf_command`), with its
+    ``plant_modes``-mode arm, within the spec's speed, acceleration and tip bound, and on the
+    arms of first-mode error ``band`` (``model``'s modes); the command itself where that does not
+    converge (with a :class:`~mdfms_ctrl.errors.FallbackWarning`)."""
+    from .vf_inversion import MoveLimits, vf_command
+
+    assert spec.tip_bound is not None  # for_controller's
+    limits = MoveLimits(spec.distance, spec.v_max, spec.a_max, spec.tip_bound)
+    arms = [build_model(scale_first_mode(design, e), modes=model.modes, coupling="two-way",
+                        torque_law=model.torque_law) for e in band]
+    corrected = vf_command(model, command, spec.dt, limits, modes=spec.plant_modes, band=arms)
+    return np.asarray(command, dtype=float) if corrected is None else corrected.command
+
+
+def padded(command: NDArray, samples: int) -> NDArray[np.float64]:
+    """``command`` with 0 Hz after its end up to ``samples`` samples (itself where it has them)."""
+    command = np.asarray(command, dtype=float)
+    return np.concatenate([command, np.zeros(max(0, samples - len(command)))])
 
 
 def validated_design_modes(design: Design, spec: MoveSpec) -> int:
@@ -506,12 +529,20 @@ def single_mpc(design: Design, spec: MoveSpec, weights: LQGWeights | None, *,
     settings = MPCSettings(horizon_samples=round(spec.mpc_horizon / spec.dt),
                            solver=spec.mpc_solver)
     padding = round((spec.settle_time + 1.0) / spec.dt) + settings.horizon_samples
-    feedforward = drive_command(planned, model)
+    plant = plant_for(design, spec)
+    model_command, strain, response = planned.command, None, None
+    if plain_vf_plant(design):  # corrected on the machine, whose path the filter expects
+        feedforward = played_command(planned, model, design, spec)
+        model_command = padded(planned.command, len(feedforward))
+        response = simulated_response(plant, padded(feedforward, len(feedforward) + padding),
+                                      spec.dt)
+    else:
+        feedforward = drive_command(planned, model)
+        strain = simulated_strain(plant, feedforward, spec.dt)
     reference = build_reference(lqg, reference_model, feedforward,
                                 ratio=model.ratio, pole_pairs=model.drive.pole_pairs, dt=spec.dt,
-                                padding=padding, model_command=planned.command,
-                                strain=simulated_strain(plant_for(design, spec), feedforward,
-                                                        spec.dt))
+                                padding=padding, model_command=model_command, strain=strain,
+                                response=response)
     controller = MPCController(lqg, reference, mpc_limits(design, spec, model), settings,
                                pole_pairs=model.drive.pole_pairs, ratio=model.ratio)
     return controller, lqg, planned, reference_model

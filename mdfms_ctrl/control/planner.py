@@ -23,7 +23,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
-from typing import TYPE_CHECKING, Any, NamedTuple
+from typing import Any, NamedTuple
 
 import numpy as np
 import scipy.sparse as sp
@@ -36,9 +36,6 @@ from .band_planner import BandProblem, impulse_response, solve_band_qp
 from .interior_point import solve_qp
 from .lazy_rows import LAZY_SLACK, CarriedRows, ConstraintRows, Coordinates, solve_lazily
 from .plan_cache import cache_key, load_arrays, store_arrays
-
-if TYPE_CHECKING:
-    from .vf_inversion import MoveLimits
 
 __all__ = [
     "PLAN_TOLERANCE",
@@ -585,9 +582,8 @@ def _interior_point(*problem: Any) -> tuple[NDArray | None, bool]:
     return solution.x, solution.full_accuracy
 
 
-def drive_command(plan: MovePlan, model: CoupledModel, *, machine: str = "kloss",
-                  limits: MoveLimits | None = None, machine_modes: int | None = None,
-                  band: Sequence[CoupledModel] = ()) -> NDArray[np.float64]:
+def drive_command(plan: MovePlan, model: CoupledModel, *, machine: str = "kloss"
+                  ) -> NDArray[np.float64]:
     """The plan's supply frequencies for the plant's drive: on the Kloss curve instead of the V/f
     line, and slewing at its rate limit instead of stepping.
 
@@ -609,11 +605,8 @@ def drive_command(plan: MovePlan, model: CoupledModel, *, machine: str = "kloss"
     ``dq`` law): under the flux-holding inverter the commands are the machine's inversion along
     the plan (:func:`~mdfms_ctrl.control.drive_inversion.dq_command`), the drive's slew included,
     with samples at rest after the plan's end while the fluxes settle; under the plain V/f
-    inverter, the Kloss commands corrected on the machine over the whole move, on a
-    ``machine_modes``-mode arm (default the model's) within the plan's ``limits``, and on the
-    arms of a robust plan's ``band``
-    (:func:`~mdfms_ctrl.control.vf_inversion.vf_command`; without ``limits``, or where that does
-    not converge, the Kloss commands).
+    inverter, the Kloss commands (which :func:`~mdfms_ctrl.control.planned.machine_command`
+    corrects on the machine over the whole move).
     """
     from ..model.plant import build_model
     from .moves import slip_speed_for_torque
@@ -638,14 +631,7 @@ def drive_command(plan: MovePlan, model: CoupledModel, *, machine: str = "kloss"
     kloss = build_model(model.design, modes=model.modes, coupling=model.coupling,
                         torque_law="kloss")
     targets = (speeds + slip_speed_for_torque(kloss, torque)) * p / (2 * np.pi)
-    command = slew_compensated(targets, slewed_drive(model, plan.dt))
-    if machine == "dq" and limits is not None:
-        from .vf_inversion import vf_command
-        corrected = vf_command(model, command, plan.dt, limits,
-                               modes=machine_modes or model.modes, band=band)
-        if corrected is not None:
-            return corrected.command
-    return command
+    return slew_compensated(targets, slewed_drive(model, plan.dt))
 
 
 def slewed_drive(model: CoupledModel, dt: float) -> SlewedDrive:

@@ -64,6 +64,7 @@ __all__ = [
     "flux_model_law",
     "move_band",
     "move_ignores",
+    "plain_vf_plant",
     "plan_move",
     "plant_for",
     "plant_law",
@@ -550,6 +551,14 @@ def plant_for(design: Design, spec: MoveSpec) -> CoupledModel:
 def plant_law(design: Design) -> str:
     """The simulated plant's torque law: ``dq`` where the design says so, else ``kloss``."""
     return "dq" if design.model.torque_law == "dq" else "kloss"
+
+
+def plain_vf_plant(design: Design) -> bool:
+    """Whether the simulated plant is the induction machine (``model.torque_law = "dq"``) under
+    the plain V/f inverter (``drive.inverter = "vf"``): there the controllers' commands are
+    corrected on the machine (:func:`~mdfms_ctrl.control.planned.played_command`), and the
+    feedback controllers expect the machine's own response to them."""
+    return design.model.torque_law == "dq" and (design.drive.inverter or "flux") == "vf"
 
 
 def move_ignores(key: str, value: str = "") -> str | None:
