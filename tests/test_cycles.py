@@ -241,14 +241,15 @@ def test_a_run_continues_from_a_given_state_or_refuses_a_wrong_one(seed):
 @pytest.mark.parametrize("inverter", ["flux", "vf"])
 def test_a_cycle_on_the_dq_machine_is_one_continuous_run(seed, inverter):
     """On the dynamic induction machine the hand-over carries the machine's flux linkages with
-    the mechanical state: out and back under ZV (no dwell) is, sample for sample, one run of the
-    two segments' commands played one after the other, which never hands over (slider, tip and
-    the drive's frequency to rounding)."""
+    the mechanical state: out and back unshaped (no dwell; under the plain V/f inverter a shaper's
+    command would be corrected on the machine, seconds of CPU a segment) is, sample for sample, one
+    run of the two segments' commands played one after the other, which never hands over (slider,
+    tip and the drive's frequency to rounding)."""
     from mdfms_ctrl.control.moves import FeedforwardController
     from mdfms_ctrl.control.spec import plant_for
     dq = seed.replace(**{"model.torque_law": "dq", "drive.inverter": inverter})
-    cycle = run_cycle(Cycle(waypoints=(0.0, 0.2, 0.0), dwell=0.0, window=0.02), dq, "zv")
-    out, back = (mc.make_controller("zv", dq, mc.MoveSpec(distance=d)).controller
+    cycle = run_cycle(Cycle(waypoints=(0.0, 0.2, 0.0), dwell=0.0, window=0.02), dq, "unshaped")
+    out, back = (mc.make_controller("unshaped", dq, mc.MoveSpec(distance=d)).controller
                  for d in (0.2, -0.2))
     handed = round(cycle.segments[0].handed_over / out.dt)
     first = np.zeros(handed)

@@ -145,3 +145,29 @@ def test_the_feedback_controllers_settle_on_the_plain_vf_inverter(plain):
         assert not run.warnings() or name == "mpc", (name, run.warnings())
         if name == "lqg":
             assert run.controller_stats["dq_loop_spectral_radius"] < 1.0
+
+
+@pytest.mark.slow  # two corrections of ZVD's command (about 20 s)
+def test_a_shaped_move_keeps_its_robustness_on_the_plain_vf_inverter(plain, monkeypatch):
+    """ZVD's command corrected on the machine with the arm's motion kept near the Kloss plant's
+    through the move (``TRACK_WEIGHT``): the seed's nominal arm settles within 3 % of the Kloss
+    plant's ZVD and the arms 10 % off keep within 25 % of the Kloss plant's residual (measured
+    1.926 s against 1.902 s; 0.48 and 0.55 mm against 0.45 and 0.48 mm). Corrected at the end
+    alone, the arms 10 % off are left more than five times the Kloss plant's (6.7 and 5.2 mm)."""
+    seed = mc.seed_design()
+    spec = mc.MoveSpec.for_design(seed)
+    kloss_setup = mc.make_controller("zvd", seed, spec)
+    kloss = {e: mc.simulate_move(kloss_setup, mc.scale_first_mode(seed, e), spec).metrics
+             for e in (0.0, -0.1, 0.1)}
+    setup = mc.make_controller("zvd", plain, spec)
+    runs = {e: mc.simulate_move(setup, mc.scale_first_mode(plain, e), spec).metrics
+            for e in (0.0, -0.1, 0.1)}
+    assert runs[0.0].settling_time is not None
+    assert runs[0.0].settling_time <= 1.03 * kloss[0.0].settling_time
+    for e in (-0.1, 0.1):
+        assert runs[e].residual_vibration <= 1.25 * kloss[e].residual_vibration, e
+    monkeypatch.setattr(vf_inversion, "TRACK_WEIGHT", 0.0)
+    untracked = mc.make_controller("zvd", plain, spec)
+    for e in (-0.1, 0.1):
+        end_only = mc.simulate_move(untracked, mc.scale_first_mode(plain, e), spec).metrics
+        assert end_only.residual_vibration > 5 * kloss[e].residual_vibration, e

@@ -221,6 +221,8 @@ def _design_controller(name: str, design: Design, spec: MoveSpec, *,
             shaper = design_shaper(name, modes, tolerance=tolerance, dt=spec.dt)
             move = shape_move(base, shaper)
         command = open_loop_command(drive_model, model, move, spec.dt)
+        if shaper is not None and plain_vf_plant(design):  # on the machine, the arm's motion
+            command = machine_command(command, model, design, spec, track=True)  # kept
         return ControllerSetup(name=name, controller=FeedforwardController(command, spec.dt),
                                move=move, shaper=shaper,
                                ei_tolerance=tolerance if name.startswith("ei") else None)

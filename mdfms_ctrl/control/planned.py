@@ -13,6 +13,7 @@ from __future__ import annotations
 import functools
 import math
 import threading
+import warnings
 from collections.abc import Callable, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import replace
@@ -22,7 +23,7 @@ import control as ct
 import numpy as np
 from numpy.typing import NDArray
 
-from ..errors import SolverError
+from ..errors import FallbackWarning, SolverError
 from ..model.closed_loop import (
     Controller,
 )
@@ -225,18 +226,29 @@ def played_command(plan: MovePlan, model: CoupledModel, design: Design, spec: Mo
 
 
 def machine_command(command: NDArray, model: CoupledModel, design: Design, spec: MoveSpec, *,
-                    band: Sequence[float] = ()) -> NDArray[np.float64]:
+                    band: Sequence[float] = (), track: bool = False) -> NDArray[np.float64]:
     """A move's Kloss command (Hz per sample of ``spec.dt``) corrected on the design's machine
     under the plain V/f inverter (:func:`~mdfms_ctrl.control.vf_inversion.vf_command`), with its
     ``plant_modes``-mode arm, within the spec's speed, acceleration and tip bound, and on the
-    arms of first-mode error ``band`` (``model``'s modes); the command itself where that does not
-    converge (with a :class:`~mdfms_ctrl.errors.FallbackWarning`)."""
+    arms of first-mode error ``band`` (``model``'s modes); ``track``: the arm kept near its motion
+    on the Kloss plant through the move (a shaped move's robustness); the command itself where
+    that does not converge (with a :class:`~mdfms_ctrl.errors.FallbackWarning`)."""
     from .vf_inversion import MoveLimits, vf_command
 
     assert spec.tip_bound is not None  # for_controller's
     limits = MoveLimits(spec.distance, spec.v_max, spec.a_max, spec.tip_bound)
     arms = [build_model(scale_first_mode(design, e), modes=model.modes, coupling="two-way",
                         torque_law=model.torque_law) for e in band]
+    if track:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", FallbackWarning)
+            corrected = vf_command(model, command, spec.dt, limits, modes=spec.plant_modes,
+                                   band=arms, track=True)
+        if corrected is not None:
+            return corrected.command
+        warnings.warn("the shaped move's command on the plain V/f inverter converged only with "
+                      "the arm's motion through the move left free: off the nominal arm it rings "
+                      "more than on the Kloss plant", FallbackWarning, stacklevel=2)
     corrected = vf_command(model, command, spec.dt, limits, modes=spec.plant_modes, band=arms)
     return np.asarray(command, dtype=float) if corrected is None else corrected.command
 

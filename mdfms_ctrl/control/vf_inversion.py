@@ -32,7 +32,10 @@ Kloss command, by Gauss-Newton steps in a trust region:
   (:func:`~mdfms_ctrl.control.interior_point.solve_qp`); a step that lowers the merit (the
   residuals' squares plus the penalised excesses) is taken;
 - a robust plan's band: each arm's residuals too, within :data:`BAND_SHARE` (the band is held
-  at the arms it samples only: docs/notes, note 29).
+  at the arms it samples only: docs/notes, note 29);
+- a shaped move (``track``): the arm's tip before ``S`` kept near its tip on the Kloss plant
+  under the Kloss command, in the least squares with :data:`TRACK_WEIGHT` (the shaper's
+  robustness is in the arm's motion through the move: docs/notes, note 30).
 
 ``S`` is searched: it starts at the plan's end plus the time the voltage takes to turn a quarter
 of an electrical period ahead of a standing flux at the drive's slew, ``pi rate t^2 = pi / 2``
@@ -64,11 +67,12 @@ from ..model.plant import CoupledModel, build_model
 from ..model.simulate import FixedStepIntegrator, steps_per_sample
 from .drive_inversion import SETTLE_TIME_CONSTANTS
 from .interior_point import solve_qp
+from .moves import simulated_response
 from .plan_cache import cache_key, load_arrays, store_arrays
 
 __all__ = ["BAND_SHARE", "CONVERGED_SHARE", "FREE_TAIL_TIME_CONSTANTS", "LIMIT_SHARE",
-           "MAX_STEPS", "NEAR_LIMIT", "RELINEARISE", "VIOLATION_WEIGHT", "MoveLimits",
-           "VfCommand", "start_lag", "vf_command"]
+           "MAX_STEPS", "NEAR_LIMIT", "RELINEARISE", "TRACK_WEIGHT", "VIOLATION_WEIGHT",
+           "MoveLimits", "VfCommand", "start_lag", "vf_command"]
 
 FREE_TAIL_TIME_CONSTANTS = 1.0
 """The command stays free this many stator time constants (``L_M / R_s``) after the settling
@@ -100,6 +104,17 @@ RELINEARISE = 3
 """The steps taken on one linearisation of the trajectory before it is made again (a
 linearisation is most of a step's cost)."""
 
+TRACK_WEIGHT = 0.02
+"""For a shaped move: the least squares' weight on the design arm's tip, before the settling
+sample, apart from its tip on the Kloss plant under the Kloss command (delayed by the samples the
+correction adds), per settling tolerance. Corrected at the move's end alone, a shaped move's arm
+rings through the move (the start's lag excites it) and the end cancels it on the nominal arm
+only: ZVD on the seed's arms 10 % off left 6.7 and 5.2 mm (0.45 and 0.48 on the Kloss plant), on
+the long steel arm 15.5 and 8.6 mm (2.31 and 1.55); with this weight 0.48 and 0.55, 2.44 and 1.72,
+the nominal moves 1.3 and 1.9 % longer than on the Kloss plant. Chosen on those two designs
+(0.005 and 0.01 kept less of the shaper's robustness, 0.04 made the seed's move 17 % longer):
+measured, not a rule of the design (docs/notes, note 30)."""
+
 _FREE = 1e30
 """DAQP's bound for "none"."""
 
@@ -121,6 +136,11 @@ class VfCommand(NamedTuple):
     command: NDArray[np.float64]
     settle_time: float
     steps: int
+
+
+def _first_mode_period(model: CoupledModel) -> float:
+    """The arm's first-mode period, s."""
+    return 2 * math.pi / float(model.arm_frequencies[0])
 
 
 def start_lag(rate: float) -> float:
@@ -181,11 +201,12 @@ class _Problem:
     after it)."""
 
     def __init__(self, machines: list[_Machine], limits: MoveLimits, settle: int, hold: int,
-                 dt: float) -> None:
+                 dt: float, tracked: NDArray | None = None) -> None:
         """``hold``: the samples at 0 Hz after the steps (the free tail after ``settle`` is the
-        steps' own length)."""
+        steps' own length); ``tracked``: the tip the design arm's is to keep near before
+        ``settle`` (:data:`TRACK_WEIGHT`), at samples ``1..settle``."""
         self.machines, self.limits, self.settle, self.dt = machines, limits, settle, dt
-        self.hold = hold
+        self.hold, self.tracked = hold, tracked
         tol = Tolerances()
         self.outputs = [np.vstack([np.eye(len(m.start))[0] / tol.position, m.speed / tol.velocity,
                                    m.tip / tol.tip]) for m in machines]
@@ -206,6 +227,8 @@ class _Problem:
             if index == 0:
                 out["speed"] = states[1:s + 1] @ machine.speed
                 out["tip"] = states[1:s + 1] @ machine.tip
+                if self.tracked is not None:  # after the residuals that converge (worst)
+                    residuals.append(TRACK_WEIGHT * (out["tip"] - self.tracked) / Tolerances().tip)
             if linearise:
                 # by the commands, then by the steps (a command is the sum of the steps before it)
                 sens = machine.sensitivities(states, commands)[:, :, :n]
@@ -214,6 +237,8 @@ class _Problem:
                 if index == 0:
                     out["d_speed"] = np.einsum("j,kjn->kn", machine.speed, sens[1:s + 1])
                     out["d_tip"] = np.einsum("j,kjn->kn", machine.tip, sens[1:s + 1])
+                    if self.tracked is not None:
+                        derivatives.append(TRACK_WEIGHT * out["d_tip"] / Tolerances().tip)
                     out["d_accel"] = np.diff(out["d_speed"], axis=0, prepend=0.0) / self.dt
         out["accel"] = np.diff(out["speed"], prepend=0.0) / self.dt
         out["residual"], out["worst"] = np.concatenate(residuals), np.array(worst)
@@ -316,13 +341,22 @@ def _solve(problem: _Problem, start: NDArray, reach: float) -> tuple[NDArray, bo
     return steps, problem.converged(values), MAX_STEPS
 
 
+def _warn_not_converged() -> None:
+    warnings.warn("the plain V/f inverter's command did not converge within a first-mode "
+                  "period of the plan's end: the Kloss command is played", FallbackWarning,
+                  stacklevel=3)
+
+
 def vf_command(model: CoupledModel, command: NDArray, dt: float, limits: MoveLimits, *,
-               modes: int, band: Sequence[CoupledModel] = ()) -> VfCommand | None:
+               modes: int, band: Sequence[CoupledModel] = (),
+               track: bool = False) -> VfCommand | None:
     """The plain V/f inverter's command of a plan whose Kloss command is ``command`` (Hz per
     sample of ``dt`` s), on ``model``'s design with a ``modes``-mode arm and the design's ``dq``
     machine (module docstring), and on ``band``'s arms (each model with its own modes: a robust
     plan's) within :data:`BAND_SHARE`; or None, with a warning, when no settling sample within a
     first-mode period of the plan's end converges (the caller keeps the Kloss command).
+    ``track``: the arm's tip kept near its tip on the Kloss plant under ``command`` through the
+    move, in the least squares (:data:`TRACK_WEIGHT`: a shaped move's).
 
     The settling samples tried: the module docstring's search."""
     drive = model.design.drive
@@ -334,17 +368,27 @@ def vf_command(model: CoupledModel, command: NDArray, dt: float, limits: MoveLim
                      .hexdigest(), "dt": dt, "limits": list(limits), "arms": arguments,
                      "mech": mech.tolist(), "dq": dq.tolist(), "substeps": substeps,
                      "steps": machines[0].steps, "rate": drive.max_frequency_rate,
+                     "track": TRACK_WEIGHT if track else None,
+                     "solver": [MAX_STEPS, RELINEARISE, CONVERGED_SHARE, BAND_SHARE, LIMIT_SHARE,
+                                NEAR_LIMIT, VIOLATION_WEIGHT, FREE_TAIL_TIME_CONSTANTS],
                      "tolerances": list(astuple(Tolerances()))})
     stored = load_arrays(key, ("command", "settle_time", "steps"))
     if stored is not None:
+        if not len(stored["command"]):  # a search that did not converge, stored as such
+            _warn_not_converged()
+            return None
         return VfCommand(stored["command"], float(stored["settle_time"]), int(stored["steps"]))
+    reference_tip = None
+    if track:  # the Kloss plant's, run on past the command's end (at 0 Hz)
+        kloss = build_model(model.design, modes=modes, coupling="two-way", torque_law="kloss")
+        after = np.zeros(math.ceil(_first_mode_period(model) / dt))
+        reference_tip = simulated_response(kloss, np.concatenate([command, after]), dt).tip
     stator = dq[3] / dq[0]  # L_M / R_s
     free = math.ceil(FREE_TAIL_TIME_CONSTANTS * stator / dt)
     hold = math.ceil(SETTLE_TIME_CONSTANTS * stator / dt)
     reach = (1.0 - 1e-3) * drive.max_frequency_rate * dt
     end = len(command)
-    period = 2 * math.pi / float(model.arm_frequencies[0])
-    latest = end + math.ceil(period / dt)
+    latest = end + math.ceil(_first_mode_period(model) / dt)
     first = end + round(start_lag(drive.max_frequency_rate) / dt)
     best: tuple[NDArray, int] | None = None
     failed, total = end - 1, 0  # the longest length known not to converge
@@ -354,8 +398,12 @@ def vf_command(model: CoupledModel, command: NDArray, dt: float, limits: MoveLim
         # sample shorter, the seed's search took fewer steps but stopped 2 samples later)
         padded = np.concatenate([command, np.zeros(settle + free - end)])
         start = np.clip(np.diff(padded, prepend=0.0), -reach, reach)
-        steps, ok, taken = _solve(_Problem(machines, limits, settle, hold, dt), start,
-                                  reach)
+        tracked = None
+        if reference_tip is not None:  # delayed by the samples the correction adds
+            k = np.arange(1, settle + 1) - (settle - end)
+            tracked = np.where(k < 0, 0.0, reference_tip[np.clip(k, 0, len(reference_tip) - 1)])
+        problem = _Problem(machines, limits, settle, hold, dt, tracked)
+        steps, ok, taken = _solve(problem, start, reach)
         total += taken
         if ok:
             best = (np.cumsum(steps), settle)
@@ -368,9 +416,8 @@ def vf_command(model: CoupledModel, command: NDArray, dt: float, limits: MoveLim
         else:
             break
     if best is None:
-        warnings.warn("the plain V/f inverter's command did not converge within a first-mode "
-                      "period of the plan's end: the Kloss command is played", FallbackWarning,
-                      stacklevel=2)
+        store_arrays(key, {"command": np.zeros(0), "settle_time": math.nan, "steps": total})
+        _warn_not_converged()
         return None
     result = VfCommand(best[0], best[1] * dt, total)
     store_arrays(key, {"command": result.command, "settle_time": result.settle_time,
