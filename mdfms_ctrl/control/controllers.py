@@ -259,21 +259,18 @@ def _design_controller(name: str, design: Design, spec: MoveSpec, *,
         feedforward = np.concatenate([move_command, rest_after])
         model_command = np.concatenate([planned.command, rest_after])
     plant = plant_for(design, spec)
-    response = None
-    if plain_vf_plant(design):  # corrected on the machine, whose path the filter expects
-        moving = len(move_command)
+    on_machine = plain_vf_plant(design)
+    if on_machine:  # corrected on the machine, whose path the filter expects
+        rest_after_move = len(feedforward) - len(move_command)
         move_command = machine_command(move_command, model, design, spec)
-        feedforward = padded(move_command, len(feedforward) + len(move_command) - moving)
+        feedforward = padded(move_command, len(move_command) + rest_after_move)
         model_command = padded(model_command, len(feedforward))
     rest = np.zeros(spec.compute_delay)  # the move starts when the first command arrives
     moving = len(rest) + len(move_command)  # the move's samples, before the rest after it
     feedforward, model_command = (np.concatenate([rest, feedforward]),
                                   np.concatenate([rest, model_command]))
-    strain = None
-    if plain_vf_plant(design):
-        response = simulated_response(plant, feedforward, spec.dt)
-    else:
-        strain = simulated_strain(plant, feedforward[:moving], spec.dt)
+    response = simulated_response(plant, feedforward, spec.dt) if on_machine else None
+    strain = None if on_machine else simulated_strain(plant, feedforward[:moving], spec.dt)
     controller: Controller = (FullStateLQR if name == "lqr" else LQGController)(
         lqg, feedforward, reference, model_command=model_command,
         max_frequency=design.drive.max_frequency, max_rate=design.drive.max_frequency_rate,
