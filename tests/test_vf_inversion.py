@@ -79,6 +79,25 @@ def test_a_command_that_does_not_converge_warns_and_the_kloss_command_is_played(
     np.testing.assert_array_equal(setup.controller.command, kloss.controller.command)
 
 
+def test_a_search_that_does_not_converge_is_cached_as_such(plain, monkeypatch):
+    """A correction that converged at no length is stored as such: asked again, it warns and
+    gives None without searching (the search is tens of seconds on the 1-2 ms machines)."""
+    monkeypatch.setattr(vf_inversion, "MAX_STEPS", 0)
+    dt = 0.005
+    model = build_model(plain, modes=2, coupling="two-way", torque_law="vf")
+    command = _ramp(30, dt, plain.drive.max_frequency_rate)
+    limits = vf_inversion.MoveLimits(0.05, 0.2, 3.0, 0.05)
+    with pytest.warns(FallbackWarning, match="did not converge"):
+        assert vf_inversion.vf_command(model, command, dt, limits, modes=2) is None
+
+    def searched(*args: object) -> None:
+        raise AssertionError("searched again")
+
+    monkeypatch.setattr(vf_inversion, "_solve", searched)
+    with pytest.warns(FallbackWarning, match="did not converge"):
+        assert vf_inversion.vf_command(model, command, dt, limits, modes=2) is None
+
+
 @pytest.mark.slow  # the correction: about 20 s
 def test_the_seed_s_plan_settles_on_the_plain_vf_inverter_within_its_limits(plain):
     """The seed's minimum-time plan, corrected on the plain V/f inverter's machine, settles on

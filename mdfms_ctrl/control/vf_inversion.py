@@ -416,7 +416,7 @@ def vf_command(model: CoupledModel, command: NDArray, dt: float, limits: MoveLim
         else:
             break
     if best is None:
-        store_arrays(key, {"command": np.zeros(0), "settle_time": math.nan, "steps": total})
+        store_arrays(key, {"command": np.zeros(0), "settle_time": -1.0, "steps": total})
         _warn_not_converged()
         return None
     result = VfCommand(best[0], best[1] * dt, total)
