@@ -66,7 +66,7 @@ def test_plant_text_output(capsys):
     assert "drive_time_constant_s" in text and "slider_pos" in text
 
 
-@pytest.mark.slow  # the benchmarks themselves (14 s): with the heavier checks
+@pytest.mark.slow  # the benchmarks themselves (about 30 s): with the heavier checks
 def test_bench_json(capsys):
     out = _json(capsys, "bench", "--quick", "--json")
     names = {row["name"] for row in out["benchmarks"]}
@@ -74,11 +74,12 @@ def test_bench_json(capsys):
                      "simulate_1s_1khz_6_modes_dq_flux", "simulate_1s_1khz_6_modes_dq_vf",
                      "closed_loop_zv_5s_6_modes", "closed_loop_zv_5s_6_modes_dq",
                      "design_mpc_bank", "design_mpc_replan", "design_robust_plan",
-                     "mpc_step_median"}
+                     "design_mpc_plan_dq_vf", "mpc_step_median"}
     design = next(row for row in out["benchmarks"] if row["name"] == "design_mpc_bank")
     assert design["cold_s"] > 0 and design["warm_s"] > 0 and design["members"] == 3
     assert isinstance(design["meets_target_cold"], bool)
-    for name in ("design_mpc_replan", "design_robust_plan"):  # (times: no order asserted)
+    for name in ("design_mpc_replan", "design_robust_plan",
+                 "design_mpc_plan_dq_vf"):  # (times: no order asserted)
         row = next(row for row in out["benchmarks"] if row["name"] == name)
         assert row["warm_s"] > 0 and row["cold_s"] > 0
     mpc = next(row for row in out["benchmarks"] if row["name"] == "mpc_step_median")["details"]

@@ -48,6 +48,8 @@ def run_benchmarks(design: Design | None = None, *, quick: bool = False) -> list
       faster than real time; 100 times before the compiled inner loop); ``..._dq`` on the ``dq``
       plant under the ``flux`` inverter (target 100 times);
     - ``design_mpc_bank``, ``design_mpc_replan``, ``design_robust_plan``: :func:`design_benchmark`;
+      ``design_mpc_plan_dq_vf``: the plan on the ``dq`` plant under the plain V/f inverter, its
+      command corrected on the machine (:mod:`~mdfms_ctrl.control.vf_inversion`; the same target);
     - ``mpc_step_median``: :func:`mpc_benchmark`.
     """
     design = seed_design() if design is None else design
@@ -84,6 +86,8 @@ def run_benchmarks(design: Design | None = None, *, quick: bool = False) -> list
     results.append(design_benchmark(design, quick=quick))
     results.append(design_benchmark(design, quick=quick, controller="mpc-replan"))
     results.append(design_benchmark(design, quick=quick, controller="robust-plan"))
+    plain_vf = design.replace(**{"model.torque_law": "dq", "drive.inverter": "vf"})
+    results.append(design_benchmark(plain_vf, quick=quick, controller="mpc-plan"))
     mpc = mpc_benchmark(design, steps=100 if quick else 300)
     results.append({"name": "mpc_step_median", "target_s": mpc["target_median_s"],
                     "median_s": mpc["mpc_median_s"], "p99_s": mpc["mpc_p99_s"],
@@ -127,6 +131,8 @@ def design_benchmark(design: Design | None = None, *, quick: bool = False,
             else:
                 os.environ["MDFMS_CACHE_DIR"] = before
     name = f"design_{controller.replace('-', '_')}"
+    if design.model.torque_law == "dq":
+        name += f"_dq_{design.drive.inverter or 'flux'}"
     return {"name": name, "target_s": 2.0, "median_s": times[1], "cold_s": times[0],
             "warm_s": times[1], "members": len(spec.model_bank) if controller == "mpc-bank" else 1,
             "repeat": 1}
