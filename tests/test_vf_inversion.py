@@ -147,15 +147,17 @@ def test_the_feedback_controllers_settle_on_the_plain_vf_inverter(plain):
     """The seed on the plain V/f inverter's machine: the default MPC (the re-planner), a bank and
     the LQG track their plans' commands corrected on the machine, their filters expecting the
     machine's own path, and settle within 3 % (the LQG 5 %) of their times on the Kloss plant,
-    the LQG's loop on the machine's linearisation at standstill stable (measured: 1.577, 1.577
-    and 1.912 s against 1.560, 1.559 and 1.902 s; the seed's 14-member bank 1.577 s). Told to
+    the LQG's loop on the machine's linearisation at standstill stable, and the full-state LQR
+    on the machine's states along its command (measured: 1.577, 1.577, 1.912 and 1.911 s against
+    1.560, 1.559, 1.902 and 1.901 s; the seed's 14-member bank 1.577 s). Told to
     expect the reference model's path instead, the bank's nominal member never settled
     (docs/notes, note 30)."""
     seed = mc.seed_design()
     for name, share, spec in (
             ("mpc", 0.03, mc.MoveSpec.for_design(seed)),
             ("mpc-bank", 0.03, replace(mc.MoveSpec.for_design(seed), model_bank=(-0.1, 0.0, 0.1))),
-            ("lqg", 0.05, mc.MoveSpec.for_design(seed))):
+            ("lqg", 0.05, mc.MoveSpec.for_design(seed)),
+            ("lqr", 0.05, mc.MoveSpec.for_design(seed))):
         kloss = mc.simulate_move(mc.make_controller(name, seed, spec), seed, spec)
         run = mc.simulate_move(mc.make_controller(name, plain, spec), plain, spec)
         assert kloss.metrics.settling_time is not None, name

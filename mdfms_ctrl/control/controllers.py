@@ -280,10 +280,11 @@ def _design_controller(name: str, design: Design, spec: MoveSpec, *,
 class FullStateLQR(LQGController):
     """The LQR with the true deviation state in place of the Kalman estimate (no estimator).
 
-    The deviation is the simulated plant's state less the reference model's, both projected onto
-    the design model's coordinates (:class:`~mdfms_ctrl.control.lqg.ModalProjector`). It separates what
-    the
-    estimator costs from what the regulator can do.
+    The deviation is the simulated plant's state less the reference model's (where the
+    feedforward was corrected on the machine, the machine's own along it: ``machine_states``),
+    both projected onto the design model's coordinates
+    (:class:`~mdfms_ctrl.control.lqg.ModalProjector`). It separates what the estimator costs from
+    what the regulator can do.
     """
 
     _projector: ModalProjector | None = None
@@ -293,12 +294,14 @@ class FullStateLQR(LQGController):
         state = measurement.plant_state
         if state is None:
             raise ParameterError("the full-state LQR needs Measurement.plant_state")
-        k = min(self._k, self.reference_states.shape[1] - 1)
+        reference = (self.reference_states if self.machine_states is None
+                     else self.machine_states)
+        k = min(self._k, reference.shape[1] - 1)
         if self._projector is None:
             if self.design.model is None:
                 raise ParameterError("the full-state LQR needs an LQG design with its model")
             self._projector = ModalProjector(self.design.model)
-        x_dev = self._projector(state) - self._projector(self.reference_states[:, k])
+        x_dev = self._projector(state) - self._projector(reference[:, k])
         x_dev = np.concatenate([x_dev, np.zeros(len(self._x) - len(x_dev))])  # roll-off states
         return self._finish(x_dev, float(self._pos @ x_dev))
 

@@ -541,7 +541,8 @@ class LQGController:
         place of the reference model's and of ``strain``: the nonlinear plant's response to the
         feedforward (:func:`~mdfms_ctrl.control.moves.simulated_response`), for a feedforward
         corrected on the plant itself, whose path is the plant's
-        (:func:`~mdfms_ctrl.control.mpc.build_reference`).
+        (:func:`~mdfms_ctrl.control.mpc.build_reference`); its states are what a full-state
+        regulator deviates from (``machine_states``).
 
     The design's computation delay ``d`` (``design.delay``: the command computed from sample
     ``k``'s measurement reaches the drive at ``k + d``) is predicted across: the regulator acts on
@@ -579,6 +580,7 @@ class LQGController:
         if strain is not None:
             self.reference[1, :len(strain)] = check_array("strain", strain, "-")[
                 :self.reference.shape[1]]
+        self.machine_states = None if response is None else response.states
         if response is not None:
             known = min(len(response.slider_pos), self.reference.shape[1])
             self.reference[0, :known] = response.slider_pos[:known]

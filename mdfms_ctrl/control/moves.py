@@ -271,6 +271,8 @@ class PlantResponse(NamedTuple):
     """Tip deflection relative to the slider, m."""
     strain: NDArray[np.float64]
     """Root strain, -."""
+    states: NDArray[np.float64]
+    """The plant's (mechanical) state, one column per sample."""
 
 
 def simulated_response(plant: CoupledModel, command: NDArray[np.float64], dt: float
@@ -296,7 +298,8 @@ def simulated_response(plant: CoupledModel, command: NDArray[np.float64], dt: fl
                        torques=np.zeros(len(held) + 1))
     c = plant.output_matrices()[0]
     sampled = states[:, :samples * substeps:substeps]
-    return PlantResponse(slider_pos=c[0] @ sampled, tip=c[3] @ sampled, strain=c[4] @ sampled)
+    return PlantResponse(slider_pos=c[0] @ sampled, tip=c[3] @ sampled, strain=c[4] @ sampled,
+                         states=sampled)
 
 
 def simulated_strain(plant: CoupledModel, command: NDArray[np.float64], dt: float
